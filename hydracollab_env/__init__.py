@@ -1,0 +1,27 @@
+"""hydracollab_env: adaptive collaborative perception as a multi-agent RL environment.
+
+``parallel_env(scenario="v2xr", **overrides)`` returns a PettingZoo ParallelEnv
+(:class:`~hydracollab_env.env.HydraCollabEnv`, whose docstring is the spec);
+``env(...)`` the same as an AEC env; ``make_config(...)`` a validated config.
+"""
+
+from __future__ import annotations
+
+from pettingzoo.utils import parallel_to_aec, wrappers
+
+from .config import Config, ConfigError, make_config
+from .env import ActionError, HydraCollabEnv
+
+
+def parallel_env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, **overrides) -> HydraCollabEnv:
+    """The ParallelEnv of a scenario preset with nested per-section overrides."""
+    return HydraCollabEnv(scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides)
+
+
+def env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, **overrides):
+    """The same environment through PettingZoo's AEC API (``parallel_to_aec``)."""
+    aec = parallel_to_aec(parallel_env(scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides))
+    return wrappers.OrderEnforcingWrapper(aec)
+
+
+__all__ = ["ActionError", "Config", "ConfigError", "HydraCollabEnv", "env", "make_config", "parallel_env"]

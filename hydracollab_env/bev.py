@@ -1,0 +1,202 @@
+"""Bird's-eye-view grids and the feature encoder.
+
+Every agent's grid is world-axis aligned and its origin snapped to one global
+lattice of ``cell_m`` cells, so a peer's grid is an integer shift of the ego's and
+warping between them is an exact slice copy. Array layout is ``(rows, cols) =
+(H, W)``: row ``r`` spans world y in ``[(iy0 + r)·cell, (iy0 + r + 1)·cell)``,
+column ``c`` world x in ``[(ix0 + c)·cell, ...)``.
+
+A feature map has :data:`N_CHANNELS` channels per cell, accumulated from
+detections splatted over the 3x3 cells around their centre:
+
+``E``  evidence ``-ln(1 - score)·k`` (k the normalised Gaussian splat weight),
+``G``  geometry weight (evidence times the sensor's geometry weight), then
+``G·dx, G·dy, G·l, G·w, G·cos2θ, G·sin2θ`` with ``dx, dy`` the box centre
+relative to the cell centre. Sums of features are sums of evidence and
+evidence-weighted box averages, so fusing two views accumulates confidence:
+confidence ``c = 1 - exp(-E)`` is the noisy-OR of the views' scores.
+(The byte model still charges the configured ``D_l`` channels per cell.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import BevConfig
+
+N_CHANNELS = 8
+E, G, GX, GY, GL, GW, GC, GS = range(N_CHANNELS)
+SPLAT_SIGMA_CELLS = 1.0
+
+
+@dataclass(frozen=True)
+class Grid:
+    """One agent's BEV grid on the global lattice."""
+
+    ix0: int  # lattice column of cell (0, 0)
+    iy0: int  # lattice row of cell (0, 0)
+    height: int  # H rows (y)
+    width: int  # W columns (x)
+    cell: float  # m
+
+    @classmethod
+    def around(cls, centre_xy: np.ndarray, bev: BevConfig) -> "Grid":
+        ix0 = int(np.floor((centre_xy[0] - bev.x_range_m) / bev.cell_m + 0.5))
+        iy0 = int(np.floor((centre_xy[1] - bev.y_range_m) / bev.cell_m + 0.5))
+        return cls(ix0, iy0, bev.height, bev.width, bev.cell_m)
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) in world metres."""
+        c = self.cell
+        return (self.ix0 * c, (self.ix0 + self.width) * c, self.iy0 * c, (self.iy0 + self.height) * c)
+
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """(K, 2) world points -> (K,) bool inside the grid."""
+        x0, x1, y0, y1 = self.extent
+        return (xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1)
+
+    def cell_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 2) world points -> (rows, cols) int arrays (may lie outside the grid)."""
+        cols = np.floor(xy[:, 0] / self.cell).astype(np.int64) - self.ix0
+        rows = np.floor(xy[:, 1] / self.cell).astype(np.int64) - self.iy0
+        return rows, cols
+
+    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """World x of each column (W,), world y of each row (H,)."""
+        xs = (self.ix0 + np.arange(self.width) + 0.5) * self.cell
+        ys = (self.iy0 + np.arange(self.height) + 0.5) * self.cell
+        return xs, ys
+
+    def overlap(self, other: "Grid") -> tuple[slice, slice, slice, slice] | None:
+        """Slices (rows_self, cols_self, rows_other, cols_other) of the common cells, or None."""
+        dr, dc = other.iy0 - self.iy0, other.ix0 - self.ix0
+        r0, r1 = max(0, dr), min(self.height, dr + other.height)
+        c0, c1 = max(0, dc), min(self.width, dc + other.width)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        return slice(r0, r1), slice(c0, c1), slice(r0 - dr, r1 - dr), slice(c0 - dc, c1 - dc)
+
+
+def warp(src: np.ndarray, src_grid: Grid, dst_grid: Grid) -> np.ndarray:
+    """Maps (..., H, W) on `src_grid` -> the same maps on `dst_grid` (zeros outside src)."""
+    out = np.zeros(src.shape[:-2] + (dst_grid.height, dst_grid.width), dtype=src.dtype)
+    ov = dst_grid.overlap(src_grid)
+    if ov is not None:
+        rd, cd, rs, cs = ov
+        out[..., rd, cd] = src[..., rs, cs]
+    return out
+
+
+_OFFSETS = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
+
+
+@dataclass(frozen=True)
+class Splats:
+    """Detections spread over the 3x3 lattice cells around their centres (9 entries each).
+
+    A feature map is the per-cell sum of its entries (:func:`accumulate`), so any
+    sum of features (local fusion of sensors, intermediate fusion of agents) is
+    the sum over a union of entries, computed once with one ``bincount``.
+    """
+
+    row: np.ndarray  # (M,) int global lattice row (y)
+    col: np.ndarray  # (M,) int global lattice column (x)
+    source: np.ndarray  # (M,) int index of the detection the entry comes from
+    values: np.ndarray  # (M, N_CHANNELS) float64 channel contributions
+
+    def select(self, mask: np.ndarray) -> "Splats":
+        return Splats(self.row[mask], self.col[mask], self.source[mask], self.values[mask])
+
+
+def splat(det: np.ndarray, cell: float, geometry_weight: np.ndarray) -> Splats:
+    """Detections (K, 6) world frame, geometry weights (K,) -> their 9·K splat entries."""
+    k_n = len(det)
+    r = np.floor(det[:, 1] / cell).astype(np.int64)[:, None] + _OFFSETS[None, :, 0]  # (K, 9)
+    c = np.floor(det[:, 0] / cell).astype(np.int64)[:, None] + _OFFSETS[None, :, 1]
+    dx = det[:, 0:1] - (c + 0.5) * cell
+    dy = det[:, 1:2] - (r + 0.5) * cell
+    d2 = (dx**2 + dy**2) / (SPLAT_SIGMA_CELLS * cell) ** 2
+    k = np.exp(-0.5 * (d2 - d2.min(axis=1, keepdims=True)))  # nearest cell weight 1
+    ev = -np.log1p(-det[:, 5:6]) * k
+    g = ev * np.asarray(geometry_weight, dtype=np.float64).reshape(-1, 1)
+    two = 2.0 * det[:, 4:5]
+    values = np.stack([ev, g, g * dx, g * dy, g * det[:, 2:3], g * det[:, 3:4], g * np.cos(two), g * np.sin(two)], axis=-1)
+    return Splats(r.ravel(), c.ravel(), np.repeat(np.arange(k_n), 9), values.reshape(k_n * 9, N_CHANNELS))
+
+
+@dataclass(frozen=True)
+class CellSums:
+    """Sparse feature maps: the summed entries of every occupied cell."""
+
+    slot: np.ndarray  # (U,) int map index
+    row: np.ndarray  # (U,) int row within the map's grid
+    col: np.ndarray  # (U,) int column within the map's grid
+    values: np.ndarray  # (U, C) float64 summed channels
+    n_slots: int
+    height: int
+    width: int
+
+
+def cell_sums(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANNELS) -> CellSums:
+    """Sparse form of :func:`accumulate`: per occupied (map, cell), the sum of its entries."""
+    n_s = len(grids)
+    h, w = grids[0].height, grids[0].width
+    r = sp.row - np.array([g.iy0 for g in grids], dtype=np.int64)[slot]
+    c = sp.col - np.array([g.ix0 for g in grids], dtype=np.int64)[slot]
+    ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+    key = (slot * (h * w) + r * w + c)[ok]
+    uniq, inv = np.unique(key, return_inverse=True)
+    flat = (inv[:, None] * channels + np.arange(channels)[None, :]).ravel()
+    vals = np.bincount(flat, weights=sp.values[ok, :channels].ravel(), minlength=len(uniq) * channels)
+    u_slot, rem = np.divmod(uniq, h * w)
+    u_row, u_col = np.divmod(rem, w)
+    return CellSums(u_slot, u_row, u_col, vals.reshape(len(uniq), channels), n_s, h, w)
+
+
+def accumulate(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANNELS) -> np.ndarray:
+    """Entries into dense feature maps: entry m adds to map `slot[m]` on `grids[slot[m]]`.
+
+    Returns (S, channels, H, W) float64; entries outside their map's grid are dropped.
+    All grids share shape and cell size.
+    """
+    cs = cell_sums(sp, slot, grids, channels)
+    out = np.zeros((cs.n_slots, channels, cs.height, cs.width))
+    out[cs.slot, :, cs.row, cs.col] = cs.values
+    return out
+
+
+def rasterise(det: np.ndarray, grid: Grid, geometry_weight: float = 1.0) -> np.ndarray:
+    """Detections (K, 6) world frame -> feature map (N_CHANNELS, H, W) float64."""
+    sp = splat(det, grid.cell, np.full(len(det), geometry_weight))
+    return accumulate(sp, np.zeros(len(sp.row), dtype=np.int64), [grid])[0]
+
+
+def rasterise_reference(det: np.ndarray, grid: Grid, geometry_weight: float = 1.0) -> np.ndarray:
+    """Plain-loop reference of :func:`rasterise`."""
+    out = np.zeros((N_CHANNELS, grid.height, grid.width))
+    s2 = (SPLAT_SIGMA_CELLS * grid.cell) ** 2
+    for x, y, length, width, yaw, score in det:
+        col = int(np.floor(x / grid.cell)) - grid.ix0
+        row = int(np.floor(y / grid.cell)) - grid.iy0
+        cells = []
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                xc = (grid.ix0 + col + dc + 0.5) * grid.cell
+                yc = (grid.iy0 + row + dr + 0.5) * grid.cell
+                cells.append((row + dr, col + dc, x - xc, y - yc, ((x - xc) ** 2 + (y - yc) ** 2) / s2))
+        dmin = min(cell[4] for cell in cells)
+        for r, c, dx, dy, d2 in cells:
+            if not (0 <= r < grid.height and 0 <= c < grid.width):
+                continue
+            ev = -np.log(1.0 - score) * np.exp(-0.5 * (d2 - dmin))
+            g = ev * geometry_weight
+            out[:, r, c] += [ev, g, g * dx, g * dy, g * length, g * width, g * np.cos(2 * yaw), g * np.sin(2 * yaw)]
+    return out
+
+
+def confidence(evidence: np.ndarray) -> np.ndarray:
+    """Evidence (..., H, W) -> confidence map 1 - exp(-E) in [0, 1)."""
+    return -np.expm1(-evidence)

@@ -1,0 +1,339 @@
+"""Typed configuration of a hydracollab scenario.
+
+Every section is a dataclass with ``validate()``; :func:`make_config` builds a
+preset and applies nested overrides, e.g.::
+
+    make_config("v2xr", comm={"budget_bytes": 2e5}, reward={"gamma": 0.05})
+
+An unknown section or key, a wrong type or an impossible value raises
+:class:`ConfigError` naming ``section.key``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+SENSOR_KINDS = ("lidar", "radar")
+WEATHERS = ("clear", "rain", "fog")
+AGENT_KINDS = ("cav", "rsu", "uav")
+
+
+class ConfigError(ValueError):
+    """A configuration key is unknown or its value is impossible."""
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"config {key}: {msg}")
+
+
+@dataclass
+class SceneConfig:
+    """Traffic simulation (highway-env) and scene banks."""
+
+    mode: str = "replay"  # "live" steps highway-env; "replay" reads a scene bank
+    split: str = "train"  # "train" | "test": disjoint seed ranges
+    road: str = "highway"  # highway-env scene
+    lanes_count: int = 4
+    vehicles_count: int = 30  # traffic vehicles besides the connected ones' pick
+    vehicles_density: float = 2.0  # highway-env spacing factor (higher = denser)
+    truck_fraction: float = 0.15  # share of traffic made large vehicles (radar multipath)
+    truck_length_m: float = 8.0
+    truck_width_m: float = 2.5
+    frame_dt_s: float = 0.1  # one frame = one highway-env road step of this length
+    weather: str = "clear"  # "clear" | "rain" | "fog": degrades lidar only
+    train_seed_start: int = 0
+    test_seed_start: int = 1_000_000
+    bank_episodes: dict = field(default_factory=lambda: {"train": 32, "test": 8})
+    cache_dir: str | None = None  # None: $HYDRACOLLAB_CACHE or ~/.cache/hydracollab
+
+    def validate(self) -> None:
+        _check(self.mode in ("live", "replay"), "scene.mode", f"expected 'live' or 'replay', got {self.mode!r}")
+        _check(self.split in ("train", "test"), "scene.split", f"expected 'train' or 'test', got {self.split!r}")
+        _check(self.road == "highway", "scene.road", f"only 'highway' is implemented, got {self.road!r}")
+        _check(1 <= self.lanes_count <= 8, "scene.lanes_count", f"expected 1..8, got {self.lanes_count}")
+        _check(0 <= self.vehicles_count <= 200, "scene.vehicles_count", f"expected 0..200, got {self.vehicles_count}")
+        _check(self.vehicles_density > 0, "scene.vehicles_density", "must be > 0")
+        _check(0.0 <= self.truck_fraction <= 1.0, "scene.truck_fraction", "expected [0, 1]")
+        _check(self.truck_length_m > 0 and self.truck_width_m > 0, "scene.truck_length_m", "sizes must be > 0")
+        _check(0 < self.frame_dt_s <= 1.0, "scene.frame_dt_s", "expected (0, 1] s")
+        _check(self.weather in WEATHERS, "scene.weather", f"expected one of {WEATHERS}, got {self.weather!r}")
+        _check(self.train_seed_start >= 0 and self.test_seed_start >= 0, "scene.train_seed_start", "seeds must be >= 0")
+        _check(
+            abs(self.test_seed_start - self.train_seed_start) >= 100_000,
+            "scene.test_seed_start",
+            "train and test seed ranges must be disjoint (start at least 100000 apart)",
+        )
+        _check(
+            set(self.bank_episodes) == {"train", "test"} and all(int(v) >= 1 for v in self.bank_episodes.values()),
+            "scene.bank_episodes",
+            f"expected {{'train': n>=1, 'test': n>=1}}, got {self.bank_episodes!r}",
+        )
+
+    def split_seed_start(self, split: str | None = None) -> int:
+        split = split or self.split
+        return self.train_seed_start if split == "train" else self.test_seed_start
+
+
+@dataclass
+class AgentsConfig:
+    """Who collaborates: connected vehicles picked from the traffic, roadside units."""
+
+    n_cav: int = 4
+    n_rsu: int = 1
+    suites: dict = field(default_factory=lambda: {"cav": ["lidar", "radar"], "rsu": ["lidar", "radar"]})
+    per_agent_suites: dict = field(default_factory=dict)  # e.g. {"cav_1": ["lidar"]}
+    mount_height_m: dict = field(default_factory=lambda: {"cav": 1.9, "rsu": 6.0})
+    rsu_offset_m: tuple = (60.0, -4.0)  # RSU pose: x ahead of traffic centre at t=0, y beside the road
+    rsu_grid_offset_m: tuple = (0.0, 10.0)  # RSU grid centre relative to its pose (looks over the road)
+
+    @property
+    def names(self) -> list[str]:
+        return [f"cav_{k}" for k in range(self.n_cav)] + [f"rsu_{k}" for k in range(self.n_rsu)]
+
+    def suite(self, name: str) -> tuple[str, ...]:
+        if name in self.per_agent_suites:
+            return tuple(self.per_agent_suites[name])
+        return tuple(self.suites[name.split("_")[0]])
+
+    def validate(self) -> None:
+        _check(self.n_cav >= 1, "agents.n_cav", f"expected >= 1, got {self.n_cav}")
+        _check(self.n_rsu >= 0, "agents.n_rsu", f"expected >= 0, got {self.n_rsu}")
+        _check(self.n_cav + self.n_rsu >= 2, "agents.n_cav", "need at least 2 agents to collaborate")
+        for kind, suite in self.suites.items():
+            _check(kind in AGENT_KINDS, f"agents.suites.{kind}", f"unknown agent kind, expected one of {AGENT_KINDS}")
+            for s in suite:
+                _check(s in SENSOR_KINDS, f"agents.suites.{kind}", f"unknown sensor {s!r}, expected {SENSOR_KINDS}")
+        for name, suite in self.per_agent_suites.items():
+            _check(name in self.names, f"agents.per_agent_suites.{name}", f"unknown agent, expected one of {self.names}")
+            for s in suite:
+                _check(s in SENSOR_KINDS, f"agents.per_agent_suites.{name}", f"unknown sensor {s!r}")
+        for kind in ("cav", "rsu"):
+            _check(kind in self.suites, f"agents.suites.{kind}", "missing suite")
+            _check(self.mount_height_m.get(kind, 0) > 0, f"agents.mount_height_m.{kind}", "must be > 0")
+
+
+@dataclass
+class LidarConfig:
+    """Lidar model. Defaults: a 64-beam automotive lidar (V2X-R / OPV2V use ~120 m nominal;
+    we use 70 m effective range for car-sized targets), cm-level ranging noise."""
+
+    range_m: float = 70.0
+    fov_deg: float = 360.0
+    p_detect_max: float = 0.97
+    min_visible_fraction: float = 0.15  # below this, no points land on the target
+    pos_noise_m: float = 0.08  # sigma at 0 m ...
+    pos_noise_per_m: float = 0.004  # ... growing with range (sparser points)
+    size_noise_m: float = 0.10
+    yaw_noise_rad: float = 0.03
+    score_max: float = 0.92
+    false_positive_rate: float = 0.2  # per frame, uniform in range
+    weather_range_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 0.7, "fog": 0.4})
+    weather_noise_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 1.6, "fog": 2.5})
+
+
+@dataclass
+class RadarConfig:
+    """4D imaging radar: long range, weather-proof, coarse geometry, multipath clutter
+    (Huang et al., V2X-R; Yang et al., V2X-Radar: radar points are sparse and noisy)."""
+
+    range_m: float = 150.0
+    fov_deg: float = 360.0
+    p_detect_max: float = 0.9
+    min_visible_fraction: float = 0.05
+    pos_noise_m: float = 0.35
+    pos_noise_per_m: float = 0.006
+    size_noise_m: float = 0.6
+    yaw_noise_rad: float = 0.25
+    score_max: float = 0.7
+    geometry_weight: float = 0.25  # weight of radar boxes in a fused feature's geometry
+    guardrail_clutter_rate: float = 3.0  # false positives per frame along the guardrails in range
+    truck_clutter_rate: float = 1.0  # ghost targets per visible large vehicle per frame
+    clutter_score: tuple = (0.25, 0.6)
+
+
+@dataclass
+class SensorsConfig:
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    radar: RadarConfig = field(default_factory=RadarConfig)
+    car_height_m: float = 1.5
+    truck_height_m: float = 3.5
+    occlusion_samples: int = 16  # rays per target when measuring its visible fraction
+
+    def validate(self) -> None:
+        for name in SENSOR_KINDS:
+            s = getattr(self, name)
+            _check(s.range_m > 0, f"sensors.{name}.range_m", "must be > 0")
+            _check(0 < s.fov_deg <= 360, f"sensors.{name}.fov_deg", "expected (0, 360]")
+            _check(0 <= s.p_detect_max <= 1, f"sensors.{name}.p_detect_max", "expected [0, 1]")
+            _check(0 <= s.min_visible_fraction < 1, f"sensors.{name}.min_visible_fraction", "expected [0, 1)")
+            _check(0 < s.score_max < 1, f"sensors.{name}.score_max", "expected (0, 1)")
+            for k in ("pos_noise_m", "pos_noise_per_m", "size_noise_m", "yaw_noise_rad"):
+                _check(getattr(s, k) >= 0, f"sensors.{name}.{k}", "must be >= 0")
+        for w in WEATHERS:
+            _check(w in self.lidar.weather_range_factor, f"sensors.lidar.weather_range_factor.{w}", "missing")
+            _check(w in self.lidar.weather_noise_factor, f"sensors.lidar.weather_noise_factor.{w}", "missing")
+        lo, hi = self.radar.clutter_score
+        _check(0 < lo <= hi < 1, "sensors.radar.clutter_score", "expected 0 < lo <= hi < 1")
+        _check(4 <= self.occlusion_samples <= 128, "sensors.occlusion_samples", "expected 4..128")
+
+
+@dataclass
+class BevConfig:
+    """Per-agent bird's-eye-view grid, world-axis aligned, origin snapped to a global lattice."""
+
+    x_range_m: float = 51.2  # grid spans [-x_range, x_range) around its centre
+    y_range_m: float = 12.8
+    cell_m: float = 0.8
+    det_threshold: float = 0.25  # confidence a peak needs to become a box
+    nms_iou: float = 0.1
+
+    @property
+    def width(self) -> int:  # W: cells along x
+        return int(round(2 * self.x_range_m / self.cell_m))
+
+    @property
+    def height(self) -> int:  # H: cells along y
+        return int(round(2 * self.y_range_m / self.cell_m))
+
+    def validate(self) -> None:
+        _check(self.cell_m > 0, "bev.cell_m", "must be > 0")
+        for k in ("x_range_m", "y_range_m"):
+            n = 2 * getattr(self, k) / self.cell_m
+            _check(abs(n - round(n)) < 1e-6 and n >= 4, f"bev.{k}", "2*range must be a multiple (>= 4) of cell_m")
+        _check(0 < self.det_threshold < 1, "bev.det_threshold", "expected (0, 1)")
+        _check(0 < self.nms_iou < 1, "bev.nms_iou", "expected (0, 1)")
+
+
+@dataclass
+class CommConfig:
+    """Messages and their bytes (the paper's formulas, float32 = 4 bytes)."""
+
+    feature_channels: dict = field(default_factory=lambda: {"lidar": 64, "radar": 64, "lidar+radar": 64})
+    box_dim: int = 8  # D_b: x, y, z, l, w, h, yaw, score
+    budget_bytes: float | None = None  # per receiver per frame; None = unlimited
+    range_m: float = 150.0  # peers farther than this are not in comm range
+    fusion: str = "sum"  # "sum" accumulates evidence; "max" is F-Cooper's max-out
+
+    def validate(self) -> None:
+        for t, d in self.feature_channels.items():
+            _check(isinstance(d, int) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
+        _check(isinstance(self.box_dim, int) and self.box_dim >= 1, "comm.box_dim", "expected int >= 1")
+        _check(self.budget_bytes is None or self.budget_bytes >= 0, "comm.budget_bytes", "expected None or >= 0")
+        _check(self.range_m > 0, "comm.range_m", "must be > 0")
+        _check(self.fusion in ("sum", "max"), "comm.fusion", f"expected 'sum' or 'max', got {self.fusion!r}")
+
+
+@dataclass
+class RewardConfig:
+    """reward_i = ap_i [- ap_local_i] - gamma * bytes_i / byte_scale."""
+
+    gamma: float = 0.1
+    byte_scale: float = 1e6
+    iou: float = 0.5  # IoU threshold of the reward's per-frame AP
+    baseline: str = "none"  # "none" | "local": subtract the agent's own-sensor AP
+
+    def validate(self) -> None:
+        _check(self.gamma >= 0, "reward.gamma", "must be >= 0")
+        _check(self.byte_scale > 0, "reward.byte_scale", "must be > 0")
+        _check(0 < self.iou < 1, "reward.iou", "expected (0, 1)")
+        _check(self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}")
+
+
+@dataclass
+class EpisodeConfig:
+    max_cycles: int = 50  # steps per episode (truncation)
+
+    def validate(self) -> None:
+        _check(isinstance(self.max_cycles, int) and 1 <= self.max_cycles <= 10_000, "episode.max_cycles", "expected 1..10000")
+
+
+@dataclass
+class Config:
+    scenario: str
+    feature_types: tuple  # T feature types, fixed order
+    type_sensors: dict  # feature type -> sensors it is built from
+    gate_top_k: int
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    agents: AgentsConfig = field(default_factory=AgentsConfig)
+    sensors: SensorsConfig = field(default_factory=SensorsConfig)
+    bev: BevConfig = field(default_factory=BevConfig)
+    comm: CommConfig = field(default_factory=CommConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+    SECTIONS = ("scene", "agents", "sensors", "bev", "comm", "reward", "episode")
+
+    def validate(self) -> "Config":
+        for name in self.SECTIONS:
+            getattr(self, name).validate()
+        for t in self.feature_types:
+            _check(t in self.type_sensors, f"type_sensors.{t}", "feature type has no sensor list")
+            _check(t in self.comm.feature_channels, f"comm.feature_channels.{t}", "missing channel width")
+        _check(1 <= self.gate_top_k <= len(self.feature_types), "gate_top_k", "expected 1..T")
+        return self
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def scene_key(self) -> str:
+        """Hash of everything that determines the traffic frames of a bank."""
+        keep = {k: v for k, v in dataclasses.asdict(self.scene).items() if k not in ("mode", "split", "cache_dir", "weather")}
+        keep["agents"] = {k: v for k, v in dataclasses.asdict(self.agents).items() if k in ("n_cav", "n_rsu", "rsu_offset_m")}
+        keep["max_cycles"] = self.episode.max_cycles
+        return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _preset(scenario: str) -> Config:
+    if scenario == "v2xr":
+        return Config(
+            scenario="v2xr",
+            feature_types=("lidar", "radar", "lidar+radar"),
+            type_sensors={"lidar": ("lidar",), "radar": ("radar",), "lidar+radar": ("lidar", "radar")},
+            gate_top_k=1,
+        )
+    raise ConfigError(f"config scenario: unknown scenario {scenario!r}, expected one of {PRESETS}")
+
+
+PRESETS = ("v2xr",)
+
+
+def _apply(obj: Any, overrides: dict, path: str) -> None:
+    names = {f.name: f for f in dataclasses.fields(obj)}
+    for key, value in overrides.items():
+        where = f"{path}.{key}" if path else key
+        if key not in names:
+            raise ConfigError(f"config {where}: unknown key, expected one of {sorted(names)}")
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise ConfigError(f"config {where}: expected a dict of overrides, got {type(value).__name__}")
+            _apply(current, value, where)
+        elif isinstance(current, dict) and key not in ("per_agent_suites",) and isinstance(value, dict):
+            merged = dict(current)
+            merged.update(value)
+            setattr(obj, key, merged)
+        else:
+            if isinstance(current, bool) != isinstance(value, bool) and current is not None:
+                raise ConfigError(f"config {where}: expected {type(current).__name__}, got {value!r}")
+            if isinstance(current, (int, float)) and not isinstance(current, bool) and value is not None:
+                if not isinstance(value, (int, float)):
+                    raise ConfigError(f"config {where}: expected a number, got {value!r}")
+                if isinstance(current, int) and isinstance(value, float):
+                    if not value.is_integer():
+                        raise ConfigError(f"config {where}: expected an integer, got {value!r}")
+                    value = int(value)
+            if isinstance(current, tuple) and isinstance(value, list):
+                value = tuple(value)
+            setattr(obj, key, value)
+
+
+def make_config(scenario: str = "v2xr", **overrides: Any) -> Config:
+    """A validated preset with nested per-section overrides."""
+    cfg = _preset(scenario)
+    _apply(cfg, overrides, "")
+    return cfg.validate()

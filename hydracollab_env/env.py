@@ -1,0 +1,323 @@
+"""HydraCollab environment: adaptive collaborative perception as a PettingZoo ParallelEnv.
+
+Agents ``cav_0..cav_{n-1}`` (connected vehicles driving in highway-env traffic)
+and ``rsu_0..`` (roadside units beside the road) each decide, every frame, which
+feature types and which BEV cells their peers send them.
+
+Spaces (P = peer slots = agents - 1, T = feature types, H x W = BEV grid,
+``config.feature_types`` gives the type order, ``possible_agents`` minus the
+agent itself, in order, gives the peer slots):
+
+observation ``Dict``:
+  - ``own``       Box[0, 1] (T, H, W) float32: own confidence maps (zeros for a type the agent lacks)
+  - ``peers``     Box[0, 1] (P, T, H, W) float32: each peer's maps in the agent's grid
+                  (zeros outside the peer's grid or for a peer out of comm range)
+  - ``peer_mask`` MultiBinary (P,): slot holds a peer in comm range
+  - ``available`` MultiBinary ((P + 1) * T,): which types each agent has, own row first
+  - ``budget``    Box[0, 1] (1,) float32: byte budget / most bytes a frame can cost (1 = unlimited)
+
+action ``Dict`` (what the agent asks its peers to send it for the frame it observed):
+  - ``request``   MultiBinary (P * T,): peer-major, index ``p * T + t``
+  - ``regions``   MultiDiscrete (P, H, W) in {0 nothing, 1 late (peer's boxes), 2 intermediate}
+
+Grids are world-axis aligned, x along the road; cell (r, c) of agent i's grid is
+world ``x = (ix0 + c + 0.5) * cell``, ``y = (iy0 + r + 0.5) * cell`` metres.
+
+Reward of agent i for the frame it acted on (named terms, all in ``info``):
+``reward_ap = ap`` (per-frame AP at ``reward.iou``, see :mod:`metrics` for the
+no-ground-truth rule), ``reward_baseline = -ap_local`` when ``reward.baseline ==
+"local"`` else 0, ``reward_bytes = -gamma * bytes / byte_scale``;
+reward = their sum. ``bytes`` are delivered bytes (intermediate + late) received
+from collaborators this frame, per :mod:`comm`.
+
+``info[agent]`` (reset included, zeros there), all floats: ``ap``, ``ap_local``,
+``bytes``, ``bytes_inter``, ``bytes_late``, ``bytes_requested``, ``bytes_premap``,
+``comm_log2``, ``n_gt``, ``n_det``, ``reward_ap``, ``reward_baseline``,
+``reward_bytes``, ``frame``.
+
+Termination never happens; every agent is truncated after ``episode.max_cycles``
+steps. ``reset(seed, options={"episode": k})`` replays episode k of the split (in
+live mode: simulates the scene seed of that episode); without it an episode is
+drawn from the env's seeded generator. Ground truth and fused detections of the
+last step are in ``last_gt`` / ``last_detections`` (for dataset-level AP).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from .comm import Delivery, comm_live, deliver, peer_maps, peer_slots
+from .config import Config, make_config
+from .fusion import fuse
+from .metrics import comm_log2, frame_ap_batch
+from .perception import FramePerception, perceive
+from .scene import Frame, LiveScene, SceneBank
+
+INFO_KEYS = (
+    "ap",
+    "ap_local",
+    "bytes",
+    "bytes_inter",
+    "bytes_late",
+    "bytes_requested",
+    "bytes_premap",
+    "comm_log2",
+    "n_gt",
+    "n_det",
+    "reward_ap",
+    "reward_baseline",
+    "reward_bytes",
+    "frame",
+)
+
+
+class ActionError(ValueError):
+    """An action does not belong to the action space; the env state is unchanged."""
+
+
+def ground_truth(frame: Frame, perc: FramePerception, agent: int) -> np.ndarray:
+    """GT boxes (M, 5) agent `agent` is scored on: every other vehicle centred in its grid."""
+    keep = np.ones(len(frame.boxes), dtype=bool)
+    own = frame.agent_vehicle[agent]
+    if own >= 0:
+        keep[own] = False
+    boxes = frame.boxes[keep]
+    return boxes[perc.grids[agent].contains(boxes[:, :2])]
+
+
+def in_roi(boxes: np.ndarray, perc: FramePerception, agent: int) -> np.ndarray:
+    return boxes[perc.grids[agent].contains(boxes[:, :2])] if len(boxes) else boxes
+
+
+class HydraCollabEnv(ParallelEnv):
+    metadata = {"name": "hydracollab_v0", "render_modes": ["rgb_array"], "render_fps": 10, "is_parallelizable": True}
+
+    def __init__(self, scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, config: Config | None = None, **overrides):
+        if config is None:
+            if max_cycles is not None:
+                overrides = dict(overrides)
+                overrides["episode"] = {**overrides.get("episode", {}), "max_cycles": int(max_cycles)}
+            config = make_config(scenario, **overrides)
+        elif overrides or max_cycles is not None:
+            raise ValueError("pass either config= or overrides, not both")
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}")
+        self.config = config
+        self.render_mode = render_mode
+        self.possible_agents = list(config.agents.names)
+        self.agents: list[str] = []
+        self._slots = peer_slots(len(self.possible_agents))
+        n_a, n_t = len(self.possible_agents), len(config.feature_types)
+        self.n_peers, self.n_types = n_a - 1, n_t
+        self.grid_shape = (config.bev.height, config.bev.width)
+        h, w = self.grid_shape
+        p = self.n_peers
+        obs_space = spaces.Dict(
+            {
+                "own": spaces.Box(0.0, 1.0, (n_t, h, w), np.float32),
+                "peers": spaces.Box(0.0, 1.0, (p, n_t, h, w), np.float32),
+                "peer_mask": spaces.MultiBinary(p),
+                "available": spaces.MultiBinary((p + 1) * n_t),
+                "budget": spaces.Box(0.0, 1.0, (1,), np.float32),
+            }
+        )
+        act_space = spaces.Dict({"request": spaces.MultiBinary(p * n_t), "regions": spaces.MultiDiscrete(np.full((p, h, w), 3, dtype=np.int64))})
+        self._obs_spaces = {a: copy.deepcopy(obs_space) for a in self.possible_agents}
+        self._act_spaces = {a: copy.deepcopy(act_space) for a in self.possible_agents}
+        d_max = sum(config.comm.feature_channels[t] for t in config.feature_types) * 4
+        self.max_frame_bytes = float(p * h * w * d_max)
+        b = config.comm.budget_bytes
+        self._budget_obs = np.array([1.0 if b is None else min(1.0, b / self.max_frame_bytes)], dtype=np.float32)
+        self._rng = np.random.default_rng()
+        self._bank: SceneBank | None = None
+        self._live: LiveScene | None = None
+        self._episode = None
+        self._frame: Frame | None = None
+        self._perc: FramePerception | None = None
+        self._t = 0
+        self._ap_local = np.zeros(n_a)
+        self._gt: list = []
+        self.last_detections: dict = {}
+        self.last_gt: dict = {}
+        self.last_deliveries: dict = {}
+
+    # -- spaces -------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Dict:
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Dict:
+        return self._act_spaces[agent]
+
+    # -- scene source -------------------------------------------------------
+    @property
+    def n_episodes(self) -> int:
+        """Episodes in the configured split (the bank's size, also live mode's seed pool for `options`)."""
+        return int(self.config.scene.bank_episodes[self.config.scene.split])
+
+    def _start_episode(self, k: int | None) -> Frame:
+        sc = self.config.scene
+        if k is not None and not (0 <= int(k) < self.n_episodes):
+            raise ValueError(f"reset options['episode']: expected 0..{self.n_episodes - 1}, got {k}")
+        if sc.mode == "replay":
+            if self._bank is None:
+                self._bank = SceneBank.get(self.config, sc.split)
+            k = int(self._rng.integers(len(self._bank))) if k is None else int(k)
+            self._episode = self._bank.episodes[k]
+            return self._episode.frame(0)
+        if self._live is None:
+            self._live = LiveScene(self.config)
+        span = self.n_episodes if k is not None else 100_000
+        k = int(self._rng.integers(span)) if k is None else int(k)
+        return self._live.reset(sc.split_seed_start() + k)
+
+    def _next_frame(self) -> Frame:
+        if self.config.scene.mode == "replay":
+            return self._episode.frame(self._frame.index + 1)
+        return self._live.advance()
+
+    # -- API ----------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        options = options or {}
+        unknown = set(options) - {"episode"}
+        if unknown:
+            raise ValueError(f"reset options: unknown keys {sorted(unknown)}, expected 'episode'")
+        self._frame = self._start_episode(options.get("episode"))
+        self.agents = list(self.possible_agents)
+        self._t = 0
+        self._observe_frame()
+        self.last_detections, self.last_deliveries = {}, {}
+        infos = {a: dict.fromkeys(INFO_KEYS, 0.0) for a in self.agents}
+        return self._observations(), infos
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        request, regions = self._parse_actions(actions)
+        cfg = self.config
+        perc = self._perc
+        live = self._live_mask
+        deliveries = [deliver(perc, i, request[i], regions[i], live[i], cfg) for i in range(len(self.agents))]
+        fused = fuse(perc, deliveries, cfg)
+        fused = [in_roi(b, perc, i) for i, b in enumerate(fused)]
+        aps = frame_ap_batch(fused, self._gt, cfg.reward.iou)
+        rewards, infos = {}, {}
+        for i, agent in enumerate(self.agents):
+            d: Delivery = deliveries[i]
+            boxes, ap = fused[i], float(aps[i])
+            terms = {
+                "reward_ap": ap,
+                "reward_baseline": -float(self._ap_local[i]) if cfg.reward.baseline == "local" else 0.0,
+                "reward_bytes": -cfg.reward.gamma * d.bytes / cfg.reward.byte_scale,
+            }
+            rewards[agent] = float(sum(terms.values()))
+            infos[agent] = {
+                "ap": float(ap),
+                "ap_local": float(self._ap_local[i]),
+                "bytes": d.bytes,
+                "bytes_inter": d.bytes_inter,
+                "bytes_late": d.bytes_late,
+                "bytes_requested": d.bytes_requested,
+                "bytes_premap": float(d.bytes_premap),
+                "comm_log2": comm_log2(d.bytes),
+                "n_gt": float(len(self._gt[i])),
+                "n_det": float(len(boxes)),
+                **{k: float(v) for k, v in terms.items()},
+                "frame": float(self._frame.index),
+            }
+            self.last_detections[agent] = boxes
+            self.last_gt[agent] = self._gt[i]
+            self.last_deliveries[agent] = d
+        self._t += 1
+        done = self._t >= cfg.episode.max_cycles
+        self._frame = self._next_frame()
+        self._observe_frame()
+        observations = self._observations()
+        terminations = {a: False for a in self.agents}
+        truncations = {a: done for a in self.agents}
+        if done:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import render_frame
+
+        return render_frame(self)
+
+    def close(self) -> None:
+        pass
+
+    # -- internals ----------------------------------------------------------
+    def _observe_frame(self) -> None:
+        """Perception of the current frame: maps, own-sensor boxes and their AP."""
+        self._perc = perc = perceive(self._frame, self.config)
+        self._live_mask = comm_live(perc, self.config)
+        self._gt = [ground_truth(self._frame, perc, i) for i in range(len(self.possible_agents))]
+        local = [in_roi(b, perc, i) for i, b in enumerate(perc.local_boxes)]
+        self._ap_local = frame_ap_batch(local, self._gt, self.config.reward.iou)
+
+    def _observations(self) -> dict:
+        perc = self._perc
+        n_t = self.n_types
+        out = {}
+        for i, agent in enumerate(self.possible_agents):
+            peers = np.zeros((self.n_peers, n_t) + self.grid_shape, dtype=np.float32)
+            for p, j in enumerate(self._slots[i]):
+                if self._live_mask[i, p]:
+                    peers[p] = peer_maps(perc, i, j)
+            avail = np.concatenate([perc.type_available[i]] + [perc.type_available[j] for j in self._slots[i]])
+            out[agent] = {
+                "own": perc.type_confidence[i].copy(),
+                "peers": peers,
+                "peer_mask": self._live_mask[i].astype(np.int8),
+                "available": avail.astype(np.int8),
+                "budget": self._budget_obs.copy(),
+            }
+        return out
+
+    def _parse_actions(self, actions) -> tuple[list, list]:
+        """Validate every action before touching any state; (request (P, T) bool, regions (P, H, W)) per agent."""
+        if not isinstance(actions, Mapping):
+            raise ActionError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [a for a in actions if a not in self.agents]
+        if unknown:
+            raise ActionError(f"actions: unknown agent(s) {unknown}; live agents are {self.agents}")
+        if missing:
+            raise ActionError(f"actions: missing action for agent(s) {missing}; every live agent acts every step")
+        req_shape = (self.n_peers * self.n_types,)
+        reg_shape = (self.n_peers,) + self.grid_shape
+        requests, regions = [], []
+        for agent in self.agents:
+            act = actions[agent]
+            space = self._act_spaces[agent]
+            if not isinstance(act, Mapping) or set(act) != {"request", "regions"}:
+                got = sorted(act) if isinstance(act, Mapping) else type(act).__name__
+                raise ActionError(f"action[{agent!r}]: expected a dict with keys ['regions', 'request'], got {got}; space {space}")
+            req = _int_array(agent, "request", act["request"], req_shape, 1, space)
+            reg = _int_array(agent, "regions", act["regions"], reg_shape, 2, space)
+            requests.append(req.reshape(self.n_peers, self.n_types).astype(bool))
+            regions.append(reg)
+        return requests, regions
+
+
+def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
+    where = f"action[{agent!r}][{key!r}]"
+    a = np.asarray(value)
+    if a.shape != shape:
+        raise ActionError(f"{where}: expected shape {shape}, got {a.shape}; space {space[key]}")
+    if a.dtype.kind == "f" and np.isnan(a).any():
+        raise ActionError(f"{where}: contains NaN; expected integers in [0, {high}]")
+    if a.dtype.kind not in "biu":
+        raise ActionError(f"{where}: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}")
+    if a.size and (a.min() < 0 or a.max() > high):
+        raise ActionError(f"{where}: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]")
+    return a.astype(np.int64, copy=False)

@@ -1,0 +1,67 @@
+"""Collaboration masks: the method's own mechanism, shared by every policy.
+
+- Where2comm (Hu et al., NeurIPS 2022): send where the sender's spatial
+  confidence, optionally Gaussian-smoothed (k = 5, sigma = 1), is at least lambda;
+  its request variant also needs the receiver's own confidence to be low.
+- HydraCollab adaptive collaboration (section IV-C): intermediate where both
+  agents are confident, ``1(c_i >= lambda) * 1(c_j >= lambda)``; late where only the
+  peer is, ``1(c_j >= lambda) - I^inter``; boundaries Gaussian-smoothed.
+
+All maps are (..., H, W) on the receiver's grid; region codes are the action's
+``0`` nothing, ``1`` late, ``2`` intermediate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+NOTHING, LATE, INTERMEDIATE = 0, 1, 2
+
+
+def gaussian_kernel(size: int = 5, sigma: float = 1.0) -> np.ndarray:
+    """1-D normalised Gaussian taps (size,)."""
+    x = np.arange(size) - (size - 1) / 2
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    return k / k.sum()
+
+
+def gaussian_smooth(maps: np.ndarray, size: int = 5, sigma: float = 1.0) -> np.ndarray:
+    """Separable Gaussian filter over the last two axes, zero padding; same shape."""
+    k = gaussian_kernel(size, sigma)
+    r = size // 2
+    h, w = maps.shape[-2:]
+    pad = [(0, 0)] * (maps.ndim - 2)
+    a = np.pad(maps.astype(np.float64), pad + [(0, 0), (r, r)])
+    a = sum(k[t] * a[..., :, t : t + w] for t in range(size))
+    a = np.pad(a, pad + [(r, r), (0, 0)])
+    return sum(k[t] * a[..., t : t + h, :] for t in range(size))
+
+
+def where2comm_mask(peer_conf: np.ndarray, threshold: float, smooth: bool = True, ego_conf: np.ndarray | None = None) -> np.ndarray:
+    """Cells to request (bool, same shape as peer_conf): peer confident, and with
+    `ego_conf` given (the request variant), the ego not (request map 1 - c_i)."""
+    c = gaussian_smooth(peer_conf) if smooth else peer_conf
+    mask = c >= threshold
+    if ego_conf is not None:
+        mask &= (1.0 - ego_conf) >= threshold
+    return mask
+
+
+def adaptive_masks(ego_conf: np.ndarray, peer_conf: np.ndarray, threshold: float, smooth: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(intermediate, late) bool masks of HydraCollab's collaboration identification."""
+    ego = ego_conf >= threshold
+    peer = peer_conf >= threshold
+    inter = ego & peer
+    late = peer & ~inter
+    if smooth:  # widen both masks over their boundaries; intermediate wins where they meet
+        inter = gaussian_smooth(inter) >= 0.1
+        late = (gaussian_smooth(late) >= 0.1) & ~inter & (gaussian_smooth(peer) > 0)
+    return inter, late
+
+
+def regions_from_masks(inter: np.ndarray, late: np.ndarray) -> np.ndarray:
+    """Region codes (int64, same shape) from intermediate and late masks."""
+    out = np.zeros(inter.shape, dtype=np.int64)
+    out[late] = LATE
+    out[inter] = INTERMEDIATE
+    return out

@@ -1,0 +1,278 @@
+"""Detection metrics: rotated BEV IoU, VOC all-points AP, communication volume.
+
+Boxes are ``[x, y, length, width, yaw]`` in metres / radians, yaw counter-clockwise
+from +x (world frame); predictions carry a sixth column, the score.
+
+Matching (OpenCOOD protocol): per frame, predictions in falling score order, each
+to the still unmatched ground-truth box of highest IoU; a true positive when that
+IoU >= the threshold. Dataset AP sorts all frames' predictions together by score,
+makes precision monotone and sums it over the recall steps (VOC all-points).
+
+Per-frame AP (the reward's): a frame without ground truth scores 1.0 when it also
+has no predictions (nothing to find, nothing claimed) and 0.0 otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+IOU_THRESHOLDS = (0.3, 0.5, 0.7)
+
+
+def box_corners(boxes: np.ndarray) -> np.ndarray:
+    """(N, >=5) boxes -> (N, 4, 2) corners, counter-clockwise."""
+    b = np.asarray(boxes, dtype=np.float64)
+    c, s = np.cos(b[:, 4]), np.sin(b[:, 4])
+    hl, hw = b[:, 2] / 2, b[:, 3] / 2
+    sx = np.array([1.0, -1.0, -1.0, 1.0])
+    sy = np.array([1.0, 1.0, -1.0, -1.0])
+    dx = sx[None] * hl[:, None]
+    dy = sy[None] * hw[:, None]
+    x = b[:, 0:1] + dx * c[:, None] - dy * s[:, None]
+    y = b[:, 1:2] + dx * s[:, None] + dy * c[:, None]
+    return np.stack([x, y], axis=-1)
+
+
+_NEXT = np.array([1, 2, 3, 0])
+
+
+def _pair_intersection_area(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
+    """Intersection areas of K pairs of convex ccw quads (K, 4, 2) -> (K,).
+
+    Candidate vertices: corners of each quad inside the other and the 16 edge
+    crossings; the valid ones, sorted by angle around their centroid, form the
+    intersection polygon (shoelace area; padding repeats a vertex, adding zero).
+    """
+    k = ca.shape[0]
+    if k == 0:
+        return np.zeros(0)
+    ea = ca[:, _NEXT] - ca  # (K, 4, 2) edge vectors
+    eb = cb[:, _NEXT] - cb
+    # corners of A inside B: left of (or on) every edge of B, and vice versa
+    rel = ca[:, :, None, :] - cb[:, None, :, :]  # (K, 4a, 4b, 2)
+    in_b = np.all(eb[:, None, :, 0] * rel[..., 1] - eb[:, None, :, 1] * rel[..., 0] >= -1e-12, axis=2)
+    in_a = np.all(ea[:, :, None, 0] * (-rel[..., 1]) - ea[:, :, None, 1] * (-rel[..., 0]) >= -1e-12, axis=1)
+    # edge i of A against edge j of B
+    r = ea[:, :, None, :]
+    sv = eb[:, None, :, :]
+    qp = -rel  # b0 - a0
+    denom = r[..., 0] * sv[..., 1] - r[..., 1] * sv[..., 0]
+    parallel = np.abs(denom) < 1e-12
+    safe = np.where(parallel, 1.0, denom)
+    t = (qp[..., 0] * sv[..., 1] - qp[..., 1] * sv[..., 0]) / safe
+    u = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / safe
+    ok_edge = ~parallel & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+    inter = ca[:, :, None, :] + t[..., None] * r
+    pts = np.concatenate([ca, cb, inter.reshape(k, 16, 2)], axis=1)  # (K, 24, 2)
+    valid = np.concatenate([in_b, in_a, ok_edge.reshape(k, 16)], axis=1)
+    n_valid = valid.sum(axis=1)
+    centre = (pts * valid[..., None]).sum(axis=1) / np.maximum(n_valid, 1)[:, None]
+    ang = np.where(valid, np.arctan2(pts[..., 1] - centre[:, None, 1], pts[..., 0] - centre[:, None, 0]), np.inf)
+    order = np.argsort(ang, axis=1)
+    rows = np.arange(k)[:, None]
+    sp = pts[rows, order]
+    sv_ok = valid[rows, order]
+    sp = np.where(sv_ok[..., None], sp, sp[:, :1, :])
+    nx = np.roll(sp, -1, axis=1)
+    area = 0.5 * np.abs(np.sum(sp[..., 0] * nx[..., 1] - nx[..., 0] * sp[..., 1], axis=1))
+    return np.where(n_valid >= 3, area, 0.0)
+
+
+def _radius(boxes: np.ndarray) -> np.ndarray:
+    return 0.5 * np.hypot(boxes[:, 2], boxes[:, 3])
+
+
+def rotated_iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Elementwise rotated BEV IoU of aligned boxes a[k], b[k] (K, >=5) -> (K,)."""
+    if len(a) == 0:
+        return np.zeros(0)
+    inter = _pair_intersection_area(box_corners(a), box_corners(b))
+    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+
+
+def candidate_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j) whose bounding circles touch: the only pairs with IoU > 0."""
+    d2 = (a[:, None, 0] - b[None, :, 0]) ** 2 + (a[:, None, 1] - b[None, :, 1]) ** 2
+    return np.nonzero(d2 < (_radius(a)[:, None] + _radius(b)[None, :]) ** 2)
+
+
+def rotated_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotated BEV IoU matrix of boxes a (N, >=5) and b (M, >=5) -> (N, M)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    out = np.zeros((len(a), len(b)))
+    if len(a) == 0 or len(b) == 0:
+        return out
+    ii, jj = candidate_pairs(a, b)
+    out[ii, jj] = rotated_iou_pairs(a[ii], b[jj])
+    return out
+
+
+def rotated_iou_reference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Plain-loop Sutherland-Hodgman reference of :func:`rotated_iou`."""
+
+    def clip(poly: list, e0: tuple, e1: tuple) -> list:
+        def side(p: tuple) -> float:
+            return (e1[0] - e0[0]) * (p[1] - e0[1]) - (e1[1] - e0[1]) * (p[0] - e0[0])
+
+        out = []
+        for k in range(len(poly)):
+            p, q = poly[k], poly[(k + 1) % len(poly)]
+            sp, sq = side(p), side(q)
+            if sp >= 0:
+                out.append(p)
+            if (sp >= 0) != (sq >= 0):
+                t = sp / (sp - sq)
+                out.append((p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])))
+        return out
+
+    def area(poly: list) -> float:
+        return 0.5 * abs(sum(poly[k][0] * poly[(k + 1) % len(poly)][1] - poly[(k + 1) % len(poly)][0] * poly[k][1] for k in range(len(poly))))
+
+    a = np.atleast_2d(np.asarray(a, dtype=np.float64))
+    b = np.atleast_2d(np.asarray(b, dtype=np.float64))
+    out = np.zeros((len(a), len(b)))
+    for i, ba in enumerate(a):
+        pa = [tuple(p) for p in box_corners(ba[None])[0]]
+        for j, bb in enumerate(b):
+            pb = [tuple(p) for p in box_corners(bb[None])[0]]
+            poly = pa
+            for k in range(4):
+                if not poly:
+                    break
+                poly = clip(poly, pb[k], pb[(k + 1) % 4])
+            inter = area(poly) if len(poly) >= 3 else 0.0
+            union = ba[2] * ba[3] + bb[2] * bb[3] - inter
+            out[i, j] = inter / union if union > 0 else 0.0
+    return out
+
+
+def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS) -> list:
+    """Greedy matching of G frames at once.
+
+    preds: G x (N_g, 6) with score last; gts: G x (M_g, >=5). Returns G x
+    (scores (N_g,), tp (N_g, len(thresholds)) bool), predictions in falling score order.
+    Only pairs with IoU >= threshold can match, so the greedy rule (each prediction
+    takes the unmatched GT of highest IoU) runs over those pairs alone.
+    """
+    preds = [np.asarray(p, dtype=np.float64).reshape(-1, 6) for p in preds]
+    preds = [p[np.argsort(-p[:, 5], kind="stable")] for p in preds]
+    gts = [np.asarray(g, dtype=np.float64).reshape(-1, np.shape(g)[-1] if np.size(g) else 5)[:, :5] for g in gts]
+    n_p = np.array([len(p) for p in preds])
+    n_g = np.array([len(g) for g in gts])
+    tp = np.zeros((int(n_p.sum()), len(thresholds)), dtype=bool)
+    if n_p.sum() and n_g.sum():
+        allp = np.concatenate(preds)
+        allg = np.concatenate(gts)
+        gp = np.repeat(np.arange(len(preds)), n_p)
+        gg = np.repeat(np.arange(len(gts)), n_g)
+        ii, jj = candidate_pairs(allp, allg)
+        same = gp[ii] == gg[jj]
+        ii, jj = ii[same], jj[same]
+        iou = rotated_iou_pairs(allp[ii], allg[jj])
+        order = np.lexsort((-iou, ii))  # by prediction (score order), then falling IoU
+        ii, jj, iou = ii[order], jj[order], iou[order]
+        for t_idx, thr in enumerate(thresholds):
+            above = iou >= thr
+            used: set = set()
+            done = -1
+            for i, j in zip(ii[above].tolist(), jj[above].tolist()):
+                if i == done or j in used:
+                    continue
+                used.add(j)
+                tp[i, t_idx] = True
+                done = i
+    bounds = np.concatenate([[0], np.cumsum(n_p)])
+    return [(preds[g][:, 5].copy(), tp[bounds[g] : bounds[g + 1]]) for g in range(len(preds))]
+
+
+def match_frame(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy matching of one frame (see :func:`match_batch`)."""
+    return match_batch([pred], [gt], thresholds)[0]
+
+
+def match_frame_reference(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS) -> tuple[np.ndarray, np.ndarray]:
+    """Plain-loop reference of :func:`match_frame` over the full IoU matrix."""
+    pred = np.asarray(pred, dtype=np.float64).reshape(-1, 6)
+    gt = np.asarray(gt, dtype=np.float64).reshape(-1, 5)
+    pred = pred[np.argsort(-pred[:, 5], kind="stable")]
+    tp = np.zeros((len(pred), len(thresholds)), dtype=bool)
+    iou = rotated_iou_reference(pred[:, :5], gt) if len(pred) and len(gt) else np.zeros((len(pred), len(gt)))
+    for t_idx, thr in enumerate(thresholds):
+        free = [True] * len(gt)
+        for k in range(len(pred)):
+            best, best_j = -1.0, -1
+            for j in range(len(gt)):
+                if free[j] and iou[k, j] > best:
+                    best, best_j = iou[k, j], j
+            if best_j >= 0 and best >= thr:
+                tp[k, t_idx] = True
+                free[best_j] = False
+    return pred[:, 5].copy(), tp
+
+
+def voc_ap(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float:
+    """VOC all-points AP of predictions (any order) against n_gt ground-truth boxes."""
+    if n_gt <= 0:
+        return float("nan")
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    tp = np.asarray(tp, dtype=np.float64)[order]
+    if len(tp) == 0:
+        return 0.0
+    ctp = np.cumsum(tp)
+    cfp = np.cumsum(1.0 - tp)
+    rec = ctp / n_gt
+    prec = ctp / np.maximum(ctp + cfp, 1e-12)
+    mrec = np.concatenate([[0.0], rec, [1.0]])
+    mpre = np.concatenate([[0.0], prec, [0.0]])
+    mpre = np.maximum.accumulate(mpre[::-1])[::-1]
+    idx = np.nonzero(mrec[1:] != mrec[:-1])[0]
+    return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1]))
+
+
+def frame_ap_batch(preds: list, gts: list, iou: float = 0.5) -> np.ndarray:
+    """Per-frame AP of G frames at one IoU threshold, with the no-ground-truth rule -> (G,)."""
+    out = np.empty(len(preds))
+    for g, (scores, tp) in enumerate(match_batch(preds, gts, (iou,))):
+        n_gt = int(np.size(gts[g]) and len(np.asarray(gts[g]).reshape(len(gts[g]), -1)))
+        out[g] = (1.0 if len(scores) == 0 else 0.0) if n_gt == 0 else voc_ap(scores, tp[:, 0], n_gt)
+    return out
+
+
+def frame_ap(pred: np.ndarray, gt: np.ndarray, iou: float = 0.5) -> float:
+    """Per-frame AP at one IoU threshold: 1.0 for a frame with neither GT nor predictions,
+    0.0 for predictions without GT, VOC all-points AP otherwise."""
+    return float(frame_ap_batch([pred], [gt], iou)[0])
+
+
+@dataclass
+class APAccumulator:
+    """Dataset-level AP over many frames: predictions of all frames sorted together."""
+
+    thresholds: tuple = IOU_THRESHOLDS
+    _scores: list = field(default_factory=list)
+    _tp: list = field(default_factory=list)
+    n_gt: int = 0
+    n_frames: int = 0
+
+    def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
+        scores, tp = match_frame(pred, gt, self.thresholds)
+        self._scores.append(scores)
+        self._tp.append(tp)
+        self.n_gt += int(np.size(gt) and len(np.asarray(gt).reshape(-1, 5)))
+        self.n_frames += 1
+
+    def ap(self) -> dict[float, float]:
+        """{threshold: AP}; NaN where no ground truth was seen."""
+        scores = np.concatenate(self._scores) if self._scores else np.zeros(0)
+        tp = np.concatenate(self._tp) if self._tp else np.zeros((0, len(self.thresholds)), dtype=bool)
+        return {thr: voc_ap(scores, tp[:, k], self.n_gt) for k, thr in enumerate(self.thresholds)}
+
+
+def comm_log2(n_bytes: float) -> float:
+    """The paper's "Comm (log2)": log2 of bytes, 0 for no communication."""
+    return math.log2(n_bytes) if n_bytes > 0 else 0.0

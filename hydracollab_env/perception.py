@@ -1,0 +1,171 @@
+"""Per-frame perception of every agent: sensor features, confidence maps, own boxes.
+
+Each agent rasterises each of its sensors' detections into a BEV feature
+(:mod:`bev`); a feature type ``l`` (e.g. ``lidar+radar``) is the sum of the
+features of the sensors it is built from (local fusion); the decoder ``Phi_gen``
+maps evidence to confidence ``c^l in [0, 1]^(H x W)`` and confidence peaks to
+boxes (:func:`decode`). Everything is batched over agents.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bev import E, GC, GL, GS, GW, GX, GY, G, CellSums, Grid, Splats, accumulate, cell_sums, confidence, splat
+from .config import SENSOR_KINDS, Config
+from .metrics import candidate_pairs, rotated_iou_pairs
+from .scene import Frame
+from .sensors import Detections, sense, visibility
+
+
+@dataclass
+class FramePerception:
+    """What each agent knows from its own sensors in one frame (A agents, S sensors, T types)."""
+
+    frame: Frame
+    grids: list  # A x Grid
+    detections: Detections  # raw sensor detections of all agents
+    splats: Splats  # feature entries of every detection (global lattice cells)
+    entry_agent: np.ndarray  # (M,) agent of each splat entry
+    entry_sensor: np.ndarray  # (M,) sensor (index into SENSOR_KINDS) of each entry
+    has_sensor: np.ndarray  # (A, S) bool over SENSOR_KINDS
+    type_available: np.ndarray  # (A, T) bool: agent has every sensor of type t
+    type_confidence: np.ndarray  # (A, T, H, W) float32 in [0, 1]; zeros where unavailable
+    local_boxes: list  # A x (K_a, 6) own detections [x, y, l, w, yaw, score], world frame
+
+    def features(self, agent: int, sensors: list, grid: Grid) -> np.ndarray:
+        """Dense feature (N_CHANNELS, H, W) of `agent`'s `sensors` (names) on `grid`."""
+        idx = [SENSOR_KINDS.index(s) for s in sensors]
+        m = (self.entry_agent == agent) & np.isin(self.entry_sensor, idx)
+        return accumulate(self.splats.select(m), np.zeros(int(m.sum()), dtype=np.int64), [grid])[0]
+
+
+def nms(boxes: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Rotated NMS: boxes (K, 6) -> kept boxes in falling score order."""
+    boxes = boxes[np.argsort(-boxes[:, 5], kind="stable")]
+    return boxes[nms_keep(boxes, np.zeros(len(boxes), dtype=np.int64), iou_threshold)]
+
+
+def nms_keep(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Rotated NMS within each group at once: boxes (K, 6) sorted by falling score
+    within every group, group (K,) int -> keep mask (K,)."""
+    keep = np.ones(len(boxes), dtype=bool)
+    if len(boxes) <= 1:
+        return keep
+    ii, jj = candidate_pairs(boxes, boxes)
+    same = (ii < jj) & (group[ii] == group[jj])
+    ii, jj = ii[same], jj[same]
+    if len(ii) == 0:
+        return keep
+    over = rotated_iou_pairs(boxes[ii], boxes[jj]) > iou_threshold
+    for i, j in zip(ii[over].tolist(), jj[over].tolist()):  # i ascending: higher score decides first
+        if keep[i]:
+            keep[j] = False
+    return keep
+
+
+def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float) -> list:
+    """Sparse feature maps -> per map boxes (K, 6): confidence peaks >= threshold
+    (a cell at least as confident as its 8 neighbours), then rotated NMS."""
+    ev = cs.values[:, E]
+    pad = np.zeros((cs.n_slots, cs.height + 2, cs.width + 2))
+    pad[cs.slot, cs.row + 1, cs.col + 1] = ev
+    neigh = np.max(
+        np.stack([pad[cs.slot, cs.row + 1 + dr, cs.col + 1 + dc] for dr in (-1, 0, 1) for dc in (-1, 0, 1)]), axis=0
+    )
+    c = confidence(ev)
+    peak = (c >= threshold) & (cs.values[:, G] > 0) & (ev >= neigh)
+    a, rows, cols, f, c = cs.slot[peak], cs.row[peak], cs.col[peak], cs.values[peak], c[peak]
+    g = f[:, G]
+    cell = grids[0].cell
+    ix0 = np.array([gr.ix0 for gr in grids])[a]
+    iy0 = np.array([gr.iy0 for gr in grids])[a]
+    boxes = np.stack(
+        [
+            (ix0 + cols + 0.5) * cell + f[:, GX] / g,
+            (iy0 + rows + 0.5) * cell + f[:, GY] / g,
+            f[:, GL] / g,
+            f[:, GW] / g,
+            0.5 * np.arctan2(f[:, GS], f[:, GC]),
+            c,
+        ],
+        axis=1,
+    )
+    order = np.lexsort((-boxes[:, 5], a))  # by map, then falling score
+    boxes, a = boxes[order], a[order]
+    keep = nms_keep(boxes, a, nms_iou)
+    boxes, a = boxes[keep], a[keep]
+    bounds = np.searchsorted(a, np.arange(cs.n_slots + 1))
+    return [boxes[bounds[k] : bounds[k + 1]] for k in range(cs.n_slots)]
+
+
+def decode_reference(feature: np.ndarray, grid: Grid, threshold: float) -> np.ndarray:
+    """Plain-loop reference of :func:`decode` on one dense feature (N_CHANNELS, H, W), before NMS."""
+    h, w = feature.shape[1:]
+    out = []
+    for r in range(h):
+        for col in range(w):
+            e, g = feature[E, r, col], feature[G, r, col]
+            if g <= 0 or 1.0 - np.exp(-e) < threshold:
+                continue
+            nb = feature[E, max(r - 1, 0) : r + 2, max(col - 1, 0) : col + 2]
+            if e < nb.max():
+                continue
+            f = feature[:, r, col]
+            out.append([
+                (grid.ix0 + col + 0.5) * grid.cell + f[GX] / g,
+                (grid.iy0 + r + 0.5) * grid.cell + f[GY] / g,
+                f[GL] / g,
+                f[GW] / g,
+                0.5 * np.arctan2(f[GS], f[GC]),
+                1.0 - np.exp(-e),
+            ])
+    return np.array(out).reshape(-1, 6)
+
+
+def agent_grids(frame: Frame, config: Config) -> list:
+    """Each agent's grid: around its pose (RSUs: shifted to look over the road)."""
+    ag = config.agents
+    grids = []
+    for a, name in enumerate(ag.names):
+        centre = frame.agent_pose[a, :2].copy()
+        if name.startswith("rsu"):
+            centre += np.asarray(ag.rsu_grid_offset_m, dtype=np.float64)
+        grids.append(Grid.around(centre, config.bev))
+    return grids
+
+
+def sensor_table(config: Config) -> np.ndarray:
+    """(A, S) bool: which of SENSOR_KINDS each agent carries."""
+    return np.array([[s in config.agents.suite(n) for s in SENSOR_KINDS] for n in config.agents.names])
+
+
+def type_table(config: Config) -> np.ndarray:
+    """(A, T) bool: agent carries every sensor of feature type t."""
+    suites = [config.agents.suite(n) for n in config.agents.names]
+    return np.array([[all(s in suite for s in config.type_sensors[t]) for t in config.feature_types] for suite in suites])
+
+
+def perceive(frame: Frame, config: Config) -> FramePerception:
+    ag, bev = config.agents, config.bev
+    has_sensor = sensor_table(config)
+    heights = np.array([ag.mount_height_m[n.split("_")[0]] for n in ag.names], dtype=np.float64)
+    vis = visibility(frame, heights, config.sensors.occlusion_samples)
+    det = sense(frame, vis, has_sensor, config)
+    grids = agent_grids(frame, config)
+    n_a, n_t = len(grids), len(config.feature_types)
+    geo = np.where(det.sensor == SENSOR_KINDS.index("radar"), config.sensors.radar.geometry_weight, 1.0)
+    sp = splat(det.boxes, bev.cell_m, geo)
+    e_agent, e_sensor = det.agent[sp.source], det.sensor[sp.source]
+    avail = type_table(config)
+    # evidence of each (agent, type): the entries of the type's sensors, one bincount
+    member = np.array([[s in config.type_sensors[t] for t in config.feature_types] for s in SENSOR_KINDS])  # (S, T)
+    e_idx, t_idx = np.nonzero(member[e_sensor])
+    ev = cell_sums(sp.select(e_idx), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1)
+    conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
+    conf[ev.slot, ev.row, ev.col] = confidence(ev.values[:, 0])
+    conf = conf.reshape(n_a, n_t, bev.height, bev.width) * avail[:, :, None, None]
+    boxes = decode(cell_sums(sp, e_agent, grids), grids, bev.det_threshold, bev.nms_iou)
+    return FramePerception(frame, grids, det, sp, e_agent, e_sensor, has_sensor, avail, conf, boxes)
