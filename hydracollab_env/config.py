@@ -151,9 +151,9 @@ class RadarConfig:
     yaw_noise_rad: float = 0.25
     score_max: float = 0.7
     geometry_weight: float = 0.25  # weight of radar boxes in a fused feature's geometry
-    guardrail_clutter_rate: float = 3.0  # false positives per frame along the guardrails in range
-    truck_clutter_rate: float = 1.0  # ghost targets per visible large vehicle per frame
-    clutter_score: tuple = (0.25, 0.6)
+    guardrail_clutter_rate: float = 15.0  # false targets per frame along both guardrails within +-range
+    truck_clutter_rate: float = 1.5  # multipath ghosts per detected large vehicle per frame
+    clutter_score: tuple = (0.3, 0.75)
 
 
 @dataclass

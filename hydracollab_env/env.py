@@ -184,10 +184,7 @@ class HydraCollabEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        options = options or {}
-        unknown = set(options) - {"episode"}
-        if unknown:
-            raise ValueError(f"reset options: unknown keys {sorted(unknown)}, expected 'episode'")
+        options = options or {}  # only "episode" is read; other keys are ignored
         self._frame = self._start_episode(options.get("episode"))
         self.agents = list(self.possible_agents)
         self._t = 0

@@ -1,0 +1,72 @@
+"""Headless rendering of one frame (matplotlib Agg): road, ground truth, every
+agent's fused detections, and agent 0's confidence maps and received cells."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import Polygon, Rectangle  # noqa: E402
+
+from .metrics import box_corners  # noqa: E402
+
+AGENT_COLOURS = plt.get_cmap("tab10").colors
+
+
+def _boxes(ax, boxes: np.ndarray, **kw) -> None:
+    for corners in box_corners(boxes) if len(boxes) else []:
+        ax.add_patch(Polygon(corners, closed=True, **kw))
+
+
+def render_frame(env, agent: int = 0) -> np.ndarray:
+    """H x W x 3 uint8 image of the env's current state (after reset or a step)."""
+    perc = env._perc
+    frame = perc.frame
+    cfg = env.config
+    fig = Figure(figsize=(12, 6.4), dpi=80)
+    FigureCanvasAgg(fig)
+    ax_road = fig.add_axes((0.04, 0.42, 0.94, 0.52))
+    lanes = cfg.scene.lanes_count
+    xs = np.concatenate([frame.boxes[:, 0], frame.agent_pose[:, 0]])
+    x0, x1 = xs.min() - 10, xs.max() + 10
+    ax_road.add_patch(Rectangle((x0, -2), x1 - x0, 4 * lanes, color="0.85", zorder=0))
+    for k in range(1, lanes):
+        ax_road.plot([x0, x1], [4 * k - 2] * 2, color="white", lw=1, ls="--", zorder=1)
+    _boxes(ax_road, frame.boxes, fill=True, fc="0.55", ec="0.3", lw=0.5, zorder=2)
+    for a, name in enumerate(env.possible_agents):
+        col = AGENT_COLOURS[a % len(AGENT_COLOURS)]
+        gx0, gx1, gy0, gy1 = perc.grids[a].extent
+        ax_road.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec=col, lw=0.8, ls=":", zorder=3))
+        det = env.last_detections.get(name, perc.local_boxes[a])
+        _boxes(ax_road, det, fill=False, ec=col, lw=1.2, zorder=4)
+        ax_road.plot(*frame.agent_pose[a, :2], marker="^" if name.startswith("rsu") else "o", color=col, ms=8, zorder=5)
+        ax_road.annotate(name, frame.agent_pose[a, :2], xytext=(4, 6), textcoords="offset points", color=col, fontsize=8)
+    ax_road.set_xlim(x0, x1)
+    ax_road.set_ylim(-20, 4 * lanes + 18)
+    ax_road.set_aspect("auto")
+    ax_road.set_title(f"{cfg.scenario}  frame {frame.index}  (grey: ground truth, outlines: each agent's fused detections)", fontsize=9)
+    ext = perc.grids[agent].extent
+    ax_conf = fig.add_axes((0.04, 0.06, 0.45, 0.28))
+    ax_conf.imshow(perc.type_confidence[agent].max(axis=0), origin="lower", extent=ext, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    ax_conf.set_title(f"{env.possible_agents[agent]}: own confidence (max over types)", fontsize=8)
+    ax_recv = fig.add_axes((0.53, 0.06, 0.45, 0.28))
+    d = env.last_deliveries.get(env.possible_agents[agent])
+    recv = np.zeros(env.grid_shape)
+    if d is not None:
+        recv = d.inter.any(axis=(0, 1)).astype(float) * 2
+        for b in d.late:
+            if len(b):
+                rows, cols = perc.grids[agent].cell_of(b[:, :2])
+                ok = (rows >= 0) & (rows < recv.shape[0]) & (cols >= 0) & (cols < recv.shape[1])
+                recv[rows[ok], cols[ok]] = np.maximum(recv[rows[ok], cols[ok]], 1)
+    ax_recv.imshow(recv, origin="lower", extent=ext, vmin=0, vmax=2, cmap="magma", aspect="auto")
+    ax_recv.set_title("cells received (bright: intermediate features, dim: late boxes)", fontsize=8)
+    for ax in (ax_conf, ax_recv):
+        ax.tick_params(labelsize=7)
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    return img

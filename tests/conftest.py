@@ -1,0 +1,38 @@
+"""Shared fixtures: a per-session scene-bank cache and small synthetic scenes."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+import pytest
+
+if "HYDRACOLLAB_CACHE" not in os.environ:
+    os.environ["HYDRACOLLAB_CACHE"] = tempfile.mkdtemp(prefix="hydracollab-test-cache-")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from hydracollab_env.scene import Frame  # noqa: E402
+
+#: small banks so the suite builds them in seconds
+SMALL = {"scene": {"split": "test", "bank_episodes": {"train": 2, "test": 3}}, "episode": {"max_cycles": 12}}
+
+
+def synthetic_frame(boxes, agent_pose, agent_vehicle, heights=None, trucks=None, seed: int = 0, index: int = 0) -> Frame:
+    """A hand-made frame: boxes (N, 5), agent poses (A, 3), agent_vehicle (A,) (-1 = RSU)."""
+    boxes = np.asarray(boxes, dtype=np.float64)
+    n = len(boxes)
+    return Frame(
+        index=index,
+        episode_seed=seed,
+        boxes=boxes,
+        heights=np.full(n, 1.5) if heights is None else np.asarray(heights, dtype=np.float64),
+        is_truck=np.zeros(n, dtype=bool) if trucks is None else np.asarray(trucks, dtype=bool),
+        agent_pose=np.asarray(agent_pose, dtype=np.float64),
+        agent_vehicle=np.asarray(agent_vehicle, dtype=np.int64),
+    )
+
+
+@pytest.fixture(scope="session")
+def small_overrides() -> dict:
+    return {k: dict(v) for k, v in SMALL.items()}

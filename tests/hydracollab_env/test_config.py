@@ -1,0 +1,46 @@
+import pytest
+
+from hydracollab_env import ConfigError, make_config
+
+
+def test_nested_overrides_apply_per_section():
+    cfg = make_config("v2xr", comm={"budget_bytes": 2e5}, reward={"gamma": 0.05}, episode={"max_cycles": 7})
+    assert cfg.comm.budget_bytes == 2e5
+    assert cfg.reward.gamma == 0.05
+    assert cfg.episode.max_cycles == 7
+    assert cfg.comm.feature_channels == {"lidar": 64, "radar": 64, "lidar+radar": 64}
+    assert cfg.comm.box_dim == 8 and cfg.reward.iou == 0.5
+    assert (cfg.bev.height, cfg.bev.width) == (32, 128)
+
+
+def test_dict_fields_merge_instead_of_replacing():
+    cfg = make_config("v2xr", comm={"feature_channels": {"radar": 16}})
+    assert cfg.comm.feature_channels == {"lidar": 64, "radar": 16, "lidar+radar": 64}
+
+
+@pytest.mark.parametrize(
+    "overrides, key",
+    [
+        ({"comm": {"budget": 1}}, "comm.budget"),
+        ({"nope": {}}, "nope"),
+        ({"sensors": {"lidar": {"rnage_m": 3}}}, "sensors.lidar.rnage_m"),
+        ({"reward": {"gamma": -1}}, "reward.gamma"),
+        ({"reward": {"iou": 1.5}}, "reward.iou"),
+        ({"scene": {"mode": "dream"}}, "scene.mode"),
+        ({"scene": {"weather": "snow"}}, "scene.weather"),
+        ({"scene": {"test_seed_start": 5}}, "scene.test_seed_start"),
+        ({"bev": {"cell_m": 0.7}}, "bev.x_range_m"),
+        ({"agents": {"per_agent_suites": {"cav_9": ["lidar"]}}}, "agents.per_agent_suites.cav_9"),
+        ({"agents": {"suites": {"cav": ["sonar"], "rsu": ["lidar"]}}}, "agents.suites.cav"),
+        ({"episode": {"max_cycles": 2.5}}, "episode.max_cycles"),
+        ({"comm": {"range_m": "far"}}, "comm.range_m"),
+    ],
+)
+def test_bad_config_names_the_key(overrides, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        make_config("v2xr", **overrides)
+
+
+def test_unknown_scenario():
+    with pytest.raises(ConfigError, match="scenario"):
+        make_config("mars")

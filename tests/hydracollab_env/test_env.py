@@ -1,0 +1,186 @@
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test
+
+import hydracollab_env as hc
+from conftest import SMALL
+from hydracollab_env.env import INFO_KEYS, ActionError
+
+
+def make(**kw):
+    over = {k: dict(v) for k, v in SMALL.items()}
+    for k, v in kw.items():
+        over[k] = {**over.get(k, {}), **v} if isinstance(v, dict) else v
+    return hc.parallel_env("v2xr", **over)
+
+
+def random_actions(env, rng):
+    out = {}
+    for a in env.agents:
+        sp = env.action_space(a)
+        out[a] = {
+            "request": rng.integers(0, 2, sp["request"].shape).astype(np.int8),
+            "regions": rng.integers(0, 3, sp["regions"].shape),
+        }
+    return out
+
+
+def rollout(env, seed, options=None):
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed, options=options)
+    trace = [(obs, info)]
+    while env.agents:
+        trace.append(env.step(random_actions(env, rng)))
+    return trace
+
+
+def assert_same(a, b):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert_same(a[k], b[k])
+    elif isinstance(a, (tuple, list)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            assert_same(x, y)
+    else:
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_pettingzoo_parallel_api():
+    parallel_api_test(make(), num_cycles=15)
+
+
+def test_pettingzoo_seed_test():
+    parallel_seed_test(lambda: make())
+
+
+def test_pettingzoo_max_cycles_test_on_the_module():
+    max_cycles_test(hc)
+
+
+def test_pettingzoo_aec_api_and_render():
+    api_test(hc.env("v2xr", **SMALL), num_cycles=10)
+    render_test(lambda render_mode=None: hc.env("v2xr", render_mode=render_mode, **SMALL))
+
+
+def test_torchrl_wrapper_passes_check_env_specs_and_rolls_out():
+    from torchrl.envs import PettingZooWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    env = PettingZooWrapper(env=make(), return_state=False, use_mask=False)
+    check_env_specs(env)
+    td = env.rollout(15, break_when_any_done=False)
+    assert td.batch_size[0] == 15
+    assert set(env.group_map) == {"cav", "rsu"} and len(env.group_map["cav"]) == 4
+    assert td["next", "cav", "reward"].shape[-2:] == (4, 1)
+
+
+@pytest.mark.parametrize("mode", ["replay", "live"])
+def test_same_seed_same_whole_episode(mode):
+    a = rollout(make(scene={"mode": mode}), 7)
+    b = rollout(make(scene={"mode": mode}), 7)
+    assert len(a) == 13
+    assert_same(a, b)
+
+
+def test_replay_gives_the_same_observations_as_live():
+    for ep in range(2):
+        live = rollout(make(scene={"mode": "live"}), 3, {"episode": ep})
+        replay = rollout(make(scene={"mode": "replay"}), 3, {"episode": ep})
+        assert_same(live, replay)
+
+
+def test_spaces_are_cached_and_observations_belong_to_them():
+    env = make()
+    a = env.possible_agents[0]
+    assert env.observation_space(a) is env.observation_space(a)
+    assert env.action_space(a) is env.action_space(a)
+    obs, _ = env.reset(seed=0)
+    for agent, o in obs.items():
+        assert env.observation_space(agent).contains(o)
+    assert obs["cav_0"]["peers"].shape == (4, 3, 32, 128) and obs["cav_0"]["available"].shape == (15,)
+    assert env.unwrapped.config.scenario == "v2xr"
+
+
+def test_info_keys_present_at_reset_as_zeros_and_numeric_every_step():
+    env = make()
+    _, info = env.reset(seed=1)
+    for a in env.agents:
+        assert set(INFO_KEYS) <= set(info[a]) and all(v == 0.0 for v in info[a].values())
+    _, _, _, _, info = env.step(random_actions(env, np.random.default_rng(0)))
+    for a, inf in info.items():
+        assert set(inf) == set(INFO_KEYS)
+        assert all(isinstance(v, float) for v in inf.values())
+
+
+@pytest.mark.parametrize("baseline", ["none", "local"])
+def test_reward_equals_its_terms_and_ap_is_a_fraction(baseline):
+    env = make(reward={"baseline": baseline, "gamma": 0.3})
+    rng = np.random.default_rng(2)
+    env.reset(seed=2)
+    while env.agents:
+        _, rew, _, _, info = env.step(random_actions(env, rng))
+        for a, r in rew.items():
+            i = info[a]
+            assert 0.0 <= i["ap"] <= 1.0 and 0.0 <= i["ap_local"] <= 1.0
+            want = i["ap"] - (i["ap_local"] if baseline == "local" else 0.0) - 0.3 * i["bytes"] / 1e6
+            assert r == pytest.approx(want, abs=1e-12)
+            assert r == pytest.approx(i["reward_ap"] + i["reward_baseline"] + i["reward_bytes"], abs=1e-12)
+            assert i["bytes"] == i["bytes_inter"] + i["bytes_late"] <= i["bytes_requested"]
+
+
+def test_bytes_never_exceed_a_budget_in_the_env():
+    env = make(comm={"budget_bytes": 5e4})
+    obs, _ = env.reset(seed=3)
+    assert obs["cav_0"]["budget"][0] == pytest.approx(5e4 / env.max_frame_bytes)
+    rng = np.random.default_rng(3)
+    while env.agents:
+        _, _, _, _, info = env.step(random_actions(env, rng))
+        assert all(i["bytes"] <= 5e4 for i in info.values())
+
+
+BAD = [
+    (lambda a: {**a, "cav_0": {**a["cav_0"], "request": a["cav_0"]["request"][:-1]}}, r"cav_0.*request.*shape"),
+    (lambda a: {**a, "cav_1": {**a["cav_1"], "regions": a["cav_1"]["regions"][0]}}, r"cav_1.*regions.*shape"),
+    (lambda a: {**a, "cav_0": {**a["cav_0"], "regions": a["cav_0"]["regions"].astype(float) + 0.5}}, r"cav_0.*regions.*dtype"),
+    (lambda a: {**a, "rsu_0": {**a["rsu_0"], "regions": np.full_like(a["rsu_0"]["regions"], np.nan, dtype=float)}}, r"rsu_0.*NaN"),
+    (lambda a: {**a, "cav_2": {**a["cav_2"], "regions": a["cav_2"]["regions"] + 3}}, r"cav_2.*regions.*\[0, 2\]"),
+    (lambda a: {**a, "cav_3": {**a["cav_3"], "request": a["cav_3"]["request"] - 2}}, r"cav_3.*request.*\[0, 1\]"),
+    (lambda a: {k: v for k, v in a.items() if k != "cav_2"}, r"missing.*cav_2"),
+    (lambda a: {**a, "cav_9": a["cav_0"]}, r"unknown agent.*cav_9"),
+    (lambda a: {**a, "cav_0": {"request": a["cav_0"]["request"]}}, r"cav_0.*keys"),
+    (lambda a: [1, 2], r"expected a dict"),
+]
+
+
+@pytest.mark.parametrize("corrupt, message", BAD)
+def test_bad_actions_raise_a_clear_error_and_change_no_state(corrupt, message):
+    env, ref = make(), make()
+    env.reset(seed=4)
+    ref.reset(seed=4)
+    rng = np.random.default_rng(4)
+    good = random_actions(env, rng)
+    with pytest.raises(ActionError, match=message):
+        env.step(corrupt(good))
+    assert_same(env.step(good), ref.step(good))
+
+
+def test_step_after_the_end_and_bad_episode_are_errors():
+    env = make(episode={"max_cycles": 1})
+    env.reset(seed=0)
+    env.step(random_actions(env, np.random.default_rng(0)))
+    assert env.agents == []
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+    with pytest.raises(ValueError, match="episode"):
+        env.reset(options={"episode": 99})
+
+
+def test_render_returns_an_rgb_frame_headless():
+    env = make(render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(random_actions(env, np.random.default_rng(0)))
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    assert img.std() > 10  # something is drawn

@@ -1,0 +1,104 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Polygon
+
+from hydracollab_env.metrics import (
+    APAccumulator,
+    box_corners,
+    comm_log2,
+    frame_ap,
+    frame_ap_batch,
+    match_frame,
+    match_frame_reference,
+    rotated_iou,
+    rotated_iou_reference,
+    voc_ap,
+)
+
+# copy of ../shared/testdata/bev_ap_cases.json (shapely reference values), kept in-repo for CI
+CASES = json.loads((Path(__file__).resolve().parents[1] / "data" / "bev_ap_cases.json").read_text())
+
+
+def test_rotated_iou_matches_shapely_reference_values():
+    a = np.array([p["a"] for p in CASES["iou_pairs"]])
+    b = np.array([p["b"] for p in CASES["iou_pairs"]])
+    want = np.array([p["iou"] for p in CASES["iou_pairs"]])
+    assert np.allclose(np.diag(rotated_iou(a, b)), want, atol=1e-6, rtol=0)
+    assert np.allclose(np.diag(rotated_iou_reference(a, b)), want, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("case", range(len(CASES["ap_cases"])))
+def test_dataset_ap_matches_reference_cases(case):
+    c = CASES["ap_cases"][case]
+    acc = APAccumulator()
+    for f in c["frames"]:
+        acc.add(np.array(f["pred"]).reshape(-1, 6), np.array(f["gt"]).reshape(-1, 5))
+    got = acc.ap()
+    for thr, want in c["ap"].items():
+        if want is None:
+            assert np.isnan(got[float(thr)])
+        else:
+            assert abs(got[float(thr)] - want) <= 1e-6
+            assert 0.0 <= got[float(thr)] <= 1.0
+
+
+box = st.tuples(
+    st.floats(-4, 4), st.floats(-4, 4), st.floats(0.5, 6), st.floats(0.5, 3), st.floats(-np.pi, np.pi)
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(box, min_size=1, max_size=5), st.lists(box, min_size=1, max_size=5))
+def test_vectorised_iou_agrees_with_loop_and_shapely(a, b):
+    a, b = np.array(a), np.array(b)
+    fast = rotated_iou(a, b)
+    assert np.allclose(fast, rotated_iou_reference(a, b), atol=1e-9)
+    pa = [Polygon(c) for c in box_corners(a)]
+    pb = [Polygon(c) for c in box_corners(b)]
+    shp = np.array([[p.intersection(q).area / p.union(q).area for q in pb] for p in pa])
+    assert np.allclose(fast, shp, atol=1e-7)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(box, min_size=0, max_size=6), st.lists(box, min_size=0, max_size=6), st.integers(0, 10_000))
+def test_batched_matching_agrees_with_plain_loop(gt, pred_boxes, seed):
+    rng = np.random.default_rng(seed)
+    pred = np.array([list(p) + [float(rng.random())] for p in pred_boxes]).reshape(-1, 6)
+    gt = np.array(gt).reshape(-1, 5)
+    s1, t1 = match_frame(pred, gt)
+    s2, t2 = match_frame_reference(pred, gt)
+    assert np.array_equal(s1, s2) and np.array_equal(t1, t2)
+
+
+def test_frame_ap_rule_for_frames_without_ground_truth():
+    none = np.zeros((0, 6))
+    assert frame_ap(none, np.zeros((0, 5))) == 1.0
+    assert frame_ap(np.array([[0, 0, 4, 2, 0, 0.9]]), np.zeros((0, 5))) == 0.0
+    assert frame_ap(none, np.array([[0, 0, 4, 2, 0]])) == 0.0
+
+
+def test_perfect_and_shifted_predictions():
+    gt = np.array([[0, 0, 4.0, 2.0, 0.0], [10, 5, 4.0, 2.0, 0.0]])
+    perfect = np.concatenate([gt, [[0.9], [0.8]]], axis=1)
+    assert frame_ap(perfect, gt, 0.7) == 1.0
+    shifted = perfect.copy()
+    shifted[:, 0] += 1.0  # IoU (3*2)/(8+8-6) = 0.6
+    assert frame_ap(shifted, gt, 0.5) == 1.0
+    assert frame_ap(shifted, gt, 0.7) == 0.0
+    batch = frame_ap_batch([perfect, shifted, np.zeros((0, 6))], [gt, gt, np.zeros((0, 5))], 0.7)
+    assert list(batch) == [1.0, 0.0, 1.0]
+
+
+def test_voc_ap_interpolates_all_points():
+    # TP, FP, TP over 2 GT: precision 1, .5, .667 -> monotone 1, .667, .667; AP = .5*1 + .5*.667
+    assert voc_ap(np.array([0.9, 0.8, 0.7]), np.array([1, 0, 1]), 2) == pytest.approx(0.5 + 0.5 * 2 / 3)
+
+
+def test_comm_log2():
+    assert comm_log2(0) == 0.0
+    assert comm_log2(1024) == 10.0

@@ -1,0 +1,88 @@
+import numpy as np
+
+from conftest import synthetic_frame
+from hydracollab_env import make_config
+from hydracollab_env.bev import rasterise_reference
+from hydracollab_env.comm import deliver
+from hydracollab_env.fusion import fuse
+from hydracollab_env.metrics import frame_ap, rotated_iou
+from hydracollab_env.perception import decode_reference, nms, perceive
+from hydracollab_env.scene import LiveScene
+
+P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0}
+
+
+def test_sparse_decoder_agrees_with_dense_plain_loop_on_real_frames():
+    cfg = make_config("v2xr")
+    scene = LiveScene(cfg)
+    f = scene.reset(1_000_001)
+    for _ in range(3):
+        f = scene.advance()
+    perc = perceive(f, cfg)
+    for a, grid in enumerate(perc.grids):
+        dense = rasterise_reference(perc.detections.of(a, "lidar"), grid) + rasterise_reference(perc.detections.of(a, "radar"), grid, cfg.sensors.radar.geometry_weight)
+        assert np.allclose(perc.features(a, ["lidar", "radar"], grid), dense, atol=1e-12)
+        ref = nms(decode_reference(dense, grid, cfg.bev.det_threshold), cfg.bev.nms_iou)
+        got = perc.local_boxes[a]
+        assert len(got) == len(ref)
+        assert np.allclose(np.sort(got, axis=0), np.sort(ref, axis=0), atol=1e-9)
+
+
+def _pair_config(**sensors):
+    return make_config(
+        "v2xr",
+        agents={"n_cav": 2, "n_rsu": 0, "suites": {"cav": ["lidar"], "rsu": ["lidar"]}},
+        sensors={"lidar": {**P_ALL, **sensors}},
+    )
+
+
+def _receive(cfg, perc, regions_value: int):
+    h, w = cfg.bev.height, cfg.bev.width
+    n_t = len(cfg.feature_types)
+    out = []
+    for i in range(2):
+        req = np.ones((1, n_t), dtype=bool)
+        out.append(deliver(perc, i, req, np.full((1, h, w), regions_value), np.array([True]), cfg))
+    return out
+
+
+def test_occluded_object_is_found_only_with_collaboration():
+    cfg = _pair_config()
+    boxes = [[0, 0, 5, 2, 0], [10, 0, 5, 2, 0], [20, 0, 5, 2, 0], [20, 8, 5, 2, 0]]
+    f = synthetic_frame(boxes, [[0, 0, 0], [20, 8, 0]], [0, 3])
+    perc = perceive(f, cfg)
+    hidden = f.boxes[2:3]
+    assert frame_ap(perc.local_boxes[0], hidden, 0.5) == 0.0  # agent 0 alone misses it
+    for mode in (2, 1):  # intermediate features or late boxes from the peer
+        fused = fuse(perc, _receive(cfg, perc, mode), cfg)
+        assert rotated_iou(fused[0][:, :5], hidden).max() >= 0.5
+
+
+def test_two_weak_views_make_a_detection_that_late_fusion_misses():
+    # far, dim target: each view's score ~0.17 stays below the 0.25 detection threshold
+    cfg = _pair_config(score_max=0.2, pos_noise_m=0.0, pos_noise_per_m=0.0)
+    boxes = [[0, 0, 5, 2, 0], [0, 8, 5, 2, 0], [30, 4, 5, 2, 0]]
+    f = synthetic_frame(boxes, [[0, 0, 0], [0, 8, 0]], [0, 1])
+    perc = perceive(f, cfg)
+    target = f.boxes[2]
+    near = lambda bs: [b for b in bs if np.hypot(b[0] - target[0], b[1] - target[1]) < 1.0]  # noqa: E731
+    assert not near(perc.local_boxes[0]) and not near(perc.local_boxes[1])
+    late = fuse(perc, _receive(cfg, perc, 1), cfg)
+    inter = fuse(perc, _receive(cfg, perc, 2), cfg)
+    assert not near(late[0])
+    found = near(inter[0])
+    assert len(found) == 1 and found[0][5] >= cfg.bev.det_threshold
+
+
+def test_max_fusion_does_not_accumulate_evidence():
+    cfg = make_config(
+        "v2xr",
+        agents={"n_cav": 2, "n_rsu": 0, "suites": {"cav": ["lidar"], "rsu": ["lidar"]}},
+        sensors={"lidar": {**P_ALL, "score_max": 0.2, "pos_noise_m": 0.0, "pos_noise_per_m": 0.0}},
+        comm={"fusion": "max"},
+    )
+    boxes = [[0, 0, 5, 2, 0], [0, 8, 5, 2, 0], [30, 4, 5, 2, 0]]
+    f = synthetic_frame(boxes, [[0, 0, 0], [0, 8, 0]], [0, 1])
+    perc = perceive(f, cfg)
+    inter = fuse(perc, _receive(cfg, perc, 2), cfg)
+    assert not [b for b in inter[0] if np.hypot(b[0] - 30, b[1] - 4) < 1.0]

@@ -1,0 +1,76 @@
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from hydracollab_env import make_config
+from hydracollab_env.scene import BankError, LiveScene, SceneBank, simulate_episode
+
+
+@pytest.fixture()
+def cfg(tmp_path):
+    return make_config("v2xr", scene={"cache_dir": str(tmp_path), "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 6})
+
+
+def test_live_traffic_is_deterministic_per_seed_and_differs_across_seeds(cfg):
+    scene = LiveScene(cfg)
+    a = simulate_episode(scene, 5, 8)
+    b = simulate_episode(scene, 5, 8)
+    c = simulate_episode(scene, 6, 8)
+    assert np.array_equal(a.boxes, b.boxes) and np.array_equal(a.agent_pose, b.agent_pose)
+    assert a.boxes.shape != c.boxes.shape or not np.array_equal(a.boxes, c.boxes)
+
+
+def test_connected_vehicles_are_traffic_and_the_rsu_stands_still(cfg):
+    ep = simulate_episode(LiveScene(cfg), 11, 10)
+    cav = ep.agent_vehicle[:4]
+    assert np.all(cav >= 0) and ep.agent_vehicle[4] == -1
+    assert np.array_equal(ep.agent_pose[:, :4, :2], ep.boxes[:, cav, :2])  # a CAV is its own vehicle
+    assert np.all(ep.agent_pose[-1, :4, 0] > ep.agent_pose[0, :4, 0] + 10)  # they drive (IDM)
+    assert np.all(ep.agent_pose[:, 4] == ep.agent_pose[0, 4])
+    assert ep.is_truck.sum() >= 2 and np.all(ep.boxes[0, ep.is_truck, 2] == cfg.scene.truck_length_m)
+
+
+def test_bank_round_trip_without_pickles(cfg):
+    bank = SceneBank.generate(cfg, "test", progress=False)
+    path = SceneBank.path_for(cfg, "test")
+    bank.save(path, cfg)
+    with np.load(path, allow_pickle=False) as z:
+        assert json.loads(str(z["meta"]))["format_version"] >= 1
+        assert json.loads(str(z["config"]))["scenario"] == "v2xr"
+    loaded = SceneBank.load(path, cfg, "test")
+    assert [e.seed for e in loaded.episodes] == [cfg.scene.test_seed_start + k for k in range(2)]
+    for a, b in zip(bank.episodes, loaded.episodes):
+        assert np.array_equal(a.boxes, b.boxes) and np.array_equal(a.agent_pose, b.agent_pose)
+        assert np.array_equal(a.is_truck, b.is_truck) and np.array_equal(a.agent_vehicle, b.agent_vehicle)
+
+
+def test_train_and_test_banks_use_disjoint_seeds(cfg):
+    tr = SceneBank.get(cfg, "train", progress=False)
+    te = SceneBank.get(cfg, "test", progress=False)
+    assert not {e.seed for e in tr.episodes} & {e.seed for e in te.episodes}
+
+
+def test_truncated_bank_is_refused_then_rebuilt(cfg):
+    SceneBank.get(cfg, "test", progress=False)
+    path = SceneBank.path_for(cfg, "test")
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(BankError, match="truncated"):
+        SceneBank.load(path, cfg, "test")
+    with pytest.warns(UserWarning, match="rebuilding"):
+        bank = SceneBank.get(cfg, "test", progress=False)
+    assert len(bank) == 2
+    SceneBank.load(path, cfg, "test")  # the rebuilt file is whole again
+
+
+def test_bank_made_with_another_configuration_is_refused(cfg, tmp_path):
+    SceneBank.get(cfg, "test", progress=False)
+    path = SceneBank.path_for(cfg, "test")
+    other = make_config("v2xr", scene={"cache_dir": str(tmp_path), "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 9})
+    with pytest.raises(BankError, match="does not match"):
+        SceneBank.load(path, other, "test")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        SceneBank.load(path, cfg, "test")

@@ -1,0 +1,126 @@
+import numpy as np
+import pytest
+
+from conftest import synthetic_frame
+from hydracollab_env import make_config
+from hydracollab_env.perception import sensor_table
+from hydracollab_env.scene import LiveScene
+from hydracollab_env.sensors import sense, visibility, visibility_reference
+
+
+def two_cars_in_a_row():
+    # agent 0 at the origin, car 1 right ahead, car 2 behind car 1 (hidden), agent 3 beside car 2
+    boxes = [[0, 0, 5, 2, 0], [10, 0, 5, 2, 0], [20, 0, 5, 2, 0], [20, 8, 5, 2, 0]]
+    return synthetic_frame(boxes, [[0, 0, 0], [20, 8, 0]], [0, 3])
+
+
+def test_vehicle_behind_another_is_hidden_from_a_car_but_not_from_a_high_mount():
+    f = two_cars_in_a_row()
+    vis = visibility(f, np.array([1.9, 1.9]), 16).visible
+    assert vis[0, 2] == 0.0  # fully occluded from agent 0
+    assert vis[0, 1] == 1.0
+    assert vis[0, 0] == 0.0  # own box
+    assert vis[1, 2] == 1.0  # the peer sees it
+    high = visibility(f, np.array([12.0, 1.9]), 16).visible
+    assert high[0, 2] == 1.0  # a mast-mounted sensor looks over a car's roof
+
+
+def test_trucks_occlude_even_high_mounted_sensors():
+    boxes = [[0, 0, 5, 2, 0], [10, 0, 8, 2.5, 0], [16, 0, 5, 2, 0]]
+    f = synthetic_frame(boxes, [[0, 0, 0]], [0], heights=[1.5, 3.5, 1.5], trucks=[False, True, False])
+    assert visibility(f, np.array([6.0]), 16).visible[0, 2] == 0.0
+
+
+def test_vectorised_visibility_agrees_with_plain_loop_on_real_traffic():
+    cfg = make_config("v2xr")
+    scene = LiveScene(cfg)
+    f = scene.reset(1_000_003)
+    for _ in range(5):
+        f = scene.advance()
+    heights = np.array([1.9] * 4 + [6.0])
+    fast = visibility(f, heights, 16).visible
+    for a in range(len(heights)):
+        assert np.array_equal(fast[a], visibility_reference(f, a, heights[a], 16))
+    assert (fast < 1).sum() > 5  # dense traffic really occludes
+
+
+def _detections(weather: str, seed: int = 1, **sensors):
+    cfg = make_config("v2xr", scene={"weather": weather}, sensors=sensors, agents={"n_cav": 2, "n_rsu": 0})
+    boxes = [[0, 0, 5, 2, 0]] + [[x, 4.0 * (k % 3), 5, 2, 0] for k, x in enumerate(np.arange(-140, 141, 7.0)) if abs(x) > 6]
+    f = synthetic_frame(boxes, [[0, 0, 0], [400, 0, 0]], [0, -1], seed=seed)
+    vis = visibility(f, np.array([1.9, 1.9]), 16)
+    return f, sense(f, vis, sensor_table(cfg), cfg)
+
+
+def test_fog_shortens_lidar_range_and_leaves_radar_alone():
+    far = {}
+    for weather in ("clear", "fog"):
+        f, det = _detections(weather, lidar={"false_positive_rate": 0.0})
+        lid = det.of(0, "lidar")
+        far[weather] = np.abs(lid[:, 0]).max()
+        far[weather + "_radar"] = len(det.of(0, "radar"))
+    assert far["fog"] < 0.45 * 70 < far["clear"]
+    assert far["fog_radar"] == far["clear_radar"]
+
+
+def test_radar_clutter_lies_along_guardrails_and_behind_trucks():
+    boxes = [[0, 0, 5, 2, 0], [20, 4, 8, 2.5, 0]]
+    cfg = make_config("v2xr", agents={"n_cav": 1, "n_rsu": 1}, sensors={"radar": {"guardrail_clutter_rate": 20.0, "truck_clutter_rate": 5.0}})
+    f = synthetic_frame(boxes, [[0, 0, 0], [500, -4, 0]], [0, -1], heights=[1.5, 3.5], trucks=[False, True])
+    vis = visibility(f, np.array([1.9, 6.0]), 16)
+    rad = sense(f, vis, sensor_table(cfg), cfg).of(0, "radar")
+    far_from_cars = np.min(np.hypot(rad[:, None, 0] - f.boxes[None, :, 0], rad[:, None, 1] - f.boxes[None, :, 1]), axis=1) > 2.5
+    clutter = rad[far_from_cars]
+    on_rail = (np.abs(clutter[:, 1] - (-2.3)) < 2) | (np.abs(clutter[:, 1] - 14.3) < 2)
+    behind_truck = (clutter[:, 0] > 20) & (np.abs(clutter[:, 1] - clutter[:, 0] * 4 / 20) < 3)
+    assert len(clutter) >= 10
+    assert np.all(on_rail | behind_truck)
+    assert behind_truck.sum() >= 1
+
+
+def test_detections_are_a_function_of_episode_frame_and_agent():
+    _, a = _detections("clear", seed=3)
+    _, b = _detections("clear", seed=3)
+    _, c = _detections("clear", seed=4)
+    assert np.array_equal(a.boxes, b.boxes)
+    assert not np.array_equal(a.boxes, c.boxes) or len(a.boxes) != len(c.boxes)
+
+
+@pytest.mark.parametrize("sensor", ["lidar", "radar"])
+def test_detection_rate_falls_with_range(sensor):
+    near, far = [], []
+    for seed in range(20):
+        f, det = _detections("clear", seed=seed, lidar={"false_positive_rate": 0.0}, radar={"guardrail_clutter_rate": 0.0})
+        d = np.abs(det.of(0, sensor)[:, 0])
+        near.append((d < 30).sum())
+        far.append(((d > 40) & (d < 70)).sum())
+    assert np.mean(near) / 7 > np.mean(far) / 5  # near cars (7 per side band) found more often
+
+
+def test_radar_clutter_hurts_lidar_radar_fusion_but_not_lidar(tmp_path):
+    from hydracollab_env.bev import cell_sums
+    from hydracollab_env.env import ground_truth, in_roi
+    from hydracollab_env.metrics import APAccumulator
+    from hydracollab_env.perception import decode, perceive
+
+    ap = {}
+    for clutter in (True, False):
+        radar = {} if clutter else {"guardrail_clutter_rate": 0.0, "truck_clutter_rate": 0.0}
+        cfg = make_config("v2xr", sensors={"radar": radar})
+        scene = LiveScene(cfg)
+        accs = {"lidar": APAccumulator(), "lidar+radar": APAccumulator()}
+        for seed in (1_000_000, 1_000_001):
+            f = scene.reset(seed)
+            for k in range(12):
+                perc = perceive(f, cfg)
+                for name, sensors in (("lidar", [0]), ("lidar+radar", [0, 1])):
+                    m = np.isin(perc.entry_sensor, sensors)
+                    boxes = decode(cell_sums(perc.splats.select(m), perc.entry_agent[m], perc.grids), perc.grids, cfg.bev.det_threshold, cfg.bev.nms_iou)
+                    for a in range(len(boxes)):
+                        accs[name].add(in_roi(boxes[a], perc, a), ground_truth(f, perc, a))
+                for _ in range(3):
+                    f = scene.advance()
+        ap[clutter] = {k: v.ap() for k, v in accs.items()}
+    assert ap[True]["lidar"] == ap[False]["lidar"]
+    assert ap[True]["lidar+radar"][0.5] < ap[False]["lidar+radar"][0.5] - 0.01
+    assert ap[True]["lidar+radar"][0.3] < ap[False]["lidar+radar"][0.3] - 0.01
