@@ -12,7 +12,9 @@ For receiver i and the peer in slot p (agent j), given i's action:
 With a budget B, the requested items (one per (peer, type, cell), one per late
 box) are kept in falling sender-confidence order (cell: j's confidence of that
 type there; box: its score) while the running total stays <= B, i.e. the lowest
-confidence items are trimmed first until the message fits.
+confidence items are trimmed first until the message fits. The pre-round
+exchange of confidence maps is reported apart (``bytes_premap``: T_j maps of the
+overlapping cells, float32).
 """
 
 from __future__ import annotations
@@ -21,18 +23,72 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bev import warp
 from .config import Config
-from .perception import FramePerception
+from .perception import FramePerception, type_members
 
 BYTES_PER_FLOAT = 32 // 8
 
 
+def peer_slots(n_agents: int) -> list[list[int]]:
+    """slots[i][p] = agent index of receiver i's peer slot p (all others, in order)."""
+    return [[j for j in range(n_agents) if j != i] for i in range(n_agents)]
+
+
+@dataclass
+class CommGeometry:
+    """How the agents' grids and ranges relate in one frame (A agents, P = A - 1 slots)."""
+
+    slots: list  # slots[i][p] = agent index of receiver i's slot p
+    live: np.ndarray  # (A, P) bool: peer within comm range
+    inside: np.ndarray  # (A, P, H, W) bool: cell of i's grid lies in the slot's grid
+    peer_conf: np.ndarray  # (A, P, T, H, W) float32: slot's confidence maps in i's grid (0 if not live)
+    premap: np.ndarray  # (A,) bytes of the pre-round confidence-map exchange
+
+
+def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
+    grids = perc.grids
+    n_a, n_t = len(grids), len(config.feature_types)
+    h, w = grids[0].height, grids[0].width
+    slots = peer_slots(n_a)
+    pose = perc.frame.agent_pose[:, :2]
+    dist = np.hypot(pose[:, None, 0] - pose[None, :, 0], pose[:, None, 1] - pose[None, :, 1])
+    live = np.array([[dist[i, j] <= config.comm.range_m for j in row] for i, row in enumerate(slots)], dtype=bool)
+    inside = np.zeros((n_a, n_a - 1, h, w), dtype=bool)
+    premap = np.zeros(n_a)
+    for i, row in enumerate(slots):
+        for p, j in enumerate(row):
+            ov = grids[i].overlap(grids[j])
+            if ov is not None and live[i, p]:
+                inside[i, p, ov[0], ov[1]] = True
+                premap[i] += (ov[0].stop - ov[0].start) * (ov[1].stop - ov[1].start) * perc.type_available[j].sum() * BYTES_PER_FLOAT
+    # peers' maps in each receiver's grid, scattered from the sparse maps in one go
+    cc = perc.conf_cells
+    owner = cc.slot // n_t
+    order = np.argsort(owner, kind="stable")
+    bounds = np.searchsorted(owner[order], np.arange(n_a + 1))
+    pairs = [(i, p, j) for i, row in enumerate(slots) for p, j in enumerate(row) if live[i, p]]
+    peer_conf = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+    if pairs and len(order):
+        idx = np.concatenate([order[bounds[j] : bounds[j + 1]] for _, _, j in pairs])
+        cnt = [bounds[j + 1] - bounds[j] for _, _, j in pairs]
+        pi = np.repeat([i for i, _, _ in pairs], cnt)
+        pp = np.repeat([p for _, p, _ in pairs], cnt)
+        pj = owner[idx]
+        iy0 = np.array([g.iy0 for g in grids])
+        ix0 = np.array([g.ix0 for g in grids])
+        r = cc.row[idx] + iy0[pj] - iy0[pi]
+        c = cc.col[idx] + ix0[pj] - ix0[pi]
+        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        peer_conf[pi[ok], pp[ok], cc.slot[idx][ok] % n_t, r[ok], c[ok]] = cc.values[idx[ok], 0]
+    return CommGeometry(slots, live, inside, peer_conf, premap)
+
+
 @dataclass
 class Delivery:
-    """What one receiver gets in one frame (P peer slots, T types, its H x W grid)."""
+    """What one receiver gets in one frame (P peer slots, T types, S sensors, its H x W grid)."""
 
-    inter: np.ndarray  # (P, T, H, W) bool delivered intermediate cells
+    inter: np.ndarray  # (P, T, H, W) bool delivered intermediate cells per type
+    sensor_cells: np.ndarray  # (P, S, H, W) bool cells where each sensor's features arrive
     late: list  # P x (K_p, 6) delivered late boxes, world frame
     bytes_inter: float  # delivered intermediate bytes
     bytes_late: float  # delivered late bytes
@@ -44,109 +100,73 @@ class Delivery:
         return self.bytes_inter + self.bytes_late
 
 
-def peer_slots(n_agents: int) -> list[list[int]]:
-    """slots[i][p] = agent index of receiver i's peer slot p (all others, in order)."""
-    return [[j for j in range(n_agents) if j != i] for i in range(n_agents)]
-
-
-def comm_live(perc: FramePerception, config: Config) -> np.ndarray:
-    """(A, P) bool: the peer in slot p is within comm range of agent i."""
-    pose = perc.frame.agent_pose[:, :2]
-    d = np.hypot(pose[:, None, 0] - pose[None, :, 0], pose[:, None, 1] - pose[None, :, 1])
-    slots = peer_slots(len(pose))
-    return np.array([[d[i, j] <= config.comm.range_m for j in row] for i, row in enumerate(slots)], dtype=bool).reshape(len(pose), -1)
-
-
-def in_peer_grid(perc: FramePerception, i: int, j: int) -> np.ndarray:
-    """(H, W) bool: cells of i's grid that lie in j's grid."""
-    gi, gj = perc.grids[i], perc.grids[j]
-    out = np.zeros((gi.height, gi.width), dtype=bool)
-    ov = gi.overlap(gj)
-    if ov is not None:
-        out[ov[0], ov[1]] = True
-    return out
-
-
-def peer_maps(perc: FramePerception, i: int, j: int) -> np.ndarray:
-    """j's confidence maps (T, H, W) warped into i's grid (zeros outside j's grid)."""
-    return warp(perc.type_confidence[j], perc.grids[j], perc.grids[i])
-
-
-def deliver(
-    perc: FramePerception,
-    i: int,
-    request: np.ndarray,
-    regions: np.ndarray,
-    live: np.ndarray,
-    config: Config,
-) -> Delivery:
-    """Messages to receiver i. request (P, T) bool, regions (P, H, W) in {0, 1, 2}, live (P,) bool."""
-    slots = peer_slots(len(perc.grids))[i]
+def deliver(perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config) -> Delivery:
+    """Messages to receiver i. request (P, T) bool, regions (P, H, W) ints in {0, 1, 2}."""
+    slots = geo.slots[i]
+    live = geo.live[i]
     n_p, n_t = request.shape
     h, w = regions.shape[1:]
     d_l = np.array([config.comm.feature_channels[t] for t in config.feature_types], dtype=np.float64) * BYTES_PER_FLOAT
-    d_b = config.comm.box_dim * BYTES_PER_FLOAT
-    inter = np.zeros((n_p, n_t, h, w), dtype=bool)
-    late_boxes, late_score_cells = [], []
-    premap = 0.0
-    grid_i = perc.grids[i]
-    for p, j in enumerate(slots):
-        if not live[p]:
-            late_boxes.append(np.zeros((0, 6)))
-            continue
-        inside = in_peer_grid(perc, i, j)
-        premap += float(inside.sum()) * perc.type_available[j].sum() * BYTES_PER_FLOAT
-        want = request[p] & perc.type_available[j]
-        if want.any():
-            cells = (regions[p] == 2) & inside
-            inter[p, want] = cells
-        boxes = perc.local_boxes[j]
-        if len(boxes):
-            rows, cols = grid_i.cell_of(boxes[:, :2])
-            ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-            sel = np.zeros(len(boxes), dtype=bool)
-            sel[ok] = regions[p][rows[ok], cols[ok]] == 1
-            boxes = boxes[sel]
-        late_boxes.append(boxes)
-    n_cells = inter.sum(axis=(2, 3))  # (P, T)
-    n_late = np.array([len(b) for b in late_boxes])
-    requested = float((n_cells * d_l[None, :]).sum() + n_late.sum() * d_b)
+    d_b = float(config.comm.box_dim * BYTES_PER_FLOAT)
+    want = request & perc.type_available[slots] & live[:, None]  # (P, T)
+    cells = (regions == 2) & geo.inside[i]  # (P, H, W)
+    inter = cells[:, None] & want[:, :, None, None]  # (P, T, H, W)
+    late = _late_boxes(perc, geo, i, regions)
+    n_cells = cells.sum(axis=(1, 2))
+    n_late = np.array([len(b) for b in late])
+    requested = float((n_cells[:, None] * want * d_l[None]).sum() + n_late.sum() * d_b)
     budget = config.comm.budget_bytes
     if budget is not None and requested > budget:
-        inter, late_boxes = _trim(perc, i, slots, inter, late_boxes, d_l, d_b, budget)
-        n_cells = inter.sum(axis=(2, 3))
-        n_late = np.array([len(b) for b in late_boxes])
+        inter, late = _trim(geo, i, inter, late, d_l, d_b, budget)
+    n_inter = inter.sum(axis=(2, 3))  # (P, T)
+    member = type_members(config)  # (S, T)
+    sensor_cells = (inter[:, None, :] & member[None, :, :, None, None]).any(axis=2)
     return Delivery(
         inter=inter,
-        late=late_boxes,
-        bytes_inter=float((n_cells * d_l[None, :]).sum()),
-        bytes_late=float(n_late.sum() * d_b),
+        sensor_cells=sensor_cells,
+        late=late,
+        bytes_inter=float((n_inter * d_l[None]).sum()),
+        bytes_late=float(sum(len(b) for b in late) * d_b),
         bytes_requested=requested,
-        bytes_premap=premap,
+        bytes_premap=float(geo.premap[i]),
     )
 
 
-def _trim(perc, i, slots, inter, late_boxes, d_l, d_b, budget):
+def _late_boxes(perc: FramePerception, geo: CommGeometry, i: int, regions: np.ndarray) -> list:
+    """Each live slot's own boxes whose centres lie in cells of i's grid marked 1."""
+    grid = perc.grids[i]
+    h, w = regions.shape[1:]
+    out = []
+    for p, j in enumerate(geo.slots[i]):
+        boxes = perc.local_boxes[j]
+        if not geo.live[i, p] or len(boxes) == 0:
+            out.append(boxes[:0])
+            continue
+        rows, cols = grid.cell_of(boxes[:, :2])
+        ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        sel = np.zeros(len(boxes), dtype=bool)
+        sel[ok] = regions[p, rows[ok], cols[ok]] == 1
+        out.append(boxes[sel])
+    return out
+
+
+def _trim(geo: CommGeometry, i: int, inter: np.ndarray, late: list, d_l: np.ndarray, d_b: float, budget: float):
     """Keep the most confident items whose running byte total fits the budget."""
     pp, tt, rr, cc = np.nonzero(inter)
-    conf = np.zeros(len(pp))
-    for p in np.unique(pp):
-        maps = peer_maps(perc, i, slots[p])
-        m = pp == p
-        conf[m] = maps[tt[m], rr[m], cc[m]]
-    late_p = np.concatenate([np.full(len(b), p) for p, b in enumerate(late_boxes)]).astype(np.int64)
-    late_k = np.concatenate([np.arange(len(b)) for b in late_boxes]).astype(np.int64)
-    late_conf = np.concatenate([b[:, 5] for b in late_boxes]) if len(late_p) else np.zeros(0)
+    conf = geo.peer_conf[i, pp, tt, rr, cc].astype(np.float64)
+    late_p = np.concatenate([np.full(len(b), p) for p, b in enumerate(late)]).astype(np.int64)
+    late_k = np.concatenate([np.arange(len(b)) for b in late]).astype(np.int64)
+    late_conf = np.concatenate([b[:, 5] for b in late]) if len(late_p) else np.zeros(0)
     all_conf = np.concatenate([conf, late_conf])
-    cost = np.concatenate([d_l[tt], np.full(len(late_p), float(d_b))])
+    cost = np.concatenate([d_l[tt], np.full(len(late_p), d_b)])
     order = np.argsort(-all_conf, kind="stable")
     fits = np.cumsum(cost[order]) <= budget + 1e-9
-    n_keep = int(np.argmin(fits)) if not fits.all() else len(order)
+    n_keep = len(order) if fits.all() else int(np.argmin(fits))
     kept = np.zeros(len(order), dtype=bool)
     kept[order[:n_keep]] = True
     new_inter = np.zeros_like(inter)
     k_in = kept[: len(pp)]
     new_inter[pp[k_in], tt[k_in], rr[k_in], cc[k_in]] = True
     k_late = kept[len(pp) :]
-    new_late = [b[late_k[(late_p == p) & k_late]] for p, b in enumerate(late_boxes)]
+    new_late = [b[late_k[(late_p == p) & k_late]] for p, b in enumerate(late)]
     return new_inter, new_late

@@ -51,7 +51,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .comm import Delivery, comm_live, deliver, peer_maps, peer_slots
+from .comm import Delivery, comm_geometry, deliver, peer_slots
 from .config import Config, make_config
 from .fusion import fuse
 from .metrics import comm_log2, frame_ap_batch
@@ -141,6 +141,7 @@ class HydraCollabEnv(ParallelEnv):
         self._perc: FramePerception | None = None
         self._t = 0
         self._ap_local = np.zeros(n_a)
+        self._geo = None
         self._gt: list = []
         self.last_detections: dict = {}
         self.last_gt: dict = {}
@@ -198,10 +199,9 @@ class HydraCollabEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset() first")
         request, regions = self._parse_actions(actions)
         cfg = self.config
-        perc = self._perc
-        live = self._live_mask
-        deliveries = [deliver(perc, i, request[i], regions[i], live[i], cfg) for i in range(len(self.agents))]
-        fused = fuse(perc, deliveries, cfg)
+        perc, geo = self._perc, self._geo
+        deliveries = [deliver(perc, geo, i, request[i], regions[i], cfg) for i in range(len(self.agents))]
+        fused = fuse(perc, geo, deliveries, cfg)
         fused = [in_roi(b, perc, i) for i, b in enumerate(fused)]
         aps = frame_ap_batch(fused, self._gt, cfg.reward.iou)
         rewards, infos = {}, {}
@@ -256,25 +256,20 @@ class HydraCollabEnv(ParallelEnv):
     def _observe_frame(self) -> None:
         """Perception of the current frame: maps, own-sensor boxes and their AP."""
         self._perc = perc = perceive(self._frame, self.config)
-        self._live_mask = comm_live(perc, self.config)
+        self._geo = comm_geometry(perc, self.config)
         self._gt = [ground_truth(self._frame, perc, i) for i in range(len(self.possible_agents))]
         local = [in_roi(b, perc, i) for i, b in enumerate(perc.local_boxes)]
         self._ap_local = frame_ap_batch(local, self._gt, self.config.reward.iou)
 
     def _observations(self) -> dict:
-        perc = self._perc
-        n_t = self.n_types
+        perc, geo = self._perc, self._geo
         out = {}
         for i, agent in enumerate(self.possible_agents):
-            peers = np.zeros((self.n_peers, n_t) + self.grid_shape, dtype=np.float32)
-            for p, j in enumerate(self._slots[i]):
-                if self._live_mask[i, p]:
-                    peers[p] = peer_maps(perc, i, j)
-            avail = np.concatenate([perc.type_available[i]] + [perc.type_available[j] for j in self._slots[i]])
-            out[agent] = {
-                "own": perc.type_confidence[i].copy(),
-                "peers": peers,
-                "peer_mask": self._live_mask[i].astype(np.int8),
+            avail = perc.type_available[[i] + self._slots[i]].ravel()
+            out[agent] = {  # fresh arrays every frame: views into them are never written again
+                "own": perc.type_confidence[i],
+                "peers": geo.peer_conf[i],
+                "peer_mask": geo.live[i].astype(np.int8),
                 "available": avail.astype(np.int8),
                 "budget": self._budget_obs.copy(),
             }

@@ -2,8 +2,8 @@
 
 Intermediate fusion works on feature entries (:class:`bev.Splats`): the receiver
 takes its own entries plus, for each peer, the entries of the sensors behind the
-delivered types whose cells were delivered (a sensor requested through two
-types is counted once).
+delivered types in the delivered cells (a sensor requested through two types is
+counted once).
 
 - ``sum`` (default) adds them: evidence accumulates, so two weak views of one car
   make one confident detection (confidence is the noisy-OR of their scores) and
@@ -12,6 +12,7 @@ types is counted once).
   max-out fusion).
 
 Then decode (peaks + NMS), add the late boxes received, rotated NMS again.
+Everything is batched over receivers and peers.
 """
 
 from __future__ import annotations
@@ -19,77 +20,71 @@ from __future__ import annotations
 import numpy as np
 
 from .bev import E, CellSums, cell_sums
-from .comm import Delivery, peer_slots
-from .config import SENSOR_KINDS, Config
+from .comm import CommGeometry
+from .config import Config
 from .perception import FramePerception, decode, nms_keep
 
 
-def _sensor_cells(delivery: Delivery, p: int, config: Config) -> np.ndarray:
-    """(S, H, W) bool: cells in which each sensor's features came from peer slot p."""
-    member = np.array([[s in config.type_sensors[t] for t in config.feature_types] for s in SENSOR_KINDS])  # (S, T)
-    inter = delivery.inter[p]  # (T, H, W)
-    out = np.zeros((len(SENSOR_KINDS),) + inter.shape[1:], dtype=bool)
-    for s_idx in range(len(SENSOR_KINDS)):
-        types = np.nonzero(member[s_idx])[0]
-        if len(types):
-            out[s_idx] = inter[types].any(axis=0)
-    return out
+def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Splat entries each receiver fuses: (entry index, receiver position k, contributor: 0 own, 1 + p peer slot p)."""
+    order = np.argsort(perc.entry_agent, kind="stable")
+    bounds = np.searchsorted(perc.entry_agent[order], np.arange(len(perc.grids) + 1))
 
+    def of(agent: int) -> np.ndarray:
+        return order[bounds[agent] : bounds[agent + 1]]
 
-def fused_entries(perc: FramePerception, i: int, delivery: Delivery, config: Config) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the splat entries receiver i fuses, and their contributor (0 = own, 1 + p = peer slot p)."""
-    idx = [np.flatnonzero(perc.entry_agent == i)]
-    who = [np.zeros(len(idx[0]), dtype=np.int64)]
-    grid = perc.grids[i]
-    sp = perc.splats
-    for p, j in enumerate(peer_slots(len(perc.grids))[i]):
-        if not delivery.inter[p].any():
-            continue
-        cells = _sensor_cells(delivery, p, config)
-        mine = np.flatnonzero(perc.entry_agent == j)
-        r = sp.row[mine] - grid.iy0
-        c = sp.col[mine] - grid.ix0
-        ok = (r >= 0) & (r < grid.height) & (c >= 0) & (c < grid.width)
-        mine, r, c = mine[ok], r[ok], c[ok]
-        sel = cells[perc.entry_sensor[mine], r, c]
-        idx.append(mine[sel])
-        who.append(np.full(int(sel.sum()), 1 + p, dtype=np.int64))
-    return np.concatenate(idx), np.concatenate(who)
+    idx = [of(i) for i in receivers]
+    rec = [np.full(len(e), k) for k, e in enumerate(idx)]
+    who = [np.zeros(len(e), dtype=np.int64) for e in idx]
+    cells = np.stack([deliveries[i].sensor_cells for i in receivers])  # (R, P, S, H, W)
+    sent = cells.any(axis=(2, 3, 4))  # (R, P)
+    ks, ps = np.nonzero(sent)
+    if len(ks):
+        peer_idx = [of(geo.slots[receivers[k]][p]) for k, p in zip(ks.tolist(), ps.tolist())]
+        cnt = [len(e) for e in peer_idx]
+        e = np.concatenate(peer_idx)
+        pk, pp = np.repeat(ks, cnt), np.repeat(ps, cnt)
+        gi = [perc.grids[i] for i in receivers]
+        iy0 = np.array([g.iy0 for g in gi])[pk]
+        ix0 = np.array([g.ix0 for g in gi])[pk]
+        h, w = cells.shape[-2:]
+        r = perc.splats.row[e] - iy0
+        c = perc.splats.col[e] - ix0
+        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        e, pk, pp, r, c = e[ok], pk[ok], pp[ok], r[ok], c[ok]
+        sel = cells[pk, pp, perc.entry_sensor[e], r, c]
+        idx.append(e[sel])
+        rec.append(pk[sel])
+        who.append(1 + pp[sel])
+    return np.concatenate(idx), np.concatenate(rec), np.concatenate(who)
 
 
 def _max_out(cs: CellSums, n_contrib: int) -> CellSums:
     """Per (receiver, cell), keep the contributor with the most evidence."""
     recv = cs.slot // n_contrib
     order = np.lexsort((-cs.values[:, E], cs.col, cs.row, recv))
-    key = (recv * cs.height + cs.row) * cs.width + cs.col
-    key = key[order]
-    first = np.concatenate([[True], key[1:] != key[:-1]]) if len(key) else np.zeros(0, dtype=bool)
+    key = ((recv * cs.height + cs.row) * cs.width + cs.col)[order]
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = key[1:] != key[:-1]
     o = order[first]
     return CellSums(recv[o], cs.row[o], cs.col[o], cs.values[o], cs.n_slots // n_contrib, cs.height, cs.width)
 
 
-def fuse(perc: FramePerception, deliveries: list, config: Config) -> list:
+def fuse(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config) -> list:
     """Fused detections (K_i, 6) of every receiver (world frame, falling score)."""
     n_a = len(perc.grids)
     out = [perc.local_boxes[i] for i in range(n_a)]
-    got_inter = [d.inter.any() for d in deliveries]
-    receivers = [i for i in range(n_a) if got_inter[i]]
+    receivers = [i for i in range(n_a) if deliveries[i].sensor_cells.any()]
     if receivers:
-        n_contrib = n_a  # own + P peers
-        idx, slot = [], []
-        for k, i in enumerate(receivers):
-            e, who = fused_entries(perc, i, deliveries[i], config)
-            idx.append(e)
-            slot.append(k * n_contrib + who if config.comm.fusion == "max" else np.full(len(e), k))
-        idx, slot = np.concatenate(idx), np.concatenate(slot)
+        idx, rec, who = fused_entries(perc, geo, receivers, deliveries)
+        grids = [perc.grids[i] for i in receivers]
+        sp = perc.splats.select(idx)
         if config.comm.fusion == "max":
-            grids = [perc.grids[i] for i in receivers for _ in range(n_contrib)]
-            cs = _max_out(cell_sums(perc.splats.select(idx), slot, grids), n_contrib)
+            cs = _max_out(cell_sums(sp, rec * n_a + who, [g for g in grids for _ in range(n_a)]), n_a)
         else:
-            cs = cell_sums(perc.splats.select(idx), slot, [perc.grids[i] for i in receivers])
-        boxes = decode(cs, [perc.grids[i] for i in receivers], config.bev.det_threshold, config.bev.nms_iou)
-        for k, i in enumerate(receivers):
-            out[i] = boxes[k]
+            cs = cell_sums(sp, rec, grids)
+        for k, boxes in enumerate(decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
+            out[receivers[k]] = boxes
     merge = [i for i, d in enumerate(deliveries) if any(len(b) for b in d.late)]
     if merge:  # one batched NMS over every receiver's own + late boxes
         parts = [np.concatenate([out[i]] + deliveries[i].late, axis=0) for i in merge]

@@ -39,46 +39,48 @@ def box_corners(boxes: np.ndarray) -> np.ndarray:
 _NEXT = np.array([1, 2, 3, 0])
 
 
+def _edges_inside(p: np.ndarray, q: np.ndarray, keep_shared: np.ndarray) -> np.ndarray:
+    """Green's-theorem contribution of the parts of p's edges inside q.
+
+    p, q: (K, 4, 2) convex ccw quads (metres); keep_shared (K,) bool. Each edge of
+    p is clipped to q's four half-planes (Cyrus-Beck); the kept sub-segment (a, b)
+    adds cross(a, b) / 2. An edge of p lying on an edge of q counts only where
+    `keep_shared` and both run the same way, so a shared boundary counts once.
+    """
+    d = p[:, _NEXT] - p  # (K, 4, 2) edges of p
+    e = (q[:, _NEXT] - q)[:, None]  # (K, 1, 4, 2) edges of q; inside: cross(e_m, x - q_m) >= 0
+    rel = p[:, :, None, :] - q[:, None, :, :]  # (K, 4i, 4m, 2)
+    num = e[..., 0] * rel[..., 1] - e[..., 1] * rel[..., 0]  # side at t = 0
+    den = e[..., 0] * d[:, :, None, 1] - e[..., 1] * d[:, :, None, 0]  # change of side per unit t
+    par = np.abs(den) <= 1e-12
+    t = -num / np.where(par, 1.0, den)
+    t_lo = np.clip(np.where(den > 1e-12, t, 0.0).max(axis=2), 0.0, 1.0)
+    t_hi = np.clip(np.where(den < -1e-12, t, 1.0).min(axis=2), 0.0, 1.0)
+    on_line = np.abs(num) <= 1e-9
+    same_way = (d[:, :, None, 0] * e[..., 0] + d[:, :, None, 1] * e[..., 1]) > 0
+    shared_ok = same_way & keep_shared[:, None, None]
+    dead = (par & np.where(on_line, ~shared_ok, num < 0)).any(axis=2)
+    a = p + t_lo[..., None] * d
+    b = p + t_hi[..., None] * d
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return 0.5 * np.where(~dead & (t_hi > t_lo), cross, 0.0).sum(axis=1)
+
+
 def _pair_intersection_area(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     """Intersection areas of K pairs of convex ccw quads (K, 4, 2) -> (K,).
 
-    Candidate vertices: corners of each quad inside the other and the 16 edge
-    crossings; the valid ones, sorted by angle around their centroid, form the
-    intersection polygon (shoelace area; padding repeats a vertex, adding zero).
+    The intersection's boundary is made of the parts of A's edges inside B and of
+    B's edges inside A; its area is the boundary integral of x dy (Green). Corners
+    are taken relative to A's centre for precision; both directions in one pass.
     """
     k = ca.shape[0]
     if k == 0:
         return np.zeros(0)
-    ea = ca[:, _NEXT] - ca  # (K, 4, 2) edge vectors
-    eb = cb[:, _NEXT] - cb
-    # corners of A inside B: left of (or on) every edge of B, and vice versa
-    rel = ca[:, :, None, :] - cb[:, None, :, :]  # (K, 4a, 4b, 2)
-    in_b = np.all(eb[:, None, :, 0] * rel[..., 1] - eb[:, None, :, 1] * rel[..., 0] >= -1e-12, axis=2)
-    in_a = np.all(ea[:, :, None, 0] * (-rel[..., 1]) - ea[:, :, None, 1] * (-rel[..., 0]) >= -1e-12, axis=1)
-    # edge i of A against edge j of B
-    r = ea[:, :, None, :]
-    sv = eb[:, None, :, :]
-    qp = -rel  # b0 - a0
-    denom = r[..., 0] * sv[..., 1] - r[..., 1] * sv[..., 0]
-    parallel = np.abs(denom) < 1e-12
-    safe = np.where(parallel, 1.0, denom)
-    t = (qp[..., 0] * sv[..., 1] - qp[..., 1] * sv[..., 0]) / safe
-    u = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / safe
-    ok_edge = ~parallel & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
-    inter = ca[:, :, None, :] + t[..., None] * r
-    pts = np.concatenate([ca, cb, inter.reshape(k, 16, 2)], axis=1)  # (K, 24, 2)
-    valid = np.concatenate([in_b, in_a, ok_edge.reshape(k, 16)], axis=1)
-    n_valid = valid.sum(axis=1)
-    centre = (pts * valid[..., None]).sum(axis=1) / np.maximum(n_valid, 1)[:, None]
-    ang = np.where(valid, np.arctan2(pts[..., 1] - centre[:, None, 1], pts[..., 0] - centre[:, None, 0]), np.inf)
-    order = np.argsort(ang, axis=1)
-    rows = np.arange(k)[:, None]
-    sp = pts[rows, order]
-    sv_ok = valid[rows, order]
-    sp = np.where(sv_ok[..., None], sp, sp[:, :1, :])
-    nx = np.roll(sp, -1, axis=1)
-    area = 0.5 * np.abs(np.sum(sp[..., 0] * nx[..., 1] - nx[..., 0] * sp[..., 1], axis=1))
-    return np.where(n_valid >= 3, area, 0.0)
+    centre = ca.mean(axis=1, keepdims=True)
+    ca, cb = ca - centre, cb - centre
+    keep = np.concatenate([np.ones(k, dtype=bool), np.zeros(k, dtype=bool)])
+    both = _edges_inside(np.concatenate([ca, cb]), np.concatenate([cb, ca]), keep)
+    return np.maximum(both[:k] + both[k:], 0.0)
 
 
 def _radius(boxes: np.ndarray) -> np.ndarray:

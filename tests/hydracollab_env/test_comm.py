@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import hydracollab_env as hc
-from hydracollab_env.comm import deliver, in_peer_grid, peer_slots
+from hydracollab_env.comm import comm_geometry, deliver, peer_slots
 from hydracollab_env.perception import perceive
 from hydracollab_env.scene import LiveScene
 
@@ -16,7 +16,16 @@ def scene_perception():
     f = scene.reset(1_000_002)
     for _ in range(4):
         f = scene.advance()
-    return cfg, perceive(f, cfg)
+    perc = perceive(f, cfg)
+    return cfg, perc, comm_geometry(perc, cfg)
+
+
+def in_peer_grid(perc, i, j):
+    gi, gj = perc.grids[i], perc.grids[j]
+    out = np.zeros((gi.height, gi.width), dtype=bool)
+    ov = gi.overlap(gj)
+    out[ov[0], ov[1]] = True
+    return out
 
 
 def _action(cfg, n_p, request=None, regions=0):
@@ -27,14 +36,14 @@ def _action(cfg, n_p, request=None, regions=0):
 
 
 def test_one_type_from_one_peer_costs_exactly_cells_times_channels_times_four(scene_perception):
-    cfg, perc = scene_perception
+    cfg, perc, geo = scene_perception
     n_p = 4
     for t_idx, t in enumerate(cfg.feature_types):
         req, reg = _action(cfg, n_p)
         req[0, t_idx] = True
         rng = np.random.default_rng(t_idx)
         reg[0] = np.where(rng.random(reg[0].shape) < 0.3, 2, 0)
-        d = deliver(perc, 1, req, reg, np.ones(n_p, dtype=bool), cfg)
+        d = deliver(perc, geo, 1, req, reg, cfg)
         k = int(((reg[0] == 2) & in_peer_grid(perc, 1, peer_slots(5)[1][0])).sum())
         assert 0 < k < reg[0].size
         assert d.bytes_inter == k * cfg.comm.feature_channels[t] * 4
@@ -42,26 +51,27 @@ def test_one_type_from_one_peer_costs_exactly_cells_times_channels_times_four(sc
 
 
 def test_cells_outside_the_peer_grid_and_types_it_lacks_cost_nothing(scene_perception):
-    cfg, perc = scene_perception
+    cfg, perc, geo = scene_perception
     i, slots = 0, peer_slots(5)[0]
     p_lidar_only = slots.index(2)  # cav_2 carries lidar only
     req, reg = _action(cfg, 4, regions=2)
     req[p_lidar_only, cfg.feature_types.index("radar")] = True
     req[p_lidar_only, cfg.feature_types.index("lidar+radar")] = True
-    d = deliver(perc, i, req, reg, np.ones(4, dtype=bool), cfg)
+    d = deliver(perc, geo, i, req, reg, cfg)
     assert d.bytes == 0 and not d.inter.any()
     req[p_lidar_only, cfg.feature_types.index("lidar")] = True
-    d = deliver(perc, i, req, reg, np.ones(4, dtype=bool), cfg)
+    d = deliver(perc, geo, i, req, reg, cfg)
     inside = in_peer_grid(perc, i, 2)
     assert d.bytes_inter == inside.sum() * 64 * 4 < reg[0].size * 64 * 4
-    dead = deliver(perc, i, req, reg, np.zeros(4, dtype=bool), cfg)
+    far = hc.make_config("v2xr", agents={"per_agent_suites": {"cav_2": ["lidar"]}}, comm={"range_m": 1e-3})
+    dead = deliver(perc, comm_geometry(perc, far), i, req, reg, far)
     assert dead.bytes == 0 and dead.bytes_premap == 0
 
 
 def test_late_bytes_count_the_peers_boxes_in_late_cells(scene_perception):
-    cfg, perc = scene_perception
+    cfg, perc, geo = scene_perception
     req, reg = _action(cfg, 4, regions=1)
-    d = deliver(perc, 0, req, reg, np.ones(4, dtype=bool), cfg)
+    d = deliver(perc, geo, 0, req, reg, cfg)
     n = sum(len(b) for b in d.late)
     assert n > 0 and d.bytes_late == n * cfg.comm.box_dim * 4 and d.bytes_inter == 0
     grid = perc.grids[0]
@@ -72,12 +82,12 @@ def test_late_bytes_count_the_peers_boxes_in_late_cells(scene_perception):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 256.0, 1e4, 1e5, 1e6]), st.integers(0, 4))
 def test_bytes_never_exceed_the_budget_whatever_the_action(scene_perception, seed, budget, receiver):
-    _, perc = scene_perception
+    _, perc, geo = scene_perception
     cfg = hc.make_config("v2xr", agents={"per_agent_suites": {"cav_2": ["lidar"]}}, comm={"budget_bytes": budget})
     rng = np.random.default_rng(seed)
     req = rng.random((4, 3)) < 0.6
     reg = rng.integers(0, 3, (4, cfg.bev.height, cfg.bev.width))
-    d = deliver(perc, receiver, req, reg, rng.random(4) < 0.8, cfg)
+    d = deliver(perc, geo, receiver, req, reg, cfg)
     assert d.bytes <= budget
     assert d.bytes <= d.bytes_requested
     assert d.bytes_late % (cfg.comm.box_dim * 4) == 0
@@ -85,18 +95,16 @@ def test_bytes_never_exceed_the_budget_whatever_the_action(scene_perception, see
 
 
 def test_budget_trims_lowest_sender_confidence_first(scene_perception):
-    cfg0, perc = scene_perception
+    cfg0, perc, geo = scene_perception
     req, reg = _action(cfg0, 4, regions=2)
     req[:, 0] = True
-    full = deliver(perc, 0, req, reg, np.ones(4, dtype=bool), cfg0)
+    full = deliver(perc, geo, 0, req, reg, cfg0)
     budget = full.bytes_requested / 10
     cfg = hc.make_config("v2xr", agents={"per_agent_suites": {"cav_2": ["lidar"]}}, comm={"budget_bytes": budget})
-    cut = deliver(perc, 0, req, reg, np.ones(4, dtype=bool), cfg)
+    cut = deliver(perc, geo, 0, req, reg, cfg)
     assert cut.bytes <= budget and cut.bytes > budget - 64 * 4
     assert cut.bytes_requested == full.bytes_requested
-    from hydracollab_env.comm import peer_maps
-
-    conf = np.stack([peer_maps(perc, 0, j)[0] for j in peer_slots(5)[0]])
+    conf = geo.peer_conf[0, :, 0]
     kept = conf[cut.inter[:, 0]]
     dropped = conf[full.inter[:, 0] & ~cut.inter[:, 0]]
     assert kept.min() >= dropped.max()

@@ -3,7 +3,7 @@ import numpy as np
 from conftest import synthetic_frame
 from hydracollab_env import make_config
 from hydracollab_env.bev import rasterise_reference
-from hydracollab_env.comm import deliver
+from hydracollab_env.comm import comm_geometry, deliver
 from hydracollab_env.fusion import fuse
 from hydracollab_env.metrics import frame_ap, rotated_iou
 from hydracollab_env.perception import decode_reference, nms, perceive
@@ -39,11 +39,9 @@ def _pair_config(**sensors):
 def _receive(cfg, perc, regions_value: int):
     h, w = cfg.bev.height, cfg.bev.width
     n_t = len(cfg.feature_types)
-    out = []
-    for i in range(2):
-        req = np.ones((1, n_t), dtype=bool)
-        out.append(deliver(perc, i, req, np.full((1, h, w), regions_value), np.array([True]), cfg))
-    return out
+    geo = comm_geometry(perc, cfg)
+    req = np.ones((1, n_t), dtype=bool)
+    return geo, [deliver(perc, geo, i, req, np.full((1, h, w), regions_value), cfg) for i in range(2)]
 
 
 def test_occluded_object_is_found_only_with_collaboration():
@@ -54,7 +52,7 @@ def test_occluded_object_is_found_only_with_collaboration():
     hidden = f.boxes[2:3]
     assert frame_ap(perc.local_boxes[0], hidden, 0.5) == 0.0  # agent 0 alone misses it
     for mode in (2, 1):  # intermediate features or late boxes from the peer
-        fused = fuse(perc, _receive(cfg, perc, mode), cfg)
+        fused = fuse(perc, *_receive(cfg, perc, mode), cfg)
         assert rotated_iou(fused[0][:, :5], hidden).max() >= 0.5
 
 
@@ -67,8 +65,8 @@ def test_two_weak_views_make_a_detection_that_late_fusion_misses():
     target = f.boxes[2]
     near = lambda bs: [b for b in bs if np.hypot(b[0] - target[0], b[1] - target[1]) < 1.0]  # noqa: E731
     assert not near(perc.local_boxes[0]) and not near(perc.local_boxes[1])
-    late = fuse(perc, _receive(cfg, perc, 1), cfg)
-    inter = fuse(perc, _receive(cfg, perc, 2), cfg)
+    late = fuse(perc, *_receive(cfg, perc, 1), cfg)
+    inter = fuse(perc, *_receive(cfg, perc, 2), cfg)
     assert not near(late[0])
     found = near(inter[0])
     assert len(found) == 1 and found[0][5] >= cfg.bev.det_threshold
@@ -84,5 +82,5 @@ def test_max_fusion_does_not_accumulate_evidence():
     boxes = [[0, 0, 5, 2, 0], [0, 8, 5, 2, 0], [30, 4, 5, 2, 0]]
     f = synthetic_frame(boxes, [[0, 0, 0], [0, 8, 0]], [0, 1])
     perc = perceive(f, cfg)
-    inter = fuse(perc, _receive(cfg, perc, 2), cfg)
+    inter = fuse(perc, *_receive(cfg, perc, 2), cfg)
     assert not [b for b in inter[0] if np.hypot(b[0] - 30, b[1] - 4) < 1.0]
