@@ -102,51 +102,64 @@ class Delivery:
 
 def deliver(perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config) -> Delivery:
     """Messages to receiver i. request (P, T) bool, regions (P, H, W) ints in {0, 1, 2}."""
-    slots = geo.slots[i]
-    live = geo.live[i]
-    n_p, n_t = request.shape
-    h, w = regions.shape[1:]
+    return deliver_all(perc, geo, request[None], regions[None], config, receivers=[i])[0]
+
+
+def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, regions: np.ndarray, config: Config, receivers: list | None = None) -> list:
+    """Messages to each receiver at once. request (R, P, T) bool, regions (R, P, H, W)
+    for the receivers listed (default: every agent, in order)."""
+    receivers = list(range(len(perc.grids))) if receivers is None else receivers
+    slots = np.array([geo.slots[i] for i in receivers])  # (R, P)
+    live = geo.live[receivers]
     d_l = np.array([config.comm.feature_channels[t] for t in config.feature_types], dtype=np.float64) * BYTES_PER_FLOAT
     d_b = float(config.comm.box_dim * BYTES_PER_FLOAT)
-    want = request & perc.type_available[slots] & live[:, None]  # (P, T)
-    cells = (regions == 2) & geo.inside[i]  # (P, H, W)
-    inter = cells[:, None] & want[:, :, None, None]  # (P, T, H, W)
-    late = _late_boxes(perc, geo, i, regions)
-    n_cells = cells.sum(axis=(1, 2))
-    n_late = np.array([len(b) for b in late])
-    requested = float((n_cells[:, None] * want * d_l[None]).sum() + n_late.sum() * d_b)
-    budget = config.comm.budget_bytes
-    if budget is not None and requested > budget:
-        inter, late = _trim(geo, i, inter, late, d_l, d_b, budget)
-    n_inter = inter.sum(axis=(2, 3))  # (P, T)
+    want = request & perc.type_available[slots] & live[..., None]  # (R, P, T)
+    cells = (regions == 2) & geo.inside[receivers]  # (R, P, H, W)
+    n_cells = cells.sum(axis=(2, 3))  # (R, P)
+    late = _late_boxes(perc, geo, receivers, regions)
     member = type_members(config)  # (S, T)
-    sensor_cells = (inter[:, None, :] & member[None, :, :, None, None]).any(axis=2)
-    return Delivery(
-        inter=inter,
-        sensor_cells=sensor_cells,
-        late=late,
-        bytes_inter=float((n_inter * d_l[None]).sum()),
-        bytes_late=float(sum(len(b) for b in late) * d_b),
-        bytes_requested=requested,
-        bytes_premap=float(geo.premap[i]),
-    )
-
-
-def _late_boxes(perc: FramePerception, geo: CommGeometry, i: int, regions: np.ndarray) -> list:
-    """Each live slot's own boxes whose centres lie in cells of i's grid marked 1."""
-    grid = perc.grids[i]
-    h, w = regions.shape[1:]
+    budget = config.comm.budget_bytes
     out = []
-    for p, j in enumerate(geo.slots[i]):
-        boxes = perc.local_boxes[j]
-        if not geo.live[i, p] or len(boxes) == 0:
-            out.append(boxes[:0])
-            continue
+    for k, i in enumerate(receivers):
+        inter = cells[k][:, None] & want[k][:, :, None, None]  # (P, T, H, W)
+        n_inter = n_cells[k][:, None] * want[k]  # (P, T)
+        requested = float((n_inter * d_l).sum() + sum(len(b) for b in late[k]) * d_b)
+        if budget is not None and requested > budget:
+            inter, late[k] = _trim(geo, i, inter, late[k], d_l, d_b, budget)
+            n_inter = inter.sum(axis=(2, 3))
+            sensor_cells = (inter[:, None, :] & member[None, :, :, None, None]).any(axis=2)
+        else:  # each sensor arrives wherever any type containing it was asked for
+            sensor_cells = cells[k][:, None] & (want[k][:, None, :] & member[None]).any(axis=2)[:, :, None, None]
+        out.append(
+            Delivery(
+                inter=inter,
+                sensor_cells=sensor_cells,
+                late=late[k],
+                bytes_inter=float((n_inter * d_l).sum()),
+                bytes_late=float(sum(len(b) for b in late[k]) * d_b),
+                bytes_requested=requested,
+                bytes_premap=float(geo.premap[i]),
+            )
+        )
+    return out
+
+
+def _late_boxes(perc: FramePerception, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
+    """Per receiver, each live slot's own boxes whose centres lie in cells of its grid marked 1."""
+    n_a = len(perc.grids)
+    h, w = regions.shape[-2:]
+    boxes = np.concatenate(perc.local_boxes)
+    owner = np.repeat(np.arange(n_a), [len(b) for b in perc.local_boxes])
+    out = []
+    for k, i in enumerate(receivers):
+        grid = perc.grids[i]
+        slot_of = np.full(n_a, -1)
+        slot_of[geo.slots[i]] = np.arange(n_a - 1)
+        p = slot_of[owner]
         rows, cols = grid.cell_of(boxes[:, :2])
-        ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-        sel = np.zeros(len(boxes), dtype=bool)
-        sel[ok] = regions[p, rows[ok], cols[ok]] == 1
-        out.append(boxes[sel])
+        ok = (p >= 0) & (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        ok[ok] = geo.live[i, p[ok]] & (regions[k, p[ok], rows[ok], cols[ok]] == 1)
+        out.append([boxes[ok & (p == q)] for q in range(n_a - 1)])
     return out
 
 

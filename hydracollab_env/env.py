@@ -51,7 +51,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .comm import Delivery, comm_geometry, deliver, peer_slots
+from .comm import Delivery, comm_geometry, deliver_all, peer_slots
 from .config import Config, make_config
 from .fusion import fuse
 from .metrics import comm_log2, frame_ap_batch
@@ -200,7 +200,7 @@ class HydraCollabEnv(ParallelEnv):
         request, regions = self._parse_actions(actions)
         cfg = self.config
         perc, geo = self._perc, self._geo
-        deliveries = [deliver(perc, geo, i, request[i], regions[i], cfg) for i in range(len(self.agents))]
+        deliveries = deliver_all(perc, geo, request, regions, cfg)
         fused = fuse(perc, geo, deliveries, cfg)
         fused = [in_roi(b, perc, i) for i, b in enumerate(fused)]
         aps = frame_ap_batch(fused, self._gt, cfg.reward.iou)
@@ -275,8 +275,8 @@ class HydraCollabEnv(ParallelEnv):
             }
         return out
 
-    def _parse_actions(self, actions) -> tuple[list, list]:
-        """Validate every action before touching any state; (request (P, T) bool, regions (P, H, W)) per agent."""
+    def _parse_actions(self, actions) -> tuple[np.ndarray, np.ndarray]:
+        """Validate every action before touching any state -> request (A, P, T) bool, regions (A, P, H, W)."""
         if not isinstance(actions, Mapping):
             raise ActionError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
         missing = [a for a in self.agents if a not in actions]
@@ -298,7 +298,7 @@ class HydraCollabEnv(ParallelEnv):
             reg = _int_array(agent, "regions", act["regions"], reg_shape, 2, space)
             requests.append(req.reshape(self.n_peers, self.n_types).astype(bool))
             regions.append(reg)
-        return requests, regions
+        return np.stack(requests), np.stack(regions)
 
 
 def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:

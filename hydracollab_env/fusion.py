@@ -22,7 +22,7 @@ import numpy as np
 from .bev import E, CellSums, cell_sums
 from .comm import CommGeometry
 from .config import Config
-from .perception import FramePerception, decode, nms_keep
+from .perception import FramePerception, decode
 
 
 def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -71,29 +71,25 @@ def _max_out(cs: CellSums, n_contrib: int) -> CellSums:
 
 
 def fuse(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config) -> list:
-    """Fused detections (K_i, 6) of every receiver (world frame, falling score)."""
+    """Fused detections (K_i, 6) of every receiver (world frame, falling score).
+
+    Each receiver that got anything decodes its own + received entries, adds its
+    late boxes, and one rotated NMS (batched over receivers) settles overlaps.
+    Receivers that got nothing keep their own detections.
+    """
     n_a = len(perc.grids)
     out = [perc.local_boxes[i] for i in range(n_a)]
-    receivers = [i for i in range(n_a) if deliveries[i].sensor_cells.any()]
-    if receivers:
-        idx, rec, who = fused_entries(perc, geo, receivers, deliveries)
-        grids = [perc.grids[i] for i in receivers]
-        sp = perc.splats.select(idx)
-        if config.comm.fusion == "max":
-            cs = _max_out(cell_sums(sp, rec * n_a + who, [g for g in grids for _ in range(n_a)]), n_a)
-        else:
-            cs = cell_sums(sp, rec, grids)
-        for k, boxes in enumerate(decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
-            out[receivers[k]] = boxes
-    merge = [i for i, d in enumerate(deliveries) if any(len(b) for b in d.late)]
-    if merge:  # one batched NMS over every receiver's own + late boxes
-        parts = [np.concatenate([out[i]] + deliveries[i].late, axis=0) for i in merge]
-        group = np.repeat(np.arange(len(merge)), [len(b) for b in parts])
-        boxes = np.concatenate(parts)
-        order = np.lexsort((-boxes[:, 5], group))
-        boxes, group = boxes[order], group[order]
-        keep = nms_keep(boxes, group, config.bev.nms_iou)
-        boxes, group = boxes[keep], group[keep]
-        for k, i in enumerate(merge):
-            out[i] = boxes[group == k]
+    touched = [i for i, d in enumerate(deliveries) if d.sensor_cells.any() or any(len(b) for b in d.late)]
+    if not touched:
+        return out
+    grids = [perc.grids[i] for i in touched]
+    idx, rec, who = fused_entries(perc, geo, touched, deliveries)
+    sp = perc.splats.select(idx)
+    if config.comm.fusion == "max":
+        cs = _max_out(cell_sums(sp, rec * n_a + who, [g for g in grids for _ in range(n_a)]), n_a)
+    else:
+        cs = cell_sums(sp, rec, grids)
+    late = [np.concatenate(deliveries[i].late) for i in touched]
+    for k, boxes in enumerate(decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou, late)):
+        out[touched[k]] = boxes
     return out

@@ -96,10 +96,38 @@ def rotated_iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
 
 
-def candidate_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (i, j) whose bounding circles touch: the only pairs with IoU > 0."""
-    d2 = (a[:, None, 0] - b[None, :, 0]) ** 2 + (a[:, None, 1] - b[None, :, 1]) ** 2
-    return np.nonzero(d2 < (_radius(a)[:, None] + _radius(b)[None, :]) ** 2)
+def candidate_pairs(a: np.ndarray, b: np.ndarray, group_a: np.ndarray | None = None, group_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j), sorted by i then j, whose bounding circles touch (the only
+    pairs with IoU > 0) and, if groups are given, whose groups agree.
+
+    Sort-and-sweep along x: each box of `a` only looks at the boxes of `b` (sorted
+    by group, then x) within its reach, so the cost grows with the pairs found.
+    """
+    n, m = len(a), len(b)
+    if n == 0 or m == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    ra, rb = _radius(a), _radius(b)
+    reach = ra + rb.max()
+    span = 4.0 * (np.abs(a[:, 0]).max() + np.abs(b[:, 0]).max() + reach.max() + 1.0)  # separates groups
+    ga = np.zeros(n) if group_a is None else group_a * span
+    gb = np.zeros(m) if group_b is None else group_b * span
+    key_b = gb + b[:, 0]
+    order = np.argsort(key_b, kind="stable")
+    key_sorted = key_b[order]
+    key_a = ga + a[:, 0]
+    lo = np.searchsorted(key_sorted, key_a - reach, side="left")
+    hi = np.searchsorted(key_sorted, key_a + reach, side="right")
+    cnt = hi - lo
+    ii = np.repeat(np.arange(n), cnt)
+    pos = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)
+    jj = order[pos]
+    d2 = (a[ii, 0] - b[jj, 0]) ** 2 + (a[ii, 1] - b[jj, 1]) ** 2
+    ok = d2 < (ra[ii] + rb[jj]) ** 2
+    if group_a is not None:
+        ok &= group_a[ii] == group_b[jj]
+    ii, jj = ii[ok], jj[ok]
+    srt = np.lexsort((jj, ii))
+    return ii[srt], jj[srt]
 
 
 def rotated_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -172,9 +200,7 @@ def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS) -> l
         allg = np.concatenate(gts)
         gp = np.repeat(np.arange(len(preds)), n_p)
         gg = np.repeat(np.arange(len(gts)), n_g)
-        ii, jj = candidate_pairs(allp, allg)
-        same = gp[ii] == gg[jj]
-        ii, jj = ii[same], jj[same]
+        ii, jj = candidate_pairs(allp, allg, gp, gg)
         iou = rotated_iou_pairs(allp[ii], allg[jj])
         order = np.lexsort((-iou, ii))  # by prediction (score order), then falling IoU
         ii, jj, iou = ii[order], jj[order], iou[order]

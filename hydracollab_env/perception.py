@@ -55,9 +55,9 @@ def nms_keep(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.n
     keep = np.ones(len(boxes), dtype=bool)
     if len(boxes) <= 1:
         return keep
-    ii, jj = candidate_pairs(boxes, boxes)
-    same = (ii < jj) & (group[ii] == group[jj])
-    ii, jj = ii[same], jj[same]
+    ii, jj = candidate_pairs(boxes, boxes, group, group)
+    upper = ii < jj
+    ii, jj = ii[upper], jj[upper]
     if len(ii) == 0:
         return keep
     over = rotated_iou_pairs(boxes[ii], boxes[jj]) > iou_threshold
@@ -67,9 +67,10 @@ def nms_keep(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.n
     return keep
 
 
-def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float) -> list:
+def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, extra: list | None = None) -> list:
     """Sparse feature maps -> per map boxes (K, 6): confidence peaks >= threshold
-    (a cell at least as confident as its 8 neighbours), then rotated NMS."""
+    (a cell at least as confident as its 8 neighbours), with `extra` boxes per map
+    added (e.g. late boxes), then rotated NMS per map (skipped if nms_iou is None)."""
     ev = cs.values[:, E]
     pad = np.zeros((cs.n_slots, cs.height + 2, cs.width + 2))
     pad[cs.slot, cs.row + 1, cs.col + 1] = ev
@@ -94,10 +95,14 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float) -> list:
         ],
         axis=1,
     )
+    if extra is not None:
+        boxes = np.concatenate([boxes] + list(extra))
+        a = np.concatenate([a, np.repeat(np.arange(len(extra)), [len(b) for b in extra])])
     order = np.lexsort((-boxes[:, 5], a))  # by map, then falling score
     boxes, a = boxes[order], a[order]
-    keep = nms_keep(boxes, a, nms_iou)
-    boxes, a = boxes[keep], a[keep]
+    if nms_iou is not None:
+        keep = nms_keep(boxes, a, nms_iou)
+        boxes, a = boxes[keep], a[keep]
     bounds = np.searchsorted(a, np.arange(cs.n_slots + 1))
     return [boxes[bounds[k] : bounds[k + 1]] for k in range(cs.n_slots)]
 

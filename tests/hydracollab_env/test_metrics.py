@@ -102,3 +102,30 @@ def test_voc_ap_interpolates_all_points():
 def test_comm_log2():
     assert comm_log2(0) == 0.0
     assert comm_log2(1024) == 10.0
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(box, min_size=0, max_size=12), st.lists(box, min_size=0, max_size=12), st.integers(0, 3))
+def test_sweep_candidate_pairs_find_every_overlapping_pair(a, b, n_groups):
+    from hydracollab_env.metrics import candidate_pairs
+
+    a, b = np.array(a).reshape(-1, 5), np.array(b).reshape(-1, 5)
+    rng = np.random.default_rng(len(a) * 31 + len(b))
+    ga = rng.integers(0, n_groups + 1, len(a))
+    gb = rng.integers(0, n_groups + 1, len(b))
+    ii, jj = candidate_pairs(a, b, ga, gb)
+    iou = rotated_iou_reference(a, b) if len(a) and len(b) else np.zeros((len(a), len(b)))
+    want = {(i, j) for i, j in zip(*np.nonzero(iou > 0)) if ga[i] == gb[j]}
+    assert want <= set(zip(ii.tolist(), jj.tolist()))
+    assert all(ga[i] == gb[j] for i, j in zip(ii, jj))
+
+
+def test_iou_of_identical_flipped_touching_and_nested_boxes():
+    a = np.array([[0, 0, 4, 2, 0.3]])
+    cases = [([0, 0, 4, 2, 0.3], 1.0), ([0, 0, 4, 2, 0.3 + np.pi], 1.0), ([0, 0, 2, 1, 0.3], 0.25)]
+    for other, want in cases:
+        assert rotated_iou(a, np.array([other]))[0, 0] == pytest.approx(want, abs=1e-9)
+    axis = np.array([[0, 0, 4, 2, 0.0]])
+    assert rotated_iou(axis, np.array([[4, 0, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.0, abs=1e-9)  # edge contact
+    assert rotated_iou(axis, np.array([[0, 2, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.0, abs=1e-9)
+    assert rotated_iou(axis, np.array([[1, 0, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.6, abs=1e-9)
