@@ -12,6 +12,7 @@ writes a PNG of the middle frame.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -54,6 +55,7 @@ def run(policy: str, episode: int, threshold: float, png: str | None) -> dict:
         if png and step == env.config.episode.max_cycles // 2:
             import matplotlib.image
 
+            Path(png).parent.mkdir(parents=True, exist_ok=True)
             matplotlib.image.imsave(png, env.render())
     return {a: (acc[a].ap(), float(np.mean(n_bytes[a]))) for a in env.possible_agents}
 

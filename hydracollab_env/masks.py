@@ -47,15 +47,21 @@ def where2comm_mask(peer_conf: np.ndarray, threshold: float, smooth: bool = True
     return mask
 
 
+def smooth_mask(mask: np.ndarray, keep: float = 0.5) -> np.ndarray:
+    """Gaussian-smoothed boundary of a binary mask: a cell is in when the Gaussian-weighted
+    share of its neighbourhood inside the mask is at least `keep` (0.5: majority)."""
+    return gaussian_smooth(mask) >= keep
+
+
 def adaptive_masks(ego_conf: np.ndarray, peer_conf: np.ndarray, threshold: float, smooth: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(intermediate, late) bool masks of HydraCollab's collaboration identification."""
     ego = ego_conf >= threshold
     peer = peer_conf >= threshold
     inter = ego & peer
     late = peer & ~inter
-    if smooth:  # widen both masks over their boundaries; intermediate wins where they meet
-        inter = gaussian_smooth(inter) >= 0.1
-        late = (gaussian_smooth(late) >= 0.1) & ~inter & (gaussian_smooth(peer) > 0)
+    if smooth:  # intermediate wins where the smoothed masks meet
+        inter = smooth_mask(inter)
+        late = smooth_mask(late) & ~inter
     return inter, late
 
 

@@ -1,0 +1,20 @@
+"""``upper_bound``: every feature type of every peer in range, in every cell, as
+intermediate features (the "Upperbound" rows: early/intermediate collaboration
+without any bandwidth limit)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import register
+from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_of
+
+
+@register("upper_bound")
+class UpperBound(RulePolicy):
+    def __init__(self, feature_types: tuple | None = None, seed: int | None = None):
+        pass
+
+    def act_one(self, obs: dict) -> dict:
+        p, t, h, w = shape_of(obs)
+        return action(available_types(obs)[1], np.full((p, h, w), INTERMEDIATE), obs["peer_mask"])

@@ -1,0 +1,53 @@
+"""``where2comm``: Where2comm's spatial-confidence selection (Hu et al., NeurIPS 2022).
+
+Each peer sends, as intermediate features, the cells where its (Gaussian-smoothed,
+k = 5, sigma = 1) spatial confidence is at least ``threshold`` (lambda). Where2comm
+has one feature per agent, so the peer's sensors go uniformly: its fused type (the
+available type built from the most sensors; every available type where no type
+fuses them, e.g. one camera per type). With ``request=True`` a cell is also asked
+for only where the ego's own confidence is low (Where2comm's request map 1 - c_i).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hydracollab_env.masks import where2comm_mask
+
+from . import register
+from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_of, threshold_points
+
+V2X_TYPES = ("lidar", "radar", "lidar+radar")
+
+
+def fused_types(feature_types: tuple, available: np.ndarray) -> np.ndarray:
+    """(P, T) bool: per peer, its fused type, or all its types when none fuses the others."""
+    parts = np.array([len(t.split("+")) for t in feature_types])
+    out = np.zeros_like(available, dtype=bool)
+    for p, av in enumerate(available):
+        if not av.any():
+            continue
+        best = np.max(np.where(av, parts, 0))
+        out[p] = av & (parts == best) if best > 1 else av
+    return out
+
+
+@register("where2comm")
+class Where2comm(RulePolicy):
+    def __init__(self, threshold: float = 0.3, smooth: bool = True, request: bool = False, feature_types: tuple = V2X_TYPES, seed: int | None = None):
+        if not 0.0 <= threshold <= 1.0:
+            raise ValueError(f"where2comm threshold: expected [0, 1], got {threshold}")
+        self.threshold, self.smooth, self.request = float(threshold), bool(smooth), bool(request)
+        self.feature_types = tuple(feature_types)
+
+    @classmethod
+    def pareto_points(cls, feature_types: tuple, quick: bool) -> list:
+        return threshold_points(quick)
+
+    def act_one(self, obs: dict) -> dict:
+        own_av, peer_av = available_types(obs)
+        req = fused_types(self.feature_types, peer_av)  # (P, T)
+        peer_conf = np.max(np.where(req[:, :, None, None], obs["peers"], 0.0), axis=1)  # (P, H, W)
+        ego = obs["own"].max(axis=0) if self.request else None
+        mask = where2comm_mask(peer_conf, self.threshold, self.smooth, ego)
+        return action(req, np.where(mask, INTERMEDIATE, 0), obs["peer_mask"])

@@ -1,0 +1,67 @@
+"""Run a policy over a split's episodes: dataset-level AP, bytes, gate selection rates.
+
+Every policy is compared on identical replayed frames (episodes 0..n-1 of the
+split), as methods are compared on one dataset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .metrics import IOU_THRESHOLDS, APAccumulator, comm_log2
+
+
+@dataclass
+class EvalResult:
+    ap: dict  # IoU threshold -> dataset-level AP (all agents' frames pooled)
+    bytes_per_frame: float  # mean delivered bytes per receiver per frame
+    comm_log2: float  # log2 of bytes_per_frame (the paper's "Comm (log2)")
+    selection: dict  # feature type -> share of (receiver, live peer, frame) slots requesting it
+    frames: int  # env frames evaluated
+    agent_frames: int  # receiver-frames pooled into the AP
+    reward: float = 0.0  # mean reward per agent per frame
+    extra: dict = field(default_factory=dict)
+
+
+def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: str = "") -> EvalResult:
+    """Run `policy` on the given episodes (count or indices) of the env's split."""
+    from tqdm.auto import tqdm
+
+    eps = list(range(episodes)) if isinstance(episodes, int) else list(episodes)
+    n_types = env.n_types
+    acc = APAccumulator(IOU_THRESHOLDS)
+    n_bytes, rewards = [], []
+    picked = np.zeros(n_types)
+    slots = 0
+    frames = 0
+    bar = tqdm(total=len(eps) * env.config.episode.max_cycles, desc=desc or getattr(policy, "name", "policy"), disable=not progress, leave=False)
+    for k, ep in enumerate(eps):
+        policy.reset(seed=k)
+        obs, _ = env.reset(seed=k, options={"episode": ep})
+        while env.agents:
+            actions = policy.act(obs)
+            for a, act in actions.items():
+                live = np.asarray(obs[a]["peer_mask"], dtype=bool)
+                req = np.asarray(act["request"]).reshape(-1, n_types).astype(bool)
+                picked += req[live].sum(axis=0)
+                slots += int(live.sum())
+            obs, rew, _, _, info = env.step(actions)
+            for a in info:
+                acc.add(env.last_detections[a], env.last_gt[a])
+                n_bytes.append(info[a]["bytes"])
+                rewards.append(rew[a])
+            frames += 1
+            bar.update()
+    bar.close()
+    mean_bytes = float(np.mean(n_bytes)) if n_bytes else 0.0
+    return EvalResult(
+        ap=acc.ap(),
+        bytes_per_frame=mean_bytes,
+        comm_log2=comm_log2(mean_bytes),
+        selection={t: float(picked[i] / max(slots, 1)) for i, t in enumerate(env.config.feature_types)},
+        frames=frames,
+        agent_frames=acc.n_frames,
+        reward=float(np.mean(rewards)) if rewards else 0.0,
+    )

@@ -1,0 +1,60 @@
+#!/usr/bin/env python
+"""Evaluate one policy on a split's replayed episodes.
+
+    python scripts/evaluate.py --policy where2comm --param threshold=0.3
+    python scripts/evaluate.py --policy fixed_gate --param type=radar --episodes 4 --json
+
+Prints AP@0.3/0.5/0.7 (dataset-level, all agents' frames pooled), bytes per
+receiver per frame (mean), Comm (log2), the selection rate of each feature type
+and the frames evaluated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import baselines
+import hydracollab_env as hc
+from hydracollab_env.evaluation import evaluate
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", required=True, help=f"one of {baselines.available()}")
+    ap.add_argument("--param", action="append", default=[], metavar="K=V", help="policy parameter (repeatable)")
+    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
+    ap.add_argument("--episodes", type=int, default=None, help="episodes to evaluate (default: the whole split)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args()
+    env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": args.split})
+    params = baselines.parse_params(args.param)
+    policy = baselines.make_for(env, args.policy, **params)
+    n = env.n_episodes if args.episodes is None else min(args.episodes, env.n_episodes)
+    r = evaluate(env, policy, n, progress=not args.json, desc=args.policy)
+    out = {
+        "policy": args.policy,
+        "params": params,
+        "scenario": args.scenario,
+        "split": args.split,
+        "ap@0.3": r.ap[0.3],
+        "ap@0.5": r.ap[0.5],
+        "ap@0.7": r.ap[0.7],
+        "bytes_per_frame": r.bytes_per_frame,
+        "comm_log2": r.comm_log2,
+        "selection": r.selection,
+        "frames": r.frames,
+        "agent_frames": r.agent_frames,
+    }
+    if args.json:
+        print(json.dumps(out))
+        return
+    print(f"{args.policy} {params} on {args.scenario}/{args.split}: {r.frames} frames x {len(env.possible_agents)} agents")
+    print(f"{'AP@0.3':>8}{'AP@0.5':>8}{'AP@0.7':>8}{'bytes/frame':>14}{'Comm(log2)':>12}")
+    print(f"{r.ap[0.3]:>8.3f}{r.ap[0.5]:>8.3f}{r.ap[0.7]:>8.3f}{r.bytes_per_frame:>14.0f}{r.comm_log2:>12.2f}")
+    print("selection rate per feature type: " + ", ".join(f"{t} {v:.2f}" for t, v in r.selection.items()))
+
+
+if __name__ == "__main__":
+    main()

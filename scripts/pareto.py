@@ -1,0 +1,204 @@
+#!/usr/bin/env python
+"""Accuracy / bandwidth comparison of every registered policy on identical frames.
+
+    python scripts/pareto.py --quick --out out/pareto      # < 5 min on 2 cores
+    python scripts/pareto.py --out out/pareto_full         # the whole test split, finer sweeps
+
+Sweeps each policy over its knob (lambda for threshold policies, the type for the
+fixed gate, one point for fixed policies, checkpoints for learned ones) on the
+same replayed episodes, and writes to --out:
+
+- results.csv: policy, param, ap@0.3, ap@0.5, ap@0.7, bytes_per_frame, comm_log2,
+  frames, sel_<type> (selection rate per feature type); one row per point,
+  written atomically as it finishes; rerunning resumes where it stopped;
+- pareto.png: AP@0.7 against Comm (log2), each policy labelled, the front drawn;
+- tables.md: the paper-style comparison table and the gate-type ablation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+import baselines
+import hydracollab_env as hc
+from hydracollab_env.evaluation import evaluate
+
+LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
+DEFAULT_POINT = {"where2comm": "threshold=0.3", "hydracollab_rule": "threshold=0.3", "oracle": "iou=0.7"}
+
+
+def param_key(params: dict) -> str:
+    return ",".join(f"{k}={params[k]}" for k in sorted(params)) or "-"
+
+
+def columns(feature_types: tuple) -> list:
+    return ["policy", "param", "ap@0.3", "ap@0.5", "ap@0.7", "bytes_per_frame", "comm_log2", "frames"] + [f"sel_{t}" for t in feature_types]
+
+
+def read_rows(path: Path) -> list:
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def write_rows(path: Path, rows: list, cols: list) -> None:
+    """Whole file to a temporary sibling, then an atomic rename: never a half row."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def sweep(feature_types: tuple, quick: bool, only: list | None) -> list:
+    points = []
+    for name in baselines.available():
+        if only and name not in only:
+            continue
+        cls = baselines._REGISTRY[name]
+        for params in cls.pareto_points(feature_types, quick):
+            points.append((name, params))
+    return points
+
+
+def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Indices of the points no other point beats (lower x and higher y), by x."""
+    order = np.lexsort((-y, x))
+    front, best = [], -np.inf
+    for k in order:
+        if y[k] > best:
+            front.append(k)
+            best = y[k]
+    return np.array(front, dtype=int)
+
+
+def plot(rows: list, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 6), dpi=110)
+    names = sorted({r["policy"] for r in rows})
+    cmap = plt.get_cmap("tab20")
+    for k, name in enumerate(names):
+        pts = sorted((float(r["comm_log2"]), float(r["ap@0.7"]), r["param"]) for r in rows if r["policy"] == name)
+        xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+        style = "o-" if len(pts) > 1 and name not in ("fixed_gate",) else "o"
+        ax.plot(xs, ys, style, color=cmap(k % 20), label=LABELS.get(name, name), ms=6, lw=1.2)
+        if name == "fixed_gate":
+            for x, y, prm in pts:
+                ax.annotate(prm.replace("type=", ""), (x, y), xytext=(4, -10), textcoords="offset points", fontsize=7, color=cmap(k % 20))
+        else:
+            ax.annotate(name, (xs[-1], ys[-1]), xytext=(4, 4), textcoords="offset points", fontsize=8, color=cmap(k % 20))
+    x = np.array([float(r["comm_log2"]) for r in rows])
+    y = np.array([float(r["ap@0.7"]) for r in rows])
+    f = pareto_front(x, y)
+    ax.step(x[f], y[f], where="post", color="k", ls="--", lw=1, alpha=0.6, label="Pareto front")
+    ax.set_xlabel("Comm (log2 bytes per receiver per frame)")
+    ax.set_ylabel("AP@0.7")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def tables(rows: list, feature_types: tuple, meta: dict) -> str:
+    def pick(name: str, param: str | None = None):
+        cand = [r for r in rows if r["policy"] == name and (param is None or r["param"] == param)]
+        return cand[0] if cand else None
+
+    out = [f"# {meta['scenario']} / {meta['split']}: {meta['episodes']} episodes, {meta['frames']} frames", ""]
+    out += ["## Method comparison (AP as fractions; Comm = log2 bytes per receiver per frame)", ""]
+    out += ["| Method | param | AP@0.3 | AP@0.5 | AP@0.7 | bytes/frame | Comm (log2) |", "|---|---|---|---|---|---|---|"]
+    order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "hydracollab_rule", "upper_bound", "oracle"]
+    names = order + sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"})
+    for name in names:
+        r = pick(name, DEFAULT_POINT.get(name))
+        if r is None:
+            r = pick(name)
+        if r is None:
+            continue
+        label = LABELS.get(name, name) + (" (privileged)" if name == "oracle" else "")
+        out.append(f"| {label} | {r['param']} | {float(r['ap@0.3']):.3f} | {float(r['ap@0.5']):.3f} | {float(r['ap@0.7']):.3f} | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
+    out += ["", "## Gate-type ablation (cells by Where2comm's rule at lambda = 0.3 unless stated)", ""]
+    head = "| Gate | AP@0.7 | Comm (log2) | " + " | ".join(f"sel {t}" for t in feature_types) + " |"
+    out += [head, "|" + "---|" * (3 + len(feature_types))]
+    gate_rows = [(f"fixed: {r['param'].replace('type=', '')}", r) for r in rows if r["policy"] == "fixed_gate"]
+    for name, param, label in (("random_gate", None, "random"), ("hydracollab_rule", "threshold=0.3", "hydracollab_rule (confidence heuristic + adaptive masks)")):
+        r = pick(name, param)
+        if r is not None:
+            gate_rows.append((label, r))
+    for name in sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"}):
+        for r in rows:
+            if r["policy"] == name:
+                gate_rows.append((f"{name} {r['param']}", r))
+    for label, r in gate_rows:
+        sel = " | ".join(f"{float(r[f'sel_{t}']):.2f}" for t in feature_types)
+        out.append(f"| {label} | {float(r['ap@0.7']):.3f} | {float(r['comm_log2']):.2f} | {sel} |")
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="out/pareto", help="output folder (results.csv, pareto.png, tables.md)")
+    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
+    ap.add_argument("--quick", action="store_true", help="3 episodes, coarse sweeps (< 5 min on 2 cores)")
+    ap.add_argument("--episodes", type=int, default=None, help="episodes to evaluate (default: 3 with --quick, else the split)")
+    ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's)")
+    ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")
+    ap.add_argument("--policies", default=None, help="comma-separated subset of policies")
+    args = ap.parse_args()
+    over: dict = {"scene": {"mode": "replay", "split": args.split}}
+    if args.max_cycles:
+        over["episode"] = {"max_cycles": args.max_cycles}
+    if args.bank_episodes:
+        over["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
+    env = hc.parallel_env(args.scenario, **over)
+    ft = tuple(env.config.feature_types)
+    n_eps = args.episodes or (3 if args.quick else env.n_episodes)
+    n_eps = min(n_eps, env.n_episodes)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"scenario": args.scenario, "split": args.split, "episodes": n_eps, "frames": n_eps * env.config.episode.max_cycles, "quick": bool(args.quick), "bank": env.config.scene_key()}
+    meta_path = out / "run.json"
+    if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
+        raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
+    meta_path.write_text(json.dumps(meta, indent=1))
+    cols = columns(ft)
+    csv_path = out / "results.csv"
+    rows = read_rows(csv_path)
+    done = {(r["policy"], r["param"]) for r in rows}
+    from tqdm.auto import tqdm
+
+    todo = [(n, p) for n, p in sweep(ft, args.quick, args.policies.split(",") if args.policies else None) if (n, param_key(p)) not in done]
+    for name, params in tqdm(todo, desc="pareto sweep"):
+        policy = baselines.make_for(env, name, **params)
+        r = evaluate(env, policy, n_eps)
+        row = {"policy": name, "param": param_key(params), "ap@0.3": r.ap[0.3], "ap@0.5": r.ap[0.5], "ap@0.7": r.ap[0.7], "bytes_per_frame": r.bytes_per_frame, "comm_log2": r.comm_log2, "frames": r.frames}
+        row.update({f"sel_{t}": r.selection[t] for t in ft})
+        rows.append({k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()})
+        write_rows(csv_path, rows, cols)
+    plot(rows, out / "pareto.png", f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames x {len(env.possible_agents)} agents")
+    (out / "tables.md").write_text(tables(rows, ft, meta))
+    print((out / "tables.md").read_text())
+    print(f"wrote {csv_path}, {out / 'pareto.png'}, {out / 'tables.md'}")
+
+
+if __name__ == "__main__":
+    main()

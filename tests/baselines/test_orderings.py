@@ -1,0 +1,60 @@
+"""The ordering of the paper's comparison and ablation, on the v2xr test split (quick sweep setting)."""
+
+import numpy as np
+import pytest
+
+import baselines
+import hydracollab_env as hc
+from hydracollab_env.evaluation import evaluate
+
+
+@pytest.fixture(scope="module")
+def res():
+    env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test"})
+    points = {
+        "no_comm": ("no_comm", {}),
+        "upper": ("upper_bound", {}),
+        "w2c": ("where2comm", {"threshold": 0.3}),
+        "w2c_best": ("where2comm", {"threshold": 0.1}),
+        "lidar": ("fixed_gate", {"type": "lidar"}),
+        "radar": ("fixed_gate", {"type": "radar"}),
+        "random": ("random_gate", {}),
+        "rule": ("hydracollab_rule", {"threshold": 0.3}),
+        "oracle": ("oracle", {"iou": 0.7}),
+    }
+    out = {k: evaluate(env, baselines.make_for(env, n, **p), 3) for k, (n, p) in points.items()}
+    out["sweep"] = [evaluate(env, baselines.make_for(env, "where2comm", threshold=t), 2).bytes_per_frame for t in (0.1, 0.3, 0.5, 0.7)]
+    return out
+
+
+@pytest.mark.slow
+def test_upper_bound_at_least_where2comm_at_least_no_comm(res):
+    assert res["upper"].ap[0.7] >= res["w2c"].ap[0.7] >= res["no_comm"].ap[0.7] + 0.1
+
+
+@pytest.mark.slow
+def test_gate_ablation_order_lidar_random_radar(res):
+    assert res["lidar"].ap[0.7] > res["random"].ap[0.7] > res["radar"].ap[0.7]
+    assert res["lidar"].ap[0.7] - res["radar"].ap[0.7] > 0.1
+
+
+@pytest.mark.slow
+def test_adaptive_rule_halves_where2comm_bytes_at_no_more_than_one_point_lower(res):
+    assert res["rule"].bytes_per_frame < 0.5 * res["w2c"].bytes_per_frame
+    assert res["rule"].ap[0.7] >= res["w2c"].ap[0.7] - 0.01
+
+
+@pytest.mark.slow
+def test_where2comm_bytes_fall_monotonically_with_lambda(res):
+    b = res["sweep"]
+    assert all(x > y for x, y in zip(b, b[1:]))
+
+
+@pytest.mark.slow
+def test_oracle_is_not_beaten_by_any_policy(res):
+    o = res["oracle"]
+    for k, r in res.items():
+        if k in ("oracle", "sweep"):
+            continue
+        assert not (r.ap[0.7] > o.ap[0.7] and r.bytes_per_frame <= o.bytes_per_frame), k
+    assert o.ap[0.7] > max(r.ap[0.7] for k, r in res.items() if k not in ("oracle", "sweep"))

@@ -1,0 +1,80 @@
+import pkgutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import baselines
+import hydracollab_env as hc
+from conftest import SMALL
+
+PARAMS = {"fixed_gate": [{"type": "lidar"}, {"type": "radar"}, {"type": "lidar+radar"}], "where2comm": [{}, {"request": True, "smooth": False}]}
+
+
+def policy_cases():
+    for name in baselines.available():
+        for params in PARAMS.get(name, [{}]):
+            yield name, params
+
+
+@pytest.fixture(scope="module")
+def env():
+    return hc.parallel_env("v2xr", agents={"per_agent_suites": {"cav_1": ["lidar"], "rsu_0": ["radar"]}}, **SMALL)
+
+
+def test_registry_lists_every_policy_module():
+    folder = Path(baselines.__file__).parent
+    modules = {m.name for m in pkgutil.iter_modules([str(folder)])} - {"protocol"}
+    assert modules <= set(baselines.available())
+    assert {"no_comm", "upper_bound", "late_only", "where2comm", "fixed_gate", "random_gate", "hydracollab_rule", "who2com", "when2com", "oracle"} <= set(baselines.available())
+
+
+def test_unknown_policy_and_bad_parameters_are_named():
+    with pytest.raises(KeyError, match="nope"):
+        baselines.make("nope")
+    with pytest.raises(TypeError, match="where2comm"):
+        baselines.make("where2comm", lamda=0.3)
+    with pytest.raises(ValueError, match="type"):
+        baselines.make("fixed_gate", type="sonar")
+    with pytest.raises(ValueError, match="privileged"):
+        baselines.make("oracle")
+
+
+@pytest.mark.parametrize("name, params", list(policy_cases()))
+def test_policy_actions_lie_in_the_action_space_for_every_agent(env, name, params):
+    policy = baselines.make_for(env, name, **params)
+    obs, _ = env.reset(seed=1, options={"episode": 0})
+    for _ in range(3):
+        actions = policy.act(obs)
+        assert set(actions) == set(env.agents)
+        for a, act in actions.items():
+            assert env.action_space(a).contains({"request": np.asarray(act["request"], dtype=np.int8), "regions": act["regions"]}), (name, a)
+            req = np.asarray(act["request"]).reshape(env.n_peers, env.n_types).astype(bool)
+            assert not req[~obs[a]["peer_mask"].astype(bool)].any()  # nothing asked of a dead slot
+            if name not in ("upper_bound",):
+                peers_av = obs[a]["available"].reshape(env.n_peers + 1, env.n_types)[1:].astype(bool)
+                assert not (req & ~peers_av).any(), (name, a)  # nothing asked that the peer lacks
+        obs, _, _, _, info = env.step(actions)
+        assert all(0 <= i["ap"] <= 1 for i in info.values())
+
+
+def test_random_gate_is_seeded():
+    env = hc.parallel_env("v2xr", **SMALL)
+    obs, _ = env.reset(seed=0)
+    a = baselines.make_for(env, "random_gate", seed=3).act(obs)
+    b = baselines.make_for(env, "random_gate", seed=3).act(obs)
+    c = baselines.make_for(env, "random_gate", seed=4).act(obs)
+    assert all(np.array_equal(a[k]["request"], b[k]["request"]) for k in a)
+    assert any(not np.array_equal(a[k]["request"], c[k]["request"]) for k in a)
+
+
+def test_hydracollab_masks_send_features_where_both_are_confident_and_boxes_where_only_the_peer_is():
+    from hydracollab_env.masks import INTERMEDIATE, LATE, adaptive_masks, regions_from_masks
+
+    ego = np.zeros((32, 128))
+    peer = np.zeros((32, 128))
+    ego[10:13, 20:23] = peer[10:13, 20:23] = 0.9  # seen by both
+    peer[20:23, 80:83] = 0.9  # only the peer
+    reg = regions_from_masks(*adaptive_masks(ego, peer, 0.5))
+    assert reg[11, 21] == INTERMEDIATE and reg[21, 81] == LATE
+    assert reg[0, 0] == 0 and (reg == INTERMEDIATE).sum() <= 9 + 4 and (reg == LATE).sum() <= 9 + 4

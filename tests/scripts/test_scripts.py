@@ -1,0 +1,57 @@
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["--max-cycles", "4", "--bank-episodes", "2", "--episodes", "1"]
+
+
+def run(*args, timeout=600):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout, check=True)
+
+
+@pytest.mark.parametrize("script", ["scripts/bench.py", "scripts/evaluate.py", "scripts/pareto.py"])
+def test_every_script_has_help(script):
+    assert "usage" in run(script, "--help").stdout
+
+
+def test_pareto_quick_runs_end_to_end_resumes_and_is_deterministic(tmp_path):
+    out = tmp_path / "p"
+    pols = "no_comm,where2comm,fixed_gate,hydracollab_rule,oracle"
+    run("scripts/pareto.py", "--quick", "--out", str(out), "--policies", pols, *TINY)
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert {"policy", "param", "ap@0.3", "ap@0.5", "ap@0.7", "bytes_per_frame", "comm_log2", "frames"} <= set(rows[0])
+    assert len(rows) == 1 + 4 + 3 + 4 + 2
+    assert (out / "pareto.png").stat().st_size > 10_000
+    assert "Gate-type ablation" in (out / "tables.md").read_text()
+    for r in rows:
+        assert 0.0 <= float(r["ap@0.7"]) <= 1.0
+    first = (out / "results.csv").read_text()
+    # interrupted run: drop the last rows, rerun, get them back exactly once
+    lines = first.splitlines(keepends=True)
+    (out / "results.csv").write_text("".join(lines[:-3]))
+    run("scripts/pareto.py", "--quick", "--out", str(out), "--policies", pols, *TINY)
+    assert (out / "results.csv").read_text() == first
+    again = tmp_path / "q"
+    run("scripts/pareto.py", "--quick", "--out", str(again), "--policies", pols, *TINY)
+    assert (again / "results.csv").read_text() == first
+
+
+def test_evaluate_json_and_demo(tmp_path):
+    res = json.loads(run("scripts/evaluate.py", "--policy", "fixed_gate", "--param", "type=lidar", "--episodes", "1", "--json").stdout)
+    assert res["selection"]["lidar"] == 1.0 and res["frames"] == 50 and 0 <= res["ap@0.7"] <= 1
+    png = tmp_path / "sub" / "demo.png"
+    out = run("-m", "hydracollab_env.demo", "--out", str(png)).stdout
+    assert "AP@0.7" in out and png.stat().st_size > 10_000
+
+
+def test_bench_json_reports_the_three_rates():
+    res = json.loads(run("scripts/bench.py", "--seconds", "0.5", "--json").stdout)
+    for k in ("replay_steps_per_s", "live_steps_per_s", "highway_road_steps_per_s"):
+        assert res[k] > 0
