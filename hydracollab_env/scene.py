@@ -12,7 +12,6 @@ highway-env's observation is never computed.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import warnings
@@ -288,7 +287,3 @@ class SceneBank:
         bank = cls.generate(config, split, progress=progress)
         bank.save(path, config)
         return bank
-
-
-def config_fingerprint(config: Config) -> str:
-    return json.dumps(dataclasses.asdict(config.scene), sort_keys=True)

@@ -33,6 +33,17 @@ def synthetic_frame(boxes, agent_pose, agent_vehicle, heights=None, trucks=None,
     )
 
 
+def live_frame(config, seed: int, steps: int) -> Frame:
+    """Frame `steps` of the live highway-env scene `seed`."""
+    from hydracollab_env.scene import LiveScene
+
+    scene = LiveScene(config)
+    frame = scene.reset(seed)
+    for _ in range(steps):
+        frame = scene.advance()
+    return frame
+
+
 @pytest.fixture(scope="session")
 def small_overrides() -> dict:
     return {k: dict(v) for k, v in SMALL.items()}

@@ -6,17 +6,14 @@ from hypothesis import strategies as st
 import hydracollab_env as hc
 from hydracollab_env.comm import comm_geometry, deliver, peer_slots
 from hydracollab_env.perception import perceive
-from hydracollab_env.scene import LiveScene
+from conftest import live_frame
+from hydracollab_env.bev import warp
 
 
 @pytest.fixture(scope="module")
 def scene_perception():
     cfg = hc.make_config("v2xr", agents={"per_agent_suites": {"cav_2": ["lidar"]}})
-    scene = LiveScene(cfg)
-    f = scene.reset(1_000_002)
-    for _ in range(4):
-        f = scene.advance()
-    perc = perceive(f, cfg)
+    perc = perceive(live_frame(cfg, 1_000_002, 4), cfg)
     return cfg, perc, comm_geometry(perc, cfg)
 
 
@@ -108,3 +105,11 @@ def test_budget_trims_lowest_sender_confidence_first(scene_perception):
     kept = conf[cut.inter[:, 0]]
     dropped = conf[full.inter[:, 0] & ~cut.inter[:, 0]]
     assert kept.min() >= dropped.max()
+
+
+def test_sparse_peer_maps_equal_the_plain_warp_of_each_peer_map(scene_perception):
+    cfg, perc, geo = scene_perception
+    for i, row in enumerate(geo.slots):
+        for p, j in enumerate(row):
+            want = warp(perc.type_confidence[j], perc.grids[j], perc.grids[i]) if geo.live[i, p] else 0.0
+            assert np.array_equal(geo.peer_conf[i, p], np.broadcast_to(want, geo.peer_conf[i, p].shape))

@@ -1,24 +1,19 @@
 import numpy as np
 
-from conftest import synthetic_frame
+from conftest import live_frame, synthetic_frame
 from hydracollab_env import make_config
 from hydracollab_env.bev import rasterise_reference
 from hydracollab_env.comm import comm_geometry, deliver
 from hydracollab_env.fusion import fuse
 from hydracollab_env.metrics import frame_ap, rotated_iou
 from hydracollab_env.perception import decode_reference, nms, perceive
-from hydracollab_env.scene import LiveScene
 
 P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0}
 
 
 def test_sparse_decoder_agrees_with_dense_plain_loop_on_real_frames():
     cfg = make_config("v2xr")
-    scene = LiveScene(cfg)
-    f = scene.reset(1_000_001)
-    for _ in range(3):
-        f = scene.advance()
-    perc = perceive(f, cfg)
+    perc = perceive(live_frame(cfg, 1_000_001, 3), cfg)
     for a, grid in enumerate(perc.grids):
         dense = rasterise_reference(perc.detections.of(a, "lidar"), grid) + rasterise_reference(perc.detections.of(a, "radar"), grid, cfg.sensors.radar.geometry_weight)
         assert np.allclose(perc.features(a, ["lidar", "radar"], grid), dense, atol=1e-12)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from conftest import synthetic_frame
+from conftest import live_frame, synthetic_frame
 from hydracollab_env import make_config
 from hydracollab_env.perception import sensor_table
 from hydracollab_env.scene import LiveScene
@@ -33,10 +33,7 @@ def test_trucks_occlude_even_high_mounted_sensors():
 
 def test_vectorised_visibility_agrees_with_plain_loop_on_real_traffic():
     cfg = make_config("v2xr")
-    scene = LiveScene(cfg)
-    f = scene.reset(1_000_003)
-    for _ in range(5):
-        f = scene.advance()
+    f = live_frame(cfg, 1_000_003, 5)
     heights = np.array([1.9] * 4 + [6.0])
     fast = visibility(f, heights, 16).visible
     for a in range(len(heights)):
