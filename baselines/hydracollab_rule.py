@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydracollab_env.masks import adaptive_masks, regions_from_masks
+from hydracollab_env.masks import adaptive_regions
 
 from . import register
-from .protocol import RulePolicy, action, available_types, one_type_request, shape_of, threshold_points
+from .protocol import RulePolicy, action, available_types, one_type_request, threshold_points
 from .where2comm import V2X_TYPES
 
 
@@ -30,23 +30,6 @@ def crisp_gate(peer_conf: np.ndarray, ego_conf: np.ndarray, available: np.ndarra
     mean = np.where(n > 0, np.where(useful, peer_conf, 0.0).sum(axis=(2, 3)) / np.maximum(n, 1), 0.0)
     score = np.where(available, mean, -1.0)
     return np.where(available.any(axis=1), np.argmax(score, axis=1), -1)
-
-
-def adaptive_regions(obs: dict, type_index: np.ndarray, threshold: float, smooth: bool = True) -> np.ndarray:
-    """Regions (P, H, W) from the adaptive masks on each peer's chosen type (one implementation,
-    shared with the learned gate's policy)."""
-    p, t, h, w = shape_of(obs)
-    own_av, _ = available_types(obs)
-    best_own = obs["own"].max(axis=0)
-    regions = np.zeros((p, h, w), dtype=np.int64)
-    for k in range(p):
-        ti = int(type_index[k])
-        if ti < 0 or not obs["peer_mask"][k]:
-            continue
-        ego = obs["own"][ti] if own_av[ti] else best_own
-        inter, late = adaptive_masks(ego, obs["peers"][k, ti], threshold, smooth)
-        regions[k] = regions_from_masks(inter, late)
-    return regions
 
 
 @register("hydracollab_rule")
@@ -62,4 +45,4 @@ class HydraCollabRule(RulePolicy):
         _, peer_av = available_types(obs)
         choice = crisp_gate(obs["peers"], obs["own"].max(axis=0), peer_av & obs["peer_mask"].astype(bool)[:, None], self.threshold)
         req = one_type_request(obs, choice)
-        return action(req, adaptive_regions(obs, choice, self.threshold, self.smooth), obs["peer_mask"])
+        return action(req, adaptive_regions(obs, req, self.threshold, self.smooth), obs["peer_mask"])

@@ -71,3 +71,26 @@ def regions_from_masks(inter: np.ndarray, late: np.ndarray) -> np.ndarray:
     out[late] = LATE
     out[inter] = INTERMEDIATE
     return out
+
+
+def adaptive_regions(obs: dict, request: np.ndarray, threshold: float, smooth: bool = True) -> np.ndarray:
+    """Regions (P, H, W) of one agent's observation from the adaptive masks on the types it requests.
+
+    request (P, T) bool. Per live peer with a request: c_j = the max of its requested
+    types' maps; c_i = the ego's max over the same types where it has them, else its
+    best own map. Every policy that gates types and lets the method pick the cells
+    (the rule and the learned gate) calls this one function.
+    """
+    p, t, h, w = obs["peers"].shape
+    own_av = np.asarray(obs["available"], dtype=bool).reshape(p + 1, t)[0]
+    best_own = obs["own"].max(axis=0)
+    regions = np.zeros((p, h, w), dtype=np.int64)
+    live = np.asarray(obs["peer_mask"], dtype=bool)
+    for k in np.nonzero(live & request.any(axis=1))[0]:
+        types = np.nonzero(request[k])[0]
+        peer = obs["peers"][k, types].max(axis=0)
+        mine = types[own_av[types]]
+        ego = obs["own"][mine].max(axis=0) if len(mine) else best_own
+        inter, late = adaptive_masks(ego, peer, threshold, smooth)
+        regions[k] = regions_from_masks(inter, late)
+    return regions
