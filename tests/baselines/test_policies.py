@@ -13,6 +13,8 @@ PARAMS = {"fixed_gate": [{"type": "lidar"}, {"type": "radar"}, {"type": "lidar+r
 
 def policy_cases():
     for name in baselines.available():
+        if name == "csa_gate":  # needs a checkpoint: tests/agents
+            continue
         for params in PARAMS.get(name, [{}]):
             yield name, params
 

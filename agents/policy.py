@@ -1,0 +1,80 @@
+"""``csa_gate``: the learned CSA gate as a Policy.
+
+The gate picks, per live peer, ``top_k`` of {feature types, "nothing"}
+(deterministic top-k; ``stochastic=True`` samples from its softmax, the soft gate
+of training); the cells come from the adaptive-collaboration masks
+(``hydracollab_env.masks.adaptive_regions``, the same code as
+``hydracollab_rule``) at lambda = ``threshold``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from baselines import register
+from baselines.protocol import action
+from hydracollab_env.masks import adaptive_regions
+
+from .checkpoint import load
+from .csa_gate import CSAGate, top_k_choice
+
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
+
+
+def batch_observations(observations: dict, agents: list) -> tuple:
+    """Env observation dicts of `agents` -> the gate's tensors (own, peers, peer_mask, available)."""
+    own = torch.from_numpy(np.stack([observations[a]["own"] for a in agents]))
+    peers = torch.from_numpy(np.stack([observations[a]["peers"] for a in agents]))
+    mask = torch.from_numpy(np.stack([observations[a]["peer_mask"] for a in agents]).astype(np.float32))
+    avail = torch.from_numpy(np.stack([observations[a]["available"] for a in agents]).astype(np.float32))
+    return own, peers, mask, avail
+
+
+def env_action(obs: dict, choice: np.ndarray, threshold: float) -> dict:
+    """One agent's env action from its gate choice (P, T + 1) bool ("nothing" last)."""
+    n_t = obs["peers"].shape[1]
+    p_n = obs["peers"].shape[0]
+    avail = np.asarray(obs["available"], dtype=bool).reshape(p_n + 1, n_t)[1:]
+    req = np.asarray(choice[:, :n_t], dtype=bool) & avail & np.asarray(obs["peer_mask"], dtype=bool)[:, None]
+    return action(req, adaptive_regions(obs, req, threshold), obs["peer_mask"])
+
+
+@register("csa_gate")
+class CSAGatePolicy:
+    def __init__(self, checkpoint: str | None = None, threshold: float = 0.3, stochastic: bool = False, model: CSAGate | None = None, feature_types: tuple | None = None, seed: int | None = None):
+        if model is None:
+            if checkpoint is None:
+                raise ValueError("csa_gate: needs checkpoint= (a file under checkpoints/) or model=")
+            model, self.meta = load(checkpoint, {"n_types": len(feature_types)} if feature_types else None)
+        else:
+            self.meta = {}
+        self.model = model.eval()
+        self.threshold, self.stochastic = float(threshold), bool(stochastic)
+        self.checkpoint = checkpoint
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
+
+    @classmethod
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
+        """One point per shipped checkpoint of the scenario (checkpoints/<scenario>/*.pt)."""
+        return [{"checkpoint": str(p.relative_to(CHECKPOINTS.parent))} for p in sorted((CHECKPOINTS / scenario).glob("*.pt"))]
+
+    def choices(self, observations: dict) -> dict:
+        agents = list(observations)
+        with torch.no_grad():
+            logits = self.model(*batch_observations(observations, agents))
+            if self.stochastic:
+                probs = torch.softmax(logits, dim=-1)
+                idx = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=self.gen).reshape(probs.shape[:-1])
+                pick = torch.zeros_like(logits, dtype=torch.bool).scatter(-1, idx.unsqueeze(-1), True)
+            else:
+                pick = top_k_choice(logits, self.model.cfg.top_k)
+        return {a: pick[k].numpy() for k, a in enumerate(agents)}
+
+    def act(self, observations: dict) -> dict:
+        return {a: env_action(observations[a], c, self.threshold) for a, c in self.choices(observations).items()}

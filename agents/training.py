@@ -1,0 +1,98 @@
+"""torchrl pieces that train the CSA gate with PPO (used by ``scripts/train.py``).
+
+- ``GateLogits``: the gate over the env's (batch, agents) layout;
+- ``PeerChoices``: the soft gate, one categorical over {types, nothing} per peer
+  (log-prob and entropy summed over peers);
+- ``ChoiceToEnvAction``: the chosen types -> the env's (request, regions) with the
+  adaptive masks (``agents.policy.env_action``, the Policy's own code);
+- ``Critic``: a value per agent; ``mappo`` also sees the mean of all agents'
+  encodings, ``ippo`` only its own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import distributions as D
+from torch import nn
+
+from .csa_gate import CSAGate
+from .policy import env_action
+
+OBS = ("own", "peers", "peer_mask", "available")
+
+
+def obs_keys(group: str = "agents") -> list:
+    return [(group, "observation", k) for k in OBS]
+
+
+class GateLogits(nn.Module):
+    """CSAGate over leading dims (..., A): logits (..., A, P, T + 1)."""
+
+    def __init__(self, gate: CSAGate):
+        super().__init__()
+        self.gate = gate
+
+    def forward(self, own, peers, peer_mask, available):
+        lead = own.shape[:-3]
+        flat = lambda x, k: x.reshape(-1, *x.shape[len(lead) :]) if k else x  # noqa: E731
+        out = self.gate(flat(own, 1), flat(peers, 1), flat(peer_mask.float(), 1), flat(available.float(), 1))
+        return out.reshape(*lead, *out.shape[1:])
+
+
+class PeerChoices(D.Independent):
+    """One categorical per peer slot, independent: sample (..., P) ints in [0, T] ("nothing" = T)."""
+
+    def __init__(self, logits: torch.Tensor):
+        super().__init__(D.Categorical(logits=logits), 1)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.base_dist.logits.argmax(-1)
+
+
+class ChoiceToEnvAction(nn.Module):
+    """(obs, choice (..., A, P)) -> env action tensors request (..., A, P*T) int8, regions (..., A, P, H, W)."""
+
+    def __init__(self, threshold: float):
+        super().__init__()
+        self.threshold = threshold
+
+    def forward(self, own, peers, peer_mask, available, choice):
+        lead = choice.shape[:-1]
+        p, t, h, w = peers.shape[-4:]
+        req = np.zeros((int(np.prod(lead)), p * t), dtype=np.int8)
+        reg = np.zeros((int(np.prod(lead)), p, h, w), dtype=np.int64)
+        c = choice.reshape(-1, p).cpu().numpy()
+        views = [x.reshape(-1, *x.shape[len(lead) :]).cpu().numpy() for x in (own, peers, peer_mask, available)]
+        for k in range(len(c)):
+            obs = {"own": views[0][k], "peers": views[1][k], "peer_mask": views[2][k], "available": views[3][k]}
+            onehot = np.zeros((p, t + 1), dtype=bool)
+            onehot[np.arange(p), c[k]] = True
+            act = env_action(obs, onehot, self.threshold)
+            req[k], reg[k] = act["request"], act["regions"]
+        return torch.from_numpy(req).reshape(*lead, p * t), torch.from_numpy(reg).reshape(*lead, p, h, w)
+
+
+class Critic(nn.Module):
+    """Value per agent from its maps (4x pooled); MAPPO adds the mean encoding of all agents."""
+
+    def __init__(self, n_types: int, n_peers: int, hidden: int = 32, centralised: bool = True):
+        super().__init__()
+        self.centralised = centralised
+        self.enc = nn.Sequential(
+            nn.AvgPool2d(4),
+            nn.Conv2d(n_types * (n_peers + 1), hidden, 3, padding=1),
+            nn.ReLU(),
+            nn.AdaptiveAvgPool2d(1),
+            nn.Flatten(),
+        )
+        self.head = nn.Sequential(nn.Linear(2 * hidden + n_peers, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, own, peers, peer_mask, available):
+        lead = own.shape[:-3]  # (..., A)
+        h, w = own.shape[-2:]
+        x = torch.cat([own.unsqueeze(-4), peers], dim=-4).float().reshape(-1, peers.shape[-4] * peers.shape[-3] + own.shape[-3], h, w)
+        f = self.enc(x).reshape(*lead, -1)
+        g = f.mean(dim=-2, keepdim=True).expand_as(f) if self.centralised else torch.zeros_like(f)
+        return self.head(torch.cat([f, g, peer_mask.float()], dim=-1))

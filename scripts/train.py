@@ -1,0 +1,239 @@
+#!/usr/bin/env python
+"""Train the CSA gate with PPO (torchrl) on the replayed train split.
+
+    python scripts/train.py                       # one gate, gamma = 1, defaults below
+    python scripts/train.py --gamma 0.5 2 8       # the family: one run per gamma
+    python scripts/train.py --resume              # continue an interrupted run
+
+Reward = AP - gamma * bytes / byte_scale from the env (the paper's
+bandwidth-regularised objective), minus the agent's own-sensor AP as a baseline
+(``reward.baseline = "local"``: same optimum, less variance). Communication never
+changes traffic, so frames are independent decisions: the default discount is 0
+and GAE reduces to r - V(s). The gate samples one of {types, nothing} per peer
+during training (soft gate) and takes the top-k at evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.envs import PettingZooWrapper
+from torchrl.envs.libs.pettingzoo import MarlGroupMapType
+from torchrl.modules import ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from tqdm.auto import tqdm
+
+import hydracollab_env as hc
+from agents import checkpoint as ckpt
+from agents.csa_gate import CSAGate, GateConfig, flops_per_frame, parameter_count
+from agents.policy import CSAGatePolicy
+from agents.training import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, obs_keys
+from hydracollab_env.evaluation import evaluate
+
+G = "agents"
+
+
+@dataclass
+class Args:
+    scenario: str = field(default="v2xr", metadata={"help": "scenario preset"})
+    gamma: list = field(default_factory=lambda: [1.0], metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": float})
+    seed: int = field(default=0, metadata={"help": "seed of torch, the collector's episode draw and the env"})
+    total_frames: int = field(default=20_000, metadata={"help": "env frames (steps) per run"})
+    frames_per_batch: int = field(default=100, metadata={"help": "env frames collected per PPO iteration"})
+    epochs: int = field(default=2, metadata={"help": "PPO epochs per iteration"})
+    minibatch: int = field(default=50, metadata={"help": "frames per minibatch (x agents samples)"})
+    lr: float = field(default=1e-3, metadata={"help": "Adam learning rate"})
+    clip: float = field(default=0.2, metadata={"help": "PPO clip epsilon"})
+    entropy: float = field(default=0.01, metadata={"help": "entropy bonus coefficient"})
+    discount: float = field(default=0.0, metadata={"help": "RL discount (frames are independent: 0)"})
+    lmbda: float = field(default=0.95, metadata={"help": "GAE lambda"})
+    critic: str = field(default="mappo", metadata={"help": "mappo (critic sees all agents) or ippo", "choices": ["mappo", "ippo"]})
+    threshold: float = field(default=0.3, metadata={"help": "lambda of the adaptive masks"})
+    eval_every: int = field(default=25, metadata={"help": "iterations between test-split evaluations"})
+    eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation"})
+    out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
+    ship: str = field(default="", metadata={"help": "also write the final gate to this folder (e.g. checkpoints/v2xr)"})
+    resume: bool = field(default=False, metadata={"help": "continue the runs found in --out"})
+    bank_episodes: int = field(default=0, metadata={"help": "episodes per split bank (0: the preset's); tiny runs"})
+    max_cycles: int = field(default=0, metadata={"help": "frames per episode (0: the preset's); tiny runs"})
+
+
+def parse_args(argv=None) -> Args:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(Args):
+        kw = {"help": f.metadata["help"]}
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if f.type in (bool, "bool"):
+            ap.add_argument(f"--{f.name.replace('_', '-')}", action="store_true", help=kw["help"])
+            continue
+        for k in ("nargs", "choices"):
+            if k in f.metadata:
+                kw[k] = f.metadata[k]
+        kw["type"] = f.metadata.get("type", type(default))
+        ap.add_argument(f"--{f.name.replace('_', '-')}", default=default, **kw)
+    return Args(**vars(ap.parse_args(argv)))
+
+
+def env_overrides(args: Args, split: str, gamma: float) -> dict:
+    over = {"scene": {"mode": "replay", "split": split}, "reward": {"gamma": gamma, "baseline": "local"}}
+    if args.bank_episodes:
+        over["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
+    if args.max_cycles:
+        over["episode"] = {"max_cycles": args.max_cycles}
+    return over
+
+
+def write_csv(path: Path, rows: list) -> None:
+    cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "iteration", k))
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def train_one(args: Args, gamma: float) -> Path:
+    run = Path(args.out) / f"gamma_{gamma:g}"
+    run.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(args.seed)
+    pz = hc.parallel_env(args.scenario, **env_overrides(args, "train", gamma))
+    cfg = pz.config
+    env = PettingZooWrapper(env=pz, group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, use_mask=False, return_state=False, seed=args.seed)
+    gate_cfg = GateConfig(len(cfg.feature_types), pz.n_peers, *pz.grid_shape, top_k=cfg.gate_top_k)
+    gate = CSAGate(gate_cfg)
+    critic_net = Critic(gate_cfg.n_types, gate_cfg.n_peers, centralised=args.critic == "mappo")
+    logits = TensorDictModule(GateLogits(gate), in_keys=obs_keys(G), out_keys=[(G, "logits")])
+    actor = ProbabilisticActor(
+        logits,
+        in_keys={"logits": (G, "logits")},
+        out_keys=[(G, "choice")],
+        distribution_class=PeerChoices,
+        return_log_prob=True,
+        log_prob_key=(G, "choice_log_prob"),
+    )
+    to_env = TensorDictModule(ChoiceToEnvAction(args.threshold), in_keys=obs_keys(G) + [(G, "choice")], out_keys=[(G, "action", "request"), (G, "action", "regions")])
+    policy = TensorDictSequential(actor, to_env)
+    critic = TensorDictModule(critic_net, in_keys=obs_keys(G), out_keys=[(G, "state_value")])
+    gae = GAE(gamma=args.discount, lmbda=args.lmbda, value_network=critic)
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=args.clip, entropy_coeff=args.entropy, normalize_advantage=True)
+    keys = dict(action=(G, "choice"), sample_log_prob=(G, "choice_log_prob"), value=(G, "state_value"), reward=(G, "reward"), done=(G, "done"), terminated=(G, "terminated"), advantage=(G, "advantage"), value_target=(G, "value_target"))
+    loss.set_keys(**keys)
+    gae.set_keys(**{k: v for k, v in keys.items() if k not in ("action", "sample_log_prob")})
+    optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
+    state_path, metrics_path = run / "state.pt", run / "metrics.csv"
+    rows, it, frames, wall = [], 0, 0, 0.0
+    if args.resume and state_path.exists():
+        blob = ckpt.load_blob(state_path)
+        gate.load_state_dict(blob["state_dict"])
+        critic_net.load_state_dict(blob["critic"])
+        optim.load_state_dict(blob["optimizer"])
+        it, frames, wall = int(blob["iteration"]), int(blob["frames"]), float(blob["wall_s"])
+        torch.set_rng_state(blob["torch_rng"])
+        rows = [r for r in (list(csv.DictReader(metrics_path.open())) if metrics_path.exists() else []) if int(r["iteration"]) <= it]
+        print(f"resuming gamma={gamma:g} at iteration {it}, {frames} frames")
+    test_env = hc.parallel_env(args.scenario, **env_overrides(args, "test", gamma))
+    meta = {
+        "command": "python scripts/train.py " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        "seed": args.seed,
+        "gamma": gamma,
+        "scenario": args.scenario,
+        "threshold": args.threshold,
+        "critic": args.critic,
+        "params": parameter_count(gate),
+        "flops_per_frame": flops_per_frame(gate, len(pz.possible_agents)),
+    }
+    remaining = args.total_frames - frames
+    if remaining <= 0:
+        return finish(args, gate, meta, run, rows, test_env, frames, wall)
+    collector = Collector(env, policy, frames_per_batch=args.frames_per_batch, total_frames=remaining)
+    bar = tqdm(total=args.total_frames, initial=frames, desc=f"train gamma={gamma:g}", unit="frame")
+    t0 = time.perf_counter() - wall
+    t_iter = time.perf_counter()
+    for batch in collector:
+        with torch.no_grad():
+            gae(batch)
+        n = batch.batch_size[0]
+        stats = []
+        for _ in range(args.epochs):
+            perm = torch.randperm(n)
+            for start in range(0, n, args.minibatch):
+                mb = batch[perm[start : start + args.minibatch]]
+                out = loss(mb)
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
+                optim.step()
+                stats.append({k: v.item() for k, v in out.items() if v.numel() == 1})
+        it += 1
+        frames += n
+        info = batch["next", G, "info"]
+        row = {
+            "iteration": it,
+            "time/frames": frames,
+            "time/s": round(time.perf_counter() - t0, 2),
+            "time/sps": round(n / max(time.perf_counter() - t_iter, 1e-9), 2),  # frames per second, collection + update
+            "det/ap": float(info["ap"].mean()),
+            "det/ap_local": float(info["ap_local"].mean()),
+            "comm/bytes": float(info["bytes"].mean()),
+            "comm/log2": float(np.log2(max(float(info["bytes"].mean()), 1.0))),
+            "reward/mean": float(batch["next", G, "reward"].mean()),
+            "gate/nothing": float((batch[G, "choice"] == gate_cfg.n_types).float().mean()),
+            **{f"gate/{t}": float((batch[G, "choice"] == k).float().mean()) for k, t in enumerate(cfg.feature_types)},
+            **{f"loss/{k.replace('loss_', '')}": float(np.mean([s[k] for s in stats])) for k in stats[0] if k.startswith("loss_")},
+        }
+        if it % args.eval_every == 0:
+            row.update(eval_row(gate, test_env, args))
+        rows.append(row)
+        write_csv(metrics_path, rows)
+        wall = time.perf_counter() - t0
+        ckpt.save(state_path, gate, meta, extra={"critic": critic_net.state_dict(), "optimizer": optim.state_dict(), "iteration": it, "frames": frames, "wall_s": wall, "torch_rng": torch.get_rng_state()})
+        bar.update(n)
+        t_iter = time.perf_counter()
+        bar.set_postfix(ap=f"{row['det/ap']:.3f}", kb=f"{row['comm/bytes'] / 1e3:.1f}", nothing=f"{row['gate/nothing']:.2f}")
+    bar.close()
+    collector.shutdown()
+    return finish(args, gate, meta, run, rows, test_env, frames, time.perf_counter() - t0)
+
+
+def eval_row(gate: CSAGate, test_env, args: Args) -> dict:
+    r = evaluate(test_env, CSAGatePolicy(model=gate, threshold=args.threshold), args.eval_episodes)
+    gate.train()
+    return {"eval/ap@0.5": r.ap[0.5], "eval/ap@0.7": r.ap[0.7], "eval/bytes": r.bytes_per_frame, "eval/comm_log2": r.comm_log2}
+
+
+def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_env, frames: int, wall: float) -> Path:
+    final = eval_row(gate, test_env, dataclasses.replace(args, eval_episodes=test_env.n_episodes))
+    meta = {**meta, "train_frames": frames, "train_wall_s": round(wall, 1), "test": final}
+    path = run / "gate.pt"
+    ckpt.save(path, gate, meta)
+    if args.ship:
+        ckpt.save(Path(args.ship) / f"gamma_{meta['gamma']:g}.pt", gate, meta)
+    print(json.dumps({"gate": str(path), **final, "train_frames": frames, "train_wall_s": round(wall, 1)}))
+    return path
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    for g in args.gamma:
+        train_one(args, float(g))
+
+
+if __name__ == "__main__":
+    main()

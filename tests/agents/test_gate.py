@@ -1,0 +1,122 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import baselines
+import hydracollab_env as hc
+from agents import checkpoint as ckpt
+from agents.csa_gate import CSAGate, GateConfig, example_inputs, flops_per_frame, parameter_count, top_k_choice
+from agents.policy import CSAGatePolicy
+from conftest import SMALL
+from hydracollab_env.evaluation import evaluate
+
+ROOT = Path(__file__).resolve().parents[2]
+CFG = GateConfig(3, 4, 32, 128)
+
+
+def test_gate_shapes_and_masking_of_dead_peers_and_missing_sensors():
+    torch.manual_seed(0)
+    gate = CSAGate(CFG)
+    own, peers, mask, avail = example_inputs(CFG, 6)
+    mask[:, 1] = 0  # slot 1 out of range
+    avail = avail.reshape(6, 5, 3)
+    avail[:, 3, 1:] = 0  # slot 2 (row 3) has lidar only
+    logits = gate(own, peers, mask, avail.reshape(6, 15))
+    assert logits.shape == (6, 4, 4)
+    probs = torch.softmax(logits, -1)
+    assert torch.all(probs[:, 1, :3] < 1e-12) and torch.allclose(probs[:, 1, 3], torch.ones(6))
+    assert torch.all(probs[:, 2, 1:3] < 1e-12)
+    for k in (1, 2, 4):
+        pick = top_k_choice(logits, k)
+        n = pick.sum(-1)
+        assert torch.all(n[:, 0] == k) and torch.all(n[:, 3] == k)  # exactly k for a full live peer
+        assert torch.all(n[:, 1] == 1) and torch.all(pick[:, 1, 3])  # a dead peer: "nothing" only
+        assert not pick[:, 2, 1:3].any() and torch.all(n[:, 2] == min(k, 2))  # never a missing sensor
+
+
+def test_garbage_behind_masks_never_changes_the_decision():
+    gate = CSAGate(CFG)
+    own, peers, mask, avail = example_inputs(CFG, 2)
+    mask[:, 2] = 0
+    a = gate(own, peers, mask, avail)
+    peers2 = peers.clone()
+    peers2[:, 2] = 123.0  # a dead slot's maps are garbage
+    b = gate(own, peers2, mask, avail)
+    assert torch.allclose(torch.softmax(a, -1), torch.softmax(b, -1), atol=1e-6)
+
+
+def test_parameter_count_and_flops_are_reported():
+    gate = CSAGate(CFG)
+    assert 1_000 < parameter_count(gate) < 100_000
+    assert flops_per_frame(gate, 5) > 1e6
+
+
+@pytest.fixture()
+def saved(tmp_path):
+    torch.manual_seed(1)
+    gate = CSAGate(CFG)
+    path = tmp_path / "g.pt"
+    ckpt.save(path, gate, {"command": "test", "seed": 1})
+    return gate, path
+
+
+def test_checkpoint_round_trip_gives_identical_actions(saved):
+    gate, path = saved
+    env = hc.parallel_env("v2xr", **SMALL)
+    obs, _ = env.reset(seed=0)
+    a = CSAGatePolicy(model=gate).act(obs)
+    b = baselines.make_for(env, "csa_gate", checkpoint=str(path)).act(obs)
+    for k in a:
+        assert np.array_equal(a[k]["request"], b[k]["request"]) and np.array_equal(a[k]["regions"], b[k]["regions"])
+        assert env.action_space(k).contains(b[k])
+    assert json.loads(path.with_suffix(".json").read_text())["seed"] == 1
+
+
+def test_missing_truncated_mismatched_and_malicious_checkpoints_are_refused(saved, tmp_path):
+    gate, path = saved
+    with pytest.raises(ckpt.CheckpointError, match="no such file"):
+        ckpt.load(tmp_path / "nope.pt")
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(ckpt.CheckpointError, match="truncated"):
+        ckpt.load(cut)
+    with pytest.raises(ckpt.CheckpointError, match="n_types"):
+        ckpt.load(path, {"n_types": 5})
+
+    class Evil:
+        def __reduce__(self):
+            return (print, ("pwned",))
+
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "hydracollab-csa-gate", "version": 1, "x": Evil()}, evil)
+    with pytest.raises(ckpt.CheckpointError, match="unreadable"):
+        ckpt.load(evil)
+
+
+def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    base = [sys.executable, "scripts/train.py", "--total-frames", "20", "--frames-per-batch", "10", "--max-cycles", "5", "--bank-episodes", "2", "--eval-every", "1", "--eval-episodes", "1", "--out", str(out), "--ship", str(tmp_path / "ship")]
+    subprocess.run(base, cwd=ROOT, check=True, capture_output=True, timeout=600)
+    rows = (out / "gamma_1" / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 3 and "loss/objective" in rows[0] and "eval/ap@0.7" in rows[0]
+    shipped = tmp_path / "ship" / "gamma_1.pt"
+    model, meta = ckpt.load(shipped, {"n_types": 3, "n_peers": 4})
+    assert meta["train_frames"] == 20 and "command" in meta and 0 <= meta["test"]["eval/ap@0.7"] <= 1
+    env = hc.parallel_env("v2xr", scene={"split": "test", "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 5})
+    r = evaluate(env, CSAGatePolicy(model=model), 1)
+    assert 0 <= r.ap[0.7] <= 1
+    # resume to 30 frames: one more iteration, no duplicated row
+    subprocess.run(base[:3] + ["30"] + base[4:] + ["--resume"], cwd=ROOT, check=True, capture_output=True, timeout=600)
+    rows = (out / "gamma_1" / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]
+
+
+def test_train_help_lists_every_argument():
+    out = subprocess.run([sys.executable, "scripts/train.py", "--help"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+    for flag in ("--gamma", "--total-frames", "--critic", "--resume", "--threshold", "--ship"):
+        assert flag in out
