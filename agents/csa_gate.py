@@ -74,7 +74,6 @@ class CSAGate(nn.Module):
         )
 
     def forward(self, own: torch.Tensor, peers: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor) -> torch.Tensor:
-        cfg = self.cfg
         b, p, t, h, w = peers.shape
         maps = torch.cat([own.unsqueeze(1), peers], dim=1).float()  # (B, N, T, H, W), ego first
         n = p + 1

@@ -15,7 +15,7 @@ import numpy as np
 from hydracollab_env.masks import where2comm_mask
 
 from . import register
-from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_of, threshold_points
+from .protocol import INTERMEDIATE, RulePolicy, action, available_types, threshold_points
 
 V2X_TYPES = ("lidar", "radar", "lidar+radar")
 

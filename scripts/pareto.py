@@ -117,6 +117,11 @@ def plot(rows: list, path: Path, title: str) -> None:
     os.replace(tmp, path)
 
 
+def short(param: str) -> str:
+    """A checkpoint path shows as its file name."""
+    return ",".join(p.split("=")[0] + "=" + Path(p.split("=", 1)[1]).stem if p.startswith("checkpoint=") else p for p in param.split(","))
+
+
 def tables(rows: list, feature_types: tuple, meta: dict) -> str:
     def pick(name: str, param: str | None = None):
         cand = [r for r in rows if r["policy"] == name and (param is None or r["param"] == param)]
@@ -128,13 +133,14 @@ def tables(rows: list, feature_types: tuple, meta: dict) -> str:
     order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "hydracollab_rule", "upper_bound", "oracle"]
     names = order + sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"})
     for name in names:
-        r = pick(name, DEFAULT_POINT.get(name))
-        if r is None:
-            r = pick(name)
-        if r is None:
-            continue
-        label = LABELS.get(name, name) + (" (privileged)" if name == "oracle" else "")
-        out.append(f"| {label} | {r['param']} | {float(r['ap@0.3']):.3f} | {float(r['ap@0.5']):.3f} | {float(r['ap@0.7']):.3f} | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
+        if name == "csa_gate":  # the learned family: every shipped gamma
+            chosen = [r for r in rows if r["policy"] == name]
+        else:
+            r = pick(name, DEFAULT_POINT.get(name)) or pick(name)
+            chosen = [r] if r is not None else []
+        for r in chosen:
+            label = LABELS.get(name, name) + (" (privileged)" if name == "oracle" else "")
+            out.append(f"| {label} | {short(r['param'])} | {float(r['ap@0.3']):.3f} | {float(r['ap@0.5']):.3f} | {float(r['ap@0.7']):.3f} | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
     out += ["", "## Gate-type ablation (cells by Where2comm's rule at lambda = 0.3 unless stated)", ""]
     head = "| Gate | AP@0.7 | Comm (log2) | " + " | ".join(f"sel {t}" for t in feature_types) + " |"
     out += [head, "|" + "---|" * (3 + len(feature_types))]
@@ -146,7 +152,7 @@ def tables(rows: list, feature_types: tuple, meta: dict) -> str:
     for name in sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"}):
         for r in rows:
             if r["policy"] == name:
-                gate_rows.append((f"{name} {r['param']}", r))
+                gate_rows.append((f"{name} {short(r['param'])}", r))
     for label, r in gate_rows:
         sel = " | ".join(f"{float(r[f'sel_{t}']):.2f}" for t in feature_types)
         out.append(f"| {label} | {float(r['ap@0.7']):.3f} | {float(r['comm_log2']):.2f} | {sel} |")

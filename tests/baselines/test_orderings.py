@@ -1,6 +1,5 @@
 """The ordering of the paper's comparison and ablation, on the v2xr test split (quick sweep setting)."""
 
-import numpy as np
 import pytest
 
 import baselines
