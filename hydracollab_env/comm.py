@@ -19,6 +19,7 @@ overlapping cells, float32).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,8 +42,21 @@ class CommGeometry:
     slots: list  # slots[i][p] = agent index of receiver i's slot p
     live: np.ndarray  # (A, P) bool: peer within comm range
     inside: np.ndarray  # (A, P, H, W) bool: cell of i's grid lies in the slot's grid
-    peer_conf: np.ndarray  # (A, P, T, H, W) float32: slot's confidence maps in i's grid (0 if not live)
     premap: np.ndarray  # (A,) bytes of the pre-round confidence-map exchange
+    scatter: tuple  # (index arrays (receiver, slot, type, row, col), values): peers' maps, sparse
+    maps_shape: tuple  # (A, P, T, H, W)
+    peer_conf: np.ndarray | None = None  # dense (A, P, T, H, W) float32 maps (0 if not live); see with_maps
+
+    def dense_peer_maps(self) -> np.ndarray:
+        """A fresh dense copy of the peers' maps in each receiver's grid."""
+        out = np.zeros(self.maps_shape, dtype=np.float32)
+        idx, values = self.scatter
+        out[idx] = values
+        return out
+
+    def with_maps(self) -> "CommGeometry":
+        """This geometry with fresh dense peer maps (what observations hand out)."""
+        return dataclasses.replace(self, peer_conf=self.dense_peer_maps())
 
 
 def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
@@ -67,7 +81,8 @@ def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
     order = np.argsort(owner, kind="stable")
     bounds = np.searchsorted(owner[order], np.arange(n_a + 1))
     pairs = [(i, p, j) for i, row in enumerate(slots) for p, j in enumerate(row) if live[i, p]]
-    peer_conf = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+    empty = np.zeros(0, dtype=np.int64)
+    scatter = ((empty,) * 5, np.zeros(0, dtype=np.float32))
     if pairs and len(order):
         idx = np.concatenate([order[bounds[j] : bounds[j + 1]] for _, _, j in pairs])
         cnt = [bounds[j + 1] - bounds[j] for _, _, j in pairs]
@@ -79,8 +94,8 @@ def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
         r = cc.row[idx] + iy0[pj] - iy0[pi]
         c = cc.col[idx] + ix0[pj] - ix0[pi]
         ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        peer_conf[pi[ok], pp[ok], cc.slot[idx][ok] % n_t, r[ok], c[ok]] = cc.values[idx[ok], 0]
-    return CommGeometry(slots, live, inside, peer_conf, premap)
+        scatter = ((pi[ok], pp[ok], cc.slot[idx][ok] % n_t, r[ok], c[ok]), cc.values[idx[ok], 0].astype(np.float32))
+    return CommGeometry(slots, live, inside, premap, scatter, (n_a, n_a - 1, n_t, h, w)).with_maps()
 
 
 @dataclass

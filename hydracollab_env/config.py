@@ -50,6 +50,7 @@ class SceneConfig:
     test_seed_start: int = 1_000_000
     bank_episodes: dict = field(default_factory=lambda: {"train": 32, "test": 8})
     cache_dir: str | None = None  # None: $HYDRACOLLAB_CACHE or ~/.cache/hydracollab
+    replay_cache_frames: int = 512  # replayed frames whose perception is memoised (~0.5 MB each; 0: off)
 
     def validate(self) -> None:
         _check(self.mode in ("live", "replay"), "scene.mode", f"expected 'live' or 'replay', got {self.mode!r}")
@@ -68,6 +69,7 @@ class SceneConfig:
             "scene.test_seed_start",
             "train and test seed ranges must be disjoint (start at least 100000 apart)",
         )
+        _check(self.replay_cache_frames >= 0, "scene.replay_cache_frames", "must be >= 0")
         _check(
             set(self.bank_episodes) == {"train", "test"} and all(int(v) >= 1 for v in self.bank_episodes.values()),
             "scene.bank_episodes",
@@ -282,7 +284,7 @@ class Config:
 
     def scene_key(self) -> str:
         """Hash of everything that determines the traffic frames of a bank."""
-        keep = {k: v for k, v in dataclasses.asdict(self.scene).items() if k not in ("mode", "split", "cache_dir", "weather")}
+        keep = {k: v for k, v in dataclasses.asdict(self.scene).items() if k not in ("mode", "split", "cache_dir", "weather", "replay_cache_frames")}
         keep["agents"] = {k: v for k, v in dataclasses.asdict(self.agents).items() if k in ("n_cav", "n_rsu", "rsu_offset_m")}
         keep["max_cycles"] = self.episode.max_cycles
         return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]

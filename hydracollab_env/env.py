@@ -45,6 +45,8 @@ last step are in ``last_gt`` / ``last_detections`` (for dataset-level AP).
 from __future__ import annotations
 
 import copy
+import dataclasses
+from collections import OrderedDict
 from collections.abc import Mapping
 
 import numpy as np
@@ -142,6 +144,8 @@ class HydraCollabEnv(ParallelEnv):
         self._t = 0
         self._ap_local = np.zeros(n_a)
         self._geo = None
+        self._episode_index = -1
+        self._cache: OrderedDict = OrderedDict()
         self._gt: list = []
         self.last_detections: dict = {}
         self.last_gt: dict = {}
@@ -169,6 +173,7 @@ class HydraCollabEnv(ParallelEnv):
                 self._bank = SceneBank.get(self.config, sc.split)
             k = int(self._rng.integers(len(self._bank))) if k is None else int(k)
             self._episode = self._bank.episodes[k]
+            self._episode_index = k
             return self._episode.frame(0)
         if self._live is None:
             self._live = LiveScene(self.config)
@@ -254,12 +259,28 @@ class HydraCollabEnv(ParallelEnv):
 
     # -- internals ----------------------------------------------------------
     def _observe_frame(self) -> None:
-        """Perception of the current frame: maps, own-sensor boxes and their AP."""
-        self._perc = perc = perceive(self._frame, self.config)
-        self._geo = comm_geometry(perc, self.config)
-        self._gt = [ground_truth(self._frame, perc, i) for i in range(len(self.possible_agents))]
-        local = [in_roi(b, perc, i) for i, b in enumerate(perc.local_boxes)]
-        self._ap_local = frame_ap_batch(local, self._gt, self.config.reward.iou)
+        """Perception of the current frame: maps, own-sensor boxes and their AP.
+
+        In replay, this action-independent work is memoised per (episode, frame)
+        (``scene.replay_cache_frames``, least recently used first out), so sweeps that
+        replay the same frames pay it once; live frames are always computed.
+        """
+        key = (self._episode_index, self._frame.index) if self.config.scene.mode == "replay" else None
+        hit = self._cache.get(key) if key is not None else None
+        if hit is None:
+            perc = perceive(self._frame, self.config)
+            geo = dataclasses.replace(comm_geometry(perc, self.config), peer_conf=None)
+            gt = [ground_truth(self._frame, perc, i) for i in range(len(self.possible_agents))]
+            local = [in_roi(b, perc, i) for i, b in enumerate(perc.local_boxes)]
+            hit = (perc, geo, gt, frame_ap_batch(local, gt, self.config.reward.iou))
+            if key is not None and self.config.scene.replay_cache_frames > 0:
+                self._cache[key] = hit
+                if len(self._cache) > self.config.scene.replay_cache_frames:
+                    self._cache.popitem(last=False)
+        elif key is not None:
+            self._cache.move_to_end(key)
+        self._perc, geo, self._gt, self._ap_local = hit
+        self._geo = geo.with_maps()  # fresh maps: observations never alias the cache
 
     def _observations(self) -> dict:
         perc, geo = self._perc, self._geo
@@ -267,7 +288,7 @@ class HydraCollabEnv(ParallelEnv):
         for i, agent in enumerate(self.possible_agents):
             avail = perc.type_available[[i] + self._slots[i]].ravel()
             out[agent] = {  # fresh arrays every frame: views into them are never written again
-                "own": perc.type_confidence[i],
+                "own": perc.type_confidence[i].copy(),
                 "peers": geo.peer_conf[i],
                 "peer_mask": geo.live[i].astype(np.int8),
                 "available": avail.astype(np.int8),

@@ -3,6 +3,11 @@
 highway-env road steps/s (``road.act(); road.step(dt)``) on the same traffic, in
 one run.
 
+Replay is measured twice: "warm" after one untimed pass over the test split, so
+each frame's action-independent perception is memoised (what training epochs and
+policy sweeps over a bank see), and "cold" with the memo off (every frame's
+sensing, rasterising and decoding paid each step, as in live mode).
+
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
 """
@@ -73,13 +78,20 @@ def main() -> None:
     args = ap.parse_args()
     over = {"scene": {"split": "test"}}
     replay_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test"})
-    replay_env.reset(seed=args.seed)  # builds / loads the bank outside the timing
+    rng = np.random.default_rng(args.seed)
+    for k in range(replay_env.n_episodes):  # builds / loads the bank and fills the memo, untimed
+        replay_env.reset(seed=args.seed, options={"episode": k})
+        while replay_env.agents:
+            replay_env.step(random_actions(replay_env, rng))
     replay, _ = env_steps_per_s(replay_env, args.seconds, args.seed)
+    cold_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test", "replay_cache_frames": 0})
+    cold, _ = env_steps_per_s(cold_env, args.seconds, args.seed)
     live, _ = env_steps_per_s(hc.parallel_env(args.scenario, scene={"mode": "live", "split": "test"}), args.seconds, args.seed)
     road = road_steps_per_s(args.scenario, args.seconds, args.seed, over)
     res = {
         "scenario": args.scenario,
         "replay_steps_per_s": replay,
+        "replay_cold_steps_per_s": cold,
         "live_steps_per_s": live,
         "highway_road_steps_per_s": road,
         "live_cost_ratio": road / live,  # live step time / raw road step time
@@ -88,9 +100,15 @@ def main() -> None:
     if args.json:
         print(json.dumps(res))
         return
-    print(f"{'measure':<34}{'steps/s':>10}{'ms/step':>10}")
-    for name, key in (("env, replay, random actions", "replay_steps_per_s"), ("env, live, random actions", "live_steps_per_s"), ("highway-env road step (raw)", "highway_road_steps_per_s")):
-        print(f"{name:<34}{res[key]:>10.1f}{1000 / res[key]:>10.2f}")
+    print(f"{'measure':<42}{'steps/s':>10}{'ms/step':>10}")
+    rows = (
+        ("env, replay (warm memo), random actions", "replay_steps_per_s"),
+        ("env, replay (cold), random actions", "replay_cold_steps_per_s"),
+        ("env, live, random actions", "live_steps_per_s"),
+        ("highway-env road step (raw)", "highway_road_steps_per_s"),
+    )
+    for name, key in rows:
+        print(f"{name:<42}{res[key]:>10.1f}{1000 / res[key]:>10.2f}")
     print(f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  ({res['vehicles']} vehicles)")
 
 

@@ -184,3 +184,14 @@ def test_render_returns_an_rgb_frame_headless():
     img = env.render()
     assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
     assert img.std() > 10  # something is drawn
+
+
+def test_replay_cache_changes_nothing_and_is_not_aliased_by_observations():
+    cached, plain = make(), make(scene={"replay_cache_frames": 0})
+    first = rollout(cached, 5, {"episode": 1})
+    for obs in first[0][0].values():  # a user scribbling on observations must not reach the cache
+        obs["own"][:] = 7.0
+        obs["peers"][:] = 7.0
+    again = rollout(cached, 5, {"episode": 1})
+    assert len(cached._cache) > 0
+    assert_same(again, rollout(plain, 5, {"episode": 1}))

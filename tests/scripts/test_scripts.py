@@ -53,5 +53,5 @@ def test_evaluate_json_and_demo(tmp_path):
 
 def test_bench_json_reports_the_three_rates():
     res = json.loads(run("scripts/bench.py", "--seconds", "0.5", "--json").stdout)
-    for k in ("replay_steps_per_s", "live_steps_per_s", "highway_road_steps_per_s"):
+    for k in ("replay_steps_per_s", "replay_cold_steps_per_s", "live_steps_per_s", "highway_road_steps_per_s"):
         assert res[k] > 0
