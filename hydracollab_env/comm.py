@@ -66,15 +66,18 @@ def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
     slots = peer_slots(n_a)
     pose = perc.frame.agent_pose[:, :2]
     dist = np.hypot(pose[:, None, 0] - pose[None, :, 0], pose[:, None, 1] - pose[None, :, 1])
-    live = np.array([[dist[i, j] <= config.comm.range_m for j in row] for i, row in enumerate(slots)], dtype=bool)
-    inside = np.zeros((n_a, n_a - 1, h, w), dtype=bool)
-    premap = np.zeros(n_a)
-    for i, row in enumerate(slots):
-        for p, j in enumerate(row):
-            ov = grids[i].overlap(grids[j])
-            if ov is not None and live[i, p]:
-                inside[i, p, ov[0], ov[1]] = True
-                premap[i] += (ov[0].stop - ov[0].start) * (ov[1].stop - ov[1].start) * perc.type_available[j].sum() * BYTES_PER_FLOAT
+    slot_arr = np.array(slots)  # (A, P)
+    live = dist[np.arange(n_a)[:, None], slot_arr] <= config.comm.range_m
+    iy0 = np.array([g.iy0 for g in grids])
+    ix0 = np.array([g.ix0 for g in grids])
+    dr, dc = iy0[slot_arr] - iy0[:, None], ix0[slot_arr] - ix0[:, None]  # slot grid offset in cells
+    r0, r1 = np.clip(dr, 0, h), np.clip(dr + h, 0, h)
+    c0, c1 = np.clip(dc, 0, w), np.clip(dc + w, 0, w)
+    in_r = (np.arange(h) >= r0[..., None]) & (np.arange(h) < r1[..., None])  # (A, P, H)
+    in_c = (np.arange(w) >= c0[..., None]) & (np.arange(w) < c1[..., None])  # (A, P, W)
+    inside = in_r[..., :, None] & in_c[..., None, :] & live[..., None, None]
+    n_cells = (r1 - r0) * (c1 - c0) * live
+    premap = (n_cells * perc.type_available[slot_arr].sum(axis=-1) * BYTES_PER_FLOAT).sum(axis=1).astype(np.float64)
     # peers' maps in each receiver's grid, scattered from the sparse maps in one go
     cc = perc.conf_cells
     owner = cc.slot // n_t
@@ -89,8 +92,6 @@ def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
         pi = np.repeat([i for i, _, _ in pairs], cnt)
         pp = np.repeat([p for _, p, _ in pairs], cnt)
         pj = owner[idx]
-        iy0 = np.array([g.iy0 for g in grids])
-        ix0 = np.array([g.ix0 for g in grids])
         r = cc.row[idx] + iy0[pj] - iy0[pi]
         c = cc.col[idx] + ix0[pj] - ix0[pi]
         ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
@@ -123,36 +124,37 @@ def deliver(perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarra
 def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, regions: np.ndarray, config: Config, receivers: list | None = None) -> list:
     """Messages to each receiver at once. request (R, P, T) bool, regions (R, P, H, W)
     for the receivers listed (default: every agent, in order)."""
-    receivers = list(range(len(perc.grids))) if receivers is None else receivers
+    receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
     slots = np.array([geo.slots[i] for i in receivers])  # (R, P)
     live = geo.live[receivers]
     d_l = np.array([config.comm.feature_channels[t] for t in config.feature_types], dtype=np.float64) * BYTES_PER_FLOAT
     d_b = float(config.comm.box_dim * BYTES_PER_FLOAT)
+    member = type_members(config)  # (S, T)
     want = request & perc.type_available[slots] & live[..., None]  # (R, P, T)
     cells = (regions == 2) & geo.inside[receivers]  # (R, P, H, W)
-    n_cells = cells.sum(axis=(2, 3))  # (R, P)
+    inter = cells[:, :, None] & want[..., None, None]  # (R, P, T, H, W)
+    n_inter = cells.sum(axis=(2, 3))[..., None] * want  # (R, P, T)
+    sent = (want[:, :, None, :] & member[None, None]).any(axis=-1)  # (R, P, S): sensors behind the types
+    sensor_cells = cells[:, :, None] & sent[..., None, None]  # (R, P, S, H, W)
     late = _late_boxes(perc, geo, receivers, regions)
-    member = type_members(config)  # (S, T)
+    n_late = np.array([sum(len(b) for b in lk) for lk in late])
+    requested = (n_inter * d_l).sum(axis=(1, 2)) + n_late * d_b
     budget = config.comm.budget_bytes
     out = []
     for k, i in enumerate(receivers):
-        inter = cells[k][:, None] & want[k][:, :, None, None]  # (P, T, H, W)
-        n_inter = n_cells[k][:, None] * want[k]  # (P, T)
-        requested = float((n_inter * d_l).sum() + sum(len(b) for b in late[k]) * d_b)
-        if budget is not None and requested > budget:
-            inter, late[k] = _trim(geo, i, inter, late[k], d_l, d_b, budget)
-            n_inter = inter.sum(axis=(2, 3))
-            sensor_cells = (inter[:, None, :] & member[None, :, :, None, None]).any(axis=2)
-        else:  # each sensor arrives wherever any type containing it was asked for
-            sensor_cells = cells[k][:, None] & (want[k][:, None, :] & member[None]).any(axis=2)[:, :, None, None]
+        inter_k, late_k, sc_k, bytes_inter = inter[k], late[k], sensor_cells[k], float((n_inter[k] * d_l).sum())
+        if budget is not None and requested[k] > budget:
+            inter_k, late_k = _trim(geo, i, inter_k, late_k, d_l, d_b, budget)
+            sc_k = (inter_k[:, None, :] & member[None, :, :, None, None]).any(axis=2)
+            bytes_inter = float((inter_k.sum(axis=(2, 3)) * d_l).sum())
         out.append(
             Delivery(
-                inter=inter,
-                sensor_cells=sensor_cells,
-                late=late[k],
-                bytes_inter=float((n_inter * d_l).sum()),
-                bytes_late=float(sum(len(b) for b in late[k]) * d_b),
-                bytes_requested=requested,
+                inter=inter_k,
+                sensor_cells=sc_k,
+                late=late_k,
+                bytes_inter=bytes_inter,
+                bytes_late=float(sum(len(b) for b in late_k) * d_b),
+                bytes_requested=float(requested[k]),
                 bytes_premap=float(geo.premap[i]),
             )
         )
@@ -160,22 +162,25 @@ def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, r
 
 
 def _late_boxes(perc: FramePerception, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
-    """Per receiver, each live slot's own boxes whose centres lie in cells of its grid marked 1."""
+    """Per receiver, per slot: the slot's own boxes whose centres lie in cells of the receiver's grid marked 1."""
     n_a = len(perc.grids)
     h, w = regions.shape[-2:]
     boxes = np.concatenate(perc.local_boxes)
     owner = np.repeat(np.arange(n_a), [len(b) for b in perc.local_boxes])
-    out = []
-    for k, i in enumerate(receivers):
-        grid = perc.grids[i]
-        slot_of = np.full(n_a, -1)
-        slot_of[geo.slots[i]] = np.arange(n_a - 1)
-        p = slot_of[owner]
-        rows, cols = grid.cell_of(boxes[:, :2])
-        ok = (p >= 0) & (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-        ok[ok] = geo.live[i, p[ok]] & (regions[k, p[ok], rows[ok], cols[ok]] == 1)
-        out.append([boxes[ok & (p == q)] for q in range(n_a - 1)])
-    return out
+    slot_of = np.full((n_a, n_a), -1)
+    for i, row in enumerate(geo.slots):
+        slot_of[i, row] = np.arange(n_a - 1)
+    rec = np.array(receivers)
+    p = slot_of[rec][:, owner]  # (R, K) slot of each box's owner, -1 for the receiver itself
+    iy0 = np.array([perc.grids[i].iy0 for i in receivers])[:, None]
+    ix0 = np.array([perc.grids[i].ix0 for i in receivers])[:, None]
+    cell = perc.grids[0].cell
+    rows = np.floor(boxes[:, 1] / cell).astype(np.int64)[None] - iy0
+    cols = np.floor(boxes[:, 0] / cell).astype(np.int64)[None] - ix0
+    ok = (p >= 0) & (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    kk, bb = np.nonzero(ok)
+    ok[kk, bb] = geo.live[rec[kk], p[kk, bb]] & (regions[kk, p[kk, bb], rows[kk, bb], cols[kk, bb]] == 1)
+    return [[boxes[ok[k] & (p[k] == q)] for q in range(n_a - 1)] for k in range(len(receivers))]
 
 
 def _trim(geo: CommGeometry, i: int, inter: np.ndarray, late: list, d_l: np.ndarray, d_b: float, budget: float):

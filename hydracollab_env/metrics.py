@@ -263,12 +263,30 @@ def voc_ap(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float:
 
 
 def frame_ap_batch(preds: list, gts: list, iou: float = 0.5) -> np.ndarray:
-    """Per-frame AP of G frames at one IoU threshold, with the no-ground-truth rule -> (G,)."""
-    out = np.empty(len(preds))
-    for g, (scores, tp) in enumerate(match_batch(preds, gts, (iou,))):
-        n_gt = int(np.size(gts[g]) and len(np.asarray(gts[g]).reshape(len(gts[g]), -1)))
-        out[g] = (1.0 if len(scores) == 0 else 0.0) if n_gt == 0 else voc_ap(scores, tp[:, 0], n_gt)
-    return out
+    """Per-frame AP of G frames at one IoU threshold, with the no-ground-truth rule -> (G,).
+
+    VOC all-points AP of every frame in one pass: AP_g = sum over its true positives
+    of (1 / n_gt_g) times the precision envelope (max precision from there on).
+    """
+    matched = match_batch(preds, gts, (iou,))
+    n_g = len(matched)
+    n_gt = np.array([len(np.asarray(g).reshape(-1, np.shape(g)[-1] if np.size(g) else 5)) if np.size(g) else 0 for g in gts])
+    n_pred = np.array([len(m[0]) for m in matched])
+    out = np.where(n_pred == 0, 1.0, 0.0)  # frames without GT: 1 if nothing claimed, else 0
+    if n_pred.sum() == 0:
+        return np.where(n_gt > 0, 0.0, out)
+    group = np.repeat(np.arange(n_g), n_pred)  # predictions are group-major, falling score within
+    tp = np.concatenate([m[1][:, 0] for m in matched]).astype(np.float64)
+    start = np.repeat(np.cumsum(n_pred) - n_pred, n_pred)
+    ctp = np.cumsum(tp)
+    ctp = ctp - np.concatenate([[0.0], ctp])[start]
+    rank = np.arange(len(tp)) - start + 1
+    prec = ctp / rank
+    # envelope: running max from the end within each frame (offsets keep frames apart)
+    rev = (prec + 2.0 * (n_g - group))[::-1]
+    env = (np.maximum.accumulate(rev) - 2.0 * (n_g - group)[::-1])[::-1]
+    ap = np.bincount(group, weights=tp * env / np.maximum(n_gt[group], 1), minlength=n_g)
+    return np.where(n_gt > 0, ap, out)
 
 
 def frame_ap(pred: np.ndarray, gt: np.ndarray, iou: float = 0.5) -> float:

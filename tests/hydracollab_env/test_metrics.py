@@ -129,3 +129,21 @@ def test_iou_of_identical_flipped_touching_and_nested_boxes():
     assert rotated_iou(axis, np.array([[4, 0, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.0, abs=1e-9)  # edge contact
     assert rotated_iou(axis, np.array([[0, 2, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.0, abs=1e-9)
     assert rotated_iou(axis, np.array([[1, 0, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.6, abs=1e-9)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(st.lists(box, max_size=5), st.lists(box, max_size=5), st.integers(0, 999)), min_size=1, max_size=5), st.sampled_from([0.3, 0.5, 0.7]))
+def test_batched_frame_ap_agrees_with_one_frame_at_a_time(frames, thr):
+    preds, gts = [], []
+    for gt, pb, seed in frames:
+        rng = np.random.default_rng(seed)
+        preds.append(np.array([list(p) + [float(rng.random())] for p in pb]).reshape(-1, 6))
+        gts.append(np.array(gt).reshape(-1, 5))
+    want = []
+    for p, g in zip(preds, gts):
+        if len(g) == 0:
+            want.append(1.0 if len(p) == 0 else 0.0)
+        else:
+            s, tp = match_frame_reference(p, g, (thr,))
+            want.append(voc_ap(s, tp[:, 0], len(g)))
+    assert np.allclose(frame_ap_batch(preds, gts, thr), want, atol=1e-12)
