@@ -282,11 +282,13 @@ def frame_ap_batch(preds: list, gts: list, iou: float = 0.5) -> np.ndarray:
     ctp = ctp - np.concatenate([[0.0], ctp])[start]
     rank = np.arange(len(tp)) - start + 1
     prec = ctp / rank
-    # envelope: running max from the end within each frame (offsets keep frames apart)
-    rev = (prec + 2.0 * (n_g - group))[::-1]
-    env = (np.maximum.accumulate(rev) - 2.0 * (n_g - group)[::-1])[::-1]
-    ap = np.bincount(group, weights=tp * env / np.maximum(n_gt[group], 1), minlength=n_g)
-    return np.where(n_gt > 0, ap, out)
+    # envelope: running max from the end within each frame
+    ends = np.cumsum(n_pred)
+    env = np.concatenate([np.maximum.accumulate(prec[e - n : e][::-1])[::-1] for n, e in zip(n_pred, ends) if n])
+    rec = ctp / np.maximum(n_gt[group], 1)
+    step = rec - np.where(rank > 1, np.concatenate([[0.0], rec[:-1]]), 0.0)  # recall gained at each prediction
+    ap = np.bincount(group, weights=step * env, minlength=n_g)
+    return np.where(n_gt > 0, np.clip(ap, 0.0, 1.0), out)  # clip: summation rounding only (|err| ~ 1e-16)
 
 
 def frame_ap(pred: np.ndarray, gt: np.ndarray, iou: float = 0.5) -> float:

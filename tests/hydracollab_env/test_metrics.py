@@ -147,3 +147,10 @@ def test_batched_frame_ap_agrees_with_one_frame_at_a_time(frames, thr):
             s, tp = match_frame_reference(p, g, (thr,))
             want.append(voc_ap(s, tp[:, 0], len(g)))
     assert np.allclose(frame_ap_batch(preds, gts, thr), want, atol=1e-12)
+
+
+def test_regression_perfect_frame_ap_is_not_above_one_by_rounding():
+    gt = np.array([[10.0 * k, 0, 4, 2, 0] for k in range(9)])
+    pred = np.concatenate([gt, np.linspace(0.9, 0.5, 9)[:, None]], axis=1)
+    aps = frame_ap_batch([pred] * 3, [gt] * 3, 0.5)
+    assert np.all(aps <= 1.0) and np.allclose(aps, 1.0)
