@@ -11,9 +11,6 @@ from .protocol import LATE, RulePolicy, action, shape_of
 
 @register("late_only")
 class LateOnly(RulePolicy):
-    def __init__(self, feature_types: tuple | None = None, seed: int | None = None):
-        pass
-
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
         return action(np.zeros((p, t)), np.full((p, h, w), LATE), obs["peer_mask"])

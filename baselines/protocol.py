@@ -66,6 +66,9 @@ class RulePolicy:
 
     name = "rule"
 
+    def __init__(self, feature_types: tuple | None = None, seed: int | None = None):
+        """Parameterless rules take the common keywords and ignore them."""
+
     @classmethod
     def pareto_points(cls, feature_types: tuple, quick: bool) -> list:
         """Parameter sets `scripts/pareto.py` evaluates (one point for a fixed policy)."""

@@ -12,9 +12,6 @@ from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_o
 
 @register("upper_bound")
 class UpperBound(RulePolicy):
-    def __init__(self, feature_types: tuple | None = None, seed: int | None = None):
-        pass
-
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
         return action(available_types(obs)[1], np.full((p, h, w), INTERMEDIATE), obs["peer_mask"])
