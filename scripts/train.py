@@ -107,6 +107,15 @@ def write_csv(path: Path, rows: list) -> None:
     os.replace(tmp, path)
 
 
+def tensorboard(run: Path):
+    """A SummaryWriter when tensorboard is installed, else None (the CSV is the record)."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(log_dir=str(run / "tb"))
+
+
 def train_one(args: Args, gamma: float) -> Path:
     run = Path(args.out) / f"gamma_{gamma:g}"
     run.mkdir(parents=True, exist_ok=True)
@@ -161,6 +170,7 @@ def train_one(args: Args, gamma: float) -> Path:
     if remaining <= 0:
         return finish(args, gate, meta, run, rows, test_env, frames, wall)
     collector = Collector(env, policy, frames_per_batch=args.frames_per_batch, total_frames=remaining)
+    writer = tensorboard(run)
     bar = tqdm(total=args.total_frames, initial=frames, desc=f"train gamma={gamma:g}", unit="frame")
     t0 = time.perf_counter() - wall
     t_iter = time.perf_counter()
@@ -201,6 +211,10 @@ def train_one(args: Args, gamma: float) -> Path:
             row.update(eval_row(gate, test_env, args))
         rows.append(row)
         write_csv(metrics_path, rows)
+        if writer is not None:
+            for k, v in row.items():
+                if k != "iteration":
+                    writer.add_scalar(k, v, frames)
         wall = time.perf_counter() - t0
         ckpt.save(state_path, gate, meta, extra={"critic": critic_net.state_dict(), "optimizer": optim.state_dict(), "iteration": it, "frames": frames, "wall_s": wall, "torch_rng": torch.get_rng_state()})
         bar.update(n)
@@ -208,6 +222,8 @@ def train_one(args: Args, gamma: float) -> Path:
         bar.set_postfix(ap=f"{row['det/ap']:.3f}", kb=f"{row['comm/bytes'] / 1e3:.1f}", nothing=f"{row['gate/nothing']:.2f}")
     bar.close()
     collector.shutdown()
+    if writer is not None:
+        writer.close()
     return finish(args, gate, meta, run, rows, test_env, frames, time.perf_counter() - t0)
 
 
