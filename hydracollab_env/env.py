@@ -40,6 +40,11 @@ steps. ``reset(seed, options={"episode": k})`` replays episode k of the split (i
 live mode: simulates the scene seed of that episode); without it an episode is
 drawn from the env's seeded generator. Ground truth and fused detections of the
 last step are in ``last_gt`` / ``last_detections`` (for dataset-level AP).
+
+Speed: in replay the action-independent work of a frame (sensing, features,
+confidence maps, own boxes and their AP, grid geometry) is memoised per
+(episode, frame), ``scene.replay_cache_frames`` frames at most; results are
+identical with or without it.
 """
 
 from __future__ import annotations
