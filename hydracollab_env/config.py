@@ -17,6 +17,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 SENSOR_KINDS = ("lidar", "radar")
 WEATHERS = ("clear", "rain", "fog")
 AGENT_KINDS = ("cav", "rsu", "uav")
@@ -45,7 +47,7 @@ class SceneConfig:
     truck_length_m: float = 8.0
     truck_width_m: float = 2.5
     frame_dt_s: float = 0.1  # one frame = one highway-env road step of this length
-    weather: str = "clear"  # "clear" | "rain" | "fog": degrades lidar only
+    weather: str = "clear"  # "clear" | "rain" | "fog": degrades lidar only; "mixed": drawn per episode
     train_seed_start: int = 0
     test_seed_start: int = 1_000_000
     bank_episodes: dict = field(default_factory=lambda: {"train": 32, "test": 8})
@@ -62,7 +64,7 @@ class SceneConfig:
         _check(0.0 <= self.truck_fraction <= 1.0, "scene.truck_fraction", "expected [0, 1]")
         _check(self.truck_length_m > 0 and self.truck_width_m > 0, "scene.truck_length_m", "sizes must be > 0")
         _check(0 < self.frame_dt_s <= 1.0, "scene.frame_dt_s", "expected (0, 1] s")
-        _check(self.weather in WEATHERS, "scene.weather", f"expected one of {WEATHERS}, got {self.weather!r}")
+        _check(self.weather in WEATHERS + ("mixed",), "scene.weather", f"expected one of {WEATHERS + ('mixed',)}, got {self.weather!r}")
         _check(self.train_seed_start >= 0 and self.test_seed_start >= 0, "scene.train_seed_start", "seeds must be >= 0")
         _check(
             abs(self.test_seed_start - self.train_seed_start) >= 100_000,
@@ -75,6 +77,12 @@ class SceneConfig:
             "scene.bank_episodes",
             f"expected {{'train': n>=1, 'test': n>=1}}, got {self.bank_episodes!r}",
         )
+
+    def weather_of(self, episode_seed: int) -> str:
+        """The episode's weather: the configured one, or for "mixed" one of WEATHERS by seed."""
+        if self.weather != "mixed":
+            return self.weather
+        return WEATHERS[int(np.random.default_rng([int(episode_seed), 0x3EA]).integers(len(WEATHERS)))]
 
     def split_seed_start(self, split: str | None = None) -> int:
         split = split or self.split

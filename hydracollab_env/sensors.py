@@ -149,7 +149,7 @@ def sense(frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config)
     """Detections of every agent's sensors. has_sensor (A, S) bool over SENSOR_KINDS."""
     rng = frame_rng(frame)
     n_a, n = vis.distance.shape
-    weather = config.scene.weather
+    weather = config.scene.weather_of(frame.episode_seed)
     boxes, agents, sensors = [], [], []
     for s_idx, name in enumerate(SENSOR_KINDS):
         p = getattr(config.sensors, name)

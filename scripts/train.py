@@ -63,6 +63,7 @@ class Args:
     lmbda: float = field(default=0.95, metadata={"help": "GAE lambda"})
     critic: str = field(default="mappo", metadata={"help": "mappo (critic sees all agents) or ippo", "choices": ["mappo", "ippo"]})
     threshold: float = field(default=0.3, metadata={"help": "lambda of the adaptive masks"})
+    weather: str = field(default="clear", metadata={"help": "scene weather of train and test (mixed: drawn per episode)", "choices": ["clear", "rain", "fog", "mixed"]})
     eval_every: int = field(default=25, metadata={"help": "iterations between test-split evaluations"})
     eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation"})
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
@@ -89,7 +90,7 @@ def parse_args(argv=None) -> Args:
 
 
 def env_overrides(args: Args, split: str, gamma: float) -> dict:
-    over = {"scene": {"mode": "replay", "split": split}, "reward": {"gamma": gamma, "baseline": "local"}}
+    over = {"scene": {"mode": "replay", "split": split, "weather": args.weather}, "reward": {"gamma": gamma, "baseline": "local"}}
     if args.bank_episodes:
         over["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
     if args.max_cycles:
@@ -162,6 +163,7 @@ def train_one(args: Args, gamma: float) -> Path:
         "gamma": gamma,
         "scenario": args.scenario,
         "threshold": args.threshold,
+        "weather": args.weather,
         "critic": args.critic,
         "params": parameter_count(gate),
         "flops_per_frame": flops_per_frame(gate, len(pz.possible_agents)),

@@ -121,3 +121,11 @@ def test_radar_clutter_hurts_lidar_radar_fusion_but_not_lidar(tmp_path):
     assert ap[True]["lidar"] == ap[False]["lidar"]
     assert ap[True]["lidar+radar"][0.5] < ap[False]["lidar+radar"][0.5] - 0.01
     assert ap[True]["lidar+radar"][0.3] < ap[False]["lidar+radar"][0.3] - 0.01
+
+
+def test_mixed_weather_is_drawn_per_episode_and_fixed_within_it():
+    cfg = make_config("v2xr", scene={"weather": "mixed"})
+    drawn = [cfg.scene.weather_of(1_000_000 + k) for k in range(30)]
+    assert set(drawn) == {"clear", "rain", "fog"}
+    assert drawn == [cfg.scene.weather_of(1_000_000 + k) for k in range(30)]
+    assert make_config("v2xr", scene={"weather": "fog"}).scene.weather_of(5) == "fog"
