@@ -10,8 +10,9 @@ along the guardrails and around large vehicles. Weather shortens lidar range and
 adds lidar noise; radar ignores it.
 
 Detections are ``(K, 6)`` float64 ``[x, y, length, width, yaw, score]`` in the
-world frame. The noise of (episode seed, frame, agent, sensor) is drawn from its
-own generator, so live and replayed frames give identical detections.
+world frame. All noise of a frame comes from one generator seeded by (episode
+seed, frame index), drawn in a fixed order, so live and replayed frames give
+identical detections.
 """
 
 from __future__ import annotations
