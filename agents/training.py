@@ -35,8 +35,10 @@ class GateLogits(nn.Module):
 
     def forward(self, own, peers, peer_mask, available):
         lead = own.shape[:-3]
-        flat = lambda x, k: x.reshape(-1, *x.shape[len(lead) :]) if k else x  # noqa: E731
-        out = self.gate(flat(own, 1), flat(peers, 1), flat(peer_mask.float(), 1), flat(available.float(), 1))
+        def flat(x: torch.Tensor) -> torch.Tensor:
+            return x.reshape(-1, *x.shape[len(lead) :])
+
+        out = self.gate(flat(own), flat(peers), flat(peer_mask.float()), flat(available.float()))
         return out.reshape(*lead, *out.shape[1:])
 
 

@@ -48,24 +48,29 @@ def available() -> list[str]:
 
 def make(name: str, **params) -> Policy:
     """A registered policy; unknown names or parameters are errors naming them."""
-    _load_all()
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown policy {name!r}; available: {sorted(_REGISTRY)}")
+    cls = policy_class(name)
     try:
-        policy = _REGISTRY[name](**params)
+        policy = cls(**params)
     except TypeError as exc:
         raise TypeError(f"policy {name!r}: bad parameters {sorted(params)} ({exc})") from exc
     policy.reset(params.get("seed"))
     return policy
 
 
+def policy_class(name: str) -> type:
+    """The class registered under `name`; an unknown name is an error listing the known ones."""
+    _load_all()
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown policy {name!r}; available: {sorted(_REGISTRY)}")
+    return _REGISTRY[name]
+
+
 def make_for(env, name: str, **params) -> Policy:
     """`make` with what the env tells: its feature types, and the env itself for a
     privileged policy (one whose class sets ``privileged = True``)."""
-    _load_all()
-    cls = _REGISTRY.get(name)
+    cls = policy_class(name)
     params.setdefault("feature_types", tuple(env.unwrapped.config.feature_types))
-    if cls is not None and getattr(cls, "privileged", False):
+    if getattr(cls, "privileged", False):
         params.setdefault("env", env)
     return make(name, **params)
 
@@ -91,4 +96,4 @@ def parse_params(items: list) -> dict:
     return out
 
 
-__all__ = ["Policy", "available", "make", "make_for", "parse_params", "register"]
+__all__ = ["Policy", "available", "make", "make_for", "parse_params", "policy_class", "register"]

@@ -12,14 +12,13 @@ import numpy as np
 from hydracollab_env.masks import where2comm_mask
 
 from . import register
-from .protocol import INTERMEDIATE, RulePolicy, action, one_type_request, shape_of
+from .protocol import INTERMEDIATE, RulePolicy, action, one_type_request, requested_confidence, shape_of
 from .where2comm import V2X_TYPES
 
 
 def gated_regions(obs: dict, req: np.ndarray, threshold: float) -> np.ndarray:
     """Where2comm cells (P, H, W) on each peer's requested type(s)."""
-    peer_conf = np.max(np.where(req[:, :, None, None], obs["peers"], 0.0), axis=1)
-    return np.where(where2comm_mask(peer_conf, threshold), INTERMEDIATE, 0)
+    return np.where(where2comm_mask(requested_confidence(obs, req), threshold), INTERMEDIATE, 0)
 
 
 @register("fixed_gate")

@@ -42,6 +42,17 @@ def available_types(obs: dict) -> tuple[np.ndarray, np.ndarray]:
     return av[0], av[1:]
 
 
+def requested_confidence(obs: dict, request: np.ndarray) -> np.ndarray:
+    """(P, H, W): per peer, the max of its confidence maps over the requested types (0 where none)."""
+    return np.max(np.where(request[:, :, None, None], obs["peers"], 0.0), axis=1)
+
+
+def whole_grid(obs: dict, peers: np.ndarray, code: int = INTERMEDIATE) -> np.ndarray:
+    """Regions (P, H, W): `code` in every cell for the peer slots where `peers` (P,) is True."""
+    p, _, h, w = shape_of(obs)
+    return np.broadcast_to(np.where(peers, code, 0)[:, None, None], (p, h, w)).astype(np.int64)
+
+
 def one_type_request(obs: dict, type_index: np.ndarray) -> np.ndarray:
     """(P, T) request of one type per peer slot (index -1 = none); types a peer lacks are dropped."""
     p, t = shape_of(obs)[:2]

@@ -13,14 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
-from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_of
+from .protocol import RulePolicy, action, available_types, requested_confidence, shape_of, whole_grid
 from .where2comm import V2X_TYPES, fused_types
 
 
 def attention(obs: dict, req: np.ndarray) -> np.ndarray:
     """(P + 1,) attention over [ego, peers]; dead peers get 0."""
     ego = obs["own"].max(axis=0)
-    peer = np.max(np.where(req[:, :, None, None], obs["peers"], 0.0), axis=1)
+    peer = requested_confidence(obs, req)
     s = np.concatenate([[ego.sum()], (peer * (1.0 - ego)[None]).sum(axis=(1, 2))])
     live = np.concatenate([[True], obs["peer_mask"].astype(bool)])
     tau = max(float(s[live].mean()), 1e-6)
@@ -34,9 +34,8 @@ class When2com(RulePolicy):
         self.feature_types = tuple(feature_types)
 
     def act_one(self, obs: dict) -> dict:
-        p, t, h, w = shape_of(obs)
+        p = shape_of(obs)[0]
         req = fused_types(self.feature_types, available_types(obs)[1])
         att = attention(obs, req)
         group = (att[1:] >= 1.0 / (p + 1)) if att[1:].max() > att[0] else np.zeros(p, dtype=bool)
-        regions = np.where(group[:, None, None], INTERMEDIATE, 0) * np.ones((p, h, w), int)
-        return action(req & group[:, None], regions, obs["peer_mask"])
+        return action(req & group[:, None], whole_grid(obs, group), obs["peer_mask"])

@@ -15,7 +15,7 @@ import numpy as np
 from hydracollab_env.masks import where2comm_mask
 
 from . import register
-from .protocol import INTERMEDIATE, RulePolicy, action, available_types, threshold_points
+from .protocol import INTERMEDIATE, RulePolicy, action, available_types, requested_confidence, threshold_points
 
 V2X_TYPES = ("lidar", "radar", "lidar+radar")
 
@@ -47,7 +47,7 @@ class Where2comm(RulePolicy):
     def act_one(self, obs: dict) -> dict:
         own_av, peer_av = available_types(obs)
         req = fused_types(self.feature_types, peer_av)  # (P, T)
-        peer_conf = np.max(np.where(req[:, :, None, None], obs["peers"], 0.0), axis=1)  # (P, H, W)
+        peer_conf = requested_confidence(obs, req)  # (P, H, W)
         ego = obs["own"].max(axis=0) if self.request else None
         mask = where2comm_mask(peer_conf, self.threshold, self.smooth, ego)
         return action(req, np.where(mask, INTERMEDIATE, 0), obs["peer_mask"])

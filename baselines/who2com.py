@@ -12,14 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
-from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_of
+from .protocol import RulePolicy, action, available_types, requested_confidence, shape_of, whole_grid
 from .where2comm import V2X_TYPES, fused_types
 
 
 def matching_scores(obs: dict, req: np.ndarray) -> np.ndarray:
     """(P,) cosine similarity of the ego's need (1 - c_i) with each peer's requested-type confidence."""
     need = (1.0 - obs["own"].max(axis=0)).ravel()
-    key = np.max(np.where(req[:, :, None, None], obs["peers"], 0.0), axis=1).reshape(len(req), -1)
+    key = requested_confidence(obs, req).reshape(len(req), -1)
     denom = np.linalg.norm(key, axis=1) * np.linalg.norm(need) + 1e-9
     return np.where(obs["peer_mask"].astype(bool), key @ need / denom, -np.inf)
 
@@ -30,10 +30,10 @@ class Who2com(RulePolicy):
         self.feature_types = tuple(feature_types)
 
     def act_one(self, obs: dict) -> dict:
-        p, t, h, w = shape_of(obs)
+        p = shape_of(obs)[0]
         req = fused_types(self.feature_types, available_types(obs)[1])
         scores = matching_scores(obs, req)
         chosen = np.zeros(p, dtype=bool)
         if np.isfinite(scores).any():
             chosen[int(np.argmax(scores))] = True
-        return action(req & chosen[:, None], np.where(chosen[:, None, None], INTERMEDIATE, 0) * np.ones((p, h, w), int), obs["peer_mask"])
+        return action(req & chosen[:, None], whole_grid(obs, chosen), obs["peer_mask"])

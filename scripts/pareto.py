@@ -65,7 +65,7 @@ def sweep(feature_types: tuple, quick: bool, only: list | None) -> list:
     for name in baselines.available():
         if only and name not in only:
             continue
-        cls = baselines._REGISTRY[name]
+        cls = baselines.policy_class(name)
         for params in cls.pareto_points(feature_types, quick):
             points.append((name, params))
     return points
