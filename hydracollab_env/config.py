@@ -19,9 +19,12 @@ from typing import Any
 
 import numpy as np
 
-SENSOR_KINDS = ("lidar", "radar")
+CAMERAS = ("cam_front", "cam_rear", "cam_left", "cam_right", "cam_bottom")
+SENSOR_KINDS = ("lidar", "radar") + CAMERAS  # global sensor order: every (A, S) table uses it
 WEATHERS = ("clear", "rain", "fog")
 AGENT_KINDS = ("cav", "rsu", "uav")
+ROADS = ("highway", "intersection")
+METRICS = ("iou", "distance")
 
 
 class ConfigError(ValueError):
@@ -39,15 +42,18 @@ class SceneConfig:
 
     mode: str = "replay"  # "live" steps highway-env; "replay" reads a scene bank
     split: str = "train"  # "train" | "test": disjoint seed ranges
-    road: str = "highway"  # highway-env scene
-    lanes_count: int = 4
+    road: str = "highway"  # highway-env scene: "highway" (highway-v0) | "intersection" (intersection-v0)
+    lanes_count: int = 4  # highway only
     vehicles_count: int = 30  # traffic vehicles besides the connected ones' pick
     vehicles_density: float = 2.0  # highway-env spacing factor (higher = denser)
     truck_fraction: float = 0.15  # share of traffic made large vehicles (radar multipath)
     truck_length_m: float = 8.0
     truck_width_m: float = 2.5
     frame_dt_s: float = 0.1  # one frame = one highway-env road step of this length
-    weather: str = "clear"  # "clear" | "rain" | "fog": degrades lidar only; "mixed": drawn per episode
+    weather: str = "clear"  # "clear" | "rain" | "fog": degrades lidar and cameras; "mixed": drawn per episode
+    building_setback_m: float = 7.0  # intersection: corner buildings start this far from the road centre lines
+    building_size_m: float = 30.0  # intersection: side of each square corner building
+    building_height_m: float = 15.0
     train_seed_start: int = 0
     test_seed_start: int = 1_000_000
     bank_episodes: dict = field(default_factory=lambda: {"train": 32, "test": 8})
@@ -57,7 +63,9 @@ class SceneConfig:
     def validate(self) -> None:
         _check(self.mode in ("live", "replay"), "scene.mode", f"expected 'live' or 'replay', got {self.mode!r}")
         _check(self.split in ("train", "test"), "scene.split", f"expected 'train' or 'test', got {self.split!r}")
-        _check(self.road == "highway", "scene.road", f"only 'highway' is implemented, got {self.road!r}")
+        _check(self.road in ROADS, "scene.road", f"expected one of {ROADS}, got {self.road!r}")
+        _check(self.building_setback_m >= 4.5, "scene.building_setback_m", "buildings must stand off the 8 m road (>= 4.5 m)")
+        _check(self.building_size_m > 0 and self.building_height_m > 0, "scene.building_size_m", "sizes must be > 0")
         _check(1 <= self.lanes_count <= 8, "scene.lanes_count", f"expected 1..8, got {self.lanes_count}")
         _check(0 <= self.vehicles_count <= 200, "scene.vehicles_count", f"expected 0..200, got {self.vehicles_count}")
         _check(self.vehicles_density > 0, "scene.vehicles_density", "must be > 0")
@@ -91,19 +99,26 @@ class SceneConfig:
 
 @dataclass
 class AgentsConfig:
-    """Who collaborates: connected vehicles picked from the traffic, roadside units."""
+    """Who collaborates: connected vehicles picked from the traffic, roadside units, drones."""
 
     n_cav: int = 4
     n_rsu: int = 1
-    suites: dict = field(default_factory=lambda: {"cav": ["lidar", "radar"], "rsu": ["lidar", "radar"]})
+    n_uav: int = 0
+    suites: dict = field(default_factory=lambda: {"cav": ["lidar", "radar"], "rsu": ["lidar", "radar"], "uav": list(CAMERAS)})
     per_agent_suites: dict = field(default_factory=dict)  # e.g. {"cav_1": ["lidar"]}
-    mount_height_m: dict = field(default_factory=lambda: {"cav": 1.9, "rsu": 6.0})
-    rsu_offset_m: tuple = (60.0, -4.0)  # RSU pose: x ahead of traffic centre at t=0, y beside the road
+    mount_height_m: dict = field(default_factory=lambda: {"cav": 1.9, "rsu": 6.0, "uav": 40.0})  # uav: flight altitude
+    rsu_offset_m: tuple = (60.0, -4.0)  # RSU position: highway: x ahead of the traffic centre at t=0, y; intersection: absolute
     rsu_grid_offset_m: tuple = (0.0, 10.0)  # RSU grid centre relative to its pose (looks over the road)
+    cav_grid_ahead_m: float = 0.0  # CAV grid centre this far ahead of the vehicle along its heading
+    uav_spacing_m: float = 30.0  # cross formation: the centre drone and one this far ahead, behind, left and right
 
     @property
     def names(self) -> list[str]:
-        return [f"cav_{k}" for k in range(self.n_cav)] + [f"rsu_{k}" for k in range(self.n_rsu)]
+        return [f"{kind}_{k}" for kind, n in self.counts.items() for k in range(n)]
+
+    @property
+    def counts(self) -> dict:
+        return {"cav": self.n_cav, "rsu": self.n_rsu, "uav": self.n_uav}
 
     def suite(self, name: str) -> tuple[str, ...]:
         if name in self.per_agent_suites:
@@ -111,9 +126,10 @@ class AgentsConfig:
         return tuple(self.suites[name.split("_")[0]])
 
     def validate(self) -> None:
-        _check(self.n_cav >= 1, "agents.n_cav", f"expected >= 1, got {self.n_cav}")
-        _check(self.n_rsu >= 0, "agents.n_rsu", f"expected >= 0, got {self.n_rsu}")
-        _check(self.n_cav + self.n_rsu >= 2, "agents.n_cav", "need at least 2 agents to collaborate")
+        for kind, n in self.counts.items():
+            _check(isinstance(n, int) and n >= 0, f"agents.n_{kind}", f"expected int >= 0, got {n!r}")
+        _check(sum(self.counts.values()) >= 2, "agents.n_cav", "need at least 2 agents to collaborate")
+        _check(self.n_uav <= 5, "agents.n_uav", f"the cross formation holds at most 5 drones, got {self.n_uav}")
         for kind, suite in self.suites.items():
             _check(kind in AGENT_KINDS, f"agents.suites.{kind}", f"unknown agent kind, expected one of {AGENT_KINDS}")
             for s in suite:
@@ -121,10 +137,12 @@ class AgentsConfig:
         for name, suite in self.per_agent_suites.items():
             _check(name in self.names, f"agents.per_agent_suites.{name}", f"unknown agent, expected one of {self.names}")
             for s in suite:
-                _check(s in SENSOR_KINDS, f"agents.per_agent_suites.{name}", f"unknown sensor {s!r}")
-        for kind in ("cav", "rsu"):
-            _check(kind in self.suites, f"agents.suites.{kind}", "missing suite")
-            _check(self.mount_height_m.get(kind, 0) > 0, f"agents.mount_height_m.{kind}", "must be > 0")
+                _check(s in SENSOR_KINDS, f"agents.per_agent_suites.{name}", f"unknown sensor {s!r}, expected {SENSOR_KINDS}")
+        for kind, n in self.counts.items():
+            if n:
+                _check(kind in self.suites, f"agents.suites.{kind}", "missing suite")
+                _check(self.mount_height_m.get(kind, 0) > 0, f"agents.mount_height_m.{kind}", "must be > 0")
+        _check(self.uav_spacing_m > 0, "agents.uav_spacing_m", "must be > 0")
 
 
 @dataclass
@@ -167,15 +185,48 @@ class RadarConfig:
 
 
 @dataclass
+class CameraConfig:
+    """Drone cameras (UAV3D-like rig: four oblique views and one nadir view). Each camera is
+    a pinhole frustum from the drone's altitude; monocular depth error grows with range
+    (a few per cent of the slant range), bearing is accurate; weather shortens range."""
+
+    mounts: dict = field(
+        default_factory=lambda: {  # camera -> (azimuth from the drone's heading, depression below horizontal), degrees
+            "cam_front": (0.0, 45.0),
+            "cam_rear": (180.0, 45.0),
+            "cam_left": (90.0, 45.0),
+            "cam_right": (-90.0, 45.0),
+            "cam_bottom": (0.0, 90.0),
+        }
+    )
+    hfov_deg: float = 90.0
+    vfov_deg: float = 70.0
+    range_m: float = 110.0  # slant range at which a car's detection probability reaches 0
+    p_detect_max: float = 0.95
+    min_visible_fraction: float = 0.2
+    depth_noise_m: float = 0.15  # sigma along the viewing ray at 0 m ...
+    depth_noise_per_m: float = 0.02  # ... growing with slant range (monocular depth)
+    lateral_noise_m: float = 0.05  # sigma across the ray at 0 m ...
+    lateral_noise_per_m: float = 0.002
+    size_noise_m: float = 0.25
+    yaw_noise_rad: float = 0.08
+    score_max: float = 0.85
+    false_positive_rate: float = 0.5  # per camera per frame, uniform on the road in view
+    weather_range_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 0.8, "fog": 0.5})
+    weather_noise_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 1.3, "fog": 2.0})
+
+
+@dataclass
 class SensorsConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     radar: RadarConfig = field(default_factory=RadarConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
     car_height_m: float = 1.5
     truck_height_m: float = 3.5
     occlusion_samples: int = 16  # rays per target when measuring its visible fraction
 
     def validate(self) -> None:
-        for name in SENSOR_KINDS:
+        for name in ("lidar", "radar"):
             s = getattr(self, name)
             _check(s.range_m > 0, f"sensors.{name}.range_m", "must be > 0")
             _check(0 < s.fov_deg <= 360, f"sensors.{name}.fov_deg", "expected (0, 360]")
@@ -184,9 +235,19 @@ class SensorsConfig:
             _check(0 < s.score_max < 1, f"sensors.{name}.score_max", "expected (0, 1)")
             for k in ("pos_noise_m", "pos_noise_per_m", "size_noise_m", "yaw_noise_rad"):
                 _check(getattr(s, k) >= 0, f"sensors.{name}.{k}", "must be >= 0")
+        cam = self.camera
         for w in WEATHERS:
-            _check(w in self.lidar.weather_range_factor, f"sensors.lidar.weather_range_factor.{w}", "missing")
-            _check(w in self.lidar.weather_noise_factor, f"sensors.lidar.weather_noise_factor.{w}", "missing")
+            for name, s in (("lidar", self.lidar), ("camera", cam)):
+                _check(w in s.weather_range_factor, f"sensors.{name}.weather_range_factor.{w}", "missing")
+                _check(w in s.weather_noise_factor, f"sensors.{name}.weather_noise_factor.{w}", "missing")
+        for c in CAMERAS:
+            _check(c in cam.mounts and len(cam.mounts[c]) == 2, f"sensors.camera.mounts.{c}", "expected (azimuth_deg, depression_deg)")
+            _check(0 < cam.mounts[c][1] <= 90, f"sensors.camera.mounts.{c}", "depression must lie in (0, 90] degrees")
+        _check(0 < cam.hfov_deg < 180 and 0 < cam.vfov_deg < 180, "sensors.camera.hfov_deg", "fields of view must lie in (0, 180)")
+        _check(cam.range_m > 0 and 0 <= cam.p_detect_max <= 1, "sensors.camera.range_m", "range > 0, p_detect_max in [0, 1]")
+        _check(0 < cam.score_max < 1, "sensors.camera.score_max", "expected (0, 1)")
+        for k in ("depth_noise_m", "depth_noise_per_m", "lateral_noise_m", "lateral_noise_per_m", "size_noise_m", "yaw_noise_rad"):
+            _check(getattr(cam, k) >= 0, f"sensors.camera.{k}", "must be >= 0")
         lo, hi = self.radar.clutter_score
         _check(0 < lo <= hi < 1, "sensors.radar.clutter_score", "expected 0 < lo <= hi < 1")
         _check(4 <= self.occlusion_samples <= 128, "sensors.occlusion_samples", "expected 4..128")
@@ -268,6 +329,7 @@ class Config:
     feature_types: tuple  # T feature types, fixed order
     type_sensors: dict  # feature type -> sensors it is built from
     gate_top_k: int
+    metric: str = "iou"  # "iou": rotated-BEV-IoU AP (0.3 / 0.5 / 0.7); "distance": centre-distance mAP (0.5 / 1 / 2 / 4 m)
     scene: SceneConfig = field(default_factory=SceneConfig)
     agents: AgentsConfig = field(default_factory=AgentsConfig)
     sensors: SensorsConfig = field(default_factory=SensorsConfig)
@@ -285,7 +347,24 @@ class Config:
             _check(t in self.type_sensors, f"type_sensors.{t}", "feature type has no sensor list")
             _check(t in self.comm.feature_channels, f"comm.feature_channels.{t}", "missing channel width")
         _check(1 <= self.gate_top_k <= len(self.feature_types), "gate_top_k", "expected 1..T")
+        _check(self.metric in METRICS, "metric", f"expected one of {METRICS}, got {self.metric!r}")
+        for t in self.feature_types:
+            for s in self.type_sensors[t]:
+                _check(s in SENSOR_KINDS, f"type_sensors.{t}", f"unknown sensor {s!r}, expected {SENSOR_KINDS}")
+        carried = {s for n in self.agents.names for s in self.agents.suite(n)}
+        _check(
+            any(set(self.type_sensors[t]) <= carried for t in self.feature_types),
+            "agents.suites",
+            f"no agent carries the sensors of any feature type {self.feature_types}",
+        )
+        if self.scene.road == "intersection":
+            _check(self.agents.n_cav <= 4, "agents.n_cav", "the intersection has 4 approaches: at most 4 connected vehicles")
         return self
+
+    @property
+    def headline_metric(self) -> str:
+        """The metric tables and plots lead with: "ap@0.7" (IoU) or "map" (distance)."""
+        return "ap@0.7" if self.metric == "iou" else "map"
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self)))
@@ -293,23 +372,45 @@ class Config:
     def scene_key(self) -> str:
         """Hash of everything that determines the traffic frames of a bank."""
         keep = {k: v for k, v in dataclasses.asdict(self.scene).items() if k not in ("mode", "split", "cache_dir", "weather", "replay_cache_frames")}
-        keep["agents"] = {k: v for k, v in dataclasses.asdict(self.agents).items() if k in ("n_cav", "n_rsu", "rsu_offset_m")}
+        keep["agents"] = {k: v for k, v in dataclasses.asdict(self.agents).items() if k in ("n_cav", "n_rsu", "n_uav", "rsu_offset_m", "uav_spacing_m")}
         keep["max_cycles"] = self.episode.max_cycles
         return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
+LIDAR_RADAR = {
+    "feature_types": ("lidar", "radar", "lidar+radar"),
+    "type_sensors": {"lidar": ("lidar",), "radar": ("radar",), "lidar+radar": ("lidar", "radar")},
+}
+
+
 def _preset(scenario: str) -> Config:
-    if scenario == "v2xr":
+    """The scenario table of DESIGN.md; every field stays overridable."""
+    if scenario == "v2xr":  # V2X-R analog: dense highway, 4 CAVs + 1 RSU
+        return Config(scenario="v2xr", gate_top_k=1, **LIDAR_RADAR)
+    if scenario == "v2x_radar":  # V2X-Radar analog: one CAV approaching an intersection, one RSU at the corner
         return Config(
-            scenario="v2xr",
-            feature_types=("lidar", "radar", "lidar+radar"),
-            type_sensors={"lidar": ("lidar",), "radar": ("radar",), "lidar+radar": ("lidar", "radar")},
+            scenario="v2x_radar",
             gate_top_k=1,
+            **LIDAR_RADAR,
+            scene=SceneConfig(road="intersection", vehicles_count=20, truck_fraction=0.15),
+            agents=AgentsConfig(n_cav=1, n_rsu=1, rsu_offset_m=(6.0, 6.0), rsu_grid_offset_m=(-6.0, -6.0), cav_grid_ahead_m=30.0),
+            bev=BevConfig(x_range_m=51.2, y_range_m=51.2, cell_m=0.8),
+        )
+    if scenario == "uav":  # UAV3D analog: 5 drones in a cross formation, 5 cameras each
+        return Config(
+            scenario="uav",
+            feature_types=CAMERAS,
+            type_sensors={c: (c,) for c in CAMERAS},
+            gate_top_k=4,
+            metric="distance",
+            agents=AgentsConfig(n_cav=0, n_rsu=0, n_uav=5),
+            bev=BevConfig(x_range_m=48.0, y_range_m=48.0, cell_m=1.5, nms_iou=0.1),
+            comm=CommConfig(feature_channels={c: 64 for c in CAMERAS}),
         )
     raise ConfigError(f"config scenario: unknown scenario {scenario!r}, expected one of {PRESETS}")
 
 
-PRESETS = ("v2xr",)
+PRESETS = ("v2xr", "v2x_radar", "uav")
 
 
 def _apply(obj: Any, overrides: dict, path: str) -> None:

@@ -1,8 +1,12 @@
 """HydraCollab environment: adaptive collaborative perception as a PettingZoo ParallelEnv.
 
-Agents ``cav_0..cav_{n-1}`` (connected vehicles driving in highway-env traffic)
-and ``rsu_0..`` (roadside units beside the road) each decide, every frame, which
-feature types and which BEV cells their peers send them.
+Agents ``cav_0..`` (connected vehicles driving in highway-env traffic), ``rsu_0..``
+(roadside units beside the road) and ``uav_0..`` (drones above it) each decide,
+every frame, which feature types and which BEV cells their peers send them.
+Presets (``config.PRESETS``): ``v2xr`` (highway, 4 CAVs + 1 RSU, lidar / radar /
+lidar+radar), ``v2x_radar`` (intersection with corner buildings, 1 CAV + 1 RSU,
+same types, square grid), ``uav`` (5 drones in a cross formation over highway
+traffic, 5 cameras each, one feature type per camera, distance-matched mAP).
 
 Spaces (P = peer slots = agents - 1, T = feature types, H x W = BEV grid,
 ``config.feature_types`` gives the type order, ``possible_agents`` minus the
@@ -20,12 +24,13 @@ action ``Dict`` (what the agent asks its peers to send it for the frame it obser
   - ``request``   MultiBinary (P * T,): peer-major, index ``p * T + t``
   - ``regions``   MultiDiscrete (P, H, W) in {0 nothing, 1 late (peer's boxes), 2 intermediate}
 
-Grids are world-axis aligned, x along the road; cell (r, c) of agent i's grid is
+Grids are world-axis aligned (x along the highway); cell (r, c) of agent i's grid is
 world ``x = (ix0 + c + 0.5) * cell``, ``y = (iy0 + r + 0.5) * cell`` metres.
 
 Reward of agent i for the frame it acted on (named terms, all in ``info``):
-``reward_ap = ap`` (per-frame AP at ``reward.iou``, see :mod:`metrics` for the
-no-ground-truth rule), ``reward_baseline = -ap_local`` when ``reward.baseline ==
+``reward_ap = ap`` (per-frame AP at ``reward.iou``, or with ``config.metric ==
+"distance"`` the per-frame mean AP at 0.5 / 1 / 2 / 4 m centre distance; see
+:mod:`metrics` for the no-ground-truth rule), ``reward_baseline = -ap_local`` when ``reward.baseline ==
 "local"`` else 0, ``reward_bytes = -gamma * bytes / byte_scale``;
 reward = their sum. ``bytes`` are delivered bytes (intermediate + late) received
 from collaborators this frame, per :mod:`comm`.
@@ -61,7 +66,7 @@ from pettingzoo import ParallelEnv
 from .comm import Delivery, comm_geometry, deliver_all, peer_slots
 from .config import Config, make_config
 from .fusion import fuse
-from .metrics import comm_log2, frame_ap_batch
+from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
 from .perception import FramePerception, perceive
 from .scene import Frame, LiveScene, SceneBank
 
@@ -85,6 +90,11 @@ INFO_KEYS = (
 
 class ActionError(ValueError):
     """An action does not belong to the action space; the env state is unchanged."""
+
+
+def reward_thresholds(config: Config) -> float | tuple:
+    """Threshold(s) of the reward's per-frame AP: one IoU, or the four distances."""
+    return config.reward.iou if config.metric == "iou" else DISTANCE_THRESHOLDS
 
 
 def ground_truth(frame: Frame, perc: FramePerception, agent: int) -> np.ndarray:
@@ -213,7 +223,7 @@ class HydraCollabEnv(ParallelEnv):
         deliveries = deliver_all(perc, geo, request, regions, cfg)
         fused = fuse(perc, geo, deliveries, cfg)
         fused = [in_roi(b, perc, i) for i, b in enumerate(fused)]
-        aps = frame_ap_batch(fused, self._gt, cfg.reward.iou)
+        aps = frame_ap_batch(fused, self._gt, reward_thresholds(cfg), cfg.metric)
         rewards, infos = {}, {}
         for i, agent in enumerate(self.agents):
             d: Delivery = deliveries[i]
@@ -277,7 +287,7 @@ class HydraCollabEnv(ParallelEnv):
             geo = dataclasses.replace(comm_geometry(perc, self.config), peer_conf=None)
             gt = [ground_truth(self._frame, perc, i) for i in range(len(self.possible_agents))]
             local = [in_roi(b, perc, i) for i, b in enumerate(perc.local_boxes)]
-            hit = (perc, geo, gt, frame_ap_batch(local, gt, self.config.reward.iou))
+            hit = (perc, geo, gt, frame_ap_batch(local, gt, reward_thresholds(self.config), self.config.metric))
             if key is not None and self.config.scene.replay_cache_frames > 0:
                 self._cache[key] = hit
                 if len(self._cache) > self.config.scene.replay_cache_frames:

@@ -10,19 +10,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import IOU_THRESHOLDS, APAccumulator, comm_log2
+from .metrics import APAccumulator, comm_log2, named_aps, thresholds_of
 
 
 @dataclass
 class EvalResult:
-    ap: dict  # IoU threshold -> dataset-level AP (all agents' frames pooled)
+    ap: dict  # threshold (IoU, or centre distance in m) -> dataset-level AP (all agents' frames pooled)
     bytes_per_frame: float  # mean delivered bytes per receiver per frame
     comm_log2: float  # log2 of bytes_per_frame (the paper's "Comm (log2)")
     selection: dict  # feature type -> share of (receiver, live peer, frame) slots requesting it
     frames: int  # env frames evaluated
     agent_frames: int  # receiver-frames pooled into the AP
     reward: float = 0.0  # mean reward per agent per frame
+    metric: str = "iou"  # "iou" | "distance" (config.metric)
     extra: dict = field(default_factory=dict)
+
+    @property
+    def named(self) -> dict:
+        """APs by column name: ``ap@0.3 ..`` or ``ap@0.5m .. ap@4m, map``."""
+        return named_aps(self.ap, self.metric)
+
+    @property
+    def headline(self) -> float:
+        """AP@0.7 (IoU scenarios) or mAP (distance)."""
+        return self.named["ap@0.7" if self.metric == "iou" else "map"]
 
 
 def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: str = "") -> EvalResult:
@@ -31,7 +42,8 @@ def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: st
 
     eps = list(range(episodes)) if isinstance(episodes, int) else list(episodes)
     n_types = env.n_types
-    acc = APAccumulator(IOU_THRESHOLDS)
+    metric = env.config.metric
+    acc = APAccumulator(thresholds_of(metric), metric)
     n_bytes, rewards = [], []
     picked = np.zeros(n_types)
     slots = 0
@@ -64,4 +76,5 @@ def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: st
         frames=frames,
         agent_frames=acc.n_frames,
         reward=float(np.mean(rewards)) if rewards else 0.0,
+        metric=metric,
     )

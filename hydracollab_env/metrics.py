@@ -8,8 +8,15 @@ to the still unmatched ground-truth box of highest IoU; a true positive when tha
 IoU >= the threshold. Dataset AP sorts all frames' predictions together by score,
 makes precision monotone and sums it over the recall steps (VOC all-points).
 
+Distance matching (``metric="distance"``, nuScenes style, the drone scenario):
+the same greedy rule with centre distance in place of IoU, each prediction taking
+the nearest still unmatched ground truth, a true positive within 0.5 / 1 / 2 / 4 m;
+mAP is the mean of the four APs (same VOC all-points AP; nuScenes' extra clipping
+of low recall / precision is not applied).
+
 Per-frame AP (the reward's): a frame without ground truth scores 1.0 when it also
-has no predictions (nothing to find, nothing claimed) and 0.0 otherwise.
+has no predictions (nothing to find, nothing claimed) and 0.0 otherwise; with
+several thresholds it is the mean over them.
 """
 
 from __future__ import annotations
@@ -20,6 +27,27 @@ from dataclasses import dataclass, field
 import numpy as np
 
 IOU_THRESHOLDS = (0.3, 0.5, 0.7)
+DISTANCE_THRESHOLDS = (0.5, 1.0, 2.0, 4.0)  # m
+
+
+def thresholds_of(metric: str) -> tuple:
+    return IOU_THRESHOLDS if metric == "iou" else DISTANCE_THRESHOLDS
+
+
+def metric_names(metric: str) -> list[str]:
+    """Column names of a metric's APs, e.g. ``ap@0.7`` (IoU) or ``ap@2m`` and ``map`` (distance)."""
+    if metric == "iou":
+        return [f"ap@{t:g}" for t in IOU_THRESHOLDS]
+    return [f"ap@{t:g}m" for t in DISTANCE_THRESHOLDS] + ["map"]
+
+
+def named_aps(ap: dict, metric: str) -> dict:
+    """{threshold: AP} -> {column name: AP}, with the mean for the distance metric."""
+    names = metric_names(metric)
+    out = {n: float(ap[t]) for n, t in zip(names, thresholds_of(metric))}
+    if metric == "distance":
+        out["map"] = float(np.mean([ap[t] for t in DISTANCE_THRESHOLDS]))
+    return out
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
@@ -98,15 +126,20 @@ def rotated_iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def candidate_pairs(a: np.ndarray, b: np.ndarray, group_a: np.ndarray | None = None, group_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i, j), sorted by i then j, whose bounding circles touch (the only
-    pairs with IoU > 0) and, if groups are given, whose groups agree.
+    pairs with IoU > 0) and, if groups are given, whose groups agree."""
+    return near_pairs(a, b, _radius(a), _radius(b), group_a, group_b)
 
-    Sort-and-sweep along x: each box of `a` only looks at the boxes of `b` (sorted
+
+def near_pairs(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, group_a: np.ndarray | None = None, group_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j), sorted by i then j, of points a (N, >=2) and b (M, >=2) closer
+    than ra[i] + rb[j] and, if groups are given, whose groups agree.
+
+    Sort-and-sweep along x: each point of `a` only looks at the points of `b` (sorted
     by group, then x) within its reach, so the cost grows with the pairs found.
     """
     n, m = len(a), len(b)
     if n == 0 or m == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    ra, rb = _radius(a), _radius(b)
     reach = ra + rb.max()
     span = 4.0 * (np.abs(a[:, 0]).max() + np.abs(b[:, 0]).max() + reach.max() + 1.0)  # separates groups
     ga = np.zeros(n) if group_a is None else group_a * span
@@ -181,13 +214,24 @@ def rotated_iou_reference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS) -> list:
+def _similarity(pred: np.ndarray, gt: np.ndarray, metric: str, thresholds: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate pairs and a similarity that grows with a better match: IoU, or minus the
+    centre distance -> ii, jj, sim (K,), thresholds on the same scale (T,)."""
+    if metric == "iou":
+        ii, jj = candidate_pairs(pred, gt, pred[:, -1], gt[:, -1])
+        return ii, jj, rotated_iou_pairs(pred[ii], gt[jj]), np.asarray(thresholds, dtype=np.float64)
+    ii, jj = near_pairs(pred, gt, np.zeros(len(pred)), np.full(len(gt), max(thresholds) + 1e-9), pred[:, -1], gt[:, -1])
+    d = np.hypot(pred[ii, 0] - gt[jj, 0], pred[ii, 1] - gt[jj, 1])
+    return ii, jj, -d, -np.asarray(thresholds, dtype=np.float64)
+
+
+def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou") -> list:
     """Greedy matching of G frames at once.
 
     preds: G x (N_g, 6) with score last; gts: G x (M_g, >=5). Returns G x
     (scores (N_g,), tp (N_g, len(thresholds)) bool), predictions in falling score order.
-    Only pairs with IoU >= threshold can match, so the greedy rule (each prediction
-    takes the unmatched GT of highest IoU) runs over those pairs alone.
+    Only pairs within a threshold can match, so the greedy rule (each prediction
+    takes the unmatched GT of highest IoU / nearest centre) runs over those pairs alone.
     """
     preds = [np.asarray(p, dtype=np.float64).reshape(-1, 6) for p in preds]
     preds = [p[np.argsort(-p[:, 5], kind="stable")] for p in preds]
@@ -196,16 +240,15 @@ def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS) -> l
     n_g = np.array([len(g) for g in gts])
     tp = np.zeros((int(n_p.sum()), len(thresholds)), dtype=bool)
     if n_p.sum() and n_g.sum():
-        allp = np.concatenate(preds)
-        allg = np.concatenate(gts)
-        gp = np.repeat(np.arange(len(preds)), n_p)
-        gg = np.repeat(np.arange(len(gts)), n_g)
-        ii, jj = candidate_pairs(allp, allg, gp, gg)
-        iou = rotated_iou_pairs(allp[ii], allg[jj])
-        order = np.lexsort((-iou, ii))  # by prediction (score order), then falling IoU
-        ii, jj, iou = ii[order], jj[order], iou[order]
-        for t_idx, thr in enumerate(thresholds):
-            above = iou >= thr
+        gp = np.repeat(np.arange(len(preds)), n_p)[:, None].astype(np.float64)
+        gg = np.repeat(np.arange(len(gts)), n_g)[:, None].astype(np.float64)
+        allp = np.concatenate([np.concatenate(preds), gp], axis=1)  # group as the last column
+        allg = np.concatenate([np.concatenate(gts), gg], axis=1)
+        ii, jj, sim, cut = _similarity(allp, allg, metric, thresholds)
+        order = np.lexsort((-sim, ii))  # by prediction (score order), then best match first
+        ii, jj, sim = ii[order], jj[order], sim[order]
+        for t_idx, thr in enumerate(cut):
+            above = sim >= thr
             used: set = set()
             done = -1
             for i, j in zip(ii[above].tolist(), jj[above].tolist()):
@@ -218,25 +261,30 @@ def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS) -> l
     return [(preds[g][:, 5].copy(), tp[bounds[g] : bounds[g + 1]]) for g in range(len(preds))]
 
 
-def match_frame(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS) -> tuple[np.ndarray, np.ndarray]:
+def match_frame(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou") -> tuple[np.ndarray, np.ndarray]:
     """Greedy matching of one frame (see :func:`match_batch`)."""
-    return match_batch([pred], [gt], thresholds)[0]
+    return match_batch([pred], [gt], thresholds, metric)[0]
 
 
-def match_frame_reference(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS) -> tuple[np.ndarray, np.ndarray]:
-    """Plain-loop reference of :func:`match_frame` over the full IoU matrix."""
+def match_frame_reference(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou") -> tuple[np.ndarray, np.ndarray]:
+    """Plain-loop reference of :func:`match_frame` over the full IoU / distance matrix."""
     pred = np.asarray(pred, dtype=np.float64).reshape(-1, 6)
     gt = np.asarray(gt, dtype=np.float64).reshape(-1, 5)
     pred = pred[np.argsort(-pred[:, 5], kind="stable")]
     tp = np.zeros((len(pred), len(thresholds)), dtype=bool)
-    iou = rotated_iou_reference(pred[:, :5], gt) if len(pred) and len(gt) else np.zeros((len(pred), len(gt)))
-    for t_idx, thr in enumerate(thresholds):
+    if metric == "iou":
+        sim = rotated_iou_reference(pred[:, :5], gt) if len(pred) and len(gt) else np.zeros((len(pred), len(gt)))
+        cut = list(thresholds)
+    else:
+        sim = -np.array([[math.hypot(p[0] - g[0], p[1] - g[1]) for g in gt] for p in pred]).reshape(len(pred), len(gt))
+        cut = [-t for t in thresholds]
+    for t_idx, thr in enumerate(cut):
         free = [True] * len(gt)
         for k in range(len(pred)):
-            best, best_j = -1.0, -1
+            best, best_j = -np.inf, -1
             for j in range(len(gt)):
-                if free[j] and iou[k, j] > best:
-                    best, best_j = iou[k, j], j
+                if free[j] and sim[k, j] > best:
+                    best, best_j = sim[k, j], j
             if best_j >= 0 and best >= thr:
                 tp[k, t_idx] = True
                 free[best_j] = False
@@ -262,13 +310,15 @@ def voc_ap(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float:
     return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1]))
 
 
-def frame_ap_batch(preds: list, gts: list, iou: float = 0.5) -> np.ndarray:
-    """Per-frame AP of G frames at one IoU threshold, with the no-ground-truth rule -> (G,).
+def frame_ap_batch(preds: list, gts: list, iou: float | tuple = 0.5, metric: str = "iou") -> np.ndarray:
+    """Per-frame AP of G frames with the no-ground-truth rule -> (G,). `iou` is one
+    threshold or a tuple of them (then the mean over them, e.g. the distance mAP).
 
     VOC all-points AP of every frame in one pass: AP_g = sum over its true positives
     of (1 / n_gt_g) times the precision envelope (max precision from there on).
     """
-    matched = match_batch(preds, gts, (iou,))
+    thresholds = tuple(iou) if isinstance(iou, (tuple, list)) else (iou,)
+    matched = match_batch(preds, gts, thresholds, metric)
     n_g = len(matched)
     n_gt = np.array([len(np.asarray(g).reshape(-1, np.shape(g)[-1] if np.size(g) else 5)) if np.size(g) else 0 for g in gts])
     n_pred = np.array([len(m[0]) for m in matched])
@@ -276,25 +326,28 @@ def frame_ap_batch(preds: list, gts: list, iou: float = 0.5) -> np.ndarray:
     if n_pred.sum() == 0:
         return np.where(n_gt > 0, 0.0, out)
     group = np.repeat(np.arange(n_g), n_pred)  # predictions are group-major, falling score within
-    tp = np.concatenate([m[1][:, 0] for m in matched]).astype(np.float64)
     start = np.repeat(np.cumsum(n_pred) - n_pred, n_pred)
-    ctp = np.cumsum(tp)
-    ctp = ctp - np.concatenate([[0.0], ctp])[start]
-    rank = np.arange(len(tp)) - start + 1
-    prec = ctp / rank
-    # envelope: running max from the end within each frame
+    rank = np.arange(len(group)) - start + 1
     ends = np.cumsum(n_pred)
-    env = np.concatenate([np.maximum.accumulate(prec[e - n : e][::-1])[::-1] for n, e in zip(n_pred, ends) if n])
-    rec = ctp / np.maximum(n_gt[group], 1)
-    step = rec - np.where(rank > 1, np.concatenate([[0.0], rec[:-1]]), 0.0)  # recall gained at each prediction
-    ap = np.bincount(group, weights=step * env, minlength=n_g)
-    return np.where(n_gt > 0, np.clip(ap, 0.0, 1.0), out)  # clip: summation rounding only (|err| ~ 1e-16)
+    tp_all = np.concatenate([m[1] for m in matched]).astype(np.float64)
+    ap = np.zeros(n_g)
+    for k in range(len(thresholds)):
+        tp = tp_all[:, k]
+        ctp = np.cumsum(tp)
+        ctp = ctp - np.concatenate([[0.0], ctp])[start]
+        prec = ctp / rank
+        # envelope: running max from the end within each frame
+        env = np.concatenate([np.maximum.accumulate(prec[e - n : e][::-1])[::-1] for n, e in zip(n_pred, ends) if n])
+        rec = ctp / np.maximum(n_gt[group], 1)
+        step = rec - np.where(rank > 1, np.concatenate([[0.0], rec[:-1]]), 0.0)  # recall gained at each prediction
+        ap += np.clip(np.bincount(group, weights=step * env, minlength=n_g), 0.0, 1.0)  # clip: summation rounding only
+    return np.where(n_gt > 0, ap / len(thresholds), out)
 
 
-def frame_ap(pred: np.ndarray, gt: np.ndarray, iou: float = 0.5) -> float:
-    """Per-frame AP at one IoU threshold: 1.0 for a frame with neither GT nor predictions,
-    0.0 for predictions without GT, VOC all-points AP otherwise."""
-    return float(frame_ap_batch([pred], [gt], iou)[0])
+def frame_ap(pred: np.ndarray, gt: np.ndarray, iou: float | tuple = 0.5, metric: str = "iou") -> float:
+    """Per-frame AP: 1.0 for a frame with neither GT nor predictions, 0.0 for
+    predictions without GT, VOC all-points AP (mean over thresholds) otherwise."""
+    return float(frame_ap_batch([pred], [gt], iou, metric)[0])
 
 
 @dataclass
@@ -302,13 +355,14 @@ class APAccumulator:
     """Dataset-level AP over many frames: predictions of all frames sorted together."""
 
     thresholds: tuple = IOU_THRESHOLDS
+    metric: str = "iou"
     _scores: list = field(default_factory=list)
     _tp: list = field(default_factory=list)
     n_gt: int = 0
     n_frames: int = 0
 
     def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
-        scores, tp = match_frame(pred, gt, self.thresholds)
+        scores, tp = match_frame(pred, gt, self.thresholds, self.metric)
         self._scores.append(scores)
         self._tp.append(tp)
         self.n_gt += int(np.size(gt) and len(np.asarray(gt).reshape(-1, 5)))

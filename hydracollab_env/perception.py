@@ -16,7 +16,7 @@ import numpy as np
 from .bev import E, GC, GL, GS, GW, GX, GY, G, CellSums, Grid, Splats, accumulate, cell_sums, confidence, splat
 from .config import SENSOR_KINDS, Config
 from .metrics import candidate_pairs, rotated_iou_pairs
-from .scene import Frame
+from .scene import Frame, road_layout
 from .sensors import Detections, sense, visibility
 
 
@@ -132,15 +132,25 @@ def decode_reference(feature: np.ndarray, grid: Grid, threshold: float) -> np.nd
 
 
 def agent_grids(frame: Frame, config: Config) -> list:
-    """Each agent's grid: around its pose (RSUs: shifted to look over the road)."""
+    """Each agent's grid: around its pose (RSUs: shifted to look over the road; CAVs:
+    `cav_grid_ahead_m` ahead along their heading; drones: centred below them)."""
     ag = config.agents
     grids = []
     for a, name in enumerate(ag.names):
         centre = frame.agent_pose[a, :2].copy()
         if name.startswith("rsu"):
             centre += np.asarray(ag.rsu_grid_offset_m, dtype=np.float64)
+        elif name.startswith("cav") and ag.cav_grid_ahead_m:
+            yaw = frame.agent_pose[a, 2]
+            centre += ag.cav_grid_ahead_m * np.array([np.cos(yaw), np.sin(yaw)])
         grids.append(Grid.around(centre, config.bev))
     return grids
+
+
+def mount_heights(config: Config) -> np.ndarray:
+    """(A,) sensor height of each agent above the road, m (a drone's altitude)."""
+    ag = config.agents
+    return np.array([ag.mount_height_m[n.split("_")[0]] for n in ag.names], dtype=np.float64)
 
 
 def sensor_table(config: Config) -> np.ndarray:
@@ -157,9 +167,9 @@ def type_table(config: Config) -> np.ndarray:
 def perceive(frame: Frame, config: Config) -> FramePerception:
     ag, bev = config.agents, config.bev
     has_sensor = sensor_table(config)
-    heights = np.array([ag.mount_height_m[n.split("_")[0]] for n in ag.names], dtype=np.float64)
-    vis = visibility(frame, heights, config.sensors.occlusion_samples)
-    det = sense(frame, vis, has_sensor, config)
+    heights = mount_heights(config)
+    vis = visibility(frame, heights, config.sensors.occlusion_samples, road_layout(config))
+    det = sense(frame, vis, has_sensor, config, heights)
     grids = agent_grids(frame, config)
     n_a, n_t = len(grids), len(config.feature_types)
     geo = np.where(det.sensor == SENSOR_KINDS.index("radar"), config.sensors.radar.geometry_weight, 1.0)

@@ -1,13 +1,25 @@
 """Traffic scenes: live highway-env traffic and replayed scene banks.
 
 A scene yields :class:`Frame` objects: ground-truth boxes of every vehicle and the
-poses of the connected agents, world frame (x along the road, metres; yaw in
-radians, counter-clockwise from +x). Communication never changes traffic, so an
+poses of the connected agents, world frame (highway: x along the road; metres; yaw
+in radians, counter-clockwise from +x). Communication never changes traffic, so an
 episode is fully described by its frames and a bank of frames replays exactly.
 
+Roads (``scene.road``): ``highway`` is highway-env's ``highway-v0`` (lanes along
++x, centres y = 0, 4, 8, ...); ``intersection`` is ``intersection-v0`` (two 8 m
+roads crossing at the origin, along x and y, 111 m arms) with four corner
+buildings that occlude. :func:`road_layout` gives the static geometry sensors and
+rendering share: drivable areas, road edges (radar multipath), buildings.
+
+Agents: CAVs are vehicles of the traffic (highway: the ones nearest the traffic
+centre; intersection: highway-env's ego approaching from +y, then its nearest
+neighbours), RSUs stand at a fixed position, drones (``uav``) fly a cross
+formation above the traffic centre at the traffic's initial median speed.
+
 Live mode steps highway-env's road directly (``road.act(); road.step(dt)``): all
-vehicles, connected ones included, drive under highway-env's IDM/MOBIL models and
-highway-env's observation is never computed.
+vehicles, connected ones included, drive under highway-env's IDM/MOBIL models,
+no vehicle spawns or leaves during an episode, and highway-env's observation is
+never computed.
 """
 
 from __future__ import annotations
@@ -24,6 +36,46 @@ import numpy as np
 from .config import Config
 
 BANK_FORMAT_VERSION = 2
+INTERSECTION_ARM_M = 111.0  # highway-env intersection: access length 100 m + outer distance 11 m
+INTERSECTION_HALF_WIDTH_M = 4.0  # one 4 m lane each way
+INTERSECTION_MOUTH_M = 11.0  # road edges stop where the corner kerbs start
+
+
+@dataclass(frozen=True)
+class RoadLayout:
+    """Static geometry of a scene, world frame, metres."""
+
+    areas: np.ndarray  # (K, 4) drivable rectangles [x0, x1, y0, y1]
+    edges: np.ndarray  # (E, 5) road-edge segments [x0, y0, x1, y1, outward]: outward +1 = left of x0->x1, -1 = right
+    buildings: np.ndarray  # (B, 5) static occluders [x, y, length, width, yaw]
+    building_heights: np.ndarray  # (B,)
+
+
+def road_layout(config: Config) -> RoadLayout:
+    sc = config.scene
+    if sc.road == "highway":
+        far = 1e5
+        lo, hi = -2.0, 4.0 * sc.lanes_count - 2.0  # lanes 4 m wide, centres y = 0, 4, ...
+        return RoadLayout(
+            areas=np.array([[-far, far, lo, hi]]),
+            edges=np.array([[-far, lo, far, lo, -1.0], [-far, hi, far, hi, 1.0]]),
+            buildings=np.zeros((0, 5)),
+            building_heights=np.zeros(0),
+        )
+    w, arm, mouth = INTERSECTION_HALF_WIDTH_M, INTERSECTION_ARM_M, INTERSECTION_MOUTH_M
+    edges = []
+    for side in (-w, w):
+        for a, b in ((mouth, arm), (-arm, -mouth)):
+            edges.append([side, a, side, b, -np.sign(side)])  # along the y road (direction +y, left = -x)
+            edges.append([a, side, b, side, np.sign(side)])  # along the x road (direction +x, left = +y)
+    c = sc.building_setback_m + sc.building_size_m / 2
+    buildings = np.array([[sx * c, sy * c, sc.building_size_m, sc.building_size_m, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    return RoadLayout(
+        areas=np.array([[-w, w, -arm, arm], [-arm, arm, -w, w]]),
+        edges=np.array(edges, dtype=np.float64),
+        buildings=buildings,
+        building_heights=np.full(4, sc.building_height_m),
+    )
 
 
 @dataclass(frozen=True)
@@ -67,29 +119,31 @@ class LiveScene:
 
         self.config = config
         sc = config.scene
-        self._env = gym.make(
-            "highway-v0",
-            config={
+        hz = int(round(1.0 / sc.frame_dt_s))
+        common = {"controlled_vehicles": 1, "simulation_frequency": hz, "policy_frequency": hz, "duration": 10_000, "offscreen_rendering": True}
+        if sc.road == "highway":
+            extra = {
                 "lanes_count": sc.lanes_count,
                 "vehicles_count": sc.vehicles_count,
                 "vehicles_density": sc.vehicles_density,
-                "controlled_vehicles": 1,
-                "simulation_frequency": int(round(1.0 / sc.frame_dt_s)),
-                "policy_frequency": int(round(1.0 / sc.frame_dt_s)),
-                "duration": 10_000,
                 "observation": {"type": "TimeToCollision", "horizon": 1},
-                "offscreen_rendering": True,
-            },
-        ).unwrapped
+            }
+            self._env = gym.make("highway-v0", config={**common, **extra}).unwrapped
+        else:  # the class itself: gym.make("intersection-v0") warns that a v2 exists (same class)
+            from highway_env.envs.intersection_env import IntersectionEnv
+
+            self._env = IntersectionEnv(config={**common, "initial_vehicle_count": sc.vehicles_count, "spawn_probability": 0.6})
         self.road = None
         self._vehicles: list = []
         self._cav_idx = np.zeros(0, dtype=int)
         self._rsu_pose = np.zeros((0, 3))
+        self._uav_start = np.zeros((0, 3))
+        self._uav_velocity = np.zeros(2)
         self.seed = 0
         self.index = 0
 
     def reset(self, seed: int) -> Frame:
-        """Build the traffic of scene `seed`: trucks, connected vehicles, roadside units."""
+        """Build the traffic of scene `seed`: trucks, connected vehicles, roadside units, drones."""
         from highway_env.vehicle.behavior import IDMVehicle
 
         sc, ag = self.config.scene, self.config.agents
@@ -98,14 +152,18 @@ class LiveScene:
         ego = self._env.controlled_vehicles[0]
         # The controlled vehicle becomes ordinary IDM/MOBIL traffic: nobody drives it.
         idm = IDMVehicle.create_from(ego)
-        road.vehicles[road.vehicles.index(ego)] = idm
+        ego_idx = road.vehicles.index(ego)
+        road.vehicles[ego_idx] = idm
         self.road = road
         self._vehicles = list(road.vehicles)
         rng = np.random.default_rng([int(seed), 7])
-        xs = np.array([v.position[0] for v in self._vehicles])
-        centre = float(np.median(xs))
-        order = np.argsort(np.abs(xs - centre), kind="stable")
-        self._cav_idx = np.sort(order[: ag.n_cav])
+        xy = np.array([v.position for v in self._vehicles], dtype=np.float64).reshape(-1, 2)
+        centre = float(np.median(xy[:, 0]))
+        if sc.road == "highway":
+            order = np.argsort(np.abs(xy[:, 0] - centre), kind="stable")
+        else:  # the ego approaching the intersection first, then its nearest neighbours
+            order = np.argsort(np.hypot(*(xy - xy[ego_idx]).T), kind="stable")
+        self._cav_idx = order[: ag.n_cav] if sc.road != "highway" else np.sort(order[: ag.n_cav])
         others = np.setdiff1d(np.arange(len(self._vehicles)), self._cav_idx)
         n_truck = int(round(sc.truck_fraction * len(others)))
         trucks = rng.choice(others, size=n_truck, replace=False) if n_truck else np.zeros(0, int)
@@ -117,7 +175,16 @@ class LiveScene:
         h = self.config.sensors
         self._heights = np.where(self._truck, h.truck_height_m, h.car_height_m).astype(np.float64)
         dx, dy = ag.rsu_offset_m
-        self._rsu_pose = np.array([[centre + dx + 80.0 * k, dy, 0.0] for k in range(ag.n_rsu)], dtype=np.float64)
+        if sc.road == "highway":
+            self._rsu_pose = np.array([[centre + dx + 80.0 * k, dy, 0.0] for k in range(ag.n_rsu)], dtype=np.float64).reshape(-1, 3)
+        else:
+            self._rsu_pose = np.array([[dx, dy, 0.0]] * ag.n_rsu, dtype=np.float64).reshape(-1, 3)
+        d = ag.uav_spacing_m
+        cy = 2.0 * sc.lanes_count - 2.0 if sc.road == "highway" else 0.0
+        cross = np.array([[0.0, 0.0], [d, 0.0], [-d, 0.0], [0.0, d], [0.0, -d]])[: ag.n_uav]
+        self._uav_start = np.concatenate([cross + [centre, cy], np.zeros((ag.n_uav, 1))], axis=1)
+        speed = float(np.median([v.speed for v in self._vehicles])) if sc.road == "highway" else 0.0
+        self._uav_velocity = np.array([speed, 0.0])
         self.seed = int(seed)
         self.index = 0
         return self.frame()
@@ -138,8 +205,10 @@ class LiveScene:
             boxes[k, 2] = v.LENGTH
             boxes[k, 3] = v.WIDTH
             boxes[k, 4] = v.heading
-        pose = np.concatenate([boxes[self._cav_idx][:, [0, 1, 4]], self._rsu_pose], axis=0)
-        agent_vehicle = np.concatenate([self._cav_idx, -np.ones(len(self._rsu_pose), dtype=int)])
+        uav = self._uav_start.copy()
+        uav[:, :2] += self._uav_velocity * (self.index * self.config.scene.frame_dt_s)
+        pose = np.concatenate([boxes[self._cav_idx][:, [0, 1, 4]], self._rsu_pose, uav], axis=0)
+        agent_vehicle = np.concatenate([self._cav_idx, -np.ones(len(self._rsu_pose) + len(uav), dtype=int)])
         return Frame(self.index, self.seed, boxes, self._heights, self._truck, pose, agent_vehicle)
 
 

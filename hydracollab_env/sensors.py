@@ -1,13 +1,16 @@
-"""Sensor models: what each agent's lidar and 4D radar report in one frame.
+"""Sensor models: what each agent's lidar, 4D radar and cameras report in one frame.
 
 Geometry first (:func:`visibility`): every target's range, bearing and the
-fraction of its angular extent not hidden behind a nearer vehicle, with the
-sensor's mount height deciding whether a ray clears an occluder's roof. Then
-each sensor (:func:`sense`) turns visibility into detections: a detection
-probability falling with range and hidden fraction, position / size / yaw noise
-growing with range, misses, false positives and, for radar, multipath clutter
-along the guardrails and around large vehicles. Weather shortens lidar range and
-adds lidar noise; radar ignores it.
+fraction of its angular extent not hidden behind a nearer vehicle or building,
+with the sensor's mount height (a drone's altitude) deciding whether a ray clears
+an occluder's roof. Then each sensor (:func:`sense`) turns visibility into
+detections: a detection probability falling with range and hidden fraction,
+position / size / yaw noise growing with range, misses, false positives and, for
+radar, multipath clutter along the road edges and around large vehicles. Cameras
+see inside a pinhole frustum from the drone (azimuth, depression, fields of view)
+and their error lies mostly along the viewing ray (monocular depth), growing with
+slant range. Weather shortens lidar and camera range and adds their noise; radar
+ignores it.
 
 Detections are ``(K, 6)`` float64 ``[x, y, length, width, yaw, score]`` in the
 world frame. All noise of a frame comes from one generator seeded by (episode
@@ -21,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import SENSOR_KINDS, Config
+from .config import CAMERAS, SENSOR_KINDS, Config
 from .metrics import box_corners
-from .scene import Frame
+from .scene import Frame, RoadLayout, road_layout
 
 
 @dataclass(frozen=True)
@@ -61,17 +64,26 @@ def _angular_extent(boxes: np.ndarray, origins: np.ndarray) -> tuple[np.ndarray,
     return dist, bearing, delta.min(axis=-1), delta.max(axis=-1)
 
 
-def visibility(frame: Frame, mount_heights: np.ndarray, samples: int) -> Visibility:
-    """Visible fraction of each box from each agent, mount heights (A,) in m.
+def _with_buildings(frame: Frame, layout: RoadLayout | None) -> tuple[np.ndarray, np.ndarray]:
+    """Vehicles then buildings: boxes (N + B, 5), heights (N + B,)."""
+    if layout is None or len(layout.buildings) == 0:
+        return frame.boxes, frame.heights
+    return np.concatenate([frame.boxes, layout.buildings]), np.concatenate([frame.heights, layout.building_heights])
 
-    A box is hidden along a ray where a nearer vehicle covers that bearing and is
-    tall enough that the ray from the sensor to the target's mid-height passes
-    below its roof. Vectorised over the (agent, target, occluder) triples that can
-    overlap in angle, times `samples` rays spread over the target's extent.
+
+def visibility(frame: Frame, mount_heights: np.ndarray, samples: int, layout: RoadLayout | None = None) -> Visibility:
+    """Visible fraction of each vehicle from each agent, mount heights (A,) in m.
+
+    A box is hidden along a ray where a nearer vehicle (or a building of `layout`)
+    covers that bearing and is tall enough that the ray from the sensor to the
+    target's mid-height passes below its roof. Vectorised over the (agent, target,
+    occluder) triples that can overlap in angle, times `samples` rays spread over
+    the target's extent. Arrays are (A, N) over the frame's vehicles.
     """
-    dist, bearing, lo, hi = _angular_extent(frame.boxes, frame.agent_pose)
+    n_vehicles = len(frame.boxes)
+    boxes, h = _with_buildings(frame, layout)
+    dist, bearing, lo, hi = _angular_extent(boxes, frame.agent_pose)
     n_a, n = dist.shape
-    h = frame.heights
     ratio = dist[:, None, :] / np.maximum(dist[:, :, None], 1e-9)  # (a, t, o): d_o / d_t
     ray_height = mount_heights[:, None, None] - (mount_heights[:, None, None] - h[None, :, None] / 2) * ratio
     gap = _wrap(bearing[:, :, None] - bearing[:, None, :])  # bearing of t relative to o
@@ -89,15 +101,17 @@ def visibility(frame: Frame, mount_heights: np.ndarray, samples: int) -> Visibil
     covered = np.bincount(flat, minlength=n_a * n * samples).reshape(n_a, n, samples) > 0
     visible = 1.0 - covered.mean(axis=2)
     visible[has_own, own[has_own]] = 0.0
-    return Visibility(dist, bearing, visible)
+    k = n_vehicles
+    return Visibility(dist[:, :k], bearing[:, :k], visible[:, :k])
 
 
-def visibility_reference(frame: Frame, agent: int, mount_height: float, samples: int) -> np.ndarray:
+def visibility_reference(frame: Frame, agent: int, mount_height: float, samples: int, layout: RoadLayout | None = None) -> np.ndarray:
     """Plain-loop reference of :func:`visibility` for one agent (visible fractions (N,))."""
-    dist, bearing, lo, hi = (x[0] for x in _angular_extent(frame.boxes, frame.agent_pose[agent : agent + 1]))
+    boxes, heights = _with_buildings(frame, layout)
+    dist, bearing, lo, hi = (x[0] for x in _angular_extent(boxes, frame.agent_pose[agent : agent + 1]))
     own = int(frame.agent_vehicle[agent])
-    out = np.zeros(len(dist))
-    for t in range(len(dist)):
+    out = np.zeros(len(frame.boxes))
+    for t in range(len(frame.boxes)):
         if t == own:
             continue
         hidden = 0
@@ -107,8 +121,8 @@ def visibility_reference(frame: Frame, agent: int, mount_height: float, samples:
                 if o in (t, own) or dist[o] >= dist[t]:
                     continue
                 r = float(_wrap(np.array(ray - bearing[o])))
-                h_ray = mount_height - (mount_height - frame.heights[t] / 2) * dist[o] / dist[t]
-                if lo[o] <= r <= hi[o] and h_ray < frame.heights[o]:
+                h_ray = mount_height - (mount_height - heights[t] / 2) * dist[o] / dist[t]
+                if lo[o] <= r <= hi[o] and h_ray < heights[o]:
                     hidden += 1
                     break
         out[t] = 1.0 - hidden / samples
@@ -118,10 +132,6 @@ def visibility_reference(frame: Frame, agent: int, mount_height: float, samples:
 def frame_rng(frame: Frame) -> np.random.Generator:
     """The frame's sensor-noise generator: a function of (episode seed, frame index) only."""
     return np.random.default_rng([frame.episode_seed, frame.index, 0x5E5])
-
-
-def _road_edges(config: Config) -> tuple[float, float]:
-    return -2.0, 4.0 * config.scene.lanes_count - 2.0  # highway-env lanes: 4 m wide, centres y = 0, 4, ...
 
 
 def _clutter_boxes(rng: np.random.Generator, xy: np.ndarray, score_range: tuple) -> np.ndarray:
@@ -135,71 +145,195 @@ def _clutter_boxes(rng: np.random.Generator, xy: np.ndarray, score_range: tuple)
     return out
 
 
-def _uniform_road_points(rng: np.random.Generator, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray, y: np.ndarray | None, config: Config) -> np.ndarray:
-    """Points along the road around each agent: counts (A,) per agent, x within +-reach."""
+def _pick(rng: np.random.Generator, weights: np.ndarray) -> np.ndarray:
+    """One index per row of weights (K, M) (rows sum > 0), drawn with one uniform per row."""
+    if weights.shape[1] == 1:
+        return np.zeros(len(weights), dtype=np.int64)
+    cdf = np.cumsum(weights, axis=1)
+    u = rng.random(len(weights)) * cdf[:, -1]
+    return np.minimum((cdf <= u[:, None]).sum(axis=1), weights.shape[1] - 1)
+
+
+def road_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform points on the drivable area within the square of half-side reach (A,)
+    around each agent's centre (A, >=2), counts (A,) per agent -> xy (K, 2), agent (K,)."""
+    lo = np.maximum(layout.areas[None, :, [0, 2]], centres[:, None, :2] - reach[:, None, None])  # (A, K, 2)
+    hi = np.minimum(layout.areas[None, :, [1, 3]], centres[:, None, :2] + reach[:, None, None])
+    area = np.prod(np.maximum(hi - lo, 0.0), axis=2)
+    counts = np.where(area.sum(axis=1) > 0, counts, 0)
     src = np.repeat(np.arange(len(counts)), counts)
-    k = len(src)
-    x = centres[src, 0] + rng.uniform(-1.0, 1.0, k) * reach[src]
-    if y is None:
-        lo, hi = _road_edges(config)
-        y = rng.uniform(lo, hi, k)
-    return np.stack([x, y], axis=1), src
+    which = _pick(rng, area[src])
+    a, b = lo[src, which], hi[src, which]
+    u = rng.random(len(src))
+    v = rng.random(len(src))
+    return np.stack([a[:, 0] + u * (b[:, 0] - a[:, 0]), a[:, 1] + v * (b[:, 1] - a[:, 1])], axis=1), src
 
 
-def sense(frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config) -> Detections:
-    """Detections of every agent's sensors. has_sensor (A, S) bool over SENSOR_KINDS."""
+def edge_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray, offset: float, spread: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points along the road edges within the square of half-side reach around each agent,
+    `offset` m outside the edge, spread N(0, spread) across it -> xy (K, 2), agent (K,)."""
+    p0, p1, out_side = layout.edges[:, :2], layout.edges[:, 2:4], layout.edges[:, 4]
+    d = p1 - p0  # (E, 2)
+    with np.errstate(divide="ignore", invalid="ignore"):  # Liang-Barsky clip of every edge to every square
+        ta = (centres[:, None, :2] - reach[:, None, None] - p0[None]) / d[None]
+        tb = (centres[:, None, :2] + reach[:, None, None] - p0[None]) / d[None]
+    inside = (p0[None] >= centres[:, None, :2] - reach[:, None, None]) & (p0[None] <= centres[:, None, :2] + reach[:, None, None])
+    flat = d[None] == 0
+    t0 = np.where(flat, np.where(inside, 0.0, 1.0), np.minimum(ta, tb)).max(axis=2).clip(0.0, 1.0)  # (A, E)
+    t1 = np.where(flat, np.where(inside, 1.0, 0.0), np.maximum(ta, tb)).min(axis=2).clip(0.0, 1.0)
+    length = np.maximum(t1 - t0, 0.0) * np.hypot(d[:, 0], d[:, 1])[None]
+    counts = np.where(length.sum(axis=1) > 0, counts, 0)
+    src = np.repeat(np.arange(len(counts)), counts)
+    which = _pick(rng, length[src])
+    across = rng.normal(0.0, spread, len(src))
+    t = t0[src, which] + rng.random(len(src)) * (t1 - t0)[src, which]
+    e = which
+    unit = d[e] / np.hypot(d[e, 0], d[e, 1])[:, None]
+    left = np.stack([-unit[:, 1], unit[:, 0]], axis=1)
+    xy = p0[e] + t[:, None] * d[e] + left * (out_side[e] * offset + across)[:, None]
+    return xy, src
+
+
+def camera_view(frame: Frame, mount_heights: np.ndarray, target_z: np.ndarray, azimuth: float, depression: float, hfov: float, vfov: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A pinhole camera on every agent, at `azimuth` from its heading and `depression`
+    below the horizon (rad), looking at points (N, 2) world xy at heights target_z (N,).
+
+    Returns in_view (A, N) bool, slant range (A, N) m, the unit viewing ray's ground
+    components (A, N, 2) and the camera's horizontal right axis (A, 2).
+    """
+    return _camera_view(frame.agent_pose, mount_heights, frame.boxes[:, :2], target_z, azimuth, depression, hfov, vfov)
+
+
+def _camera_view(pose: np.ndarray, mount_heights: np.ndarray, xy: np.ndarray, target_z: np.ndarray, azimuth: float, depression: float, hfov: float, vfov: float):
+    psi = pose[:, 2] + azimuth
+    cd, sd = np.cos(depression), np.sin(depression)
+    f = np.stack([cd * np.cos(psi), cd * np.sin(psi), np.full_like(psi, -sd)], axis=1)  # (A, 3) forward
+    r = np.stack([np.sin(psi), -np.cos(psi), np.zeros_like(psi)], axis=1)  # right
+    u = np.stack([np.cos(psi) * sd, np.sin(psi) * sd, np.full_like(psi, cd)], axis=1)  # up = r x f
+    v = np.concatenate([xy[None] - pose[:, None, :2], (target_z[None] - mount_heights[:, None])[..., None]], axis=2)  # (A, N, 3)
+    fwd, right, up = (np.einsum("anc,ac->an", v, axis) for axis in (f, r, u))
+    in_view = (fwd > 0) & (np.abs(right) <= fwd * np.tan(hfov / 2)) & (np.abs(up) <= fwd * np.tan(vfov / 2))
+    slant = np.linalg.norm(v, axis=2)
+    ray = v[..., :2] / np.maximum(slant, 1e-9)[..., None]
+    return in_view, slant, ray, r[:, :2]
+
+
+def _detect(rng: np.random.Generator, frame: Frame, p_det: np.ndarray, sigma_xy: tuple, size_sigma: float, yaw_sigma: float, score: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Noisy copies of the GT boxes an agent detects. p_det (A, N); sigma_xy: either one
+    isotropic sigma (A, N) or ((A, N), (A, N, 2), (A, N), (A, N, 2)) = two sigmas with their
+    ground directions; score (A, N) before noise -> detections (K, 6), agent (K,), target (K,)."""
+    n_a, n = p_det.shape
+    u = rng.random((n_a, n))
+    z = rng.normal(size=(n_a, n, 6))
+    gt = frame.boxes[None]
+    det = np.empty((n_a, n, 6))
+    if len(sigma_xy) == 1:
+        det[..., 0] = gt[..., 0] + sigma_xy[0] * z[..., 0]
+        det[..., 1] = gt[..., 1] + sigma_xy[0] * z[..., 1]
+    else:
+        s1, d1, s2, d2 = sigma_xy
+        shift = (s1 * z[..., 0])[..., None] * d1 + (s2 * z[..., 1])[..., None] * d2
+        det[..., 0] = gt[..., 0] + shift[..., 0]
+        det[..., 1] = gt[..., 1] + shift[..., 1]
+    det[..., 2] = np.maximum(gt[..., 2] + size_sigma * z[..., 2], 0.5)
+    det[..., 3] = np.maximum(gt[..., 3] + 0.5 * size_sigma * z[..., 3], 0.4)
+    det[..., 4] = gt[..., 4] + yaw_sigma * z[..., 4]
+    det[..., 5] = np.clip(score * np.exp(0.15 * z[..., 5]), 0.02, 0.98)
+    aa, tt = np.nonzero(u < p_det)
+    return det[aa, tt], aa, tt
+
+
+def _visible_term(vis: Visibility, min_visible: float) -> np.ndarray:
+    return np.clip((vis.visible - min_visible) / (1.0 - min_visible), 0.0, 1.0)
+
+
+def sense(frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config, mount_heights: np.ndarray | None = None) -> Detections:
+    """Detections of every agent's sensors. has_sensor (A, S) bool over SENSOR_KINDS;
+    mount_heights (A,) m (needed by cameras). Sensors nobody carries draw nothing."""
     rng = frame_rng(frame)
     n_a, n = vis.distance.shape
     weather = config.scene.weather_of(frame.episode_seed)
+    layout = road_layout(config)
     boxes, agents, sensors = [], [], []
     for s_idx, name in enumerate(SENSOR_KINDS):
-        p = getattr(config.sensors, name)
-        lidar = name == "lidar"
-        reach_1 = p.range_m * (p.weather_range_factor[weather] if lidar else 1.0)
-        noise_factor = p.weather_noise_factor[weather] if lidar else 1.0
-        reach = np.full(n_a, reach_1)
-        r = vis.distance / reach_1
-        vis_term = np.clip((vis.visible - p.min_visible_fraction) / (1.0 - p.min_visible_fraction), 0.0, 1.0)
-        p_det = p.p_detect_max * np.sqrt(vis_term) * np.clip(1.0 - r**2, 0.0, 1.0)
-        if p.fov_deg < 360:
-            p_det *= np.abs(_wrap(vis.bearing - frame.agent_pose[:, 2:3])) <= np.deg2rad(p.fov_deg) / 2
-        p_det *= has_sensor[:, s_idx : s_idx + 1]
-        u = rng.random((n_a, n))
-        z = rng.normal(size=(n_a, n, 6))
-        hit = u < p_det
-        sigma = (p.pos_noise_m + p.pos_noise_per_m * vis.distance) * noise_factor
-        gt = frame.boxes[None]
-        det = np.empty((n_a, n, 6))
-        det[..., 0] = gt[..., 0] + sigma * z[..., 0]
-        det[..., 1] = gt[..., 1] + sigma * z[..., 1]
-        det[..., 2] = np.maximum(gt[..., 2] + p.size_noise_m * noise_factor * z[..., 2], 0.5)
-        det[..., 3] = np.maximum(gt[..., 3] + 0.5 * p.size_noise_m * noise_factor * z[..., 3], 0.4)
-        det[..., 4] = gt[..., 4] + p.yaw_noise_rad * noise_factor * z[..., 4]
-        score = p.score_max * (0.35 + 0.65 * vis_term) * (1.0 - 0.6 * r**2) * np.exp(0.15 * z[..., 5])
-        det[..., 5] = np.clip(score, 0.02, 0.98)
-        aa, tt = np.nonzero(hit)
-        parts = [(det[aa, tt], aa)]
-        counts = rng.poisson(p.false_positive_rate if lidar else p.guardrail_clutter_rate, n_a) * has_sensor[:, s_idx]
-        if lidar:  # spurious returns anywhere on the road
-            xy, src = _uniform_road_points(rng, frame.agent_pose, reach, counts, None, config)
-            parts.append((_clutter_boxes(rng, xy, (0.05, 0.3)), src))
-        else:  # multipath along the guardrails ...
-            lo, hi = _road_edges(config)
-            k = int(counts.sum())
-            rail = np.where(rng.random(k) < 0.5, lo - 0.3, hi + 0.3) + rng.normal(0, 0.4, k)
-            xy, src = _uniform_road_points(rng, frame.agent_pose, reach, counts, rail, config)
-            parts.append((_clutter_boxes(rng, xy, p.clutter_score), src))
-            # ... and ghosts beyond each detected large vehicle, along the line of sight
-            ga, gi = np.nonzero(hit & frame.is_truck[None, :])
-            n_ghost = rng.poisson(p.truck_clutter_rate, len(ga))
-            ga, gi = np.repeat(ga, n_ghost), np.repeat(gi, n_ghost)
-            dist = vis.distance[ga, gi] + rng.uniform(3.0, 8.0, len(ga))
-            bearing = vis.bearing[ga, gi] + rng.normal(0, 0.05, len(ga))
-            pose = frame.agent_pose[ga]
-            xy = np.stack([pose[:, 0] + dist * np.cos(bearing), pose[:, 1] + dist * np.sin(bearing)], axis=1)
-            parts.append((_clutter_boxes(rng, xy, p.clutter_score), ga))
+        if not has_sensor[:, s_idx].any():
+            continue
+        carried = has_sensor[:, s_idx]
+        if name in CAMERAS:
+            parts = _camera_detections(rng, frame, vis, carried, name, weather, mount_heights, layout, config)
+        else:
+            parts = _ranging_detections(rng, frame, vis, carried, name, weather, layout, config)
         for b, src in parts:
             boxes.append(b)
             agents.append(src)
             sensors.append(np.full(len(b), s_idx))
+    if not boxes:
+        return Detections(np.zeros((0, 6)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     return Detections(np.concatenate(boxes), np.concatenate(agents).astype(np.int64), np.concatenate(sensors).astype(np.int64))
+
+
+def _ranging_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray, name: str, weather: str, layout: RoadLayout, config: Config) -> list:
+    """Lidar or radar: detections, false positives, radar multipath clutter."""
+    p = getattr(config.sensors, name)
+    n_a = len(carried)
+    lidar = name == "lidar"
+    reach_1 = p.range_m * (p.weather_range_factor[weather] if lidar else 1.0)
+    noise_factor = p.weather_noise_factor[weather] if lidar else 1.0
+    reach = np.full(n_a, reach_1)
+    r = vis.distance / reach_1
+    vis_term = _visible_term(vis, p.min_visible_fraction)
+    p_det = p.p_detect_max * np.sqrt(vis_term) * np.clip(1.0 - r**2, 0.0, 1.0)
+    if p.fov_deg < 360:
+        p_det *= np.abs(_wrap(vis.bearing - frame.agent_pose[:, 2:3])) <= np.deg2rad(p.fov_deg) / 2
+    p_det *= carried[:, None]
+    sigma = (p.pos_noise_m + p.pos_noise_per_m * vis.distance) * noise_factor
+    score = p.score_max * (0.35 + 0.65 * vis_term) * (1.0 - 0.6 * r**2)
+    det, det_agent, det_target = _detect(rng, frame, p_det, (sigma,), p.size_noise_m * noise_factor, p.yaw_noise_rad * noise_factor, score)
+    parts = [(det, det_agent)]
+    counts = rng.poisson(p.false_positive_rate if lidar else p.guardrail_clutter_rate, n_a) * carried
+    if lidar:  # spurious returns anywhere on the road
+        xy, src = road_points(rng, layout, frame.agent_pose, reach, counts)
+        parts.append((_clutter_boxes(rng, xy, (0.05, 0.3)), src))
+        return parts
+    # multipath along the road edges ...
+    xy, src = edge_points(rng, layout, frame.agent_pose, reach, counts, offset=0.3, spread=0.4)
+    parts.append((_clutter_boxes(rng, xy, p.clutter_score), src))
+    # ... and ghosts beyond each detected large vehicle, along the line of sight
+    truck = frame.is_truck[det_target]
+    ga, gi = det_agent[truck], det_target[truck]
+    n_ghost = rng.poisson(p.truck_clutter_rate, len(ga))
+    ga, gi = np.repeat(ga, n_ghost), np.repeat(gi, n_ghost)
+    dist = vis.distance[ga, gi] + rng.uniform(3.0, 8.0, len(ga))
+    bearing = vis.bearing[ga, gi] + rng.normal(0, 0.05, len(ga))
+    pose = frame.agent_pose[ga]
+    xy = np.stack([pose[:, 0] + dist * np.cos(bearing), pose[:, 1] + dist * np.sin(bearing)], axis=1)
+    parts.append((_clutter_boxes(rng, xy, p.clutter_score), ga))
+    return parts
+
+
+def _camera_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray, name: str, weather: str, mount_heights: np.ndarray, layout: RoadLayout, config: Config) -> list:
+    """One drone camera: detections in its frustum (depth error along the ray), false positives."""
+    p = config.sensors.camera
+    if mount_heights is None:
+        raise ValueError(f"sense: camera {name!r} needs the agents' mount heights")
+    az, dep = (np.deg2rad(a) for a in p.mounts[name])
+    hfov, vfov = np.deg2rad(p.hfov_deg), np.deg2rad(p.vfov_deg)
+    reach = p.range_m * p.weather_range_factor[weather]
+    nf = p.weather_noise_factor[weather]
+    in_view, slant, ray, right = camera_view(frame, mount_heights, frame.heights / 2, az, dep, hfov, vfov)
+    r = slant / reach
+    vis_term = _visible_term(vis, p.min_visible_fraction)
+    p_det = p.p_detect_max * np.sqrt(vis_term) * np.clip(1.0 - r**2, 0.0, 1.0) * in_view * carried[:, None]
+    depth_sigma = (p.depth_noise_m + p.depth_noise_per_m * slant) * nf
+    lateral_sigma = (p.lateral_noise_m + p.lateral_noise_per_m * slant) * nf
+    right_n = np.broadcast_to(right[:, None, :], ray.shape)
+    score = p.score_max * (0.35 + 0.65 * vis_term) * (1.0 - 0.6 * np.clip(r, 0, 1) ** 2)
+    det, det_agent, _ = _detect(rng, frame, p_det, (depth_sigma, ray, lateral_sigma, right_n), p.size_noise_m * nf, p.yaw_noise_rad * nf, score)
+    counts = rng.poisson(p.false_positive_rate, len(carried)) * carried
+    ground_reach = np.full(len(carried), reach)
+    xy, src = road_points(rng, layout, frame.agent_pose, ground_reach, counts)
+    seen, fp_slant, _, _ = _camera_view(frame.agent_pose, mount_heights, xy, np.zeros(len(xy)), az, dep, hfov, vfov)
+    k = np.arange(len(xy))
+    keep = seen[src, k] & (fp_slant[src, k] <= reach)
+    fp = _clutter_boxes(rng, xy, (0.05, 0.35))
+    return [(det, det_agent), (fp[keep], src[keep])]
