@@ -30,7 +30,7 @@ class FixedGate(RulePolicy):
         self.type_index = tuple(feature_types).index(type)
 
     @classmethod
-    def pareto_points(cls, feature_types: tuple, quick: bool) -> list:
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
         return [{"type": t} for t in feature_types]
 
     def act_one(self, obs: dict) -> dict:

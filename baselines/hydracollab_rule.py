@@ -38,7 +38,7 @@ class HydraCollabRule(RulePolicy):
         self.threshold, self.smooth = float(threshold), bool(smooth)
 
     @classmethod
-    def pareto_points(cls, feature_types: tuple, quick: bool) -> list:
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
         return threshold_points(quick)
 
     def act_one(self, obs: dict) -> dict:

@@ -45,7 +45,7 @@ class Oracle:
         pass
 
     @classmethod
-    def pareto_points(cls, feature_types: tuple, quick: bool) -> list:
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
         return [{"iou": v} for v in ((0.7, 0.9) if quick else (0.6, 0.7, 0.8, 0.9))]
 
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:

@@ -81,7 +81,7 @@ class RulePolicy:
         """Parameterless rules take the common keywords and ignore them."""
 
     @classmethod
-    def pareto_points(cls, feature_types: tuple, quick: bool) -> list:
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
         """Parameter sets `scripts/pareto.py` evaluates (one point for a fixed policy)."""
         return [{}]
 

@@ -41,7 +41,7 @@ class Where2comm(RulePolicy):
         self.feature_types = tuple(feature_types)
 
     @classmethod
-    def pareto_points(cls, feature_types: tuple, quick: bool) -> list:
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
         return threshold_points(quick)
 
     def act_one(self, obs: dict) -> dict:

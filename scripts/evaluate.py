@@ -38,9 +38,7 @@ def main() -> None:
         "params": params,
         "scenario": args.scenario,
         "split": args.split,
-        "ap@0.3": r.ap[0.3],
-        "ap@0.5": r.ap[0.5],
-        "ap@0.7": r.ap[0.7],
+        **r.named,
         "bytes_per_frame": r.bytes_per_frame,
         "comm_log2": r.comm_log2,
         "selection": r.selection,
@@ -51,8 +49,8 @@ def main() -> None:
         print(json.dumps(out))
         return
     print(f"{args.policy} {params} on {args.scenario}/{args.split}: {r.frames} frames x {len(env.possible_agents)} agents")
-    print(f"{'AP@0.3':>8}{'AP@0.5':>8}{'AP@0.7':>8}{'bytes/frame':>14}{'Comm(log2)':>12}")
-    print(f"{r.ap[0.3]:>8.3f}{r.ap[0.5]:>8.3f}{r.ap[0.7]:>8.3f}{r.bytes_per_frame:>14.0f}{r.comm_log2:>12.2f}")
+    print("".join(f"{k.upper():>9}" for k in r.named) + f"{'bytes/frame':>14}{'Comm(log2)':>12}")
+    print("".join(f"{v:>9.3f}" for v in r.named.values()) + f"{r.bytes_per_frame:>14.0f}{r.comm_log2:>12.2f}")
     print("selection rate per feature type: " + ", ".join(f"{t} {v:.2f}" for t, v in r.selection.items()))
 
 

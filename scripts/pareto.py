@@ -8,10 +8,12 @@ Sweeps each policy over its knob (lambda for threshold policies, the type for th
 fixed gate, one point for fixed policies, checkpoints for learned ones) on the
 same replayed episodes, and writes to --out:
 
-- results.csv: policy, param, ap@0.3, ap@0.5, ap@0.7, bytes_per_frame, comm_log2,
-  frames, sel_<type> (selection rate per feature type); one row per point,
-  written atomically as it finishes; rerunning resumes where it stopped;
-- pareto.png: AP@0.7 against Comm (log2), each policy labelled, the front drawn;
+- results.csv: policy, param, the APs (ap@0.3, ap@0.5, ap@0.7; for the drone preset
+  ap@0.5m .. ap@4m and map), bytes_per_frame, comm_log2, frames, sel_<type>
+  (selection rate per feature type); one row per point, written atomically as it
+  finishes; rerunning resumes where it stopped;
+- pareto.png: the headline AP (AP@0.7, or mAP for uav) against Comm (log2), each
+  policy labelled, the front drawn;
 - tables.md: the paper-style comparison table and the gate-type ablation.
 """
 
@@ -28,6 +30,7 @@ import numpy as np
 import baselines
 import hydracollab_env as hc
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.metrics import metric_names
 
 LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
 DEFAULT_POINT = {"where2comm": "threshold=0.3", "hydracollab_rule": "threshold=0.3", "oracle": "iou=0.7"}
@@ -37,8 +40,8 @@ def param_key(params: dict) -> str:
     return ",".join(f"{k}={params[k]}" for k in sorted(params)) or "-"
 
 
-def columns(feature_types: tuple) -> list:
-    return ["policy", "param", "ap@0.3", "ap@0.5", "ap@0.7", "bytes_per_frame", "comm_log2", "frames"] + [f"sel_{t}" for t in feature_types]
+def columns(feature_types: tuple, metric: str = "iou") -> list:
+    return ["policy", "param"] + metric_names(metric) + ["bytes_per_frame", "comm_log2", "frames"] + [f"sel_{t}" for t in feature_types]
 
 
 def read_rows(path: Path) -> list:
@@ -60,13 +63,13 @@ def write_rows(path: Path, rows: list, cols: list) -> None:
     os.replace(tmp, path)
 
 
-def sweep(feature_types: tuple, quick: bool, only: list | None) -> list:
+def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr") -> list:
     points = []
     for name in baselines.available():
         if only and name not in only:
             continue
         cls = baselines.policy_class(name)
-        for params in cls.pareto_points(feature_types, quick):
+        for params in cls.pareto_points(feature_types, quick, scenario=scenario):
             points.append((name, params))
     return points
 
@@ -82,7 +85,7 @@ def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.array(front, dtype=int)
 
 
-def plot(rows: list, path: Path, title: str) -> None:
+def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -92,7 +95,7 @@ def plot(rows: list, path: Path, title: str) -> None:
     names = sorted({r["policy"] for r in rows})
     cmap = plt.get_cmap("tab20")
     for k, name in enumerate(names):
-        pts = sorted((float(r["comm_log2"]), float(r["ap@0.7"]), r["param"]) for r in rows if r["policy"] == name)
+        pts = sorted((float(r["comm_log2"]), float(r[y_key]), r["param"]) for r in rows if r["policy"] == name)
         xs, ys = [p[0] for p in pts], [p[1] for p in pts]
         style = "o-" if len(pts) > 1 and name not in ("fixed_gate",) else "o"
         ax.plot(xs, ys, style, color=cmap(k % 20), label=LABELS.get(name, name), ms=6, lw=1.2)
@@ -102,11 +105,11 @@ def plot(rows: list, path: Path, title: str) -> None:
         else:
             ax.annotate(name, (xs[-1], ys[-1]), xytext=(4, 4), textcoords="offset points", fontsize=8, color=cmap(k % 20))
     x = np.array([float(r["comm_log2"]) for r in rows])
-    y = np.array([float(r["ap@0.7"]) for r in rows])
+    y = np.array([float(r[y_key]) for r in rows])
     f = pareto_front(x, y)
     ax.step(x[f], y[f], where="post", color="k", ls="--", lw=1, alpha=0.6, label="Pareto front")
     ax.set_xlabel("Comm (log2 bytes per receiver per frame)")
-    ax.set_ylabel("AP@0.7")
+    ax.set_ylabel(y_key.upper().replace("MAP", "mAP (centre distance 0.5 / 1 / 2 / 4 m)"))
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
@@ -122,14 +125,17 @@ def short(param: str) -> str:
     return ",".join(p.split("=")[0] + "=" + Path(p.split("=", 1)[1]).stem if p.startswith("checkpoint=") else p for p in param.split(","))
 
 
-def tables(rows: list, feature_types: tuple, meta: dict) -> str:
+def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") -> str:
+    names_ap = metric_names(metric)
+    head_ap = "ap@0.7" if metric == "iou" else "map"
+
     def pick(name: str, param: str | None = None):
         cand = [r for r in rows if r["policy"] == name and (param is None or r["param"] == param)]
         return cand[0] if cand else None
 
     out = [f"# {meta['scenario']} / {meta['split']}: {meta['episodes']} episodes, {meta['frames']} frames", ""]
     out += ["## Method comparison (AP as fractions; Comm = log2 bytes per receiver per frame)", ""]
-    out += ["| Method | param | AP@0.3 | AP@0.5 | AP@0.7 | bytes/frame | Comm (log2) |", "|---|---|---|---|---|---|---|"]
+    out += ["| Method | param | " + " | ".join(n.upper().replace("MAP", "mAP") for n in names_ap) + " | bytes/frame | Comm (log2) |", "|---|---|" + "---|" * (len(names_ap) + 2)]
     order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "hydracollab_rule", "upper_bound", "oracle"]
     names = order + sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"})
     for name in names:
@@ -140,9 +146,10 @@ def tables(rows: list, feature_types: tuple, meta: dict) -> str:
             chosen = [r] if r is not None else []
         for r in chosen:
             label = LABELS.get(name, name) + (" (privileged)" if name == "oracle" else "")
-            out.append(f"| {label} | {short(r['param'])} | {float(r['ap@0.3']):.3f} | {float(r['ap@0.5']):.3f} | {float(r['ap@0.7']):.3f} | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
+            aps = " | ".join(f"{float(r[n]):.3f}" for n in names_ap)
+            out.append(f"| {label} | {short(r['param'])} | {aps} | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
     out += ["", "## Gate-type ablation (cells by Where2comm's rule at lambda = 0.3 unless stated)", ""]
-    head = "| Gate | AP@0.7 | Comm (log2) | " + " | ".join(f"sel {t}" for t in feature_types) + " |"
+    head = f"| Gate | {head_ap.upper().replace('MAP', 'mAP')} | Comm (log2) | " + " | ".join(f"sel {t}" for t in feature_types) + " |"
     out += [head, "|" + "---|" * (3 + len(feature_types))]
     gate_rows = [(f"fixed: {r['param'].replace('type=', '')}", r) for r in rows if r["policy"] == "fixed_gate"]
     for name, param, label in (("random_gate", None, "random"), ("hydracollab_rule", "threshold=0.3", "hydracollab_rule (confidence heuristic + adaptive masks)")):
@@ -155,7 +162,7 @@ def tables(rows: list, feature_types: tuple, meta: dict) -> str:
                 gate_rows.append((f"{name} {short(r['param'])}", r))
     for label, r in gate_rows:
         sel = " | ".join(f"{float(r[f'sel_{t}']):.2f}" for t in feature_types)
-        out.append(f"| {label} | {float(r['ap@0.7']):.3f} | {float(r['comm_log2']):.2f} | {sel} |")
+        out.append(f"| {label} | {float(r[head_ap]):.3f} | {float(r['comm_log2']):.2f} | {sel} |")
     return "\n".join(out) + "\n"
 
 
@@ -177,6 +184,7 @@ def main() -> None:
         over["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
     env = hc.parallel_env(args.scenario, **over)
     ft = tuple(env.config.feature_types)
+    metric = env.config.metric
     n_eps = args.episodes or (3 if args.quick else env.n_episodes)
     n_eps = min(n_eps, env.n_episodes)
     out = Path(args.out)
@@ -186,22 +194,22 @@ def main() -> None:
     if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
     meta_path.write_text(json.dumps(meta, indent=1))
-    cols = columns(ft)
+    cols = columns(ft, metric)
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
     done = {(r["policy"], r["param"]) for r in rows}
     from tqdm.auto import tqdm
 
-    todo = [(n, p) for n, p in sweep(ft, args.quick, args.policies.split(",") if args.policies else None) if (n, param_key(p)) not in done]
+    todo = [(n, p) for n, p in sweep(ft, args.quick, args.policies.split(",") if args.policies else None, args.scenario) if (n, param_key(p)) not in done]
     for name, params in tqdm(todo, desc="pareto sweep"):
         policy = baselines.make_for(env, name, **params)
         r = evaluate(env, policy, n_eps)
-        row = {"policy": name, "param": param_key(params), "ap@0.3": r.ap[0.3], "ap@0.5": r.ap[0.5], "ap@0.7": r.ap[0.7], "bytes_per_frame": r.bytes_per_frame, "comm_log2": r.comm_log2, "frames": r.frames}
+        row = {"policy": name, "param": param_key(params), **r.named, "bytes_per_frame": r.bytes_per_frame, "comm_log2": r.comm_log2, "frames": r.frames}
         row.update({f"sel_{t}": r.selection[t] for t in ft})
         rows.append({k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()})
         write_rows(csv_path, rows, cols)
-    plot(rows, out / "pareto.png", f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames x {len(env.possible_agents)} agents")
-    (out / "tables.md").write_text(tables(rows, ft, meta))
+    plot(rows, out / "pareto.png", f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames x {len(env.possible_agents)} agents", env.config.headline_metric)
+    (out / "tables.md").write_text(tables(rows, ft, meta, metric))
     print((out / "tables.md").read_text())
     print(f"wrote {csv_path}, {out / 'pareto.png'}, {out / 'tables.md'}")
 

@@ -232,7 +232,7 @@ def train_one(args: Args, gamma: float) -> Path:
 def eval_row(gate: CSAGate, test_env, args: Args) -> dict:
     r = evaluate(test_env, CSAGatePolicy(model=gate, threshold=args.threshold), args.eval_episodes)
     gate.train()
-    return {"eval/ap@0.5": r.ap[0.5], "eval/ap@0.7": r.ap[0.7], "eval/bytes": r.bytes_per_frame, "eval/comm_log2": r.comm_log2}
+    return {**{f"eval/{k}": v for k, v in r.named.items()}, "eval/headline": r.headline, "eval/bytes": r.bytes_per_frame, "eval/comm_log2": r.comm_log2}
 
 
 def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_env, frames: int, wall: float) -> Path:
