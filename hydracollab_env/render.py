@@ -1,4 +1,4 @@
-"""Headless rendering of one frame (matplotlib Agg): road, ground truth, every
+"""Headless rendering of one frame (matplotlib Agg): road layout and buildings, ground truth, every
 agent's fused detections, and agent 0's confidence maps and received cells."""
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
 from .metrics import box_corners  # noqa: E402
+from .scene import road_layout  # noqa: E402
 
 AGENT_COLOURS = plt.get_cmap("tab10").colors
 
@@ -30,12 +31,19 @@ def render_frame(env, agent: int = 0) -> np.ndarray:
     fig = Figure(figsize=(12, 6.4), dpi=80)
     FigureCanvasAgg(fig)
     ax_road = fig.add_axes((0.04, 0.42, 0.94, 0.52))
-    lanes = cfg.scene.lanes_count
-    xs = np.concatenate([frame.boxes[:, 0], frame.agent_pose[:, 0]])
-    x0, x1 = xs.min() - 10, xs.max() + 10
-    ax_road.add_patch(Rectangle((x0, -2), x1 - x0, 4 * lanes, color="0.85", zorder=0))
-    for k in range(1, lanes):
-        ax_road.plot([x0, x1], [4 * k - 2] * 2, color="white", lw=1, ls="--", zorder=1)
+    layout = road_layout(cfg)
+    extents = np.array([g.extent for g in perc.grids])  # (A, 4) x0, x1, y0, y1
+    xs = np.concatenate([frame.boxes[:, 0], frame.agent_pose[:, 0], extents[:, 0], extents[:, 1]])
+    ys = np.concatenate([frame.boxes[:, 1], frame.agent_pose[:, 1], extents[:, 2], extents[:, 3]])
+    x0, x1, y0, y1 = xs.min() - 10, xs.max() + 10, ys.min() - 6, ys.max() + 6
+    for ax0, ax1, ay0, ay1 in layout.areas:
+        lx0, lx1, ly0, ly1 = max(ax0, x0), min(ax1, x1), max(ay0, y0), min(ay1, y1)
+        if lx0 < lx1 and ly0 < ly1:
+            ax_road.add_patch(Rectangle((lx0, ly0), lx1 - lx0, ly1 - ly0, color="0.85", zorder=0))
+    if cfg.scene.road == "highway":
+        for k in range(1, cfg.scene.lanes_count):
+            ax_road.plot([x0, x1], [4 * k - 2] * 2, color="white", lw=1, ls="--", zorder=1)
+    _boxes(ax_road, layout.buildings, fill=True, fc="0.35", ec="0.2", lw=0.5, zorder=1)
     _boxes(ax_road, frame.boxes, fill=True, fc="0.55", ec="0.3", lw=0.5, zorder=2)
     for a, name in enumerate(env.possible_agents):
         col = AGENT_COLOURS[a % len(AGENT_COLOURS)]
@@ -43,10 +51,10 @@ def render_frame(env, agent: int = 0) -> np.ndarray:
         ax_road.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec=col, lw=0.8, ls=":", zorder=3))
         det = env.last_detections.get(name, perc.local_boxes[a])
         _boxes(ax_road, det, fill=False, ec=col, lw=1.2, zorder=4)
-        ax_road.plot(*frame.agent_pose[a, :2], marker="^" if name.startswith("rsu") else "o", color=col, ms=8, zorder=5)
+        ax_road.plot(*frame.agent_pose[a, :2], marker={"rsu": "^", "uav": "P"}.get(name[:3], "o"), color=col, ms=8, zorder=5)
         ax_road.annotate(name, frame.agent_pose[a, :2], xytext=(4, 6), textcoords="offset points", color=col, fontsize=8)
     ax_road.set_xlim(x0, x1)
-    ax_road.set_ylim(-20, 4 * lanes + 18)
+    ax_road.set_ylim(y0, y1)
     ax_road.set_aspect("auto")
     ax_road.set_title(f"{cfg.scenario}  frame {frame.index}  (grey: ground truth, outlines: each agent's fused detections)", fontsize=9)
     ext = perc.grids[agent].extent

@@ -28,6 +28,7 @@ import json
 import os
 import warnings
 import zipfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,6 +111,29 @@ class Episode:
         return self.boxes.shape[0]
 
 
+#: IDM constants highway-env's IntersectionEnv writes onto the IDMVehicle *class*
+#: at reset; applied only while an intersection scene runs, so that they never
+#: leak into a highway scene of the same process.
+INTERSECTION_IDM = {"DISTANCE_WANTED": 7.0, "COMFORT_ACC_MAX": 6.0, "COMFORT_ACC_MIN": -3.0}
+
+
+@contextmanager
+def _traffic_constants(road: str):
+    if road == "highway":
+        yield
+        return
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    saved = {k: getattr(IDMVehicle, k) for k in INTERSECTION_IDM}
+    try:
+        for k, v in INTERSECTION_IDM.items():
+            setattr(IDMVehicle, k, v)
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(IDMVehicle, k, v)
+
+
 class LiveScene:
     """highway-env traffic, stepped one road step per frame."""
 
@@ -132,7 +156,8 @@ class LiveScene:
         else:  # the class itself: gym.make("intersection-v0") warns that a v2 exists (same class)
             from highway_env.envs.intersection_env import IntersectionEnv
 
-            self._env = IntersectionEnv(config={**common, "initial_vehicle_count": sc.vehicles_count, "spawn_probability": 0.6})
+            with _traffic_constants(sc.road):  # the constructor resets too
+                self._env = IntersectionEnv(config={**common, "initial_vehicle_count": sc.vehicles_count, "spawn_probability": 0.6})
         self.road = None
         self._vehicles: list = []
         self._cav_idx = np.zeros(0, dtype=int)
@@ -147,7 +172,8 @@ class LiveScene:
         from highway_env.vehicle.behavior import IDMVehicle
 
         sc, ag = self.config.scene, self.config.agents
-        self._env.reset(seed=int(seed))
+        with _traffic_constants(sc.road):
+            self._env.reset(seed=int(seed))
         road = self._env.road
         ego = self._env.controlled_vehicles[0]
         # The controlled vehicle becomes ordinary IDM/MOBIL traffic: nobody drives it.
@@ -191,8 +217,9 @@ class LiveScene:
 
     def advance(self) -> Frame:
         dt = self.config.scene.frame_dt_s
-        self.road.act()
-        self.road.step(dt)
+        with _traffic_constants(self.config.scene.road):
+            self.road.act()
+            self.road.step(dt)
         self.index += 1
         return self.frame()
 

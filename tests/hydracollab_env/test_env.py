@@ -4,14 +4,18 @@ from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parall
 
 import hydracollab_env as hc
 from conftest import SMALL
+from hydracollab_env.config import PRESETS
 from hydracollab_env.env import INFO_KEYS, ActionError
 
+#: every check below runs on every preset
+preset = pytest.mark.parametrize("scenario", PRESETS)
 
-def make(**kw):
+
+def make(scenario="v2xr", **kw):
     over = {k: dict(v) for k, v in SMALL.items()}
     for k, v in kw.items():
         over[k] = {**over.get(k, {}), **v} if isinstance(v, dict) else v
-    return hc.parallel_env("v2xr", **over)
+    return hc.parallel_env(scenario, **over)
 
 
 def random_actions(env, rng):
@@ -47,64 +51,80 @@ def assert_same(a, b):
         assert np.array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_pettingzoo_parallel_api():
-    parallel_api_test(make(), num_cycles=15)
+@preset
+def test_pettingzoo_parallel_api(scenario):
+    parallel_api_test(make(scenario), num_cycles=15)
 
 
-def test_pettingzoo_seed_test():
-    parallel_seed_test(lambda: make())
+@preset
+def test_pettingzoo_seed_test(scenario):
+    parallel_seed_test(lambda: make(scenario))
 
 
 def test_pettingzoo_max_cycles_test_on_the_module():
     max_cycles_test(hc)
 
 
-def test_pettingzoo_aec_api_and_render():
-    api_test(hc.env("v2xr", **SMALL), num_cycles=10)
-    render_test(lambda render_mode=None: hc.env("v2xr", render_mode=render_mode, **SMALL))
+@preset
+def test_pettingzoo_aec_api_and_render(scenario):
+    api_test(hc.env(scenario, **SMALL), num_cycles=10)
+    render_test(lambda render_mode=None: hc.env(scenario, render_mode=render_mode, **SMALL))
 
 
-def test_torchrl_wrapper_passes_check_env_specs_and_rolls_out():
+@preset
+def test_torchrl_wrapper_passes_check_env_specs_and_rolls_out(scenario):
     from torchrl.envs import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
-    env = PettingZooWrapper(env=make(), return_state=False, use_mask=False)
+    env = PettingZooWrapper(env=make(scenario), return_state=False, use_mask=False)
     check_env_specs(env)
     td = env.rollout(15, break_when_any_done=False)
     assert td.batch_size[0] == 15
-    assert set(env.group_map) == {"cav", "rsu"} and len(env.group_map["cav"]) == 4
-    assert td["next", "cav", "reward"].shape[-2:] == (4, 1)
+    counts = {k: n for k, n in hc.config.make_config(scenario).agents.counts.items() if n}
+    assert {g: len(m) for g, m in env.group_map.items()} == counts
+    for group, n in counts.items():
+        assert td["next", group, "reward"].shape[-2:] == (n, 1)
 
 
+@preset
 @pytest.mark.parametrize("mode", ["replay", "live"])
-def test_same_seed_same_whole_episode(mode):
-    a = rollout(make(scene={"mode": mode}), 7)
-    b = rollout(make(scene={"mode": mode}), 7)
+def test_same_seed_same_whole_episode(scenario, mode):
+    a = rollout(make(scenario, scene={"mode": mode}), 7)
+    b = rollout(make(scenario, scene={"mode": mode}), 7)
     assert len(a) == 13
     assert_same(a, b)
 
 
-def test_replay_gives_the_same_observations_as_live():
+@preset
+def test_replay_gives_the_same_observations_as_live(scenario):
     for ep in range(2):
-        live = rollout(make(scene={"mode": "live"}), 3, {"episode": ep})
-        replay = rollout(make(scene={"mode": "replay"}), 3, {"episode": ep})
+        live = rollout(make(scenario, scene={"mode": "live"}), 3, {"episode": ep})
+        replay = rollout(make(scenario, scene={"mode": "replay"}), 3, {"episode": ep})
         assert_same(live, replay)
 
 
-def test_spaces_are_cached_and_observations_belong_to_them():
-    env = make()
+#: (agents, feature types, grid rows, grid cols) of each preset
+SHAPES = {"v2xr": (5, 3, 32, 128), "v2x_radar": (2, 3, 128, 128), "uav": (5, 5, 64, 64)}
+
+
+@preset
+def test_spaces_are_cached_and_observations_belong_to_them(scenario):
+    env = make(scenario)
     a = env.possible_agents[0]
     assert env.observation_space(a) is env.observation_space(a)
     assert env.action_space(a) is env.action_space(a)
     obs, _ = env.reset(seed=0)
     for agent, o in obs.items():
         assert env.observation_space(agent).contains(o)
-    assert obs["cav_0"]["peers"].shape == (4, 3, 32, 128) and obs["cav_0"]["available"].shape == (15,)
-    assert env.unwrapped.config.scenario == "v2xr"
+    n, t, h, w = SHAPES[scenario]
+    assert len(env.possible_agents) == n
+    assert obs[a]["peers"].shape == (n - 1, t, h, w) and obs[a]["available"].shape == (n * t,)
+    assert env.unwrapped.config.scenario == scenario
 
 
-def test_info_keys_present_at_reset_as_zeros_and_numeric_every_step():
-    env = make()
+@preset
+def test_info_keys_present_at_reset_as_zeros_and_numeric_every_step(scenario):
+    env = make(scenario)
     _, info = env.reset(seed=1)
     for a in env.agents:
         assert set(INFO_KEYS) <= set(info[a]) and all(v == 0.0 for v in info[a].values())
@@ -114,9 +134,10 @@ def test_info_keys_present_at_reset_as_zeros_and_numeric_every_step():
         assert all(isinstance(v, float) for v in inf.values())
 
 
+@preset
 @pytest.mark.parametrize("baseline", ["none", "local"])
-def test_reward_equals_its_terms_and_ap_is_a_fraction(baseline):
-    env = make(reward={"baseline": baseline, "gamma": 0.3})
+def test_reward_equals_its_terms_and_ap_is_a_fraction(scenario, baseline):
+    env = make(scenario, reward={"baseline": baseline, "gamma": 0.3})
     rng = np.random.default_rng(2)
     env.reset(seed=2)
     while env.agents:
@@ -130,39 +151,48 @@ def test_reward_equals_its_terms_and_ap_is_a_fraction(baseline):
             assert i["bytes"] == i["bytes_inter"] + i["bytes_late"] <= i["bytes_requested"]
 
 
-def test_bytes_never_exceed_a_budget_in_the_env():
-    env = make(comm={"budget_bytes": 5e4})
+@preset
+def test_bytes_never_exceed_a_budget_in_the_env(scenario):
+    env = make(scenario, comm={"budget_bytes": 5e4})
     obs, _ = env.reset(seed=3)
-    assert obs["cav_0"]["budget"][0] == pytest.approx(5e4 / env.max_frame_bytes)
+    assert obs[env.possible_agents[0]]["budget"][0] == pytest.approx(5e4 / env.max_frame_bytes)
     rng = np.random.default_rng(3)
     while env.agents:
         _, _, _, _, info = env.step(random_actions(env, rng))
         assert all(i["bytes"] <= 5e4 for i in info.values())
 
 
+def _with(a, agent, **fields):
+    return {**a, agent: {**a[agent], **fields}}
+
+
+#: (corruption of a good joint action, error pattern); `n` = the preset's agent names
 BAD = [
-    (lambda a: {**a, "cav_0": {**a["cav_0"], "request": a["cav_0"]["request"][:-1]}}, r"cav_0.*request.*shape"),
-    (lambda a: {**a, "cav_1": {**a["cav_1"], "regions": a["cav_1"]["regions"][0]}}, r"cav_1.*regions.*shape"),
-    (lambda a: {**a, "cav_0": {**a["cav_0"], "regions": a["cav_0"]["regions"].astype(float) + 0.5}}, r"cav_0.*regions.*dtype"),
-    (lambda a: {**a, "rsu_0": {**a["rsu_0"], "regions": np.full_like(a["rsu_0"]["regions"], np.nan, dtype=float)}}, r"rsu_0.*NaN"),
-    (lambda a: {**a, "cav_2": {**a["cav_2"], "regions": a["cav_2"]["regions"] + 3}}, r"cav_2.*regions.*\[0, 2\]"),
-    (lambda a: {**a, "cav_3": {**a["cav_3"], "request": a["cav_3"]["request"] - 2}}, r"cav_3.*request.*\[0, 1\]"),
-    (lambda a: {k: v for k, v in a.items() if k != "cav_2"}, r"missing.*cav_2"),
-    (lambda a: {**a, "cav_9": a["cav_0"]}, r"unknown agent.*cav_9"),
-    (lambda a: {**a, "cav_0": {"request": a["cav_0"]["request"]}}, r"cav_0.*keys"),
-    (lambda a: [1, 2], r"expected a dict"),
+    (lambda a, n: _with(a, n[0], request=a[n[0]]["request"][:-1]), r"{0}.*request.*shape"),
+    (lambda a, n: _with(a, n[1], regions=a[n[1]]["regions"][0]), r"{1}.*regions.*shape"),
+    (lambda a, n: _with(a, n[0], regions=a[n[0]]["regions"].astype(float) + 0.5), r"{0}.*regions.*dtype"),
+    (lambda a, n: _with(a, n[-1], regions=np.full_like(a[n[-1]]["regions"], np.nan, dtype=float)), r"{-1}.*NaN"),
+    (lambda a, n: _with(a, n[-1], regions=a[n[-1]]["regions"] + 3), r"{-1}.*regions.*\[0, 2\]"),
+    (lambda a, n: _with(a, n[1], request=a[n[1]]["request"] - 2), r"{1}.*request.*\[0, 1\]"),
+    (lambda a, n: {k: v for k, v in a.items() if k != n[-1]}, r"missing.*{-1}"),
+    (lambda a, n: {**a, "cav_9": a[n[0]]}, r"unknown agent.*cav_9"),
+    (lambda a, n: {**a, n[0]: {"request": a[n[0]]["request"]}}, r"{0}.*keys"),
+    (lambda a, n: [1, 2], r"expected a dict"),
 ]
 
 
-@pytest.mark.parametrize("corrupt, message", BAD)
-def test_bad_actions_raise_a_clear_error_and_change_no_state(corrupt, message):
-    env, ref = make(), make()
+@preset
+@pytest.mark.parametrize("case", range(len(BAD)))
+def test_bad_actions_raise_a_clear_error_and_change_no_state(scenario, case):
+    corrupt, pattern = BAD[case]
+    env, ref = make(scenario), make(scenario)
     env.reset(seed=4)
     ref.reset(seed=4)
-    rng = np.random.default_rng(4)
-    good = random_actions(env, rng)
+    names = env.possible_agents
+    message = pattern.replace("{0}", names[0]).replace("{1}", names[1]).replace("{-1}", names[-1])
+    good = random_actions(env, np.random.default_rng(4))
     with pytest.raises(ActionError, match=message):
-        env.step(corrupt(good))
+        env.step(corrupt(good, names))
     assert_same(env.step(good), ref.step(good))
 
 
@@ -177,8 +207,9 @@ def test_step_after_the_end_and_bad_episode_are_errors():
         env.reset(options={"episode": 99})
 
 
-def test_render_returns_an_rgb_frame_headless():
-    env = make(render_mode="rgb_array")
+@preset
+def test_render_returns_an_rgb_frame_headless(scenario):
+    env = make(scenario, render_mode="rgb_array")
     env.reset(seed=0)
     env.step(random_actions(env, np.random.default_rng(0)))
     img = env.render()

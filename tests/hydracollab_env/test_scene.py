@@ -74,3 +74,13 @@ def test_bank_made_with_another_configuration_is_refused(cfg, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         SceneBank.load(path, cfg, "test")
+
+
+def test_an_intersection_scene_leaves_highway_traffic_of_the_same_process_unchanged():
+    from hydracollab_env.scene import LiveScene, simulate_episode
+
+    highway = make_config("v2xr")
+    before = simulate_episode(LiveScene(highway), 11, 6)
+    simulate_episode(LiveScene(make_config("v2x_radar")), 11, 6)  # highway-env writes IDM constants onto the class
+    after = simulate_episode(LiveScene(highway), 11, 6)
+    assert np.array_equal(before.boxes, after.boxes)
