@@ -3,46 +3,76 @@
 
 Per peer j, with lambda = ``threshold``:
 
-- gate: among j's available types, the one whose confident cells (c^l_j >= lambda)
-  where the ego is not confident carry the highest mean confidence (crisp,
-  well-localised evidence the ego lacks); ties go to the type listed first;
+- gate: among j's available types, the ``top_k`` (default: the preset's
+  ``gate_top_k``, 1 for V2X, 4 for the drones) whose confident cells
+  (c^l_j >= lambda) where the ego is not confident carry the highest mean
+  confidence (crisp, well-localised evidence the ego lacks); ties go to the type
+  listed first;
 - masks (``hydracollab_env.masks.adaptive_masks``): intermediate where both are
   confident, ``1(c_i >= lambda) * 1(c^l_j >= lambda)``; late (j's boxes) where only j
   is; nothing elsewhere; Gaussian-smoothed boundaries. c_i is the ego's own
   confidence of the same type, or its best own map where it lacks that type.
+
+The ablation of the paper's Table V switches each half off: ``gate=False`` asks
+for Where2comm's types (the fused one) instead, ``adaptive=False`` takes
+Where2comm's cells (peer confident, smoothed) as intermediate features instead.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from hydracollab_env.config import make_config
 from hydracollab_env.masks import adaptive_regions
 
 from . import register
-from .protocol import RulePolicy, action, available_types, one_type_request, threshold_points
-from .where2comm import V2X_TYPES
+from .fixed_gate import gated_regions
+from .protocol import RulePolicy, action, available_types, threshold_points
+from .where2comm import V2X_TYPES, fused_types
 
 
-def crisp_gate(peer_conf: np.ndarray, ego_conf: np.ndarray, available: np.ndarray, threshold: float) -> np.ndarray:
-    """Type index per peer (-1: none). peer_conf (P, T, H, W), ego_conf (H, W), available (P, T)."""
+def crisp_gate(peer_conf: np.ndarray, ego_conf: np.ndarray, available: np.ndarray, threshold: float, top_k: int = 1) -> np.ndarray:
+    """(P, T) bool request: per peer its `top_k` best available types by the crisp score.
+    peer_conf (P, T, H, W), ego_conf (H, W), available (P, T)."""
     useful = (peer_conf >= threshold) & (ego_conf < threshold)[None, None]
     n = useful.sum(axis=(2, 3))
     mean = np.where(n > 0, np.where(useful, peer_conf, 0.0).sum(axis=(2, 3)) / np.maximum(n, 1), 0.0)
     score = np.where(available, mean, -1.0)
-    return np.where(available.any(axis=1), np.argmax(score, axis=1), -1)
+    best = np.argsort(-score, axis=1, kind="stable")[:, :top_k]  # stable: ties to the type listed first
+    req = np.zeros(available.shape, dtype=bool)
+    np.put_along_axis(req, best, True, axis=1)
+    return req & available
 
 
 @register("hydracollab_rule")
 class HydraCollabRule(RulePolicy):
-    def __init__(self, threshold: float = 0.3, smooth: bool = True, feature_types: tuple = V2X_TYPES, seed: int | None = None):
-        self.threshold, self.smooth = float(threshold), bool(smooth)
+    def __init__(
+        self,
+        threshold: float = 0.3,
+        smooth: bool = True,
+        top_k: int = 1,
+        gate: bool = True,
+        adaptive: bool = True,
+        feature_types: tuple = V2X_TYPES,
+        seed: int | None = None,
+    ):
+        if not 1 <= int(top_k) <= len(feature_types):
+            raise ValueError(f"hydracollab_rule top_k: expected 1..{len(feature_types)} (the feature types), got {top_k}")
+        self.threshold, self.smooth, self.top_k = float(threshold), bool(smooth), int(top_k)
+        self.gate, self.adaptive = bool(gate), bool(adaptive)
+        self.feature_types = tuple(feature_types)
 
     @classmethod
     def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
-        return threshold_points(quick)
+        k = make_config(scenario).gate_top_k
+        return [{**p, **({"top_k": k} if k > 1 else {})} for p in threshold_points(quick)]
 
     def act_one(self, obs: dict) -> dict:
         _, peer_av = available_types(obs)
-        choice = crisp_gate(obs["peers"], obs["own"].max(axis=0), peer_av & obs["peer_mask"].astype(bool)[:, None], self.threshold)
-        req = one_type_request(obs, choice)
-        return action(req, adaptive_regions(obs, req, self.threshold, self.smooth), obs["peer_mask"])
+        live_av = peer_av & obs["peer_mask"].astype(bool)[:, None]
+        if self.gate:
+            req = crisp_gate(obs["peers"], obs["own"].max(axis=0), live_av, self.threshold, self.top_k)
+        else:
+            req = fused_types(self.feature_types, live_av)
+        regions = adaptive_regions(obs, req, self.threshold, self.smooth) if self.adaptive else gated_regions(obs, req, self.threshold)
+        return action(req, regions, obs["peer_mask"])

@@ -175,6 +175,11 @@ class HydraCollabEnv(ParallelEnv):
 
     # -- scene source -------------------------------------------------------
     @property
+    def frame(self) -> Frame | None:
+        """The current frame (ground truth and agent poses, world frame); None before reset."""
+        return None if self._perc is None else self._perc.frame
+
+    @property
     def n_episodes(self) -> int:
         """Episodes in the configured split (the bank's size, also live mode's seed pool for `options`)."""
         return int(self.config.scene.bank_episodes[self.config.scene.split])

@@ -36,8 +36,14 @@ class EvalResult:
         return self.named["ap@0.7" if self.metric == "iou" else "map"]
 
 
-def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: str = "") -> EvalResult:
-    """Run `policy` on the given episodes (count or indices) of the env's split."""
+def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: str = "", receivers: list | None = None) -> EvalResult:
+    """Run `policy` on the given episodes (count or indices) of the env's split.
+
+    AP, bytes and rewards pool every agent's frames, or only those of `receivers`
+    (agent names; e.g. one ego, as the paper's heterogeneous table); selection
+    rates count every agent."""
+    if receivers is not None and not set(receivers) <= set(env.possible_agents):
+        raise ValueError(f"evaluate receivers: {sorted(set(receivers) - set(env.possible_agents))} are not agents of {env.possible_agents}")
     from tqdm.auto import tqdm
 
     eps = list(range(episodes)) if isinstance(episodes, int) else list(episodes)
@@ -60,7 +66,7 @@ def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: st
                 picked += req[live].sum(axis=0)
                 slots += int(live.sum())
             obs, rew, _, _, info = env.step(actions)
-            for a in info:
+            for a in info if receivers is None else [a for a in info if a in receivers]:
                 acc.add(env.last_detections[a], env.last_gt[a])
                 n_bytes.append(info[a]["bytes"])
                 rewards.append(rew[a])

@@ -17,6 +17,7 @@ from hydracollab_env.metrics import (
     match_frame_reference,
     rotated_iou,
     rotated_iou_reference,
+    thresholds_of,
     voc_ap,
 )
 
@@ -64,14 +65,16 @@ def test_vectorised_iou_agrees_with_loop_and_shapely(a, b):
     assert np.allclose(fast, shp, atol=1e-7)
 
 
-@settings(max_examples=100, deadline=None)
+@pytest.mark.parametrize("metric", ["iou", "distance"])
+@settings(max_examples=80, deadline=None)
 @given(st.lists(box, min_size=0, max_size=6), st.lists(box, min_size=0, max_size=6), st.integers(0, 10_000))
-def test_batched_matching_agrees_with_plain_loop(gt, pred_boxes, seed):
+def test_batched_matching_agrees_with_plain_loop(metric, gt, pred_boxes, seed):
     rng = np.random.default_rng(seed)
     pred = np.array([list(p) + [float(rng.random())] for p in pred_boxes]).reshape(-1, 6)
     gt = np.array(gt).reshape(-1, 5)
-    s1, t1 = match_frame(pred, gt)
-    s2, t2 = match_frame_reference(pred, gt)
+    thresholds = thresholds_of(metric)
+    s1, t1 = match_frame(pred, gt, thresholds, metric)
+    s2, t2 = match_frame_reference(pred, gt, thresholds, metric)
     assert np.array_equal(s1, s2) and np.array_equal(t1, t2)
 
 
@@ -154,3 +157,17 @@ def test_regression_perfect_frame_ap_is_not_above_one_by_rounding():
     pred = np.concatenate([gt, np.linspace(0.9, 0.5, 9)[:, None]], axis=1)
     aps = frame_ap_batch([pred] * 3, [gt] * 3, 0.5)
     assert np.all(aps <= 1.0) and np.allclose(aps, 1.0)
+
+
+
+def test_distance_map_counts_a_box_by_its_centre_error_only():
+    DISTANCE_THRESHOLDS = thresholds_of("distance")
+    gt = np.array([[0, 0, 4.0, 2.0, 0.0]])
+    off = np.array([[0.8, 0.6, 9.0, 1.0, 1.2, 0.9]])  # 1.0 m off, wrong size and yaw: IoU would reject it
+    assert frame_ap(off, gt, 0.3) == 0.0
+    aps = [frame_ap(off, gt, (t,), "distance") for t in DISTANCE_THRESHOLDS]
+    assert aps == [0.0, 1.0, 1.0, 1.0]  # 0.5 m misses it; 1, 2 and 4 m (inclusive) match it
+    assert frame_ap(off, gt, DISTANCE_THRESHOLDS, "distance") == pytest.approx(0.75)  # mAP: mean over thresholds
+    acc = APAccumulator(DISTANCE_THRESHOLDS, "distance")
+    acc.add(off, gt)
+    assert acc.ap() == {0.5: 0.0, 1.0: 1.0, 2.0: 1.0, 4.0: 1.0}

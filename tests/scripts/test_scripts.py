@@ -16,7 +16,7 @@ def run(*args, timeout=600):
     return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout, check=True)
 
 
-@pytest.mark.parametrize("script", ["scripts/bench.py", "scripts/evaluate.py", "scripts/pareto.py"])
+@pytest.mark.parametrize("script", ["scripts/bench.py", "scripts/evaluate.py", "scripts/pareto.py", "scripts/paper_tables.py", "scripts/train.py"])
 def test_every_script_has_help(script):
     assert "usage" in run(script, "--help").stdout
 
@@ -55,3 +55,28 @@ def test_bench_json_reports_the_three_rates():
     res = json.loads(run("scripts/bench.py", "--seconds", "0.5", "--json").stdout)
     for k in ("replay_steps_per_s", "replay_cold_steps_per_s", "live_steps_per_s", "highway_road_steps_per_s"):
         assert res[k] > 0
+
+
+def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_path):
+    out = tmp_path / "t"
+    args = ["scripts/paper_tables.py", "--quick", "--out", str(out), "--presets", "v2x_radar", "--max-cycles", "2", "--bank-episodes", "1", "--episodes", "1"]
+    run(*args)
+    text = (out / "tables.md").read_text()
+    for title in ("Table II: v2x_radar", "Table IV: v2x_radar", "Table V: v2x_radar", "Gate types", "Fig. 6", "Gate computation"):
+        assert title in text
+    assert (out / "lambda_v2x_radar.png").stat().st_size > 10_000
+    rows = list(csv.DictReader((out / "rows.csv").open()))
+    tables = {r["table"] for r in rows}
+    assert {"methods", "ablation", "gate_type", "lambda", "hetero"} <= tables
+    hetero = [r for r in rows if r["table"] == "hetero"]
+    assert {r["setting"] for r in hetero} >= {"all full", "cav_0 lidar-only", "rsu_0 radar-only"}
+    for r in rows:
+        assert 0.0 <= float(r["headline"]) <= 1.0 and float(r["bytes_per_frame"]) >= 0.0
+    first = (out / "rows.csv").read_text()
+    lines = first.splitlines(keepends=True)
+    (out / "rows.csv").write_text("".join(lines[:-4]))  # an interrupted run
+    run(*args)
+    assert (out / "rows.csv").read_text() == first
+    with pytest.raises(subprocess.CalledProcessError) as err:
+        run(*[a if a != "1" else "2" for a in args])
+    assert "another run" in err.value.stderr

@@ -1,0 +1,352 @@
+#!/usr/bin/env python
+"""The paper's experiments on every preset's test split: Markdown tables and PNGs.
+
+    python scripts/paper_tables.py --quick --out out/paper     # < 10 min on 2 cores
+    python scripts/paper_tables.py --out out/paper_full        # every test episode, finer sweeps
+
+Writes into --out:
+
+- rows.csv: every evaluated point (table, preset, setting, policy, param, the
+  headline AP, all APs and selection rates as JSON, bytes, Comm); one row per
+  point, the file rewritten atomically as each finishes; rerunning resumes;
+- tables.md: Tables I-III (method comparison per preset, with Lowerbound =
+  no_comm and Upperbound = everything everywhere), Table IV (heterogeneous: each
+  agent restricted to lidar-only, then radar-only, in turn; the ego's AP@0.7),
+  Table V (sensor gating x adaptive collaboration, and the gate-type rows with
+  selection rates), the weather table (fixed gates under clear / rain / fog), and
+  the gate's computation (parameters, FLOPs, CPU time per frame);
+- lambda_<preset>.png: the lambda sweep (paper Fig. 6): headline AP and Comm
+  (log2) against lambda for the adaptive rule and Where2comm.
+
+The headline AP is AP@0.7 (IoU) on the V2X presets and the distance-matched mAP
+on ``uav``. The learned gate appears wherever a checkpoint is shipped under
+``checkpoints/<preset>/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import baselines
+import hydracollab_env as hc
+from hydracollab_env.config import PRESETS, WEATHERS, make_config
+from hydracollab_env.evaluation import evaluate
+from hydracollab_env.metrics import metric_names
+from pareto import param_key, read_rows, short, write_rows
+
+COLUMNS = ["table", "preset", "setting", "policy", "param", "headline", "aps", "bytes_per_frame", "comm_log2", "selection", "frames"]
+LAMBDAS_QUICK = (0.1, 0.3, 0.5, 0.7)
+LAMBDAS_FULL = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+EGO = "cav_0"  # the receiver of the heterogeneous table
+HETERO_PRESETS = ("v2xr", "v2x_radar")
+WEATHER_PRESET = "v2xr"
+
+
+@dataclass(frozen=True)
+class Job:
+    """One evaluation: `policy(params)` on `preset` with config `overrides`, AP pooled over `receivers`."""
+
+    table: str
+    preset: str
+    setting: str  # a label of the overrides, part of the row key
+    policy: str
+    params: dict = field(default_factory=dict)
+    overrides: dict = field(default_factory=dict)
+    receivers: tuple | None = None
+
+    @property
+    def key(self) -> tuple:
+        return (self.table, self.preset, self.setting, self.policy, param_key(self.params))
+
+
+def checkpoints(preset: str) -> list:
+    return [p["checkpoint"] for p in baselines.policy_class("csa_gate").pareto_points((), True, scenario=preset)]
+
+
+def rule(preset: str, threshold: float = 0.3, **kw) -> dict:
+    """The adaptive rule's parameters on `preset` (its gate top-k)."""
+    k = make_config(preset).gate_top_k
+    return {"threshold": threshold, **({"top_k": k} if k > 1 else {}), **kw}
+
+
+def jobs_of(presets: list, quick: bool) -> list:
+    jobs = []
+    lambdas = LAMBDAS_QUICK if quick else LAMBDAS_FULL
+    for pre in presets:
+        cfg = make_config(pre)
+        gates = [("csa_gate", {"checkpoint": c}) for c in checkpoints(pre)]
+        methods = [("no_comm", {}), ("late_only", {}), ("who2com", {}), ("when2com", {}), ("where2comm", {"threshold": 0.3}), ("hydracollab_rule", rule(pre))]
+        jobs += [Job("methods", pre, "-", n, p) for n, p in methods + gates + [("upper_bound", {})]]
+        for gate in (False, True):
+            for adaptive in (False, True):
+                jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=gate, adaptive=adaptive)))
+        gate_types = [("fixed_gate", {"type": t}) for t in cfg.feature_types] + [("random_gate", {}), ("hydracollab_rule", rule(pre))] + gates
+        jobs += [Job("gate_type", pre, "-", n, p) for n, p in gate_types]
+        for lam in lambdas:
+            jobs.append(Job("lambda", pre, "-", "hydracollab_rule", rule(pre, lam)))
+            jobs.append(Job("lambda", pre, "-", "where2comm", {"threshold": lam}))
+        if pre in HETERO_PRESETS:
+            hetero = [("hydracollab_rule", rule(pre))] + gates[:1]
+            for name, params in hetero:
+                jobs.append(Job("hetero", pre, "all full", name, params, receivers=(EGO,)))
+                for agent in cfg.agents.names:
+                    for sensor in ("lidar", "radar"):
+                        over = {"agents": {"per_agent_suites": {agent: [sensor]}}}
+                        jobs.append(Job("hetero", pre, f"{agent} {sensor}-only", name, params, over, (EGO,)))
+        if pre == WEATHER_PRESET:
+            for w in WEATHERS:
+                for name, params in [("fixed_gate", {"type": t}) for t in cfg.feature_types] + [("hydracollab_rule", rule(pre))]:
+                    jobs.append(Job("weather", pre, w, name, params, {"scene": {"weather": w}}))
+    return jobs
+
+
+class Envs:
+    """One replay env per (preset, overrides), built on first use."""
+
+    def __init__(self, base: dict):
+        self.base, self._envs = base, {}
+
+    def get(self, preset: str, overrides: dict):
+        key = (preset, json.dumps(overrides, sort_keys=True))
+        if key not in self._envs:
+            over = {k: dict(v) for k, v in self.base.items()}
+            for sec, vals in overrides.items():
+                over[sec] = {**over.get(sec, {}), **vals}
+            self._envs[key] = hc.parallel_env(preset, **over)
+        return self._envs[key]
+
+
+def run_job(envs: Envs, job: Job, episodes: int) -> dict:
+    env = envs.get(job.preset, job.overrides)
+    n = min(episodes, env.n_episodes)
+    r = evaluate(env, baselines.make_for(env, job.policy, **job.params), n, receivers=list(job.receivers) if job.receivers else None)
+    table, preset, setting, policy, param = job.key
+    return {
+        "table": table, "preset": preset, "setting": setting, "policy": policy, "param": param,
+        "headline": f"{r.headline:.6f}", "aps": json.dumps({k: round(v, 6) for k, v in r.named.items()}),
+        "bytes_per_frame": f"{r.bytes_per_frame:.6f}", "comm_log2": f"{r.comm_log2:.6f}",
+        "selection": json.dumps({k: round(v, 6) for k, v in r.selection.items()}), "frames": str(r.frames),
+    }  # fmt: skip
+
+
+def mean_distance_to_ego(env, episodes: int) -> dict:
+    """Mean distance (m) of each agent to the ego over the episodes' frames."""
+    ego = env.possible_agents.index(EGO)
+    sums, n = np.zeros(len(env.possible_agents)), 0
+    for k in range(min(episodes, env.n_episodes)):
+        env.reset(seed=k, options={"episode": k})
+        none = {a: {"request": np.zeros(env.action_space(a)["request"].shape, np.int8), "regions": np.zeros(env.action_space(a)["regions"].shape, np.int64)} for a in env.agents}
+        while env.agents:
+            pose = env.frame.agent_pose[:, :2]
+            sums += np.hypot(*(pose - pose[ego]).T)
+            n += 1
+            env.step(none)
+    return {a: float(sums[i] / max(n, 1)) for i, a in enumerate(env.possible_agents)}
+
+
+def gate_computation(envs: Envs, presets: list) -> list:
+    """(preset, T, P, H, W, top-k, params, MFLOPs per frame, ms per frame) of the CSA gate."""
+    import torch
+
+    from agents.csa_gate import CSAGate, GateConfig, example_inputs, flops_per_frame, parameter_count
+
+    out = []
+    for pre in presets:
+        env = envs.get(pre, {})
+        cfg = env.config
+        gc = GateConfig(len(cfg.feature_types), env.n_peers, *env.grid_shape, top_k=cfg.gate_top_k)
+        model = CSAGate(gc).eval()
+        n_agents = len(env.possible_agents)
+        x = example_inputs(gc, n_agents)
+        with torch.no_grad():
+            model(*x)
+            t0 = time.perf_counter()
+            for _ in range(10):
+                model(*x)
+            ms = (time.perf_counter() - t0) / 10 * 1e3
+        out.append((pre, gc.n_types, gc.n_peers, gc.height, gc.width, gc.top_k, parameter_count(model), flops_per_frame(model, n_agents) / 1e6, ms))
+    return out
+
+
+# ---------------------------------------------------------------- tables
+
+
+def _label(r: dict) -> str:
+    names = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
+    return names.get(r["policy"], r["policy"])
+
+
+def _sel(r: dict) -> dict:
+    return json.loads(r["selection"])
+
+
+def _aps(r: dict) -> dict:
+    return json.loads(r["aps"])
+
+
+def _head(preset: str) -> str:
+    return "AP@0.7" if make_config(preset).metric == "iou" else "mAP"
+
+
+def methods_table(rows: list, preset: str, number: str) -> list:
+    names = metric_names(make_config(preset).metric)
+    out = [f"### Table {number}: {preset} method comparison", "", "| Method | param | " + " | ".join(n.upper().replace("MAP", "mAP") for n in names) + " | bytes/frame | Comm (log2) |", "|---|---|" + "---|" * (len(names) + 2)]
+    for r in rows:
+        aps = _aps(r)
+        out.append(f"| {_label(r)} | {short(r['param'])} | " + " | ".join(f"{aps[n]:.3f}" for n in names) + f" | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
+    return out + [""]
+
+
+def hetero_table(rows: list, preset: str, distance: dict) -> list:
+    out = [f"### Table IV: {preset} heterogeneous suites (ego {EGO}'s AP@0.7; each agent restricted in turn)", ""]
+    policies = list(dict.fromkeys((r["policy"], r["param"]) for r in rows))
+    out += ["| restricted agent | suite | distance to ego (m) | " + " | ".join(f"{p} {short(q)}" for p, q in policies) + " | bytes/frame (first) |", "|---|---|---|" + "---|" * (len(policies) + 1)]
+    settings = list(dict.fromkeys(r["setting"] for r in rows))
+    for s in settings:
+        cells = {(r["policy"], r["param"]): r for r in rows if r["setting"] == s}
+        agent, suite = (s.split(" ", 1) + [""])[:2] if s != "all full" else ("-", "all full")
+        dist = f"{distance[agent]:.1f}" if agent in distance else "-"
+        vals = " | ".join(f"{float(cells[p]['headline']):.3f}" if p in cells else "-" for p in policies)
+        first = cells.get(policies[0])
+        out.append(f"| {agent} | {suite} | {dist} | {vals} | {float(first['bytes_per_frame']):.0f} |" if first else f"| {agent} | {suite} | {dist} | {vals} | - |")
+    return out + [""]
+
+
+def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
+    h = _head(preset)
+    out = [f"### Table V: {preset} ablation (lambda = 0.3)", "", f"| sensor gating | adaptive collaboration | {h} | Comm (log2) |", "|---|---|---|---|"]
+    for r in rows:
+        prm = dict(p.split("=") for p in r["param"].split(","))
+        yes = lambda k: "yes" if prm.get(k, "True") == "True" else "no"  # noqa: E731
+        out.append(f"| {yes('gate')} | {yes('adaptive')} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} |")
+    types = list(make_config(preset).feature_types)
+    out += ["", f"Gate types (fixed and random gates take Where2comm's cells; the rule and the learned gate the adaptive masks):", ""]
+    out += [f"| gate | {h} | Comm (log2) | " + " | ".join(f"sel {t}" for t in types) + " |", "|---|---|---|" + "---|" * len(types)]
+    for r in gate_rows:
+        label = {"fixed_gate": f"fixed: {r['param'].replace('type=', '')}", "random_gate": "random"}.get(r["policy"], f"{r['policy']} {short(r['param'])}")
+        sel = _sel(r)
+        out.append(f"| {label} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} | " + " | ".join(f"{sel[t]:.2f}" for t in types) + " |")
+    return out + [""]
+
+
+def weather_table(rows: list, preset: str) -> list:
+    out = [f"### Weather: {preset} AP@0.7 per gate (fixed gates by Where2comm's cells, lambda = 0.3)", ""]
+    gates = list(dict.fromkeys((r["policy"], r["param"]) for r in rows))
+    out += ["| weather | " + " | ".join(f"{p.replace('fixed_gate', 'fixed')} {q.replace('type=', '')}".replace("hydracollab_rule threshold=0.3", "hydracollab_rule") for p, q in gates) + " | best fixed gate |", "|---|" + "---|" * (len(gates) + 1)]
+    for w in WEATHERS:
+        cells = {(r["policy"], r["param"]): r for r in rows if r["setting"] == w}
+        if not cells:
+            continue
+        fixed = {q.replace("type=", ""): float(r["headline"]) for (p, q), r in cells.items() if p == "fixed_gate"}
+        best = max(fixed, key=fixed.get) if fixed else "-"
+        out.append(f"| {w} | " + " | ".join(f"{float(cells[g]['headline']):.3f}" if g in cells else "-" for g in gates) + f" | {best} |")
+    return out + [""]
+
+
+def lambda_plot(rows: list, preset: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_ap, ax_comm) = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
+    for name, colour in (("hydracollab_rule", "tab:red"), ("where2comm", "tab:blue")):
+        pts = sorted((float(dict(p.split("=") for p in r["param"].split(","))["threshold"]), float(r["headline"]), float(r["comm_log2"])) for r in rows if r["policy"] == name)
+        if pts:
+            lam, ap, comm = zip(*pts)
+            ax_ap.plot(lam, ap, "o-", color=colour, label=name)
+            ax_comm.plot(lam, comm, "o-", color=colour, label=name)
+    ax_ap.set_ylabel(_head(preset))
+    ax_comm.set_ylabel("Comm (log2 bytes per receiver per frame)")
+    for ax in (ax_ap, ax_comm):
+        ax.set_xlabel("lambda (confidence threshold)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{preset}: lambda sweep (paper Fig. 6)", fontsize=10)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def report(rows: list, presets: list, distances: dict, computation: list, meta: dict) -> str:
+    numbers = {"v2xr": "I", "v2x_radar": "II", "uav": "III"}
+    out = [f"# Paper tables ({'quick: ' if meta['quick'] else ''}{meta['episodes']} test episodes per point)", "", "AP are fractions, dataset-level; Comm (log2) = log2 of the mean bytes a receiver gets per frame.", ""]
+
+    def of(table: str, preset: str) -> list:
+        return [r for r in rows if r["table"] == table and r["preset"] == preset]
+
+    for pre in presets:
+        out += methods_table(of("methods", pre), pre, numbers.get(pre, pre))
+    for pre in presets:
+        if of("hetero", pre):
+            out += hetero_table(of("hetero", pre), pre, distances.get(pre, {}))
+    for pre in presets:
+        out += ablation_table(of("ablation", pre), of("gate_type", pre), pre)
+    for pre in presets:
+        if of("weather", pre):
+            out += weather_table(of("weather", pre), pre)
+    out += ["### Fig. 6: lambda sweep", ""] + [f"![lambda {p}](lambda_{p}.png)" for p in presets] + [""]
+    out += ["### Gate computation (CSA gate, untrained weights; CPU time of one frame, all agents)", "", "| preset | T | peers | grid | top-k | parameters | MFLOPs / frame | ms / frame |", "|---|---|---|---|---|---|---|---|"]
+    for pre, t, p, h, w, k, n, mf, ms in computation:
+        out.append(f"| {pre} | {t} | {p} | {h}x{w} | {k} | {n} | {mf:.1f} | {ms:.1f} |")
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="out/paper", help="output folder (rows.csv, tables.md, lambda_<preset>.png)")
+    ap.add_argument("--quick", action="store_true", help="2 episodes per point, coarse lambda sweep (< 10 min on 2 cores)")
+    ap.add_argument("--presets", default=",".join(PRESETS), help=f"comma-separated subset of {PRESETS}")
+    ap.add_argument("--episodes", type=int, default=None, help="test episodes per point (default: 2 with --quick, else the split)")
+    ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's; tiny runs)")
+    ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the test bank (tiny runs)")
+    args = ap.parse_args()
+    presets = [p for p in args.presets.split(",") if p]
+    unknown = sorted(set(presets) - set(PRESETS))
+    if unknown:
+        raise SystemExit(f"--presets: unknown {unknown}; expected some of {PRESETS}")
+    base: dict = {"scene": {"mode": "replay", "split": "test"}}
+    if args.max_cycles:
+        base["episode"] = {"max_cycles": args.max_cycles}
+    if args.bank_episodes:
+        base["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
+    episodes = args.episodes or (2 if args.quick else 10**6)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"quick": bool(args.quick), "episodes": args.episodes or ("2" if args.quick else "all"), "base": base}
+    meta_path = out / "run.json"
+    if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
+        raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
+    meta_path.write_text(json.dumps(meta, indent=1))
+    envs = Envs(base)
+    csv_path = out / "rows.csv"
+    rows = read_rows(csv_path)
+    done = {tuple(r[k] for k in COLUMNS[:5]) for r in rows}
+    from tqdm.auto import tqdm
+
+    todo = [j for j in jobs_of(presets, args.quick) if j.key not in done]
+    for job in tqdm(todo, desc="paper tables"):
+        rows.append(run_job(envs, job, episodes))
+        write_rows(csv_path, rows, COLUMNS)
+    for pre in presets:
+        lambda_plot([r for r in rows if r["table"] == "lambda" and r["preset"] == pre], pre, out / f"lambda_{pre}.png")
+    distances = {pre: mean_distance_to_ego(envs.get(pre, {}), episodes) for pre in presets if pre in HETERO_PRESETS}
+    text = report(rows, presets, distances, gate_computation(envs, presets), meta)
+    tmp = out / "tables.md.tmp"
+    tmp.write_text(text)
+    os.replace(tmp, out / "tables.md")
+    print(text)
+    print(f"wrote {csv_path}, {out / 'tables.md'} and lambda_<preset>.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""Geometry of the v2x_radar intersection and the uav drones' cameras."""
+
+import numpy as np
+import pytest
+
+from conftest import synthetic_frame
+from hydracollab_env import make_config
+from hydracollab_env.perception import mount_heights
+from hydracollab_env.scene import road_layout
+from hydracollab_env.sensors import camera_view, visibility, visibility_reference
+
+
+def corner_frame():
+    """The CAV south of the junction heading north; a car on the west arm; the RSU at the corner."""
+    boxes = [[2, -30, 4.5, 1.8, np.pi / 2], [-30, 2, 4.5, 1.8, 0.0], [2, 20, 4.5, 1.8, -np.pi / 2]]
+    return synthetic_frame(boxes, [[2, -30, np.pi / 2], [6, 6, 0]], [0, -1])
+
+
+def test_corner_buildings_hide_cross_traffic_from_the_vehicle_but_not_from_the_roadside_unit():
+    cfg = make_config("v2x_radar")
+    layout = road_layout(cfg)
+    assert len(layout.buildings) == 4 and np.all(layout.building_heights > cfg.agents.mount_height_m["rsu"])
+    f, heights = corner_frame(), mount_heights(cfg)
+    vis = visibility(f, heights, 16, layout).visible
+    assert vis[0, 1] == 0.0 and vis[1, 1] == 1.0  # west-arm car: hidden by the south-west building, seen by the RSU
+    assert vis[0, 2] == 1.0  # the car straight ahead across the junction: open road
+    assert visibility(f, heights, 16).visible[0, 1] == 1.0  # without buildings nothing hides it
+    for a in range(2):
+        assert np.array_equal(vis[a], visibility_reference(f, a, heights[a], 16, layout))
+
+
+def test_intersection_agents_have_world_aligned_square_grids_on_one_lattice():
+    import hydracollab_env as hc
+
+    env = hc.parallel_env("v2x_radar", scene={"split": "test", "bank_episodes": {"train": 2, "test": 3}}, episode={"max_cycles": 4})
+    env.reset(seed=0)
+    cfg = env.config
+    assert env.grid_shape == (128, 128)
+    for g in env._perc.grids:
+        x0, _, y0, _ = g.extent
+        assert (x0 / cfg.bev.cell_m) == pytest.approx(round(x0 / cfg.bev.cell_m)) and (y0 / cfg.bev.cell_m) == pytest.approx(round(y0 / cfg.bev.cell_m))
+
+
+@pytest.mark.parametrize(
+    "azimuth, depression, seen, unseen",
+    [
+        (0.0, np.pi / 4, [(40, 0), (60, 20)], [(-40, 0), (0, 0), (0, 40)]),  # front, 45 deg down
+        (np.pi, np.pi / 4, [(-40, 0)], [(40, 0), (0, 0)]),  # rear
+        (np.pi / 2, np.pi / 4, [(0, 40)], [(0, -40), (40, 0)]),  # left
+        (0.0, np.pi / 2, [(0, 0), (10, 5), (-15, -10)], [(40, 0), (0, 40)]),  # bottom, nadir
+    ],
+)
+def test_a_drone_camera_sees_its_ground_footprint_only(azimuth, depression, seen, unseen):
+    cam = make_config("uav").sensors.camera
+    pts = np.array(seen + unseen, dtype=np.float64)
+    f = synthetic_frame(np.c_[pts, np.full((len(pts), 2), 2.0), np.zeros(len(pts))], [[0, 0, 0]], [-1])
+    in_view, slant, ray, _ = camera_view(f, np.array([40.0]), np.zeros(len(pts)), azimuth, depression, np.radians(cam.hfov_deg), np.radians(cam.vfov_deg))
+    assert in_view[0].tolist() == [True] * len(seen) + [False] * len(unseen)
+    assert slant[0] == pytest.approx(np.hypot(np.hypot(pts[:, 0], pts[:, 1]), 40.0))  # range grows off nadir
