@@ -4,7 +4,8 @@ The gate picks, per live peer, ``top_k`` of {feature types, "nothing"}
 (deterministic top-k; ``stochastic=True`` samples from its softmax, the soft gate
 of training); the cells come from the adaptive-collaboration masks
 (``hydracollab_env.masks.adaptive_regions``, the same code as
-``hydracollab_rule``) at lambda = ``threshold``.
+``hydracollab_rule``) at lambda = ``threshold``, by default the lambda the gate was
+trained with (its checkpoint's ``threshold``).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ def env_action(obs: dict, choice: np.ndarray, threshold: float) -> dict:
 
 @register("csa_gate")
 class CSAGatePolicy:
-    def __init__(self, checkpoint: str | None = None, threshold: float = 0.3, stochastic: bool = False, model: CSAGate | None = None, feature_types: tuple | None = None, seed: int | None = None):
+    def __init__(self, checkpoint: str | None = None, threshold: float | None = None, stochastic: bool = False, model: CSAGate | None = None, feature_types: tuple | None = None, seed: int | None = None):
         if model is None:
             if checkpoint is None:
                 raise ValueError("csa_gate: needs checkpoint= (a file under checkpoints/) or model=")
@@ -52,6 +53,8 @@ class CSAGatePolicy:
         else:
             self.meta = {}
         self.model = model.eval()
+        if threshold is None:
+            threshold = self.meta.get("threshold", 0.3)
         self.threshold, self.stochastic = float(threshold), bool(stochastic)
         self.checkpoint = checkpoint
         self.reset(seed)

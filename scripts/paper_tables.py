@@ -16,7 +16,8 @@ Writes into --out:
   selection rates), the weather table (fixed gates under clear / rain / fog), and
   the gate's computation (parameters, FLOPs, CPU time per frame);
 - lambda_<preset>.png: the lambda sweep (paper Fig. 6): headline AP and Comm
-  (log2) against lambda for the adaptive rule and Where2comm.
+  (log2) against lambda for the adaptive rule, Where2comm and the learned gate
+  (its cells come from the adaptive masks at that lambda).
 
 The headline AP is AP@0.7 (IoU) on the V2X presets and the distance-matched mAP
 on ``uav``. The learned gate appears wherever a checkpoint is shipped under
@@ -92,6 +93,7 @@ def jobs_of(presets: list, quick: bool) -> list:
         for lam in lambdas:
             jobs.append(Job("lambda", pre, "-", "hydracollab_rule", rule(pre, lam)))
             jobs.append(Job("lambda", pre, "-", "where2comm", {"threshold": lam}))
+            jobs += [Job("lambda", pre, "-", n, {**p, "threshold": lam}) for n, p in gates[:1]]
         if pre in HETERO_PRESETS:
             hetero = [("hydracollab_rule", rule(pre))] + gates[:1]
             for name, params in hetero:
@@ -257,7 +259,7 @@ def lambda_plot(rows: list, preset: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax_ap, ax_comm) = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
-    for name, colour in (("hydracollab_rule", "tab:red"), ("where2comm", "tab:blue")):
+    for name, colour in (("hydracollab_rule", "tab:red"), ("where2comm", "tab:blue"), ("csa_gate", "tab:green")):
         pts = sorted((float(dict(p.split("=") for p in r["param"].split(","))["threshold"]), float(r["headline"]), float(r["comm_log2"])) for r in rows if r["policy"] == name)
         if pts:
             lam, ap, comm = zip(*pts)

@@ -9,14 +9,21 @@ import hydracollab_env as hc
 from agents import checkpoint as ckpt
 from hydracollab_env.evaluation import evaluate
 
-SHIPPED = sorted((Path(__file__).resolve().parents[2] / "checkpoints" / "v2xr").glob("*.pt"))
+from hydracollab_env.config import PRESETS
+
+CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
+SHIPPED = sorted((CHECKPOINTS / "v2xr").glob("*.pt"))
 
 
-def test_every_shipped_gate_loads_and_records_how_it_was_made():
-    assert SHIPPED, "no shipped gate under checkpoints/v2xr"
-    for path in SHIPPED:
-        model, meta = ckpt.load(path, {"n_types": 3, "n_peers": 4, "height": 32, "width": 128})
-        assert meta["command"].startswith("python scripts/train.py") and "seed" in meta and "test" in meta
+@pytest.mark.parametrize("preset", PRESETS)
+def test_every_preset_ships_a_gate_that_loads_and_records_how_it_was_made(preset):
+    paths = sorted((CHECKPOINTS / preset).glob("*.pt"))
+    assert paths, f"no shipped gate under checkpoints/{preset}"
+    cfg = hc.make_config(preset)
+    dims = {"n_types": len(cfg.feature_types), "n_peers": len(cfg.agents.names) - 1, "height": cfg.bev.height, "width": cfg.bev.width, "top_k": cfg.gate_top_k}
+    for path in paths:
+        model, meta = ckpt.load(path, dims)
+        assert meta["scenario"] == preset and meta["command"].startswith("python scripts/train.py") and "seed" in meta and "test" in meta
         assert path.with_suffix(".json").exists()
 
 
