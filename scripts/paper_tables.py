@@ -95,7 +95,7 @@ def jobs_of(presets: list, quick: bool) -> list:
             jobs.append(Job("lambda", pre, "-", "where2comm", {"threshold": lam}))
             jobs += [Job("lambda", pre, "-", n, {**p, "threshold": lam}) for n, p in gates[:1]]
         if pre in HETERO_PRESETS:
-            hetero = [("hydracollab_rule", rule(pre))] + gates[:1]
+            hetero = [("hydracollab_rule", rule(pre))] + ([] if quick else gates[:1])
             for name, params in hetero:
                 jobs.append(Job("hetero", pre, "all full", name, params, receivers=(EGO,)))
                 for agent in cfg.agents.names:
