@@ -40,7 +40,7 @@ def v2x():
         "no_comm": ("no_comm", {}), "late": ("late_only", {}), "w2c": ("where2comm", {"threshold": 0.3}),
         "upper": ("upper_bound", {}), "adaptive": ("hydracollab_rule", {"threshold": 0.1, "gate": False}),
     }.items()}  # fmt: skip
-    out["gates"] = [run(env, "csa_gate", checkpoint=c, threshold=0.1) for c in gates("v2x_radar")]
+    out["gates"] = [run(env, "csa_gate", checkpoint=c) for c in gates("v2x_radar")]
     return env, out
 
 
@@ -75,7 +75,7 @@ def test_v2x_radar_late_collaboration_recovers_objects(v2x):
 @pytest.mark.slow
 def test_v2x_radar_adaptive_policy_uses_far_fewer_bytes_than_where2comm_at_no_lower_ap(v2x):
     """Adaptive masks at lambda = 0.1 (fused type; and the shipped gates, trained at
-    0.3, run at 0.1) against Where2comm at its default 0.3, within one AP point."""
+    0.1) against Where2comm at its default 0.3, within one AP point."""
     _, r = v2x
     for res in [r["adaptive"]] + r["gates"]:
         assert res.bytes_per_frame < 0.5 * r["w2c"].bytes_per_frame
@@ -89,14 +89,14 @@ def test_v2x_radar_adaptive_policy_uses_far_fewer_bytes_than_where2comm_at_no_lo
 def uav():
     env = replay("uav")
     sweep = [run(env, "where2comm", threshold=t) for t in (0.3, 0.4, 0.5)]
-    learned = [run(env, "csa_gate", checkpoint=c, threshold=0.1) for c in gates("uav")]
+    learned = [run(env, "csa_gate", checkpoint=c) for c in gates("uav")]
     rule = run(env, "hydracollab_rule", threshold=0.1, top_k=4)
     return {"no_comm": run(env, "no_comm"), "upper": run(env, "upper_bound"), "w2c": sweep, "gates": learned + [rule]}
 
 
 @pytest.mark.slow
 def test_uav_upper_bound_above_gate_at_least_where2comm_above_lower_bound(uav):
-    """Gates at lambda = 0.1 (the shipped gate, trained at 0.3; the rule with top-4);
+    """Gates at lambda = 0.1 (the shipped gate, trained at 0.1; the rule with top-4);
     Where2comm at the sweep point with the least bandwidth that is still at least
     the gate's (lambda in 0.3 .. 0.5): the comparison at matched Comm."""
     best_gate = max(uav["gates"], key=lambda g: g.headline)
