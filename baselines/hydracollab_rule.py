@@ -3,8 +3,8 @@
 
 Per peer j, with lambda = ``threshold``:
 
-- gate: among j's available types, the ``top_k`` (default: the preset's
-  ``gate_top_k``, 1 for V2X, 4 for the drones) whose confident cells
+- gate: among j's available types, the ``top_k`` (default 1; :func:`preset_params`
+  gives the preset's ``gate_top_k``, 4 for the drones) whose confident cells
   (c^l_j >= lambda) where the ego is not confident carry the highest mean
   confidence (crisp, well-localised evidence the ego lacks); ties go to the type
   listed first;
@@ -44,6 +44,12 @@ def crisp_gate(peer_conf: np.ndarray, ego_conf: np.ndarray, available: np.ndarra
     return req & available
 
 
+def preset_params(scenario: str) -> dict:
+    """The rule's parameters that a preset fixes: its gate top-k where above 1."""
+    k = make_config(scenario).gate_top_k
+    return {"top_k": k} if k > 1 else {}
+
+
 @register("hydracollab_rule")
 class HydraCollabRule(RulePolicy):
     def __init__(
@@ -64,8 +70,7 @@ class HydraCollabRule(RulePolicy):
 
     @classmethod
     def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
-        k = make_config(scenario).gate_top_k
-        return [{**p, **({"top_k": k} if k > 1 else {})} for p in threshold_points(quick)]
+        return [{**p, **preset_params(scenario)} for p in threshold_points(quick)]
 
     def act_one(self, obs: dict) -> dict:
         _, peer_av = available_types(obs)

@@ -40,7 +40,8 @@ import hydracollab_env as hc
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
 from hydracollab_env.evaluation import evaluate
 from hydracollab_env.metrics import metric_names
-from pareto import param_key, read_rows, short, write_rows
+from baselines.hydracollab_rule import preset_params
+from pareto import LABELS, param_key, read_rows, short, write_rows
 
 COLUMNS = ["table", "preset", "setting", "policy", "param", "headline", "aps", "bytes_per_frame", "comm_log2", "selection", "frames"]
 LAMBDAS_QUICK = (0.1, 0.3, 0.5, 0.7)
@@ -73,8 +74,7 @@ def checkpoints(preset: str) -> list:
 
 def rule(preset: str, threshold: float = 0.3, **kw) -> dict:
     """The adaptive rule's parameters on `preset` (its gate top-k)."""
-    k = make_config(preset).gate_top_k
-    return {"threshold": threshold, **({"top_k": k} if k > 1 else {}), **kw}
+    return {"threshold": threshold, **preset_params(preset), **kw}
 
 
 def jobs_of(presets: list, quick: bool) -> list:
@@ -142,14 +142,14 @@ def mean_distance_to_ego(env, episodes: int) -> dict:
     """Mean distance (m) of each agent to the ego over the episodes' frames."""
     ego = env.possible_agents.index(EGO)
     sums, n = np.zeros(len(env.possible_agents)), 0
+    silent = baselines.make_for(env, "no_comm")
     for k in range(min(episodes, env.n_episodes)):
-        env.reset(seed=k, options={"episode": k})
-        none = {a: {"request": np.zeros(env.action_space(a)["request"].shape, np.int8), "regions": np.zeros(env.action_space(a)["regions"].shape, np.int64)} for a in env.agents}
+        obs, _ = env.reset(seed=k, options={"episode": k})
         while env.agents:
             pose = env.frame.agent_pose[:, :2]
             sums += np.hypot(*(pose - pose[ego]).T)
             n += 1
-            env.step(none)
+            obs, *_ = env.step(silent.act(obs))
     return {a: float(sums[i] / max(n, 1)) for i, a in enumerate(env.possible_agents)}
 
 
@@ -181,8 +181,7 @@ def gate_computation(envs: Envs, presets: list) -> list:
 
 
 def _label(r: dict) -> str:
-    names = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
-    return names.get(r["policy"], r["policy"])
+    return LABELS.get(r["policy"], r["policy"])
 
 
 def _sel(r: dict) -> dict:
@@ -194,7 +193,7 @@ def _aps(r: dict) -> dict:
 
 
 def _head(preset: str) -> str:
-    return "AP@0.7" if make_config(preset).metric == "iou" else "mAP"
+    return make_config(preset).headline_metric.upper().replace("MAP", "mAP")
 
 
 def methods_table(rows: list, preset: str, number: str) -> list:

@@ -50,9 +50,9 @@ def test_v2x_radar_roadside_unit_sees_cross_traffic_the_vehicle_cannot(v2x):
     cfg = env.config
     layout, heights = road_layout(cfg), mount_heights(cfg)
     only_rsu = cav_sees = 0
-    none = {a: {"request": np.zeros(env.action_space(a)["request"].shape, np.int8), "regions": np.zeros(env.action_space(a)["regions"].shape, np.int64)} for a in env.possible_agents}
+    silent = baselines.make_for(env, "no_comm")
     for ep in range(EPISODES):
-        env.reset(seed=ep, options={"episode": ep})
+        obs, _ = env.reset(seed=ep, options={"episode": ep})
         while env.agents:
             f = env.frame
             x0, x1, y0, y1 = env._perc.grids[0].extent
@@ -61,7 +61,7 @@ def test_v2x_radar_roadside_unit_sees_cross_traffic_the_vehicle_cannot(v2x):
             vis = visibility(f, heights, cfg.sensors.occlusion_samples, layout).visible
             only_rsu += int((inside & (vis[1] >= 0.5) & (vis[0] < 0.5)).sum())
             cav_sees += int((inside & (vis[0] >= 0.5)).sum())
-            env.step(none)
+            obs, *_ = env.step(silent.act(obs))
     assert only_rsu > 0.25 * cav_sees  # a large share of the scene is the RSU's alone
 
 
@@ -120,12 +120,13 @@ def hetero():
             env = replay("v2xr", agents={"per_agent_suites": {agent: [sensor]}})
             out[(agent, sensor)] = evaluate(env, baselines.make_for(env, "hydracollab_rule"), 2, receivers=["cav_0"])
     env = replay("v2xr")
-    env.reset(seed=0, options={"episode": 0})
+    silent = baselines.make_for(env, "no_comm")
+    obs, _ = env.reset(seed=0, options={"episode": 0})
     dist = np.zeros(len(names))
     while env.agents:  # mean distance to the ego over episode 0
         pose = env.frame.agent_pose[:, :2]
         dist += np.hypot(*(pose - pose[0]).T)
-        env.step({a: {"request": np.zeros(env.action_space(a)["request"].shape, np.int8), "regions": np.zeros(env.action_space(a)["regions"].shape, np.int64)} for a in env.agents})
+        obs, *_ = env.step(silent.act(obs))
     return out, names[int(np.argmax(dist))]
 
 
