@@ -20,6 +20,7 @@ overlapping cells, float32).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,19 +102,53 @@ def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
 
 @dataclass
 class Delivery:
-    """What one receiver gets in one frame (P peer slots, T types, S sensors, its H x W grid)."""
+    """What one receiver gets in one frame (P peer slots, T types, S sensors, its H x W grid).
 
-    inter: np.ndarray  # (P, T, H, W) bool delivered intermediate cells per type
-    sensor_cells: np.ndarray  # (P, S, H, W) bool cells where each sensor's features arrive
+    Intermediate cells are kept factorised, ``cells`` (P, H, W) times ``types`` (P, T),
+    unless a budget trimmed single (peer, type, cell) items, in which case the
+    trimmed (P, T, H, W) mask is kept as is; the dense views are built on demand.
+    """
+
+    cells: np.ndarray  # (P, H, W) bool cells marked 2 inside the peer's grid
+    types: np.ndarray  # (P, T) bool requested types the live peer carries
+    member: np.ndarray  # (S, T) bool sensor s is part of type t
     late: list  # P x (K_p, 6) delivered late boxes, world frame
     bytes_inter: float  # delivered intermediate bytes
     bytes_late: float  # delivered late bytes
     bytes_requested: float  # what the action asked for, before the budget
     bytes_premap: float  # pre-round confidence-map exchange (reported apart)
+    trimmed: np.ndarray | None = None  # (P, T, H, W) bool delivered cells per type after a budget cut
 
     @property
     def bytes(self) -> float:
         return self.bytes_inter + self.bytes_late
+
+    @property
+    def inter(self) -> np.ndarray:
+        """(P, T, H, W) bool delivered intermediate cells per type."""
+        if self.trimmed is not None:
+            return self.trimmed
+        return self.cells[:, None] & self.types[..., None, None]
+
+    @functools.cached_property
+    def sensors(self) -> np.ndarray:
+        """(P, S) bool: sensors behind the delivered types of each slot."""
+        if self.trimmed is not None:
+            return (self.trimmed.any(axis=(2, 3))[:, None, :] & self.member[None]).any(axis=-1)
+        return (self.types[:, None, :] & self.member[None]).any(axis=-1) & self.cells.any(axis=(1, 2))[:, None]
+
+    @property
+    def sensor_cells(self) -> np.ndarray:
+        """(P, S, H, W) bool cells where each sensor's features arrive."""
+        if self.trimmed is not None:
+            return (self.trimmed[:, None] & self.member[None, :, :, None, None]).any(axis=2)
+        return self.cells[:, None] & self.sensors[..., None, None]
+
+    def arrives(self, slot: np.ndarray, sensor: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
+        """(K,) bool: features of `sensor` from `slot` arrive in cell (row, col); all (K,) ints."""
+        if self.trimmed is not None:
+            return self.sensor_cells[slot, sensor, row, col]
+        return self.cells[slot, row, col] & self.sensors[slot, sensor]
 
 
 def deliver(perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config) -> Delivery:
@@ -132,30 +167,29 @@ def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, r
     member = type_members(config)  # (S, T)
     want = request & perc.type_available[slots] & live[..., None]  # (R, P, T)
     cells = (regions == 2) & geo.inside[receivers]  # (R, P, H, W)
-    inter = cells[:, :, None] & want[..., None, None]  # (R, P, T, H, W)
-    n_inter = cells.sum(axis=(2, 3))[..., None] * want  # (R, P, T)
-    sent = (want[:, :, None, :] & member[None, None]).any(axis=-1)  # (R, P, S): sensors behind the types
-    sensor_cells = cells[:, :, None] & sent[..., None, None]  # (R, P, S, H, W)
+    n_inter = np.count_nonzero(cells, axis=(2, 3))[..., None] * want  # (R, P, T)
     late = _late_boxes(perc, geo, receivers, regions)
     n_late = np.array([sum(len(b) for b in lk) for lk in late])
-    requested = (n_inter * d_l).sum(axis=(1, 2)) + n_late * d_b
+    inter_bytes = (n_inter * d_l).sum(axis=(1, 2))
+    requested = inter_bytes + n_late * d_b
     budget = config.comm.budget_bytes
     out = []
     for k, i in enumerate(receivers):
-        inter_k, late_k, sc_k, bytes_inter = inter[k], late[k], sensor_cells[k], float((n_inter[k] * d_l).sum())
+        late_k, trimmed, bytes_inter = late[k], None, float(inter_bytes[k])
         if budget is not None and requested[k] > budget:
-            inter_k, late_k = _trim(geo, i, inter_k, late_k, d_l, d_b, budget)
-            sc_k = (inter_k[:, None, :] & member[None, :, :, None, None]).any(axis=2)
-            bytes_inter = float((inter_k.sum(axis=(2, 3)) * d_l).sum())
+            trimmed, late_k = _trim(geo, i, cells[k][:, None] & want[k][..., None, None], late_k, d_l, d_b, budget)
+            bytes_inter = float((trimmed.sum(axis=(2, 3)) * d_l).sum())
         out.append(
             Delivery(
-                inter=inter_k,
-                sensor_cells=sc_k,
+                cells=cells[k],
+                types=want[k],
+                member=member,
                 late=late_k,
                 bytes_inter=bytes_inter,
                 bytes_late=float(sum(len(b) for b in late_k) * d_b),
                 bytes_requested=float(requested[k]),
                 bytes_premap=float(geo.premap[i]),
+                trimmed=trimmed,
             )
         )
     return out

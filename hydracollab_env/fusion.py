@@ -36,8 +36,7 @@ def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, del
     idx = [of(i) for i in receivers]
     rec = [np.full(len(e), k) for k, e in enumerate(idx)]
     who = [np.zeros(len(e), dtype=np.int64) for e in idx]
-    cells = np.stack([deliveries[i].sensor_cells for i in receivers])  # (R, P, S, H, W)
-    sent = cells.any(axis=(2, 3, 4))  # (R, P)
+    sent = np.stack([deliveries[i].sensors.any(axis=1) for i in receivers])  # (R, P)
     ks, ps = np.nonzero(sent)
     if len(ks):
         peer_idx = [of(geo.slots[receivers[k]][p]) for k, p in zip(ks.tolist(), ps.tolist())]
@@ -47,12 +46,15 @@ def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, del
         gi = [perc.grids[i] for i in receivers]
         iy0 = np.array([g.iy0 for g in gi])[pk]
         ix0 = np.array([g.ix0 for g in gi])[pk]
-        h, w = cells.shape[-2:]
+        h, w = gi[0].height, gi[0].width
         r = perc.splats.row[e] - iy0
         c = perc.splats.col[e] - ix0
         ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
         e, pk, pp, r, c = e[ok], pk[ok], pp[ok], r[ok], c[ok]
-        sel = cells[pk, pp, perc.entry_sensor[e], r, c]
+        sel = np.zeros(len(e), dtype=bool)
+        for k in np.unique(pk).tolist():
+            m = pk == k
+            sel[m] = deliveries[receivers[k]].arrives(pp[m], perc.entry_sensor[e[m]], r[m], c[m])
         idx.append(e[sel])
         rec.append(pk[sel])
         who.append(1 + pp[sel])
@@ -79,7 +81,7 @@ def fuse(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Con
     """
     n_a = len(perc.grids)
     out = [perc.local_boxes[i] for i in range(n_a)]
-    touched = [i for i, d in enumerate(deliveries) if d.sensor_cells.any() or any(len(b) for b in d.late)]
+    touched = [i for i, d in enumerate(deliveries) if d.sensors.any() or any(len(b) for b in d.late)]
     if not touched:
         return out
     grids = [perc.grids[i] for i in touched]

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 IOU_THRESHOLDS = (0.3, 0.5, 0.7)
@@ -64,51 +65,73 @@ def box_corners(boxes: np.ndarray) -> np.ndarray:
     return np.stack([x, y], axis=-1)
 
 
-_NEXT = np.array([1, 2, 3, 0])
+@numba.njit(cache=True)
+def _corners_into(box: np.ndarray, cx: float, cy: float, out: np.ndarray) -> None:
+    """Corners (4, 2) of one box [x, y, l, w, yaw, ...] relative to (cx, cy), ccw, as :func:`box_corners`."""
+    c, s = math.cos(box[4]), math.sin(box[4])
+    hl, hw = box[2] / 2, box[3] / 2
+    for k, (sx, sy) in enumerate(((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0))):
+        dx, dy = sx * hl, sy * hw
+        out[k, 0] = (box[0] + dx * c - dy * s) - cx
+        out[k, 1] = (box[1] + dx * s + dy * c) - cy
 
 
-def _edges_inside(p: np.ndarray, q: np.ndarray, keep_shared: np.ndarray) -> np.ndarray:
+@numba.njit(cache=True)
+def _edges_inside(p: np.ndarray, q: np.ndarray, keep_shared: bool) -> float:
     """Green's-theorem contribution of the parts of p's edges inside q.
 
-    p, q: (K, 4, 2) convex ccw quads (metres); keep_shared (K,) bool. Each edge of
-    p is clipped to q's four half-planes (Cyrus-Beck); the kept sub-segment (a, b)
-    adds cross(a, b) / 2. An edge of p lying on an edge of q counts only where
-    `keep_shared` and both run the same way, so a shared boundary counts once.
+    p, q: (4, 2) convex ccw quads (metres). Each edge of p is clipped to q's four
+    half-planes (Cyrus-Beck); the kept sub-segment (a, b) adds cross(a, b) / 2. An
+    edge of p lying on an edge of q counts only where `keep_shared` and both run
+    the same way, so a shared boundary counts once.
     """
-    d = p[:, _NEXT] - p  # (K, 4, 2) edges of p
-    e = (q[:, _NEXT] - q)[:, None]  # (K, 1, 4, 2) edges of q; inside: cross(e_m, x - q_m) >= 0
-    rel = p[:, :, None, :] - q[:, None, :, :]  # (K, 4i, 4m, 2)
-    num = e[..., 0] * rel[..., 1] - e[..., 1] * rel[..., 0]  # side at t = 0
-    den = e[..., 0] * d[:, :, None, 1] - e[..., 1] * d[:, :, None, 0]  # change of side per unit t
-    par = np.abs(den) <= 1e-12
-    t = -num / np.where(par, 1.0, den)
-    t_lo = np.clip(np.where(den > 1e-12, t, 0.0).max(axis=2), 0.0, 1.0)
-    t_hi = np.clip(np.where(den < -1e-12, t, 1.0).min(axis=2), 0.0, 1.0)
-    on_line = np.abs(num) <= 1e-9
-    same_way = (d[:, :, None, 0] * e[..., 0] + d[:, :, None, 1] * e[..., 1]) > 0
-    shared_ok = same_way & keep_shared[:, None, None]
-    dead = (par & np.where(on_line, ~shared_ok, num < 0)).any(axis=2)
-    a = p + t_lo[..., None] * d
-    b = p + t_hi[..., None] * d
-    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return 0.5 * np.where(~dead & (t_hi > t_lo), cross, 0.0).sum(axis=1)
+    total = 0.0
+    for i in range(4):
+        ax, ay = p[i, 0], p[i, 1]
+        dx, dy = p[(i + 1) % 4, 0] - ax, p[(i + 1) % 4, 1] - ay
+        t_lo, t_hi, dead = 0.0, 1.0, False
+        for m in range(4):
+            ex, ey = q[(m + 1) % 4, 0] - q[m, 0], q[(m + 1) % 4, 1] - q[m, 1]
+            num = ex * (ay - q[m, 1]) - ey * (ax - q[m, 0])  # side at t = 0; inside: >= 0
+            den = ex * dy - ey * dx  # change of side per unit t
+            if abs(den) <= 1e-12:  # parallel: wholly inside or outside this half-plane
+                if abs(num) <= 1e-9:
+                    dead |= not (keep_shared and dx * ex + dy * ey > 0)
+                else:
+                    dead |= num < 0
+            elif den > 0:
+                t_lo = max(t_lo, -num / den)
+            else:
+                t_hi = min(t_hi, -num / den)
+        t_lo, t_hi = min(max(t_lo, 0.0), 1.0), min(max(t_hi, 0.0), 1.0)
+        if not dead and t_hi > t_lo:
+            x0, y0, x1, y1 = ax + t_lo * dx, ay + t_lo * dy, ax + t_hi * dx, ay + t_hi * dy
+            total += x0 * y1 - y0 * x1
+    return 0.5 * total
 
 
-def _pair_intersection_area(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
-    """Intersection areas of K pairs of convex ccw quads (K, 4, 2) -> (K,).
+@numba.njit(cache=True)
+def box_pair_iou(a: np.ndarray, b: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> float:
+    """Rotated IoU of two boxes (>=5,), scratch corners pa, pb (4, 2).
 
     The intersection's boundary is made of the parts of A's edges inside B and of
     B's edges inside A; its area is the boundary integral of x dy (Green). Corners
-    are taken relative to A's centre for precision; both directions in one pass.
+    are taken relative to A's centre for precision.
     """
-    k = ca.shape[0]
-    if k == 0:
-        return np.zeros(0)
-    centre = ca.mean(axis=1, keepdims=True)
-    ca, cb = ca - centre, cb - centre
-    keep = np.concatenate([np.ones(k, dtype=bool), np.zeros(k, dtype=bool)])
-    both = _edges_inside(np.concatenate([ca, cb]), np.concatenate([cb, ca]), keep)
-    return np.maximum(both[:k] + both[k:], 0.0)
+    _corners_into(a, a[0], a[1], pa)
+    _corners_into(b, a[0], a[1], pb)
+    inter = max(_edges_inside(pa, pb, True) + _edges_inside(pb, pa, False), 0.0)
+    union = a[2] * a[3] + b[2] * b[3] - inter
+    return inter / max(union, 1e-12) if union > 0 else 0.0
+
+
+@numba.njit(cache=True)
+def _iou_pairs_kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(a.shape[0])
+    pa, pb = np.empty((4, 2)), np.empty((4, 2))
+    for k in range(a.shape[0]):
+        out[k] = box_pair_iou(a[k], b[k], pa, pb)
+    return out
 
 
 def _radius(boxes: np.ndarray) -> np.ndarray:
@@ -119,9 +142,7 @@ def rotated_iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Elementwise rotated BEV IoU of aligned boxes a[k], b[k] (K, >=5) -> (K,)."""
     if len(a) == 0:
         return np.zeros(0)
-    inter = _pair_intersection_area(box_corners(a), box_corners(b))
-    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+    return _iou_pairs_kernel(np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64))
 
 
 def candidate_pairs(a: np.ndarray, b: np.ndarray, group_a: np.ndarray | None = None, group_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -246,19 +267,25 @@ def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS, metr
         allg = np.concatenate([np.concatenate(gts), gg], axis=1)
         ii, jj, sim, cut = _similarity(allp, allg, metric, thresholds)
         order = np.lexsort((-sim, ii))  # by prediction (score order), then best match first
-        ii, jj, sim = ii[order], jj[order], sim[order]
-        for t_idx, thr in enumerate(cut):
-            above = sim >= thr
-            used: set = set()
-            done = -1
-            for i, j in zip(ii[above].tolist(), jj[above].tolist()):
-                if i == done or j in used:
-                    continue
-                used.add(j)
-                tp[i, t_idx] = True
-                done = i
+        tp = _greedy_match(ii[order], jj[order], sim[order], cut, len(allp), len(allg))
     bounds = np.concatenate([[0], np.cumsum(n_p)])
     return [(preds[g][:, 5].copy(), tp[bounds[g] : bounds[g + 1]]) for g in range(len(preds))]
+
+
+@numba.njit(cache=True)
+def _greedy_match(ii: np.ndarray, jj: np.ndarray, sim: np.ndarray, cut: np.ndarray, n_pred: int, n_gt: int) -> np.ndarray:
+    """tp (n_pred, T) bool: per threshold, each prediction in turn takes the best
+    still unmatched GT with similarity >= the threshold. Pairs (ii, jj, sim) come
+    sorted by prediction, then by falling similarity."""
+    tp = np.zeros((n_pred, cut.shape[0]), dtype=np.bool_)
+    for t in range(cut.shape[0]):
+        used = np.zeros(n_gt, dtype=np.bool_)
+        for k in range(ii.shape[0]):
+            i, j = ii[k], jj[k]
+            if sim[k] >= cut[t] and not tp[i, t] and not used[j]:
+                used[j] = True
+                tp[i, t] = True
+    return tp
 
 
 def match_frame(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou") -> tuple[np.ndarray, np.ndarray]:

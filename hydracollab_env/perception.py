@@ -11,11 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .bev import E, GC, GL, GS, GW, GX, GY, G, CellSums, Grid, Splats, accumulate, cell_sums, confidence, splat
 from .config import SENSOR_KINDS, Config
-from .metrics import candidate_pairs, rotated_iou_pairs
+from .metrics import box_pair_iou, candidate_pairs
 from .scene import Frame, road_layout
 from .sensors import Detections, sense, visibility
 
@@ -52,17 +53,23 @@ def nms(boxes: np.ndarray, iou_threshold: float) -> np.ndarray:
 def nms_keep(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.ndarray:
     """Rotated NMS within each group at once: boxes (K, 6) sorted by falling score
     within every group, group (K,) int -> keep mask (K,)."""
-    keep = np.ones(len(boxes), dtype=bool)
     if len(boxes) <= 1:
-        return keep
+        return np.ones(len(boxes), dtype=bool)
     ii, jj = candidate_pairs(boxes, boxes, group, group)
     upper = ii < jj
-    ii, jj = ii[upper], jj[upper]
-    if len(ii) == 0:
-        return keep
-    over = rotated_iou_pairs(boxes[ii], boxes[jj]) > iou_threshold
-    for i, j in zip(ii[over].tolist(), jj[over].tolist()):  # i ascending: higher score decides first
-        if keep[i]:
+    return _greedy_suppress(np.ascontiguousarray(boxes, dtype=np.float64), ii[upper], jj[upper], iou_threshold)
+
+
+@numba.njit(cache=True)
+def _greedy_suppress(boxes: np.ndarray, ii: np.ndarray, jj: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Keep mask (K,) of greedy NMS over candidate pairs (i < j, i ascending): a kept
+    box i suppresses j when their IoU exceeds the threshold; pairs whose outcome is
+    already settled are not measured."""
+    keep = np.ones(boxes.shape[0], dtype=np.bool_)
+    pa, pb = np.empty((4, 2)), np.empty((4, 2))
+    for k in range(ii.shape[0]):
+        i, j = ii[k], jj[k]
+        if keep[i] and keep[j] and box_pair_iou(boxes[i], boxes[j], pa, pb) > iou_threshold:
             keep[j] = False
     return keep
 
