@@ -60,7 +60,8 @@ class CommGeometry:
         return dataclasses.replace(self, peer_conf=self.dense_peer_maps())
 
 
-def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
+def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> CommGeometry:
+    """The frame's grid and range relations; with `maps`, the dense peer maps too (see with_maps)."""
     grids = perc.grids
     n_a, n_t = len(grids), len(config.feature_types)
     h, w = grids[0].height, grids[0].width
@@ -97,7 +98,8 @@ def comm_geometry(perc: FramePerception, config: Config) -> CommGeometry:
         c = cc.col[idx] + ix0[pj] - ix0[pi]
         ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
         scatter = ((pi[ok], pp[ok], cc.slot[idx][ok] % n_t, r[ok], c[ok]), cc.values[idx[ok], 0].astype(np.float32))
-    return CommGeometry(slots, live, inside, premap, scatter, (n_a, n_a - 1, n_t, h, w)).with_maps()
+    geo = CommGeometry(slots, live, inside, premap, scatter, (n_a, n_a - 1, n_t, h, w))
+    return geo.with_maps() if maps else geo
 
 
 @dataclass

@@ -55,7 +55,6 @@ identical with or without it.
 from __future__ import annotations
 
 import copy
-import dataclasses
 from collections import OrderedDict
 from collections.abc import Mapping
 
@@ -289,7 +288,7 @@ class HydraCollabEnv(ParallelEnv):
         hit = self._cache.get(key) if key is not None else None
         if hit is None:
             perc = perceive(self._frame, self.config)
-            geo = dataclasses.replace(comm_geometry(perc, self.config), peer_conf=None)
+            geo = comm_geometry(perc, self.config, maps=False)
             gt = [ground_truth(self._frame, perc, i) for i in range(len(self.possible_agents))]
             local = [in_roi(b, perc, i) for i, b in enumerate(perc.local_boxes)]
             hit = (perc, geo, gt, frame_ap_batch(local, gt, reward_thresholds(self.config), self.config.metric))

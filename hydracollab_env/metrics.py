@@ -235,15 +235,20 @@ def rotated_iou_reference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _similarity(pred: np.ndarray, gt: np.ndarray, metric: str, thresholds: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Candidate pairs and a similarity that grows with a better match: IoU, or minus the
-    centre distance -> ii, jj, sim (K,), thresholds on the same scale (T,)."""
-    if metric == "iou":
-        ii, jj = candidate_pairs(pred, gt, pred[:, -1], gt[:, -1])
-        return ii, jj, rotated_iou_pairs(pred[ii], gt[jj]), np.asarray(thresholds, dtype=np.float64)
-    ii, jj = near_pairs(pred, gt, np.zeros(len(pred)), np.full(len(gt), max(thresholds) + 1e-9), pred[:, -1], gt[:, -1])
-    d = np.hypot(pred[ii, 0] - gt[jj, 0], pred[ii, 1] - gt[jj, 1])
-    return ii, jj, -d, -np.asarray(thresholds, dtype=np.float64)
+def _match_all(preds: list, gts: list, thresholds: tuple, metric: str) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
+    """Predictions sorted per frame (falling score), their frame bounds (G + 1,), GT
+    counts (G,) and tp (N, T) over all frames' predictions in that order."""
+    preds = [np.asarray(p, dtype=np.float64).reshape(-1, 6) for p in preds]
+    preds = [p[np.argsort(-p[:, 5], kind="stable")] for p in preds]
+    gts = [np.asarray(g, dtype=np.float64).reshape(-1, np.shape(g)[-1] if np.size(g) else 5)[:, :5] for g in gts]
+    n_g = np.array([len(g) for g in gts], dtype=np.int64)
+    p_bounds = np.cumsum([0] + [len(p) for p in preds]).astype(np.int64)
+    g_bounds = np.cumsum(np.concatenate([[0], n_g])).astype(np.int64)
+    allp = np.concatenate(preds) if preds else np.zeros((0, 6))
+    allg = np.ascontiguousarray(np.concatenate(gts)) if gts else np.zeros((0, 5))
+    cut = np.asarray(thresholds, dtype=np.float64)
+    tp = _greedy_match(allp, p_bounds, allg, g_bounds, cut if metric == "iou" else -cut, metric == "iou")
+    return preds, p_bounds, n_g, tp
 
 
 def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou") -> list:
@@ -251,40 +256,48 @@ def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS, metr
 
     preds: G x (N_g, 6) with score last; gts: G x (M_g, >=5). Returns G x
     (scores (N_g,), tp (N_g, len(thresholds)) bool), predictions in falling score order.
-    Only pairs within a threshold can match, so the greedy rule (each prediction
-    takes the unmatched GT of highest IoU / nearest centre) runs over those pairs alone.
     """
-    preds = [np.asarray(p, dtype=np.float64).reshape(-1, 6) for p in preds]
-    preds = [p[np.argsort(-p[:, 5], kind="stable")] for p in preds]
-    gts = [np.asarray(g, dtype=np.float64).reshape(-1, np.shape(g)[-1] if np.size(g) else 5)[:, :5] for g in gts]
-    n_p = np.array([len(p) for p in preds])
-    n_g = np.array([len(g) for g in gts])
-    tp = np.zeros((int(n_p.sum()), len(thresholds)), dtype=bool)
-    if n_p.sum() and n_g.sum():
-        gp = np.repeat(np.arange(len(preds)), n_p)[:, None].astype(np.float64)
-        gg = np.repeat(np.arange(len(gts)), n_g)[:, None].astype(np.float64)
-        allp = np.concatenate([np.concatenate(preds), gp], axis=1)  # group as the last column
-        allg = np.concatenate([np.concatenate(gts), gg], axis=1)
-        ii, jj, sim, cut = _similarity(allp, allg, metric, thresholds)
-        order = np.lexsort((-sim, ii))  # by prediction (score order), then best match first
-        tp = _greedy_match(ii[order], jj[order], sim[order], cut, len(allp), len(allg))
-    bounds = np.concatenate([[0], np.cumsum(n_p)])
-    return [(preds[g][:, 5].copy(), tp[bounds[g] : bounds[g + 1]]) for g in range(len(preds))]
+    preds, bounds, _, tp = _match_all(preds, gts, thresholds, metric)
+    return [(p[:, 5].copy(), tp[bounds[g] : bounds[g + 1]]) for g, p in enumerate(preds)]
 
 
 @numba.njit(cache=True)
-def _greedy_match(ii: np.ndarray, jj: np.ndarray, sim: np.ndarray, cut: np.ndarray, n_pred: int, n_gt: int) -> np.ndarray:
-    """tp (n_pred, T) bool: per threshold, each prediction in turn takes the best
-    still unmatched GT with similarity >= the threshold. Pairs (ii, jj, sim) come
-    sorted by prediction, then by falling similarity."""
-    tp = np.zeros((n_pred, cut.shape[0]), dtype=np.bool_)
-    for t in range(cut.shape[0]):
-        used = np.zeros(n_gt, dtype=np.bool_)
-        for k in range(ii.shape[0]):
-            i, j = ii[k], jj[k]
-            if sim[k] >= cut[t] and not tp[i, t] and not used[j]:
-                used[j] = True
-                tp[i, t] = True
+def _greedy_match(pred: np.ndarray, p_bounds: np.ndarray, gt: np.ndarray, g_bounds: np.ndarray, cut: np.ndarray, iou: bool) -> np.ndarray:
+    """tp (N, T) bool of predictions (N, 6) against GT (M, 5), frame g holding rows
+    p_bounds[g]:p_bounds[g + 1] (falling score) and g_bounds[g]:g_bounds[g + 1].
+
+    Similarity: IoU (pairs whose bounding circles do not touch: none), or minus the
+    centre distance, with `cut` on the same scale. Per threshold, each prediction in
+    turn takes the still unmatched GT of highest similarity (the first on ties) and is
+    a true positive when that similarity reaches the threshold.
+    """
+    tp = np.zeros((pred.shape[0], cut.shape[0]), dtype=np.bool_)
+    pa, pb = np.empty((4, 2)), np.empty((4, 2))
+    for g in range(p_bounds.shape[0] - 1):
+        p0, n = p_bounds[g], p_bounds[g + 1] - p_bounds[g]
+        g0, m = g_bounds[g], g_bounds[g + 1] - g_bounds[g]
+        if n == 0 or m == 0:
+            continue
+        sim = np.full((n, m), -np.inf)
+        for i in range(n):
+            a = pred[p0 + i]
+            for j in range(m):
+                b = gt[g0 + j]
+                d2 = (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2
+                if not iou:
+                    sim[i, j] = -math.sqrt(d2)
+                elif d2 < (0.5 * (math.hypot(a[2], a[3]) + math.hypot(b[2], b[3]))) ** 2:
+                    sim[i, j] = box_pair_iou(a, b, pa, pb)
+        for t in range(cut.shape[0]):
+            used = np.zeros(m, dtype=np.bool_)
+            for i in range(n):
+                best, best_j = -np.inf, -1
+                for j in range(m):
+                    if not used[j] and sim[i, j] > best:
+                        best, best_j = sim[i, j], j
+                if best_j >= 0 and best >= cut[t]:
+                    used[best_j] = True
+                    tp[p0 + i, t] = True
     return tp
 
 
@@ -339,36 +352,38 @@ def voc_ap(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float:
 
 def frame_ap_batch(preds: list, gts: list, iou: float | tuple = 0.5, metric: str = "iou") -> np.ndarray:
     """Per-frame AP of G frames with the no-ground-truth rule -> (G,). `iou` is one
-    threshold or a tuple of them (then the mean over them, e.g. the distance mAP).
-
-    VOC all-points AP of every frame in one pass: AP_g = sum over its true positives
-    of (1 / n_gt_g) times the precision envelope (max precision from there on).
-    """
+    threshold or a tuple of them (then the mean over them, e.g. the distance mAP)."""
     thresholds = tuple(iou) if isinstance(iou, (tuple, list)) else (iou,)
-    matched = match_batch(preds, gts, thresholds, metric)
-    n_g = len(matched)
-    n_gt = np.array([len(np.asarray(g).reshape(-1, np.shape(g)[-1] if np.size(g) else 5)) if np.size(g) else 0 for g in gts])
-    n_pred = np.array([len(m[0]) for m in matched])
-    out = np.where(n_pred == 0, 1.0, 0.0)  # frames without GT: 1 if nothing claimed, else 0
-    if n_pred.sum() == 0:
-        return np.where(n_gt > 0, 0.0, out)
-    group = np.repeat(np.arange(n_g), n_pred)  # predictions are group-major, falling score within
-    start = np.repeat(np.cumsum(n_pred) - n_pred, n_pred)
-    rank = np.arange(len(group)) - start + 1
-    ends = np.cumsum(n_pred)
-    tp_all = np.concatenate([m[1] for m in matched]).astype(np.float64)
-    ap = np.zeros(n_g)
-    for k in range(len(thresholds)):
-        tp = tp_all[:, k]
-        ctp = np.cumsum(tp)
-        ctp = ctp - np.concatenate([[0.0], ctp])[start]
-        prec = ctp / rank
-        # envelope: running max from the end within each frame
-        env = np.concatenate([np.maximum.accumulate(prec[e - n : e][::-1])[::-1] for n, e in zip(n_pred, ends) if n])
-        rec = ctp / np.maximum(n_gt[group], 1)
-        step = rec - np.where(rank > 1, np.concatenate([[0.0], rec[:-1]]), 0.0)  # recall gained at each prediction
-        ap += np.clip(np.bincount(group, weights=step * env, minlength=n_g), 0.0, 1.0)  # clip: summation rounding only
-    return np.where(n_gt > 0, ap / len(thresholds), out)
+    _, bounds, n_gt, tp = _match_all(preds, gts, thresholds, metric)
+    return _frame_aps(tp, bounds, n_gt)
+
+
+@numba.njit(cache=True)
+def _frame_aps(tp: np.ndarray, bounds: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
+    """(G,) per-frame VOC all-points AP, mean over the T columns of tp (N, T), frame g
+    holding rows bounds[g]:bounds[g + 1] in falling score order. AP = sum over its true
+    positives of (1 / n_gt) times the precision envelope (max precision from there on).
+    A frame without GT scores 1 with no predictions, else 0."""
+    n_frames, n_t = n_gt.shape[0], tp.shape[1]
+    out = np.zeros(n_frames)
+    for g in range(n_frames):
+        p0, n = bounds[g], bounds[g + 1] - bounds[g]
+        if n_gt[g] == 0:
+            out[g] = 1.0 if n == 0 else 0.0
+            continue
+        prec = np.empty(n)
+        for t in range(n_t):
+            hits = 0
+            for k in range(n):
+                hits += tp[p0 + k, t]
+                prec[k] = hits / (k + 1)
+            ap, envelope = 0.0, 0.0
+            for k in range(n - 1, -1, -1):
+                envelope = max(envelope, prec[k])
+                if tp[p0 + k, t]:
+                    ap += envelope / n_gt[g]
+            out[g] += min(max(ap, 0.0), 1.0) / n_t
+    return out
 
 
 def frame_ap(pred: np.ndarray, gt: np.ndarray, iou: float | tuple = 0.5, metric: str = "iou") -> float:

@@ -79,13 +79,8 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, e
     (a cell at least as confident as its 8 neighbours), with `extra` boxes per map
     added (e.g. late boxes), then rotated NMS per map (skipped if nms_iou is None)."""
     ev = cs.values[:, E]
-    pad = np.zeros((cs.n_slots, cs.height + 2, cs.width + 2))
-    pad[cs.slot, cs.row + 1, cs.col + 1] = ev
-    neigh = np.max(
-        np.stack([pad[cs.slot, cs.row + 1 + dr, cs.col + 1 + dc] for dr in (-1, 0, 1) for dc in (-1, 0, 1)]), axis=0
-    )
     c = confidence(ev)
-    peak = (c >= threshold) & (cs.values[:, G] > 0) & (ev >= neigh)
+    peak = (c >= threshold) & (cs.values[:, G] > 0) & (ev >= _neighbour_max(cs.slot, cs.row, cs.col, ev, cs.n_slots, cs.height, cs.width))
     a, rows, cols, f, c = cs.slot[peak], cs.row[peak], cs.col[peak], cs.values[peak], c[peak]
     g = f[:, G]
     cell = grids[0].cell
@@ -112,6 +107,18 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, e
         boxes, a = boxes[keep], a[keep]
     bounds = np.searchsorted(a, np.arange(cs.n_slots + 1))
     return [boxes[bounds[k] : bounds[k + 1]] for k in range(cs.n_slots)]
+
+
+@numba.njit(cache=True)
+def _neighbour_max(slot: np.ndarray, row: np.ndarray, col: np.ndarray, ev: np.ndarray, n_slots: int, height: int, width: int) -> np.ndarray:
+    """(U,) max evidence over each occupied cell's 3x3 neighbourhood (itself included) in its map."""
+    pad = np.zeros((n_slots, height + 2, width + 2))
+    for u in range(slot.shape[0]):
+        pad[slot[u], row[u] + 1, col[u] + 1] = ev[u]
+    out = np.empty(slot.shape[0])
+    for u in range(slot.shape[0]):
+        out[u] = pad[slot[u], row[u] : row[u] + 3, col[u] : col[u] + 3].max()
+    return out
 
 
 def decode_reference(feature: np.ndarray, grid: Grid, threshold: float) -> np.ndarray:

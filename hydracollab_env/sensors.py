@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .config import CAMERAS, SENSOR_KINDS, Config
@@ -76,33 +77,48 @@ def visibility(frame: Frame, mount_heights: np.ndarray, samples: int, layout: Ro
 
     A box is hidden along a ray where a nearer vehicle (or a building of `layout`)
     covers that bearing and is tall enough that the ray from the sensor to the
-    target's mid-height passes below its roof. Vectorised over the (agent, target,
-    occluder) triples that can overlap in angle, times `samples` rays spread over
-    the target's extent. Arrays are (A, N) over the frame's vehicles.
+    target's mid-height passes below its roof; `samples` rays spread over the
+    target's angular extent (a compiled loop over agent, target, the occluders that
+    can overlap it in angle, and rays). Arrays are (A, N) over the frame's vehicles.
     """
     n_vehicles = len(frame.boxes)
     boxes, h = _with_buildings(frame, layout)
     dist, bearing, lo, hi = _angular_extent(boxes, frame.agent_pose)
+    visible = _visible_fraction(dist, bearing, lo, hi, h, np.asarray(mount_heights, dtype=np.float64), frame.agent_vehicle.astype(np.int64), n_vehicles, samples)
+    return Visibility(dist[:, :n_vehicles], bearing[:, :n_vehicles], visible)
+
+
+@numba.njit(cache=True)
+def _visible_fraction(dist, bearing, lo, hi, heights, mount, own, n_targets, samples):
+    """(A, n_targets) visible fraction; arrays (A, N) over targets then other occluders, heights (N,)."""
     n_a, n = dist.shape
-    ratio = dist[:, None, :] / np.maximum(dist[:, :, None], 1e-9)  # (a, t, o): d_o / d_t
-    ray_height = mount_heights[:, None, None] - (mount_heights[:, None, None] - h[None, :, None] / 2) * ratio
-    gap = _wrap(bearing[:, :, None] - bearing[:, None, :])  # bearing of t relative to o
-    may = (ratio < 1.0) & (ray_height < h[None, None, :])
-    may &= (gap + hi[:, :, None] >= lo[:, None, :]) & (gap + lo[:, :, None] <= hi[:, None, :])
-    own = frame.agent_vehicle
-    has_own = np.nonzero(own >= 0)[0]
-    may[has_own, :, own[has_own]] = False
-    may[has_own, own[has_own], :] = False
-    aa, tt, oo = np.nonzero(may)
-    frac = (np.arange(samples) + 0.5) / samples
-    rays = (gap[aa, tt, oo] + lo[aa, tt])[:, None] + frac[None, :] * (hi - lo)[aa, tt][:, None]  # (M, K)
-    hit = (rays >= lo[aa, oo][:, None]) & (rays <= hi[aa, oo][:, None])
-    flat = ((aa * n + tt)[:, None] * samples + np.arange(samples)[None, :])[hit]
-    covered = np.bincount(flat, minlength=n_a * n * samples).reshape(n_a, n, samples) > 0
-    visible = 1.0 - covered.mean(axis=2)
-    visible[has_own, own[has_own]] = 0.0
-    k = n_vehicles
-    return Visibility(dist[:, :k], bearing[:, :k], visible[:, :k])
+    out = np.zeros((n_a, n_targets))
+    occluders = np.empty(n, dtype=np.int64)
+    for a in range(n_a):
+        for t in range(n_targets):
+            if t == own[a]:
+                continue
+            n_occ = 0
+            for o in range(n):  # nearer, tall enough for the ray to the target's mid-height, overlapping in angle
+                ratio = dist[a, o] / max(dist[a, t], 1e-9)
+                if o == own[a] or not ratio < 1.0:
+                    continue
+                gap = (bearing[a, t] - bearing[a, o] + np.pi) % (2 * np.pi) - np.pi  # bearing of t relative to o
+                if mount[a] - (mount[a] - heights[t] / 2) * ratio < heights[o] and gap + hi[a, t] >= lo[a, o] and gap + lo[a, t] <= hi[a, o]:
+                    occluders[n_occ] = o
+                    n_occ += 1
+            hidden = 0
+            for k in range(samples):
+                frac = (k + 0.5) / samples
+                for m in range(n_occ):
+                    o = occluders[m]
+                    gap = (bearing[a, t] - bearing[a, o] + np.pi) % (2 * np.pi) - np.pi
+                    ray = gap + lo[a, t] + frac * (hi[a, t] - lo[a, t])
+                    if lo[a, o] <= ray <= hi[a, o]:
+                        hidden += 1
+                        break
+            out[a, t] = 1.0 - hidden / samples
+    return out
 
 
 def visibility_reference(frame: Frame, agent: int, mount_height: float, samples: int, layout: RoadLayout | None = None) -> np.ndarray:
