@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .config import BevConfig
@@ -150,12 +151,34 @@ def cell_sums(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANN
     c = sp.col - np.array([g.ix0 for g in grids], dtype=np.int64)[slot]
     ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
     key = (slot * (h * w) + r * w + c)[ok]
-    uniq, inv = np.unique(key, return_inverse=True)
-    flat = (inv[:, None] * channels + np.arange(channels)[None, :]).ravel()
-    vals = np.bincount(flat, weights=sp.values[ok, :channels].ravel(), minlength=len(uniq) * channels)
+    n = len(key)
+    uniq, vals = _sum_sorted(np.sort(key * n + np.arange(n)), n, np.ascontiguousarray(sp.values[ok, :channels]))
     u_slot, rem = np.divmod(uniq, h * w)
     u_row, u_col = np.divmod(rem, w)
-    return CellSums(u_slot, u_row, u_col, vals.reshape(len(uniq), channels), n_s, h, w)
+    return CellSums(u_slot, u_row, u_col, vals, n_s, h, w)
+
+
+@numba.njit(cache=True)
+def _sum_sorted(composite: np.ndarray, n: int, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted unique keys (U,) and per key the sum of the rows of values (n, C), added
+    in entry order; composite (n,) = sorted key * n + entry index."""
+    n_u, prev = 0, -1
+    for k in range(composite.shape[0]):
+        if composite[k] // n != prev:
+            n_u += 1
+            prev = composite[k] // n
+    uniq = np.empty(n_u, dtype=np.int64)
+    sums = np.zeros((n_u, values.shape[1]))
+    u, prev = -1, -1
+    for k in range(composite.shape[0]):
+        key, m = composite[k] // n, composite[k] % n
+        if key != prev:
+            u += 1
+            uniq[u] = key
+            prev = key
+        for ch in range(values.shape[1]):
+            sums[u, ch] += values[m, ch]
+    return uniq, sums
 
 
 def accumulate(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANNELS) -> np.ndarray:
