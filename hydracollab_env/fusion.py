@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bev import E, CellSums, cell_sums
-from .comm import CommGeometry
+from .comm import CommGeometry, arrivals
 from .config import Config
 from .perception import FramePerception, decode
 
@@ -51,10 +51,7 @@ def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, del
         c = perc.splats.col[e] - ix0
         ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
         e, pk, pp, r, c = e[ok], pk[ok], pp[ok], r[ok], c[ok]
-        sel = np.zeros(len(e), dtype=bool)
-        for k in np.unique(pk).tolist():
-            m = pk == k
-            sel[m] = deliveries[receivers[k]].arrives(pp[m], perc.entry_sensor[e[m]], r[m], c[m])
+        sel = arrivals([deliveries[i] for i in receivers], pk, pp, perc.entry_sensor[e], r, c)
         idx.append(e[sel])
         rec.append(pk[sel])
         who.append(1 + pp[sel])

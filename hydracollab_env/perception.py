@@ -9,6 +9,7 @@ boxes (:func:`decode`). Everything is batched over agents.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -16,7 +17,7 @@ import numpy as np
 
 from .bev import E, GC, GL, GS, GW, GX, GY, G, CellSums, Grid, Splats, accumulate, cell_sums, confidence, splat
 from .config import SENSOR_KINDS, Config
-from .metrics import box_pair_iou, candidate_pairs
+from .metrics import box_pair_iou, rotated_iou_reference
 from .scene import Frame, road_layout
 from .sensors import Detections, sense, visibility
 
@@ -50,27 +51,44 @@ def nms(boxes: np.ndarray, iou_threshold: float) -> np.ndarray:
     return boxes[nms_keep(boxes, np.zeros(len(boxes), dtype=np.int64), iou_threshold)]
 
 
+def nms_reference(boxes: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Plain-loop reference of :func:`nms` over the full (Sutherland-Hodgman) IoU matrix."""
+    boxes = boxes[np.argsort(-boxes[:, 5], kind="stable")]
+    iou = rotated_iou_reference(boxes, boxes)
+    kept: list = []
+    for i in range(len(boxes)):
+        if all(iou[k, i] <= iou_threshold for k in kept):
+            kept.append(i)
+    return boxes[kept]
+
+
 def nms_keep(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.ndarray:
     """Rotated NMS within each group at once: boxes (K, 6) sorted by falling score
     within every group, group (K,) int -> keep mask (K,)."""
-    if len(boxes) <= 1:
-        return np.ones(len(boxes), dtype=bool)
-    ii, jj = candidate_pairs(boxes, boxes, group, group)
-    upper = ii < jj
-    return _greedy_suppress(np.ascontiguousarray(boxes, dtype=np.float64), ii[upper], jj[upper], iou_threshold)
+    return _greedy_suppress(np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(group, dtype=np.int64), float(iou_threshold))
 
 
 @numba.njit(cache=True)
-def _greedy_suppress(boxes: np.ndarray, ii: np.ndarray, jj: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Keep mask (K,) of greedy NMS over candidate pairs (i < j, i ascending): a kept
-    box i suppresses j when their IoU exceeds the threshold; pairs whose outcome is
-    already settled are not measured."""
-    keep = np.ones(boxes.shape[0], dtype=np.bool_)
+def _greedy_suppress(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Keep mask (K,) of greedy NMS: in index order, each kept box i suppresses every
+    later box j of its group whose IoU with it exceeds the threshold (pairs whose
+    bounding circles do not touch have IoU 0; settled pairs are not measured)."""
+    n = boxes.shape[0]
+    keep = np.ones(n, dtype=np.bool_)
+    radius = np.empty(n)
+    for i in range(n):
+        radius[i] = 0.5 * math.hypot(boxes[i, 2], boxes[i, 3])
     pa, pb = np.empty((4, 2)), np.empty((4, 2))
-    for k in range(ii.shape[0]):
-        i, j = ii[k], jj[k]
-        if keep[i] and keep[j] and box_pair_iou(boxes[i], boxes[j], pa, pb) > iou_threshold:
-            keep[j] = False
+    for i in range(n):
+        if not keep[i]:
+            continue
+        for j in range(i + 1, n):
+            if not keep[j] or group[j] != group[i]:
+                continue
+            if (boxes[i, 0] - boxes[j, 0]) ** 2 + (boxes[i, 1] - boxes[j, 1]) ** 2 >= (radius[i] + radius[j]) ** 2:
+                continue
+            if box_pair_iou(boxes[i], boxes[j], pa, pb) > iou_threshold:
+                keep[j] = False
     return keep
 
 

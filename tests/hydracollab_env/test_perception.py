@@ -1,4 +1,6 @@
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import live_frame, synthetic_frame
 from hydracollab_env import make_config
@@ -6,7 +8,7 @@ from hydracollab_env.bev import rasterise_reference
 from hydracollab_env.comm import comm_geometry, deliver
 from hydracollab_env.fusion import fuse
 from hydracollab_env.metrics import frame_ap, rotated_iou
-from hydracollab_env.perception import decode_reference, nms, perceive
+from hydracollab_env.perception import decode_reference, nms, nms_keep, nms_reference, perceive
 
 P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0}
 
@@ -21,6 +23,28 @@ def test_sparse_decoder_agrees_with_dense_plain_loop_on_real_frames():
         got = perc.local_boxes[a]
         assert len(got) == len(ref)
         assert np.allclose(np.sort(got, axis=0), np.sort(ref, axis=0), atol=1e-9)
+
+
+box = st.tuples(st.floats(-5, 5), st.floats(-3, 3), st.floats(0.5, 6), st.floats(0.5, 3), st.floats(-np.pi, np.pi), st.floats(0.01, 0.99))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(box, min_size=0, max_size=14), st.sampled_from([0.1, 0.3, 0.5]))
+def test_compiled_nms_agrees_with_plain_loop(boxes, thr):
+    b = np.array(boxes, dtype=np.float64).reshape(-1, 6)
+    assert np.array_equal(nms(b, thr), nms_reference(b, thr))
+
+
+def test_grouped_nms_equals_nms_of_each_group_alone():
+    rng = np.random.default_rng(3)
+    b = np.c_[rng.uniform(-6, 6, (60, 2)), rng.uniform(3, 5, 60), rng.uniform(1.5, 2, 60), rng.normal(0, 0.3, 60), rng.random(60)]
+    group = rng.integers(0, 3, 60)
+    order = np.lexsort((-b[:, 5], group))
+    b, group = b[order], group[order]
+    keep = nms_keep(b, group, 0.2)
+    assert 0 < keep.sum() < len(b)
+    for g in range(3):
+        assert np.array_equal(b[keep & (group == g)], nms_reference(b[group == g], 0.2))
 
 
 def _pair_config(**sensors):
