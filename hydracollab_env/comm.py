@@ -42,17 +42,22 @@ class CommGeometry:
 
     slots: list  # slots[i][p] = agent index of receiver i's slot p
     live: np.ndarray  # (A, P) bool: peer within comm range
-    inside: np.ndarray  # (A, P, H, W) bool: cell of i's grid lies in the slot's grid
+    inside: np.ndarray  # (A, P, H, W) bool: cell of i's grid lies in the slot's grid (live slots only)
     premap: np.ndarray  # (A,) bytes of the pre-round confidence-map exchange
-    scatter: tuple  # (index arrays (receiver, slot, type, row, col), values): peers' maps, sparse
-    maps_shape: tuple  # (A, P, T, H, W)
+    window: np.ndarray  # (A, P, 4) int [r0, r1, c0, c1]: the slot's grid within i's grid, cells (empty if not live)
+    shift: np.ndarray  # (A, P, 2) int: slot grid origin minus i's grid origin, cells (rows, cols)
+    own_maps: np.ndarray  # (A, T, H, W) float32 each agent's confidence maps in its own grid (shared, read only)
     peer_conf: np.ndarray | None = None  # dense (A, P, T, H, W) float32 maps (0 if not live); see with_maps
 
     def dense_peer_maps(self) -> np.ndarray:
-        """A fresh dense copy of the peers' maps in each receiver's grid."""
-        out = np.zeros(self.maps_shape, dtype=np.float32)
-        idx, values = self.scatter
-        out[idx] = values
+        """A fresh dense copy of the peers' maps in each receiver's grid: cell (r, c) of
+        i's grid is cell (r - dr, c - dc) of the slot's grid (lossless: one lattice)."""
+        n_a, n_t, h, w = self.own_maps.shape
+        out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+        for i, p in zip(*np.nonzero(self.live)):
+            r0, r1, c0, c1 = self.window[i, p]
+            dr, dc = self.shift[i, p]
+            out[i, p, :, r0:r1, c0:c1] = self.own_maps[self.slots[i][p], :, r0 - dr : r1 - dr, c0 - dc : c1 - dc]
         return out
 
     def with_maps(self) -> "CommGeometry":
@@ -63,7 +68,7 @@ class CommGeometry:
 def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> CommGeometry:
     """The frame's grid and range relations; with `maps`, the dense peer maps too (see with_maps)."""
     grids = perc.grids
-    n_a, n_t = len(grids), len(config.feature_types)
+    n_a = len(grids)
     h, w = grids[0].height, grids[0].width
     slots = peer_slots(n_a)
     pose = perc.frame.agent_pose[:, :2]
@@ -73,32 +78,14 @@ def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> C
     iy0 = np.array([g.iy0 for g in grids])
     ix0 = np.array([g.ix0 for g in grids])
     dr, dc = iy0[slot_arr] - iy0[:, None], ix0[slot_arr] - ix0[:, None]  # slot grid offset in cells
-    r0, r1 = np.clip(dr, 0, h), np.clip(dr + h, 0, h)
-    c0, c1 = np.clip(dc, 0, w), np.clip(dc + w, 0, w)
-    in_r = (np.arange(h) >= r0[..., None]) & (np.arange(h) < r1[..., None])  # (A, P, H)
-    in_c = (np.arange(w) >= c0[..., None]) & (np.arange(w) < c1[..., None])  # (A, P, W)
-    inside = in_r[..., :, None] & in_c[..., None, :] & live[..., None, None]
-    n_cells = (r1 - r0) * (c1 - c0) * live
+    window = np.stack([np.clip(dr, 0, h), np.clip(dr + h, 0, h), np.clip(dc, 0, w), np.clip(dc + w, 0, w)], axis=-1) * live[..., None]
+    inside = np.zeros((n_a, n_a - 1, h, w), dtype=bool)
+    for i, p in zip(*np.nonzero(live)):
+        r0, r1, c0, c1 = window[i, p]
+        inside[i, p, r0:r1, c0:c1] = True
+    n_cells = (window[..., 1] - window[..., 0]) * (window[..., 3] - window[..., 2])
     premap = (n_cells * perc.type_available[slot_arr].sum(axis=-1) * BYTES_PER_FLOAT).sum(axis=1).astype(np.float64)
-    # peers' maps in each receiver's grid, scattered from the sparse maps in one go
-    cc = perc.conf_cells
-    owner = cc.slot // n_t
-    order = np.argsort(owner, kind="stable")
-    bounds = np.searchsorted(owner[order], np.arange(n_a + 1))
-    pairs = [(i, p, j) for i, row in enumerate(slots) for p, j in enumerate(row) if live[i, p]]
-    empty = np.zeros(0, dtype=np.int64)
-    scatter = ((empty,) * 5, np.zeros(0, dtype=np.float32))
-    if pairs and len(order):
-        idx = np.concatenate([order[bounds[j] : bounds[j + 1]] for _, _, j in pairs])
-        cnt = [bounds[j + 1] - bounds[j] for _, _, j in pairs]
-        pi = np.repeat([i for i, _, _ in pairs], cnt)
-        pp = np.repeat([p for _, p, _ in pairs], cnt)
-        pj = owner[idx]
-        r = cc.row[idx] + iy0[pj] - iy0[pi]
-        c = cc.col[idx] + ix0[pj] - ix0[pi]
-        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        scatter = ((pi[ok], pp[ok], cc.slot[idx][ok] % n_t, r[ok], c[ok]), cc.values[idx[ok], 0].astype(np.float32))
-    geo = CommGeometry(slots, live, inside, premap, scatter, (n_a, n_a - 1, n_t, h, w))
+    geo = CommGeometry(slots, live, inside, premap, window, np.stack([dr, dc], axis=-1), perc.type_confidence)
     return geo.with_maps() if maps else geo
 
 
