@@ -134,15 +134,6 @@ class Delivery:
         return self.cells[:, None] & self.sensors[..., None, None]
 
 
-def arrivals(deliveries: list, k: np.ndarray, slot: np.ndarray, sensor: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
-    """(K,) bool: features of `sensor` from `slot` arrive in cell (row, col) of receiver
-    ``deliveries[k]``; all (K,) ints."""
-    if all(d.trimmed is None for d in deliveries):
-        cells = np.stack([d.cells for d in deliveries])  # (R, P, H, W)
-        return cells[k, slot, row, col] & np.stack([d.sensors for d in deliveries])[k, slot, sensor]
-    return np.stack([d.sensor_cells for d in deliveries])[k, slot, sensor, row, col]
-
-
 def deliver(perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config) -> Delivery:
     """Messages to receiver i. request (P, T) bool, regions (P, H, W) ints in {0, 1, 2}."""
     return deliver_all(perc, geo, request[None], regions[None], config, receivers=[i])[0]

@@ -17,45 +17,102 @@ Everything is batched over receivers and peers.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .bev import E, CellSums, cell_sums
-from .comm import CommGeometry, arrivals
+from .comm import CommGeometry
 from .config import Config
 from .perception import FramePerception, decode
 
 
 def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Splat entries each receiver fuses: (entry index, receiver position k, contributor: 0 own, 1 + p peer slot p)."""
+    """Splat entries each receiver fuses: (entry index, receiver position k, contributor: 0 own, 1 + p peer slot p).
+
+    Own entries of every receiver first, then per (receiver, slot) the slot agent's
+    entries whose sensor's features arrive in their cell, each in entry order.
+    """
+    ds = [deliveries[i] for i in receivers]
+    n_r = len(ds)
+    trimmed_of = np.full(n_r, -1, dtype=np.int64)
+    cut = [k for k, d in enumerate(ds) if d.trimmed is not None]
+    trimmed_of[cut] = np.arange(len(cut))
+    n_p, h, w = ds[0].cells.shape
+    trimmed = np.stack([ds[k].trimmed for k in cut]) if cut else np.zeros((0, n_p, ds[0].types.shape[1], h, w), dtype=bool)
     order = np.argsort(perc.entry_agent, kind="stable")
     bounds = np.searchsorted(perc.entry_agent[order], np.arange(len(perc.grids) + 1))
+    gi = [perc.grids[i] for i in receivers]
+    return _select_entries(
+        order,
+        bounds,
+        perc.entry_sensor,
+        perc.splats.row,
+        perc.splats.col,
+        np.array(receivers, dtype=np.int64),
+        np.array([geo.slots[i] for i in receivers], dtype=np.int64).reshape(n_r, -1),
+        np.array([g.iy0 for g in gi], dtype=np.int64),
+        np.array([g.ix0 for g in gi], dtype=np.int64),
+        np.stack([d.cells for d in ds]),
+        np.stack([d.types for d in ds]),
+        trimmed,
+        trimmed_of,
+        ds[0].member,
+    )
 
-    def of(agent: int) -> np.ndarray:
-        return order[bounds[agent] : bounds[agent + 1]]
 
-    idx = [of(i) for i in receivers]
-    rec = [np.full(len(e), k) for k, e in enumerate(idx)]
-    who = [np.zeros(len(e), dtype=np.int64) for e in idx]
-    sent = np.stack([deliveries[i].sensors.any(axis=1) for i in receivers])  # (R, P)
-    ks, ps = np.nonzero(sent)
-    if len(ks):
-        peer_idx = [of(geo.slots[receivers[k]][p]) for k, p in zip(ks.tolist(), ps.tolist())]
-        cnt = [len(e) for e in peer_idx]
-        e = np.concatenate(peer_idx)
-        pk, pp = np.repeat(ks, cnt), np.repeat(ps, cnt)
-        gi = [perc.grids[i] for i in receivers]
-        iy0 = np.array([g.iy0 for g in gi])[pk]
-        ix0 = np.array([g.ix0 for g in gi])[pk]
-        h, w = gi[0].height, gi[0].width
-        r = perc.splats.row[e] - iy0
-        c = perc.splats.col[e] - ix0
-        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        e, pk, pp, r, c = e[ok], pk[ok], pp[ok], r[ok], c[ok]
-        sel = arrivals([deliveries[i] for i in receivers], pk, pp, perc.entry_sensor[e], r, c)
-        idx.append(e[sel])
-        rec.append(pk[sel])
-        who.append(1 + pp[sel])
-    return np.concatenate(idx), np.concatenate(rec), np.concatenate(who)
+def fused_entries_reference(perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plain-loop reference of :func:`fused_entries` on the dense delivered cells per type."""
+    out: list = []
+    for k, i in enumerate(receivers):
+        out += [(m, k, 0) for m in range(len(perc.entry_agent)) if perc.entry_agent[m] == i]
+    for k, i in enumerate(receivers):
+        d, g = deliveries[i], perc.grids[i]
+        inter = d.inter
+        for p, j in enumerate(geo.slots[i]):
+            for m in range(len(perc.entry_agent)):
+                r, c = perc.splats.row[m] - g.iy0, perc.splats.col[m] - g.ix0
+                if perc.entry_agent[m] != j or not (0 <= r < g.height and 0 <= c < g.width):
+                    continue
+                if any(inter[p, t, r, c] and d.member[perc.entry_sensor[m], t] for t in range(inter.shape[1])):
+                    out.append((m, k, 1 + p))
+    e, k, w = (np.array(x, dtype=np.int64) for x in zip(*out)) if out else (np.zeros(0, dtype=np.int64),) * 3
+    return e, k, w
+
+
+@numba.njit(cache=True)
+def _select_entries(order, bounds, sensor, row, col, receivers, slot_agent, iy0, ix0, cells, types, trimmed, trimmed_of, member):
+    """Kernel of :func:`fused_entries`. order/bounds: entries sorted by agent (stable) and
+    each agent's range; cells (R, P, H, W), types (R, P, T): factorised deliveries;
+    trimmed (R', P, T, H, W) for receivers with trimmed_of[k] >= 0; member (S, T)."""
+    n_r, n_p, h, w = cells.shape
+    n_t = types.shape[2]
+    cap = n_r * order.shape[0]
+    out_e = np.empty(cap, dtype=np.int64)
+    out_k = np.empty(cap, dtype=np.int64)
+    out_w = np.empty(cap, dtype=np.int64)
+    n = 0
+    for k in range(n_r):
+        for q in range(bounds[receivers[k]], bounds[receivers[k] + 1]):
+            out_e[n], out_k[n], out_w[n] = order[q], k, 0
+            n += 1
+    for k in range(n_r):
+        tk = trimmed_of[k]
+        for p in range(n_p):
+            j = slot_agent[k, p]
+            for q in range(bounds[j], bounds[j + 1]):
+                m = order[q]
+                r, c = row[m] - iy0[k], col[m] - ix0[k]
+                if r < 0 or r >= h or c < 0 or c >= w or (tk < 0 and not cells[k, p, r, c]):
+                    continue
+                arrives = False
+                for t in range(n_t):
+                    if member[sensor[m], t] and (trimmed[tk, p, t, r, c] if tk >= 0 else types[k, p, t]):
+                        arrives = True
+                        break
+                if arrives:
+                    out_e[n], out_k[n], out_w[n] = m, k, 1 + p
+                    n += 1
+    return out_e[:n], out_k[:n], out_w[:n]
 
 
 def _max_out(cs: CellSums, n_contrib: int) -> CellSums:

@@ -35,7 +35,6 @@ class FramePerception:
     has_sensor: np.ndarray  # (A, S) bool over SENSOR_KINDS
     type_available: np.ndarray  # (A, T) bool: agent has every sensor of type t
     type_confidence: np.ndarray  # (A, T, H, W) float32 in [0, 1]; zeros where unavailable
-    conf_cells: CellSums  # the same maps, sparse: slot = agent * T + type, values (U, 1) confidence
     local_boxes: list  # A x (K_a, 6) own detections [x, y, l, w, yaw, score], world frame
 
     def features(self, agent: int, sensors: list, grid: Grid) -> np.ndarray:
@@ -211,12 +210,11 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
     # evidence of each available (agent, type): the entries of the type's sensors, one bincount
     e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
     cs = cell_sums(sp.select(e_idx), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1)
-    cs = CellSums(cs.slot, cs.row, cs.col, confidence(cs.values), cs.n_slots, cs.height, cs.width)
     conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
-    conf[cs.slot, cs.row, cs.col] = cs.values[:, 0]
+    conf[cs.slot, cs.row, cs.col] = confidence(cs.values[:, 0])
     conf = conf.reshape(n_a, n_t, bev.height, bev.width)
     boxes = decode(cell_sums(sp, e_agent, grids), grids, bev.det_threshold, bev.nms_iou)
-    return FramePerception(frame, grids, det, sp, e_agent, e_sensor, has_sensor, avail, conf, cs, boxes)
+    return FramePerception(frame, grids, det, sp, e_agent, e_sensor, has_sensor, avail, conf, boxes)
 
 
 def type_members(config: Config) -> np.ndarray:

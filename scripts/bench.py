@@ -8,6 +8,12 @@ each frame's action-independent perception is memoised (what training epochs and
 policy sweeps over a bank see), and "cold" with the memo off (every frame's
 sensing, rasterising and decoding paid each step, as in live mode).
 
+Live mode and the raw road step run the same scenes of the test split, one
+episode each in turn, so they see the same traffic and the same machine load;
+only step() is timed (a live reset rebuilds highway-env's road: reported apart).
+The first run in a fresh checkout also compiles the numba kernels (a few
+seconds, before any timing; cached afterwards).
+
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
 """
@@ -32,41 +38,58 @@ def random_actions(env, rng) -> dict:
     return out
 
 
-def env_steps_per_s(env, seconds: float, seed: int) -> tuple[float, float]:
-    """(steps/s, seconds per step spent outside action sampling)."""
+def env_steps_per_s(env, seconds: float, seed: int) -> float:
+    """Env steps/s with random actions over whole episodes (the test split in turn);
+    only step() is timed, resets are not."""
     rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    steps, busy = 0, 0.0
-    end = time.perf_counter() + seconds
-    while time.perf_counter() < end:
-        if not env.agents:
+    steps, busy, k = 0, 0.0, 0
+    while busy < seconds:
+        env.reset(seed=seed, options={"episode": k % env.n_episodes})
+        k += 1
+        while env.agents:
+            actions = random_actions(env, rng)
             t0 = time.perf_counter()
-            env.reset()
+            env.step(actions)
             busy += time.perf_counter() - t0
-        actions = random_actions(env, rng)
-        t0 = time.perf_counter()
-        env.step(actions)
-        busy += time.perf_counter() - t0
-        steps += 1
-    return steps / busy, busy / steps
+            steps += 1
+    return steps / busy
 
 
-def road_steps_per_s(scenario: str, seconds: float, seed: int, overrides: dict) -> float:
-    cfg = hc.make_config(scenario, **overrides)
+def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
+    """Live env steps and raw highway-env road steps (``road.act(); road.step(dt)``) on
+    the same scenes, episode by episode in turn, so both see the same traffic and the
+    same machine load. Times step() only; live resets are reported apart."""
+    env = hc.parallel_env(scenario, scene={"mode": "live", "split": "test"})
+    cfg = env.config
     scene = LiveScene(cfg)
-    steps, busy = 0, 0.0
-    episode = 0
-    end = time.perf_counter() + seconds
-    while time.perf_counter() < end:
-        scene.reset(cfg.scene.split_seed_start() + episode)
-        episode += 1
+    rng = np.random.default_rng(seed)
+    t_live = t_road = t_reset = 0.0
+    n_live = n_road = k = 0
+    while t_live + t_road < 2 * seconds:
+        t0 = time.perf_counter()
+        env.reset(seed=seed, options={"episode": k % env.n_episodes})
+        t_reset += time.perf_counter() - t0
+        while env.agents:
+            actions = random_actions(env, rng)
+            t0 = time.perf_counter()
+            env.step(actions)
+            t_live += time.perf_counter() - t0
+            n_live += 1
+        scene.reset(cfg.scene.split_seed_start() + k % env.n_episodes)
         for _ in range(cfg.episode.max_cycles):
             t0 = time.perf_counter()
             scene.road.act()
             scene.road.step(cfg.scene.frame_dt_s)
-            busy += time.perf_counter() - t0
-            steps += 1
-    return steps / busy
+            t_road += time.perf_counter() - t0
+            n_road += 1
+        k += 1
+    return {
+        "live_steps_per_s": n_live / t_live,
+        "highway_road_steps_per_s": n_road / t_road,
+        "live_cost_ratio": (t_live / n_live) / (t_road / n_road),
+        "live_reset_ms": 1000 * t_reset / k,
+        "episodes": k,
+    }
 
 
 def main() -> None:
@@ -76,25 +99,20 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="seed of the episodes and the random actions")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = ap.parse_args()
-    over = {"scene": {"split": "test"}}
     replay_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test"})
     rng = np.random.default_rng(args.seed)
     for k in range(replay_env.n_episodes):  # builds / loads the bank and fills the memo, untimed
         replay_env.reset(seed=args.seed, options={"episode": k})
         while replay_env.agents:
             replay_env.step(random_actions(replay_env, rng))
-    replay, _ = env_steps_per_s(replay_env, args.seconds, args.seed)
+    replay = env_steps_per_s(replay_env, args.seconds, args.seed)
     cold_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test", "replay_cache_frames": 0})
-    cold, _ = env_steps_per_s(cold_env, args.seconds, args.seed)
-    live, _ = env_steps_per_s(hc.parallel_env(args.scenario, scene={"mode": "live", "split": "test"}), args.seconds, args.seed)
-    road = road_steps_per_s(args.scenario, args.seconds, args.seed, over)
+    cold = env_steps_per_s(cold_env, args.seconds, args.seed)
     res = {
         "scenario": args.scenario,
         "replay_steps_per_s": replay,
         "replay_cold_steps_per_s": cold,
-        "live_steps_per_s": live,
-        "highway_road_steps_per_s": road,
-        "live_cost_ratio": road / live,  # live step time / raw road step time
+        **live_vs_road(args.scenario, args.seconds, args.seed),
         "vehicles": hc.make_config(args.scenario).scene.vehicles_count + 1,
     }
     if args.json:
@@ -109,7 +127,8 @@ def main() -> None:
     )
     for name, key in rows:
         print(f"{name:<42}{res[key]:>10.1f}{1000 / res[key]:>10.2f}")
-    print(f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  ({res['vehicles']} vehicles)")
+    print(f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  ({res['vehicles']} vehicles, same {res['episodes']} scenes in turn)")
+    print(f"live reset (highway-env reset + scene setup, not in the step cost): {res['live_reset_ms']:.0f} ms per episode")
 
 
 if __name__ == "__main__":

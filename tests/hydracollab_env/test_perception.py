@@ -1,12 +1,13 @@
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import live_frame, synthetic_frame
 from hydracollab_env import make_config
 from hydracollab_env.bev import rasterise_reference
-from hydracollab_env.comm import comm_geometry, deliver
-from hydracollab_env.fusion import fuse
+from hydracollab_env.comm import comm_geometry, deliver, deliver_all
+from hydracollab_env.fusion import fuse, fused_entries, fused_entries_reference
 from hydracollab_env.metrics import frame_ap, rotated_iou
 from hydracollab_env.perception import decode_reference, nms, nms_keep, nms_reference, perceive
 
@@ -103,3 +104,22 @@ def test_max_fusion_does_not_accumulate_evidence():
     perc = perceive(f, cfg)
     inter = fuse(perc, *_receive(cfg, perc, 2), cfg)
     assert not [b for b in inter[0] if np.hypot(b[0] - 30, b[1] - 4) < 1.0]
+
+
+@pytest.mark.parametrize("budget", [None, 3e4])
+def test_compiled_entry_selection_agrees_with_plain_loop(budget):
+    cfg = make_config("v2xr", comm={"budget_bytes": budget})
+    perc = perceive(live_frame(cfg, 1_000_002, 2), cfg)
+    geo = comm_geometry(perc, cfg)
+    rng = np.random.default_rng(5)
+    n_a, n_t = len(perc.grids), len(cfg.feature_types)
+    req = rng.random((n_a, n_a - 1, n_t)) < 0.5
+    reg = rng.integers(0, 3, (n_a, n_a - 1, cfg.bev.height, cfg.bev.width))
+    ds = deliver_all(perc, geo, req, reg, cfg)
+    assert (budget is None) == all(d.trimmed is None for d in ds)
+    receivers = [0, 2, 3, 4]
+    got = fused_entries(perc, geo, receivers, ds)
+    want = fused_entries_reference(perc, geo, receivers, ds)
+    assert len(got[0]) > len(perc.entry_agent) // 2
+    for g, w in zip(got, want):
+        assert np.array_equal(g, w)
