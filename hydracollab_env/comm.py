@@ -23,6 +23,7 @@ import dataclasses
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .config import Config
@@ -52,17 +53,29 @@ class CommGeometry:
     def dense_peer_maps(self) -> np.ndarray:
         """A fresh dense copy of the peers' maps in each receiver's grid: cell (r, c) of
         i's grid is cell (r - dr, c - dc) of the slot's grid (lossless: one lattice)."""
-        n_a, n_t, h, w = self.own_maps.shape
-        out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
-        for i, p in zip(*np.nonzero(self.live)):
-            r0, r1, c0, c1 = self.window[i, p]
-            dr, dc = self.shift[i, p]
-            out[i, p, :, r0:r1, c0:c1] = self.own_maps[self.slots[i][p], :, r0 - dr : r1 - dr, c0 - dc : c1 - dc]
-        return out
+        return _shifted_maps(self.own_maps, np.array(self.slots, dtype=np.int64).reshape(len(self.slots), -1), self.live, self.window, self.shift)
 
     def with_maps(self) -> "CommGeometry":
         """This geometry with fresh dense peer maps (what observations hand out)."""
         return dataclasses.replace(self, peer_conf=self.dense_peer_maps())
+
+
+@numba.njit(cache=True)
+def _shifted_maps(own: np.ndarray, slot_agent: np.ndarray, live: np.ndarray, window: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """(A, P, T, H, W) float32: each live slot's maps own[slot agent] (A, T, H, W) moved into
+    the receiver's grid over its window, zeros elsewhere."""
+    n_a, n_t, h, w = own.shape
+    out = np.zeros((n_a, slot_agent.shape[1], n_t, h, w), dtype=np.float32)
+    for i in range(n_a):
+        for p in range(slot_agent.shape[1]):
+            if not live[i, p]:
+                continue
+            j, dr, dc = slot_agent[i, p], shift[i, p, 0], shift[i, p, 1]
+            for t in range(n_t):
+                for r in range(window[i, p, 0], window[i, p, 1]):
+                    for c in range(window[i, p, 2], window[i, p, 3]):
+                        out[i, p, t, r, c] = own[j, t, r - dr, c - dc]
+    return out
 
 
 def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> CommGeometry:
@@ -181,23 +194,43 @@ def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, r
 def _late_boxes(perc: FramePerception, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
     """Per receiver, per slot: the slot's own boxes whose centres lie in cells of the receiver's grid marked 1."""
     n_a = len(perc.grids)
-    h, w = regions.shape[-2:]
     boxes = np.concatenate(perc.local_boxes)
-    owner = np.repeat(np.arange(n_a), [len(b) for b in perc.local_boxes])
-    slot_of = np.full((n_a, n_a), -1)
-    for i, row in enumerate(geo.slots):
-        slot_of[i, row] = np.arange(n_a - 1)
-    rec = np.array(receivers)
-    p = slot_of[rec][:, owner]  # (R, K) slot of each box's owner, -1 for the receiver itself
-    iy0 = np.array([perc.grids[i].iy0 for i in receivers])[:, None]
-    ix0 = np.array([perc.grids[i].ix0 for i in receivers])[:, None]
+    bounds = np.cumsum([0] + [len(b) for b in perc.local_boxes]).astype(np.int64)
     cell = perc.grids[0].cell
-    rows = np.floor(boxes[:, 1] / cell).astype(np.int64)[None] - iy0
-    cols = np.floor(boxes[:, 0] / cell).astype(np.int64)[None] - ix0
-    ok = (p >= 0) & (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-    kk, bb = np.nonzero(ok)
-    ok[kk, bb] = geo.live[rec[kk], p[kk, bb]] & (regions[kk, p[kk, bb], rows[kk, bb], cols[kk, bb]] == 1)
-    return [[boxes[ok[k] & (p[k] == q)] for q in range(n_a - 1)] for k in range(len(receivers))]
+    idx, cuts = _late_select(
+        np.floor(boxes[:, 1] / cell).astype(np.int64),
+        np.floor(boxes[:, 0] / cell).astype(np.int64),
+        bounds,
+        np.array([geo.slots[i] for i in receivers], dtype=np.int64).reshape(len(receivers), -1),
+        np.array([perc.grids[i].iy0 for i in receivers], dtype=np.int64),
+        np.array([perc.grids[i].ix0 for i in receivers], dtype=np.int64),
+        geo.live[receivers],
+        np.ascontiguousarray(regions),
+    )
+    return [[boxes[idx[cuts[k, q] : cuts[k, q + 1]]] for q in range(n_a - 1)] for k in range(len(receivers))]
+
+
+@numba.njit(cache=True)
+def _late_select(row, col, bounds, slot_agent, iy0, ix0, live, regions):
+    """Kernel of :func:`_late_boxes`: boxes (K,) of agent j at bounds[j]:bounds[j + 1], global
+    lattice cell (row, col) -> box indices grouped by (receiver k, slot q) in box order, and
+    cuts (R, P + 1): group (k, q) is idx[cuts[k, q]:cuts[k, q + 1]]."""
+    n_r, n_p, h, w = regions.shape
+    idx = np.empty(n_r * row.shape[0], dtype=np.int64)
+    cuts = np.zeros((n_r, n_p + 1), dtype=np.int64)
+    n = 0
+    for k in range(n_r):
+        cuts[k, 0] = n
+        for q in range(n_p):
+            j = slot_agent[k, q]
+            if live[k, q]:
+                for b in range(bounds[j], bounds[j + 1]):
+                    r, c = row[b] - iy0[k], col[b] - ix0[k]
+                    if 0 <= r < h and 0 <= c < w and regions[k, q, r, c] == 1:
+                        idx[n] = b
+                        n += 1
+            cuts[k, q + 1] = n
+    return idx[:n], cuts
 
 
 def _trim(geo: CommGeometry, i: int, inter: np.ndarray, late: list, d_l: np.ndarray, d_b: float, budget: float):

@@ -76,6 +76,23 @@ def test_late_bytes_count_the_peers_boxes_in_late_cells(scene_perception):
         assert grid.contains(b[:, :2]).all()
 
 
+def test_late_boxes_agree_with_a_plain_loop_over_random_regions(scene_perception):
+    cfg, perc, geo = scene_perception
+    rng = np.random.default_rng(11)
+    for i, row in enumerate(geo.slots):
+        req, reg = _action(cfg, 4)
+        reg = rng.integers(0, 3, reg.shape)
+        d = deliver(perc, geo, i, req, reg, cfg)
+        g = perc.grids[i]
+        for p, j in enumerate(row):
+            want = []
+            for b in perc.local_boxes[j]:
+                r, c = int(np.floor(b[1] / g.cell)) - g.iy0, int(np.floor(b[0] / g.cell)) - g.ix0
+                if geo.live[i, p] and 0 <= r < g.height and 0 <= c < g.width and reg[p, r, c] == 1:
+                    want.append(b)
+            assert np.array_equal(d.late[p], np.array(want).reshape(-1, 6))
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 256.0, 1e4, 1e5, 1e6]), st.integers(0, 4))
 def test_bytes_never_exceed_the_budget_whatever_the_action(scene_perception, seed, budget, receiver):
@@ -107,7 +124,7 @@ def test_budget_trims_lowest_sender_confidence_first(scene_perception):
     assert kept.min() >= dropped.max()
 
 
-def test_sparse_peer_maps_equal_the_plain_warp_of_each_peer_map(scene_perception):
+def test_shifted_peer_maps_equal_the_plain_warp_of_each_peer_map(scene_perception):
     cfg, perc, geo = scene_perception
     for i, row in enumerate(geo.slots):
         for p, j in enumerate(row):
