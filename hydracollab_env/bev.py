@@ -93,7 +93,6 @@ def warp(src: np.ndarray, src_grid: Grid, dst_grid: Grid) -> np.ndarray:
     return out
 
 
-_OFFSETS = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
 
 
 @dataclass(frozen=True)
@@ -116,18 +115,44 @@ class Splats:
 
 def splat(det: np.ndarray, cell: float, geometry_weight: np.ndarray) -> Splats:
     """Detections (K, 6) world frame, geometry weights (K,) -> their 9·K splat entries."""
-    k_n = len(det)
-    r = np.floor(det[:, 1] / cell).astype(np.int64)[:, None] + _OFFSETS[None, :, 0]  # (K, 9)
-    c = np.floor(det[:, 0] / cell).astype(np.int64)[:, None] + _OFFSETS[None, :, 1]
-    dx = det[:, 0:1] - (c + 0.5) * cell
-    dy = det[:, 1:2] - (r + 0.5) * cell
-    d2 = (dx**2 + dy**2) / (SPLAT_SIGMA_CELLS * cell) ** 2
-    k = np.exp(-0.5 * (d2 - d2.min(axis=1, keepdims=True)))  # nearest cell weight 1
-    ev = -np.log1p(-det[:, 5:6]) * k
-    g = ev * np.asarray(geometry_weight, dtype=np.float64).reshape(-1, 1)
-    two = 2.0 * det[:, 4:5]
-    values = np.stack([ev, g, g * dx, g * dy, g * det[:, 2:3], g * det[:, 3:4], g * np.cos(two), g * np.sin(two)], axis=-1)
-    return Splats(r.ravel(), c.ravel(), np.repeat(np.arange(k_n), 9), values.reshape(k_n * 9, N_CHANNELS))
+    det = np.ascontiguousarray(det, dtype=np.float64)
+    weight = np.ascontiguousarray(np.broadcast_to(np.asarray(geometry_weight, dtype=np.float64), (len(det),)))
+    row, col, values = _splat_entries(det, float(cell), weight, SPLAT_SIGMA_CELLS)
+    return Splats(row, col, np.repeat(np.arange(len(det)), 9), values)
+
+
+@numba.njit(cache=True)
+def _splat_entries(det, cell, weight, sigma_cells):
+    """Kernel of :func:`splat`: rows, cols (9K,) and channel values (9K, N_CHANNELS); entry
+    9k + 3(dr + 1) + (dc + 1) is detection k's cell offset (dr, dc)."""
+    k_n = det.shape[0]
+    row = np.empty(9 * k_n, dtype=np.int64)
+    col = np.empty(9 * k_n, dtype=np.int64)
+    values = np.empty((9 * k_n, 8))
+    d2 = np.empty(9)
+    s2 = (sigma_cells * cell) ** 2
+    for k in range(k_n):
+        x, y = det[k, 0], det[k, 1]
+        r0, c0 = np.int64(np.floor(y / cell)), np.int64(np.floor(x / cell))
+        for o in range(9):
+            dx = x - (c0 + o % 3 - 1 + 0.5) * cell
+            dy = y - (r0 + o // 3 - 1 + 0.5) * cell
+            d2[o] = (dx**2 + dy**2) / s2
+        d_min = d2.min()
+        ev0 = -np.log1p(-det[k, 5])
+        cos2, sin2 = np.cos(2.0 * det[k, 4]), np.sin(2.0 * det[k, 4])
+        for o in range(9):
+            m = 9 * k + o
+            row[m], col[m] = r0 + o // 3 - 1, c0 + o % 3 - 1
+            dx = x - (col[m] + 0.5) * cell
+            dy = y - (row[m] + 0.5) * cell
+            ev = ev0 * np.exp(-0.5 * (d2[o] - d_min))
+            g = ev * weight[k]
+            values[m, 0], values[m, 1] = ev, g
+            values[m, 2], values[m, 3] = g * dx, g * dy
+            values[m, 4], values[m, 5] = g * det[k, 2], g * det[k, 3]
+            values[m, 6], values[m, 7] = g * cos2, g * sin2
+    return row, col, values
 
 
 @dataclass(frozen=True)

@@ -53,29 +53,17 @@ class CommGeometry:
     def dense_peer_maps(self) -> np.ndarray:
         """A fresh dense copy of the peers' maps in each receiver's grid: cell (r, c) of
         i's grid is cell (r - dr, c - dc) of the slot's grid (lossless: one lattice)."""
-        return _shifted_maps(self.own_maps, np.array(self.slots, dtype=np.int64).reshape(len(self.slots), -1), self.live, self.window, self.shift)
+        n_a, n_t, h, w = self.own_maps.shape
+        out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+        for i, p in zip(*np.nonzero(self.live)):
+            r0, r1, c0, c1 = self.window[i, p]
+            dr, dc = self.shift[i, p]
+            out[i, p, :, r0:r1, c0:c1] = self.own_maps[self.slots[i][p], :, r0 - dr : r1 - dr, c0 - dc : c1 - dc]
+        return out
 
     def with_maps(self) -> "CommGeometry":
         """This geometry with fresh dense peer maps (what observations hand out)."""
         return dataclasses.replace(self, peer_conf=self.dense_peer_maps())
-
-
-@numba.njit(cache=True)
-def _shifted_maps(own: np.ndarray, slot_agent: np.ndarray, live: np.ndarray, window: np.ndarray, shift: np.ndarray) -> np.ndarray:
-    """(A, P, T, H, W) float32: each live slot's maps own[slot agent] (A, T, H, W) moved into
-    the receiver's grid over its window, zeros elsewhere."""
-    n_a, n_t, h, w = own.shape
-    out = np.zeros((n_a, slot_agent.shape[1], n_t, h, w), dtype=np.float32)
-    for i in range(n_a):
-        for p in range(slot_agent.shape[1]):
-            if not live[i, p]:
-                continue
-            j, dr, dc = slot_agent[i, p], shift[i, p, 0], shift[i, p, 1]
-            for t in range(n_t):
-                for r in range(window[i, p, 0], window[i, p, 1]):
-                    for c in range(window[i, p, 2], window[i, p, 3]):
-                        out[i, p, t, r, c] = own[j, t, r - dr, c - dc]
-    return out
 
 
 def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> CommGeometry:

@@ -95,25 +95,9 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, e
     """Sparse feature maps -> per map boxes (K, 6): confidence peaks >= threshold
     (a cell at least as confident as its 8 neighbours), with `extra` boxes per map
     added (e.g. late boxes), then rotated NMS per map (skipped if nms_iou is None)."""
-    ev = cs.values[:, E]
-    c = confidence(ev)
-    peak = (c >= threshold) & (cs.values[:, G] > 0) & (ev >= _neighbour_max(cs.slot, cs.row, cs.col, ev, cs.n_slots, cs.height, cs.width))
-    a, rows, cols, f, c = cs.slot[peak], cs.row[peak], cs.col[peak], cs.values[peak], c[peak]
-    g = f[:, G]
-    cell = grids[0].cell
-    ix0 = np.array([gr.ix0 for gr in grids])[a]
-    iy0 = np.array([gr.iy0 for gr in grids])[a]
-    boxes = np.stack(
-        [
-            (ix0 + cols + 0.5) * cell + f[:, GX] / g,
-            (iy0 + rows + 0.5) * cell + f[:, GY] / g,
-            f[:, GL] / g,
-            f[:, GW] / g,
-            0.5 * np.arctan2(f[:, GS], f[:, GC]),
-            c,
-        ],
-        axis=1,
-    )
+    ix0 = np.array([gr.ix0 for gr in grids], dtype=np.int64)
+    iy0 = np.array([gr.iy0 for gr in grids], dtype=np.int64)
+    boxes, a = _peak_boxes(cs.slot, cs.row, cs.col, np.ascontiguousarray(cs.values), cs.n_slots, cs.height, cs.width, ix0, iy0, grids[0].cell, threshold)
     if extra is not None:
         boxes = np.concatenate([boxes] + list(extra))
         a = np.concatenate([a, np.repeat(np.arange(len(extra)), [len(b) for b in extra])])
@@ -127,15 +111,31 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, e
 
 
 @numba.njit(cache=True)
-def _neighbour_max(slot: np.ndarray, row: np.ndarray, col: np.ndarray, ev: np.ndarray, n_slots: int, height: int, width: int) -> np.ndarray:
-    """(U,) max evidence over each occupied cell's 3x3 neighbourhood (itself included) in its map."""
+def _peak_boxes(slot, row, col, values, n_slots, height, width, ix0, iy0, cell, threshold):
+    """Kernel of :func:`decode` before NMS: boxes (K, 6) world frame and their map (K,) of the
+    occupied cells (U,) whose confidence reaches `threshold`, with geometry weight, and at
+    least the evidence of each of their 8 neighbours (map k's grid origin: ix0[k], iy0[k])."""
     pad = np.zeros((n_slots, height + 2, width + 2))
     for u in range(slot.shape[0]):
-        pad[slot[u], row[u] + 1, col[u] + 1] = ev[u]
-    out = np.empty(slot.shape[0])
+        pad[slot[u], row[u] + 1, col[u] + 1] = values[u, E]
+    boxes = np.empty((slot.shape[0], 6))
+    owner = np.empty(slot.shape[0], dtype=np.int64)
+    n = 0
     for u in range(slot.shape[0]):
-        out[u] = pad[slot[u], row[u] : row[u] + 3, col[u] : col[u] + 3].max()
-    return out
+        ev, g = values[u, E], values[u, G]
+        c = -np.expm1(-ev)
+        if c < threshold or g <= 0 or ev < pad[slot[u], row[u] : row[u] + 3, col[u] : col[u] + 3].max():
+            continue
+        f = values[u]
+        boxes[n, 0] = (ix0[slot[u]] + col[u] + 0.5) * cell + f[GX] / g
+        boxes[n, 1] = (iy0[slot[u]] + row[u] + 0.5) * cell + f[GY] / g
+        boxes[n, 2] = f[GL] / g
+        boxes[n, 3] = f[GW] / g
+        boxes[n, 4] = 0.5 * np.arctan2(f[GS], f[GC])
+        boxes[n, 5] = c
+        owner[n] = slot[u]
+        n += 1
+    return boxes[:n], owner[:n]
 
 
 def decode_reference(feature: np.ndarray, grid: Grid, threshold: float) -> np.ndarray:
