@@ -66,7 +66,7 @@ def box_corners(boxes: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _corners_into(box: np.ndarray, cx: float, cy: float, out: np.ndarray) -> None:
+def corners_into(box: np.ndarray, cx: float, cy: float, out: np.ndarray) -> None:
     """Corners (4, 2) of one box [x, y, l, w, yaw, ...] relative to (cx, cy), ccw, as :func:`box_corners`."""
     c, s = math.cos(box[4]), math.sin(box[4])
     hl, hw = box[2] / 2, box[3] / 2
@@ -118,8 +118,8 @@ def box_pair_iou(a: np.ndarray, b: np.ndarray, pa: np.ndarray, pb: np.ndarray) -
     B's edges inside A; its area is the boundary integral of x dy (Green). Corners
     are taken relative to A's centre for precision.
     """
-    _corners_into(a, a[0], a[1], pa)
-    _corners_into(b, a[0], a[1], pb)
+    corners_into(a, a[0], a[1], pa)
+    corners_into(b, a[0], a[1], pb)
     inter = max(_edges_inside(pa, pb, True) + _edges_inside(pb, pa, False), 0.0)
     union = a[2] * a[3] + b[2] * b[3] - inter
     return inter / max(union, 1e-12) if union > 0 else 0.0

@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from .config import CAMERAS, SENSOR_KINDS, Config
-from .metrics import box_corners
+from .metrics import corners_into
 from .scene import Frame, RoadLayout, road_layout
 
 
@@ -56,13 +56,27 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 
 
 def _angular_extent(boxes: np.ndarray, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Boxes (N, 5) seen from origins (A, >=2) -> distance, bearing, lo, hi, each (A, N)."""
-    rel = boxes[None, :, :2] - origins[:, None, :2]
-    dist = np.hypot(rel[..., 0], rel[..., 1])
-    bearing = np.arctan2(rel[..., 1], rel[..., 0])
-    corners = box_corners(boxes)[None] - origins[:, None, None, :2]  # (A, N, 4, 2)
-    delta = _wrap(np.arctan2(corners[..., 1], corners[..., 0]) - bearing[..., None])
-    return dist, bearing, delta.min(axis=-1), delta.max(axis=-1)
+    """Boxes (N, >=5) seen from origins (A, >=2) -> distance, bearing, lo, hi, each (A, N):
+    centre distance (m) and world bearing (rad), and the corners' bearings relative to it."""
+    return _extent_kernel(np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(origins[:, :2], dtype=np.float64))
+
+
+@numba.njit(cache=True)
+def _extent_kernel(boxes, origins):
+    n_a, n = origins.shape[0], boxes.shape[0]
+    dist, bearing = np.empty((n_a, n)), np.empty((n_a, n))
+    lo, hi = np.empty((n_a, n)), np.empty((n_a, n))
+    corners = np.empty((4, 2))
+    for a in range(n_a):
+        for t in range(n):
+            rx, ry = boxes[t, 0] - origins[a, 0], boxes[t, 1] - origins[a, 1]
+            dist[a, t], bearing[a, t] = np.hypot(rx, ry), np.arctan2(ry, rx)
+            corners_into(boxes[t], origins[a, 0], origins[a, 1], corners)
+            lo[a, t], hi[a, t] = np.inf, -np.inf
+            for k in range(4):
+                delta = (np.arctan2(corners[k, 1], corners[k, 0]) - bearing[a, t] + np.pi) % (2 * np.pi) - np.pi
+                lo[a, t], hi[a, t] = min(lo[a, t], delta), max(hi[a, t], delta)
+    return dist, bearing, lo, hi
 
 
 def _with_buildings(frame: Frame, layout: RoadLayout | None) -> tuple[np.ndarray, np.ndarray]:
