@@ -202,26 +202,52 @@ def road_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarra
 def edge_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray, offset: float, spread: float) -> tuple[np.ndarray, np.ndarray]:
     """Points along the road edges within the square of half-side reach around each agent,
     `offset` m outside the edge, spread N(0, spread) across it -> xy (K, 2), agent (K,)."""
-    p0, p1, out_side = layout.edges[:, :2], layout.edges[:, 2:4], layout.edges[:, 4]
-    d = p1 - p0  # (E, 2)
-    with np.errstate(divide="ignore", invalid="ignore"):  # Liang-Barsky clip of every edge to every square
-        ta = (centres[:, None, :2] - reach[:, None, None] - p0[None]) / d[None]
-        tb = (centres[:, None, :2] + reach[:, None, None] - p0[None]) / d[None]
-    inside = (p0[None] >= centres[:, None, :2] - reach[:, None, None]) & (p0[None] <= centres[:, None, :2] + reach[:, None, None])
-    flat = d[None] == 0
-    t0 = np.where(flat, np.where(inside, 0.0, 1.0), np.minimum(ta, tb)).max(axis=2).clip(0.0, 1.0)  # (A, E)
-    t1 = np.where(flat, np.where(inside, 1.0, 0.0), np.maximum(ta, tb)).min(axis=2).clip(0.0, 1.0)
-    length = np.maximum(t1 - t0, 0.0) * np.hypot(d[:, 0], d[:, 1])[None]
+    edges = np.ascontiguousarray(layout.edges, dtype=np.float64)
+    t0, t1, length = _edge_windows(edges, np.ascontiguousarray(centres[:, :2], dtype=np.float64), np.asarray(reach, dtype=np.float64))
     counts = np.where(length.sum(axis=1) > 0, counts, 0)
     src = np.repeat(np.arange(len(counts)), counts)
     which = _pick(rng, length[src])
     across = rng.normal(0.0, spread, len(src))
     t = t0[src, which] + rng.random(len(src)) * (t1 - t0)[src, which]
-    e = which
-    unit = d[e] / np.hypot(d[e, 0], d[e, 1])[:, None]
-    left = np.stack([-unit[:, 1], unit[:, 0]], axis=1)
-    xy = p0[e] + t[:, None] * d[e] + left * (out_side[e] * offset + across)[:, None]
-    return xy, src
+    return _edge_offset_points(edges, which, t, across, offset), src
+
+
+@numba.njit(cache=True)
+def _edge_windows(edges, centres, reach):
+    """Liang-Barsky clip of every edge segment [x0, y0, x1, y1, ...] (E,) to every agent's
+    square (A,) -> t0, t1 (A, E) in [0, 1] and the clipped lengths (A, E), m."""
+    n_a, n_e = centres.shape[0], edges.shape[0]
+    t0, t1, length = np.empty((n_a, n_e)), np.empty((n_a, n_e)), np.empty((n_a, n_e))
+    for a in range(n_a):
+        for e in range(n_e):
+            lo, hi = -np.inf, np.inf
+            for ax in range(2):
+                p0, d = edges[e, ax], edges[e, 2 + ax] - edges[e, ax]
+                box_lo, box_hi = centres[a, ax] - reach[a], centres[a, ax] + reach[a]
+                if d == 0:
+                    inside = p0 >= box_lo and p0 <= box_hi
+                    lo, hi = max(lo, 0.0 if inside else 1.0), min(hi, 1.0 if inside else 0.0)
+                else:
+                    ta, tb = (box_lo - p0) / d, (box_hi - p0) / d
+                    lo, hi = max(lo, min(ta, tb)), min(hi, max(ta, tb))
+            t0[a, e], t1[a, e] = min(max(lo, 0.0), 1.0), min(max(hi, 0.0), 1.0)
+            length[a, e] = max(t1[a, e] - t0[a, e], 0.0) * np.hypot(edges[e, 2] - edges[e, 0], edges[e, 3] - edges[e, 1])
+    return t0, t1, length
+
+
+@numba.njit(cache=True)
+def _edge_offset_points(edges, which, t, across, offset):
+    """(K, 2) points at parameter t (K,) along edges[which] (K,), moved out of the road by
+    `offset` (the edge's outward side, column 4) plus `across` (K,) m."""
+    xy = np.empty((which.shape[0], 2))
+    for k in range(which.shape[0]):
+        e = which[k]
+        dx, dy = edges[e, 2] - edges[e, 0], edges[e, 3] - edges[e, 1]
+        norm = np.hypot(dx, dy)
+        shift = edges[e, 4] * offset + across[k]
+        xy[k, 0] = edges[e, 0] + t[k] * dx + (-(dy / norm)) * shift
+        xy[k, 1] = edges[e, 1] + t[k] * dy + (dx / norm) * shift
+    return xy
 
 
 def camera_view(frame: Frame, mount_heights: np.ndarray, target_z: np.ndarray, azimuth: float, depression: float, hfov: float, vfov: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -255,22 +281,40 @@ def _detect(rng: np.random.Generator, frame: Frame, p_det: np.ndarray, sigma_xy:
     n_a, n = p_det.shape
     u = rng.random((n_a, n))
     z = rng.normal(size=(n_a, n, 6))
-    gt = frame.boxes[None]
-    det = np.empty((n_a, n, 6))
     if len(sigma_xy) == 1:
-        det[..., 0] = gt[..., 0] + sigma_xy[0] * z[..., 0]
-        det[..., 1] = gt[..., 1] + sigma_xy[0] * z[..., 1]
-    else:
-        s1, d1, s2, d2 = sigma_xy
-        shift = (s1 * z[..., 0])[..., None] * d1 + (s2 * z[..., 1])[..., None] * d2
-        det[..., 0] = gt[..., 0] + shift[..., 0]
-        det[..., 1] = gt[..., 1] + shift[..., 1]
-    det[..., 2] = np.maximum(gt[..., 2] + size_sigma * z[..., 2], 0.5)
-    det[..., 3] = np.maximum(gt[..., 3] + 0.5 * size_sigma * z[..., 3], 0.4)
-    det[..., 4] = gt[..., 4] + yaw_sigma * z[..., 4]
-    det[..., 5] = np.clip(score * np.exp(0.15 * z[..., 5]), 0.02, 0.98)
-    aa, tt = np.nonzero(u < p_det)
-    return det[aa, tt], aa, tt
+        along = np.broadcast_to(np.array([1.0, 0.0]), (n_a, n, 2))
+        sigma_xy = (sigma_xy[0], along, sigma_xy[0], along[..., ::-1])
+    s1, d1, s2, d2 = (np.ascontiguousarray(x, dtype=np.float64) for x in sigma_xy)
+    return _noisy_copies(frame.boxes, u, z, p_det, s1, d1, s2, d2, size_sigma, yaw_sigma, np.ascontiguousarray(score, dtype=np.float64))
+
+
+@numba.njit(cache=True)
+def _noisy_copies(gt, u, z, p_det, s1, d1, s2, d2, size_sigma, yaw_sigma, score):
+    """Kernel of :func:`_detect`: target t is detected by agent a when u[a, t] < p_det[a, t];
+    its centre moves by s1·z0 along d1 plus s2·z1 along d2, size, yaw and score get noise."""
+    n_a, n = p_det.shape
+    k_n = 0
+    for a in range(n_a):
+        for t in range(n):
+            k_n += u[a, t] < p_det[a, t]
+    det = np.empty((k_n, 6))
+    agent = np.empty(k_n, dtype=np.int64)
+    target = np.empty(k_n, dtype=np.int64)
+    k = 0
+    for a in range(n_a):
+        for t in range(n):
+            if not u[a, t] < p_det[a, t]:
+                continue
+            zz = z[a, t]
+            det[k, 0] = gt[t, 0] + ((s1[a, t] * zz[0]) * d1[a, t, 0] + (s2[a, t] * zz[1]) * d2[a, t, 0])
+            det[k, 1] = gt[t, 1] + ((s1[a, t] * zz[0]) * d1[a, t, 1] + (s2[a, t] * zz[1]) * d2[a, t, 1])
+            det[k, 2] = max(gt[t, 2] + size_sigma * zz[2], 0.5)
+            det[k, 3] = max(gt[t, 3] + 0.5 * size_sigma * zz[3], 0.4)
+            det[k, 4] = gt[t, 4] + yaw_sigma * zz[4]
+            det[k, 5] = min(max(score[a, t] * np.exp(0.15 * zz[5]), 0.02), 0.98)
+            agent[k], target[k] = a, t
+            k += 1
+    return det, agent, target
 
 
 def _visible_term(vis: Visibility, min_visible: float) -> np.ndarray:
