@@ -54,11 +54,6 @@ class Grid:
         c = self.cell
         return (self.ix0 * c, (self.ix0 + self.width) * c, self.iy0 * c, (self.iy0 + self.height) * c)
 
-    def contains(self, xy: np.ndarray) -> np.ndarray:
-        """(K, 2) world points -> (K,) bool inside the grid."""
-        x0, x1, y0, y1 = self.extent
-        return (xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1)
-
     def cell_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K, 2) world points -> (rows, cols) int arrays (may lie outside the grid)."""
         cols = np.floor(xy[:, 0] / self.cell).astype(np.int64) - self.ix0
@@ -109,8 +104,9 @@ class Splats:
     source: np.ndarray  # (M,) int index of the detection the entry comes from
     values: np.ndarray  # (M, N_CHANNELS) float64 channel contributions
 
-    def select(self, mask: np.ndarray) -> "Splats":
-        return Splats(self.row[mask], self.col[mask], self.source[mask], self.values[mask])
+    def select(self, mask: np.ndarray, channels: int = N_CHANNELS) -> "Splats":
+        """The entries picked by `mask` (bool or indices), with their first `channels` channels."""
+        return Splats(self.row[mask], self.col[mask], self.source[mask], self.values[mask, :channels])
 
 
 def splat(det: np.ndarray, cell: float, geometry_weight: np.ndarray) -> Splats:

@@ -96,18 +96,42 @@ def reward_thresholds(config: Config) -> float | tuple:
     return config.reward.iou if config.metric == "iou" else DISTANCE_THRESHOLDS
 
 
+def _extents(perc: FramePerception) -> np.ndarray:
+    """(A, 4) each agent's grid extent [x0, x1, y0, y1], world metres."""
+    return np.array([g.extent for g in perc.grids], dtype=np.float64)
+
+
+def ground_truths(frame: Frame, perc: FramePerception) -> list:
+    """Per agent, the GT boxes (M_a, 5) it is scored on: every other vehicle centred in its grid."""
+    e = _extents(perc)
+    x, y = frame.boxes[None, :, 0], frame.boxes[None, :, 1]
+    scored = (x >= e[:, 0:1]) & (x < e[:, 1:2]) & (y >= e[:, 2:3]) & (y < e[:, 3:4])  # (A, N)
+    own = frame.agent_vehicle
+    scored[np.nonzero(own >= 0)[0], own[own >= 0]] = False
+    return [frame.boxes[m] for m in scored]
+
+
+def in_rois(boxes: list, perc: FramePerception, agents: list | None = None) -> list:
+    """The boxes of each list entry (K_k, >=2) centred in the grid of agents[k] (default: agent k)."""
+    agents = list(range(len(boxes))) if agents is None else agents
+    n = [len(b) for b in boxes]
+    if sum(n) == 0:
+        return list(boxes)
+    every = np.concatenate(boxes)
+    e = _extents(perc)[np.repeat(agents, n)]
+    keep = (every[:, 0] >= e[:, 0]) & (every[:, 0] < e[:, 1]) & (every[:, 1] >= e[:, 2]) & (every[:, 1] < e[:, 3])
+    cuts = np.cumsum([0] + n)
+    return [b[keep[cuts[k] : cuts[k + 1]]] for k, b in enumerate(boxes)]
+
+
 def ground_truth(frame: Frame, perc: FramePerception, agent: int) -> np.ndarray:
-    """GT boxes (M, 5) agent `agent` is scored on: every other vehicle centred in its grid."""
-    keep = np.ones(len(frame.boxes), dtype=bool)
-    own = frame.agent_vehicle[agent]
-    if own >= 0:
-        keep[own] = False
-    boxes = frame.boxes[keep]
-    return boxes[perc.grids[agent].contains(boxes[:, :2])]
+    """GT boxes (M, 5) agent `agent` is scored on (see :func:`ground_truths`)."""
+    return ground_truths(frame, perc)[agent]
 
 
 def in_roi(boxes: np.ndarray, perc: FramePerception, agent: int) -> np.ndarray:
-    return boxes[perc.grids[agent].contains(boxes[:, :2])] if len(boxes) else boxes
+    """The boxes (K, >=2) centred in `agent`'s grid."""
+    return in_rois([boxes], perc, [agent])[0]
 
 
 class HydraCollabEnv(ParallelEnv):
@@ -226,7 +250,7 @@ class HydraCollabEnv(ParallelEnv):
         perc, geo = self._perc, self._geo
         deliveries = deliver_all(perc, geo, request, regions, cfg)
         fused = fuse(perc, geo, deliveries, cfg)
-        fused = [in_roi(b, perc, i) for i, b in enumerate(fused)]
+        fused = in_rois(fused, perc)
         aps = frame_ap_batch(fused, self._gt, reward_thresholds(cfg), cfg.metric)
         rewards, infos = {}, {}
         for i, agent in enumerate(self.agents):
@@ -289,8 +313,8 @@ class HydraCollabEnv(ParallelEnv):
         if hit is None:
             perc = perceive(self._frame, self.config)
             geo = comm_geometry(perc, self.config, maps=False)
-            gt = [ground_truth(self._frame, perc, i) for i in range(len(self.possible_agents))]
-            local = [in_roi(b, perc, i) for i, b in enumerate(perc.local_boxes)]
+            gt = ground_truths(self._frame, perc)
+            local = in_rois(perc.local_boxes, perc)
             hit = (perc, geo, gt, frame_ap_batch(local, gt, reward_thresholds(self.config), self.config.metric))
             if key is not None and self.config.scene.replay_cache_frames > 0:
                 self._cache[key] = hit
@@ -316,7 +340,7 @@ class HydraCollabEnv(ParallelEnv):
         return out
 
     def _parse_actions(self, actions) -> tuple[np.ndarray, np.ndarray]:
-        """Validate every action before touching any state -> request (A, P, T) bool, regions (A, P, H, W)."""
+        """Validate every action before touching any state -> request (A, P, T) bool, regions (A, P, H, W) int8."""
         if not isinstance(actions, Mapping):
             raise ActionError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
         missing = [a for a in self.agents if a not in actions]
@@ -352,4 +376,4 @@ def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> n
         raise ActionError(f"{where}: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}")
     if a.size and (a.min() < 0 or a.max() > high):
         raise ActionError(f"{where}: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]")
-    return a.astype(np.int64, copy=False)
+    return a.astype(np.int8, copy=False)  # values checked to lie in [0, high] <= 2

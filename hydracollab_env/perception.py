@@ -209,7 +209,7 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
     avail = type_table(config)
     # evidence of each available (agent, type): the entries of the type's sensors, one bincount
     e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
-    cs = cell_sums(sp.select(e_idx), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1)
+    cs = cell_sums(sp.select(e_idx, channels=1), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1)
     conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
     conf[cs.slot, cs.row, cs.col] = confidence(cs.values[:, 0])
     conf = conf.reshape(n_a, n_t, bev.height, bev.width)

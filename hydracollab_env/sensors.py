@@ -108,6 +108,7 @@ def _visible_fraction(dist, bearing, lo, hi, heights, mount, own, n_targets, sam
     n_a, n = dist.shape
     out = np.zeros((n_a, n_targets))
     occluders = np.empty(n, dtype=np.int64)
+    gaps = np.empty(n)
     for a in range(n_a):
         for t in range(n_targets):
             if t == own[a]:
@@ -115,20 +116,18 @@ def _visible_fraction(dist, bearing, lo, hi, heights, mount, own, n_targets, sam
             n_occ = 0
             for o in range(n):  # nearer, tall enough for the ray to the target's mid-height, overlapping in angle
                 ratio = dist[a, o] / max(dist[a, t], 1e-9)
-                if o == own[a] or not ratio < 1.0:
+                if o == own[a] or not ratio < 1.0 or not mount[a] - (mount[a] - heights[t] / 2) * ratio < heights[o]:
                     continue
                 gap = (bearing[a, t] - bearing[a, o] + np.pi) % (2 * np.pi) - np.pi  # bearing of t relative to o
-                if mount[a] - (mount[a] - heights[t] / 2) * ratio < heights[o] and gap + hi[a, t] >= lo[a, o] and gap + lo[a, t] <= hi[a, o]:
-                    occluders[n_occ] = o
+                if gap + hi[a, t] >= lo[a, o] and gap + lo[a, t] <= hi[a, o]:
+                    occluders[n_occ], gaps[n_occ] = o, gap
                     n_occ += 1
             hidden = 0
             for k in range(samples):
                 frac = (k + 0.5) / samples
                 for m in range(n_occ):
-                    o = occluders[m]
-                    gap = (bearing[a, t] - bearing[a, o] + np.pi) % (2 * np.pi) - np.pi
-                    ray = gap + lo[a, t] + frac * (hi[a, t] - lo[a, t])
-                    if lo[a, o] <= ray <= hi[a, o]:
+                    ray = gaps[m] + lo[a, t] + frac * (hi[a, t] - lo[a, t])
+                    if lo[a, occluders[m]] <= ray <= hi[a, occluders[m]]:
                         hidden += 1
                         break
             out[a, t] = 1.0 - hidden / samples

@@ -5,6 +5,7 @@ from hypothesis import strategies as st
 
 import hydracollab_env as hc
 from hydracollab_env.comm import comm_geometry, deliver, peer_slots
+from hydracollab_env.env import in_roi
 from hydracollab_env.perception import perceive
 from conftest import live_frame
 from hydracollab_env.bev import warp
@@ -71,9 +72,8 @@ def test_late_bytes_count_the_peers_boxes_in_late_cells(scene_perception):
     d = deliver(perc, geo, 0, req, reg, cfg)
     n = sum(len(b) for b in d.late)
     assert n > 0 and d.bytes_late == n * cfg.comm.box_dim * 4 and d.bytes_inter == 0
-    grid = perc.grids[0]
     for b in d.late:
-        assert grid.contains(b[:, :2]).all()
+        assert len(in_roi(b, perc, 0)) == len(b)
 
 
 def test_late_boxes_agree_with_a_plain_loop_over_random_regions(scene_perception):
