@@ -166,40 +166,53 @@ class CellSums:
 
 def cell_sums(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANNELS) -> CellSums:
     """Sparse form of :func:`accumulate`: per occupied (map, cell), the sum of its entries."""
-    n_s = len(grids)
     h, w = grids[0].height, grids[0].width
-    r = sp.row - np.array([g.iy0 for g in grids], dtype=np.int64)[slot]
-    c = sp.col - np.array([g.ix0 for g in grids], dtype=np.int64)[slot]
-    ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-    key = (slot * (h * w) + r * w + c)[ok]
-    n = len(key)
-    uniq, vals = _sum_sorted(np.sort(key * n + np.arange(n)), n, np.ascontiguousarray(sp.values[ok, :channels]))
-    u_slot, rem = np.divmod(uniq, h * w)
-    u_row, u_col = np.divmod(rem, w)
-    return CellSums(u_slot, u_row, u_col, vals, n_s, h, w)
+    iy0 = np.array([g.iy0 for g in grids], dtype=np.int64)
+    ix0 = np.array([g.ix0 for g in grids], dtype=np.int64)
+    composite = np.sort(_cell_keys(sp.row, sp.col, np.asarray(slot, dtype=np.int64), iy0, ix0, h, w))
+    u_slot, u_row, u_col, sums = _sum_sorted(composite, len(sp.row), sp.values, channels, h, w)
+    return CellSums(u_slot, u_row, u_col, sums, len(grids), h, w)
 
 
 @numba.njit(cache=True)
-def _sum_sorted(composite: np.ndarray, n: int, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted unique keys (U,) and per key the sum of the rows of values (n, C), added
-    in entry order; composite (n,) = sorted key * n + entry index."""
+def _cell_keys(row, col, slot, iy0, ix0, h, w):
+    """Composite keys ``cell key * M + m`` (cell key = (slot, row, col) flattened) of the
+    M entries that fall inside their map's grid."""
+    n = row.shape[0]
+    out = np.empty(n, dtype=np.int64)
+    k = 0
+    for m in range(n):
+        r, c = row[m] - iy0[slot[m]], col[m] - ix0[slot[m]]
+        if 0 <= r < h and 0 <= c < w:
+            out[k] = ((slot[m] * h + r) * w + c) * n + m
+            k += 1
+    return out[:k]
+
+
+@numba.njit(cache=True)
+def _sum_sorted(composite, n, values, channels, h, w):
+    """Per distinct cell of the sorted composite keys (see :func:`_cell_keys`): its slot,
+    row, col (U,) and the sum of its entries' first `channels` values (U, channels),
+    added in entry order."""
     n_u, prev = 0, -1
     for k in range(composite.shape[0]):
         if composite[k] // n != prev:
             n_u += 1
             prev = composite[k] // n
-    uniq = np.empty(n_u, dtype=np.int64)
-    sums = np.zeros((n_u, values.shape[1]))
+    u_slot = np.empty(n_u, dtype=np.int64)
+    u_row = np.empty(n_u, dtype=np.int64)
+    u_col = np.empty(n_u, dtype=np.int64)
+    sums = np.zeros((n_u, channels))
     u, prev = -1, -1
     for k in range(composite.shape[0]):
         key, m = composite[k] // n, composite[k] % n
         if key != prev:
             u += 1
-            uniq[u] = key
+            u_slot[u], u_row[u], u_col[u] = key // (h * w), (key // w) % h, key % w
             prev = key
-        for ch in range(values.shape[1]):
+        for ch in range(channels):
             sums[u, ch] += values[m, ch]
-    return uniq, sums
+    return u_slot, u_row, u_col, sums
 
 
 def accumulate(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANNELS) -> np.ndarray:
