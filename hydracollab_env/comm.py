@@ -20,7 +20,6 @@ overlapping cells, float32).
 from __future__ import annotations
 
 import dataclasses
-import functools
 from dataclasses import dataclass
 
 import numba
@@ -69,25 +68,39 @@ class CommGeometry:
 def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> CommGeometry:
     """The frame's grid and range relations; with `maps`, the dense peer maps too (see with_maps)."""
     grids = perc.grids
-    n_a = len(grids)
     h, w = grids[0].height, grids[0].width
-    slots = peer_slots(n_a)
-    pose = perc.frame.agent_pose[:, :2]
-    dist = np.hypot(pose[:, None, 0] - pose[None, :, 0], pose[:, None, 1] - pose[None, :, 1])
-    slot_arr = np.array(slots)  # (A, P)
-    live = dist[np.arange(n_a)[:, None], slot_arr] <= config.comm.range_m
-    iy0 = np.array([g.iy0 for g in grids])
-    ix0 = np.array([g.ix0 for g in grids])
-    dr, dc = iy0[slot_arr] - iy0[:, None], ix0[slot_arr] - ix0[:, None]  # slot grid offset in cells
-    window = np.stack([np.clip(dr, 0, h), np.clip(dr + h, 0, h), np.clip(dc, 0, w), np.clip(dc + w, 0, w)], axis=-1) * live[..., None]
-    inside = np.zeros((n_a, n_a - 1, h, w), dtype=bool)
-    for i, p in zip(*np.nonzero(live)):
-        r0, r1, c0, c1 = window[i, p]
-        inside[i, p, r0:r1, c0:c1] = True
+    slots = peer_slots(len(grids))
+    slot_arr = np.array(slots, dtype=np.int64).reshape(len(grids), -1)  # (A, P)
+    origin = np.array([[g.iy0, g.ix0] for g in grids], dtype=np.int64)
+    live, inside, window, shift = _slot_windows(perc.frame.agent_pose, origin, slot_arr, float(config.comm.range_m), h, w)
     n_cells = (window[..., 1] - window[..., 0]) * (window[..., 3] - window[..., 2])
     premap = (n_cells * perc.type_available[slot_arr].sum(axis=-1) * BYTES_PER_FLOAT).sum(axis=1).astype(np.float64)
-    geo = CommGeometry(slots, live, inside, premap, window, np.stack([dr, dc], axis=-1), perc.type_confidence)
+    geo = CommGeometry(slots, live, inside, premap, window, shift, perc.type_confidence)
     return geo.with_maps() if maps else geo
+
+
+@numba.njit(cache=True)
+def _slot_windows(pose, origin, slot_agent, range_m, h, w):
+    """Kernel of :func:`comm_geometry`: live (A, P), inside (A, P, H, W), window (A, P, 4) and
+    shift (A, P, 2) from agent poses (A, >=2), grid origins (A, 2) [iy0, ix0] in cells."""
+    n_a, n_p = slot_agent.shape
+    live = np.zeros((n_a, n_p), dtype=np.bool_)
+    inside = np.zeros((n_a, n_p, h, w), dtype=np.bool_)
+    window = np.zeros((n_a, n_p, 4), dtype=np.int64)
+    shift = np.zeros((n_a, n_p, 2), dtype=np.int64)
+    for i in range(n_a):
+        for p in range(n_p):
+            j = slot_agent[i, p]
+            dr, dc = origin[j, 0] - origin[i, 0], origin[j, 1] - origin[i, 1]  # slot grid offset in cells
+            shift[i, p, 0], shift[i, p, 1] = dr, dc
+            live[i, p] = np.hypot(pose[i, 0] - pose[j, 0], pose[i, 1] - pose[j, 1]) <= range_m
+            if not live[i, p]:
+                continue
+            r0, r1 = min(max(dr, 0), h), min(max(dr + h, 0), h)
+            c0, c1 = min(max(dc, 0), w), min(max(dc + w, 0), w)
+            window[i, p, 0], window[i, p, 1], window[i, p, 2], window[i, p, 3] = r0, r1, c0, c1
+            inside[i, p, r0:r1, c0:c1] = True
+    return live, inside, window, shift
 
 
 @dataclass
@@ -102,6 +115,7 @@ class Delivery:
     cells: np.ndarray  # (P, H, W) bool cells marked 2 inside the peer's grid
     types: np.ndarray  # (P, T) bool requested types the live peer carries
     member: np.ndarray  # (S, T) bool sensor s is part of type t
+    sensors: np.ndarray  # (P, S) bool sensors whose features arrive from each slot (somewhere)
     late: list  # P x (K_p, 6) delivered late boxes, world frame
     bytes_inter: float  # delivered intermediate bytes
     bytes_late: float  # delivered late bytes
@@ -119,13 +133,6 @@ class Delivery:
         if self.trimmed is not None:
             return self.trimmed
         return self.cells[:, None] & self.types[..., None, None]
-
-    @functools.cached_property
-    def sensors(self) -> np.ndarray:
-        """(P, S) bool: sensors behind the delivered types of each slot."""
-        if self.trimmed is not None:
-            return (self.trimmed.any(axis=(2, 3))[:, None, :] & self.member[None]).any(axis=-1)
-        return (self.types[:, None, :] & self.member[None]).any(axis=-1) & self.cells.any(axis=(1, 2))[:, None]
 
     @property
     def sensor_cells(self) -> np.ndarray:
@@ -151,7 +158,9 @@ def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, r
     member = type_members(config)  # (S, T)
     want = request & perc.type_available[slots] & live[..., None]  # (R, P, T)
     cells = (regions == 2) & geo.inside[receivers]  # (R, P, H, W)
-    n_inter = np.count_nonzero(cells, axis=(2, 3))[..., None] * want  # (R, P, T)
+    n_cells = np.count_nonzero(cells, axis=(2, 3))  # (R, P)
+    n_inter = n_cells[..., None] * want  # (R, P, T)
+    sensors = (want[:, :, None, :] & member[None, None]).any(axis=-1) & (n_cells > 0)[..., None]  # (R, P, S)
     late = _late_boxes(perc, geo, receivers, regions)
     n_late = np.array([sum(len(b) for b in lk) for lk in late])
     inter_bytes = (n_inter * d_l).sum(axis=(1, 2))
@@ -159,15 +168,18 @@ def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, r
     budget = config.comm.budget_bytes
     out = []
     for k, i in enumerate(receivers):
-        late_k, trimmed, bytes_inter = late[k], None, float(inter_bytes[k])
+        late_k, trimmed, bytes_inter, sensors_k = late[k], None, float(inter_bytes[k]), sensors[k]
         if budget is not None and requested[k] > budget:
             trimmed, late_k = _trim(geo, i, cells[k][:, None] & want[k][..., None, None], late_k, d_l, d_b, budget)
-            bytes_inter = float((trimmed.sum(axis=(2, 3)) * d_l).sum())
+            kept = trimmed.sum(axis=(2, 3))  # (P, T)
+            bytes_inter = float((kept * d_l).sum())
+            sensors_k = ((kept > 0)[:, None, :] & member[None]).any(axis=-1)
         out.append(
             Delivery(
                 cells=cells[k],
                 types=want[k],
                 member=member,
+                sensors=sensors_k,
                 late=late_k,
                 bytes_inter=bytes_inter,
                 bytes_late=float(sum(len(b) for b in late_k) * d_b),
