@@ -38,20 +38,28 @@ def random_actions(env, rng) -> dict:
     return out
 
 
+def run_episode(env, k: int, rng, seed: int) -> tuple[int, float, float]:
+    """Episode k of the env's split with random actions -> (steps, seconds in step(), seconds in reset())."""
+    t0 = time.perf_counter()
+    env.reset(seed=seed, options={"episode": k % env.n_episodes})
+    t_reset, busy, steps = time.perf_counter() - t0, 0.0, 0
+    while env.agents:
+        actions = random_actions(env, rng)
+        t0 = time.perf_counter()
+        env.step(actions)
+        busy += time.perf_counter() - t0
+        steps += 1
+    return steps, busy, t_reset
+
+
 def env_steps_per_s(env, seconds: float, seed: int) -> float:
     """Env steps/s with random actions over whole episodes (the test split in turn);
     only step() is timed, resets are not."""
     rng = np.random.default_rng(seed)
     steps, busy, k = 0, 0.0, 0
     while busy < seconds:
-        env.reset(seed=seed, options={"episode": k % env.n_episodes})
-        k += 1
-        while env.agents:
-            actions = random_actions(env, rng)
-            t0 = time.perf_counter()
-            env.step(actions)
-            busy += time.perf_counter() - t0
-            steps += 1
+        n, t, _ = run_episode(env, k, rng, seed)
+        steps, busy, k = steps + n, busy + t, k + 1
     return steps / busy
 
 
@@ -64,18 +72,12 @@ def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
     scene = LiveScene(cfg)
     rng = np.random.default_rng(seed)
     t_live = t_road = t_reset = 0.0
-    n_live = n_road = k = 0
+    n_live = n_road = k = vehicles = 0
     while t_live + t_road < 2 * seconds:
-        t0 = time.perf_counter()
-        env.reset(seed=seed, options={"episode": k % env.n_episodes})
-        t_reset += time.perf_counter() - t0
-        while env.agents:
-            actions = random_actions(env, rng)
-            t0 = time.perf_counter()
-            env.step(actions)
-            t_live += time.perf_counter() - t0
-            n_live += 1
+        n, t, r = run_episode(env, k, rng, seed)
+        n_live, t_live, t_reset = n_live + n, t_live + t, t_reset + r
         scene.reset(cfg.scene.split_seed_start() + k % env.n_episodes)
+        vehicles += len(scene.road.vehicles)
         for _ in range(cfg.episode.max_cycles):
             t0 = time.perf_counter()
             scene.road.act()
@@ -89,6 +91,7 @@ def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
         "live_cost_ratio": (t_live / n_live) / (t_road / n_road),
         "live_reset_ms": 1000 * t_reset / k,
         "episodes": k,
+        "vehicles": vehicles / k,
     }
 
 
@@ -113,7 +116,6 @@ def main() -> None:
         "replay_steps_per_s": replay,
         "replay_cold_steps_per_s": cold,
         **live_vs_road(args.scenario, args.seconds, args.seed),
-        "vehicles": hc.make_config(args.scenario).scene.vehicles_count + 1,
     }
     if args.json:
         print(json.dumps(res))
@@ -127,7 +129,7 @@ def main() -> None:
     )
     for name, key in rows:
         print(f"{name:<42}{res[key]:>10.1f}{1000 / res[key]:>10.2f}")
-    print(f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  ({res['vehicles']} vehicles, same {res['episodes']} scenes in turn)")
+    print(f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  ({res['vehicles']:.0f} vehicles on average, same {res['episodes']} scenes in turn)")
     print(f"live reset (highway-env reset + scene setup, not in the step cost): {res['live_reset_ms']:.0f} ms per episode")
 
 
