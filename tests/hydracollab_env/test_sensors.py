@@ -5,7 +5,11 @@ from conftest import live_frame, synthetic_frame
 from hydracollab_env import make_config
 from hydracollab_env.perception import sensor_table
 from hydracollab_env.scene import LiveScene
-from hydracollab_env.sensors import sense, visibility, visibility_reference
+from shapely.geometry import LineString, box as shapely_box
+
+from hydracollab_env.metrics import box_corners
+from hydracollab_env.scene import road_layout
+from hydracollab_env.sensors import _angular_extent, _edge_windows, _noisy_copies, sense, visibility, visibility_reference
 
 
 def two_cars_in_a_row():
@@ -31,7 +35,7 @@ def test_trucks_occlude_even_high_mounted_sensors():
     assert visibility(f, np.array([6.0]), 16).visible[0, 2] == 0.0
 
 
-def test_vectorised_visibility_agrees_with_plain_loop_on_real_traffic():
+def test_compiled_visibility_agrees_with_plain_loop_on_real_traffic():
     cfg = make_config("v2xr")
     f = live_frame(cfg, 1_000_003, 5)
     heights = np.array([1.9] * 4 + [6.0])
@@ -39,6 +43,58 @@ def test_vectorised_visibility_agrees_with_plain_loop_on_real_traffic():
     for a in range(len(heights)):
         assert np.array_equal(fast[a], visibility_reference(f, a, heights[a], 16))
     assert (fast < 1).sum() > 5  # dense traffic really occludes
+
+
+def test_compiled_angular_extents_agree_with_corner_bearings():
+    f = live_frame(make_config("v2xr"), 1_000_003, 2)
+    dist, bearing, lo, hi = _angular_extent(f.boxes, f.agent_pose)
+    rel = f.boxes[None, :, :2] - f.agent_pose[:, None, :2]
+    assert np.allclose(dist, np.hypot(rel[..., 0], rel[..., 1]), atol=1e-12)
+    assert np.allclose(bearing, np.arctan2(rel[..., 1], rel[..., 0]), atol=1e-12)
+    for a in range(len(f.agent_pose)):
+        for t in range(len(f.boxes)):
+            c = box_corners(f.boxes[t : t + 1])[0] - f.agent_pose[a, :2]
+            d = [(np.arctan2(y, x) - bearing[a, t] + np.pi) % (2 * np.pi) - np.pi for x, y in c]
+            assert lo[a, t] == pytest.approx(min(d), abs=1e-12) and hi[a, t] == pytest.approx(max(d), abs=1e-12)
+
+
+def test_compiled_noisy_copies_agree_with_plain_formula():
+    rng = np.random.default_rng(4)
+    n_a, n = 3, 7
+    gt = np.c_[rng.normal(0, 20, (n, 2)), rng.uniform(3, 6, n), rng.uniform(1.5, 2.5, n), rng.normal(0, 1, n)]
+    u, z, p_det, score = rng.random((n_a, n)), rng.normal(size=(n_a, n, 6)), rng.random((n_a, n)), rng.random((n_a, n))
+    s1, s2 = rng.random((n_a, n)), rng.random((n_a, n))
+    d1 = rng.normal(size=(n_a, n, 2))
+    d2 = rng.normal(size=(n_a, n, 2))
+    det, agent, target = _noisy_copies(gt, u, z, p_det, s1, d1, s2, d2, 0.2, 0.05, score)
+    want = []
+    for a in range(n_a):
+        for t in range(n):
+            if u[a, t] < p_det[a, t]:
+                xy = gt[t, :2] + s1[a, t] * z[a, t, 0] * d1[a, t] + s2[a, t] * z[a, t, 1] * d2[a, t]
+                size = [max(gt[t, 2] + 0.2 * z[a, t, 2], 0.5), max(gt[t, 3] + 0.1 * z[a, t, 3], 0.4)]
+                sc = min(max(score[a, t] * np.exp(0.15 * z[a, t, 5]), 0.02), 0.98)
+                want.append([a, t, *xy, *size, gt[t, 4] + 0.05 * z[a, t, 4], sc])
+    want = np.array(want)
+    assert 0 < len(det) < n_a * n
+    assert np.array_equal(agent, want[:, 0]) and np.array_equal(target, want[:, 1])
+    assert np.allclose(det, want[:, 2:], atol=1e-12)
+
+
+@pytest.mark.parametrize("scenario", ["v2xr", "v2x_radar"])
+def test_compiled_edge_clipping_agrees_with_shapely(scenario):
+    layout = road_layout(make_config(scenario))
+    centres = np.array([[0.0, 0.0], [30.0, 5.0], [-60.0, 2.0], [5.0, -90.0]])
+    reach = np.array([20.0, 50.0, 8.0, 30.0])
+    t0, t1, length = _edge_windows(layout.edges, centres, reach)
+    for a, (c, r) in enumerate(zip(centres, reach)):
+        square = shapely_box(c[0] - r, c[1] - r, c[0] + r, c[1] + r)
+        for e, (x0, y0, x1, y1, _) in enumerate(layout.edges):
+            want = LineString([(x0, y0), (x1, y1)]).intersection(square).length
+            assert length[a, e] == pytest.approx(want, abs=1e-6)
+            if want > 0:
+                assert np.hypot(x1 - x0, y1 - y0) * (t1[a, e] - t0[a, e]) == pytest.approx(want, abs=1e-6)
+    assert (length > 0).any() and (length == 0).any()
 
 
 def _detections(weather: str, seed: int = 1, **sensors):
