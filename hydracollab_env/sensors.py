@@ -186,16 +186,39 @@ def _pick(rng: np.random.Generator, weights: np.ndarray) -> np.ndarray:
 def road_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Uniform points on the drivable area within the square of half-side reach (A,)
     around each agent's centre (A, >=2), counts (A,) per agent -> xy (K, 2), agent (K,)."""
-    lo = np.maximum(layout.areas[None, :, [0, 2]], centres[:, None, :2] - reach[:, None, None])  # (A, K, 2)
-    hi = np.minimum(layout.areas[None, :, [1, 3]], centres[:, None, :2] + reach[:, None, None])
-    area = np.prod(np.maximum(hi - lo, 0.0), axis=2)
+    lo, hi, area = _area_windows(np.ascontiguousarray(layout.areas, dtype=np.float64), np.ascontiguousarray(centres[:, :2], dtype=np.float64), np.asarray(reach, dtype=np.float64))
     counts = np.where(area.sum(axis=1) > 0, counts, 0)
     src = np.repeat(np.arange(len(counts)), counts)
     which = _pick(rng, area[src])
-    a, b = lo[src, which], hi[src, which]
     u = rng.random(len(src))
     v = rng.random(len(src))
-    return np.stack([a[:, 0] + u * (b[:, 0] - a[:, 0]), a[:, 1] + v * (b[:, 1] - a[:, 1])], axis=1), src
+    return _window_points(lo, hi, src, which, u, v), src
+
+
+@numba.njit(cache=True)
+def _area_windows(areas, centres, reach):
+    """Each drivable rectangle [x0, x1, y0, y1] (K,) clipped to each agent's square (A,) ->
+    lo, hi (A, K, 2) corners and areas (A, K), m^2 (0 where they miss)."""
+    n_a, n_k = centres.shape[0], areas.shape[0]
+    lo, hi, area = np.empty((n_a, n_k, 2)), np.empty((n_a, n_k, 2)), np.empty((n_a, n_k))
+    for a in range(n_a):
+        for k in range(n_k):
+            for ax in range(2):
+                lo[a, k, ax] = max(areas[k, 2 * ax], centres[a, ax] - reach[a])
+                hi[a, k, ax] = min(areas[k, 2 * ax + 1], centres[a, ax] + reach[a])
+            area[a, k] = max(hi[a, k, 0] - lo[a, k, 0], 0.0) * max(hi[a, k, 1] - lo[a, k, 1], 0.0)
+    return lo, hi, area
+
+
+@numba.njit(cache=True)
+def _window_points(lo, hi, src, which, u, v):
+    """(K, 2) points at fractions (u, v) (K,) across window which[k] of agent src[k]."""
+    xy = np.empty((src.shape[0], 2))
+    for k in range(src.shape[0]):
+        a, w = src[k], which[k]
+        xy[k, 0] = lo[a, w, 0] + u[k] * (hi[a, w, 0] - lo[a, w, 0])
+        xy[k, 1] = lo[a, w, 1] + v[k] * (hi[a, w, 1] - lo[a, w, 1])
+    return xy
 
 
 def edge_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray, offset: float, spread: float) -> tuple[np.ndarray, np.ndarray]:
@@ -260,17 +283,45 @@ def camera_view(frame: Frame, mount_heights: np.ndarray, target_z: np.ndarray, a
 
 
 def _camera_view(pose: np.ndarray, mount_heights: np.ndarray, xy: np.ndarray, target_z: np.ndarray, azimuth: float, depression: float, hfov: float, vfov: float):
-    psi = pose[:, 2] + azimuth
+    return _camera_kernel(
+        np.ascontiguousarray(pose, dtype=np.float64),
+        np.ascontiguousarray(mount_heights, dtype=np.float64),
+        np.ascontiguousarray(xy[:, :2], dtype=np.float64),
+        np.ascontiguousarray(target_z, dtype=np.float64),
+        float(azimuth),
+        float(depression),
+        float(np.tan(hfov / 2)),
+        float(np.tan(vfov / 2)),
+    )
+
+
+@numba.njit(cache=True)
+def _camera_kernel(pose, mount, xy, target_z, azimuth, depression, tan_h, tan_v):
+    """Kernel of :func:`camera_view`: camera axes forward f, right r, up u = r x f per agent;
+    a point is in view when in front and within both half-angles (tan_h, tan_v)."""
+    n_a, n = pose.shape[0], xy.shape[0]
+    in_view = np.empty((n_a, n), dtype=np.bool_)
+    slant = np.empty((n_a, n))
+    ray = np.empty((n_a, n, 2))
+    right = np.empty((n_a, 2))
     cd, sd = np.cos(depression), np.sin(depression)
-    f = np.stack([cd * np.cos(psi), cd * np.sin(psi), np.full_like(psi, -sd)], axis=1)  # (A, 3) forward
-    r = np.stack([np.sin(psi), -np.cos(psi), np.zeros_like(psi)], axis=1)  # right
-    u = np.stack([np.cos(psi) * sd, np.sin(psi) * sd, np.full_like(psi, cd)], axis=1)  # up = r x f
-    v = np.concatenate([xy[None] - pose[:, None, :2], (target_z[None] - mount_heights[:, None])[..., None]], axis=2)  # (A, N, 3)
-    fwd, right, up = (np.einsum("anc,ac->an", v, axis) for axis in (f, r, u))
-    in_view = (fwd > 0) & (np.abs(right) <= fwd * np.tan(hfov / 2)) & (np.abs(up) <= fwd * np.tan(vfov / 2))
-    slant = np.linalg.norm(v, axis=2)
-    ray = v[..., :2] / np.maximum(slant, 1e-9)[..., None]
-    return in_view, slant, ray, r[:, :2]
+    for a in range(n_a):
+        psi = pose[a, 2] + azimuth
+        cp, sp = np.cos(psi), np.sin(psi)
+        f0, f1, f2 = cd * cp, cd * sp, -sd
+        r0, r1 = sp, -cp
+        u0, u1, u2 = cp * sd, sp * sd, cd
+        right[a, 0], right[a, 1] = r0, r1
+        for t in range(n):
+            v0, v1, v2 = xy[t, 0] - pose[a, 0], xy[t, 1] - pose[a, 1], target_z[t] - mount[a]
+            fwd = v0 * f0 + v1 * f1 + v2 * f2
+            side = v0 * r0 + v1 * r1 + v2 * 0.0
+            up = v0 * u0 + v1 * u1 + v2 * u2
+            in_view[a, t] = fwd > 0 and abs(side) <= fwd * tan_h and abs(up) <= fwd * tan_v
+            slant[a, t] = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            ray[a, t, 0] = v0 / max(slant[a, t], 1e-9)
+            ray[a, t, 1] = v1 / max(slant[a, t], 1e-9)
+    return in_view, slant, ray, right
 
 
 def _detect(rng: np.random.Generator, frame: Frame, p_det: np.ndarray, sigma_xy: tuple, size_sigma: float, yaw_sigma: float, score: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

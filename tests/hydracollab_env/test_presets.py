@@ -57,3 +57,26 @@ def test_a_drone_camera_sees_its_ground_footprint_only(azimuth, depression, seen
     in_view, slant, ray, _ = camera_view(f, np.array([40.0]), np.zeros(len(pts)), azimuth, depression, np.radians(cam.hfov_deg), np.radians(cam.vfov_deg))
     assert in_view[0].tolist() == [True] * len(seen) + [False] * len(unseen)
     assert slant[0] == pytest.approx(np.hypot(np.hypot(pts[:, 0], pts[:, 1]), 40.0))  # range grows off nadir
+
+
+def test_compiled_camera_view_agrees_with_the_pinhole_formula():
+    rng = np.random.default_rng(8)
+    pose = np.c_[rng.normal(0, 30, (4, 2)), rng.uniform(-np.pi, np.pi, 4)]
+    xy, z = rng.normal(0, 60, (40, 2)), rng.uniform(0, 3, 40)
+    heights = np.full(4, 40.0)
+    az, dep, hfov, vfov = 0.7, np.pi / 4, np.radians(90), np.radians(70)
+    f = synthetic_frame(np.c_[xy, np.full((40, 2), 2.0), np.zeros(40)], pose, [-1] * 4)
+    in_view, slant, ray, right = camera_view(f, heights, z, az, dep, hfov, vfov)
+    for a in range(4):
+        psi = pose[a, 2] + az
+        fwd_axis = np.array([np.cos(dep) * np.cos(psi), np.cos(dep) * np.sin(psi), -np.sin(dep)])
+        right_axis = np.array([np.sin(psi), -np.cos(psi), 0.0])
+        up_axis = np.cross(right_axis, fwd_axis)
+        for t in range(40):
+            v = np.array([*(xy[t] - pose[a, :2]), z[t] - heights[a]])
+            fw, rt, up = v @ fwd_axis, v @ right_axis, v @ up_axis
+            assert in_view[a, t] == (fw > 0 and abs(rt) <= fw * np.tan(hfov / 2) and abs(up) <= fw * np.tan(vfov / 2))
+            assert slant[a, t] == pytest.approx(np.linalg.norm(v), abs=1e-9)
+            assert np.allclose(ray[a, t], v[:2] / np.linalg.norm(v), atol=1e-12)
+        assert np.allclose(right[a], right_axis[:2])
+    assert in_view.any() and not in_view.all()

@@ -9,7 +9,7 @@ from shapely.geometry import LineString, box as shapely_box
 
 from hydracollab_env.metrics import box_corners
 from hydracollab_env.scene import road_layout
-from hydracollab_env.sensors import _angular_extent, _edge_windows, _noisy_copies, sense, visibility, visibility_reference
+from hydracollab_env.sensors import _angular_extent, _area_windows, _edge_windows, _noisy_copies, sense, visibility, visibility_reference
 
 
 def two_cars_in_a_row():
@@ -95,6 +95,22 @@ def test_compiled_edge_clipping_agrees_with_shapely(scenario):
             if want > 0:
                 assert np.hypot(x1 - x0, y1 - y0) * (t1[a, e] - t0[a, e]) == pytest.approx(want, abs=1e-6)
     assert (length > 0).any() and (length == 0).any()
+
+
+@pytest.mark.parametrize("scenario", ["v2xr", "v2x_radar"])
+def test_compiled_drivable_windows_agree_with_shapely(scenario):
+    layout = road_layout(make_config(scenario))
+    centres = np.array([[0.0, 0.0], [30.0, 5.0], [-60.0, 2.0], [5.0, -90.0]])
+    reach = np.array([20.0, 50.0, 8.0, 30.0])
+    lo, hi, area = _area_windows(layout.areas, centres, reach)
+    for a, (c, r) in enumerate(zip(centres, reach)):
+        square = shapely_box(c[0] - r, c[1] - r, c[0] + r, c[1] + r)
+        for k, (x0, x1, y0, y1) in enumerate(layout.areas):
+            clip = shapely_box(x0, y0, x1, y1).intersection(square)
+            assert area[a, k] == pytest.approx(clip.area, abs=1e-6)
+            if clip.area > 0:
+                assert np.allclose([*lo[a, k], *hi[a, k]], [clip.bounds[0], clip.bounds[1], clip.bounds[2], clip.bounds[3]])
+    assert (area > 0).any()
 
 
 def _detections(weather: str, seed: int = 1, **sensors):
