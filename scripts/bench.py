@@ -111,6 +111,7 @@ def main() -> None:
     replay = env_steps_per_s(replay_env, args.seconds, args.seed)
     cold_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test", "replay_cache_frames": 0})
     cold = env_steps_per_s(cold_env, args.seconds, args.seed)
+    del replay_env, cold_env  # the memo's frames out of the way of the live measurement
     res = {
         "scenario": args.scenario,
         "replay_steps_per_s": replay,
