@@ -109,7 +109,7 @@ class Delivery:
 
     Intermediate cells are kept factorised, ``cells`` (P, H, W) times ``types`` (P, T),
     unless a budget trimmed single (peer, type, cell) items, in which case the
-    trimmed (P, T, H, W) mask is kept as is; the dense views are built on demand.
+    trimmed (P, T, H, W) mask is kept as is; the dense view ``inter`` is built on demand.
     """
 
     cells: np.ndarray  # (P, H, W) bool cells marked 2 inside the peer's grid
@@ -133,13 +133,6 @@ class Delivery:
         if self.trimmed is not None:
             return self.trimmed
         return self.cells[:, None] & self.types[..., None, None]
-
-    @property
-    def sensor_cells(self) -> np.ndarray:
-        """(P, S, H, W) bool cells where each sensor's features arrive."""
-        if self.trimmed is not None:
-            return (self.trimmed[:, None] & self.member[None, :, :, None, None]).any(axis=2)
-        return self.cells[:, None] & self.sensors[..., None, None]
 
 
 def deliver(perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config) -> Delivery:

@@ -49,7 +49,8 @@ last step are in ``last_gt`` / ``last_detections`` (for dataset-level AP).
 Speed: in replay the action-independent work of a frame (sensing, features,
 confidence maps, own boxes and their AP, grid geometry) is memoised per
 (episode, frame), ``scene.replay_cache_frames`` frames at most; results are
-identical with or without it.
+identical with or without it. The per-frame kernels are compiled with numba
+(cached next to the sources after the first run's ~10 s of compiling).
 """
 
 from __future__ import annotations
