@@ -97,14 +97,9 @@ def reward_thresholds(config: Config) -> float | tuple:
     return config.reward.iou if config.metric == "iou" else DISTANCE_THRESHOLDS
 
 
-def _extents(perc: FramePerception) -> np.ndarray:
-    """(A, 4) each agent's grid extent [x0, x1, y0, y1], world metres."""
-    return np.array([g.extent for g in perc.grids], dtype=np.float64)
-
-
 def ground_truths(frame: Frame, perc: FramePerception) -> list:
     """Per agent, the GT boxes (M_a, 5) it is scored on: every other vehicle centred in its grid."""
-    e = _extents(perc)
+    e = perc.extents
     x, y = frame.boxes[None, :, 0], frame.boxes[None, :, 1]
     scored = (x >= e[:, 0:1]) & (x < e[:, 1:2]) & (y >= e[:, 2:3]) & (y < e[:, 3:4])  # (A, N)
     own = frame.agent_vehicle
@@ -119,7 +114,7 @@ def in_rois(boxes: list, perc: FramePerception, agents: list | None = None) -> l
     if sum(n) == 0:
         return list(boxes)
     every = np.concatenate(boxes)
-    e = _extents(perc)[np.repeat(agents, n)]
+    e = perc.extents[np.repeat(agents, n)]
     keep = (every[:, 0] >= e[:, 0]) & (every[:, 0] < e[:, 1]) & (every[:, 1] >= e[:, 2]) & (every[:, 1] < e[:, 3])
     cuts = np.cumsum([0] + n)
     return [b[keep[cuts[k] : cuts[k + 1]]] for k, b in enumerate(boxes)]
@@ -352,29 +347,30 @@ class HydraCollabEnv(ParallelEnv):
             raise ActionError(f"actions: missing action for agent(s) {missing}; every live agent acts every step")
         req_shape = (self.n_peers * self.n_types,)
         reg_shape = (self.n_peers,) + self.grid_shape
-        requests, regions = [], []
-        for agent in self.agents:
+        requests = np.empty((len(self.agents),) + req_shape, dtype=np.int8)
+        regions = np.empty((len(self.agents),) + reg_shape, dtype=np.int8)
+        for k, agent in enumerate(self.agents):
             act = actions[agent]
             space = self._act_spaces[agent]
             if not isinstance(act, Mapping) or set(act) != {"request", "regions"}:
                 got = sorted(act) if isinstance(act, Mapping) else type(act).__name__
                 raise ActionError(f"action[{agent!r}]: expected a dict with keys ['regions', 'request'], got {got}; space {space}")
-            req = _int_array(agent, "request", act["request"], req_shape, 1, space)
-            reg = _int_array(agent, "regions", act["regions"], reg_shape, 2, space)
-            requests.append(req.reshape(self.n_peers, self.n_types).astype(bool))
-            regions.append(reg)
-        return np.stack(requests), np.stack(regions)
+            requests[k] = _int_array(agent, "request", act["request"], req_shape, 1, space)
+            regions[k] = _int_array(agent, "regions", act["regions"], reg_shape, 2, space)
+        return requests.reshape(len(self.agents), self.n_peers, self.n_types).astype(bool), regions
 
 
 def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
-    where = f"action[{agent!r}][{key!r}]"
+    """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""
     a = np.asarray(value)
     if a.shape != shape:
-        raise ActionError(f"{where}: expected shape {shape}, got {a.shape}; space {space[key]}")
-    if a.dtype.kind == "f" and np.isnan(a).any():
-        raise ActionError(f"{where}: contains NaN; expected integers in [0, {high}]")
-    if a.dtype.kind not in "biu":
-        raise ActionError(f"{where}: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}")
-    if a.size and (a.min() < 0 or a.max() > high):
-        raise ActionError(f"{where}: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]")
-    return a.astype(np.int8, copy=False)  # values checked to lie in [0, high] <= 2
+        raise ActionError(f"action[{agent!r}][{key!r}]: expected shape {shape}, got {a.shape}; space {space[key]}")
+    kind = a.dtype.kind
+    if kind == "f" and np.isnan(a).any():
+        raise ActionError(f"action[{agent!r}][{key!r}]: contains NaN; expected integers in [0, {high}]")
+    if kind not in "biu":
+        raise ActionError(f"action[{agent!r}][{key!r}]: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}")
+    # one pass: seen as unsigned, a negative value is larger than any allowed one
+    if kind != "b" and a.size and a.view(f"u{a.dtype.itemsize}").max() > high:
+        raise ActionError(f"action[{agent!r}][{key!r}]: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]")
+    return a

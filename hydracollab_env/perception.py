@@ -9,6 +9,7 @@ boxes (:func:`decode`). Everything is batched over agents.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -36,6 +37,11 @@ class FramePerception:
     type_available: np.ndarray  # (A, T) bool: agent has every sensor of type t
     type_confidence: np.ndarray  # (A, T, H, W) float32 in [0, 1]; zeros where unavailable
     local_boxes: list  # A x (K_a, 6) own detections [x, y, l, w, yaw, score], world frame
+
+    @functools.cached_property
+    def extents(self) -> np.ndarray:
+        """(A, 4) each agent's grid extent [x0, x1, y0, y1], world metres."""
+        return np.array([g.extent for g in self.grids], dtype=np.float64)
 
     def features(self, agent: int, sensors: list, grid: Grid) -> np.ndarray:
         """Dense feature (N_CHANNELS, H, W) of `agent`'s `sensors` (names) on `grid`."""

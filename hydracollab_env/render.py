@@ -32,7 +32,7 @@ def render_frame(env, agent: int = 0) -> np.ndarray:
     FigureCanvasAgg(fig)
     ax_road = fig.add_axes((0.04, 0.42, 0.94, 0.52))
     layout = road_layout(cfg)
-    extents = np.array([g.extent for g in perc.grids])  # (A, 4) x0, x1, y0, y1
+    extents = perc.extents  # (A, 4) x0, x1, y0, y1
     xs = np.concatenate([frame.boxes[:, 0], frame.agent_pose[:, 0], extents[:, 0], extents[:, 1]])
     ys = np.concatenate([frame.boxes[:, 1], frame.agent_pose[:, 1], extents[:, 2], extents[:, 3]])
     x0, x1, y0, y1 = xs.min() - 10, xs.max() + 10, ys.min() - 6, ys.max() + 6
