@@ -396,6 +396,26 @@ def sense(frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config,
     return Detections(np.concatenate(boxes), np.concatenate(agents).astype(np.int64), np.concatenate(sensors).astype(np.int64))
 
 
+@numba.njit(cache=True)
+def _ranging_terms(dist, bearing, visible, yaw, carried, reach, min_visible, p_max, half_fov, pos_noise, pos_noise_per_m, noise_factor, score_max):
+    """Per (agent, target) (A, N) of a lidar or radar: detection probability (falls with
+    range and hidden fraction, 0 outside the field of view or for agents without the
+    sensor), position noise sigma (m) and score before noise."""
+    n_a, n = dist.shape
+    p_det, sigma, score = np.empty((n_a, n)), np.empty((n_a, n)), np.empty((n_a, n))
+    for a in range(n_a):
+        for t in range(n):
+            r = dist[a, t] / reach
+            v = min(max((visible[a, t] - min_visible) / (1.0 - min_visible), 0.0), 1.0)
+            pd = p_max * np.sqrt(v) * min(max(1.0 - r**2, 0.0), 1.0)
+            if half_fov < np.inf and not abs((bearing[a, t] - yaw[a] + np.pi) % (2 * np.pi) - np.pi) <= half_fov:
+                pd = 0.0
+            p_det[a, t] = pd if carried[a] else 0.0
+            sigma[a, t] = (pos_noise + pos_noise_per_m * dist[a, t]) * noise_factor
+            score[a, t] = score_max * (0.35 + 0.65 * v) * (1.0 - 0.6 * r**2)
+    return p_det, sigma, score
+
+
 def _ranging_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray, name: str, weather: str, layout: RoadLayout, config: Config) -> list:
     """Lidar or radar: detections, false positives, radar multipath clutter."""
     p = getattr(config.sensors, name)
@@ -404,14 +424,10 @@ def _ranging_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray,
     reach_1 = p.range_m * (p.weather_range_factor[weather] if lidar else 1.0)
     noise_factor = p.weather_noise_factor[weather] if lidar else 1.0
     reach = np.full(n_a, reach_1)
-    r = vis.distance / reach_1
-    vis_term = _visible_term(vis, p.min_visible_fraction)
-    p_det = p.p_detect_max * np.sqrt(vis_term) * np.clip(1.0 - r**2, 0.0, 1.0)
-    if p.fov_deg < 360:
-        p_det *= np.abs(_wrap(vis.bearing - frame.agent_pose[:, 2:3])) <= np.deg2rad(p.fov_deg) / 2
-    p_det *= carried[:, None]
-    sigma = (p.pos_noise_m + p.pos_noise_per_m * vis.distance) * noise_factor
-    score = p.score_max * (0.35 + 0.65 * vis_term) * (1.0 - 0.6 * r**2)
+    half_fov = np.deg2rad(p.fov_deg) / 2 if p.fov_deg < 360 else np.inf
+    noise = (p.pos_noise_m, p.pos_noise_per_m, noise_factor)
+    args = (vis.distance, vis.bearing, vis.visible, frame.agent_pose[:, 2].copy(), carried, reach_1, p.min_visible_fraction, p.p_detect_max, half_fov)
+    p_det, sigma, score = _ranging_terms(*args, *noise, p.score_max)
     det, det_agent, det_target = _detect(rng, frame, p_det, (sigma,), p.size_noise_m * noise_factor, p.yaw_noise_rad * noise_factor, score)
     parts = [(det, det_agent)]
     counts = rng.poisson(p.false_positive_rate if lidar else p.guardrail_clutter_rate, n_a) * carried

@@ -9,7 +9,7 @@ from shapely.geometry import LineString, box as shapely_box
 
 from hydracollab_env.metrics import box_corners
 from hydracollab_env.scene import road_layout
-from hydracollab_env.sensors import _angular_extent, _area_windows, _edge_windows, _noisy_copies, sense, visibility, visibility_reference
+from hydracollab_env.sensors import _angular_extent, _area_windows, _edge_windows, _noisy_copies, _ranging_terms, sense, visibility, visibility_reference
 
 
 def two_cars_in_a_row():
@@ -79,6 +79,23 @@ def test_compiled_noisy_copies_agree_with_plain_formula():
     assert 0 < len(det) < n_a * n
     assert np.array_equal(agent, want[:, 0]) and np.array_equal(target, want[:, 1])
     assert np.allclose(det, want[:, 2:], atol=1e-12)
+
+
+@pytest.mark.parametrize("fov_deg", [360.0, 120.0])
+def test_compiled_ranging_terms_agree_with_plain_formula(fov_deg):
+    rng = np.random.default_rng(6)
+    dist, bearing, visible = rng.uniform(0, 150, (3, 9)), rng.uniform(-np.pi, np.pi, (3, 9)), rng.random((3, 9))
+    yaw, carried = rng.uniform(-np.pi, np.pi, 3), np.array([True, False, True])
+    half = np.radians(fov_deg) / 2 if fov_deg < 360 else np.inf
+    p_det, sigma, score = _ranging_terms(dist, bearing, visible, yaw, carried, 120.0, 0.1, 0.9, half, 0.05, 0.002, 1.5, 0.95)
+    r = dist / 120.0
+    v = np.clip((visible - 0.1) / 0.9, 0, 1)
+    want = 0.9 * np.sqrt(v) * np.clip(1 - r**2, 0, 1) * carried[:, None]
+    if fov_deg < 360:
+        want *= np.abs((bearing - yaw[:, None] + np.pi) % (2 * np.pi) - np.pi) <= half
+    assert np.allclose(p_det, want, atol=1e-12) and (p_det[1] == 0).all() and (p_det > 0).any()
+    assert np.allclose(sigma, (0.05 + 0.002 * dist) * 1.5, atol=1e-12)
+    assert np.allclose(score, 0.95 * (0.35 + 0.65 * v) * (1 - 0.6 * r**2), atol=1e-12)
 
 
 @pytest.mark.parametrize("scenario", ["v2xr", "v2x_radar"])
