@@ -50,6 +50,12 @@ class GateConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @classmethod
+    def for_env(cls, env, **fields) -> "GateConfig":
+        """The gate shape of a HydraCollab env (its types, peer slots, grid and preset top-k)."""
+        env = env.unwrapped
+        return cls(len(env.config.feature_types), env.n_peers, *env.grid_shape, **{"top_k": env.config.gate_top_k, **fields})
+
 
 class CSAGate(nn.Module):
     def __init__(self, cfg: GateConfig):

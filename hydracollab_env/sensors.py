@@ -367,8 +367,10 @@ def _noisy_copies(gt, u, z, p_det, s1, d1, s2, d2, size_sigma, yaw_sigma, score)
     return det, agent, target
 
 
-def _visible_term(vis: Visibility, min_visible: float) -> np.ndarray:
-    return np.clip((vis.visible - min_visible) / (1.0 - min_visible), 0.0, 1.0)
+@numba.vectorize(["float64(float64, float64)"], cache=True)
+def visible_term(visible: float, min_visible: float) -> float:
+    """Detection weight of a visible fraction: 0 at `min_visible` or less, rising linearly to 1 fully visible."""
+    return min(max((visible - min_visible) / (1.0 - min_visible), 0.0), 1.0)
 
 
 def sense(frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config, mount_heights: np.ndarray | None = None) -> Detections:
@@ -406,7 +408,7 @@ def _ranging_terms(dist, bearing, visible, yaw, carried, reach, min_visible, p_m
     for a in range(n_a):
         for t in range(n):
             r = dist[a, t] / reach
-            v = min(max((visible[a, t] - min_visible) / (1.0 - min_visible), 0.0), 1.0)
+            v = visible_term(visible[a, t], min_visible)
             pd = p_max * np.sqrt(v) * min(max(1.0 - r**2, 0.0), 1.0)
             if half_fov < np.inf and not abs((bearing[a, t] - yaw[a] + np.pi) % (2 * np.pi) - np.pi) <= half_fov:
                 pd = 0.0
@@ -462,7 +464,7 @@ def _camera_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray, 
     nf = p.weather_noise_factor[weather]
     in_view, slant, ray, right = camera_view(frame, mount_heights, frame.heights / 2, az, dep, hfov, vfov)
     r = slant / reach
-    vis_term = _visible_term(vis, p.min_visible_fraction)
+    vis_term = visible_term(vis.visible, p.min_visible_fraction)
     p_det = p.p_detect_max * np.sqrt(vis_term) * np.clip(1.0 - r**2, 0.0, 1.0) * in_view * carried[:, None]
     depth_sigma = (p.depth_noise_m + p.depth_noise_per_m * slant) * nf
     lateral_sigma = (p.lateral_noise_m + p.lateral_noise_per_m * slant) * nf

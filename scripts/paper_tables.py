@@ -162,8 +162,7 @@ def gate_computation(envs: Envs, presets: list) -> list:
     out = []
     for pre in presets:
         env = envs.get(pre, {})
-        cfg = env.config
-        gc = GateConfig(len(cfg.feature_types), env.n_peers, *env.grid_shape, top_k=cfg.gate_top_k)
+        gc = GateConfig.for_env(env)
         model = CSAGate(gc).eval()
         n_agents = len(env.possible_agents)
         x = example_inputs(gc, n_agents)

@@ -124,7 +124,7 @@ def train_one(args: Args, gamma: float) -> Path:
     pz = hc.parallel_env(args.scenario, **env_overrides(args, "train", gamma))
     cfg = pz.config
     env = PettingZooWrapper(env=pz, group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, use_mask=False, return_state=False, seed=args.seed)
-    gate_cfg = GateConfig(len(cfg.feature_types), pz.n_peers, *pz.grid_shape, top_k=cfg.gate_top_k)
+    gate_cfg = GateConfig.for_env(pz)
     gate = CSAGate(gate_cfg)
     critic_net = Critic(gate_cfg.n_types, gate_cfg.n_peers, centralised=args.critic == "mappo")
     logits = TensorDictModule(GateLogits(gate), in_keys=obs_keys(G), out_keys=[(G, "logits")])
