@@ -256,6 +256,7 @@ def rasterise_reference(det: np.ndarray, grid: Grid, geometry_weight: float = 1.
     return out
 
 
-def confidence(evidence: np.ndarray) -> np.ndarray:
-    """Evidence (..., H, W) -> confidence map 1 - exp(-E) in [0, 1)."""
+@numba.vectorize(["float64(float64)"], cache=True)
+def confidence(evidence: float) -> float:
+    """Evidence -> confidence 1 - exp(-E) in [0, 1) (a ufunc: elementwise on arrays, callable from kernels)."""
     return -np.expm1(-evidence)

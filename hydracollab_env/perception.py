@@ -129,7 +129,7 @@ def _peak_boxes(slot, row, col, values, n_slots, height, width, ix0, iy0, cell, 
     n = 0
     for u in range(slot.shape[0]):
         ev, g = values[u, E], values[u, G]
-        c = -np.expm1(-ev)
+        c = confidence(ev)
         if c < threshold or g <= 0 or ev < pad[slot[u], row[u] : row[u] + 3, col[u] : col[u] + 3].max():
             continue
         f = values[u]
@@ -213,7 +213,7 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
     sp = splat(det.boxes, bev.cell_m, geo)
     e_agent, e_sensor = det.agent[sp.source], det.sensor[sp.source]
     avail = type_table(config)
-    # evidence of each available (agent, type): the entries of the type's sensors, one bincount
+    # evidence of each available (agent, type): the entries of the type's sensors, summed per cell
     e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
     cs = cell_sums(sp.select(e_idx, channels=1), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1)
     conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
