@@ -13,6 +13,17 @@ import numpy as np
 from .metrics import APAccumulator, comm_log2, named_aps, thresholds_of
 
 
+def replay_overrides(split: str, max_cycles: int | None = None, bank_episodes: int | None = None) -> dict:
+    """Config overrides (``make_config`` sections) replaying `split`, with shorter
+    episodes and smaller banks for tiny runs where given (0 / None: the preset's)."""
+    over: dict = {"scene": {"mode": "replay", "split": split}}
+    if max_cycles:
+        over["episode"] = {"max_cycles": max_cycles}
+    if bank_episodes:
+        over["scene"]["bank_episodes"] = {"train": bank_episodes, "test": bank_episodes}
+    return over
+
+
 @dataclass
 class EvalResult:
     ap: dict  # threshold (IoU, or centre distance in m) -> dataset-level AP (all agents' frames pooled)

@@ -38,7 +38,7 @@ import numpy as np
 import baselines
 import hydracollab_env as hc
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
-from hydracollab_env.evaluation import evaluate
+from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
 from baselines.hydracollab_rule import preset_params
 from pareto import LABELS, param_key, read_rows, short, write_rows
@@ -314,11 +314,7 @@ def main() -> None:
     unknown = sorted(set(presets) - set(PRESETS))
     if unknown:
         raise SystemExit(f"--presets: unknown {unknown}; expected some of {PRESETS}")
-    base: dict = {"scene": {"mode": "replay", "split": "test"}}
-    if args.max_cycles:
-        base["episode"] = {"max_cycles": args.max_cycles}
-    if args.bank_episodes:
-        base["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
+    base = replay_overrides("test", args.max_cycles, args.bank_episodes)
     episodes = args.episodes or (2 if args.quick else 10**6)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

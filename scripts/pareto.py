@@ -29,7 +29,7 @@ import numpy as np
 
 import baselines
 import hydracollab_env as hc
-from hydracollab_env.evaluation import evaluate
+from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
 
 LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
@@ -177,12 +177,7 @@ def main() -> None:
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")
     ap.add_argument("--policies", default=None, help="comma-separated subset of policies")
     args = ap.parse_args()
-    over: dict = {"scene": {"mode": "replay", "split": args.split}}
-    if args.max_cycles:
-        over["episode"] = {"max_cycles": args.max_cycles}
-    if args.bank_episodes:
-        over["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
-    env = hc.parallel_env(args.scenario, **over)
+    env = hc.parallel_env(args.scenario, **replay_overrides(args.split, args.max_cycles, args.bank_episodes))
     ft = tuple(env.config.feature_types)
     metric = env.config.metric
     n_eps = args.episodes or (3 if args.quick else env.n_episodes)

@@ -42,7 +42,7 @@ from agents import checkpoint as ckpt
 from agents.csa_gate import CSAGate, GateConfig, flops_per_frame, parameter_count
 from agents.policy import CSAGatePolicy
 from agents.training import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, obs_keys
-from hydracollab_env.evaluation import evaluate
+from hydracollab_env.evaluation import evaluate, replay_overrides
 
 G = "agents"
 
@@ -90,11 +90,9 @@ def parse_args(argv=None) -> Args:
 
 
 def env_overrides(args: Args, split: str, gamma: float) -> dict:
-    over = {"scene": {"mode": "replay", "split": split, "weather": args.weather}, "reward": {"gamma": gamma, "baseline": "local"}}
-    if args.bank_episodes:
-        over["scene"]["bank_episodes"] = {"train": args.bank_episodes, "test": args.bank_episodes}
-    if args.max_cycles:
-        over["episode"] = {"max_cycles": args.max_cycles}
+    over = replay_overrides(split, args.max_cycles, args.bank_episodes)
+    over["scene"]["weather"] = args.weather
+    over["reward"] = {"gamma": gamma, "baseline": "local"}
     return over
 
 
