@@ -42,7 +42,9 @@ class GateConfig:
             if int(getattr(self, k)) < 1:
                 raise ValueError(f"gate config {k}: must be >= 1, got {getattr(self, k)}")
         if (self.n_types * self.channels) % self.heads:
-            raise ValueError(f"gate config heads: {self.heads} must divide n_types * channels = {self.n_types * self.channels}")
+            raise ValueError(
+                f"gate config heads: {self.heads} must divide n_types * channels = {self.n_types * self.channels}"
+            )
         if self.top_k > self.n_types + 1:
             raise ValueError(f"gate config top_k: at most n_types + 1 = {self.n_types + 1}")
         return self
@@ -54,7 +56,9 @@ class GateConfig:
     def for_env(cls, env, **fields) -> "GateConfig":
         """The gate shape of a HydraCollab env (its types, peer slots, grid and preset top-k)."""
         env = env.unwrapped
-        return cls(len(env.config.feature_types), env.n_peers, *env.grid_shape, **{"top_k": env.config.gate_top_k, **fields})
+        return cls(
+            len(env.config.feature_types), env.n_peers, *env.grid_shape, **{"top_k": env.config.gate_top_k, **fields}
+        )
 
 
 class CSAGate(nn.Module):
@@ -63,7 +67,8 @@ class CSAGate(nn.Module):
         self.cfg = cfg.validate()
         c, t = cfg.channels, cfg.n_types
         self.encoders = nn.ModuleList(
-            nn.Sequential(nn.Conv2d(1, c, 4, stride=4), nn.ReLU(), nn.Conv2d(c, c, 3, padding=1), nn.ReLU()) for _ in range(t)
+            nn.Sequential(nn.Conv2d(1, c, 4, stride=4), nn.ReLU(), nn.Conv2d(c, c, 3, padding=1), nn.ReLU())
+            for _ in range(t)
         )
         self.attention = nn.MultiheadAttention(t * c, cfg.heads, batch_first=True)
         # decision network: its first conv on concat(upsampled ego info, peer maps) is split by
@@ -79,16 +84,22 @@ class CSAGate(nn.Module):
             nn.Linear(cfg.hidden, t + 1),
         )
 
-    def forward(self, own: torch.Tensor, peers: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, own: torch.Tensor, peers: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor
+    ) -> torch.Tensor:
         b, p, t, h, w = peers.shape
         maps = torch.cat([own.unsqueeze(1), peers], dim=1).float()  # (B, N, T, H, W), ego first
         n = p + 1
-        enc = torch.cat([self.encoders[k](maps[:, :, k].reshape(b * n, 1, h, w)) for k in range(t)], dim=1)  # (B*N, T*C, h', w')
+        enc = torch.cat(
+            [self.encoders[k](maps[:, :, k].reshape(b * n, 1, h, w)) for k in range(t)], dim=1
+        )  # (B*N, T*C, h', w')
         d, hh, ww = enc.shape[1:]
         tokens = enc.reshape(b, n, d, hh * ww).permute(0, 3, 1, 2).reshape(b * hh * ww, n, d)  # agents are the sequence
         live = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=own.device), peer_mask.bool()], dim=1)  # (B, N)
         pad = (~live).repeat_interleave(hh * ww, dim=0)
-        shared, _ = self.attention(tokens[:, :1], tokens, tokens, key_padding_mask=pad, need_weights=False)  # ego queries all
+        shared, _ = self.attention(
+            tokens[:, :1], tokens, tokens, key_padding_mask=pad, need_weights=False
+        )  # ego queries all
         ego = shared.reshape(b, hh, ww, d).permute(0, 3, 1, 2)  # (B, T*C, h', w')
         ego = F.interpolate(ego, size=(h, w), mode="bilinear", align_corners=False)  # back to map resolution
         e = self.decide_ego(ego)  # (B, hidden, h', w')

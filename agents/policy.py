@@ -45,7 +45,15 @@ def env_action(obs: dict, choice: np.ndarray, threshold: float) -> dict:
 
 @register("csa_gate")
 class CSAGatePolicy:
-    def __init__(self, checkpoint: str | None = None, threshold: float | None = None, stochastic: bool = False, model: CSAGate | None = None, feature_types: tuple | None = None, seed: int | None = None):
+    def __init__(
+        self,
+        checkpoint: str | None = None,
+        threshold: float | None = None,
+        stochastic: bool = False,
+        model: CSAGate | None = None,
+        feature_types: tuple | None = None,
+        seed: int | None = None,
+    ):
         if model is None:
             if checkpoint is None:
                 raise ValueError("csa_gate: needs checkpoint= (a file under checkpoints/) or model=")
@@ -65,7 +73,10 @@ class CSAGatePolicy:
     @classmethod
     def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
         """One point per shipped checkpoint of the scenario (checkpoints/<scenario>/*.pt)."""
-        return [{"checkpoint": str(p.relative_to(CHECKPOINTS.parent))} for p in sorted((CHECKPOINTS / scenario).glob("*.pt"))]
+        return [
+            {"checkpoint": str(p.relative_to(CHECKPOINTS.parent))}
+            for p in sorted((CHECKPOINTS / scenario).glob("*.pt"))
+        ]
 
     def choices(self, observations: dict) -> dict:
         agents = list(observations)
@@ -73,7 +84,9 @@ class CSAGatePolicy:
             logits = self.model(*batch_observations(observations, agents))
             if self.stochastic:
                 probs = torch.softmax(logits, dim=-1)
-                idx = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=self.gen).reshape(probs.shape[:-1])
+                idx = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=self.gen).reshape(
+                    probs.shape[:-1]
+                )
                 pick = torch.zeros_like(logits, dtype=torch.bool).scatter(-1, idx.unsqueeze(-1), True)
             else:
                 pick = top_k_choice(logits, self.model.cfg.top_k)

@@ -35,6 +35,7 @@ class GateLogits(nn.Module):
 
     def forward(self, own, peers, peer_mask, available):
         lead = own.shape[:-3]
+
         def flat(x: torch.Tensor) -> torch.Tensor:
             return x.reshape(-1, *x.shape[len(lead) :])
 
@@ -94,7 +95,11 @@ class Critic(nn.Module):
     def forward(self, own, peers, peer_mask, available):
         lead = own.shape[:-3]  # (..., A)
         h, w = own.shape[-2:]
-        x = torch.cat([own.unsqueeze(-4), peers], dim=-4).float().reshape(-1, peers.shape[-4] * peers.shape[-3] + own.shape[-3], h, w)
+        x = (
+            torch.cat([own.unsqueeze(-4), peers], dim=-4)
+            .float()
+            .reshape(-1, peers.shape[-4] * peers.shape[-3] + own.shape[-3], h, w)
+        )
         f = self.enc(x).reshape(*lead, -1)
         g = f.mean(dim=-2, keepdim=True).expand_as(f) if self.centralised else torch.zeros_like(f)
         return self.head(torch.cat([f, g, peer_mask.float()], dim=-1))

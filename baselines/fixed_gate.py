@@ -23,7 +23,9 @@ def gated_regions(obs: dict, req: np.ndarray, threshold: float) -> np.ndarray:
 
 @register("fixed_gate")
 class FixedGate(RulePolicy):
-    def __init__(self, type: str = "lidar", threshold: float = 0.3, feature_types: tuple = V2X_TYPES, seed: int | None = None):  # noqa: A002
+    def __init__(
+        self, type: str = "lidar", threshold: float = 0.3, feature_types: tuple = V2X_TYPES, seed: int | None = None
+    ):  # noqa: A002
         if type not in feature_types:
             raise ValueError(f"fixed_gate type: {type!r} is not one of {tuple(feature_types)}")
         self.type, self.threshold = type, float(threshold)

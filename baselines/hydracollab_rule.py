@@ -31,7 +31,9 @@ from .protocol import RulePolicy, action, available_types, threshold_points
 from .where2comm import V2X_TYPES, fused_types
 
 
-def crisp_gate(peer_conf: np.ndarray, ego_conf: np.ndarray, available: np.ndarray, threshold: float, top_k: int = 1) -> np.ndarray:
+def crisp_gate(
+    peer_conf: np.ndarray, ego_conf: np.ndarray, available: np.ndarray, threshold: float, top_k: int = 1
+) -> np.ndarray:
     """(P, T) bool request: per peer its `top_k` best available types by the crisp score.
     peer_conf (P, T, H, W), ego_conf (H, W), available (P, T)."""
     useful = (peer_conf >= threshold) & (ego_conf < threshold)[None, None]
@@ -63,7 +65,9 @@ class HydraCollabRule(RulePolicy):
         seed: int | None = None,
     ):
         if not 1 <= int(top_k) <= len(feature_types):
-            raise ValueError(f"hydracollab_rule top_k: expected 1..{len(feature_types)} (the feature types), got {top_k}")
+            raise ValueError(
+                f"hydracollab_rule top_k: expected 1..{len(feature_types)} (the feature types), got {top_k}"
+            )
         self.threshold, self.smooth, self.top_k = float(threshold), bool(smooth), int(top_k)
         self.gate, self.adaptive = bool(gate), bool(adaptive)
         self.feature_types = tuple(feature_types)
@@ -79,5 +83,9 @@ class HydraCollabRule(RulePolicy):
             req = crisp_gate(obs["peers"], obs["own"].max(axis=0), live_av, self.threshold, self.top_k)
         else:
             req = fused_types(self.feature_types, live_av)
-        regions = adaptive_regions(obs, req, self.threshold, self.smooth) if self.adaptive else gated_regions(obs, req, self.threshold)
+        regions = (
+            adaptive_regions(obs, req, self.threshold, self.smooth)
+            if self.adaptive
+            else gated_regions(obs, req, self.threshold)
+        )
         return action(req, regions, obs["peer_mask"])

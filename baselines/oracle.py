@@ -35,7 +35,9 @@ class Oracle:
 
     privileged = True
 
-    def __init__(self, env=None, iou: float = 0.7, margin: int = 0, feature_types: tuple = V2X_TYPES, seed: int | None = None):
+    def __init__(
+        self, env=None, iou: float = 0.7, margin: int = 0, feature_types: tuple = V2X_TYPES, seed: int | None = None
+    ):
         if env is None:
             raise ValueError("oracle: needs env= (it reads the env's ground truth; it is privileged)")
         self.env = env.unwrapped if hasattr(env, "unwrapped") else env
@@ -100,6 +102,8 @@ class Oracle:
                     req[p, t] = True
                     r, c = grid.cell_of(missed[k : k + 1, :2])
                     reach = 1 + self.margin
-                    regions[p, max(r[0] - reach, 0) : r[0] + reach + 1, max(c[0] - reach, 0) : c[0] + reach + 1] = INTERMEDIATE
+                    regions[p, max(r[0] - reach, 0) : r[0] + reach + 1, max(c[0] - reach, 0) : c[0] + reach + 1] = (
+                        INTERMEDIATE
+                    )
             out[agent] = action(req, regions, obs["peer_mask"])
         return out

@@ -34,7 +34,14 @@ def fused_types(feature_types: tuple, available: np.ndarray) -> np.ndarray:
 
 @register("where2comm")
 class Where2comm(RulePolicy):
-    def __init__(self, threshold: float = 0.3, smooth: bool = True, request: bool = False, feature_types: tuple = V2X_TYPES, seed: int | None = None):
+    def __init__(
+        self,
+        threshold: float = 0.3,
+        smooth: bool = True,
+        request: bool = False,
+        feature_types: tuple = V2X_TYPES,
+        seed: int | None = None,
+    ):
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"where2comm threshold: expected [0, 1], got {threshold}")
         self.threshold, self.smooth, self.request = float(threshold), bool(smooth), bool(request)

@@ -13,7 +13,9 @@ from .config import Config, ConfigError, make_config
 from .env import ActionError, HydraCollabEnv
 
 
-def parallel_env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, **overrides) -> HydraCollabEnv:
+def parallel_env(
+    scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, **overrides
+) -> HydraCollabEnv:
     """The ParallelEnv of a scenario preset with nested per-section overrides."""
     return HydraCollabEnv(scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides)
 

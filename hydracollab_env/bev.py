@@ -88,8 +88,6 @@ def warp(src: np.ndarray, src_grid: Grid, dst_grid: Grid) -> np.ndarray:
     return out
 
 
-
-
 @dataclass(frozen=True)
 class Splats:
     """Detections spread over the 3x3 lattice cells around their centres (9 entries each).

@@ -72,7 +72,9 @@ def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> C
     slots = peer_slots(len(grids))
     slot_arr = np.array(slots, dtype=np.int64).reshape(len(grids), -1)  # (A, P)
     origin = np.array([[g.iy0, g.ix0] for g in grids], dtype=np.int64)
-    live, inside, window, shift = _slot_windows(perc.frame.agent_pose, origin, slot_arr, float(config.comm.range_m), h, w)
+    live, inside, window, shift = _slot_windows(
+        perc.frame.agent_pose, origin, slot_arr, float(config.comm.range_m), h, w
+    )
     n_cells = (window[..., 1] - window[..., 0]) * (window[..., 3] - window[..., 2])
     premap = (n_cells * perc.type_available[slot_arr].sum(axis=-1) * BYTES_PER_FLOAT).sum(axis=1).astype(np.float64)
     geo = CommGeometry(slots, live, inside, premap, window, shift, perc.type_confidence)
@@ -135,12 +137,21 @@ class Delivery:
         return self.cells[:, None] & self.types[..., None, None]
 
 
-def deliver(perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config) -> Delivery:
+def deliver(
+    perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config
+) -> Delivery:
     """Messages to receiver i. request (P, T) bool, regions (P, H, W) ints in {0, 1, 2}."""
     return deliver_all(perc, geo, request[None], regions[None], config, receivers=[i])[0]
 
 
-def deliver_all(perc: FramePerception, geo: CommGeometry, request: np.ndarray, regions: np.ndarray, config: Config, receivers: list | None = None) -> list:
+def deliver_all(
+    perc: FramePerception,
+    geo: CommGeometry,
+    request: np.ndarray,
+    regions: np.ndarray,
+    config: Config,
+    receivers: list | None = None,
+) -> list:
     """Messages to each receiver at once. request (R, P, T) bool, regions (R, P, H, W)
     for the receivers listed (default: every agent, in order)."""
     receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)

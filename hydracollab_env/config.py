@@ -64,7 +64,11 @@ class SceneConfig:
         _check(self.mode in ("live", "replay"), "scene.mode", f"expected 'live' or 'replay', got {self.mode!r}")
         _check(self.split in ("train", "test"), "scene.split", f"expected 'train' or 'test', got {self.split!r}")
         _check(self.road in ROADS, "scene.road", f"expected one of {ROADS}, got {self.road!r}")
-        _check(self.building_setback_m >= 4.5, "scene.building_setback_m", "buildings must stand off the 8 m road (>= 4.5 m)")
+        _check(
+            self.building_setback_m >= 4.5,
+            "scene.building_setback_m",
+            "buildings must stand off the 8 m road (>= 4.5 m)",
+        )
         _check(self.building_size_m > 0 and self.building_height_m > 0, "scene.building_size_m", "sizes must be > 0")
         _check(1 <= self.lanes_count <= 8, "scene.lanes_count", f"expected 1..8, got {self.lanes_count}")
         _check(0 <= self.vehicles_count <= 200, "scene.vehicles_count", f"expected 0..200, got {self.vehicles_count}")
@@ -72,7 +76,11 @@ class SceneConfig:
         _check(0.0 <= self.truck_fraction <= 1.0, "scene.truck_fraction", "expected [0, 1]")
         _check(self.truck_length_m > 0 and self.truck_width_m > 0, "scene.truck_length_m", "sizes must be > 0")
         _check(0 < self.frame_dt_s <= 1.0, "scene.frame_dt_s", "expected (0, 1] s")
-        _check(self.weather in WEATHERS + ("mixed",), "scene.weather", f"expected one of {WEATHERS + ('mixed',)}, got {self.weather!r}")
+        _check(
+            self.weather in WEATHERS + ("mixed",),
+            "scene.weather",
+            f"expected one of {WEATHERS + ('mixed',)}, got {self.weather!r}",
+        )
         _check(self.train_seed_start >= 0 and self.test_seed_start >= 0, "scene.train_seed_start", "seeds must be >= 0")
         _check(
             abs(self.test_seed_start - self.train_seed_start) >= 100_000,
@@ -104,10 +112,15 @@ class AgentsConfig:
     n_cav: int = 4
     n_rsu: int = 1
     n_uav: int = 0
-    suites: dict = field(default_factory=lambda: {"cav": ["lidar", "radar"], "rsu": ["lidar", "radar"], "uav": list(CAMERAS)})
+    suites: dict = field(
+        default_factory=lambda: {"cav": ["lidar", "radar"], "rsu": ["lidar", "radar"], "uav": list(CAMERAS)}
+    )
     per_agent_suites: dict = field(default_factory=dict)  # e.g. {"cav_1": ["lidar"]}
     mount_height_m: dict = field(default_factory=lambda: {"cav": 1.9, "rsu": 6.0, "uav": 40.0})  # uav: flight altitude
-    rsu_offset_m: tuple = (60.0, -4.0)  # RSU position: highway: x ahead of the traffic centre at t=0, y; intersection: absolute
+    rsu_offset_m: tuple = (
+        60.0,
+        -4.0,
+    )  # RSU position: highway: x ahead of the traffic centre at t=0, y; intersection: absolute
     rsu_grid_offset_m: tuple = (0.0, 10.0)  # RSU grid centre relative to its pose (looks over the road)
     cav_grid_ahead_m: float = 0.0  # CAV grid centre this far ahead of the vehicle along its heading
     uav_spacing_m: float = 30.0  # cross formation: the centre drone and one this far ahead, behind, left and right
@@ -135,9 +148,15 @@ class AgentsConfig:
             for s in suite:
                 _check(s in SENSOR_KINDS, f"agents.suites.{kind}", f"unknown sensor {s!r}, expected {SENSOR_KINDS}")
         for name, suite in self.per_agent_suites.items():
-            _check(name in self.names, f"agents.per_agent_suites.{name}", f"unknown agent, expected one of {self.names}")
+            _check(
+                name in self.names, f"agents.per_agent_suites.{name}", f"unknown agent, expected one of {self.names}"
+            )
             for s in suite:
-                _check(s in SENSOR_KINDS, f"agents.per_agent_suites.{name}", f"unknown sensor {s!r}, expected {SENSOR_KINDS}")
+                _check(
+                    s in SENSOR_KINDS,
+                    f"agents.per_agent_suites.{name}",
+                    f"unknown sensor {s!r}, expected {SENSOR_KINDS}",
+                )
         for kind, n in self.counts.items():
             if n:
                 _check(kind in self.suites, f"agents.suites.{kind}", "missing suite")
@@ -241,12 +260,31 @@ class SensorsConfig:
                 _check(w in s.weather_range_factor, f"sensors.{name}.weather_range_factor.{w}", "missing")
                 _check(w in s.weather_noise_factor, f"sensors.{name}.weather_noise_factor.{w}", "missing")
         for c in CAMERAS:
-            _check(c in cam.mounts and len(cam.mounts[c]) == 2, f"sensors.camera.mounts.{c}", "expected (azimuth_deg, depression_deg)")
+            _check(
+                c in cam.mounts and len(cam.mounts[c]) == 2,
+                f"sensors.camera.mounts.{c}",
+                "expected (azimuth_deg, depression_deg)",
+            )
             _check(0 < cam.mounts[c][1] <= 90, f"sensors.camera.mounts.{c}", "depression must lie in (0, 90] degrees")
-        _check(0 < cam.hfov_deg < 180 and 0 < cam.vfov_deg < 180, "sensors.camera.hfov_deg", "fields of view must lie in (0, 180)")
-        _check(cam.range_m > 0 and 0 <= cam.p_detect_max <= 1, "sensors.camera.range_m", "range > 0, p_detect_max in [0, 1]")
+        _check(
+            0 < cam.hfov_deg < 180 and 0 < cam.vfov_deg < 180,
+            "sensors.camera.hfov_deg",
+            "fields of view must lie in (0, 180)",
+        )
+        _check(
+            cam.range_m > 0 and 0 <= cam.p_detect_max <= 1,
+            "sensors.camera.range_m",
+            "range > 0, p_detect_max in [0, 1]",
+        )
         _check(0 < cam.score_max < 1, "sensors.camera.score_max", "expected (0, 1)")
-        for k in ("depth_noise_m", "depth_noise_per_m", "lateral_noise_m", "lateral_noise_per_m", "size_noise_m", "yaw_noise_rad"):
+        for k in (
+            "depth_noise_m",
+            "depth_noise_per_m",
+            "lateral_noise_m",
+            "lateral_noise_per_m",
+            "size_noise_m",
+            "yaw_noise_rad",
+        ):
             _check(getattr(cam, k) >= 0, f"sensors.camera.{k}", "must be >= 0")
         lo, hi = self.radar.clutter_score
         _check(0 < lo <= hi < 1, "sensors.radar.clutter_score", "expected 0 < lo <= hi < 1")
@@ -312,7 +350,9 @@ class RewardConfig:
         _check(self.gamma >= 0, "reward.gamma", "must be >= 0")
         _check(self.byte_scale > 0, "reward.byte_scale", "must be > 0")
         _check(0 < self.iou < 1, "reward.iou", "expected (0, 1)")
-        _check(self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}")
+        _check(
+            self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}"
+        )
 
 
 @dataclass
@@ -320,7 +360,11 @@ class EpisodeConfig:
     max_cycles: int = 50  # steps per episode (truncation)
 
     def validate(self) -> None:
-        _check(isinstance(self.max_cycles, int) and 1 <= self.max_cycles <= 10_000, "episode.max_cycles", "expected 1..10000")
+        _check(
+            isinstance(self.max_cycles, int) and 1 <= self.max_cycles <= 10_000,
+            "episode.max_cycles",
+            "expected 1..10000",
+        )
 
 
 @dataclass
@@ -329,7 +373,9 @@ class Config:
     feature_types: tuple  # T feature types, fixed order
     type_sensors: dict  # feature type -> sensors it is built from
     gate_top_k: int
-    metric: str = "iou"  # "iou": rotated-BEV-IoU AP (0.3 / 0.5 / 0.7); "distance": centre-distance mAP (0.5 / 1 / 2 / 4 m)
+    metric: str = (
+        "iou"  # "iou": rotated-BEV-IoU AP (0.3 / 0.5 / 0.7); "distance": centre-distance mAP (0.5 / 1 / 2 / 4 m)
+    )
     scene: SceneConfig = field(default_factory=SceneConfig)
     agents: AgentsConfig = field(default_factory=AgentsConfig)
     sensors: SensorsConfig = field(default_factory=SensorsConfig)
@@ -358,7 +404,11 @@ class Config:
             f"no agent carries the sensors of any feature type {self.feature_types}",
         )
         if self.scene.road == "intersection":
-            _check(self.agents.n_cav <= 4, "agents.n_cav", "the intersection has 4 approaches: at most 4 connected vehicles")
+            _check(
+                self.agents.n_cav <= 4,
+                "agents.n_cav",
+                "the intersection has 4 approaches: at most 4 connected vehicles",
+            )
         return self
 
     @property
@@ -371,8 +421,16 @@ class Config:
 
     def scene_key(self) -> str:
         """Hash of everything that determines the traffic frames of a bank."""
-        keep = {k: v for k, v in dataclasses.asdict(self.scene).items() if k not in ("mode", "split", "cache_dir", "weather", "replay_cache_frames")}
-        keep["agents"] = {k: v for k, v in dataclasses.asdict(self.agents).items() if k in ("n_cav", "n_rsu", "n_uav", "rsu_offset_m", "uav_spacing_m")}
+        keep = {
+            k: v
+            for k, v in dataclasses.asdict(self.scene).items()
+            if k not in ("mode", "split", "cache_dir", "weather", "replay_cache_frames")
+        }
+        keep["agents"] = {
+            k: v
+            for k, v in dataclasses.asdict(self.agents).items()
+            if k in ("n_cav", "n_rsu", "n_uav", "rsu_offset_m", "uav_spacing_m")
+        }
         keep["max_cycles"] = self.episode.max_cycles
         return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -393,7 +451,9 @@ def _preset(scenario: str) -> Config:
             gate_top_k=1,
             **LIDAR_RADAR,
             scene=SceneConfig(road="intersection", vehicles_count=20, truck_fraction=0.15),
-            agents=AgentsConfig(n_cav=1, n_rsu=1, rsu_offset_m=(6.0, 6.0), rsu_grid_offset_m=(-6.0, -6.0), cav_grid_ahead_m=30.0),
+            agents=AgentsConfig(
+                n_cav=1, n_rsu=1, rsu_offset_m=(6.0, 6.0), rsu_grid_offset_m=(-6.0, -6.0), cav_grid_ahead_m=30.0
+            ),
             bev=BevConfig(x_range_m=51.2, y_range_m=51.2, cell_m=0.8),
         )
     if scenario == "uav":  # UAV3D analog: 5 drones in a cross formation, 5 cameras each

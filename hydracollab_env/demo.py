@@ -66,7 +66,10 @@ def main() -> None:
     ap.add_argument("--threshold", type=float, default=0.3, help="confidence threshold lambda of the rule")
     ap.add_argument("--out", default="demo.png", help="PNG of the middle frame (rule policy)")
     args = ap.parse_args()
-    rows = {"no communication": run("none", args.episode, args.threshold, None), "lidar rule": run("rule", args.episode, args.threshold, args.out)}
+    rows = {
+        "no communication": run("none", args.episode, args.threshold, None),
+        "lidar rule": run("rule", args.episode, args.threshold, args.out),
+    }
     print(f"v2xr test episode {args.episode}: AP per agent over the episode, bytes received per frame")
     print(f"{'policy':<18}{'agent':<8}{'AP@0.5':>8}{'AP@0.7':>8}{'bytes/frame':>14}{'Comm(log2)':>12}")
     for name, res in rows.items():

@@ -133,7 +133,14 @@ def in_roi(boxes: np.ndarray, perc: FramePerception, agent: int) -> np.ndarray:
 class HydraCollabEnv(ParallelEnv):
     metadata = {"name": "hydracollab_v0", "render_modes": ["rgb_array"], "render_fps": 10, "is_parallelizable": True}
 
-    def __init__(self, scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, config: Config | None = None, **overrides):
+    def __init__(
+        self,
+        scenario: str = "v2xr",
+        render_mode: str | None = None,
+        max_cycles: int | None = None,
+        config: Config | None = None,
+        **overrides,
+    ):
         if config is None:
             if max_cycles is not None:
                 overrides = dict(overrides)
@@ -162,7 +169,12 @@ class HydraCollabEnv(ParallelEnv):
                 "budget": spaces.Box(0.0, 1.0, (1,), np.float32),
             }
         )
-        act_space = spaces.Dict({"request": spaces.MultiBinary(p * n_t), "regions": spaces.MultiDiscrete(np.full((p, h, w), 3, dtype=np.int64))})
+        act_space = spaces.Dict(
+            {
+                "request": spaces.MultiBinary(p * n_t),
+                "regions": spaces.MultiDiscrete(np.full((p, h, w), 3, dtype=np.int64)),
+            }
+        )
         self._obs_spaces = {a: copy.deepcopy(obs_space) for a in self.possible_agents}
         self._act_spaces = {a: copy.deepcopy(act_space) for a in self.possible_agents}
         d_max = sum(config.comm.feature_channels[t] for t in config.feature_types) * 4
@@ -354,7 +366,9 @@ class HydraCollabEnv(ParallelEnv):
             space = self._act_spaces[agent]
             if not isinstance(act, Mapping) or set(act) != {"request", "regions"}:
                 got = sorted(act) if isinstance(act, Mapping) else type(act).__name__
-                raise ActionError(f"action[{agent!r}]: expected a dict with keys ['regions', 'request'], got {got}; space {space}")
+                raise ActionError(
+                    f"action[{agent!r}]: expected a dict with keys ['regions', 'request'], got {got}; space {space}"
+                )
             requests[k] = _int_array(agent, "request", act["request"], req_shape, 1, space)
             regions[k] = _int_array(agent, "regions", act["regions"], reg_shape, 2, space)
         return requests.reshape(len(self.agents), self.n_peers, self.n_types).astype(bool), regions
@@ -369,8 +383,12 @@ def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> n
     if kind == "f" and np.isnan(a).any():
         raise ActionError(f"action[{agent!r}][{key!r}]: contains NaN; expected integers in [0, {high}]")
     if kind not in "biu":
-        raise ActionError(f"action[{agent!r}][{key!r}]: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}")
+        raise ActionError(
+            f"action[{agent!r}][{key!r}]: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}"
+        )
     # one pass: seen as unsigned, a negative value is larger than any allowed one
     if kind != "b" and a.size and a.view(f"u{a.dtype.itemsize}").max() > high:
-        raise ActionError(f"action[{agent!r}][{key!r}]: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]")
+        raise ActionError(
+            f"action[{agent!r}][{key!r}]: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]"
+        )
     return a

@@ -47,14 +47,17 @@ class EvalResult:
         return self.named["ap@0.7" if self.metric == "iou" else "map"]
 
 
-def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: str = "", receivers: list | None = None) -> EvalResult:
+def evaluate(
+    env, policy, episodes: int | list, progress: bool = False, desc: str = "", receivers: list | None = None
+) -> EvalResult:
     """Run `policy` on the given episodes (count or indices) of the env's split.
 
     AP, bytes and rewards pool every agent's frames, or only those of `receivers`
     (agent names; e.g. one ego, as the paper's heterogeneous table); selection
     rates count every agent."""
     if receivers is not None and not set(receivers) <= set(env.possible_agents):
-        raise ValueError(f"evaluate receivers: {sorted(set(receivers) - set(env.possible_agents))} are not agents of {env.possible_agents}")
+        unknown = sorted(set(receivers) - set(env.possible_agents))
+        raise ValueError(f"evaluate receivers: {unknown} are not agents of {env.possible_agents}")
     from tqdm.auto import tqdm
 
     eps = list(range(episodes)) if isinstance(episodes, int) else list(episodes)
@@ -65,7 +68,12 @@ def evaluate(env, policy, episodes: int | list, progress: bool = False, desc: st
     picked = np.zeros(n_types)
     slots = 0
     frames = 0
-    bar = tqdm(total=len(eps) * env.config.episode.max_cycles, desc=desc or getattr(policy, "name", "policy"), disable=not progress, leave=False)
+    bar = tqdm(
+        total=len(eps) * env.config.episode.max_cycles,
+        desc=desc or getattr(policy, "name", "policy"),
+        disable=not progress,
+        leave=False,
+    )
     for k, ep in enumerate(eps):
         policy.reset(seed=k)
         obs, _ = env.reset(seed=k, options={"episode": ep})

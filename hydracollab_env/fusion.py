@@ -20,13 +20,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .bev import E, CellSums, cell_sums
+from .bev import CellSums, E, cell_sums
 from .comm import CommGeometry
 from .config import Config
 from .perception import FramePerception, decode
 
 
-def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fused_entries(
+    perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Splat entries each receiver fuses: (entry index, receiver position k, contributor: 0 own, 1 + p peer slot p).
 
     Own entries of every receiver first, then per (receiver, slot) the slot agent's
@@ -38,7 +40,9 @@ def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, del
     cut = [k for k, d in enumerate(ds) if d.trimmed is not None]
     trimmed_of[cut] = np.arange(len(cut))
     n_p, h, w = ds[0].cells.shape
-    trimmed = np.stack([ds[k].trimmed for k in cut]) if cut else np.zeros((0, n_p, ds[0].types.shape[1], h, w), dtype=bool)
+    trimmed = (
+        np.stack([ds[k].trimmed for k in cut]) if cut else np.zeros((0, n_p, ds[0].types.shape[1], h, w), dtype=bool)
+    )
     order = np.argsort(perc.entry_agent, kind="stable")
     bounds = np.searchsorted(perc.entry_agent[order], np.arange(len(perc.grids) + 1))
     gi = [perc.grids[i] for i in receivers]
@@ -60,7 +64,9 @@ def fused_entries(perc: FramePerception, geo: CommGeometry, receivers: list, del
     )
 
 
-def fused_entries_reference(perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fused_entries_reference(
+    perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Plain-loop reference of :func:`fused_entries` on the dense delivered cells per type."""
     out: list = []
     for k, i in enumerate(receivers):
@@ -80,7 +86,9 @@ def fused_entries_reference(perc: FramePerception, geo: CommGeometry, receivers:
 
 
 @numba.njit(cache=True)
-def _select_entries(order, bounds, sensor, row, col, receivers, slot_agent, iy0, ix0, cells, types, trimmed, trimmed_of, member):
+def _select_entries(
+    order, bounds, sensor, row, col, receivers, slot_agent, iy0, ix0, cells, types, trimmed, trimmed_of, member
+):
     """Kernel of :func:`fused_entries`. order/bounds: entries sorted by agent (stable) and
     each agent's range; cells (R, P, H, W), types (R, P, T): factorised deliveries;
     trimmed (R', P, T, H, W) for receivers with trimmed_of[k] >= 0; member (S, T)."""

@@ -37,7 +37,9 @@ def gaussian_smooth(maps: np.ndarray, size: int = 5, sigma: float = 1.0) -> np.n
     return sum(k[t] * a[..., t : t + h, :] for t in range(size))
 
 
-def where2comm_mask(peer_conf: np.ndarray, threshold: float, smooth: bool = True, ego_conf: np.ndarray | None = None) -> np.ndarray:
+def where2comm_mask(
+    peer_conf: np.ndarray, threshold: float, smooth: bool = True, ego_conf: np.ndarray | None = None
+) -> np.ndarray:
     """Cells to request (bool, same shape as peer_conf): peer confident, and with
     `ego_conf` given (the request variant), the ego not (request map 1 - c_i)."""
     c = gaussian_smooth(peer_conf) if smooth else peer_conf
@@ -53,7 +55,9 @@ def smooth_mask(mask: np.ndarray, keep: float = 0.5) -> np.ndarray:
     return gaussian_smooth(mask) >= keep
 
 
-def adaptive_masks(ego_conf: np.ndarray, peer_conf: np.ndarray, threshold: float, smooth: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def adaptive_masks(
+    ego_conf: np.ndarray, peer_conf: np.ndarray, threshold: float, smooth: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """(intermediate, late) bool masks of HydraCollab's collaboration identification."""
     ego = ego_conf >= threshold
     peer = peer_conf >= threshold

@@ -145,13 +145,22 @@ def rotated_iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return _iou_pairs_kernel(np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64))
 
 
-def candidate_pairs(a: np.ndarray, b: np.ndarray, group_a: np.ndarray | None = None, group_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def candidate_pairs(
+    a: np.ndarray, b: np.ndarray, group_a: np.ndarray | None = None, group_b: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i, j), sorted by i then j, whose bounding circles touch (the only
     pairs with IoU > 0) and, if groups are given, whose groups agree."""
     return near_pairs(a, b, _radius(a), _radius(b), group_a, group_b)
 
 
-def near_pairs(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, group_a: np.ndarray | None = None, group_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def near_pairs(
+    a: np.ndarray,
+    b: np.ndarray,
+    ra: np.ndarray,
+    rb: np.ndarray,
+    group_a: np.ndarray | None = None,
+    group_b: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i, j), sorted by i then j, of points a (N, >=2) and b (M, >=2) closer
     than ra[i] + rb[j] and, if groups are given, whose groups agree.
 
@@ -215,7 +224,12 @@ def rotated_iou_reference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return out
 
     def area(poly: list) -> float:
-        return 0.5 * abs(sum(poly[k][0] * poly[(k + 1) % len(poly)][1] - poly[(k + 1) % len(poly)][0] * poly[k][1] for k in range(len(poly))))
+        return 0.5 * abs(
+            sum(
+                poly[k][0] * poly[(k + 1) % len(poly)][1] - poly[(k + 1) % len(poly)][0] * poly[k][1]
+                for k in range(len(poly))
+            )
+        )
 
     a = np.atleast_2d(np.asarray(a, dtype=np.float64))
     b = np.atleast_2d(np.asarray(b, dtype=np.float64))
@@ -235,7 +249,9 @@ def rotated_iou_reference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _match_all(preds: list, gts: list, thresholds: tuple, metric: str) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
+def _match_all(
+    preds: list, gts: list, thresholds: tuple, metric: str
+) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
     """Predictions sorted per frame (falling score), their frame bounds (G + 1,), GT
     counts (G,) and tp (N, T) over all frames' predictions in that order."""
     preds = [np.asarray(p, dtype=np.float64).reshape(-1, 6) for p in preds]
@@ -262,7 +278,9 @@ def match_batch(preds: list, gts: list, thresholds: tuple = IOU_THRESHOLDS, metr
 
 
 @numba.njit(cache=True)
-def _greedy_match(pred: np.ndarray, p_bounds: np.ndarray, gt: np.ndarray, g_bounds: np.ndarray, cut: np.ndarray, iou: bool) -> np.ndarray:
+def _greedy_match(
+    pred: np.ndarray, p_bounds: np.ndarray, gt: np.ndarray, g_bounds: np.ndarray, cut: np.ndarray, iou: bool
+) -> np.ndarray:
     """tp (N, T) bool of predictions (N, 6) against GT (M, 5), frame g holding rows
     p_bounds[g]:p_bounds[g + 1] (falling score) and g_bounds[g]:g_bounds[g + 1].
 
@@ -301,12 +319,16 @@ def _greedy_match(pred: np.ndarray, p_bounds: np.ndarray, gt: np.ndarray, g_boun
     return tp
 
 
-def match_frame(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou") -> tuple[np.ndarray, np.ndarray]:
+def match_frame(
+    pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou"
+) -> tuple[np.ndarray, np.ndarray]:
     """Greedy matching of one frame (see :func:`match_batch`)."""
     return match_batch([pred], [gt], thresholds, metric)[0]
 
 
-def match_frame_reference(pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou") -> tuple[np.ndarray, np.ndarray]:
+def match_frame_reference(
+    pred: np.ndarray, gt: np.ndarray, thresholds: tuple = IOU_THRESHOLDS, metric: str = "iou"
+) -> tuple[np.ndarray, np.ndarray]:
     """Plain-loop reference of :func:`match_frame` over the full IoU / distance matrix."""
     pred = np.asarray(pred, dtype=np.float64).reshape(-1, 6)
     gt = np.asarray(gt, dtype=np.float64).reshape(-1, 5)

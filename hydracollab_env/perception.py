@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .bev import E, GC, GL, GS, GW, GX, GY, G, CellSums, Grid, Splats, accumulate, cell_sums, confidence, splat
+from .bev import GC, GL, GS, GW, GX, GY, CellSums, E, G, Grid, Splats, accumulate, cell_sums, confidence, splat
 from .config import SENSOR_KINDS, Config
 from .metrics import box_pair_iou, rotated_iou_reference
 from .scene import Frame, road_layout
@@ -70,7 +70,9 @@ def nms_reference(boxes: np.ndarray, iou_threshold: float) -> np.ndarray:
 def nms_keep(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.ndarray:
     """Rotated NMS within each group at once: boxes (K, 6) sorted by falling score
     within every group, group (K,) int -> keep mask (K,)."""
-    return _greedy_suppress(np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(group, dtype=np.int64), float(iou_threshold))
+    return _greedy_suppress(
+        np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(group, dtype=np.int64), float(iou_threshold)
+    )
 
 
 @numba.njit(cache=True)
@@ -103,7 +105,19 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, e
     added (e.g. late boxes), then rotated NMS per map (skipped if nms_iou is None)."""
     ix0 = np.array([gr.ix0 for gr in grids], dtype=np.int64)
     iy0 = np.array([gr.iy0 for gr in grids], dtype=np.int64)
-    boxes, a = _peak_boxes(cs.slot, cs.row, cs.col, np.ascontiguousarray(cs.values), cs.n_slots, cs.height, cs.width, ix0, iy0, grids[0].cell, threshold)
+    boxes, a = _peak_boxes(
+        cs.slot,
+        cs.row,
+        cs.col,
+        np.ascontiguousarray(cs.values),
+        cs.n_slots,
+        cs.height,
+        cs.width,
+        ix0,
+        iy0,
+        grids[0].cell,
+        threshold,
+    )
     if extra is not None:
         boxes = np.concatenate([boxes] + list(extra))
         a = np.concatenate([a, np.repeat(np.arange(len(extra)), [len(b) for b in extra])])
@@ -157,14 +171,16 @@ def decode_reference(feature: np.ndarray, grid: Grid, threshold: float) -> np.nd
             if e < nb.max():
                 continue
             f = feature[:, r, col]
-            out.append([
-                (grid.ix0 + col + 0.5) * grid.cell + f[GX] / g,
-                (grid.iy0 + r + 0.5) * grid.cell + f[GY] / g,
-                f[GL] / g,
-                f[GW] / g,
-                0.5 * np.arctan2(f[GS], f[GC]),
-                1.0 - np.exp(-e),
-            ])
+            out.append(
+                [
+                    (grid.ix0 + col + 0.5) * grid.cell + f[GX] / g,
+                    (grid.iy0 + r + 0.5) * grid.cell + f[GY] / g,
+                    f[GL] / g,
+                    f[GW] / g,
+                    0.5 * np.arctan2(f[GS], f[GC]),
+                    1.0 - np.exp(-e),
+                ]
+            )
     return np.array(out).reshape(-1, 6)
 
 
@@ -198,11 +214,13 @@ def sensor_table(config: Config) -> np.ndarray:
 def type_table(config: Config) -> np.ndarray:
     """(A, T) bool: agent carries every sensor of feature type t."""
     suites = [config.agents.suite(n) for n in config.agents.names]
-    return np.array([[all(s in suite for s in config.type_sensors[t]) for t in config.feature_types] for suite in suites])
+    return np.array(
+        [[all(s in suite for s in config.type_sensors[t]) for t in config.feature_types] for suite in suites]
+    )
 
 
 def perceive(frame: Frame, config: Config) -> FramePerception:
-    ag, bev = config.agents, config.bev
+    bev = config.bev
     has_sensor = sensor_table(config)
     heights = mount_heights(config)
     vis = visibility(frame, heights, config.sensors.occlusion_samples, road_layout(config))
@@ -215,7 +233,9 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
     avail = type_table(config)
     # evidence of each available (agent, type): the entries of the type's sensors, summed per cell
     e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
-    cs = cell_sums(sp.select(e_idx, channels=1), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1)
+    cs = cell_sums(
+        sp.select(e_idx, channels=1), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1
+    )
     conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
     conf[cs.slot, cs.row, cs.col] = confidence(cs.values[:, 0])
     conf = conf.reshape(n_a, n_t, bev.height, bev.width)

@@ -51,15 +51,30 @@ def render_frame(env, agent: int = 0) -> np.ndarray:
         ax_road.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec=col, lw=0.8, ls=":", zorder=3))
         det = env.last_detections.get(name, perc.local_boxes[a])
         _boxes(ax_road, det, fill=False, ec=col, lw=1.2, zorder=4)
-        ax_road.plot(*frame.agent_pose[a, :2], marker={"rsu": "^", "uav": "P"}.get(name[:3], "o"), color=col, ms=8, zorder=5)
-        ax_road.annotate(name, frame.agent_pose[a, :2], xytext=(4, 6), textcoords="offset points", color=col, fontsize=8)
+        ax_road.plot(
+            *frame.agent_pose[a, :2], marker={"rsu": "^", "uav": "P"}.get(name[:3], "o"), color=col, ms=8, zorder=5
+        )
+        ax_road.annotate(
+            name, frame.agent_pose[a, :2], xytext=(4, 6), textcoords="offset points", color=col, fontsize=8
+        )
     ax_road.set_xlim(x0, x1)
     ax_road.set_ylim(y0, y1)
     ax_road.set_aspect("auto")
-    ax_road.set_title(f"{cfg.scenario}  frame {frame.index}  (grey: ground truth, outlines: each agent's fused detections)", fontsize=9)
+    ax_road.set_title(
+        f"{cfg.scenario}  frame {frame.index}  (grey: ground truth, outlines: each agent's fused detections)",
+        fontsize=9,
+    )
     ext = perc.grids[agent].extent
     ax_conf = fig.add_axes((0.04, 0.06, 0.45, 0.28))
-    ax_conf.imshow(perc.type_confidence[agent].max(axis=0), origin="lower", extent=ext, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    ax_conf.imshow(
+        perc.type_confidence[agent].max(axis=0),
+        origin="lower",
+        extent=ext,
+        vmin=0,
+        vmax=1,
+        cmap="viridis",
+        aspect="auto",
+    )
     ax_conf.set_title(f"{env.possible_agents[agent]}: own confidence (max over types)", fontsize=8)
     ax_recv = fig.add_axes((0.53, 0.06, 0.45, 0.28))
     d = env.last_deliveries.get(env.possible_agents[agent])

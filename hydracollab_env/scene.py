@@ -70,7 +70,9 @@ def road_layout(config: Config) -> RoadLayout:
             edges.append([side, a, side, b, -np.sign(side)])  # along the y road (direction +y, left = -x)
             edges.append([a, side, b, side, np.sign(side)])  # along the x road (direction +x, left = +y)
     c = sc.building_setback_m + sc.building_size_m / 2
-    buildings = np.array([[sx * c, sy * c, sc.building_size_m, sc.building_size_m, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    buildings = np.array(
+        [[sx * c, sy * c, sc.building_size_m, sc.building_size_m, 0.0] for sx in (-1, 1) for sy in (-1, 1)]
+    )
     return RoadLayout(
         areas=np.array([[-w, w, -arm, arm], [-arm, arm, -w, w]]),
         edges=np.array(edges, dtype=np.float64),
@@ -144,7 +146,13 @@ class LiveScene:
         self.config = config
         sc = config.scene
         hz = int(round(1.0 / sc.frame_dt_s))
-        common = {"controlled_vehicles": 1, "simulation_frequency": hz, "policy_frequency": hz, "duration": 10_000, "offscreen_rendering": True}
+        common = {
+            "controlled_vehicles": 1,
+            "simulation_frequency": hz,
+            "policy_frequency": hz,
+            "duration": 10_000,
+            "offscreen_rendering": True,
+        }
         if sc.road == "highway":
             extra = {
                 "lanes_count": sc.lanes_count,
@@ -157,7 +165,9 @@ class LiveScene:
             from highway_env.envs.intersection_env import IntersectionEnv
 
             with _traffic_constants(sc.road):  # the constructor resets too
-                self._env = IntersectionEnv(config={**common, "initial_vehicle_count": sc.vehicles_count, "spawn_probability": 0.6})
+                self._env = IntersectionEnv(
+                    config={**common, "initial_vehicle_count": sc.vehicles_count, "spawn_probability": 0.6}
+                )
         self.road = None
         self._vehicles: list = []
         self._cav_idx = np.zeros(0, dtype=int)
@@ -202,7 +212,9 @@ class LiveScene:
         self._heights = np.where(self._truck, h.truck_height_m, h.car_height_m).astype(np.float64)
         dx, dy = ag.rsu_offset_m
         if sc.road == "highway":
-            self._rsu_pose = np.array([[centre + dx + 80.0 * k, dy, 0.0] for k in range(ag.n_rsu)], dtype=np.float64).reshape(-1, 3)
+            self._rsu_pose = np.array(
+                [[centre + dx + 80.0 * k, dy, 0.0] for k in range(ag.n_rsu)], dtype=np.float64
+            ).reshape(-1, 3)
         else:
             self._rsu_pose = np.array([[dx, dy, 0.0]] * ag.n_rsu, dtype=np.float64).reshape(-1, 3)
         d = ag.uav_spacing_m
@@ -346,7 +358,10 @@ class SceneBank:
         try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
-                arrays = {k: z[k] for k in ("seeds", "boxes", "heights", "is_truck", "n_vehicles", "agent_pose", "agent_vehicle")}
+                arrays = {
+                    k: z[k]
+                    for k in ("seeds", "boxes", "heights", "is_truck", "n_vehicles", "agent_pose", "agent_vehicle")
+                }
         except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
             raise BankError(f"scene bank {path} is truncated or unreadable ({exc.__class__.__name__}: {exc})") from exc
         if meta != want:
@@ -355,7 +370,10 @@ class SceneBank:
         e_n, f_n = arrays["boxes"].shape[:2]
         a_n = len(config.agents.names)
         if e_n != want["n_episodes"] or f_n != want["n_frames"] or arrays["agent_pose"].shape[2] != a_n:
-            raise BankError(f"scene bank {path} has shape {arrays['boxes'].shape}, expected {want['n_episodes']} episodes of {want['n_frames']} frames")
+            raise BankError(
+                f"scene bank {path} has shape {arrays['boxes'].shape}, "
+                f"expected {want['n_episodes']} episodes of {want['n_frames']} frames"
+            )
         episodes = []
         for k in range(e_n):
             n = int(arrays["n_vehicles"][k])

@@ -58,7 +58,9 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 def _angular_extent(boxes: np.ndarray, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Boxes (N, >=5) seen from origins (A, >=2) -> distance, bearing, lo, hi, each (A, N):
     centre distance (m) and world bearing (rad), and the corners' bearings relative to it."""
-    return _extent_kernel(np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(origins[:, :2], dtype=np.float64))
+    return _extent_kernel(
+        np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(origins[:, :2], dtype=np.float64)
+    )
 
 
 @numba.njit(cache=True)
@@ -98,7 +100,17 @@ def visibility(frame: Frame, mount_heights: np.ndarray, samples: int, layout: Ro
     n_vehicles = len(frame.boxes)
     boxes, h = _with_buildings(frame, layout)
     dist, bearing, lo, hi = _angular_extent(boxes, frame.agent_pose)
-    visible = _visible_fraction(dist, bearing, lo, hi, h, np.asarray(mount_heights, dtype=np.float64), frame.agent_vehicle.astype(np.int64), n_vehicles, samples)
+    visible = _visible_fraction(
+        dist,
+        bearing,
+        lo,
+        hi,
+        h,
+        np.asarray(mount_heights, dtype=np.float64),
+        frame.agent_vehicle.astype(np.int64),
+        n_vehicles,
+        samples,
+    )
     return Visibility(dist[:, :n_vehicles], bearing[:, :n_vehicles], visible)
 
 
@@ -134,7 +146,9 @@ def _visible_fraction(dist, bearing, lo, hi, heights, mount, own, n_targets, sam
     return out
 
 
-def visibility_reference(frame: Frame, agent: int, mount_height: float, samples: int, layout: RoadLayout | None = None) -> np.ndarray:
+def visibility_reference(
+    frame: Frame, agent: int, mount_height: float, samples: int, layout: RoadLayout | None = None
+) -> np.ndarray:
     """Plain-loop reference of :func:`visibility` for one agent (visible fractions (N,))."""
     boxes, heights = _with_buildings(frame, layout)
     dist, bearing, lo, hi = (x[0] for x in _angular_extent(boxes, frame.agent_pose[agent : agent + 1]))
@@ -183,10 +197,16 @@ def _pick(rng: np.random.Generator, weights: np.ndarray) -> np.ndarray:
     return np.minimum((cdf <= u[:, None]).sum(axis=1), weights.shape[1] - 1)
 
 
-def road_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def road_points(
+    rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Uniform points on the drivable area within the square of half-side reach (A,)
     around each agent's centre (A, >=2), counts (A,) per agent -> xy (K, 2), agent (K,)."""
-    lo, hi, area = _area_windows(np.ascontiguousarray(layout.areas, dtype=np.float64), np.ascontiguousarray(centres[:, :2], dtype=np.float64), np.asarray(reach, dtype=np.float64))
+    lo, hi, area = _area_windows(
+        np.ascontiguousarray(layout.areas, dtype=np.float64),
+        np.ascontiguousarray(centres[:, :2], dtype=np.float64),
+        np.asarray(reach, dtype=np.float64),
+    )
     counts = np.where(area.sum(axis=1) > 0, counts, 0)
     src = np.repeat(np.arange(len(counts)), counts)
     which = _pick(rng, area[src])
@@ -221,11 +241,21 @@ def _window_points(lo, hi, src, which, u, v):
     return xy
 
 
-def edge_points(rng: np.random.Generator, layout: RoadLayout, centres: np.ndarray, reach: np.ndarray, counts: np.ndarray, offset: float, spread: float) -> tuple[np.ndarray, np.ndarray]:
+def edge_points(
+    rng: np.random.Generator,
+    layout: RoadLayout,
+    centres: np.ndarray,
+    reach: np.ndarray,
+    counts: np.ndarray,
+    offset: float,
+    spread: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Points along the road edges within the square of half-side reach around each agent,
     `offset` m outside the edge, spread N(0, spread) across it -> xy (K, 2), agent (K,)."""
     edges = np.ascontiguousarray(layout.edges, dtype=np.float64)
-    t0, t1, length = _edge_windows(edges, np.ascontiguousarray(centres[:, :2], dtype=np.float64), np.asarray(reach, dtype=np.float64))
+    t0, t1, length = _edge_windows(
+        edges, np.ascontiguousarray(centres[:, :2], dtype=np.float64), np.asarray(reach, dtype=np.float64)
+    )
     counts = np.where(length.sum(axis=1) > 0, counts, 0)
     src = np.repeat(np.arange(len(counts)), counts)
     which = _pick(rng, length[src])
@@ -253,7 +283,9 @@ def _edge_windows(edges, centres, reach):
                     ta, tb = (box_lo - p0) / d, (box_hi - p0) / d
                     lo, hi = max(lo, min(ta, tb)), min(hi, max(ta, tb))
             t0[a, e], t1[a, e] = min(max(lo, 0.0), 1.0), min(max(hi, 0.0), 1.0)
-            length[a, e] = max(t1[a, e] - t0[a, e], 0.0) * np.hypot(edges[e, 2] - edges[e, 0], edges[e, 3] - edges[e, 1])
+            length[a, e] = max(t1[a, e] - t0[a, e], 0.0) * np.hypot(
+                edges[e, 2] - edges[e, 0], edges[e, 3] - edges[e, 1]
+            )
     return t0, t1, length
 
 
@@ -272,7 +304,15 @@ def _edge_offset_points(edges, which, t, across, offset):
     return xy
 
 
-def camera_view(frame: Frame, mount_heights: np.ndarray, target_z: np.ndarray, azimuth: float, depression: float, hfov: float, vfov: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def camera_view(
+    frame: Frame,
+    mount_heights: np.ndarray,
+    target_z: np.ndarray,
+    azimuth: float,
+    depression: float,
+    hfov: float,
+    vfov: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A pinhole camera on every agent, at `azimuth` from its heading and `depression`
     below the horizon (rad), looking at points (N, 2) world xy at heights target_z (N,).
 
@@ -282,7 +322,16 @@ def camera_view(frame: Frame, mount_heights: np.ndarray, target_z: np.ndarray, a
     return _camera_view(frame.agent_pose, mount_heights, frame.boxes[:, :2], target_z, azimuth, depression, hfov, vfov)
 
 
-def _camera_view(pose: np.ndarray, mount_heights: np.ndarray, xy: np.ndarray, target_z: np.ndarray, azimuth: float, depression: float, hfov: float, vfov: float):
+def _camera_view(
+    pose: np.ndarray,
+    mount_heights: np.ndarray,
+    xy: np.ndarray,
+    target_z: np.ndarray,
+    azimuth: float,
+    depression: float,
+    hfov: float,
+    vfov: float,
+):
     return _camera_kernel(
         np.ascontiguousarray(pose, dtype=np.float64),
         np.ascontiguousarray(mount_heights, dtype=np.float64),
@@ -324,7 +373,15 @@ def _camera_kernel(pose, mount, xy, target_z, azimuth, depression, tan_h, tan_v)
     return in_view, slant, ray, right
 
 
-def _detect(rng: np.random.Generator, frame: Frame, p_det: np.ndarray, sigma_xy: tuple, size_sigma: float, yaw_sigma: float, score: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _detect(
+    rng: np.random.Generator,
+    frame: Frame,
+    p_det: np.ndarray,
+    sigma_xy: tuple,
+    size_sigma: float,
+    yaw_sigma: float,
+    score: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Noisy copies of the GT boxes an agent detects. p_det (A, N); sigma_xy: either one
     isotropic sigma (A, N) or ((A, N), (A, N, 2), (A, N), (A, N, 2)) = two sigmas with their
     ground directions; score (A, N) before noise -> detections (K, 6), agent (K,), target (K,)."""
@@ -335,7 +392,9 @@ def _detect(rng: np.random.Generator, frame: Frame, p_det: np.ndarray, sigma_xy:
         along = np.broadcast_to(np.array([1.0, 0.0]), (n_a, n, 2))
         sigma_xy = (sigma_xy[0], along, sigma_xy[0], along[..., ::-1])
     s1, d1, s2, d2 = (np.ascontiguousarray(x, dtype=np.float64) for x in sigma_xy)
-    return _noisy_copies(frame.boxes, u, z, p_det, s1, d1, s2, d2, size_sigma, yaw_sigma, np.ascontiguousarray(score, dtype=np.float64))
+    return _noisy_copies(
+        frame.boxes, u, z, p_det, s1, d1, s2, d2, size_sigma, yaw_sigma, np.ascontiguousarray(score, dtype=np.float64)
+    )
 
 
 @numba.njit(cache=True)
@@ -373,7 +432,9 @@ def visible_term(visible: float, min_visible: float) -> float:
     return min(max((visible - min_visible) / (1.0 - min_visible), 0.0), 1.0)
 
 
-def sense(frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config, mount_heights: np.ndarray | None = None) -> Detections:
+def sense(
+    frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config, mount_heights: np.ndarray | None = None
+) -> Detections:
     """Detections of every agent's sensors. has_sensor (A, S) bool over SENSOR_KINDS;
     mount_heights (A,) m (needed by cameras). Sensors nobody carries draw nothing."""
     rng = frame_rng(frame)
@@ -395,11 +456,27 @@ def sense(frame: Frame, vis: Visibility, has_sensor: np.ndarray, config: Config,
             sensors.append(np.full(len(b), s_idx))
     if not boxes:
         return Detections(np.zeros((0, 6)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    return Detections(np.concatenate(boxes), np.concatenate(agents).astype(np.int64), np.concatenate(sensors).astype(np.int64))
+    return Detections(
+        np.concatenate(boxes), np.concatenate(agents).astype(np.int64), np.concatenate(sensors).astype(np.int64)
+    )
 
 
 @numba.njit(cache=True)
-def _ranging_terms(dist, bearing, visible, yaw, carried, reach, min_visible, p_max, half_fov, pos_noise, pos_noise_per_m, noise_factor, score_max):
+def _ranging_terms(
+    dist,
+    bearing,
+    visible,
+    yaw,
+    carried,
+    reach,
+    min_visible,
+    p_max,
+    half_fov,
+    pos_noise,
+    pos_noise_per_m,
+    noise_factor,
+    score_max,
+):
     """Per (agent, target) (A, N) of a lidar or radar: detection probability (falls with
     range and hidden fraction, 0 outside the field of view or for agents without the
     sensor), position noise sigma (m) and score before noise."""
@@ -418,7 +495,9 @@ def _ranging_terms(dist, bearing, visible, yaw, carried, reach, min_visible, p_m
     return p_det, sigma, score
 
 
-def _ranging_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray, name: str, weather: str, layout: RoadLayout, config: Config) -> list:
+def _ranging_detections(
+    rng, frame: Frame, vis: Visibility, carried: np.ndarray, name: str, weather: str, layout: RoadLayout, config: Config
+) -> list:
     """Lidar or radar: detections, false positives, radar multipath clutter."""
     p = getattr(config.sensors, name)
     n_a = len(carried)
@@ -428,9 +507,21 @@ def _ranging_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray,
     reach = np.full(n_a, reach_1)
     half_fov = np.deg2rad(p.fov_deg) / 2 if p.fov_deg < 360 else np.inf
     noise = (p.pos_noise_m, p.pos_noise_per_m, noise_factor)
-    args = (vis.distance, vis.bearing, vis.visible, frame.agent_pose[:, 2].copy(), carried, reach_1, p.min_visible_fraction, p.p_detect_max, half_fov)
+    args = (
+        vis.distance,
+        vis.bearing,
+        vis.visible,
+        frame.agent_pose[:, 2].copy(),
+        carried,
+        reach_1,
+        p.min_visible_fraction,
+        p.p_detect_max,
+        half_fov,
+    )
     p_det, sigma, score = _ranging_terms(*args, *noise, p.score_max)
-    det, det_agent, det_target = _detect(rng, frame, p_det, (sigma,), p.size_noise_m * noise_factor, p.yaw_noise_rad * noise_factor, score)
+    det, det_agent, det_target = _detect(
+        rng, frame, p_det, (sigma,), p.size_noise_m * noise_factor, p.yaw_noise_rad * noise_factor, score
+    )
     parts = [(det, det_agent)]
     counts = rng.poisson(p.false_positive_rate if lidar else p.guardrail_clutter_rate, n_a) * carried
     if lidar:  # spurious returns anywhere on the road
@@ -453,7 +544,17 @@ def _ranging_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray,
     return parts
 
 
-def _camera_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray, name: str, weather: str, mount_heights: np.ndarray, layout: RoadLayout, config: Config) -> list:
+def _camera_detections(
+    rng,
+    frame: Frame,
+    vis: Visibility,
+    carried: np.ndarray,
+    name: str,
+    weather: str,
+    mount_heights: np.ndarray,
+    layout: RoadLayout,
+    config: Config,
+) -> list:
     """One drone camera: detections in its frustum (depth error along the ray), false positives."""
     p = config.sensors.camera
     if mount_heights is None:
@@ -470,7 +571,9 @@ def _camera_detections(rng, frame: Frame, vis: Visibility, carried: np.ndarray, 
     lateral_sigma = (p.lateral_noise_m + p.lateral_noise_per_m * slant) * nf
     right_n = np.broadcast_to(right[:, None, :], ray.shape)
     score = p.score_max * (0.35 + 0.65 * vis_term) * (1.0 - 0.6 * np.clip(r, 0, 1) ** 2)
-    det, det_agent, _ = _detect(rng, frame, p_det, (depth_sigma, ray, lateral_sigma, right_n), p.size_noise_m * nf, p.yaw_noise_rad * nf, score)
+    det, det_agent, _ = _detect(
+        rng, frame, p_det, (depth_sigma, ray, lateral_sigma, right_n), p.size_noise_m * nf, p.yaw_noise_rad * nf, score
+    )
     counts = rng.poisson(p.false_positive_rate, len(carried)) * carried
     ground_reach = np.full(len(carried), reach)
     xy, src = road_points(rng, layout, frame.agent_pose, ground_reach, counts)

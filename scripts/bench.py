@@ -34,7 +34,10 @@ def random_actions(env, rng) -> dict:
     out = {}
     for a in env.agents:
         sp = env.action_space(a)
-        out[a] = {"request": rng.integers(0, 2, sp["request"].shape).astype(np.int8), "regions": rng.integers(0, 3, sp["regions"].shape)}
+        out[a] = {
+            "request": rng.integers(0, 2, sp["request"].shape).astype(np.int8),
+            "regions": rng.integers(0, 3, sp["regions"].shape),
+        }
     return out
 
 
@@ -130,8 +133,13 @@ def main() -> None:
     )
     for name, key in rows:
         print(f"{name:<42}{res[key]:>10.1f}{1000 / res[key]:>10.2f}")
-    print(f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  ({res['vehicles']:.0f} vehicles on average, same {res['episodes']} scenes in turn)")
-    print(f"live reset (highway-env reset + scene setup, not in the step cost): {res['live_reset_ms']:.0f} ms per episode")
+    print(
+        f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  "
+        f"({res['vehicles']:.0f} vehicles on average, same {res['episodes']} scenes in turn)"
+    )
+    print(
+        f"live reset (highway-env reset + scene setup, not in the step cost): {res['live_reset_ms']:.0f} ms per episode"
+    )
 
 
 if __name__ == "__main__":

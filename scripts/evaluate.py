@@ -48,7 +48,9 @@ def main() -> None:
     if args.json:
         print(json.dumps(out))
         return
-    print(f"{args.policy} {params} on {args.scenario}/{args.split}: {r.frames} frames x {len(env.possible_agents)} agents")
+    print(
+        f"{args.policy} {params} on {args.scenario}/{args.split}: {r.frames} frames x {len(env.possible_agents)} agents"
+    )
     print("".join(f"{k.upper():>9}" for k in r.named) + f"{'bytes/frame':>14}{'Comm(log2)':>12}")
     print("".join(f"{v:>9.3f}" for v in r.named.values()) + f"{r.bytes_per_frame:>14.0f}{r.comm_log2:>12.2f}")
     print("selection rate per feature type: " + ", ".join(f"{t} {v:.2f}" for t, v in r.selection.items()))

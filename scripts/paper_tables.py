@@ -34,16 +34,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pareto import LABELS, param_key, read_rows, short, write_rows
 
 import baselines
 import hydracollab_env as hc
+from baselines.hydracollab_rule import preset_params
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
-from baselines.hydracollab_rule import preset_params
-from pareto import LABELS, param_key, read_rows, short, write_rows
 
-COLUMNS = ["table", "preset", "setting", "policy", "param", "headline", "aps", "bytes_per_frame", "comm_log2", "selection", "frames"]
+COLUMNS = [
+    "table",
+    "preset",
+    "setting",
+    "policy",
+    "param",
+    "headline",
+    "aps",
+    "bytes_per_frame",
+    "comm_log2",
+    "selection",
+    "frames",
+]
 LAMBDAS_QUICK = (0.1, 0.3, 0.5, 0.7)
 LAMBDAS_FULL = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 EGO = "cav_0"  # the receiver of the heterogeneous table
@@ -83,12 +95,23 @@ def jobs_of(presets: list, quick: bool) -> list:
     for pre in presets:
         cfg = make_config(pre)
         gates = [("csa_gate", {"checkpoint": c}) for c in checkpoints(pre)]
-        methods = [("no_comm", {}), ("late_only", {}), ("who2com", {}), ("when2com", {}), ("where2comm", {"threshold": 0.3}), ("hydracollab_rule", rule(pre))]
+        methods = [
+            ("no_comm", {}),
+            ("late_only", {}),
+            ("who2com", {}),
+            ("when2com", {}),
+            ("where2comm", {"threshold": 0.3}),
+            ("hydracollab_rule", rule(pre)),
+        ]
         jobs += [Job("methods", pre, "-", n, p) for n, p in methods + gates + [("upper_bound", {})]]
         for gate in (False, True):
             for adaptive in (False, True):
                 jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=gate, adaptive=adaptive)))
-        gate_types = [("fixed_gate", {"type": t}) for t in cfg.feature_types] + [("random_gate", {}), ("hydracollab_rule", rule(pre))] + gates
+        gate_types = (
+            [("fixed_gate", {"type": t}) for t in cfg.feature_types]
+            + [("random_gate", {}), ("hydracollab_rule", rule(pre))]
+            + gates
+        )
         jobs += [Job("gate_type", pre, "-", n, p) for n, p in gate_types]
         for lam in lambdas:
             jobs.append(Job("lambda", pre, "-", "hydracollab_rule", rule(pre, lam)))
@@ -104,7 +127,9 @@ def jobs_of(presets: list, quick: bool) -> list:
                         jobs.append(Job("hetero", pre, f"{agent} {sensor}-only", name, params, over, (EGO,)))
         if pre == WEATHER_PRESET:
             for w in WEATHERS:
-                for name, params in [("fixed_gate", {"type": t}) for t in cfg.feature_types] + [("hydracollab_rule", rule(pre))]:
+                for name, params in [("fixed_gate", {"type": t}) for t in cfg.feature_types] + [
+                    ("hydracollab_rule", rule(pre))
+                ]:
                     jobs.append(Job("weather", pre, w, name, params, {"scene": {"weather": w}}))
     return jobs
 
@@ -128,7 +153,12 @@ class Envs:
 def run_job(envs: Envs, job: Job, episodes: int) -> dict:
     env = envs.get(job.preset, job.overrides)
     n = min(episodes, env.n_episodes)
-    r = evaluate(env, baselines.make_for(env, job.policy, **job.params), n, receivers=list(job.receivers) if job.receivers else None)
+    r = evaluate(
+        env,
+        baselines.make_for(env, job.policy, **job.params),
+        n,
+        receivers=list(job.receivers) if job.receivers else None,
+    )
     table, preset, setting, policy, param = job.key
     return {
         "table": table, "preset": preset, "setting": setting, "policy": policy, "param": param,
@@ -172,7 +202,19 @@ def gate_computation(envs: Envs, presets: list) -> list:
             for _ in range(10):
                 model(*x)
             ms = (time.perf_counter() - t0) / 10 * 1e3
-        out.append((pre, gc.n_types, gc.n_peers, gc.height, gc.width, gc.top_k, parameter_count(model), flops_per_frame(model, n_agents) / 1e6, ms))
+        out.append(
+            (
+                pre,
+                gc.n_types,
+                gc.n_peers,
+                gc.height,
+                gc.width,
+                gc.top_k,
+                parameter_count(model),
+                flops_per_frame(model, n_agents) / 1e6,
+                ms,
+            )
+        )
     return out
 
 
@@ -197,17 +239,33 @@ def _head(preset: str) -> str:
 
 def methods_table(rows: list, preset: str, number: str) -> list:
     names = metric_names(make_config(preset).metric)
-    out = [f"### Table {number}: {preset} method comparison", "", "| Method | param | " + " | ".join(n.upper().replace("MAP", "mAP") for n in names) + " | bytes/frame | Comm (log2) |", "|---|---|" + "---|" * (len(names) + 2)]
+    out = [
+        f"### Table {number}: {preset} method comparison",
+        "",
+        "| Method | param | "
+        + " | ".join(n.upper().replace("MAP", "mAP") for n in names)
+        + " | bytes/frame | Comm (log2) |",
+        "|---|---|" + "---|" * (len(names) + 2),
+    ]
     for r in rows:
         aps = _aps(r)
-        out.append(f"| {_label(r)} | {short(r['param'])} | " + " | ".join(f"{aps[n]:.3f}" for n in names) + f" | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
+        out.append(
+            f"| {_label(r)} | {short(r['param'])} | "
+            + " | ".join(f"{aps[n]:.3f}" for n in names)
+            + f" | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |"
+        )
     return out + [""]
 
 
 def hetero_table(rows: list, preset: str, distance: dict) -> list:
     out = [f"### Table IV: {preset} heterogeneous suites (ego {EGO}'s AP@0.7; each agent restricted in turn)", ""]
     policies = list(dict.fromkeys((r["policy"], r["param"]) for r in rows))
-    out += ["| restricted agent | suite | distance to ego (m) | " + " | ".join(f"{p} {short(q)}" for p, q in policies) + " | bytes/frame (first) |", "|---|---|---|" + "---|" * (len(policies) + 1)]
+    out += [
+        "| restricted agent | suite | distance to ego (m) | "
+        + " | ".join(f"{p} {short(q)}" for p, q in policies)
+        + " | bytes/frame (first) |",
+        "|---|---|---|" + "---|" * (len(policies) + 1),
+    ]
     settings = list(dict.fromkeys(r["setting"] for r in rows))
     for s in settings:
         cells = {(r["policy"], r["param"]): r for r in rows if r["setting"] == s}
@@ -215,38 +273,75 @@ def hetero_table(rows: list, preset: str, distance: dict) -> list:
         dist = f"{distance[agent]:.1f}" if agent in distance else "-"
         vals = " | ".join(f"{float(cells[p]['headline']):.3f}" if p in cells else "-" for p in policies)
         first = cells.get(policies[0])
-        out.append(f"| {agent} | {suite} | {dist} | {vals} | {float(first['bytes_per_frame']):.0f} |" if first else f"| {agent} | {suite} | {dist} | {vals} | - |")
+        out.append(
+            f"| {agent} | {suite} | {dist} | {vals} | {float(first['bytes_per_frame']):.0f} |"
+            if first
+            else f"| {agent} | {suite} | {dist} | {vals} | - |"
+        )
     return out + [""]
 
 
 def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
     h = _head(preset)
-    out = [f"### Table V: {preset} ablation (lambda = 0.3)", "", f"| sensor gating | adaptive collaboration | {h} | Comm (log2) |", "|---|---|---|---|"]
+    out = [
+        f"### Table V: {preset} ablation (lambda = 0.3)",
+        "",
+        f"| sensor gating | adaptive collaboration | {h} | Comm (log2) |",
+        "|---|---|---|---|",
+    ]
     for r in rows:
         prm = dict(p.split("=") for p in r["param"].split(","))
-        yes = lambda k: "yes" if prm.get(k, "True") == "True" else "no"  # noqa: E731
-        out.append(f"| {yes('gate')} | {yes('adaptive')} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} |")
+        gate, adaptive = ("yes" if prm.get(k, "True") == "True" else "no" for k in ("gate", "adaptive"))
+        out.append(f"| {gate} | {adaptive} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} |")
     types = list(make_config(preset).feature_types)
-    out += ["", f"Gate types (fixed and random gates take Where2comm's cells; the rule and the learned gate the adaptive masks):", ""]
-    out += [f"| gate | {h} | Comm (log2) | " + " | ".join(f"sel {t}" for t in types) + " |", "|---|---|---|" + "---|" * len(types)]
+    out += [
+        "",
+        "Gate types (fixed and random gates take Where2comm's cells; "
+        "the rule and the learned gate the adaptive masks):",
+        "",
+    ]
+    out += [
+        f"| gate | {h} | Comm (log2) | " + " | ".join(f"sel {t}" for t in types) + " |",
+        "|---|---|---|" + "---|" * len(types),
+    ]
     for r in gate_rows:
-        label = {"fixed_gate": f"fixed: {r['param'].replace('type=', '')}", "random_gate": "random"}.get(r["policy"], f"{r['policy']} {short(r['param'])}")
+        label = {"fixed_gate": f"fixed: {r['param'].replace('type=', '')}", "random_gate": "random"}.get(
+            r["policy"], f"{r['policy']} {short(r['param'])}"
+        )
         sel = _sel(r)
-        out.append(f"| {label} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} | " + " | ".join(f"{sel[t]:.2f}" for t in types) + " |")
+        out.append(
+            f"| {label} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} | "
+            + " | ".join(f"{sel[t]:.2f}" for t in types)
+            + " |"
+        )
     return out + [""]
 
 
 def weather_table(rows: list, preset: str) -> list:
     out = [f"### Weather: {preset} AP@0.7 per gate (fixed gates by Where2comm's cells, lambda = 0.3)", ""]
     gates = list(dict.fromkeys((r["policy"], r["param"]) for r in rows))
-    out += ["| weather | " + " | ".join(f"{p.replace('fixed_gate', 'fixed')} {q.replace('type=', '')}".replace("hydracollab_rule threshold=0.3", "hydracollab_rule") for p, q in gates) + " | best fixed gate |", "|---|" + "---|" * (len(gates) + 1)]
+    out += [
+        "| weather | "
+        + " | ".join(
+            f"{p.replace('fixed_gate', 'fixed')} {q.replace('type=', '')}".replace(
+                "hydracollab_rule threshold=0.3", "hydracollab_rule"
+            )
+            for p, q in gates
+        )
+        + " | best fixed gate |",
+        "|---|" + "---|" * (len(gates) + 1),
+    ]
     for w in WEATHERS:
         cells = {(r["policy"], r["param"]): r for r in rows if r["setting"] == w}
         if not cells:
             continue
         fixed = {q.replace("type=", ""): float(r["headline"]) for (p, q), r in cells.items() if p == "fixed_gate"}
         best = max(fixed, key=fixed.get) if fixed else "-"
-        out.append(f"| {w} | " + " | ".join(f"{float(cells[g]['headline']):.3f}" if g in cells else "-" for g in gates) + f" | {best} |")
+        out.append(
+            f"| {w} | "
+            + " | ".join(f"{float(cells[g]['headline']):.3f}" if g in cells else "-" for g in gates)
+            + f" | {best} |"
+        )
     return out + [""]
 
 
@@ -258,7 +353,15 @@ def lambda_plot(rows: list, preset: str, path: Path) -> None:
 
     fig, (ax_ap, ax_comm) = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
     for name, colour in (("hydracollab_rule", "tab:red"), ("where2comm", "tab:blue"), ("csa_gate", "tab:green")):
-        pts = sorted((float(dict(p.split("=") for p in r["param"].split(","))["threshold"]), float(r["headline"]), float(r["comm_log2"])) for r in rows if r["policy"] == name)
+        pts = sorted(
+            (
+                float(dict(p.split("=") for p in r["param"].split(","))["threshold"]),
+                float(r["headline"]),
+                float(r["comm_log2"]),
+            )
+            for r in rows
+            if r["policy"] == name
+        )
         if pts:
             lam, ap, comm = zip(*pts)
             ax_ap.plot(lam, ap, "o-", color=colour, label=name)
@@ -279,7 +382,12 @@ def lambda_plot(rows: list, preset: str, path: Path) -> None:
 
 def report(rows: list, presets: list, distances: dict, computation: list, meta: dict) -> str:
     numbers = {"v2xr": "I", "v2x_radar": "II", "uav": "III"}
-    out = [f"# Paper tables ({'quick: ' if meta['quick'] else ''}{meta['episodes']} test episodes per point)", "", "AP are fractions, dataset-level; Comm (log2) = log2 of the mean bytes a receiver gets per frame.", ""]
+    out = [
+        f"# Paper tables ({'quick: ' if meta['quick'] else ''}{meta['episodes']} test episodes per point)",
+        "",
+        "AP are fractions, dataset-level; Comm (log2) = log2 of the mean bytes a receiver gets per frame.",
+        "",
+    ]
 
     def of(table: str, preset: str) -> list:
         return [r for r in rows if r["table"] == table and r["preset"] == preset]
@@ -295,7 +403,12 @@ def report(rows: list, presets: list, distances: dict, computation: list, meta: 
         if of("weather", pre):
             out += weather_table(of("weather", pre), pre)
     out += ["### Fig. 6: lambda sweep", ""] + [f"![lambda {p}](lambda_{p}.png)" for p in presets] + [""]
-    out += ["### Gate computation (CSA gate, untrained weights; CPU time of one frame, all agents)", "", "| preset | T | peers | grid | top-k | parameters | MFLOPs / frame | ms / frame |", "|---|---|---|---|---|---|---|---|"]
+    out += [
+        "### Gate computation (CSA gate, untrained weights; CPU time of one frame, all agents)",
+        "",
+        "| preset | T | peers | grid | top-k | parameters | MFLOPs / frame | ms / frame |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for pre, t, p, h, w, k, n, mf, ms in computation:
         out.append(f"| {pre} | {t} | {p} | {h}x{w} | {k} | {n} | {mf:.1f} | {ms:.1f} |")
     return "\n".join(out) + "\n"
@@ -304,10 +417,16 @@ def report(rows: list, presets: list, distances: dict, computation: list, meta: 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/paper", help="output folder (rows.csv, tables.md, lambda_<preset>.png)")
-    ap.add_argument("--quick", action="store_true", help="2 episodes per point, coarse lambda sweep (< 10 min on 2 cores)")
+    ap.add_argument(
+        "--quick", action="store_true", help="2 episodes per point, coarse lambda sweep (< 10 min on 2 cores)"
+    )
     ap.add_argument("--presets", default=",".join(PRESETS), help=f"comma-separated subset of {PRESETS}")
-    ap.add_argument("--episodes", type=int, default=None, help="test episodes per point (default: 2 with --quick, else the split)")
-    ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's; tiny runs)")
+    ap.add_argument(
+        "--episodes", type=int, default=None, help="test episodes per point (default: 2 with --quick, else the split)"
+    )
+    ap.add_argument(
+        "--max-cycles", type=int, default=None, help="frames per episode (default: the preset's; tiny runs)"
+    )
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the test bank (tiny runs)")
     args = ap.parse_args()
     presets = [p for p in args.presets.split(",") if p]

@@ -41,7 +41,12 @@ def param_key(params: dict) -> str:
 
 
 def columns(feature_types: tuple, metric: str = "iou") -> list:
-    return ["policy", "param"] + metric_names(metric) + ["bytes_per_frame", "comm_log2", "frames"] + [f"sel_{t}" for t in feature_types]
+    return (
+        ["policy", "param"]
+        + metric_names(metric)
+        + ["bytes_per_frame", "comm_log2", "frames"]
+        + [f"sel_{t}" for t in feature_types]
+    )
 
 
 def read_rows(path: Path) -> list:
@@ -101,9 +106,18 @@ def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
         ax.plot(xs, ys, style, color=cmap(k % 20), label=LABELS.get(name, name), ms=6, lw=1.2)
         if name == "fixed_gate":
             for x, y, prm in pts:
-                ax.annotate(prm.replace("type=", ""), (x, y), xytext=(4, -10), textcoords="offset points", fontsize=7, color=cmap(k % 20))
+                ax.annotate(
+                    prm.replace("type=", ""),
+                    (x, y),
+                    xytext=(4, -10),
+                    textcoords="offset points",
+                    fontsize=7,
+                    color=cmap(k % 20),
+                )
         else:
-            ax.annotate(name, (xs[-1], ys[-1]), xytext=(4, 4), textcoords="offset points", fontsize=8, color=cmap(k % 20))
+            ax.annotate(
+                name, (xs[-1], ys[-1]), xytext=(4, 4), textcoords="offset points", fontsize=8, color=cmap(k % 20)
+            )
     x = np.array([float(r["comm_log2"]) for r in rows])
     y = np.array([float(r[y_key]) for r in rows])
     f = pareto_front(x, y)
@@ -122,7 +136,10 @@ def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
 
 def short(param: str) -> str:
     """A checkpoint path shows as its file name."""
-    return ",".join(p.split("=")[0] + "=" + Path(p.split("=", 1)[1]).stem if p.startswith("checkpoint=") else p for p in param.split(","))
+    return ",".join(
+        p.split("=")[0] + "=" + Path(p.split("=", 1)[1]).stem if p.startswith("checkpoint=") else p
+        for p in param.split(",")
+    )
 
 
 def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") -> str:
@@ -135,7 +152,12 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
 
     out = [f"# {meta['scenario']} / {meta['split']}: {meta['episodes']} episodes, {meta['frames']} frames", ""]
     out += ["## Method comparison (AP as fractions; Comm = log2 bytes per receiver per frame)", ""]
-    out += ["| Method | param | " + " | ".join(n.upper().replace("MAP", "mAP") for n in names_ap) + " | bytes/frame | Comm (log2) |", "|---|---|" + "---|" * (len(names_ap) + 2)]
+    out += [
+        "| Method | param | "
+        + " | ".join(n.upper().replace("MAP", "mAP") for n in names_ap)
+        + " | bytes/frame | Comm (log2) |",
+        "|---|---|" + "---|" * (len(names_ap) + 2),
+    ]
     order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "hydracollab_rule", "upper_bound", "oracle"]
     names = order + sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"})
     for name in names:
@@ -147,12 +169,20 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
         for r in chosen:
             label = LABELS.get(name, name) + (" (privileged)" if name == "oracle" else "")
             aps = " | ".join(f"{float(r[n]):.3f}" for n in names_ap)
-            out.append(f"| {label} | {short(r['param'])} | {aps} | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |")
+            bytes_comm = f"{float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f}"
+            out.append(f"| {label} | {short(r['param'])} | {aps} | {bytes_comm} |")
     out += ["", "## Gate-type ablation (cells by Where2comm's rule at lambda = 0.3 unless stated)", ""]
-    head = f"| Gate | {head_ap.upper().replace('MAP', 'mAP')} | Comm (log2) | " + " | ".join(f"sel {t}" for t in feature_types) + " |"
+    head = (
+        f"| Gate | {head_ap.upper().replace('MAP', 'mAP')} | Comm (log2) | "
+        + " | ".join(f"sel {t}" for t in feature_types)
+        + " |"
+    )
     out += [head, "|" + "---|" * (3 + len(feature_types))]
     gate_rows = [(f"fixed: {r['param'].replace('type=', '')}", r) for r in rows if r["policy"] == "fixed_gate"]
-    for name, param, label in (("random_gate", None, "random"), ("hydracollab_rule", "threshold=0.3", "hydracollab_rule (confidence heuristic + adaptive masks)")):
+    for name, param, label in (
+        ("random_gate", None, "random"),
+        ("hydracollab_rule", "threshold=0.3", "hydracollab_rule (confidence heuristic + adaptive masks)"),
+    ):
         r = pick(name, param)
         if r is not None:
             gate_rows.append((label, r))
@@ -172,7 +202,9 @@ def main() -> None:
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
     ap.add_argument("--quick", action="store_true", help="3 episodes, coarse sweeps (< 5 min on 2 cores)")
-    ap.add_argument("--episodes", type=int, default=None, help="episodes to evaluate (default: 3 with --quick, else the split)")
+    ap.add_argument(
+        "--episodes", type=int, default=None, help="episodes to evaluate (default: 3 with --quick, else the split)"
+    )
     ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's)")
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")
     ap.add_argument("--policies", default=None, help="comma-separated subset of policies")
@@ -184,7 +216,14 @@ def main() -> None:
     n_eps = min(n_eps, env.n_episodes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"scenario": args.scenario, "split": args.split, "episodes": n_eps, "frames": n_eps * env.config.episode.max_cycles, "quick": bool(args.quick), "bank": env.config.scene_key()}
+    meta = {
+        "scenario": args.scenario,
+        "split": args.split,
+        "episodes": n_eps,
+        "frames": n_eps * env.config.episode.max_cycles,
+        "quick": bool(args.quick),
+        "bank": env.config.scene_key(),
+    }
     meta_path = out / "run.json"
     if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
@@ -195,15 +234,32 @@ def main() -> None:
     done = {(r["policy"], r["param"]) for r in rows}
     from tqdm.auto import tqdm
 
-    todo = [(n, p) for n, p in sweep(ft, args.quick, args.policies.split(",") if args.policies else None, args.scenario) if (n, param_key(p)) not in done]
+    todo = [
+        (n, p)
+        for n, p in sweep(ft, args.quick, args.policies.split(",") if args.policies else None, args.scenario)
+        if (n, param_key(p)) not in done
+    ]
     for name, params in tqdm(todo, desc="pareto sweep"):
         policy = baselines.make_for(env, name, **params)
         r = evaluate(env, policy, n_eps)
-        row = {"policy": name, "param": param_key(params), **r.named, "bytes_per_frame": r.bytes_per_frame, "comm_log2": r.comm_log2, "frames": r.frames}
+        row = {
+            "policy": name,
+            "param": param_key(params),
+            **r.named,
+            "bytes_per_frame": r.bytes_per_frame,
+            "comm_log2": r.comm_log2,
+            "frames": r.frames,
+        }
         row.update({f"sel_{t}": r.selection[t] for t in ft})
         rows.append({k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()})
         write_rows(csv_path, rows, cols)
-    plot(rows, out / "pareto.png", f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames x {len(env.possible_agents)} agents", env.config.headline_metric)
+    plot(
+        rows,
+        out / "pareto.png",
+        f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames"
+        f" x {len(env.possible_agents)} agents",
+        env.config.headline_metric,
+    )
     (out / "tables.md").write_text(tables(rows, ft, meta, metric))
     print((out / "tables.md").read_text())
     print(f"wrote {csv_path}, {out / 'pareto.png'}, {out / 'tables.md'}")

@@ -50,7 +50,10 @@ G = "agents"
 @dataclass
 class Args:
     scenario: str = field(default="v2xr", metadata={"help": "scenario preset"})
-    gamma: list = field(default_factory=lambda: [1.0], metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": float})
+    gamma: list = field(
+        default_factory=lambda: [1.0],
+        metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": float},
+    )
     seed: int = field(default=0, metadata={"help": "seed of torch, the collector's episode draw and the env"})
     total_frames: int = field(default=20_000, metadata={"help": "env frames (steps) per run"})
     frames_per_batch: int = field(default=100, metadata={"help": "env frames collected per PPO iteration"})
@@ -61,9 +64,17 @@ class Args:
     entropy: float = field(default=0.01, metadata={"help": "entropy bonus coefficient"})
     discount: float = field(default=0.0, metadata={"help": "RL discount (frames are independent: 0)"})
     lmbda: float = field(default=0.95, metadata={"help": "GAE lambda"})
-    critic: str = field(default="mappo", metadata={"help": "mappo (critic sees all agents) or ippo", "choices": ["mappo", "ippo"]})
+    critic: str = field(
+        default="mappo", metadata={"help": "mappo (critic sees all agents) or ippo", "choices": ["mappo", "ippo"]}
+    )
     threshold: float = field(default=0.3, metadata={"help": "lambda of the adaptive masks"})
-    weather: str = field(default="clear", metadata={"help": "scene weather of train and test (mixed: drawn per episode)", "choices": ["clear", "rain", "fog", "mixed"]})
+    weather: str = field(
+        default="clear",
+        metadata={
+            "help": "scene weather of train and test (mixed: drawn per episode)",
+            "choices": ["clear", "rain", "fog", "mixed"],
+        },
+    )
     eval_every: int = field(default=25, metadata={"help": "iterations between test-split evaluations"})
     eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation"})
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
@@ -121,7 +132,9 @@ def train_one(args: Args, gamma: float) -> Path:
     torch.manual_seed(args.seed)
     pz = hc.parallel_env(args.scenario, **env_overrides(args, "train", gamma))
     cfg = pz.config
-    env = PettingZooWrapper(env=pz, group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, use_mask=False, return_state=False, seed=args.seed)
+    env = PettingZooWrapper(
+        env=pz, group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, use_mask=False, return_state=False, seed=args.seed
+    )
     gate_cfg = GateConfig.for_env(pz)
     gate = CSAGate(gate_cfg)
     critic_net = Critic(gate_cfg.n_types, gate_cfg.n_peers, centralised=args.critic == "mappo")
@@ -134,12 +147,25 @@ def train_one(args: Args, gamma: float) -> Path:
         return_log_prob=True,
         log_prob_key=(G, "choice_log_prob"),
     )
-    to_env = TensorDictModule(ChoiceToEnvAction(args.threshold), in_keys=obs_keys(G) + [(G, "choice")], out_keys=[(G, "action", "request"), (G, "action", "regions")])
+    to_env = TensorDictModule(
+        ChoiceToEnvAction(args.threshold),
+        in_keys=obs_keys(G) + [(G, "choice")],
+        out_keys=[(G, "action", "request"), (G, "action", "regions")],
+    )
     policy = TensorDictSequential(actor, to_env)
     critic = TensorDictModule(critic_net, in_keys=obs_keys(G), out_keys=[(G, "state_value")])
     gae = GAE(gamma=args.discount, lmbda=args.lmbda, value_network=critic)
     loss = ClipPPOLoss(actor, critic, clip_epsilon=args.clip, entropy_coeff=args.entropy, normalize_advantage=True)
-    keys = dict(action=(G, "choice"), sample_log_prob=(G, "choice_log_prob"), value=(G, "state_value"), reward=(G, "reward"), done=(G, "done"), terminated=(G, "terminated"), advantage=(G, "advantage"), value_target=(G, "value_target"))
+    keys = dict(
+        action=(G, "choice"),
+        sample_log_prob=(G, "choice_log_prob"),
+        value=(G, "state_value"),
+        reward=(G, "reward"),
+        done=(G, "done"),
+        terminated=(G, "terminated"),
+        advantage=(G, "advantage"),
+        value_target=(G, "value_target"),
+    )
     loss.set_keys(**keys)
     gae.set_keys(**{k: v for k, v in keys.items() if k not in ("action", "sample_log_prob")})
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
@@ -152,7 +178,11 @@ def train_one(args: Args, gamma: float) -> Path:
         optim.load_state_dict(blob["optimizer"])
         it, frames, wall = int(blob["iteration"]), int(blob["frames"]), float(blob["wall_s"])
         torch.set_rng_state(blob["torch_rng"])
-        rows = [r for r in (list(csv.DictReader(metrics_path.open())) if metrics_path.exists() else []) if int(r["iteration"]) <= it]
+        rows = [
+            r
+            for r in (list(csv.DictReader(metrics_path.open())) if metrics_path.exists() else [])
+            if int(r["iteration"]) <= it
+        ]
         print(f"resuming gamma={gamma:g} at iteration {it}, {frames} frames")
     test_env = hc.parallel_env(args.scenario, **env_overrides(args, "test", gamma))
     meta = {
@@ -205,7 +235,11 @@ def train_one(args: Args, gamma: float) -> Path:
             "reward/mean": float(batch["next", G, "reward"].mean()),
             "gate/nothing": float((batch[G, "choice"] == gate_cfg.n_types).float().mean()),
             **{f"gate/{t}": float((batch[G, "choice"] == k).float().mean()) for k, t in enumerate(cfg.feature_types)},
-            **{f"loss/{k.replace('loss_', '')}": float(np.mean([s[k] for s in stats])) for k in stats[0] if k.startswith("loss_")},
+            **{
+                f"loss/{k.replace('loss_', '')}": float(np.mean([s[k] for s in stats]))
+                for k in stats[0]
+                if k.startswith("loss_")
+            },
         }
         if it % args.eval_every == 0:
             row.update(eval_row(gate, test_env, args))
@@ -216,10 +250,24 @@ def train_one(args: Args, gamma: float) -> Path:
                 if k != "iteration":
                     writer.add_scalar(k, v, frames)
         wall = time.perf_counter() - t0
-        ckpt.save(state_path, gate, meta, extra={"critic": critic_net.state_dict(), "optimizer": optim.state_dict(), "iteration": it, "frames": frames, "wall_s": wall, "torch_rng": torch.get_rng_state()})
+        ckpt.save(
+            state_path,
+            gate,
+            meta,
+            extra={
+                "critic": critic_net.state_dict(),
+                "optimizer": optim.state_dict(),
+                "iteration": it,
+                "frames": frames,
+                "wall_s": wall,
+                "torch_rng": torch.get_rng_state(),
+            },
+        )
         bar.update(n)
         t_iter = time.perf_counter()
-        bar.set_postfix(ap=f"{row['det/ap']:.3f}", kb=f"{row['comm/bytes'] / 1e3:.1f}", nothing=f"{row['gate/nothing']:.2f}")
+        bar.set_postfix(
+            ap=f"{row['det/ap']:.3f}", kb=f"{row['comm/bytes'] / 1e3:.1f}", nothing=f"{row['gate/nothing']:.2f}"
+        )
     bar.close()
     collector.shutdown()
     if writer is not None:
@@ -230,7 +278,12 @@ def train_one(args: Args, gamma: float) -> Path:
 def eval_row(gate: CSAGate, test_env, args: Args) -> dict:
     r = evaluate(test_env, CSAGatePolicy(model=gate, threshold=args.threshold), args.eval_episodes)
     gate.train()
-    return {**{f"eval/{k}": v for k, v in r.named.items()}, "eval/headline": r.headline, "eval/bytes": r.bytes_per_frame, "eval/comm_log2": r.comm_log2}
+    return {
+        **{f"eval/{k}": v for k, v in r.named.items()},
+        "eval/headline": r.headline,
+        "eval/bytes": r.bytes_per_frame,
+        "eval/comm_log2": r.comm_log2,
+    }
 
 
 def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_env, frames: int, wall: float) -> Path:

@@ -18,7 +18,9 @@ from hydracollab_env.scene import Frame  # noqa: E402
 SMALL = {"scene": {"split": "test", "bank_episodes": {"train": 2, "test": 3}}, "episode": {"max_cycles": 12}}
 
 
-def synthetic_frame(boxes, agent_pose, agent_vehicle, heights=None, trucks=None, seed: int = 0, index: int = 0) -> Frame:
+def synthetic_frame(
+    boxes, agent_pose, agent_vehicle, heights=None, trucks=None, seed: int = 0, index: int = 0
+) -> Frame:
     """A hand-made frame: boxes (N, 5), agent poses (A, 3), agent_vehicle (A,) (-1 = RSU)."""
     boxes = np.asarray(boxes, dtype=np.float64)
     n = len(boxes)

@@ -6,13 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import SMALL
 
 import baselines
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
 from agents.csa_gate import CSAGate, GateConfig, example_inputs, flops_per_frame, parameter_count, top_k_choice
 from agents.policy import CSAGatePolicy
-from conftest import SMALL
 from hydracollab_env.evaluation import evaluate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -100,14 +100,35 @@ def test_missing_truncated_mismatched_and_malicious_checkpoints_are_refused(save
 
 def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(tmp_path):
     out = tmp_path / "run"
-    base = [sys.executable, "scripts/train.py", "--total-frames", "20", "--frames-per-batch", "10", "--max-cycles", "5", "--bank-episodes", "2", "--eval-every", "1", "--eval-episodes", "1", "--out", str(out), "--ship", str(tmp_path / "ship")]
+    base = [
+        sys.executable,
+        "scripts/train.py",
+        "--total-frames",
+        "20",
+        "--frames-per-batch",
+        "10",
+        "--max-cycles",
+        "5",
+        "--bank-episodes",
+        "2",
+        "--eval-every",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--out",
+        str(out),
+        "--ship",
+        str(tmp_path / "ship"),
+    ]
     subprocess.run(base, cwd=ROOT, check=True, capture_output=True, timeout=600)
     rows = (out / "gamma_1" / "metrics.csv").read_text().splitlines()
     assert len(rows) == 3 and "loss/objective" in rows[0] and "eval/ap@0.7" in rows[0]
     shipped = tmp_path / "ship" / "gamma_1.pt"
     model, meta = ckpt.load(shipped, {"n_types": 3, "n_peers": 4})
     assert meta["train_frames"] == 20 and "command" in meta and 0 <= meta["test"]["eval/ap@0.7"] <= 1
-    env = hc.parallel_env("v2xr", scene={"split": "test", "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 5})
+    env = hc.parallel_env(
+        "v2xr", scene={"split": "test", "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 5}
+    )
     r = evaluate(env, CSAGatePolicy(model=model), 1)
     assert 0 <= r.ap[0.7] <= 1
     # resume to 30 frames: one more iteration, no duplicated row
@@ -117,6 +138,8 @@ def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(
 
 
 def test_train_help_lists_every_argument():
-    out = subprocess.run([sys.executable, "scripts/train.py", "--help"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, "scripts/train.py", "--help"], cwd=ROOT, check=True, capture_output=True, text=True
+    ).stdout
     for flag in ("--gamma", "--total-frames", "--critic", "--resume", "--threshold", "--ship"):
         assert flag in out

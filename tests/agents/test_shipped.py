@@ -7,9 +7,8 @@ import pytest
 import baselines
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
-from hydracollab_env.evaluation import evaluate
-
 from hydracollab_env.config import PRESETS
+from hydracollab_env.evaluation import evaluate
 
 CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 SHIPPED = sorted((CHECKPOINTS / "v2xr").glob("*.pt"))
@@ -20,10 +19,21 @@ def test_every_preset_ships_a_gate_that_loads_and_records_how_it_was_made(preset
     paths = sorted((CHECKPOINTS / preset).glob("*.pt"))
     assert paths, f"no shipped gate under checkpoints/{preset}"
     cfg = hc.make_config(preset)
-    dims = {"n_types": len(cfg.feature_types), "n_peers": len(cfg.agents.names) - 1, "height": cfg.bev.height, "width": cfg.bev.width, "top_k": cfg.gate_top_k}
+    dims = {
+        "n_types": len(cfg.feature_types),
+        "n_peers": len(cfg.agents.names) - 1,
+        "height": cfg.bev.height,
+        "width": cfg.bev.width,
+        "top_k": cfg.gate_top_k,
+    }
     for path in paths:
         model, meta = ckpt.load(path, dims)
-        assert meta["scenario"] == preset and meta["command"].startswith("python scripts/train.py") and "seed" in meta and "test" in meta
+        assert (
+            meta["scenario"] == preset
+            and meta["command"].startswith("python scripts/train.py")
+            and "seed" in meta
+            and "test" in meta
+        )
         assert path.with_suffix(".json").exists()
 
 

@@ -22,7 +22,10 @@ def res():
         "oracle": ("oracle", {"iou": 0.7}),
     }
     out = {k: evaluate(env, baselines.make_for(env, n, **p), 3) for k, (n, p) in points.items()}
-    out["sweep"] = [evaluate(env, baselines.make_for(env, "where2comm", threshold=t), 2).bytes_per_frame for t in (0.1, 0.3, 0.5, 0.7)]
+    out["sweep"] = [
+        evaluate(env, baselines.make_for(env, "where2comm", threshold=t), 2).bytes_per_frame
+        for t in (0.1, 0.3, 0.5, 0.7)
+    ]
     return out
 
 

@@ -3,12 +3,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SMALL
 
 import baselines
 import hydracollab_env as hc
-from conftest import SMALL
 
-PARAMS = {"fixed_gate": [{"type": "lidar"}, {"type": "radar"}, {"type": "lidar+radar"}], "where2comm": [{}, {"request": True, "smooth": False}]}
+PARAMS = {
+    "fixed_gate": [{"type": "lidar"}, {"type": "radar"}, {"type": "lidar+radar"}],
+    "where2comm": [{}, {"request": True, "smooth": False}],
+}
 
 
 def policy_cases():
@@ -28,7 +31,18 @@ def test_registry_lists_every_policy_module():
     folder = Path(baselines.__file__).parent
     modules = {m.name for m in pkgutil.iter_modules([str(folder)])} - {"protocol"}
     assert modules <= set(baselines.available())
-    assert {"no_comm", "upper_bound", "late_only", "where2comm", "fixed_gate", "random_gate", "hydracollab_rule", "who2com", "when2com", "oracle"} <= set(baselines.available())
+    assert {
+        "no_comm",
+        "upper_bound",
+        "late_only",
+        "where2comm",
+        "fixed_gate",
+        "random_gate",
+        "hydracollab_rule",
+        "who2com",
+        "when2com",
+        "oracle",
+    } <= set(baselines.available())
 
 
 def test_unknown_policy_and_bad_parameters_are_named():
@@ -50,7 +64,9 @@ def test_policy_actions_lie_in_the_action_space_for_every_agent(env, name, param
         actions = policy.act(obs)
         assert set(actions) == set(env.agents)
         for a, act in actions.items():
-            assert env.action_space(a).contains({"request": np.asarray(act["request"], dtype=np.int8), "regions": act["regions"]}), (name, a)
+            assert env.action_space(a).contains(
+                {"request": np.asarray(act["request"], dtype=np.int8), "regions": act["regions"]}
+            ), (name, a)
             req = np.asarray(act["request"]).reshape(env.n_peers, env.n_types).astype(bool)
             assert not req[~obs[a]["peer_mask"].astype(bool)].any()  # nothing asked of a dead slot
             if name not in ("upper_bound",):

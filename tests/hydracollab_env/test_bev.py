@@ -21,7 +21,9 @@ def test_grids_snap_to_one_lattice_so_warping_is_lossless():
     assert np.all(back[:, ~inside] == 0)
     xa, _ = a.cell_centres()
     xb, _ = b.cell_centres()
-    assert np.allclose(np.mod(xa[:1] - xb[:1], bev.cell_m), 0) or np.allclose(np.mod(xa[:1] - xb[:1], bev.cell_m), bev.cell_m)
+    assert np.allclose(np.mod(xa[:1] - xb[:1], bev.cell_m), 0) or np.allclose(
+        np.mod(xa[:1] - xb[:1], bev.cell_m), bev.cell_m
+    )
 
 
 det = st.tuples(

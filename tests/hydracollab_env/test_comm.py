@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
+from conftest import live_frame
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import hydracollab_env as hc
+from hydracollab_env.bev import warp
 from hydracollab_env.comm import comm_geometry, deliver, peer_slots
 from hydracollab_env.env import in_roi
 from hydracollab_env.perception import perceive
-from conftest import live_frame
-from hydracollab_env.bev import warp
 
 
 @pytest.fixture(scope="module")

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from conftest import SMALL
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test
 
 import hydracollab_env as hc
-from conftest import SMALL
 from hydracollab_env.config import PRESETS
 from hydracollab_env.env import INFO_KEYS, ActionError
 
@@ -129,7 +129,7 @@ def test_info_keys_present_at_reset_as_zeros_and_numeric_every_step(scenario):
     for a in env.agents:
         assert set(INFO_KEYS) <= set(info[a]) and all(v == 0.0 for v in info[a].values())
     _, _, _, _, info = env.step(random_actions(env, np.random.default_rng(0)))
-    for a, inf in info.items():
+    for inf in info.values():
         assert set(inf) == set(INFO_KEYS)
         assert all(isinstance(v, float) for v in inf.values())
 

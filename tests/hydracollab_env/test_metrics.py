@@ -48,9 +48,7 @@ def test_dataset_ap_matches_reference_cases(case):
             assert 0.0 <= got[float(thr)] <= 1.0
 
 
-box = st.tuples(
-    st.floats(-4, 4), st.floats(-4, 4), st.floats(0.5, 6), st.floats(0.5, 3), st.floats(-np.pi, np.pi)
-)
+box = st.tuples(st.floats(-4, 4), st.floats(-4, 4), st.floats(0.5, 6), st.floats(0.5, 3), st.floats(-np.pi, np.pi))
 
 
 @settings(max_examples=150, deadline=None)
@@ -135,7 +133,12 @@ def test_iou_of_identical_flipped_touching_and_nested_boxes():
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.lists(st.tuples(st.lists(box, max_size=5), st.lists(box, max_size=5), st.integers(0, 999)), min_size=1, max_size=5), st.sampled_from([0.3, 0.5, 0.7]))
+@given(
+    st.lists(
+        st.tuples(st.lists(box, max_size=5), st.lists(box, max_size=5), st.integers(0, 999)), min_size=1, max_size=5
+    ),
+    st.sampled_from([0.3, 0.5, 0.7]),
+)
 def test_batched_frame_ap_agrees_with_one_frame_at_a_time(frames, thr):
     preds, gts = [], []
     for gt, pb, seed in frames:
@@ -157,7 +160,6 @@ def test_regression_perfect_frame_ap_is_not_above_one_by_rounding():
     pred = np.concatenate([gt, np.linspace(0.9, 0.5, 9)[:, None]], axis=1)
     aps = frame_ap_batch([pred] * 3, [gt] * 3, 0.5)
     assert np.all(aps <= 1.0) and np.allclose(aps, 1.0)
-
 
 
 def test_distance_map_counts_a_box_by_its_centre_error_only():

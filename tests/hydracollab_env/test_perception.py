@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from conftest import live_frame, synthetic_frame
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import live_frame, synthetic_frame
 from hydracollab_env import make_config
 from hydracollab_env.bev import rasterise_reference
 from hydracollab_env.comm import comm_geometry, deliver, deliver_all
@@ -18,7 +18,9 @@ def test_sparse_decoder_agrees_with_dense_plain_loop_on_real_frames():
     cfg = make_config("v2xr")
     perc = perceive(live_frame(cfg, 1_000_001, 3), cfg)
     for a, grid in enumerate(perc.grids):
-        dense = rasterise_reference(perc.detections.of(a, "lidar"), grid) + rasterise_reference(perc.detections.of(a, "radar"), grid, cfg.sensors.radar.geometry_weight)
+        dense = rasterise_reference(perc.detections.of(a, "lidar"), grid) + rasterise_reference(
+            perc.detections.of(a, "radar"), grid, cfg.sensors.radar.geometry_weight
+        )
         assert np.allclose(perc.features(a, ["lidar", "radar"], grid), dense, atol=1e-12)
         ref = nms(decode_reference(dense, grid, cfg.bev.det_threshold), cfg.bev.nms_iou)
         got = perc.local_boxes[a]
@@ -26,7 +28,14 @@ def test_sparse_decoder_agrees_with_dense_plain_loop_on_real_frames():
         assert np.allclose(np.sort(got, axis=0), np.sort(ref, axis=0), atol=1e-9)
 
 
-box = st.tuples(st.floats(-5, 5), st.floats(-3, 3), st.floats(0.5, 6), st.floats(0.5, 3), st.floats(-np.pi, np.pi), st.floats(0.01, 0.99))
+box = st.tuples(
+    st.floats(-5, 5),
+    st.floats(-3, 3),
+    st.floats(0.5, 6),
+    st.floats(0.5, 3),
+    st.floats(-np.pi, np.pi),
+    st.floats(0.01, 0.99),
+)
 
 
 @settings(max_examples=150, deadline=None)
@@ -38,7 +47,13 @@ def test_compiled_nms_agrees_with_plain_loop(boxes, thr):
 
 def test_grouped_nms_equals_nms_of_each_group_alone():
     rng = np.random.default_rng(3)
-    b = np.c_[rng.uniform(-6, 6, (60, 2)), rng.uniform(3, 5, 60), rng.uniform(1.5, 2, 60), rng.normal(0, 0.3, 60), rng.random(60)]
+    b = np.c_[
+        rng.uniform(-6, 6, (60, 2)),
+        rng.uniform(3, 5, 60),
+        rng.uniform(1.5, 2, 60),
+        rng.normal(0, 0.3, 60),
+        rng.random(60),
+    ]
     group = rng.integers(0, 3, 60)
     order = np.lexsort((-b[:, 5], group))
     b, group = b[order], group[order]

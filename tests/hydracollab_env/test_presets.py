@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from conftest import synthetic_frame
+
 from hydracollab_env import make_config
 from hydracollab_env.perception import mount_heights
 from hydracollab_env.scene import road_layout
@@ -32,13 +32,17 @@ def test_corner_buildings_hide_cross_traffic_from_the_vehicle_but_not_from_the_r
 def test_intersection_agents_have_world_aligned_square_grids_on_one_lattice():
     import hydracollab_env as hc
 
-    env = hc.parallel_env("v2x_radar", scene={"split": "test", "bank_episodes": {"train": 2, "test": 3}}, episode={"max_cycles": 4})
+    env = hc.parallel_env(
+        "v2x_radar", scene={"split": "test", "bank_episodes": {"train": 2, "test": 3}}, episode={"max_cycles": 4}
+    )
     env.reset(seed=0)
     cfg = env.config
     assert env.grid_shape == (128, 128)
     for g in env._perc.grids:
         x0, _, y0, _ = g.extent
-        assert (x0 / cfg.bev.cell_m) == pytest.approx(round(x0 / cfg.bev.cell_m)) and (y0 / cfg.bev.cell_m) == pytest.approx(round(y0 / cfg.bev.cell_m))
+        assert (x0 / cfg.bev.cell_m) == pytest.approx(round(x0 / cfg.bev.cell_m)) and (
+            y0 / cfg.bev.cell_m
+        ) == pytest.approx(round(y0 / cfg.bev.cell_m))
 
 
 @pytest.mark.parametrize(
@@ -54,7 +58,9 @@ def test_a_drone_camera_sees_its_ground_footprint_only(azimuth, depression, seen
     cam = make_config("uav").sensors.camera
     pts = np.array(seen + unseen, dtype=np.float64)
     f = synthetic_frame(np.c_[pts, np.full((len(pts), 2), 2.0), np.zeros(len(pts))], [[0, 0, 0]], [-1])
-    in_view, slant, ray, _ = camera_view(f, np.array([40.0]), np.zeros(len(pts)), azimuth, depression, np.radians(cam.hfov_deg), np.radians(cam.vfov_deg))
+    in_view, slant, ray, _ = camera_view(
+        f, np.array([40.0]), np.zeros(len(pts)), azimuth, depression, np.radians(cam.hfov_deg), np.radians(cam.vfov_deg)
+    )
     assert in_view[0].tolist() == [True] * len(seen) + [False] * len(unseen)
     assert slant[0] == pytest.approx(np.hypot(np.hypot(pts[:, 0], pts[:, 1]), 40.0))  # range grows off nadir
 

@@ -10,7 +10,9 @@ from hydracollab_env.scene import BankError, LiveScene, SceneBank, simulate_epis
 
 @pytest.fixture()
 def cfg(tmp_path):
-    return make_config("v2xr", scene={"cache_dir": str(tmp_path), "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 6})
+    return make_config(
+        "v2xr", scene={"cache_dir": str(tmp_path), "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 6}
+    )
 
 
 def test_live_traffic_is_deterministic_per_seed_and_differs_across_seeds(cfg):
@@ -68,7 +70,9 @@ def test_truncated_bank_is_refused_then_rebuilt(cfg):
 def test_bank_made_with_another_configuration_is_refused(cfg, tmp_path):
     SceneBank.get(cfg, "test", progress=False)
     path = SceneBank.path_for(cfg, "test")
-    other = make_config("v2xr", scene={"cache_dir": str(tmp_path), "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 9})
+    other = make_config(
+        "v2xr", scene={"cache_dir": str(tmp_path), "bank_episodes": {"train": 2, "test": 2}}, episode={"max_cycles": 9}
+    )
     with pytest.raises(BankError, match="does not match"):
         SceneBank.load(path, other, "test")
     with warnings.catch_warnings():

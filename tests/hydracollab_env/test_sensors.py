@@ -1,15 +1,23 @@
 import numpy as np
 import pytest
-
 from conftest import live_frame, synthetic_frame
-from hydracollab_env import make_config
-from hydracollab_env.perception import sensor_table
-from hydracollab_env.scene import LiveScene
-from shapely.geometry import LineString, box as shapely_box
+from shapely.geometry import LineString
+from shapely.geometry import box as shapely_box
 
+from hydracollab_env import make_config
 from hydracollab_env.metrics import box_corners
-from hydracollab_env.scene import road_layout
-from hydracollab_env.sensors import _angular_extent, _area_windows, _edge_windows, _noisy_copies, _ranging_terms, sense, visibility, visibility_reference
+from hydracollab_env.perception import sensor_table
+from hydracollab_env.scene import LiveScene, road_layout
+from hydracollab_env.sensors import (
+    _angular_extent,
+    _area_windows,
+    _edge_windows,
+    _noisy_copies,
+    _ranging_terms,
+    sense,
+    visibility,
+    visibility_reference,
+)
 
 
 def two_cars_in_a_row():
@@ -87,7 +95,9 @@ def test_compiled_ranging_terms_agree_with_plain_formula(fov_deg):
     dist, bearing, visible = rng.uniform(0, 150, (3, 9)), rng.uniform(-np.pi, np.pi, (3, 9)), rng.random((3, 9))
     yaw, carried = rng.uniform(-np.pi, np.pi, 3), np.array([True, False, True])
     half = np.radians(fov_deg) / 2 if fov_deg < 360 else np.inf
-    p_det, sigma, score = _ranging_terms(dist, bearing, visible, yaw, carried, 120.0, 0.1, 0.9, half, 0.05, 0.002, 1.5, 0.95)
+    p_det, sigma, score = _ranging_terms(
+        dist, bearing, visible, yaw, carried, 120.0, 0.1, 0.9, half, 0.05, 0.002, 1.5, 0.95
+    )
     r = dist / 120.0
     v = np.clip((visible - 0.1) / 0.9, 0, 1)
     want = 0.9 * np.sqrt(v) * np.clip(1 - r**2, 0, 1) * carried[:, None]
@@ -126,13 +136,17 @@ def test_compiled_drivable_windows_agree_with_shapely(scenario):
             clip = shapely_box(x0, y0, x1, y1).intersection(square)
             assert area[a, k] == pytest.approx(clip.area, abs=1e-6)
             if clip.area > 0:
-                assert np.allclose([*lo[a, k], *hi[a, k]], [clip.bounds[0], clip.bounds[1], clip.bounds[2], clip.bounds[3]])
+                assert np.allclose(
+                    [*lo[a, k], *hi[a, k]], [clip.bounds[0], clip.bounds[1], clip.bounds[2], clip.bounds[3]]
+                )
     assert (area > 0).any()
 
 
 def _detections(weather: str, seed: int = 1, **sensors):
     cfg = make_config("v2xr", scene={"weather": weather}, sensors=sensors, agents={"n_cav": 2, "n_rsu": 0})
-    boxes = [[0, 0, 5, 2, 0]] + [[x, 4.0 * (k % 3), 5, 2, 0] for k, x in enumerate(np.arange(-140, 141, 7.0)) if abs(x) > 6]
+    boxes = [[0, 0, 5, 2, 0]] + [
+        [x, 4.0 * (k % 3), 5, 2, 0] for k, x in enumerate(np.arange(-140, 141, 7.0)) if abs(x) > 6
+    ]
     f = synthetic_frame(boxes, [[0, 0, 0], [400, 0, 0]], [0, -1], seed=seed)
     vis = visibility(f, np.array([1.9, 1.9]), 16)
     return f, sense(f, vis, sensor_table(cfg), cfg)
@@ -151,11 +165,17 @@ def test_fog_shortens_lidar_range_and_leaves_radar_alone():
 
 def test_radar_clutter_lies_along_guardrails_and_behind_trucks():
     boxes = [[0, 0, 5, 2, 0], [20, 4, 8, 2.5, 0]]
-    cfg = make_config("v2xr", agents={"n_cav": 1, "n_rsu": 1}, sensors={"radar": {"guardrail_clutter_rate": 20.0, "truck_clutter_rate": 5.0}})
+    cfg = make_config(
+        "v2xr",
+        agents={"n_cav": 1, "n_rsu": 1},
+        sensors={"radar": {"guardrail_clutter_rate": 20.0, "truck_clutter_rate": 5.0}},
+    )
     f = synthetic_frame(boxes, [[0, 0, 0], [500, -4, 0]], [0, -1], heights=[1.5, 3.5], trucks=[False, True])
     vis = visibility(f, np.array([1.9, 6.0]), 16)
     rad = sense(f, vis, sensor_table(cfg), cfg).of(0, "radar")
-    far_from_cars = np.min(np.hypot(rad[:, None, 0] - f.boxes[None, :, 0], rad[:, None, 1] - f.boxes[None, :, 1]), axis=1) > 2.5
+    far_from_cars = (
+        np.min(np.hypot(rad[:, None, 0] - f.boxes[None, :, 0], rad[:, None, 1] - f.boxes[None, :, 1]), axis=1) > 2.5
+    )
     clutter = rad[far_from_cars]
     on_rail = (np.abs(clutter[:, 1] - (-2.3)) < 2) | (np.abs(clutter[:, 1] - 14.3) < 2)
     behind_truck = (clutter[:, 0] > 20) & (np.abs(clutter[:, 1] - clutter[:, 0] * 4 / 20) < 3)
@@ -176,7 +196,9 @@ def test_detections_are_a_function_of_episode_frame_and_agent():
 def test_detection_rate_falls_with_range(sensor):
     near, far = [], []
     for seed in range(20):
-        f, det = _detections("clear", seed=seed, lidar={"false_positive_rate": 0.0}, radar={"guardrail_clutter_rate": 0.0})
+        f, det = _detections(
+            "clear", seed=seed, lidar={"false_positive_rate": 0.0}, radar={"guardrail_clutter_rate": 0.0}
+        )
         d = np.abs(det.of(0, sensor)[:, 0])
         near.append((d < 30).sum())
         far.append(((d > 40) & (d < 70)).sum())
@@ -197,11 +219,16 @@ def test_radar_clutter_hurts_lidar_radar_fusion_but_not_lidar(tmp_path):
         accs = {"lidar": APAccumulator(), "lidar+radar": APAccumulator()}
         for seed in (1_000_000, 1_000_001):
             f = scene.reset(seed)
-            for k in range(12):
+            for _ in range(12):
                 perc = perceive(f, cfg)
                 for name, sensors in (("lidar", [0]), ("lidar+radar", [0, 1])):
                     m = np.isin(perc.entry_sensor, sensors)
-                    boxes = decode(cell_sums(perc.splats.select(m), perc.entry_agent[m], perc.grids), perc.grids, cfg.bev.det_threshold, cfg.bev.nms_iou)
+                    boxes = decode(
+                        cell_sums(perc.splats.select(m), perc.entry_agent[m], perc.grids),
+                        perc.grids,
+                        cfg.bev.det_threshold,
+                        cfg.bev.nms_iou,
+                    )
                     for a in range(len(boxes)):
                         accs[name].add(in_roi(boxes[a], perc, a), ground_truth(f, perc, a))
                 for _ in range(3):

@@ -13,10 +13,15 @@ TINY = ["--max-cycles", "4", "--bank-episodes", "2", "--episodes", "1"]
 
 def run(*args, timeout=600):
     env = dict(os.environ, MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout, check=True)
+    return subprocess.run(
+        [sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout, check=True
+    )
 
 
-@pytest.mark.parametrize("script", ["scripts/bench.py", "scripts/evaluate.py", "scripts/pareto.py", "scripts/paper_tables.py", "scripts/train.py"])
+@pytest.mark.parametrize(
+    "script",
+    ["scripts/bench.py", "scripts/evaluate.py", "scripts/pareto.py", "scripts/paper_tables.py", "scripts/train.py"],
+)
 def test_every_script_has_help(script):
     assert "usage" in run(script, "--help").stdout
 
@@ -44,7 +49,11 @@ def test_pareto_quick_runs_end_to_end_resumes_and_is_deterministic(tmp_path):
 
 
 def test_evaluate_json_and_demo(tmp_path):
-    res = json.loads(run("scripts/evaluate.py", "--policy", "fixed_gate", "--param", "type=lidar", "--episodes", "1", "--json").stdout)
+    res = json.loads(
+        run(
+            "scripts/evaluate.py", "--policy", "fixed_gate", "--param", "type=lidar", "--episodes", "1", "--json"
+        ).stdout
+    )
     assert res["selection"]["lidar"] == 1.0 and res["frames"] == 50 and 0 <= res["ap@0.7"] <= 1
     png = tmp_path / "sub" / "demo.png"
     out = run("-m", "hydracollab_env.demo", "--out", str(png)).stdout
@@ -59,10 +68,30 @@ def test_bench_json_reports_the_three_rates():
 
 def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_path):
     out = tmp_path / "t"
-    args = ["scripts/paper_tables.py", "--quick", "--out", str(out), "--presets", "v2x_radar", "--max-cycles", "2", "--bank-episodes", "1", "--episodes", "1"]
+    args = [
+        "scripts/paper_tables.py",
+        "--quick",
+        "--out",
+        str(out),
+        "--presets",
+        "v2x_radar",
+        "--max-cycles",
+        "2",
+        "--bank-episodes",
+        "1",
+        "--episodes",
+        "1",
+    ]
     run(*args)
     text = (out / "tables.md").read_text()
-    for title in ("Table II: v2x_radar", "Table IV: v2x_radar", "Table V: v2x_radar", "Gate types", "Fig. 6", "Gate computation"):
+    for title in (
+        "Table II: v2x_radar",
+        "Table IV: v2x_radar",
+        "Table V: v2x_radar",
+        "Gate types",
+        "Fig. 6",
+        "Gate computation",
+    ):
         assert title in text
     assert (out / "lambda_v2x_radar.png").stat().st_size > 10_000
     rows = list(csv.DictReader((out / "rows.csv").open()))
