@@ -8,12 +8,13 @@ sidecar ``<name>.json`` repeats the metadata for people (command, seed, numbers)
 from __future__ import annotations
 
 import json
-import os
 import pickle
 import zipfile
 from pathlib import Path
 
 import torch
+
+from hydracollab_env.atomic import atomic_write, atomic_write_text
 
 from .csa_gate import CSAGate, GateConfig
 
@@ -28,7 +29,6 @@ class CheckpointError(RuntimeError):
 def save(path: str | Path, model: CSAGate, meta: dict, extra: dict | None = None) -> None:
     """Atomic write of the model (and optional extra tensors, e.g. optimiser state for --resume)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     blob = {
         "format": FORMAT,
         "version": VERSION,
@@ -38,13 +38,10 @@ def save(path: str | Path, model: CSAGate, meta: dict, extra: dict | None = None
     }
     if extra:
         blob.update(extra)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
-    side = path.with_suffix(".json")
-    tmp_side = side.with_name(side.name + f".tmp{os.getpid()}")
-    tmp_side.write_text(json.dumps({"gate_config": model.cfg.to_dict(), **meta}, indent=1, sort_keys=True))
-    os.replace(tmp_side, side)
+    with atomic_write(path) as tmp:
+        torch.save(blob, tmp)
+    side = json.dumps({"gate_config": model.cfg.to_dict(), **meta}, indent=1, sort_keys=True)
+    atomic_write_text(path.with_suffix(".json"), side)
 
 
 def load_blob(path: str | Path) -> dict:

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.masks import where2comm_mask
 
 from . import register
 from .protocol import INTERMEDIATE, RulePolicy, action, one_type_request, requested_confidence, shape_of
-from .where2comm import V2X_TYPES
 
 
 def gated_regions(obs: dict, req: np.ndarray, threshold: float) -> np.ndarray:

@@ -22,13 +22,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydracollab_env.config import make_config
+from hydracollab_env.config import V2X_TYPES, make_config
 from hydracollab_env.masks import adaptive_regions
 
 from . import register
 from .fixed_gate import gated_regions
 from .protocol import RulePolicy, action, available_types, threshold_points
-from .where2comm import V2X_TYPES, fused_types
+from .where2comm import fused_types
 
 
 def crisp_gate(

@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydracollab_env.config import SENSOR_KINDS
+from hydracollab_env.config import SENSOR_KINDS, V2X_TYPES
 from hydracollab_env.env import in_roi
-from hydracollab_env.metrics import rotated_iou
+from hydracollab_env.geometry import rotated_iou
 
 from . import register
 from .protocol import INTERMEDIATE, LATE, action, shape_of
-from .where2comm import V2X_TYPES
 
 
 @register("oracle")

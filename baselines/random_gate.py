@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydracollab_env.config import V2X_TYPES
+
 from . import register
 from .fixed_gate import gated_regions
 from .protocol import RulePolicy, action, available_types, one_type_request
-from .where2comm import V2X_TYPES
 
 
 @register("random_gate")

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.masks import where2comm_mask
 
 from . import register
 from .protocol import INTERMEDIATE, RulePolicy, action, available_types, requested_confidence, threshold_points
-
-V2X_TYPES = ("lidar", "radar", "lidar+radar")
 
 
 def fused_types(feature_types: tuple, available: np.ndarray) -> np.ndarray:

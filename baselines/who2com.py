@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydracollab_env.config import V2X_TYPES
+
 from . import register
 from .protocol import RulePolicy, action, available_types, requested_confidence, shape_of, whole_grid
-from .where2comm import V2X_TYPES, fused_types
+from .where2comm import fused_types
 
 
 def matching_scores(obs: dict, req: np.ndarray) -> np.ndarray:

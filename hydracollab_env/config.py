@@ -25,6 +25,8 @@ WEATHERS = ("clear", "rain", "fog")
 AGENT_KINDS = ("cav", "rsu", "uav")
 ROADS = ("highway", "intersection")
 METRICS = ("iou", "distance")
+HEADLINE_METRICS = {"iou": "ap@0.7", "distance": "map"}  # the AP column tables and plots lead with, per metric
+V2X_TYPES = ("lidar", "radar", "lidar+radar")  # feature types of the V2X presets
 
 
 class ConfigError(ValueError):
@@ -414,7 +416,7 @@ class Config:
     @property
     def headline_metric(self) -> str:
         """The metric tables and plots lead with: "ap@0.7" (IoU) or "map" (distance)."""
-        return "ap@0.7" if self.metric == "iou" else "map"
+        return HEADLINE_METRICS[self.metric]
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self)))
@@ -436,7 +438,7 @@ class Config:
 
 
 LIDAR_RADAR = {
-    "feature_types": ("lidar", "radar", "lidar+radar"),
+    "feature_types": V2X_TYPES,
     "type_sensors": {"lidar": ("lidar",), "radar": ("radar",), "lidar+radar": ("lidar", "radar")},
 }
 

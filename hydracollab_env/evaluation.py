@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .config import HEADLINE_METRICS
 from .metrics import APAccumulator, comm_log2, named_aps, thresholds_of
 
 
@@ -43,8 +44,8 @@ class EvalResult:
 
     @property
     def headline(self) -> float:
-        """AP@0.7 (IoU scenarios) or mAP (distance)."""
-        return self.named["ap@0.7" if self.metric == "iou" else "map"]
+        """AP@0.7 (IoU scenarios) or mAP (distance): ``config.HEADLINE_METRICS``."""
+        return self.named[HEADLINE_METRICS[self.metric]]
 
 
 def evaluate(

@@ -18,7 +18,7 @@ import numpy as np
 
 from .bev import GC, GL, GS, GW, GX, GY, CellSums, E, G, Grid, Splats, accumulate, cell_sums, confidence, splat
 from .config import SENSOR_KINDS, Config
-from .metrics import box_pair_iou, rotated_iou_reference
+from .geometry import box_pair_iou, rotated_iou_reference
 from .scene import Frame, road_layout
 from .sensors import Detections, sense, visibility
 

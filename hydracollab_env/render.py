@@ -12,7 +12,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
-from .metrics import box_corners  # noqa: E402
+from .geometry import box_corners  # noqa: E402
 from .scene import road_layout  # noqa: E402
 
 AGENT_COLOURS = plt.get_cmap("tab10").colors

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write
 from .config import Config
 
 BANK_FORMAT_VERSION = 2
@@ -335,21 +336,19 @@ class SceneBank:
             n_veh[k] = n
             pose[k] = e.agent_pose
             agent_vehicle[k] = e.agent_vehicle
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
-        np.savez_compressed(
-            tmp,
-            meta=np.array(json.dumps(self.meta, sort_keys=True)),
-            config=np.array(json.dumps(config.to_dict(), sort_keys=True)),
-            seeds=np.array([e.seed for e in self.episodes], dtype=np.int64),
-            boxes=boxes,
-            heights=heights,
-            is_truck=truck,
-            n_vehicles=n_veh,
-            agent_pose=pose,
-            agent_vehicle=agent_vehicle,
-        )
-        os.replace(tmp, path)
+        with atomic_write(path, suffix=".npz") as tmp:
+            np.savez_compressed(
+                tmp,
+                meta=np.array(json.dumps(self.meta, sort_keys=True)),
+                config=np.array(json.dumps(config.to_dict(), sort_keys=True)),
+                seeds=np.array([e.seed for e in self.episodes], dtype=np.int64),
+                boxes=boxes,
+                heights=heights,
+                is_truck=truck,
+                n_vehicles=n_veh,
+                agent_pose=pose,
+                agent_vehicle=agent_vehicle,
+            )
 
     @classmethod
     def load(cls, path: Path, config: Config, split: str) -> "SceneBank":

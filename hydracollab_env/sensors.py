@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from .config import CAMERAS, SENSOR_KINDS, Config
-from .metrics import corners_into
+from .geometry import corners_into
 from .scene import Frame, RoadLayout, road_layout
 
 

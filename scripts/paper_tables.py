@@ -28,17 +28,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pareto import LABELS, param_key, read_rows, short, write_rows
+from pareto import LABELS, param_key, read_rows, short
 
 import baselines
 import hydracollab_env as hc
 from baselines.hydracollab_rule import preset_params
+from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
+from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
@@ -56,8 +57,6 @@ COLUMNS = [
     "selection",
     "frames",
 ]
-LAMBDAS_QUICK = (0.1, 0.3, 0.5, 0.7)
-LAMBDAS_FULL = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 EGO = "cav_0"  # the receiver of the heterogeneous table
 HETERO_PRESETS = ("v2xr", "v2x_radar")
 WEATHER_PRESET = "v2xr"
@@ -374,10 +373,9 @@ def lambda_plot(rows: list, preset: str, path: Path) -> None:
         ax.legend(fontsize=8)
     fig.suptitle(f"{preset}: lambda sweep (paper Fig. 6)", fontsize=10)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp)
+    with atomic_write(path, suffix=".png") as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def report(rows: list, presets: list, distances: dict, computation: list, meta: dict) -> str:
@@ -441,7 +439,7 @@ def main() -> None:
     meta_path = out / "run.json"
     if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
-    meta_path.write_text(json.dumps(meta, indent=1))
+    atomic_write_text(meta_path, json.dumps(meta, indent=1))
     envs = Envs(base)
     csv_path = out / "rows.csv"
     rows = read_rows(csv_path)
@@ -451,14 +449,12 @@ def main() -> None:
     todo = [j for j in jobs_of(presets, args.quick) if j.key not in done]
     for job in tqdm(todo, desc="paper tables"):
         rows.append(run_job(envs, job, episodes))
-        write_rows(csv_path, rows, COLUMNS)
+        atomic_write_csv(csv_path, rows, COLUMNS)
     for pre in presets:
         lambda_plot([r for r in rows if r["table"] == "lambda" and r["preset"] == pre], pre, out / f"lambda_{pre}.png")
     distances = {pre: mean_distance_to_ego(envs.get(pre, {}), episodes) for pre in presets if pre in HETERO_PRESETS}
     text = report(rows, presets, distances, gate_computation(envs, presets), meta)
-    tmp = out / "tables.md.tmp"
-    tmp.write_text(text)
-    os.replace(tmp, out / "tables.md")
+    atomic_write_text(out / "tables.md", text)
     print(text)
     print(f"wrote {csv_path}, {out / 'tables.md'} and lambda_<preset>.png")
 

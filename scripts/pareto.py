@@ -22,13 +22,14 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
 import baselines
 import hydracollab_env as hc
+from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
+from hydracollab_env.config import HEADLINE_METRICS
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
 
@@ -54,18 +55,6 @@ def read_rows(path: Path) -> list:
         return []
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
-
-
-def write_rows(path: Path, rows: list, cols: list) -> None:
-    """Whole file to a temporary sibling, then an atomic rename: never a half row."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        w.writerows(rows)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr") -> list:
@@ -128,10 +117,9 @@ def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp)
+    with atomic_write(path, suffix=".png") as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def short(param: str) -> str:
@@ -144,7 +132,7 @@ def short(param: str) -> str:
 
 def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") -> str:
     names_ap = metric_names(metric)
-    head_ap = "ap@0.7" if metric == "iou" else "map"
+    head_ap = HEADLINE_METRICS[metric]
 
     def pick(name: str, param: str | None = None):
         cand = [r for r in rows if r["policy"] == name and (param is None or r["param"] == param)]
@@ -227,7 +215,7 @@ def main() -> None:
     meta_path = out / "run.json"
     if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
-    meta_path.write_text(json.dumps(meta, indent=1))
+    atomic_write_text(meta_path, json.dumps(meta, indent=1))
     cols = columns(ft, metric)
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
@@ -252,7 +240,7 @@ def main() -> None:
         }
         row.update({f"sel_{t}": r.selection[t] for t in ft})
         rows.append({k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()})
-        write_rows(csv_path, rows, cols)
+        atomic_write_csv(csv_path, rows, cols)
     plot(
         rows,
         out / "pareto.png",
@@ -260,7 +248,7 @@ def main() -> None:
         f" x {len(env.possible_agents)} agents",
         env.config.headline_metric,
     )
-    (out / "tables.md").write_text(tables(rows, ft, meta, metric))
+    atomic_write_text(out / "tables.md", tables(rows, ft, meta, metric))
     print((out / "tables.md").read_text())
     print(f"wrote {csv_path}, {out / 'pareto.png'}, {out / 'tables.md'}")
 

@@ -42,6 +42,7 @@ from agents import checkpoint as ckpt
 from agents.csa_gate import CSAGate, GateConfig, flops_per_frame, parameter_count
 from agents.policy import CSAGatePolicy
 from agents.training import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, obs_keys
+from hydracollab_env.atomic import atomic_write_csv
 from hydracollab_env.evaluation import evaluate, replay_overrides
 
 G = "agents"
@@ -109,12 +110,7 @@ def env_overrides(args: Args, split: str, gamma: float) -> dict:
 
 def write_csv(path: Path, rows: list) -> None:
     cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "iteration", k))
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+    atomic_write_csv(path, rows, cols)
 
 
 def tensorboard(run: Path):

@@ -8,7 +8,8 @@ from hydracollab_env import make_config
 from hydracollab_env.bev import rasterise_reference
 from hydracollab_env.comm import comm_geometry, deliver, deliver_all
 from hydracollab_env.fusion import fuse, fused_entries, fused_entries_reference
-from hydracollab_env.metrics import frame_ap, rotated_iou
+from hydracollab_env.geometry import rotated_iou
+from hydracollab_env.metrics import frame_ap
 from hydracollab_env.perception import decode_reference, nms, nms_keep, nms_reference, perceive
 
 P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0}

@@ -5,7 +5,7 @@ from shapely.geometry import LineString
 from shapely.geometry import box as shapely_box
 
 from hydracollab_env import make_config
-from hydracollab_env.metrics import box_corners
+from hydracollab_env.geometry import box_corners
 from hydracollab_env.perception import sensor_table
 from hydracollab_env.scene import LiveScene, road_layout
 from hydracollab_env.sensors import (
