@@ -1,4 +1,5 @@
 """Learned policies: the paper's CSA gate (``csa_gate``), its Policy wrapper and torchrl training.
 
-``agents.policy`` registers ``csa_gate`` with the baselines registry.
+``baselines``' registry names ``csa_gate`` as the entry point ``agents.policy:CSAGatePolicy``;
+the shipped gates are package data under ``agents/checkpoints/<preset>/``.
 """

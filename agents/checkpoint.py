@@ -3,6 +3,11 @@
 A checkpoint file holds ``{"format", "version", "gate_config" (JSON), "meta" (JSON),
 "state_dict" (name -> tensor)}``; nothing in it can execute code on load. A
 sidecar ``<name>.json`` repeats the metadata for people (command, seed, numbers).
+
+Shipped gates are package data: ``agents/checkpoints/<preset>/<name>.pt``, named by
+their path inside the ``agents`` package (``checkpoints/v2xr/gamma_1.pt``) and found
+with ``importlib.resources``, so they load the same from a source tree or a plain
+``pip install .``. ``checkpoints/<preset>/gamma_1.pt`` is each preset's default gate.
 """
 
 from __future__ import annotations
@@ -10,7 +15,9 @@ from __future__ import annotations
 import json
 import pickle
 import zipfile
+from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -18,8 +25,13 @@ from hydracollab_env.atomic import atomic_write, atomic_write_text
 
 from .csa_gate import CSAGate, GateConfig
 
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
 FORMAT = "hydracollab-csa-gate"
 VERSION = 1
+SHIPPED = "checkpoints"  # folder of the shipped gates inside the agents package
+DEFAULT_GATE = "gamma_1.pt"  # each preset's default shipped gate
 
 
 class CheckpointError(RuntimeError):
@@ -44,12 +56,41 @@ def save(path: str | Path, model: CSAGate, meta: dict, extra: dict | None = None
     atomic_write_text(path.with_suffix(".json"), side)
 
 
-def load_blob(path: str | Path) -> dict:
-    path = Path(path)
-    if not path.exists():
-        raise CheckpointError(f"checkpoint {path}: no such file")
+def shipped_gates(scenario: str) -> list[str]:
+    """Names of the gates shipped for `scenario`, sorted: ``checkpoints/<scenario>/<name>.pt``."""
+    folder = resources.files(__package__).joinpath(SHIPPED, scenario)
+    if not folder.is_dir():
+        return []
+    return sorted(f"{SHIPPED}/{scenario}/{f.name}" for f in folder.iterdir() if f.name.endswith(".pt"))
+
+
+def default_gate(scenario: str) -> str:
+    """The name of `scenario`'s default shipped gate, or a CheckpointError naming what is shipped."""
+    name = f"{SHIPPED}/{scenario}/{DEFAULT_GATE}"
+    if name not in shipped_gates(scenario):
+        raise CheckpointError(f"no default gate {name} shipped for scenario {scenario!r}: {shipped_gates(scenario)}")
+    return name
+
+
+def resolve(checkpoint: str | Path) -> Path | Traversable:
+    """The file of `checkpoint`: a path as given when it is a file, else the shipped gate of that
+    name (``checkpoints/<preset>/<name>.pt``); a CheckpointError when it is neither."""
+    path = Path(checkpoint)
+    if path.is_file():
+        return path
+    if not path.is_absolute() and path.parts and path.parts[0] == SHIPPED:
+        ref = resources.files(__package__).joinpath(*path.parts)
+        if ref.is_file():
+            return ref
+    raise CheckpointError(f"checkpoint {path}: no such file (nor a shipped gate, e.g. {SHIPPED}/v2xr/{DEFAULT_GATE})")
+
+
+def load_blob(checkpoint: str | Path) -> dict:
+    """The checked contents of a checkpoint file or shipped gate (see :func:`resolve`)."""
+    path, ref = Path(checkpoint), resolve(checkpoint)
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
+        with resources.as_file(ref) as file:
+            blob = torch.load(file, map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, pickle.UnpicklingError) as exc:
         raise CheckpointError(f"checkpoint {path}: truncated or unreadable ({exc.__class__.__name__}: {exc})") from exc
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:

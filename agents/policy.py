@@ -6,23 +6,22 @@ of training); the cells come from the adaptive-collaboration masks
 (``hydracollab_env.masks.adaptive_regions``, the same code as
 ``hydracollab_rule``) at lambda = ``threshold``, by default the lambda the gate was
 trained with (its checkpoint's ``threshold``).
+
+``checkpoint`` is a file or a shipped gate's name (``checkpoints/<preset>/<name>.pt``,
+see :mod:`agents.checkpoint`); without one (and without ``model``) the policy loads
+``scenario``'s default shipped gate, as ``baselines.make_for(env, "csa_gate")`` does.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 
-from baselines import register
 from baselines.protocol import action
 from hydracollab_env.masks import adaptive_regions
 
-from .checkpoint import load
+from .checkpoint import default_gate, load, shipped_gates
 from .csa_gate import CSAGate, top_k_choice
-
-CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 
 
 def batch_observations(observations: dict, agents: list) -> tuple:
@@ -43,8 +42,9 @@ def env_action(obs: dict, choice: np.ndarray, threshold: float) -> dict:
     return action(req, adaptive_regions(obs, req, threshold), obs["peer_mask"])
 
 
-@register("csa_gate")
 class CSAGatePolicy:
+    name = "csa_gate"
+
     def __init__(
         self,
         checkpoint: str | None = None,
@@ -52,11 +52,11 @@ class CSAGatePolicy:
         stochastic: bool = False,
         model: CSAGate | None = None,
         feature_types: tuple | None = None,
+        scenario: str = "v2xr",
         seed: int | None = None,
     ):
         if model is None:
-            if checkpoint is None:
-                raise ValueError("csa_gate: needs checkpoint= (a file under checkpoints/) or model=")
+            checkpoint = default_gate(scenario) if checkpoint is None else str(checkpoint)
             model, self.meta = load(checkpoint, {"n_types": len(feature_types)} if feature_types else None)
         else:
             self.meta = {}
@@ -72,11 +72,8 @@ class CSAGatePolicy:
 
     @classmethod
     def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
-        """One point per shipped checkpoint of the scenario (checkpoints/<scenario>/*.pt)."""
-        return [
-            {"checkpoint": str(p.relative_to(CHECKPOINTS.parent))}
-            for p in sorted((CHECKPOINTS / scenario).glob("*.pt"))
-        ]
+        """One point per gate shipped for the scenario (``checkpoints/<scenario>/*.pt``)."""
+        return [{"checkpoint": name} for name in shipped_gates(scenario)]
 
     def choices(self, observations: dict) -> dict:
         agents = list(observations)

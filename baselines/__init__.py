@@ -1,49 +1,68 @@
 """Rule policies behind the one Policy protocol, and the registry every policy joins.
 
 ``make(name, **params)`` builds a registered policy; ``available()`` lists them.
-Every module of this package registers its policy on import; learned policies
-(``agents``) register themselves the same way.
+The registry names each policy by an entry point ``"module:Class"`` and imports the
+module when the policy is first asked for (the gymnasium / highway-env style), so
+this package never imports ``agents``: the learned gate is one entry like any other.
+``register(name, "module:Class")`` adds a policy of your own.
 """
 
 from __future__ import annotations
 
 import importlib
-import pkgutil
-from collections.abc import Callable
+import inspect
 
 from .protocol import Policy
 
-_REGISTRY: dict[str, Callable[..., Policy]] = {}
-_NOT_POLICIES = {"protocol"}
+ENTRY_POINTS: dict[str, str] = {
+    "csa_gate": "agents.policy:CSAGatePolicy",
+    "fixed_gate": "baselines.fixed_gate:FixedGate",
+    "hydracollab_rule": "baselines.hydracollab_rule:HydraCollabRule",
+    "late_only": "baselines.late_only:LateOnly",
+    "no_comm": "baselines.no_comm:NoComm",
+    "oracle": "baselines.oracle:Oracle",
+    "random_gate": "baselines.random_gate:RandomGate",
+    "upper_bound": "baselines.upper_bound:UpperBound",
+    "when2com": "baselines.when2com:When2com",
+    "where2comm": "baselines.where2comm:Where2comm",
+    "who2com": "baselines.who2com:Who2com",
+}
+_LOADED: dict[str, type] = {}
 
 
-def register(name: str) -> Callable:
-    """Class decorator: make the policy available as ``make(name, ...)``."""
-
-    def deco(cls):
-        if name in _REGISTRY and _REGISTRY[name] is not cls:
-            raise ValueError(f"policy {name!r} is registered twice")
-        cls.name = name
-        _REGISTRY[name] = cls
-        return cls
-
-    return deco
-
-
-def _load_all() -> None:
-    for mod in pkgutil.iter_modules(__path__):
-        if mod.name not in _NOT_POLICIES:
-            importlib.import_module(f"{__name__}.{mod.name}")
-    try:  # the learned gate, when it is installed
-        importlib.import_module("agents.policy")
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("agents", "agents.policy"):
-            raise
+def register(name: str, entry_point: str | type) -> None:
+    """Make a policy available as ``make(name, ...)``: ``entry_point`` is ``"module:Class"``
+    (imported on first use) or the class itself. Registering a taken name is an error."""
+    if isinstance(entry_point, str) and entry_point.count(":") != 1:
+        raise ValueError(f"register {name!r}: entry point {entry_point!r} is not 'module:Class'")
+    if name in ENTRY_POINTS or name in _LOADED:
+        if ENTRY_POINTS.get(name) == entry_point or _LOADED.get(name) is entry_point:
+            return
+        raise ValueError(f"policy {name!r} is registered twice")
+    if isinstance(entry_point, str):
+        ENTRY_POINTS[name] = entry_point
+    else:
+        entry_point.name = name
+        _LOADED[name] = entry_point
 
 
 def available() -> list[str]:
-    _load_all()
-    return sorted(_REGISTRY)
+    """Every registered policy name (nothing is imported)."""
+    return sorted(set(ENTRY_POINTS) | set(_LOADED))
+
+
+def policy_class(name: str) -> type:
+    """The class registered under `name`; an unknown name is an error listing the known ones."""
+    if name in _LOADED:
+        return _LOADED[name]
+    if name not in ENTRY_POINTS:
+        raise KeyError(f"unknown policy {name!r}; available: {available()}")
+    module, attr = ENTRY_POINTS[name].split(":")
+    cls = getattr(importlib.import_module(module), attr)
+    if "name" not in vars(cls):
+        cls.name = name
+    _LOADED[name] = cls
+    return cls
 
 
 def make(name: str, **params) -> Policy:
@@ -57,19 +76,15 @@ def make(name: str, **params) -> Policy:
     return policy
 
 
-def policy_class(name: str) -> type:
-    """The class registered under `name`; an unknown name is an error listing the known ones."""
-    _load_all()
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown policy {name!r}; available: {sorted(_REGISTRY)}")
-    return _REGISTRY[name]
-
-
 def make_for(env, name: str, **params) -> Policy:
-    """`make` with what the env tells: its feature types, and the env itself for a
+    """`make` with what the env tells: its feature types, its scenario (for a policy that
+    takes ``scenario``, e.g. the learned gate's default checkpoint), and the env itself for a
     privileged policy (one whose class sets ``privileged = True``)."""
     cls = policy_class(name)
-    params.setdefault("feature_types", tuple(env.unwrapped.config.feature_types))
+    config = env.unwrapped.config
+    params.setdefault("feature_types", tuple(config.feature_types))
+    if "scenario" in inspect.signature(cls).parameters:
+        params.setdefault("scenario", config.scenario)
     if getattr(cls, "privileged", False):
         params.setdefault("env", env)
     return make(name, **params)
@@ -96,4 +111,4 @@ def parse_params(items: list) -> dict:
     return out
 
 
-__all__ = ["Policy", "available", "make", "make_for", "parse_params", "policy_class", "register"]
+__all__ = ["ENTRY_POINTS", "Policy", "available", "make", "make_for", "parse_params", "policy_class", "register"]

@@ -12,7 +12,6 @@ import numpy as np
 from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.masks import where2comm_mask
 
-from . import register
 from .protocol import INTERMEDIATE, RulePolicy, action, one_type_request, requested_confidence, shape_of
 
 
@@ -21,8 +20,9 @@ def gated_regions(obs: dict, req: np.ndarray, threshold: float) -> np.ndarray:
     return np.where(where2comm_mask(requested_confidence(obs, req), threshold), INTERMEDIATE, 0)
 
 
-@register("fixed_gate")
 class FixedGate(RulePolicy):
+    name = "fixed_gate"
+
     def __init__(
         self, type: str = "lidar", threshold: float = 0.3, feature_types: tuple = V2X_TYPES, seed: int | None = None
     ):  # noqa: A002

@@ -25,7 +25,6 @@ import numpy as np
 from hydracollab_env.config import V2X_TYPES, make_config
 from hydracollab_env.masks import adaptive_regions
 
-from . import register
 from .fixed_gate import gated_regions
 from .protocol import RulePolicy, action, available_types, threshold_points
 from .where2comm import fused_types
@@ -52,8 +51,9 @@ def preset_params(scenario: str) -> dict:
     return {"top_k": k} if k > 1 else {}
 
 
-@register("hydracollab_rule")
 class HydraCollabRule(RulePolicy):
+    name = "hydracollab_rule"
+
     def __init__(
         self,
         threshold: float = 0.3,

@@ -21,16 +21,16 @@ from __future__ import annotations
 import numpy as np
 
 from hydracollab_env.config import SENSOR_KINDS, V2X_TYPES
-from hydracollab_env.env import in_roi
 from hydracollab_env.geometry import rotated_iou
+from hydracollab_env.scoring import in_roi
 
-from . import register
 from .protocol import INTERMEDIATE, LATE, action, shape_of
 
 
-@register("oracle")
 class Oracle:
     """Needs the env (``make("oracle", env=env)``); reads its current frame."""
+
+    name = "oracle"
 
     privileged = True
 
@@ -51,7 +51,8 @@ class Oracle:
 
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:
         env = self.env
-        perc, geo, cfg = env._perc, env._geo, env.config
+        state, cfg = env.state, env.config
+        perc, geo = state.perception, state.geometry
         det = perc.detections
         type_sensors = [[SENSOR_KINDS.index(s) for s in cfg.type_sensors[t]] for t in cfg.feature_types]
         out = {}
@@ -62,7 +63,7 @@ class Oracle:
             p_n, t_n, h, w = shape_of(obs)
             req = np.zeros((p_n, t_n), dtype=bool)
             regions = np.zeros((p_n, h, w), dtype=np.int64)
-            gt = env._gt[i]
+            gt = state.ground_truth[i]
             own = in_roi(perc.local_boxes[i], perc, i)
             overlap = rotated_iou(gt, own).max(axis=1) if len(own) and len(gt) else np.zeros(len(gt))
             missed = gt[overlap < self.iou]

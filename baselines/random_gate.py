@@ -8,13 +8,13 @@ import numpy as np
 
 from hydracollab_env.config import V2X_TYPES
 
-from . import register
 from .fixed_gate import gated_regions
 from .protocol import RulePolicy, action, available_types, one_type_request
 
 
-@register("random_gate")
 class RandomGate(RulePolicy):
+    name = "random_gate"
+
     def __init__(self, threshold: float = 0.3, feature_types: tuple = V2X_TYPES, seed: int | None = None):
         self.threshold = float(threshold)
 

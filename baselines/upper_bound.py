@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import register
 from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_of
 
 
-@register("upper_bound")
 class UpperBound(RulePolicy):
+    name = "upper_bound"
+
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
         return action(available_types(obs)[1], np.full((p, h, w), INTERMEDIATE), obs["peer_mask"])

@@ -14,7 +14,6 @@ import numpy as np
 
 from hydracollab_env.config import V2X_TYPES
 
-from . import register
 from .protocol import RulePolicy, action, available_types, requested_confidence, shape_of, whole_grid
 from .where2comm import fused_types
 
@@ -30,8 +29,9 @@ def attention(obs: dict, req: np.ndarray) -> np.ndarray:
     return z / z.sum()
 
 
-@register("when2com")
 class When2com(RulePolicy):
+    name = "when2com"
+
     def __init__(self, feature_types: tuple = V2X_TYPES, seed: int | None = None):
         self.feature_types = tuple(feature_types)
 

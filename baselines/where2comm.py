@@ -15,7 +15,6 @@ import numpy as np
 from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.masks import where2comm_mask
 
-from . import register
 from .protocol import INTERMEDIATE, RulePolicy, action, available_types, requested_confidence, threshold_points
 
 
@@ -31,8 +30,9 @@ def fused_types(feature_types: tuple, available: np.ndarray) -> np.ndarray:
     return out
 
 
-@register("where2comm")
 class Where2comm(RulePolicy):
+    name = "where2comm"
+
     def __init__(
         self,
         threshold: float = 0.3,

@@ -13,7 +13,6 @@ import numpy as np
 
 from hydracollab_env.config import V2X_TYPES
 
-from . import register
 from .protocol import RulePolicy, action, available_types, requested_confidence, shape_of, whole_grid
 from .where2comm import fused_types
 
@@ -26,8 +25,9 @@ def matching_scores(obs: dict, req: np.ndarray) -> np.ndarray:
     return np.where(obs["peer_mask"].astype(bool), key @ need / denom, -np.inf)
 
 
-@register("who2com")
 class Who2com(RulePolicy):
+    name = "who2com"
+
     def __init__(self, feature_types: tuple = V2X_TYPES, seed: int | None = None):
         self.feature_types = tuple(feature_types)
 

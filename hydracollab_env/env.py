@@ -46,6 +46,13 @@ live mode: simulates the scene seed of that episode); without it an episode is
 drawn from the env's seeded generator. Ground truth and fused detections of the
 last step are in ``last_gt`` / ``last_detections`` (for dataset-level AP).
 
+``env.state`` (:class:`~state.FrameState`, read-only) is the current frame's
+action-independent state: perception, comm geometry, ground truth, own-sensor AP.
+
+Layout of one step (the template; see DESIGN.md): validate (:mod:`actions`) ->
+deliver (:mod:`comm`) -> fuse (:mod:`fusion`) -> score (:mod:`scoring`) -> advance
+(:mod:`frames`: replay or live, with the replay memo).
+
 Speed: in replay the action-independent work of a frame (sensing, features,
 confidence maps, own boxes and their AP, grid geometry) is memoised per
 (episode, frame), ``scene.replay_cache_frames`` frames at most; results are
@@ -56,78 +63,21 @@ identical with or without it. The per-frame kernels are compiled with numba
 from __future__ import annotations
 
 import copy
-from collections import OrderedDict
-from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .comm import Delivery, comm_geometry, deliver_all, peer_slots
+from .actions import ActionError, ActionParser
+from .comm import deliver_all, peer_slots
 from .config import Config, make_config
+from .frames import frame_source
 from .fusion import fuse
-from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
-from .perception import FramePerception, perceive
-from .scene import Frame, LiveScene, SceneBank
+from .scene import Frame
+from .scoring import INFO_KEYS, score
+from .state import FrameState
 
-INFO_KEYS = (
-    "ap",
-    "ap_local",
-    "bytes",
-    "bytes_inter",
-    "bytes_late",
-    "bytes_requested",
-    "bytes_premap",
-    "comm_log2",
-    "n_gt",
-    "n_det",
-    "reward_ap",
-    "reward_baseline",
-    "reward_bytes",
-    "frame",
-)
-
-
-class ActionError(ValueError):
-    """An action does not belong to the action space; the env state is unchanged."""
-
-
-def reward_thresholds(config: Config) -> float | tuple:
-    """Threshold(s) of the reward's per-frame AP: one IoU, or the four distances."""
-    return config.reward.iou if config.metric == "iou" else DISTANCE_THRESHOLDS
-
-
-def ground_truths(frame: Frame, perc: FramePerception) -> list:
-    """Per agent, the GT boxes (M_a, 5) it is scored on: every other vehicle centred in its grid."""
-    e = perc.extents
-    x, y = frame.boxes[None, :, 0], frame.boxes[None, :, 1]
-    scored = (x >= e[:, 0:1]) & (x < e[:, 1:2]) & (y >= e[:, 2:3]) & (y < e[:, 3:4])  # (A, N)
-    own = frame.agent_vehicle
-    scored[np.nonzero(own >= 0)[0], own[own >= 0]] = False
-    return [frame.boxes[m] for m in scored]
-
-
-def in_rois(boxes: list, perc: FramePerception, agents: list | None = None) -> list:
-    """The boxes of each list entry (K_k, >=2) centred in the grid of agents[k] (default: agent k)."""
-    agents = list(range(len(boxes))) if agents is None else agents
-    n = [len(b) for b in boxes]
-    if sum(n) == 0:
-        return list(boxes)
-    every = np.concatenate(boxes)
-    e = perc.extents[np.repeat(agents, n)]
-    keep = (every[:, 0] >= e[:, 0]) & (every[:, 0] < e[:, 1]) & (every[:, 1] >= e[:, 2]) & (every[:, 1] < e[:, 3])
-    cuts = np.cumsum([0] + n)
-    return [b[keep[cuts[k] : cuts[k + 1]]] for k, b in enumerate(boxes)]
-
-
-def ground_truth(frame: Frame, perc: FramePerception, agent: int) -> np.ndarray:
-    """GT boxes (M, 5) agent `agent` is scored on (see :func:`ground_truths`)."""
-    return ground_truths(frame, perc)[agent]
-
-
-def in_roi(boxes: np.ndarray, perc: FramePerception, agent: int) -> np.ndarray:
-    """The boxes (K, >=2) centred in `agent`'s grid."""
-    return in_rois([boxes], perc, [agent])[0]
+__all__ = ["INFO_KEYS", "ActionError", "HydraCollabEnv"]
 
 
 class HydraCollabEnv(ParallelEnv):
@@ -177,22 +127,15 @@ class HydraCollabEnv(ParallelEnv):
         )
         self._obs_spaces = {a: copy.deepcopy(obs_space) for a in self.possible_agents}
         self._act_spaces = {a: copy.deepcopy(act_space) for a in self.possible_agents}
+        self._actions = ActionParser(p, n_t, self.grid_shape, self._act_spaces)
         d_max = sum(config.comm.feature_channels[t] for t in config.feature_types) * 4
         self.max_frame_bytes = float(p * h * w * d_max)
         b = config.comm.budget_bytes
         self._budget_obs = np.array([1.0 if b is None else min(1.0, b / self.max_frame_bytes)], dtype=np.float32)
         self._rng = np.random.default_rng()
-        self._bank: SceneBank | None = None
-        self._live: LiveScene | None = None
-        self._episode = None
-        self._frame: Frame | None = None
-        self._perc: FramePerception | None = None
+        self.source = frame_source(config)  # replay or live frames, and the replay memo
+        self._state: FrameState | None = None
         self._t = 0
-        self._ap_local = np.zeros(n_a)
-        self._geo = None
-        self._episode_index = -1
-        self._cache: OrderedDict = OrderedDict()
-        self._gt: list = []
         self.last_detections: dict = {}
         self.last_gt: dict = {}
         self.last_deliveries: dict = {}
@@ -204,48 +147,30 @@ class HydraCollabEnv(ParallelEnv):
     def action_space(self, agent: str) -> spaces.Dict:
         return self._act_spaces[agent]
 
-    # -- scene source -------------------------------------------------------
+    # -- state --------------------------------------------------------------
+    @property
+    def state(self) -> FrameState | None:
+        """The current frame's action-independent state (read-only); None before reset."""
+        return self._state
+
     @property
     def frame(self) -> Frame | None:
         """The current frame (ground truth and agent poses, world frame); None before reset."""
-        return None if self._perc is None else self._perc.frame
+        return None if self._state is None else self._state.frame
 
     @property
     def n_episodes(self) -> int:
         """Episodes in the configured split (the bank's size, also live mode's seed pool for `options`)."""
-        return int(self.config.scene.bank_episodes[self.config.scene.split])
-
-    def _start_episode(self, k: int | None) -> Frame:
-        sc = self.config.scene
-        if k is not None and not (0 <= int(k) < self.n_episodes):
-            raise ValueError(f"reset options['episode']: expected 0..{self.n_episodes - 1}, got {k}")
-        if sc.mode == "replay":
-            if self._bank is None:
-                self._bank = SceneBank.get(self.config, sc.split)
-            k = int(self._rng.integers(len(self._bank))) if k is None else int(k)
-            self._episode = self._bank.episodes[k]
-            self._episode_index = k
-            return self._episode.frame(0)
-        if self._live is None:
-            self._live = LiveScene(self.config)
-        span = self.n_episodes if k is not None else 100_000
-        k = int(self._rng.integers(span)) if k is None else int(k)
-        return self._live.reset(sc.split_seed_start() + k)
-
-    def _next_frame(self) -> Frame:
-        if self.config.scene.mode == "replay":
-            return self._episode.frame(self._frame.index + 1)
-        return self._live.advance()
+        return self.source.n_episodes
 
     # -- API ----------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         options = options or {}  # only "episode" is read; other keys are ignored
-        self._frame = self._start_episode(options.get("episode"))
+        self._state = self.source.start(options.get("episode"), self._rng)
         self.agents = list(self.possible_agents)
         self._t = 0
-        self._observe_frame()
         self.last_detections, self.last_deliveries = {}, {}
         infos = {a: dict.fromkeys(INFO_KEYS, 0.0) for a in self.agents}
         return self._observations(), infos
@@ -253,50 +178,24 @@ class HydraCollabEnv(ParallelEnv):
     def step(self, actions: dict):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        request, regions = self._parse_actions(actions)
-        cfg = self.config
-        perc, geo = self._perc, self._geo
-        deliveries = deliver_all(perc, geo, request, regions, cfg)
-        fused = fuse(perc, geo, deliveries, cfg)
-        fused = in_rois(fused, perc)
-        aps = frame_ap_batch(fused, self._gt, reward_thresholds(cfg), cfg.metric)
-        rewards, infos = {}, {}
+        cfg, state = self.config, self._state
+        request, regions = self._actions.parse(actions, self.agents)
+        deliveries = deliver_all(state.perception, state.geometry, request, regions, cfg)
+        fused = fuse(state.perception, state.geometry, deliveries, cfg)
+        scores = score(state, fused, deliveries, self.agents, cfg)
         for i, agent in enumerate(self.agents):
-            d: Delivery = deliveries[i]
-            boxes, ap = fused[i], float(aps[i])
-            terms = {
-                "reward_ap": ap,
-                "reward_baseline": -float(self._ap_local[i]) if cfg.reward.baseline == "local" else 0.0,
-                "reward_bytes": -cfg.reward.gamma * d.bytes / cfg.reward.byte_scale,
-            }
-            rewards[agent] = float(sum(terms.values()))
-            infos[agent] = {
-                "ap": float(ap),
-                "ap_local": float(self._ap_local[i]),
-                "bytes": d.bytes,
-                "bytes_inter": d.bytes_inter,
-                "bytes_late": d.bytes_late,
-                "bytes_requested": d.bytes_requested,
-                "bytes_premap": float(d.bytes_premap),
-                "comm_log2": comm_log2(d.bytes),
-                "n_gt": float(len(self._gt[i])),
-                "n_det": float(len(boxes)),
-                **{k: float(v) for k, v in terms.items()},
-                "frame": float(self._frame.index),
-            }
-            self.last_detections[agent] = boxes
-            self.last_gt[agent] = self._gt[i]
-            self.last_deliveries[agent] = d
+            self.last_detections[agent] = scores.detections[agent]
+            self.last_gt[agent] = state.ground_truth[i]
+            self.last_deliveries[agent] = deliveries[i]
         self._t += 1
         done = self._t >= cfg.episode.max_cycles
-        self._frame = self._next_frame()
-        self._observe_frame()
+        self._state = self.source.advance()
         observations = self._observations()
         terminations = {a: False for a in self.agents}
         truncations = {a: done for a in self.agents}
         if done:
             self.agents = []
-        return observations, rewards, terminations, truncations, infos
+        return observations, scores.rewards, terminations, truncations, scores.infos
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -309,32 +208,8 @@ class HydraCollabEnv(ParallelEnv):
         pass
 
     # -- internals ----------------------------------------------------------
-    def _observe_frame(self) -> None:
-        """Perception of the current frame: maps, own-sensor boxes and their AP.
-
-        In replay, this action-independent work is memoised per (episode, frame)
-        (``scene.replay_cache_frames``, least recently used first out), so sweeps that
-        replay the same frames pay it once; live frames are always computed.
-        """
-        key = (self._episode_index, self._frame.index) if self.config.scene.mode == "replay" else None
-        hit = self._cache.get(key) if key is not None else None
-        if hit is None:
-            perc = perceive(self._frame, self.config)
-            geo = comm_geometry(perc, self.config, maps=False)
-            gt = ground_truths(self._frame, perc)
-            local = in_rois(perc.local_boxes, perc)
-            hit = (perc, geo, gt, frame_ap_batch(local, gt, reward_thresholds(self.config), self.config.metric))
-            if key is not None and self.config.scene.replay_cache_frames > 0:
-                self._cache[key] = hit
-                if len(self._cache) > self.config.scene.replay_cache_frames:
-                    self._cache.popitem(last=False)
-        elif key is not None:
-            self._cache.move_to_end(key)
-        self._perc, geo, self._gt, self._ap_local = hit
-        self._geo = geo.with_maps()  # fresh maps: observations never alias the cache
-
     def _observations(self) -> dict:
-        perc, geo = self._perc, self._geo
+        perc, geo = self._state.perception, self._state.geometry
         out = {}
         for i, agent in enumerate(self.possible_agents):
             avail = perc.type_available[[i] + self._slots[i]].ravel()
@@ -346,49 +221,3 @@ class HydraCollabEnv(ParallelEnv):
                 "budget": self._budget_obs.copy(),
             }
         return out
-
-    def _parse_actions(self, actions) -> tuple[np.ndarray, np.ndarray]:
-        """Validate every action before touching any state -> request (A, P, T) bool, regions (A, P, H, W) int8."""
-        if not isinstance(actions, Mapping):
-            raise ActionError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
-        missing = [a for a in self.agents if a not in actions]
-        unknown = [a for a in actions if a not in self.agents]
-        if unknown:
-            raise ActionError(f"actions: unknown agent(s) {unknown}; live agents are {self.agents}")
-        if missing:
-            raise ActionError(f"actions: missing action for agent(s) {missing}; every live agent acts every step")
-        req_shape = (self.n_peers * self.n_types,)
-        reg_shape = (self.n_peers,) + self.grid_shape
-        requests = np.empty((len(self.agents),) + req_shape, dtype=np.int8)
-        regions = np.empty((len(self.agents),) + reg_shape, dtype=np.int8)
-        for k, agent in enumerate(self.agents):
-            act = actions[agent]
-            space = self._act_spaces[agent]
-            if not isinstance(act, Mapping) or set(act) != {"request", "regions"}:
-                got = sorted(act) if isinstance(act, Mapping) else type(act).__name__
-                raise ActionError(
-                    f"action[{agent!r}]: expected a dict with keys ['regions', 'request'], got {got}; space {space}"
-                )
-            requests[k] = _int_array(agent, "request", act["request"], req_shape, 1, space)
-            regions[k] = _int_array(agent, "regions", act["regions"], reg_shape, 2, space)
-        return requests.reshape(len(self.agents), self.n_peers, self.n_types).astype(bool), regions
-
-
-def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
-    """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""
-    a = np.asarray(value)
-    if a.shape != shape:
-        raise ActionError(f"action[{agent!r}][{key!r}]: expected shape {shape}, got {a.shape}; space {space[key]}")
-    kind = a.dtype.kind
-    if kind == "f" and np.isnan(a).any():
-        raise ActionError(f"action[{agent!r}][{key!r}]: contains NaN; expected integers in [0, {high}]")
-    if kind not in "biu":
-        raise ActionError(
-            f"action[{agent!r}][{key!r}]: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}"
-        )
-    # one pass: seen as unsigned, a negative value is larger than any allowed one
-    if kind != "b" and a.size and a.view(f"u{a.dtype.itemsize}").max() > high:
-        raise ActionError(
-            f"action[{agent!r}][{key!r}]: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]"
-        )
-    return a

@@ -6,6 +6,7 @@ split), as methods are compared on one dataset.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +37,7 @@ class EvalResult:
     reward: float = 0.0  # mean reward per agent per frame
     metric: str = "iou"  # "iou" | "distance" (config.metric)
     extra: dict = field(default_factory=dict)
+    per_agent: dict = field(default_factory=dict)  # agent -> {"ap": {threshold: AP}, "bytes_per_frame": float}
 
     @property
     def named(self) -> dict:
@@ -49,13 +51,20 @@ class EvalResult:
 
 
 def evaluate(
-    env, policy, episodes: int | list, progress: bool = False, desc: str = "", receivers: list | None = None
+    env,
+    policy,
+    episodes: int | list,
+    progress: bool = False,
+    desc: str = "",
+    receivers: list | None = None,
+    on_step: Callable | None = None,
 ) -> EvalResult:
     """Run `policy` on the given episodes (count or indices) of the env's split.
 
     AP, bytes and rewards pool every agent's frames, or only those of `receivers`
-    (agent names; e.g. one ego, as the paper's heterogeneous table); selection
-    rates count every agent."""
+    (agent names; e.g. one ego, as the paper's heterogeneous table), and are also
+    given per agent (``per_agent``); selection rates count every agent.
+    ``on_step(env, frames)`` is called after every step (e.g. to render a frame)."""
     if receivers is not None and not set(receivers) <= set(env.possible_agents):
         unknown = sorted(set(receivers) - set(env.possible_agents))
         raise ValueError(f"evaluate receivers: {unknown} are not agents of {env.possible_agents}")
@@ -65,7 +74,7 @@ def evaluate(
     n_types = env.n_types
     metric = env.config.metric
     acc = APAccumulator(thresholds_of(metric), metric)
-    n_bytes, rewards = [], []
+    n_bytes, rewards, owner = [], [], []  # per pooled receiver-frame
     picked = np.zeros(n_types)
     slots = 0
     frames = 0
@@ -88,12 +97,19 @@ def evaluate(
             obs, rew, _, _, info = env.step(actions)
             for a in info if receivers is None else [a for a in info if a in receivers]:
                 acc.add(env.last_detections[a], env.last_gt[a])
+                owner.append(a)
                 n_bytes.append(info[a]["bytes"])
                 rewards.append(rew[a])
             frames += 1
             bar.update()
+            if on_step is not None:
+                on_step(env, frames)
     bar.close()
     mean_bytes = float(np.mean(n_bytes)) if n_bytes else 0.0
+    per_agent = {}
+    for a in dict.fromkeys(owner):
+        mine = [k for k, o in enumerate(owner) if o == a]
+        per_agent[a] = {"ap": acc.select(mine).ap(), "bytes_per_frame": float(np.mean([n_bytes[k] for k in mine]))}
     return EvalResult(
         ap=acc.ap(),
         bytes_per_frame=mean_bytes,
@@ -103,4 +119,5 @@ def evaluate(
         agent_frames=acc.n_frames,
         reward=float(np.mean(rewards)) if rewards else 0.0,
         metric=metric,
+        per_agent=per_agent,
     )

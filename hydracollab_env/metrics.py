@@ -228,6 +228,7 @@ class APAccumulator:
     metric: str = "iou"
     _scores: list = field(default_factory=list)
     _tp: list = field(default_factory=list)
+    _frame_gt: list = field(default_factory=list)
     n_gt: int = 0
     n_frames: int = 0
 
@@ -235,8 +236,21 @@ class APAccumulator:
         scores, tp = match_frame(pred, gt, self.thresholds, self.metric)
         self._scores.append(scores)
         self._tp.append(tp)
-        self.n_gt += int(np.size(gt) and len(np.asarray(gt).reshape(-1, 5)))
+        self._frame_gt.append(int(np.size(gt) and len(np.asarray(gt).reshape(-1, 5))))
+        self.n_gt += self._frame_gt[-1]
         self.n_frames += 1
+
+    def select(self, frames: list[int]) -> APAccumulator:
+        """The accumulator of the given frames only (indices in the order added): the same AP as
+        adding just those frames, without matching them again."""
+        sub = APAccumulator(self.thresholds, self.metric)
+        for k in frames:
+            sub._scores.append(self._scores[k])
+            sub._tp.append(self._tp[k])
+            sub._frame_gt.append(self._frame_gt[k])
+            sub.n_gt += self._frame_gt[k]
+            sub.n_frames += 1
+        return sub
 
     def ap(self) -> dict[float, float]:
         """{threshold: AP}; NaN where no ground truth was seen."""

@@ -25,7 +25,7 @@ def _boxes(ax, boxes: np.ndarray, **kw) -> None:
 
 def render_frame(env, agent: int = 0) -> np.ndarray:
     """H x W x 3 uint8 image of the env's current state (after reset or a step)."""
-    perc = env._perc
+    perc = env.state.perception
     frame = perc.frame
     cfg = env.config
     fig = Figure(figsize=(12, 6.4), dpi=80)

@@ -21,7 +21,7 @@ Writes into --out:
 
 The headline AP is AP@0.7 (IoU) on the V2X presets and the distance-matched mAP
 on ``uav``. The learned gate appears wherever a checkpoint is shipped under
-``checkpoints/<preset>/``.
+``agents/checkpoints/<preset>/``.
 """
 
 from __future__ import annotations

@@ -79,7 +79,7 @@ class Args:
     eval_every: int = field(default=25, metadata={"help": "iterations between test-split evaluations"})
     eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation"})
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
-    ship: str = field(default="", metadata={"help": "also write the final gate to this folder (e.g. checkpoints/v2xr)"})
+    ship: str = field(default="", metadata={"help": "also write the final gate here (e.g. agents/checkpoints/v2xr)"})
     resume: bool = field(default=False, metadata={"help": "continue the runs found in --out"})
     bank_episodes: int = field(default=0, metadata={"help": "episodes per split bank (0: the preset's); tiny runs"})
     max_cycles: int = field(default=0, metadata={"help": "frames per episode (0: the preset's); tiny runs"})

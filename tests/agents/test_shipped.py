@@ -1,7 +1,6 @@
 """The shipped gates work right after install and keep the paper's claim on the test split."""
 
-from pathlib import Path
-
+import numpy as np
 import pytest
 
 import baselines
@@ -10,14 +9,14 @@ from agents import checkpoint as ckpt
 from hydracollab_env.config import PRESETS
 from hydracollab_env.evaluation import evaluate
 
-CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
-SHIPPED = sorted((CHECKPOINTS / "v2xr").glob("*.pt"))
+SHIPPED = ckpt.shipped_gates("v2xr")
 
 
 @pytest.mark.parametrize("preset", PRESETS)
 def test_every_preset_ships_a_gate_that_loads_and_records_how_it_was_made(preset):
-    paths = sorted((CHECKPOINTS / preset).glob("*.pt"))
-    assert paths, f"no shipped gate under checkpoints/{preset}"
+    names = ckpt.shipped_gates(preset)
+    assert names, f"no shipped gate under agents/checkpoints/{preset}"
+    assert ckpt.default_gate(preset) in names
     cfg = hc.make_config(preset)
     dims = {
         "n_types": len(cfg.feature_types),
@@ -26,15 +25,31 @@ def test_every_preset_ships_a_gate_that_loads_and_records_how_it_was_made(preset
         "width": cfg.bev.width,
         "top_k": cfg.gate_top_k,
     }
-    for path in paths:
-        model, meta = ckpt.load(path, dims)
-        assert (
-            meta["scenario"] == preset
-            and meta["command"].startswith("python scripts/train.py")
-            and "seed" in meta
-            and "test" in meta
-        )
-        assert path.with_suffix(".json").exists()
+    for name in names:
+        model, meta = ckpt.load(name, dims)
+        assert meta["scenario"] == preset and meta["command"].startswith("python scripts/train.py")
+        assert "seed" in meta and "test" in meta
+        assert ckpt.resolve(name.replace(".pt", ".json")).is_file()
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_csa_gate_without_a_checkpoint_loads_the_presets_default_gate_and_acts(preset, small_overrides):
+    env = hc.parallel_env(preset, **small_overrides)
+    policy = baselines.make_for(env, "csa_gate")
+    assert policy.checkpoint == ckpt.default_gate(preset) == f"checkpoints/{preset}/gamma_1.pt"
+    explicit = baselines.make_for(env, "csa_gate", checkpoint=ckpt.default_gate(preset))
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    acts, again = policy.act(obs), explicit.act(obs)
+    for agent, act in acts.items():
+        assert env.action_space(agent).contains(act)
+        assert all(np.array_equal(act[k], again[agent][k]) for k in act)
+
+
+def test_a_checkpoint_that_is_neither_a_file_nor_shipped_names_itself():
+    with pytest.raises(ckpt.CheckpointError, match="checkpoints/v2xr/nope.pt: no such file"):
+        ckpt.load("checkpoints/v2xr/nope.pt")
+    with pytest.raises(ckpt.CheckpointError, match="no default gate"):
+        ckpt.default_gate("no_such_preset")
 
 
 @pytest.mark.slow
@@ -42,5 +57,5 @@ def test_a_shipped_gate_matches_where2comms_best_ap_at_half_its_bytes():
     env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test"})
     w2c = [evaluate(env, baselines.make_for(env, "where2comm", threshold=t), 3) for t in (0.1, 0.3)]
     best = max(w2c, key=lambda r: r.ap[0.7])
-    gates = [evaluate(env, baselines.make_for(env, "csa_gate", checkpoint=str(p)), 3) for p in SHIPPED]
+    gates = [evaluate(env, baselines.make_for(env, "csa_gate", checkpoint=p), 3) for p in SHIPPED]
     assert any(g.ap[0.7] >= best.ap[0.7] and g.bytes_per_frame <= 0.5 * best.bytes_per_frame for g in gates)

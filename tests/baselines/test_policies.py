@@ -15,9 +15,7 @@ PARAMS = {
 
 
 def policy_cases():
-    for name in baselines.available():
-        if name == "csa_gate":  # needs a checkpoint: tests/agents
-            continue
+    for name in baselines.available():  # csa_gate: the preset's default shipped gate
         for params in PARAMS.get(name, [{}]):
             yield name, params
 

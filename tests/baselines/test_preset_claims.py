@@ -1,19 +1,17 @@
 """The paper's claims on the v2x_radar and uav presets, heterogeneous suites and
 weather (test split, 3 episodes unless stated; the setting of scripts/paper_tables.py)."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import baselines
 import hydracollab_env as hc
+from agents.checkpoint import shipped_gates
 from hydracollab_env.evaluation import evaluate
 from hydracollab_env.perception import mount_heights
 from hydracollab_env.scene import road_layout
 from hydracollab_env.sensors import visibility
 
-CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 EPISODES = 3
 
 
@@ -23,7 +21,7 @@ def replay(preset: str, **over):
 
 def gates(preset: str) -> list:
     """Shipped learned gates of the preset, or none."""
-    return [str(p) for p in sorted((CHECKPOINTS / preset).glob("*.pt"))]
+    return shipped_gates(preset)
 
 
 def run(env, name: str, episodes: int = EPISODES, **params):
@@ -55,7 +53,7 @@ def test_v2x_radar_roadside_unit_sees_cross_traffic_the_vehicle_cannot(v2x):
         obs, _ = env.reset(seed=ep, options={"episode": ep})
         while env.agents:
             f = env.frame
-            x0, x1, y0, y1 = env._perc.grids[0].extent
+            x0, x1, y0, y1 = env.state.perception.grids[0].extent
             inside = (f.boxes[:, 0] >= x0) & (f.boxes[:, 0] < x1) & (f.boxes[:, 1] >= y0) & (f.boxes[:, 1] < y1)
             inside[f.agent_vehicle[0]] = False
             vis = visibility(f, heights, cfg.sensors.occlusion_samples, layout).visible

@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 import hydracollab_env as hc
 from hydracollab_env.bev import warp
 from hydracollab_env.comm import comm_geometry, deliver, peer_slots
-from hydracollab_env.env import in_roi
 from hydracollab_env.perception import perceive
+from hydracollab_env.scoring import in_roi
 
 
 @pytest.fixture(scope="module")

@@ -224,5 +224,5 @@ def test_replay_cache_changes_nothing_and_is_not_aliased_by_observations():
         obs["own"][:] = 7.0
         obs["peers"][:] = 7.0
     again = rollout(cached, 5, {"episode": 1})
-    assert len(cached._cache) > 0
+    assert cached.source.memo_frames > 0
     assert_same(again, rollout(plain, 5, {"episode": 1}))

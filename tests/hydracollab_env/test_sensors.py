@@ -207,9 +207,9 @@ def test_detection_rate_falls_with_range(sensor):
 
 def test_radar_clutter_hurts_lidar_radar_fusion_but_not_lidar(tmp_path):
     from hydracollab_env.bev import cell_sums
-    from hydracollab_env.env import ground_truth, in_roi
     from hydracollab_env.metrics import APAccumulator
     from hydracollab_env.perception import decode, perceive
+    from hydracollab_env.scoring import ground_truth, in_roi
 
     ap = {}
     for clutter in (True, False):

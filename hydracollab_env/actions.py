@@ -1,0 +1,72 @@
+"""Parsing of the agents' actions: every action is checked before any state changes.
+
+An action of agent i is a dict ``{"request": (P * T,) in {0, 1}, "regions": (P, H, W)
+in {0, 1, 2}}`` (see the env's docstring); integer or bool arrays (or nested lists),
+nothing else. A bad one raises :class:`ActionError` naming the agent, the key, the
+expected shape or range and the space.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from gymnasium import spaces
+
+
+class ActionError(ValueError):
+    """An action does not belong to the action space; the env state is unchanged."""
+
+
+class ActionParser:
+    """Checks the live agents' actions against their spaces and stacks them."""
+
+    def __init__(self, n_peers: int, n_types: int, grid_shape: tuple, action_spaces: dict[str, spaces.Dict]):
+        self.n_peers, self.n_types = n_peers, n_types
+        self.req_shape = (n_peers * n_types,)
+        self.reg_shape = (n_peers,) + tuple(grid_shape)
+        self.spaces = action_spaces
+
+    def parse(self, actions, agents: list) -> tuple[np.ndarray, np.ndarray]:
+        """Actions of every live agent -> request (A, P, T) bool, regions (A, P, H, W) int8."""
+        if not isinstance(actions, Mapping):
+            raise ActionError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
+        missing = [a for a in agents if a not in actions]
+        unknown = [a for a in actions if a not in agents]
+        if unknown:
+            raise ActionError(f"actions: unknown agent(s) {unknown}; live agents are {agents}")
+        if missing:
+            raise ActionError(f"actions: missing action for agent(s) {missing}; every live agent acts every step")
+        requests = np.empty((len(agents),) + self.req_shape, dtype=np.int8)
+        regions = np.empty((len(agents),) + self.reg_shape, dtype=np.int8)
+        for k, agent in enumerate(agents):
+            act = actions[agent]
+            space = self.spaces[agent]
+            if not isinstance(act, Mapping) or set(act) != {"request", "regions"}:
+                got = sorted(act) if isinstance(act, Mapping) else type(act).__name__
+                raise ActionError(
+                    f"action[{agent!r}]: expected a dict with keys ['regions', 'request'], got {got}; space {space}"
+                )
+            requests[k] = _int_array(agent, "request", act["request"], self.req_shape, 1, space)
+            regions[k] = _int_array(agent, "regions", act["regions"], self.reg_shape, 2, space)
+        return requests.reshape(len(agents), self.n_peers, self.n_types).astype(bool), regions
+
+
+def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
+    """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""
+    a = np.asarray(value)
+    if a.shape != shape:
+        raise ActionError(f"action[{agent!r}][{key!r}]: expected shape {shape}, got {a.shape}; space {space[key]}")
+    kind = a.dtype.kind
+    if kind == "f" and np.isnan(a).any():
+        raise ActionError(f"action[{agent!r}][{key!r}]: contains NaN; expected integers in [0, {high}]")
+    if kind not in "biu":
+        raise ActionError(
+            f"action[{agent!r}][{key!r}]: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}"
+        )
+    # one pass: seen as unsigned, a negative value is larger than any allowed one
+    if kind != "b" and a.size and a.view(f"u{a.dtype.itemsize}").max() > high:
+        raise ActionError(
+            f"action[{agent!r}][{key!r}]: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]"
+        )
+    return a
