@@ -1,0 +1,29 @@
+"""evaluate: pooled AP over receivers, and per agent the same AP as evaluating that agent alone."""
+
+import numpy as np
+
+import baselines
+import hydracollab_env as hc
+from hydracollab_env.evaluation import evaluate
+
+
+def test_per_agent_results_equal_an_evaluation_of_that_receiver_alone(small_overrides):
+    env = hc.parallel_env("v2xr", **small_overrides)
+    policy = baselines.make_for(env, "where2comm", threshold=0.3)
+    pooled = evaluate(env, policy, 2)
+    assert list(pooled.per_agent) == env.possible_agents
+    for agent in ("cav_0", "rsu_0"):
+        alone = evaluate(env, policy, 2, receivers=[agent])
+        assert pooled.per_agent[agent]["ap"] == alone.ap
+        assert pooled.per_agent[agent]["bytes_per_frame"] == alone.bytes_per_frame
+    mean_bytes = np.mean([r["bytes_per_frame"] for r in pooled.per_agent.values()])
+    assert np.isclose(mean_bytes, pooled.bytes_per_frame)  # every agent has the same number of frames
+
+
+def test_on_step_sees_every_frame_in_order(small_overrides):
+    env = hc.parallel_env("v2xr", **small_overrides)
+    seen = []
+    r = evaluate(env, baselines.make_for(env, "no_comm"), [0, 1], on_step=lambda e, k: seen.append((k, e.frame.index)))
+    cycles = env.config.episode.max_cycles
+    assert [k for k, _ in seen] == list(range(1, 2 * cycles + 1)) and r.frames == 2 * cycles
+    assert [f for _, f in seen] == list(range(1, cycles + 1)) * 2  # the env has advanced to the next frame

@@ -1,0 +1,49 @@
+"""A plain (not editable) install works from any folder: the shipped gates travel as package data."""
+
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SKIP = shutil.ignore_patterns(".git", ".venv", ".ci-venv", "__pycache__", "*.egg-info", "build", "dist", "out", "runs")
+
+ACT = """
+import sys
+import numpy as np
+import baselines, hydracollab_env as hc, agents
+assert all(m.__file__.startswith(sys.argv[1]) for m in (hc, agents, baselines)), (hc.__file__, agents.__file__)
+env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test"})
+gate = baselines.make_for(env, "csa_gate")
+assert gate.checkpoint == "checkpoints/v2xr/gamma_1.pt", gate.checkpoint
+obs, _ = env.reset(seed=0, options={"episode": 0})
+acts = gate.act(obs)
+assert all(env.action_space(a).contains(act) for a, act in acts.items())
+print("requested", int(sum(np.asarray(a["request"]).sum() for a in acts.values())))
+"""
+
+
+@pytest.mark.slow
+def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_folder(tmp_path):
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=SKIP)
+    dist, target, empty = tmp_path / "dist", tmp_path / "site", tmp_path / "empty"
+    empty.mkdir()
+    pip = [sys.executable, "-m", "pip", "-q"]
+    subprocess.run(
+        pip + ["wheel", "--no-deps", "-w", str(dist), str(src)], check=True, capture_output=True, timeout=600
+    )
+    wheel = next(dist.glob("hydracollab-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    assert {"agents/checkpoints/v2xr/gamma_1.pt", "agents/checkpoints/uav/gamma_1.json"} <= set(names)
+    subprocess.run(pip + ["install", "--no-deps", "--target", str(target), str(wheel)], check=True, timeout=600)
+    env = dict(os.environ, PYTHONPATH=str(target), MPLBACKEND="Agg")
+    run = dict(cwd=empty, env=env, check=True, capture_output=True, text=True, timeout=600)
+    out = subprocess.run([sys.executable, "-c", ACT, str(target)], **run).stdout
+    assert out.startswith("requested ")
+    demo = subprocess.run([sys.executable, "-m", "hydracollab_env.demo", "--out", "demo.png"], **run).stdout
+    assert "AP@0.7" in demo and (empty / "demo.png").stat().st_size > 10_000
