@@ -16,7 +16,6 @@ nothing in the environment imports it.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import baselines
 

@@ -150,7 +150,9 @@ class HydraCollabEnv(ParallelEnv):
     # -- state --------------------------------------------------------------
     @property
     def state(self) -> FrameState | None:
-        """The current frame's action-independent state (read-only); None before reset."""
+        """The current frame's action-independent state (read-only); None before reset.
+
+        (PettingZoo's optional global-state method ``state()`` is not provided: the name is this.)"""
         return self._state
 
     @property

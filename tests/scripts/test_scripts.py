@@ -55,6 +55,8 @@ def test_evaluate_json_and_demo(tmp_path):
         ).stdout
     )
     assert res["selection"]["lidar"] == 1.0 and res["frames"] == 50 and 0 <= res["ap@0.7"] <= 1
+    gate = json.loads(run("scripts/evaluate.py", "--policy", "csa_gate", "--episodes", "1", "--json").stdout)
+    assert gate["params"] == {} and gate["frames"] == 50 and 0 <= gate["ap@0.7"] <= 1  # the preset's default gate
     png = tmp_path / "sub" / "demo.png"
     out = run("-m", "hydracollab_env.demo", "--out", str(png)).stdout
     assert "AP@0.7" in out and png.stat().st_size > 10_000
