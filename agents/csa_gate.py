@@ -13,6 +13,13 @@ Unavailable types and dead peers are masked to -inf (a dead peer can only get
 
 Shapes: own (B, T, H, W), peers (B, P, T, H, W), peer_mask (B, P),
 available (B, (P + 1) * T); logits (B, P, T + 1), "nothing" last.
+
+Two forwards, one function and one set of parameters: :meth:`CSAGate.forward_reference`
+is the structure above written out; :meth:`CSAGate.forward` computes the same at the
+cost it needs (the per-type encoders as one grouped conv; attention as channel-first
+einsums, no token copies; and the bilinear x4 upsample followed by the 4x4 stride-4
+conv folded into one 3x3 conv on the coarse map with replicate padding, exact because
+both are linear: see :func:`upsample_conv_kernel`). A test holds them equal to 1e-5.
 """
 
 from __future__ import annotations
@@ -87,6 +94,50 @@ class CSAGate(nn.Module):
     def forward(
         self, own: torch.Tensor, peers: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor
     ) -> torch.Tensor:
+        """Logits (B, P, T + 1); the fast form of :meth:`forward_reference` (same parameters)."""
+        b, p, t, h, w = peers.shape
+        if h % 4 or w % 4:  # the folded upsample needs exact x4 scaling
+            return self.forward_reference(own, peers, peer_mask, available)
+        n = p + 1
+        maps = torch.cat([own.unsqueeze(1), peers], dim=1).float().reshape(b * n, t, h, w)
+        w1 = torch.cat([e[0].weight for e in self.encoders])  # (T*C, 1, 4, 4): type k -> channels k*C..
+        b1 = torch.cat([e[0].bias for e in self.encoders])
+        w2 = torch.cat([e[2].weight for e in self.encoders])  # (T*C, C, 3, 3)
+        b2 = torch.cat([e[2].bias for e in self.encoders])
+        enc = F.relu(F.conv2d(F.relu(F.conv2d(maps, w1, b1, stride=4, groups=t)), w2, b2, padding=1, groups=t))
+        d, hh, ww = enc.shape[1:]
+        enc = enc.reshape(b, n, d, hh * ww)  # (B, N, D, S)
+        live = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=own.device), peer_mask.bool()], dim=1)
+        ego = self._ego_attention(enc, live).reshape(b, d, hh, ww)
+        kernel = upsample_conv_kernel(self.decide_ego.weight)
+        e = F.conv2d(F.pad(ego, (1, 1, 1, 1), mode="replicate"), kernel, self.decide_ego.bias)  # (B, hidden, h', w')
+        q = self.decide_peer(peers.float().reshape(b * p, t, h, w))
+        first = (q.reshape(b, p, *q.shape[1:]) + e.unsqueeze(1)).reshape(b * p, *q.shape[1:])
+        logits = self.decision(first).reshape(b, p, t + 1)
+        return mask_logits(logits, peer_mask, available, t)
+
+    def _ego_attention(self, enc: torch.Tensor, live: torch.Tensor) -> torch.Tensor:
+        """nn.MultiheadAttention of the ego's token over all agents' tokens, at every location,
+        channel-first: enc (B, N, D, S), live (B, N) -> (B, D, S)."""
+        att = self.attention
+        b, n, d, s = enc.shape
+        heads = att.num_heads
+        wq, wkv = att.in_proj_weight.split([d, 2 * d])
+        bq, bkv = att.in_proj_bias.split([d, 2 * d])
+        q = torch.matmul(wq, enc[:, 0]) + bq[:, None]  # (B, D, S)
+        k, v = (torch.matmul(wkv, enc) + bkv[:, None]).split(d, dim=2)  # (B, N, D, S) each
+        dh = d // heads
+        q = q.reshape(b, 1, heads, dh, s)
+        score = (q * k.reshape(b, n, heads, dh, s)).sum(3) / dh**0.5  # (B, N, heads, S)
+        weight = torch.softmax(score.masked_fill(~live[:, :, None, None], float("-inf")), dim=1)
+        out = (weight.unsqueeze(3) * v.reshape(b, n, heads, dh, s)).sum(1).reshape(b, d, s)
+        return torch.matmul(att.out_proj.weight, out) + att.out_proj.bias[:, None]
+
+    def forward_reference(
+        self, own: torch.Tensor, peers: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor
+    ) -> torch.Tensor:
+        """The paper's structure written out: per-type encoders, attention over token sequences,
+        bilinear upsample to map resolution, then the decision network."""
         b, p, t, h, w = peers.shape
         maps = torch.cat([own.unsqueeze(1), peers], dim=1).float()  # (B, N, T, H, W), ego first
         n = p + 1
@@ -107,6 +158,20 @@ class CSAGate(nn.Module):
         first = (q.reshape(b, p, *q.shape[1:]) + e.unsqueeze(1)).reshape(b * p, *q.shape[1:])
         logits = self.decision(first).reshape(b, p, t + 1)
         return mask_logits(logits, peer_mask, available, t)
+
+
+#: bilinear x4 upsampling (align_corners=False) as weights on the coarse offsets (-1, 0, +1) of each
+#: of the 4 fine positions; with replicate padding this is exact at the borders too (PyTorch clamps there)
+UPSAMPLE_X4 = torch.tensor(
+    [[0.375, 0.625, 0.0], [0.125, 0.875, 0.0], [0.0, 0.875, 0.125], [0.0, 0.625, 0.375]], dtype=torch.float32
+)
+
+
+def upsample_conv_kernel(weight: torch.Tensor) -> torch.Tensor:
+    """(O, C, 4, 4) weight of a 4x4 stride-4 conv after a bilinear x4 upsample -> (O, C, 3, 3) weight of
+    the equivalent 3x3 conv on the coarse map (replicate-padded by 1)."""
+    m = UPSAMPLE_X4.to(weight.dtype)
+    return torch.einsum("ocab,au,bv->ocuv", weight, m, m)
 
 
 def mask_logits(logits: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor, n_types: int) -> torch.Tensor:

@@ -143,3 +143,43 @@ def test_train_help_lists_every_argument():
     ).stdout
     for flag in ("--gamma", "--total-frames", "--critic", "--resume", "--threshold", "--ship"):
         assert flag in out
+
+
+@pytest.mark.parametrize(
+    "cfg", [CFG, GateConfig(5, 4, 32, 32, top_k=4), GateConfig(3, 1, 128, 128), GateConfig(3, 2, 30, 60)]
+)
+def test_fast_forward_equals_the_paper_structured_reference_values_and_gradients(cfg):
+    torch.manual_seed(3)
+    gate = CSAGate(cfg)
+    own, peers, mask, avail = example_inputs(cfg, 5)
+    mask[:, 0] = 0  # a dead slot everywhere
+    mask[2] = 0  # an ego alone
+    avail = avail.reshape(5, cfg.n_peers + 1, cfg.n_types)
+    avail[1, -1, :-1] = 0  # a peer with one type
+    avail = avail.reshape(5, -1)
+    ref = gate.forward_reference(own, peers, mask, avail)
+    fast = gate(own, peers, mask, avail)
+    allowed = ref > -1e8
+    assert torch.equal(allowed, fast > -1e8)
+    assert torch.allclose(fast[allowed], ref[allowed], atol=1e-5, rtol=0)
+    grads = []
+    for f in (gate.forward_reference, gate.forward):
+        gate.zero_grad()
+        (f(own, peers, mask, avail).masked_fill(~allowed, 0.0) ** 2).sum().backward()
+        grads.append([p.grad.clone() for p in gate.parameters()])
+    for a, b in zip(*grads):
+        assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_fast_forward_equals_the_reference_on_a_shipped_gate_and_a_real_observation():
+    env = hc.parallel_env("v2xr", **SMALL)
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    policy = baselines.make_for(env, "csa_gate")
+    from agents.policy import batch_observations
+
+    x = batch_observations(obs, env.possible_agents)
+    with torch.no_grad():
+        ref, fast = policy.model.forward_reference(*x), policy.model(*x)
+    allowed = ref > -1e8
+    assert torch.equal(allowed, fast > -1e8)
+    assert torch.allclose(fast[allowed], ref[allowed], atol=1e-5, rtol=0)
