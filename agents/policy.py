@@ -34,11 +34,12 @@ def batch_observations(observations: dict, agents: list) -> tuple:
 
 
 def env_action(obs: dict, choice: np.ndarray, threshold: float) -> dict:
-    """One agent's env action from its gate choice (P, T + 1) bool ("nothing" last)."""
-    n_t = obs["peers"].shape[1]
-    p_n = obs["peers"].shape[0]
-    avail = np.asarray(obs["available"], dtype=bool).reshape(p_n + 1, n_t)[1:]
-    req = np.asarray(choice[:, :n_t], dtype=bool) & avail & np.asarray(obs["peer_mask"], dtype=bool)[:, None]
+    """Env actions from gate choices (..., P, T + 1) bool ("nothing" last) for one agent's
+    observation or a batch of them (leading dims ``...``, no loop over samples)."""
+    p_n, n_t = np.shape(obs["peers"])[-4:-2]
+    avail = np.asarray(obs["available"], dtype=bool).reshape(*np.shape(choice)[:-2], p_n + 1, n_t)[..., 1:, :]
+    live = np.asarray(obs["peer_mask"], dtype=bool)
+    req = np.asarray(choice, dtype=bool)[..., :n_t] & avail & live[..., None]
     return action(req, adaptive_regions(obs, req, threshold), obs["peer_mask"])
 
 

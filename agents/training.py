@@ -61,18 +61,20 @@ class ChoiceToEnvAction(nn.Module):
         super().__init__()
         self.threshold = threshold
 
+    chunk = 64  # samples per batched mask pass (bounds the temporaries: ~0.2 MB a sample)
+
     def forward(self, own, peers, peer_mask, available, choice):
         lead = choice.shape[:-1]
         p, t, h, w = peers.shape[-4:]
-        req = np.zeros((int(np.prod(lead)), p * t), dtype=np.int8)
-        reg = np.zeros((int(np.prod(lead)), p, h, w), dtype=np.int64)
-        c = choice.reshape(-1, p).cpu().numpy()
-        views = [x.reshape(-1, *x.shape[len(lead) :]).cpu().numpy() for x in (own, peers, peer_mask, available)]
-        for k in range(len(c)):
+        n = int(np.prod(lead))
+        req = np.empty((n, p * t), dtype=np.int8)
+        reg = np.empty((n, p, h, w), dtype=np.int64)
+        onehot = np.eye(t + 1, dtype=bool)[choice.reshape(n, p).cpu().numpy()]  # (N, P, T + 1)
+        views = [x.reshape(n, *x.shape[len(lead) :]).cpu().numpy() for x in (own, peers, peer_mask, available)]
+        for s in range(0, n, self.chunk):
+            k = slice(s, s + self.chunk)
             obs = {"own": views[0][k], "peers": views[1][k], "peer_mask": views[2][k], "available": views[3][k]}
-            onehot = np.zeros((p, t + 1), dtype=bool)
-            onehot[np.arange(p), c[k]] = True
-            act = env_action(obs, onehot, self.threshold)
+            act = env_action(obs, onehot[k], self.threshold)
             req[k], reg[k] = act["request"], act["regions"]
         return torch.from_numpy(req).reshape(*lead, p * t), torch.from_numpy(reg).reshape(*lead, p, h, w)
 

@@ -28,11 +28,12 @@ def shape_of(obs: dict) -> tuple[int, int, int, int]:
 
 
 def action(request: np.ndarray, regions: np.ndarray, peer_mask: np.ndarray) -> dict:
-    """An env action from request (P, T) and regions (P, H, W); dead peer slots are cleared."""
+    """An env action from request (..., P, T) and regions (..., P, H, W); dead peer slots are cleared.
+    Leading dims (none for one agent) carry over: request (..., P * T), regions (..., P, H, W)."""
     live = np.asarray(peer_mask, dtype=bool)
-    req = np.asarray(request, dtype=np.int8) * live[:, None]
-    reg = np.asarray(regions, dtype=np.int64) * live[:, None, None]
-    return {"request": req.ravel(), "regions": reg}
+    req = np.asarray(request, dtype=np.int8) * live[..., None]
+    reg = np.asarray(regions, dtype=np.int64) * live[..., None, None]
+    return {"request": req.reshape(*req.shape[:-2], -1), "regions": reg}
 
 
 def available_types(obs: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -11,6 +11,14 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from .config import Config, ConfigError, make_config
 from .env import ActionError, HydraCollabEnv
+from .vector_env import VectorEnv, vector_env
+
+
+def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
+    """A native torchrl env of `num_envs` scenes (``torchrl_env.HydraCollabTorchEnv``; imports torch)."""
+    from .torchrl_env import torchrl_env as make
+
+    return make(scenario, num_envs, seed=seed, **overrides)
 
 
 def parallel_env(
@@ -26,4 +34,15 @@ def env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int 
     return wrappers.OrderEnforcingWrapper(aec)
 
 
-__all__ = ["ActionError", "Config", "ConfigError", "HydraCollabEnv", "env", "make_config", "parallel_env"]
+__all__ = [
+    "ActionError",
+    "Config",
+    "ConfigError",
+    "HydraCollabEnv",
+    "VectorEnv",
+    "env",
+    "make_config",
+    "parallel_env",
+    "torchrl_env",
+    "vector_env",
+]

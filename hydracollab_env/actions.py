@@ -51,6 +51,31 @@ class ActionParser:
             regions[k] = _int_array(agent, "regions", act["regions"], self.reg_shape, 2, space)
         return requests.reshape(len(agents), self.n_peers, self.n_types).astype(bool), regions
 
+    def parse_batch(self, actions, n_envs: int, agents: list) -> tuple[np.ndarray, np.ndarray]:
+        """Batched actions ``{"request": (B, A, P * T), "regions": (B, A, P, H, W)}`` -> request
+        (B, A, P, T) bool, regions (B, A, P, H, W) int8; an error names the first bad env and agent."""
+        if not isinstance(actions, Mapping) or set(actions) != {"request", "regions"}:
+            got = sorted(actions) if isinstance(actions, Mapping) else type(actions).__name__
+            raise ActionError(f"actions: expected a dict with keys ['regions', 'request'] of batched arrays, got {got}")
+        lead = (n_envs, len(agents))
+        out = []
+        for key, shape, high in (("request", self.req_shape, 1), ("regions", self.reg_shape, 2)):
+            a = np.asarray(actions[key])
+            if a.shape != lead + shape:
+                raise ActionError(f"actions[{key!r}]: expected shape {lead + shape} (envs, agents, ...), got {a.shape}")
+            if a.dtype.kind not in "biu":
+                raise ActionError(f"actions[{key!r}]: expected an integer or bool array, got dtype {a.dtype}")
+            if a.dtype.kind != "b" and a.size and a.view(f"u{a.dtype.itemsize}").max() > high:
+                b, k = np.argwhere((a < 0) | (a > high))[0][:2]
+                bad = a[b, k]
+                raise ActionError(
+                    f"actions[{key!r}] of env {b}, agent {agents[k]!r}: values must lie in [0, {high}], "
+                    f"got range [{bad.min()}, {bad.max()}]"
+                )
+            out.append(a)
+        request = out[0].reshape(lead + (self.n_peers, self.n_types)).astype(bool)
+        return request, out[1].astype(np.int8, copy=False)
+
 
 def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
     """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""

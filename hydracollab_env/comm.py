@@ -49,20 +49,24 @@ class CommGeometry:
     own_maps: np.ndarray  # (A, T, H, W) float32 each agent's confidence maps in its own grid (shared, read only)
     peer_conf: np.ndarray | None = None  # dense (A, P, T, H, W) float32 maps (0 if not live); see with_maps
 
-    def dense_peer_maps(self) -> np.ndarray:
+    def dense_peer_maps(self, out: np.ndarray | None = None) -> np.ndarray:
         """A fresh dense copy of the peers' maps in each receiver's grid: cell (r, c) of
-        i's grid is cell (r - dr, c - dc) of the slot's grid (lossless: one lattice)."""
+        i's grid is cell (r - dr, c - dc) of the slot's grid (lossless: one lattice).
+        `out`: an (A, P, T, H, W) float32 buffer to fill instead (it is zeroed first)."""
         n_a, n_t, h, w = self.own_maps.shape
-        out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+        if out is None:
+            out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+        else:
+            out[...] = 0.0
         for i, p in zip(*np.nonzero(self.live)):
             r0, r1, c0, c1 = self.window[i, p]
             dr, dc = self.shift[i, p]
             out[i, p, :, r0:r1, c0:c1] = self.own_maps[self.slots[i][p], :, r0 - dr : r1 - dr, c0 - dc : c1 - dc]
         return out
 
-    def with_maps(self) -> "CommGeometry":
+    def with_maps(self, out: np.ndarray | None = None) -> "CommGeometry":
         """This geometry with fresh dense peer maps (what observations hand out)."""
-        return dataclasses.replace(self, peer_conf=self.dense_peer_maps())
+        return dataclasses.replace(self, peer_conf=self.dense_peer_maps(out))
 
 
 def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> CommGeometry:

@@ -23,9 +23,26 @@ from .scoring import frame_aps, ground_truths, in_rois
 from .state import FrameState
 
 
-def frame_source(config: Config) -> FrameSource:
-    """The source of ``config.scene.mode``: replay or live."""
-    return ReplaySource(config) if config.scene.mode == "replay" else LiveSource(config)
+def frame_source(config: Config, store: ReplayStore | None = None) -> FrameSource:
+    """The source of ``config.scene.mode``: replay (reading `store`, shared by sources that pass
+    the same one) or live."""
+    return ReplaySource(config, store) if config.scene.mode == "replay" else LiveSource(config)
+
+
+class ReplayStore:
+    """The split's scene bank (loaded on first use) and the memo of frame states, shared by every
+    source replaying it (the sub-envs of a vector env): one bank in memory, one memo."""
+
+    def __init__(self, config: Config):
+        self.config = config
+        self.memo: OrderedDict = OrderedDict()  # (episode, frame) -> FrameState without peer maps
+        self._bank: SceneBank | None = None
+
+    @property
+    def bank(self) -> SceneBank:
+        if self._bank is None:
+            self._bank = SceneBank.get(self.config, self.config.scene.split)
+        return self._bank
 
 
 class FrameSource:
@@ -44,6 +61,8 @@ class FrameSource:
     def advance(self) -> FrameState:
         raise NotImplementedError
 
+    maps_out: np.ndarray | None = None  # an (A, P, T, H, W) buffer the next state's peer maps are written into
+
     def _start(self, episode: int | None, rng: np.random.Generator) -> FrameState:
         raise NotImplementedError
 
@@ -57,28 +76,26 @@ class FrameSource:
             a.flags.writeable = False
         return FrameState(episode, frame, perc, geo, gt, ap_local)
 
-    @staticmethod
-    def _fresh(state: FrameState) -> FrameState:
-        """`state` with freshly built peer maps: observations never alias the memo."""
-        return dataclasses.replace(state, geometry=state.geometry.with_maps())
+    def _fresh(self, state: FrameState) -> FrameState:
+        """`state` with freshly built peer maps (into ``maps_out`` when set): observations never alias the memo."""
+        return dataclasses.replace(state, geometry=state.geometry.with_maps(self.maps_out))
 
 
 class ReplaySource(FrameSource):
     """Episodes of the split's scene bank (built or loaded on first use), memoised per frame."""
 
-    def __init__(self, config: Config):
+    def __init__(self, config: Config, store: ReplayStore | None = None):
         super().__init__(config)
-        self._bank: SceneBank | None = None
+        self.store = ReplayStore(config) if store is None else store
+        self._memo = self.store.memo
         self._episode: Episode | None = None
         self._index = -1
         self._frame = -1
-        self._memo: OrderedDict = OrderedDict()
 
     def _start(self, episode: int | None, rng: np.random.Generator) -> FrameState:
-        if self._bank is None:
-            self._bank = SceneBank.get(self.config, self.config.scene.split)
-        k = int(rng.integers(len(self._bank))) if episode is None else int(episode)
-        self._episode, self._index = self._bank.episodes[k], k
+        bank = self.store.bank
+        k = int(rng.integers(len(bank))) if episode is None else int(episode)
+        self._episode, self._index = bank.episodes[k], k
         return self._observe(self._episode.frame(0))
 
     def advance(self) -> FrameState:

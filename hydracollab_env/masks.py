@@ -78,13 +78,34 @@ def regions_from_masks(inter: np.ndarray, late: np.ndarray) -> np.ndarray:
 
 
 def adaptive_regions(obs: dict, request: np.ndarray, threshold: float, smooth: bool = True) -> np.ndarray:
-    """Regions (P, H, W) of one agent's observation from the adaptive masks on the types it requests.
+    """Regions (..., P, H, W) from the adaptive masks on the types each agent requests.
 
-    request (P, T) bool. Per live peer with a request: c_j = the max of its requested
+    `obs` holds one agent's observation or a batch of them (leading dims ``...``: own
+    (..., T, H, W), peers (..., P, T, H, W), peer_mask (..., P), available (..., (P + 1) T));
+    request (..., P, T) bool. Per live peer with a request: c_j = the max of its requested
     types' maps; c_i = the ego's max over the same types where it has them, else its
     best own map. Every policy that gates types and lets the method pick the cells
-    (the rule and the learned gate) calls this one function.
+    (the rule and the learned gate) calls this one function; it is batched (no loop
+    over samples) and :func:`adaptive_regions_reference` is its plain loop.
     """
+    peers = np.asarray(obs["peers"])
+    own = np.asarray(obs["own"])
+    p, t = peers.shape[-4:-2]
+    request = np.asarray(request, dtype=bool)
+    own_av = np.asarray(obs["available"], dtype=bool).reshape(*peers.shape[:-4], p + 1, t)[..., 0, :]  # (..., T)
+    asked = np.asarray(obs["peer_mask"], dtype=bool) & request.any(axis=-1)  # (..., P)
+    peer = np.where(request[..., None, None], peers, -np.inf).max(axis=-3)  # (..., P, H, W)
+    mine = request & own_av[..., None, :]  # (..., P, T): requested types the ego has
+    ego_same = np.where(mine[..., None, None], own[..., None, :, :, :], -np.inf).max(axis=-3)
+    ego = np.where(mine.any(axis=-1)[..., None, None], ego_same, own.max(axis=-3)[..., None, :, :])
+    inter, late = adaptive_masks(ego, peer, threshold, smooth)
+    regions = regions_from_masks(inter, late)
+    regions[~asked] = NOTHING
+    return regions
+
+
+def adaptive_regions_reference(obs: dict, request: np.ndarray, threshold: float, smooth: bool = True) -> np.ndarray:
+    """Plain-loop reference of :func:`adaptive_regions` for one agent: regions (P, H, W)."""
     p, t, h, w = obs["peers"].shape
     own_av = np.asarray(obs["available"], dtype=bool).reshape(p + 1, t)[0]
     best_own = obs["own"].max(axis=0)

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .comm import Delivery
 from .config import Config
 from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
 from .perception import FramePerception
@@ -92,35 +91,57 @@ class FrameScores:
     detections: dict  # agent -> (K, 6) fused boxes centred in its grid, world frame
 
 
+@dataclass(frozen=True)
+class BatchScores:
+    """The outcome of one step of B scenes x A agents."""
+
+    rewards: np.ndarray  # (B, A) float64
+    infos: dict  # INFO_KEYS -> (B, A) float64
+    detections: list  # B x A x (K, 6) fused boxes centred in each agent's grid, world frame
+
+
+def score_batch(states: list, fused: list, deliveries: list, config: Config) -> BatchScores:
+    """Rewards, infos and scored detections of B scenes at once (one AP pass over all B x A frames):
+    states B x FrameState, fused B x A x (K, 6) boxes (world frame), deliveries B x A x Delivery."""
+    boxes = [in_rois(f, s.perception) for s, f in zip(states, fused)]
+    gts = [g for s in states for g in s.ground_truth]
+    n_b, n_a = len(states), len(states[0].ground_truth)
+    ap = frame_aps([b for env in boxes for b in env], gts, config).reshape(n_b, n_a)
+    ap_local = np.stack([s.ap_local for s in states]).astype(np.float64)
+    d = [dv for env in deliveries for dv in env]
+
+    def per_agent(values) -> np.ndarray:
+        return np.array(list(values), dtype=np.float64).reshape(n_b, n_a)
+
+    bytes_ = per_agent(x.bytes for x in d)
+    terms = {
+        "reward_ap": ap,
+        "reward_baseline": -ap_local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
+        "reward_bytes": -config.reward.gamma * bytes_ / config.reward.byte_scale,
+    }
+    rewards = 0.0 + terms["reward_ap"] + terms["reward_baseline"] + terms["reward_bytes"]  # the order of sum()
+    infos = {
+        "ap": ap,
+        "ap_local": ap_local,
+        "bytes": bytes_,
+        "bytes_inter": per_agent(x.bytes_inter for x in d),
+        "bytes_late": per_agent(x.bytes_late for x in d),
+        "bytes_requested": per_agent(x.bytes_requested for x in d),
+        "bytes_premap": per_agent(x.bytes_premap for x in d),
+        "comm_log2": per_agent(comm_log2(x.bytes) for x in d),
+        "n_gt": per_agent(len(g) for g in gts),
+        "n_det": per_agent(len(b) for env in boxes for b in env),
+        **terms,
+        "frame": np.repeat(np.array([float(s.frame.index) for s in states])[:, None], n_a, axis=1),
+    }
+    return BatchScores(rewards, infos, boxes)
+
+
 def score(state: FrameState, fused: list, deliveries: list, agents: list, config: Config) -> FrameScores:
     """Rewards, infos and scored detections of `agents` (name k = agent index k) from their
-    fused boxes (A x (K, 6), world frame) and deliveries (A x Delivery) in `state`'s frame."""
-    gts, ap_local = state.ground_truth, state.ap_local
-    boxes = in_rois(fused, state.perception)
-    aps = frame_aps(boxes, gts, config)
-    rewards, infos, detections = {}, {}, {}
-    for i, agent in enumerate(agents):
-        d: Delivery = deliveries[i]
-        ap = float(aps[i])
-        terms = {
-            "reward_ap": ap,
-            "reward_baseline": -float(ap_local[i]) if config.reward.baseline == "local" else 0.0,
-            "reward_bytes": -config.reward.gamma * d.bytes / config.reward.byte_scale,
-        }
-        rewards[agent] = float(sum(terms.values()))
-        infos[agent] = {
-            "ap": ap,
-            "ap_local": float(ap_local[i]),
-            "bytes": d.bytes,
-            "bytes_inter": d.bytes_inter,
-            "bytes_late": d.bytes_late,
-            "bytes_requested": d.bytes_requested,
-            "bytes_premap": float(d.bytes_premap),
-            "comm_log2": comm_log2(d.bytes),
-            "n_gt": float(len(gts[i])),
-            "n_det": float(len(boxes[i])),
-            **{k: float(v) for k, v in terms.items()},
-            "frame": float(state.frame.index),
-        }
-        detections[agent] = boxes[i]
-    return FrameScores(rewards, infos, detections)
+    fused boxes (A x (K, 6), world frame) and deliveries (A x Delivery) in `state`'s frame:
+    :func:`score_batch` of one scene."""
+    batch = score_batch([state], [fused], [deliveries], config)
+    rewards = {a: float(batch.rewards[0, i]) for i, a in enumerate(agents)}
+    infos = {a: {k: float(batch.infos[k][0, i]) for k in INFO_KEYS} for i, a in enumerate(agents)}
+    return FrameScores(rewards, infos, {a: batch.detections[0][i] for i, a in enumerate(agents)})

@@ -20,7 +20,8 @@ LAYERS = [
     ["hydracollab_env.fusion"],
     ["hydracollab_env.metrics"],
     ["hydracollab_env.state", "hydracollab_env.scoring", "hydracollab_env.actions", "hydracollab_env.frames"],
-    ["hydracollab_env.env", "hydracollab_env.render", "hydracollab_env.evaluation", "hydracollab_env"],
+    ["hydracollab_env.env", "hydracollab_env.render", "hydracollab_env.evaluation"],
+    ["hydracollab_env.vector_env", "hydracollab_env.torchrl_env", "hydracollab_env"],
     ["baselines", "agents"],  # and every module of theirs
     ["scripts", "hydracollab_env.demo"],  # entry points
 ]

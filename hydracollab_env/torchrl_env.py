@@ -1,0 +1,136 @@
+"""A native torchrl env over the batched core: ``torchrl_env(scenario, num_envs=B, **overrides)``.
+
+An ``EnvBase`` with ``batch_size=[B]`` whose tensors come straight from
+:class:`~vector_env.VectorEnv` (``torch.from_numpy`` of its fresh per-step arrays: no
+per-agent spec indexing, no copies). The keys are the layout of torchrl's
+``PettingZooWrapper(group_map=ALL_IN_ONE_GROUP)`` on the PettingZoo env, so the same
+actor and critic modules run on both:
+
+- ``("agents", "observation", k)`` for k in own, peers, peer_mask, available, budget,
+  shapes (B, A, ...) as the vector env's;
+- ``("agents", "info", k)`` (B, A) float32 for every ``scoring.INFO_KEYS``;
+- ``("agents", "action", "request" | "regions")`` (B, A, P T) int8, (B, A, P, H, W) int64;
+- ``("agents", "reward")`` (B, A, 1); ``done`` / ``terminated`` / ``truncated`` at the
+  top (B, 1) and per agent (B, A, 1).
+
+torchrl resets the sub-envs that are done (``_reset`` masks); the others carry on.
+``set_seed(s)`` seeds the next full reset: sub-env b gets ``s + b``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .scoring import INFO_KEYS
+from .vector_env import VectorEnv
+
+G = "agents"
+
+
+class HydraCollabTorchEnv(EnvBase):
+    """B scenes of one config as a torchrl env (see the module docstring)."""
+
+    def __init__(self, scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
+        self.core = VectorEnv(scenario, num_envs, autoreset=False, **overrides)
+        b = self.core.num_envs
+        super().__init__(batch_size=torch.Size([b]), device="cpu")
+        self._seed = seed
+        self._obs: dict | None = None
+        self._build_specs()
+
+    @property
+    def possible_agents(self) -> list:
+        return self.core.possible_agents
+
+    def _build_specs(self) -> None:
+        c = self.core
+        b, a, p, t = c.num_envs, c.n_agents, c.n_peers, c.n_types
+        h, w = c.grid_shape
+        lead = (b, a)
+        obs = Composite(
+            own=Bounded(0.0, 1.0, lead + (t, h, w), dtype=torch.float32),
+            peers=Bounded(0.0, 1.0, lead + (p, t, h, w), dtype=torch.float32),
+            peer_mask=Binary(p, lead + (p,), dtype=torch.int8),
+            available=Binary((p + 1) * t, lead + ((p + 1) * t,), dtype=torch.int8),
+            budget=Bounded(0.0, 1.0, lead + (1,), dtype=torch.float32),
+            shape=lead,
+        )
+        info = Composite({k: Unbounded(lead, dtype=torch.float32) for k in INFO_KEYS}, shape=lead)
+        self.observation_spec = Composite({G: Composite(observation=obs, info=info, shape=lead)}, shape=(b,))
+        action = Composite(
+            request=Binary(p * t, lead + (p * t,), dtype=torch.int8),
+            regions=Categorical(3, lead + (p, h, w), dtype=torch.int64),
+            shape=lead,
+        )
+        self.action_spec = Composite({G: Composite(action=action, shape=lead)}, shape=(b,))
+        self.reward_spec = Composite({G: Composite(reward=Unbounded(lead + (1,)), shape=lead)}, shape=(b,))
+        flags = ("done", "terminated", "truncated")
+        per_agent = Composite({k: Categorical(2, lead + (1,), dtype=torch.bool) for k in flags}, shape=lead)
+        self.done_spec = Composite(
+            {**{k: Categorical(2, (b, 1), dtype=torch.bool) for k in flags}, G: per_agent}, shape=(b,)
+        )
+
+    # -- EnvBase ------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        self._seed = seed
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None:
+            for key in ("_reset", (G, "_reset")):
+                m = tensordict.get(key, None)
+                if m is not None:
+                    m = m.reshape(self.core.num_envs, -1).any(-1).numpy()
+                    mask = m if mask is None else mask | m
+        if self._obs is None or mask is None or mask.all():
+            seed, self._seed = self._seed, None
+            self._obs, _ = self.core.reset(seed=seed)
+        else:
+            ended = list(np.nonzero(mask)[0])
+            peers = self._obs["peers"].copy()  # the kept rows stay as they were
+            self.core.reset_envs(ended, peers=peers)
+            fresh = self.core.observations(peers)  # rows of the reset envs; others recomputed, then dropped
+            self._obs = {k: v.copy() for k, v in self._obs.items()}
+            for k in fresh:
+                self._obs[k][ended] = fresh[k][ended]
+        zeros = {k: np.zeros((self.core.num_envs, self.core.n_agents)) for k in INFO_KEYS}
+        done = np.zeros(self.core.num_envs, dtype=bool)
+        return self._tensordict(self._obs, zeros, done, reward=None)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        act = tensordict.get((G, "action"))
+        actions = {"request": act.get("request").numpy(), "regions": act.get("regions").numpy()}
+        obs, rewards, _, truncations, infos = self.core.step(actions)
+        self._obs = obs
+        return self._tensordict(obs, infos, truncations[:, 0], reward=rewards)
+
+    def _tensordict(self, obs: dict, infos: dict, done: np.ndarray, reward: np.ndarray | None) -> TensorDictBase:
+        b, a = self.core.num_envs, self.core.n_agents
+        top = torch.from_numpy(done.reshape(b, 1).copy())
+        agent_done = top.unsqueeze(1).expand(b, a, 1).clone()
+        lead = (b, a)
+        agents = TensorDict(
+            {
+                "observation": TensorDict({k: torch.from_numpy(v) for k, v in obs.items()}, batch_size=lead),
+                "info": TensorDict(
+                    {k: torch.from_numpy(np.asarray(infos[k], dtype=np.float32)) for k in INFO_KEYS}, batch_size=lead
+                ),
+                "done": agent_done,
+                "truncated": agent_done.clone(),
+                "terminated": torch.zeros(b, a, 1, dtype=torch.bool),
+            },
+            batch_size=lead,
+        )
+        if reward is not None:
+            agents["reward"] = torch.from_numpy(np.asarray(reward, dtype=np.float32)).unsqueeze(-1)
+        data = {G: agents, "done": top, "truncated": top.clone(), "terminated": torch.zeros(b, 1, dtype=torch.bool)}
+        return TensorDict(data, batch_size=self.batch_size)
+
+
+def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides) -> HydraCollabTorchEnv:
+    """A torchrl env of `num_envs` scenes of a preset (nested per-section overrides)."""
+    return HydraCollabTorchEnv(scenario, num_envs, seed=seed, **overrides)

@@ -1,0 +1,189 @@
+"""B independent scenes of one configuration stepping together: arrays with leading (B, A).
+
+``vector_env(scenario, num_envs=B, **overrides)`` returns a :class:`VectorEnv`. Each
+sub-env is the PettingZoo env's scene (same frames, observations, rewards, bytes for the
+same seeds and episodes: a test holds them equal step for step); the step order is the
+env's (validate -> deliver -> fuse -> score -> advance), the scoring one AP pass over
+all B x A agents, and in replay every sub-env reads one scene bank and one memo.
+
+Spaces (``single_observation_space`` / ``single_action_space`` are one agent's, as in
+the PettingZoo env; ``observation_space`` / ``action_space`` the batch's):
+
+- observations: ``own`` (B, A, T, H, W), ``peers`` (B, A, P, T, H, W), ``peer_mask``
+  (B, A, P), ``available`` (B, A, (P + 1) T), ``budget`` (B, A, 1);
+- actions: ``request`` (B, A, P T) in {0, 1}, ``regions`` (B, A, P, H, W) in {0, 1, 2};
+- rewards, terminations, truncations (B, A); ``infos[key]`` (B, A) for every key of
+  ``scoring.INFO_KEYS``.
+
+Auto-reset (Gymnasium's same-step style): a sub-env that reaches ``episode.max_cycles``
+is truncated, its next episode starts at once (drawn from its own seeded generator, as
+a single env's ``reset()`` would), the returned observation is that episode's first,
+and ``infos["final_observation"]`` (arrays like the observations) holds the frame it
+ended on where ``infos["_final"]`` (B,) is True.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from .actions import ActionParser
+from .comm import deliver_all
+from .config import Config, make_config
+from .env import HydraCollabEnv
+from .frames import ReplayStore, frame_source
+from .fusion import fuse
+from .scoring import INFO_KEYS, score_batch
+from .state import FrameState
+
+
+def batched(space: spaces.Space, lead: tuple) -> spaces.Space:
+    """`space` (Box, MultiBinary, MultiDiscrete or a Dict of them) with leading dims `lead`."""
+    if isinstance(space, spaces.Dict):
+        return spaces.Dict({k: batched(s, lead) for k, s in space.spaces.items()})
+    if isinstance(space, spaces.Box):
+        return spaces.Box(
+            np.broadcast_to(space.low, lead + space.shape),
+            np.broadcast_to(space.high, lead + space.shape),
+            dtype=space.dtype,
+        )
+    if isinstance(space, spaces.MultiBinary):
+        return spaces.MultiBinary(lead + tuple(np.atleast_1d(space.n)))
+    if isinstance(space, spaces.MultiDiscrete):
+        return spaces.MultiDiscrete(np.broadcast_to(space.nvec, lead + space.nvec.shape).copy())
+    raise TypeError(f"batched: unsupported space {space}")
+
+
+class VectorEnv:
+    """B scenes x A agents of one config (see the module docstring for the spaces)."""
+
+    def __init__(
+        self,
+        scenario: str = "v2xr",
+        num_envs: int = 4,
+        config: Config | None = None,
+        autoreset: bool = True,
+        **overrides,
+    ):
+        if int(num_envs) < 1:
+            raise ValueError(f"vector_env num_envs: expected >= 1, got {num_envs}")
+        config = make_config(scenario, **overrides) if config is None else config
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.autoreset = bool(autoreset)  # False: the caller resets ended sub-envs (reset_envs), as torchrl does
+        self.single = HydraCollabEnv(config=config)  # one scene's spaces and constants; never stepped
+        self.possible_agents = list(self.single.possible_agents)
+        self.n_agents, self.n_peers, self.n_types = len(self.possible_agents), self.single.n_peers, self.single.n_types
+        self.grid_shape = self.single.grid_shape
+        self.single_observation_space = self.single.observation_space(self.possible_agents[0])
+        self.single_action_space = self.single.action_space(self.possible_agents[0])
+        lead = (self.num_envs, self.n_agents)
+        self.observation_space = batched(self.single_observation_space, lead)
+        self.action_space = batched(self.single_action_space, lead)
+        self._actions = ActionParser(self.n_peers, self.n_types, self.grid_shape, {})
+        store = ReplayStore(config) if config.scene.mode == "replay" else None
+        self.sources = [frame_source(config, store) for _ in range(self.num_envs)]
+        self.rngs = [np.random.default_rng() for _ in range(self.num_envs)]
+        self.states: list[FrameState | None] = [None] * self.num_envs
+        self.steps = np.zeros(self.num_envs, dtype=np.int64)  # steps into each sub-env's episode
+        self._slot_rows = np.array([[i] + self.single._slots[i] for i in range(self.n_agents)])  # (A, P + 1)
+        self.last_detections: list = []  # B x A x (K, 6) of the last step
+        self.last_gt: list = []  # B x A x (M, 5)
+
+    @property
+    def n_episodes(self) -> int:
+        return self.sources[0].n_episodes
+
+    # -- API ----------------------------------------------------------------
+    def reset(self, seed: int | list | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Every sub-env: seed b is ``seed + b`` (or ``seed[b]``); ``options={"episode": k or [k_b]}``."""
+        envs = list(range(self.num_envs))
+        episodes = (options or {}).get("episode")
+        if episodes is not None and np.ndim(episodes) == 0:
+            episodes = [int(episodes)] * self.num_envs
+        if episodes is not None and len(episodes) != self.num_envs:
+            raise ValueError(f"vector_env reset options['episode']: expected {self.num_envs} episodes, got {episodes}")
+        if seed is not None and np.ndim(seed) == 0:
+            seed = [int(seed) + b for b in envs]
+        if seed is not None and len(seed) != self.num_envs:
+            raise ValueError(f"vector_env reset seed: expected an int or {self.num_envs} seeds, got {seed}")
+        peers = self._peer_buffer()
+        self.reset_envs(envs, seed, episodes, peers)
+        zeros = {k: np.zeros((self.num_envs, self.n_agents)) for k in INFO_KEYS}
+        return self.observations(peers), zeros
+
+    def reset_envs(self, envs: list, seeds: list | None = None, episodes: list | None = None, peers=None) -> None:
+        """Start the next episode of the listed sub-envs (seeds / episodes: one per listed env, or None);
+        their peer maps go into rows of `peers` (B, A, P, T, H, W) when given."""
+        for n, b in enumerate(envs):
+            if seeds is not None and seeds[n] is not None:
+                self.rngs[b] = np.random.default_rng(seeds[n])
+            self.sources[b].maps_out = None if peers is None else peers[b]
+            self.states[b] = self.sources[b].start(None if episodes is None else episodes[n], self.rngs[b])
+            self.steps[b] = 0
+
+    def step(self, actions: dict) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """One frame of every sub-env; see the module docstring for shapes and auto-reset."""
+        if self.states[0] is None:
+            raise RuntimeError("vector_env step() before reset()")
+        cfg = self.config
+        ended = np.nonzero(self.steps >= cfg.episode.max_cycles)[0]
+        if len(ended):
+            raise RuntimeError(
+                f"vector_env step(): sub-env(s) {list(ended)} ended their episode; reset_envs them first"
+            )
+        request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
+        deliveries, fused = [], []
+        for b, s in enumerate(self.states):
+            d = deliver_all(s.perception, s.geometry, request[b], regions[b], cfg)
+            deliveries.append(d)
+            fused.append(fuse(s.perception, s.geometry, d, cfg))
+        scores = score_batch(self.states, fused, deliveries, cfg)
+        self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]
+        self.steps += 1
+        done = self.steps >= cfg.episode.max_cycles
+        peers = self._peer_buffer()
+        for b, source in enumerate(self.sources):
+            source.maps_out = peers[b]
+            self.states[b] = source.advance()
+        obs = self.observations(peers)
+        infos = dict(scores.infos)
+        infos["_final"] = done.copy()
+        if done.any() and self.autoreset:
+            ended = np.nonzero(done)[0]
+            final = {k: np.zeros_like(v) for k, v in obs.items()}
+            for k in obs:
+                final[k][ended] = obs[k][ended]
+            infos["final_observation"] = final
+            self.reset_envs(list(ended), peers=peers)
+            fresh = self.observations(peers)
+            for k in obs:
+                obs[k][ended] = fresh[k][ended]
+        truncations = np.repeat(done[:, None], self.n_agents, axis=1)
+        return obs, scores.rewards, np.zeros_like(truncations), truncations, infos
+
+    def close(self) -> None:
+        pass
+
+    # -- internals ----------------------------------------------------------
+    def _peer_buffer(self) -> np.ndarray:
+        h, w = self.grid_shape
+        return np.empty((self.num_envs, self.n_agents, self.n_peers, self.n_types, h, w), dtype=np.float32)
+
+    def observations(self, peers: np.ndarray) -> dict:
+        """Fresh (B, A, ...) observation arrays of the current states; `peers` (B, A, P, T, H, W) already
+        holds their peer maps (``reset_envs`` / ``step`` write them there)."""
+        percs = [s.perception for s in self.states]
+        n_b, n_a = self.num_envs, self.n_agents
+        return {
+            "own": np.stack([p.type_confidence for p in percs]),
+            "peers": peers,
+            "peer_mask": np.stack([s.geometry.live for s in self.states]).astype(np.int8),
+            "available": np.stack([p.type_available[self._slot_rows].reshape(n_a, -1) for p in percs]).astype(np.int8),
+            "budget": np.broadcast_to(self.single._budget_obs, (n_b, n_a, 1)).copy(),
+        }
+
+
+def vector_env(scenario: str = "v2xr", num_envs: int = 4, **overrides) -> VectorEnv:
+    """`num_envs` scenes of a preset with nested per-section overrides, stepped together."""
+    return VectorEnv(scenario, num_envs, **overrides)

@@ -1,0 +1,27 @@
+"""The native torchrl env: torchrl's spec check, and the vector env's numbers under the same actions."""
+
+import torch
+
+import hydracollab_env as hc
+
+
+def test_torchrl_env_passes_check_env_specs_and_its_rollout_is_the_vector_envs(small_overrides):
+    from torchrl.envs.utils import check_env_specs
+
+    over = {**small_overrides, "episode": {"max_cycles": 4}}
+    env = hc.torchrl_env("v2xr", num_envs=2, seed=3, **over)
+    check_env_specs(env)
+    env.set_seed(3)
+    td = env.rollout(9, break_when_any_done=False)  # two partial resets per sub-env on the way
+    assert td.batch_size == (2, 9)
+    done = td["next", "done"].squeeze(-1)
+    assert done[:, 3].all() and done[:, 7].all() and done.sum() == 4
+    venv = hc.vector_env("v2xr", num_envs=2, **over)
+    obs, _ = venv.reset(seed=3)
+    for t in range(9):
+        assert torch.equal(td["agents", "observation", "peers"][:, t], torch.from_numpy(obs["peers"]))
+        actions = {k: td["agents", "action", k][:, t].numpy() for k in ("request", "regions")}
+        obs, rew, _, trunc, info = venv.step(actions)
+        assert torch.allclose(td["next", "agents", "reward"][:, t, :, 0], torch.from_numpy(rew).float())
+        assert torch.equal(td["next", "agents", "info", "bytes"][:, t], torch.from_numpy(info["bytes"]).float())
+        assert torch.equal(td["next", "agents", "truncated"][:, t, :, 0], torch.from_numpy(trunc))

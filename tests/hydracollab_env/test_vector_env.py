@@ -1,0 +1,82 @@
+"""The vector env is B single envs stepped together: the same numbers, step for step."""
+
+import numpy as np
+import pytest
+
+import hydracollab_env as hc
+from hydracollab_env.actions import ActionError
+from hydracollab_env.scoring import INFO_KEYS
+
+B = 4
+
+
+def batched_actions(venv, rng) -> dict:
+    s = venv.action_space
+    return {
+        "request": rng.integers(0, 2, s["request"].shape).astype(np.int8),
+        "regions": rng.integers(0, 3, s["regions"].shape).astype(np.int64),
+    }
+
+
+def one_env_actions(actions: dict, b: int, agents: list) -> dict:
+    return {a: {"request": actions["request"][b, k], "regions": actions["regions"][b, k]} for k, a in enumerate(agents)}
+
+
+def assert_obs_equal(batch: dict, b: int, single: dict, agents: list) -> None:
+    for k, a in enumerate(agents):
+        for key, value in single[a].items():
+            assert np.array_equal(batch[key][b, k], value), (b, a, key)
+
+
+@pytest.mark.parametrize("mode", ["replay", "live"])
+def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, small_overrides):
+    over = {**small_overrides, "scene": {**small_overrides["scene"], "mode": mode}, "episode": {"max_cycles": 5}}
+    venv = hc.vector_env("v2xr", num_envs=B, **over)
+    envs = [hc.parallel_env("v2xr", **over) for _ in range(B)]
+    agents = venv.possible_agents
+    episodes = [0, 1, 2, 1]
+    obs, info = venv.reset(seed=7, options={"episode": episodes})
+    singles = [e.reset(seed=7 + b, options={"episode": episodes[b]})[0] for b, e in enumerate(envs)]
+    for b in range(B):
+        assert_obs_equal(obs, b, singles[b], agents)
+    assert all(np.all(info[k] == 0) for k in INFO_KEYS)
+    rng = np.random.default_rng(0)
+    for t in range(12):  # two auto-resets: episode ends at steps 5 and 10
+        actions = batched_actions(venv, rng)
+        obs, rew, term, trunc, info = venv.step(actions)
+        assert rew.shape == (B, len(agents)) and not term.any()
+        for b, env in enumerate(envs):
+            o, r, _, tr, inf = env.step(one_env_actions(actions, b, agents))
+            for k, a in enumerate(agents):
+                assert rew[b, k] == r[a] and trunc[b, k] == tr[a]
+                assert all(info[key][b, k] == inf[a][key] for key in INFO_KEYS), (t, b, a)
+                assert np.array_equal(venv.last_detections[b][k], env.last_detections[a])
+            if tr[agents[0]]:
+                assert info["_final"][b]
+                assert_obs_equal(info["final_observation"], b, o, agents)
+                o, _ = env.reset()
+            assert_obs_equal(obs, b, o, agents)
+        assert info["_final"].sum() == (B if t in (4, 9) else 0)
+
+
+def test_batched_actions_are_checked_whole_and_errors_name_the_env_and_agent(small_overrides):
+    venv = hc.vector_env("v2xr", num_envs=2, **small_overrides)
+    venv.reset(seed=0)
+    good = batched_actions(venv, np.random.default_rng(0))
+    bad = {**good, "regions": good["regions"].copy()}
+    bad["regions"][1, 3, 0, 0, 0] = 5
+    with pytest.raises(ActionError, match="env 1, agent 'cav_3'"):
+        venv.step(bad)
+    with pytest.raises(ActionError, match="expected shape"):
+        venv.step({**good, "request": good["request"][:1]})
+    frames = [s.frame.index for s in venv.states]
+    venv.step(good)  # the failed steps changed nothing
+    assert [s.frame.index for s in venv.states] == [f + 1 for f in frames]
+    assert venv.observation_space["peers"].shape == (2, 5, 4, 3, 32, 128)
+
+
+def test_sub_envs_share_one_scene_bank_and_memo(small_overrides):
+    venv = hc.vector_env("v2xr", num_envs=3, **small_overrides)
+    venv.reset(seed=0, options={"episode": 0})
+    stores = {id(s.store) for s in venv.sources}
+    assert len(stores) == 1 and venv.sources[0].memo_frames == 1  # three sub-envs on one frame: memoised once
