@@ -98,15 +98,18 @@ class CSAGate(nn.Module):
         b, p, t, h, w = peers.shape
         if h % 4 or w % 4:  # the folded upsample needs exact x4 scaling
             return self.forward_reference(own, peers, peer_mask, available)
-        n = p + 1
-        maps = torch.cat([own.unsqueeze(1), peers], dim=1).float().reshape(b * n, t, h, w)
         w1 = torch.cat([e[0].weight for e in self.encoders])  # (T*C, 1, 4, 4): type k -> channels k*C..
         b1 = torch.cat([e[0].bias for e in self.encoders])
         w2 = torch.cat([e[2].weight for e in self.encoders])  # (T*C, C, 3, 3)
         b2 = torch.cat([e[2].bias for e in self.encoders])
-        enc = F.relu(F.conv2d(F.relu(F.conv2d(maps, w1, b1, stride=4, groups=t)), w2, b2, padding=1, groups=t))
-        d, hh, ww = enc.shape[1:]
-        enc = enc.reshape(b, n, d, hh * ww)  # (B, N, D, S)
+
+        def encode(maps: torch.Tensor) -> torch.Tensor:  # (M, T, H, W) -> (M, T*C, h', w')
+            first = F.relu(F.conv2d(maps.float(), w1, b1, stride=4, groups=t))
+            return F.relu(F.conv2d(first, w2, b2, padding=1, groups=t))
+
+        ego_enc, peer_enc = encode(own), encode(peers.reshape(b * p, t, h, w))  # no copy of the full maps
+        d, hh, ww = ego_enc.shape[1:]
+        enc = torch.cat([ego_enc.reshape(b, 1, d, hh * ww), peer_enc.reshape(b, p, d, hh * ww)], dim=1)  # (B, N, D, S)
         live = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=own.device), peer_mask.bool()], dim=1)
         ego = self._ego_attention(enc, live).reshape(b, d, hh, ww)
         kernel = upsample_conv_kernel(self.decide_ego.weight)
@@ -118,19 +121,24 @@ class CSAGate(nn.Module):
 
     def _ego_attention(self, enc: torch.Tensor, live: torch.Tensor) -> torch.Tensor:
         """nn.MultiheadAttention of the ego's token over all agents' tokens, at every location,
-        channel-first: enc (B, N, D, S), live (B, N) -> (B, D, S)."""
+        channel-first: enc (B, N, D, S), live (B, N) -> (B, D, S).
+
+        By linearity the keys and values are never projected per agent: a head's score is
+        q_h . (W_k,h e_n + b_k,h) = (W_k,h^T q_h) . e_n + const (the constant cancels in the
+        softmax over n), and its output sum_n a_n (W_v,h e_n + b_v,h) = W_v,h (sum_n a_n e_n) + b_v,h
+        (the weights sum to 1)."""
         att = self.attention
         b, n, d, s = enc.shape
         heads = att.num_heads
-        wq, wkv = att.in_proj_weight.split([d, 2 * d])
-        bq, bkv = att.in_proj_bias.split([d, 2 * d])
-        q = torch.matmul(wq, enc[:, 0]) + bq[:, None]  # (B, D, S)
-        k, v = (torch.matmul(wkv, enc) + bkv[:, None]).split(d, dim=2)  # (B, N, D, S) each
         dh = d // heads
-        q = q.reshape(b, 1, heads, dh, s)
-        score = (q * k.reshape(b, n, heads, dh, s)).sum(3) / dh**0.5  # (B, N, heads, S)
+        wq, wk, wv = att.in_proj_weight.chunk(3)
+        bq, _, bv = att.in_proj_bias.chunk(3)
+        q = (torch.matmul(wq, enc[:, 0]) + bq[:, None]).reshape(b, heads, dh, s)  # (B, heads, dh, S)
+        q_in = torch.einsum("hce,bhcs->bhes", wk.reshape(heads, dh, d), q) / dh**0.5  # (B, heads, D, S)
+        score = torch.einsum("bhes,bnes->bnhs", q_in, enc)  # (B, N, heads, S)
         weight = torch.softmax(score.masked_fill(~live[:, :, None, None], float("-inf")), dim=1)
-        out = (weight.unsqueeze(3) * v.reshape(b, n, heads, dh, s)).sum(1).reshape(b, d, s)
+        mixed = torch.einsum("bnhs,bnes->bhes", weight, enc)  # (B, heads, D, S)
+        out = torch.einsum("hce,bhes->bhcs", wv.reshape(heads, dh, d), mixed).reshape(b, d, s) + bv[:, None]
         return torch.matmul(att.out_proj.weight, out) + att.out_proj.bias[:, None]
 
     def forward_reference(

@@ -97,11 +97,12 @@ class Critic(nn.Module):
     def forward(self, own, peers, peer_mask, available):
         lead = own.shape[:-3]  # (..., A)
         h, w = own.shape[-2:]
-        x = (
-            torch.cat([own.unsqueeze(-4), peers], dim=-4)
-            .float()
-            .reshape(-1, peers.shape[-4] * peers.shape[-3] + own.shape[-3], h, w)
-        )
-        f = self.enc(x).reshape(*lead, -1)
+        pool = self.enc[0]  # pooled before the concatenation: the same numbers, 16x less to copy
+        maps = [
+            own.float().reshape(-1, own.shape[-3], h, w),
+            peers.float().reshape(-1, peers.shape[-4] * peers.shape[-3], h, w),
+        ]
+        x = torch.cat([pool(m) for m in maps], dim=1)
+        f = self.enc[1:](x).reshape(*lead, -1)
         g = f.mean(dim=-2, keepdim=True).expand_as(f) if self.centralised else torch.zeros_like(f)
         return self.head(torch.cat([f, g, peer_mask.float()], dim=-1))

@@ -13,6 +13,7 @@ All maps are (..., H, W) on the receiver's grid; region codes are the action's
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 NOTHING, LATE, INTERMEDIATE = 0, 1, 2
@@ -26,7 +27,39 @@ def gaussian_kernel(size: int = 5, sigma: float = 1.0) -> np.ndarray:
 
 
 def gaussian_smooth(maps: np.ndarray, size: int = 5, sigma: float = 1.0) -> np.ndarray:
-    """Separable Gaussian filter over the last two axes, zero padding; same shape."""
+    """Separable Gaussian filter over the last two axes, zero padding; same shape, float64.
+    Compiled; :func:`gaussian_smooth_reference` is its numpy twin (the same sums in the same order)."""
+    a = np.ascontiguousarray(maps, dtype=np.float64)
+    h, w = a.shape[-2:]
+    return _smooth_kernel(a.reshape(-1, h, w), gaussian_kernel(size, sigma)).reshape(a.shape)
+
+
+@numba.njit(cache=True)
+def _smooth_kernel(a: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """(N, H, W) float64 -> (N, H, W): rows then columns, zero padding, taps summed first to last."""
+    n, h, w = a.shape
+    size = k.shape[0]
+    r = size // 2
+    line = np.zeros(w + 2 * r)  # one zero-padded row
+    rows = np.zeros((h + 2 * r, w))  # the row pass, zero-padded above and below
+    out = np.empty((n, h, w))
+    for m in range(n):  # per cell the taps add first to last; the inner loops run along x (vectorised)
+        for y in range(h):
+            line[r : r + w] = a[m, y]
+            rows[r + y] = 0.0
+            for t in range(size):
+                for x in range(w):
+                    rows[r + y, x] += k[t] * line[x + t]
+        for y in range(h):
+            out[m, y] = 0.0
+            for t in range(size):
+                for x in range(w):
+                    out[m, y, x] += k[t] * rows[y + t, x]
+    return out
+
+
+def gaussian_smooth_reference(maps: np.ndarray, size: int = 5, sigma: float = 1.0) -> np.ndarray:
+    """Numpy reference of :func:`gaussian_smooth`."""
     k = gaussian_kernel(size, sigma)
     r = size // 2
     h, w = maps.shape[-2:]

@@ -11,6 +11,10 @@ bandwidth-regularised objective), minus the agent's own-sensor AP as a baseline
 changes traffic, so frames are independent decisions: the default discount is 0
 and GAE reduces to r - V(s). The gate samples one of {types, nothing} per peer
 during training (soft gate) and takes the top-k at evaluation.
+
+Frames come from the native batched env (``hydracollab_env.torchrl_env``, ``--num-envs``
+scenes stepped together); ``time/collect_sps`` and ``time/update_sps`` report the
+collection and the PPO update apart (frames per second of each), ``time/sps`` both.
 """
 
 from __future__ import annotations
@@ -30,8 +34,6 @@ import numpy as np
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
-from torchrl.envs import PettingZooWrapper
-from torchrl.envs.libs.pettingzoo import MarlGroupMapType
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
@@ -57,7 +59,9 @@ class Args:
     )
     seed: int = field(default=0, metadata={"help": "seed of torch, the collector's episode draw and the env"})
     total_frames: int = field(default=20_000, metadata={"help": "env frames (steps) per run"})
-    frames_per_batch: int = field(default=100, metadata={"help": "env frames collected per PPO iteration"})
+    frames_per_batch: int = field(default=100, metadata={"help": "env frames collected per PPO iteration (all envs)"})
+    num_envs: int = field(default=4, metadata={"help": "scenes stepped together by the batched env"})
+    threads: int = field(default=2, metadata={"help": "torch intra-op threads (measured: scripts/bench.py)"})
     epochs: int = field(default=2, metadata={"help": "PPO epochs per iteration"})
     minibatch: int = field(default=50, metadata={"help": "frames per minibatch (x agents samples)"})
     lr: float = field(default=1e-3, metadata={"help": "Adam learning rate"})
@@ -78,6 +82,7 @@ class Args:
     )
     eval_every: int = field(default=25, metadata={"help": "iterations between test-split evaluations"})
     eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation"})
+    final_episodes: int = field(default=0, metadata={"help": "test episodes of the final evaluation (0: the split)"})
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
     ship: str = field(default="", metadata={"help": "also write the final gate here (e.g. agents/checkpoints/v2xr)"})
     resume: bool = field(default=False, metadata={"help": "continue the runs found in --out"})
@@ -126,11 +131,11 @@ def train_one(args: Args, gamma: float) -> Path:
     run = Path(args.out) / f"gamma_{gamma:g}"
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(args.seed)
-    pz = hc.parallel_env(args.scenario, **env_overrides(args, "train", gamma))
+    if args.frames_per_batch % args.num_envs:
+        raise SystemExit(f"--frames-per-batch {args.frames_per_batch} must be a multiple of --num-envs {args.num_envs}")
+    env = hc.torchrl_env(args.scenario, num_envs=args.num_envs, seed=args.seed, **env_overrides(args, "train", gamma))
+    pz = env.core.single  # one scene's spaces and config
     cfg = pz.config
-    env = PettingZooWrapper(
-        env=pz, group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, use_mask=False, return_state=False, seed=args.seed
-    )
     gate_cfg = GateConfig.for_env(pz)
     gate = CSAGate(gate_cfg)
     critic_net = Critic(gate_cfg.n_types, gate_cfg.n_peers, centralised=args.critic == "mappo")
@@ -195,15 +200,21 @@ def train_one(args: Args, gamma: float) -> Path:
     remaining = args.total_frames - frames
     if remaining <= 0:
         return finish(args, gate, meta, run, rows, test_env, frames, wall)
-    collector = Collector(env, policy, frames_per_batch=args.frames_per_batch, total_frames=remaining)
+    # return_same_td: each batch is used up (GAE, PPO epochs) before the next is collected, so the
+    # collector may refill one buffer instead of cloning ~1 MB of maps per frame
+    collector = Collector(
+        env, policy, frames_per_batch=args.frames_per_batch, total_frames=remaining, return_same_td=True
+    )
     writer = tensorboard(run)
     bar = tqdm(total=args.total_frames, initial=frames, desc=f"train gamma={gamma:g}", unit="frame")
     t0 = time.perf_counter() - wall
     t_iter = time.perf_counter()
     for batch in collector:
+        t_collected = time.perf_counter()
         with torch.no_grad():
-            gae(batch)
-        n = batch.batch_size[0]
+            gae(batch)  # (envs, steps): advantages along each env's time axis
+        batch = batch.reshape(-1)
+        n = batch.numel()
         stats = []
         for _ in range(args.epochs):
             perm = torch.randperm(n)
@@ -218,12 +229,15 @@ def train_one(args: Args, gamma: float) -> Path:
                 stats.append({k: v.item() for k, v in out.items() if v.numel() == 1})
         it += 1
         frames += n
+        t_updated = time.perf_counter()
         info = batch["next", G, "info"]
         row = {
             "iteration": it,
             "time/frames": frames,
             "time/s": round(time.perf_counter() - t0, 2),
-            "time/sps": round(n / max(time.perf_counter() - t_iter, 1e-9), 2),  # frames per second, collection + update
+            "time/sps": round(n / max(t_updated - t_iter, 1e-9), 2),  # frames per second, collection + update
+            "time/collect_sps": round(n / max(t_collected - t_iter, 1e-9), 2),
+            "time/update_sps": round(n / max(t_updated - t_collected, 1e-9), 2),
             "det/ap": float(info["ap"].mean()),
             "det/ap_local": float(info["ap_local"].mean()),
             "comm/bytes": float(info["bytes"].mean()),
@@ -283,7 +297,8 @@ def eval_row(gate: CSAGate, test_env, args: Args) -> dict:
 
 
 def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_env, frames: int, wall: float) -> Path:
-    final = eval_row(gate, test_env, dataclasses.replace(args, eval_episodes=test_env.n_episodes))
+    n_final = min(args.final_episodes or test_env.n_episodes, test_env.n_episodes)
+    final = eval_row(gate, test_env, dataclasses.replace(args, eval_episodes=n_final))
     meta = {**meta, "train_frames": frames, "train_wall_s": round(wall, 1), "test": final}
     path = run / "gate.pt"
     ckpt.save(path, gate, meta)
@@ -295,7 +310,7 @@ def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_en
 
 def main(argv=None) -> None:
     args = parse_args(argv)
-    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    torch.set_num_threads(max(1, min(args.threads, os.cpu_count() or 1)))
     for g in args.gamma:
         train_one(args, float(g))
 

@@ -107,6 +107,8 @@ def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(
         "20",
         "--frames-per-batch",
         "10",
+        "--num-envs",
+        "2",
         "--max-cycles",
         "5",
         "--bank-episodes",
