@@ -15,8 +15,8 @@ from .vector_env import VectorEnv, vector_env
 
 
 def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
-    """A native torchrl env of `num_envs` scenes (``torchrl_env.HydraCollabTorchEnv``; imports torch)."""
-    from .torchrl_env import torchrl_env as make
+    """A native torchrl env of `num_envs` scenes (``torchrl_native.HydraCollabTorchEnv``; imports torch)."""
+    from .torchrl_native import torchrl_env as make
 
     return make(scenario, num_envs, seed=seed, **overrides)
 

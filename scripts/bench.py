@@ -14,6 +14,13 @@ only step() is timed (a live reset rebuilds highway-env's road: reported apart).
 The first run in a fresh checkout also compiles the numba kernels (a few
 seconds, before any timing; cached afterwards).
 
+Batched measures (``--batched-envs`` B scenes, replay cold, random actions; frames/s
+summed over the B sub-envs): the vector env (``batched_steps_per_s``, and the process's
+resident memory while it runs, ``batched_rss_mb``), the native torchrl env on the same
+B (``torchrl_steps_per_s``), torchrl's ``PettingZooWrapper`` on one env
+(``pettingzoo_wrapper_steps_per_s``), and a short PPO run of ``scripts/train.py``'s
+learner, collection plus update, no evaluation (``train_frames_per_s``, its defaults).
+
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
 """
@@ -22,7 +29,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
+import warnings
 
 import numpy as np
 
@@ -98,12 +107,112 @@ def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
     }
 
 
+COLD = {"scene": {"mode": "replay", "split": "test", "replay_cache_frames": 0}}
+
+
+def rss_mb() -> float:
+    """Resident memory of this process now (MB)."""
+    with open("/proc/self/status") as f:
+        kb = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+    return kb / 1024
+
+
+def batched_actions(shape_request: tuple, shape_regions: tuple, rng) -> tuple:
+    return rng.integers(0, 2, shape_request).astype(np.int8), rng.integers(0, 3, shape_regions)
+
+
+def batched_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int) -> tuple[float, float]:
+    """(frames/s summed over the sub-envs, RSS MB) of the vector env, replay cold, random actions."""
+    venv = hc.vector_env(scenario, num_envs, **COLD)
+    venv.reset(seed=seed, options={"episode": [b % venv.n_episodes for b in range(num_envs)]})
+    rng = np.random.default_rng(seed)
+    shapes = venv.action_space["request"].shape, venv.action_space["regions"].shape
+    req, reg = batched_actions(*shapes, rng)
+    venv.step({"request": req, "regions": reg})  # untimed: first touches
+    busy, frames = 0.0, 0
+    while busy < seconds:
+        req, reg = batched_actions(*shapes, rng)
+        t0 = time.perf_counter()
+        venv.step({"request": req, "regions": reg})
+        busy += time.perf_counter() - t0
+        frames += num_envs
+    return frames / busy, rss_mb()
+
+
+def torchrl_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int) -> float:
+    """Frames/s of the native torchrl env (same B, replay cold, random actions, torchrl's partial resets)."""
+    import torch
+
+    env = hc.torchrl_env(scenario, num_envs, seed=seed, **COLD)
+    td = env.reset()
+    rng = np.random.default_rng(seed)
+    spec = env.full_action_spec["agents", "action"]
+    shapes = spec["request"].shape, spec["regions"].shape
+    busy, frames = 0.0, 0
+    while busy < seconds:
+        req, reg = batched_actions(*shapes, rng)
+        td["agents", "action", "request"] = torch.from_numpy(req)
+        td["agents", "action", "regions"] = torch.from_numpy(reg)
+        t0 = time.perf_counter()
+        _, td = env.step_and_maybe_reset(td)
+        busy += time.perf_counter() - t0
+        frames += num_envs
+    return frames / busy
+
+
+def pettingzoo_wrapper_steps_per_s(scenario: str, seconds: float, seed: int) -> float:
+    """Frames/s of torchrl's PettingZooWrapper on one env (replay cold, random actions from its spec)."""
+    from torchrl.envs import PettingZooWrapper
+    from torchrl.envs.libs.pettingzoo import MarlGroupMapType
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(
+            env=hc.parallel_env(scenario, **COLD),
+            group_map=MarlGroupMapType.ALL_IN_ONE_GROUP,
+            use_mask=False,
+            seed=seed,
+        )
+    td = env.reset()
+    busy, frames = 0.0, 0
+    while busy < seconds:
+        td = env.rand_action(td)
+        t0 = time.perf_counter()
+        _, td = env.step_and_maybe_reset(td)
+        busy += time.perf_counter() - t0
+        frames += 1
+    return frames / busy
+
+
+def train_frames_per_s(scenario: str, seconds: float, seed: int) -> float:
+    """Frames/s of train.py's learner (its defaults; the test split's bank, already built): collection
+    plus PPO update, no evaluation; the first iteration (warm-up) is not counted."""
+    import torch
+    from train import build_learner, parse_args
+
+    args = parse_args(["--scenario", scenario, "--seed", str(seed)])
+    torch.set_num_threads(max(1, min(args.threads, os.cpu_count() or 1)))
+    torch.manual_seed(seed)
+    learner = build_learner(args, "test", args.gamma[0])
+    busy, frames, t_iter = 0.0, 0, time.perf_counter()
+    for k, batch in enumerate(learner.collector(args, 10**9)):
+        batch, _ = learner.update(batch, args)
+        now = time.perf_counter()
+        if k:
+            busy, frames = busy + now - t_iter, frames + batch.numel()
+        t_iter = now
+        if busy >= seconds:
+            break
+    return frames / busy
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=10.0, help="time per measurement (s)")
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--seed", type=int, default=0, help="seed of the episodes and the random actions")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    ap.add_argument("--batched-envs", type=int, default=16, help="sub-envs B of the batched measures")
     args = ap.parse_args()
     replay_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test"})
     rng = np.random.default_rng(args.seed)
@@ -121,6 +230,15 @@ def main() -> None:
         "replay_cold_steps_per_s": cold,
         **live_vs_road(args.scenario, args.seconds, args.seed),
     }
+    batched, rss = batched_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed)
+    res.update(
+        batched_envs=args.batched_envs,
+        batched_steps_per_s=batched,
+        batched_rss_mb=rss,
+        torchrl_steps_per_s=torchrl_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed),
+        pettingzoo_wrapper_steps_per_s=pettingzoo_wrapper_steps_per_s(args.scenario, args.seconds, args.seed),
+        train_frames_per_s=train_frames_per_s(args.scenario, args.seconds, args.seed),
+    )
     if args.json:
         print(json.dumps(res))
         return
@@ -131,8 +249,20 @@ def main() -> None:
         ("env, live, random actions", "live_steps_per_s"),
         ("highway-env road step (raw)", "highway_road_steps_per_s"),
     )
+    rows += (
+        (f"vector env, B = {res['batched_envs']}, replay (cold)", "batched_steps_per_s"),
+        (f"torchrl_env, B = {res['batched_envs']}, replay (cold)", "torchrl_steps_per_s"),
+        ("PettingZooWrapper, one env, replay (cold)", "pettingzoo_wrapper_steps_per_s"),
+        ("train.py learner (collect + PPO update)", "train_frames_per_s"),
+    )
     for name, key in rows:
         print(f"{name:<42}{res[key]:>10.1f}{1000 / res[key]:>10.2f}")
+    cold = res["replay_cold_steps_per_s"]
+    print(
+        f"batched / single cold: {res['batched_steps_per_s'] / cold:.2f}x, torchrl / batched: "
+        f"{res['torchrl_steps_per_s'] / res['batched_steps_per_s']:.2f}x, train / single cold: "
+        f"{res['train_frames_per_s'] / cold:.2f}x; batched RSS {res['batched_rss_mb']:.0f} MB"
+    )
     print(
         f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  "
         f"({res['vehicles']:.0f} vehicles on average, same {res['episodes']} scenes in turn)"

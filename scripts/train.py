@@ -127,16 +127,55 @@ def tensorboard(run: Path):
     return SummaryWriter(log_dir=str(run / "tb"))
 
 
-def train_one(args: Args, gamma: float) -> Path:
-    run = Path(args.out) / f"gamma_{gamma:g}"
-    run.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(args.seed)
+@dataclass
+class Learner:
+    """The gate, its critic and PPO's pieces over one batched env (what an iteration needs)."""
+
+    env: object  # hydracollab_env.torchrl_env
+    gate: CSAGate
+    critic_net: Critic
+    policy: TensorDictSequential  # actor (soft gate) then the env action
+    gae: GAE
+    loss: ClipPPOLoss
+    optim: torch.optim.Optimizer
+
+    def collector(self, args: Args, total_frames: int) -> Collector:
+        # return_same_td: each batch is used up (GAE, PPO epochs) before the next is collected, so the
+        # collector may refill one buffer instead of cloning ~1 MB of maps per frame
+        return Collector(
+            self.env,
+            self.policy,
+            frames_per_batch=args.frames_per_batch,
+            total_frames=total_frames,
+            return_same_td=True,
+        )
+
+    def update(self, batch, args: Args) -> tuple:
+        """GAE, then `args.epochs` PPO epochs over minibatches -> (flat batch, per-minibatch loss stats)."""
+        with torch.no_grad():
+            self.gae(batch)  # (envs, steps): advantages along each env's time axis
+        batch = batch.reshape(-1)
+        n = batch.numel()
+        stats = []
+        for _ in range(args.epochs):
+            perm = torch.randperm(n)
+            for start in range(0, n, args.minibatch):
+                out = self.loss(batch[perm[start : start + args.minibatch]])
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                self.optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), 1.0)
+                self.optim.step()
+                stats.append({k: v.item() for k, v in out.items() if v.numel() == 1})
+        return batch, stats
+
+
+def build_learner(args: Args, split: str, gamma: float) -> Learner:
+    """A fresh gate and critic with PPO over the batched env of `split`."""
     if args.frames_per_batch % args.num_envs:
         raise SystemExit(f"--frames-per-batch {args.frames_per_batch} must be a multiple of --num-envs {args.num_envs}")
-    env = hc.torchrl_env(args.scenario, num_envs=args.num_envs, seed=args.seed, **env_overrides(args, "train", gamma))
-    pz = env.core.single  # one scene's spaces and config
-    cfg = pz.config
-    gate_cfg = GateConfig.for_env(pz)
+    env = hc.torchrl_env(args.scenario, num_envs=args.num_envs, seed=args.seed, **env_overrides(args, split, gamma))
+    gate_cfg = GateConfig.for_env(env.core.single)
     gate = CSAGate(gate_cfg)
     critic_net = Critic(gate_cfg.n_types, gate_cfg.n_peers, centralised=args.critic == "mappo")
     logits = TensorDictModule(GateLogits(gate), in_keys=obs_keys(G), out_keys=[(G, "logits")])
@@ -170,6 +209,18 @@ def train_one(args: Args, gamma: float) -> Path:
     loss.set_keys(**keys)
     gae.set_keys(**{k: v for k, v in keys.items() if k not in ("action", "sample_log_prob")})
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
+    return Learner(env, gate, critic_net, policy, gae, loss, optim)
+
+
+def train_one(args: Args, gamma: float) -> Path:
+    run = Path(args.out) / f"gamma_{gamma:g}"
+    run.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(args.seed)
+    learner = build_learner(args, "train", gamma)
+    gate, critic_net, optim = learner.gate, learner.critic_net, learner.optim
+    pz = learner.env.core.single  # one scene's spaces and config
+    cfg = pz.config
+    gate_cfg = gate.cfg
     state_path, metrics_path = run / "state.pt", run / "metrics.csv"
     rows, it, frames, wall = [], 0, 0, 0.0
     if args.resume and state_path.exists():
@@ -200,33 +251,15 @@ def train_one(args: Args, gamma: float) -> Path:
     remaining = args.total_frames - frames
     if remaining <= 0:
         return finish(args, gate, meta, run, rows, test_env, frames, wall)
-    # return_same_td: each batch is used up (GAE, PPO epochs) before the next is collected, so the
-    # collector may refill one buffer instead of cloning ~1 MB of maps per frame
-    collector = Collector(
-        env, policy, frames_per_batch=args.frames_per_batch, total_frames=remaining, return_same_td=True
-    )
+    collector = learner.collector(args, remaining)
     writer = tensorboard(run)
     bar = tqdm(total=args.total_frames, initial=frames, desc=f"train gamma={gamma:g}", unit="frame")
     t0 = time.perf_counter() - wall
     t_iter = time.perf_counter()
     for batch in collector:
         t_collected = time.perf_counter()
-        with torch.no_grad():
-            gae(batch)  # (envs, steps): advantages along each env's time axis
-        batch = batch.reshape(-1)
+        batch, stats = learner.update(batch, args)
         n = batch.numel()
-        stats = []
-        for _ in range(args.epochs):
-            perm = torch.randperm(n)
-            for start in range(0, n, args.minibatch):
-                mb = batch[perm[start : start + args.minibatch]]
-                out = loss(mb)
-                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-                optim.zero_grad()
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
-                optim.step()
-                stats.append({k: v.item() for k, v in out.items() if v.numel() == 1})
         it += 1
         frames += n
         t_updated = time.perf_counter()

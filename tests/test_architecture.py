@@ -21,7 +21,7 @@ LAYERS = [
     ["hydracollab_env.metrics"],
     ["hydracollab_env.state", "hydracollab_env.scoring", "hydracollab_env.actions", "hydracollab_env.frames"],
     ["hydracollab_env.env", "hydracollab_env.render", "hydracollab_env.evaluation"],
-    ["hydracollab_env.vector_env", "hydracollab_env.torchrl_env", "hydracollab_env"],
+    ["hydracollab_env.vector_env", "hydracollab_env.torchrl_native", "hydracollab_env"],
     ["baselines", "agents"],  # and every module of theirs
     ["scripts", "hydracollab_env.demo"],  # entry points
 ]

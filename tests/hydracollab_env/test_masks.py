@@ -22,3 +22,14 @@ def test_batched_adaptive_regions_equal_the_plain_loop_for_every_agent(small_ove
                 assert np.array_equal(batch[b, a], want)
                 assert np.array_equal(adaptive_regions(one, request[b, a], threshold, smooth), want)
         assert (batch == 2).any() and (batch == 1).any()  # both codes occur: the comparison is not vacuous
+
+
+def test_compiled_gaussian_smoothing_equals_its_numpy_twin_bit_for_bit():
+    from hydracollab_env.masks import gaussian_smooth, gaussian_smooth_reference
+
+    rng = np.random.default_rng(0)
+    for shape in [(32, 128), (3, 4, 32, 128), (7, 5, 9), (2, 1, 3)]:
+        x = rng.random(shape).astype(np.float32)
+        for a in (x, x > 0.5):
+            got = gaussian_smooth(a)
+            assert got.dtype == np.float64 and np.array_equal(got, gaussian_smooth_reference(a)), shape

@@ -1,4 +1,4 @@
-"""A native torchrl env over the batched core: ``torchrl_env(scenario, num_envs=B, **overrides)``.
+"""A native torchrl env over the batched core: ``hydracollab_env.torchrl_env(scenario, num_envs=B, **overrides)``.
 
 An ``EnvBase`` with ``batch_size=[B]`` whose tensors come straight from
 :class:`~vector_env.VectorEnv` (``torch.from_numpy`` of its fresh per-step arrays: no
