@@ -12,7 +12,7 @@ import numpy as np
 from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.masks import where2comm_mask
 
-from .protocol import INTERMEDIATE, RulePolicy, action, one_type_request, requested_confidence, shape_of
+from .protocol import INTERMEDIATE, RulePolicy, action, one_type_request, requested_confidence
 
 
 def gated_regions(obs: dict, req: np.ndarray, threshold: float) -> np.ndarray:
@@ -22,6 +22,7 @@ def gated_regions(obs: dict, req: np.ndarray, threshold: float) -> np.ndarray:
 
 class FixedGate(RulePolicy):
     name = "fixed_gate"
+    batched = True
 
     def __init__(
         self, type: str = "lidar", threshold: float = 0.3, feature_types: tuple = V2X_TYPES, seed: int | None = None
@@ -36,6 +37,5 @@ class FixedGate(RulePolicy):
         return [{"type": t} for t in feature_types]
 
     def act_one(self, obs: dict) -> dict:
-        p = shape_of(obs)[0]
-        req = one_type_request(obs, np.full(p, self.type_index))
+        req = one_type_request(obs, np.full(np.shape(obs["peer_mask"]), self.type_index))
         return action(req, gated_regions(obs, req, self.threshold), obs["peer_mask"])

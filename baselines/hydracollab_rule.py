@@ -33,15 +33,15 @@ from .where2comm import fused_types
 def crisp_gate(
     peer_conf: np.ndarray, ego_conf: np.ndarray, available: np.ndarray, threshold: float, top_k: int = 1
 ) -> np.ndarray:
-    """(P, T) bool request: per peer its `top_k` best available types by the crisp score.
-    peer_conf (P, T, H, W), ego_conf (H, W), available (P, T)."""
-    useful = (peer_conf >= threshold) & (ego_conf < threshold)[None, None]
-    n = useful.sum(axis=(2, 3))
-    mean = np.where(n > 0, np.where(useful, peer_conf, 0.0).sum(axis=(2, 3)) / np.maximum(n, 1), 0.0)
+    """(..., P, T) bool request: per peer its `top_k` best available types by the crisp score.
+    peer_conf (..., P, T, H, W), ego_conf (..., H, W), available (..., P, T)."""
+    useful = (peer_conf >= threshold) & (ego_conf < threshold)[..., None, None, :, :]
+    n = useful.sum(axis=(-2, -1))
+    mean = np.where(n > 0, np.where(useful, peer_conf, 0.0).sum(axis=(-2, -1)) / np.maximum(n, 1), 0.0)
     score = np.where(available, mean, -1.0)
-    best = np.argsort(-score, axis=1, kind="stable")[:, :top_k]  # stable: ties to the type listed first
+    best = np.argsort(-score, axis=-1, kind="stable")[..., :top_k]  # stable: ties to the type listed first
     req = np.zeros(available.shape, dtype=bool)
-    np.put_along_axis(req, best, True, axis=1)
+    np.put_along_axis(req, best, True, axis=-1)
     return req & available
 
 
@@ -53,6 +53,7 @@ def preset_params(scenario: str) -> dict:
 
 class HydraCollabRule(RulePolicy):
     name = "hydracollab_rule"
+    batched = True
 
     def __init__(
         self,
@@ -78,9 +79,9 @@ class HydraCollabRule(RulePolicy):
 
     def act_one(self, obs: dict) -> dict:
         _, peer_av = available_types(obs)
-        live_av = peer_av & obs["peer_mask"].astype(bool)[:, None]
+        live_av = peer_av & np.asarray(obs["peer_mask"], dtype=bool)[..., None]
         if self.gate:
-            req = crisp_gate(obs["peers"], obs["own"].max(axis=0), live_av, self.threshold, self.top_k)
+            req = crisp_gate(obs["peers"], obs["own"].max(axis=-3), live_av, self.threshold, self.top_k)
         else:
             req = fused_types(self.feature_types, live_av)
         regions = (

@@ -10,7 +10,9 @@ from .protocol import LATE, RulePolicy, action, shape_of
 
 class LateOnly(RulePolicy):
     name = "late_only"
+    batched = True
 
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
-        return action(np.zeros((p, t)), np.full((p, h, w), LATE), obs["peer_mask"])
+        lead = np.shape(obs["peer_mask"])[:-1]
+        return action(np.zeros(lead + (p, t)), np.full(lead + (p, h, w), LATE), obs["peer_mask"])

@@ -10,7 +10,9 @@ from .protocol import RulePolicy, action, shape_of
 
 class NoComm(RulePolicy):
     name = "no_comm"
+    batched = True
 
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
-        return action(np.zeros((p, t)), np.zeros((p, h, w)), obs["peer_mask"])
+        lead = np.shape(obs["peer_mask"])[:-1]
+        return action(np.zeros(lead + (p, t)), np.zeros(lead + (p, h, w)), obs["peer_mask"])

@@ -23,8 +23,8 @@ class Policy(Protocol):
 
 
 def shape_of(obs: dict) -> tuple[int, int, int, int]:
-    """(P, T, H, W) of one agent's observation."""
-    return obs["peers"].shape
+    """(P, T, H, W) of one agent's observation (or of each in a batch with leading dims)."""
+    return tuple(np.shape(obs["peers"])[-4:])
 
 
 def action(request: np.ndarray, regions: np.ndarray, peer_mask: np.ndarray) -> dict:
@@ -37,31 +37,30 @@ def action(request: np.ndarray, regions: np.ndarray, peer_mask: np.ndarray) -> d
 
 
 def available_types(obs: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(own (T,), peers (P, T)) bool: which feature types each agent carries."""
+    """(own (..., T), peers (..., P, T)) bool: which feature types each agent carries."""
     p, t = shape_of(obs)[:2]
-    av = np.asarray(obs["available"], dtype=bool).reshape(p + 1, t)
-    return av[0], av[1:]
+    av = np.asarray(obs["available"], dtype=bool)
+    av = av.reshape(*av.shape[:-1], p + 1, t)
+    return av[..., 0, :], av[..., 1:, :]
 
 
 def requested_confidence(obs: dict, request: np.ndarray) -> np.ndarray:
-    """(P, H, W): per peer, the max of its confidence maps over the requested types (0 where none)."""
-    return np.max(np.where(request[:, :, None, None], obs["peers"], 0.0), axis=1)
+    """(..., P, H, W): per peer, the max of its confidence maps over the requested types (0 where none)."""
+    return np.max(np.where(request[..., None, None], obs["peers"], 0.0), axis=-3)
 
 
 def whole_grid(obs: dict, peers: np.ndarray, code: int = INTERMEDIATE) -> np.ndarray:
-    """Regions (P, H, W): `code` in every cell for the peer slots where `peers` (P,) is True."""
-    p, _, h, w = shape_of(obs)
-    return np.broadcast_to(np.where(peers, code, 0)[:, None, None], (p, h, w)).astype(np.int64)
+    """Regions (..., P, H, W): `code` in every cell for the peer slots where `peers` (..., P) is True."""
+    h, w = shape_of(obs)[2:]
+    cells = np.where(peers, code, 0)[..., None, None]
+    return np.broadcast_to(cells, cells.shape[:-2] + (h, w)).astype(np.int64)
 
 
 def one_type_request(obs: dict, type_index: np.ndarray) -> np.ndarray:
-    """(P, T) request of one type per peer slot (index -1 = none); types a peer lacks are dropped."""
-    p, t = shape_of(obs)[:2]
-    req = np.zeros((p, t), dtype=bool)
-    idx = np.asarray(type_index)
-    ok = idx >= 0
-    req[np.nonzero(ok)[0], idx[ok]] = True
-    return req & available_types(obs)[1]
+    """(..., P, T) request of one type per peer slot (index -1 = none); types a peer lacks are dropped."""
+    t = shape_of(obs)[1]
+    idx = np.asarray(type_index)[..., None]
+    return (idx == np.arange(t)) & available_types(obs)[1]
 
 
 LAMBDAS_QUICK = (0.1, 0.3, 0.5, 0.7)
@@ -74,9 +73,16 @@ def threshold_points(quick: bool) -> list:
 
 
 class RulePolicy:
-    """Base of the rule policies: the same per-agent rule applied to every agent."""
+    """Base of the rule policies: the same per-agent rule applied to every agent.
+
+    ``act`` is the one-agent dict API. A rule whose ``act_one`` is written over leading
+    dims sets ``batched = True``: ``act_batch`` then runs it once on a whole batch of
+    observations (e.g. a vector env's (B, A, ...) arrays); other rules (random draws
+    in agent order, per-agent scores) loop over the batch there.
+    """
 
     name = "rule"
+    batched = False
 
     def __init__(self, feature_types: tuple | None = None, seed: int | None = None):
         """Parameterless rules take the common keywords and ignore them."""
@@ -91,6 +97,15 @@ class RulePolicy:
 
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:
         return {agent: self.act_one(obs) for agent, obs in observations.items()}
+
+    def act_batch(self, obs: dict) -> dict:
+        """Actions {"request": (..., P * T), "regions": (..., P, H, W)} of a batch of observations
+        (arrays with leading dims ``...``, as ``vector_env`` gives them)."""
+        if self.batched:
+            return self.act_one(obs)
+        lead = np.shape(obs["peers"])[:-4]
+        acts = [self.act_one({k: v[i] for k, v in obs.items()}) for i in np.ndindex(*lead)]
+        return {k: np.stack([a[k] for a in acts]).reshape(*lead, *acts[0][k].shape) for k in ("request", "regions")}
 
     def act_one(self, obs: dict) -> dict:  # pragma: no cover - overridden
         raise NotImplementedError

@@ -11,7 +11,9 @@ from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_o
 
 class UpperBound(RulePolicy):
     name = "upper_bound"
+    batched = True
 
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
-        return action(available_types(obs)[1], np.full((p, h, w), INTERMEDIATE), obs["peer_mask"])
+        lead = np.shape(obs["peer_mask"])[:-1]
+        return action(available_types(obs)[1], np.full(lead + (p, h, w), INTERMEDIATE), obs["peer_mask"])

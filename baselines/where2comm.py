@@ -19,19 +19,16 @@ from .protocol import INTERMEDIATE, RulePolicy, action, available_types, request
 
 
 def fused_types(feature_types: tuple, available: np.ndarray) -> np.ndarray:
-    """(P, T) bool: per peer, its fused type, or all its types when none fuses the others."""
+    """(..., P, T) bool: per peer, its fused type, or all its types when none fuses the others."""
     parts = np.array([len(t.split("+")) for t in feature_types])
-    out = np.zeros_like(available, dtype=bool)
-    for p, av in enumerate(available):
-        if not av.any():
-            continue
-        best = np.max(np.where(av, parts, 0))
-        out[p] = av & (parts == best) if best > 1 else av
-    return out
+    av = np.asarray(available, dtype=bool)
+    best = np.max(np.where(av, parts, 0), axis=-1, keepdims=True)  # (..., P, 1); 0 for a peer without types
+    return np.where(best > 1, av & (parts == best), av)
 
 
 class Where2comm(RulePolicy):
     name = "where2comm"
+    batched = True
 
     def __init__(
         self,
@@ -54,6 +51,6 @@ class Where2comm(RulePolicy):
         own_av, peer_av = available_types(obs)
         req = fused_types(self.feature_types, peer_av)  # (P, T)
         peer_conf = requested_confidence(obs, req)  # (P, H, W)
-        ego = obs["own"].max(axis=0) if self.request else None
+        ego = obs["own"].max(axis=-3)[..., None, :, :] if self.request else None
         mask = where2comm_mask(peer_conf, self.threshold, self.smooth, ego)
         return action(req, np.where(mask, INTERMEDIATE, 0), obs["peer_mask"])

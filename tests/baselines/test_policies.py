@@ -94,3 +94,25 @@ def test_hydracollab_masks_send_features_where_both_are_confident_and_boxes_wher
     reg = regions_from_masks(*adaptive_masks(ego, peer, 0.5))
     assert reg[11, 21] == INTERMEDIATE and reg[21, 81] == LATE
     assert reg[0, 0] == 0 and (reg == INTERMEDIATE).sum() <= 9 + 4 and (reg == LATE).sum() <= 9 + 4
+
+
+@pytest.mark.parametrize("name, params", list(policy_cases()))
+def test_act_batch_equals_the_one_agent_api_on_every_agent_of_every_scene(name, params):
+    cls = baselines.policy_class(name)
+    if not hasattr(cls, "act_batch"):
+        pytest.skip(f"{name}: no batch API (learned or privileged)")
+    over = {**SMALL, "agents": {"per_agent_suites": {"cav_1": ["lidar"], "rsu_0": ["radar"]}}}
+    venv = hc.vector_env("v2xr", num_envs=2, **over)
+    obs, _ = venv.reset(seed=0, options={"episode": [0, 2]})
+    policy = baselines.make(name, feature_types=tuple(venv.config.feature_types), **params)
+    batch = policy.act_batch(obs)
+    assert batch["request"].shape == (2, venv.n_agents, venv.n_peers * venv.n_types)
+    policy.reset(0)
+    for b in range(2):
+        for k, a in enumerate(venv.possible_agents):
+            one = policy.act({a: {key: v[b, k] for key, v in obs.items()}})[a]
+            if name == "random_gate":  # draws per agent in order: only the shapes compare
+                assert one["regions"].shape == batch["regions"][b, k].shape
+                continue
+            assert np.array_equal(np.asarray(one["request"]), batch["request"][b, k]), (name, b, a)
+            assert np.array_equal(one["regions"], batch["regions"][b, k]), (name, b, a)
