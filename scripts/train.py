@@ -154,7 +154,8 @@ class Learner:
         """GAE, then `args.epochs` PPO epochs over minibatches -> (flat batch, per-minibatch loss stats)."""
         with torch.no_grad():
             self.gae(batch)  # (envs, steps): advantages along each env's time axis
-        batch = batch.reshape(-1)
+        # the loss reads this frame's maps only: no minibatch copies of the next frame's
+        batch = batch.exclude(("next", G, "observation")).reshape(-1)
         n = batch.numel()
         stats = []
         for _ in range(args.epochs):
