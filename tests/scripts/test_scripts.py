@@ -63,9 +63,12 @@ def test_evaluate_json_and_demo(tmp_path):
 
 
 def test_bench_json_reports_the_three_rates():
-    res = json.loads(run("scripts/bench.py", "--seconds", "0.5", "--json").stdout)
+    res = json.loads(run("scripts/bench.py", "--seconds", "0.5", "--batched-envs", "3", "--json").stdout)
     for k in ("replay_steps_per_s", "replay_cold_steps_per_s", "live_steps_per_s", "highway_road_steps_per_s"):
         assert res[k] > 0
+    for k in ("batched_steps_per_s", "torchrl_steps_per_s", "pettingzoo_wrapper_steps_per_s", "train_frames_per_s"):
+        assert res[k] > 0
+    assert res["batched_envs"] == 3 and 0 < res["batched_rss_mb"] < 64_000
 
 
 def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_path):
