@@ -22,6 +22,7 @@ ENTRY_POINTS: dict[str, str] = {
     "no_comm": "baselines.no_comm:NoComm",
     "oracle": "baselines.oracle:Oracle",
     "random_gate": "baselines.random_gate:RandomGate",
+    "type_oracle": "baselines.type_oracle:TypeOracle",
     "upper_bound": "baselines.upper_bound:UpperBound",
     "when2com": "baselines.when2com:When2com",
     "where2comm": "baselines.where2comm:Where2comm",

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pareto import LABELS, param_key, read_rows, short
+from pareto import LABELS, gate_label, param_key, read_rows, short
 
 import baselines
 import hydracollab_env as hc
@@ -106,10 +106,14 @@ def jobs_of(presets: list, quick: bool) -> list:
         for gate in (False, True):
             for adaptive in (False, True):
                 jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=gate, adaptive=adaptive)))
+        adaptive = {"cells": "adaptive", "threshold": 0.3}  # the same cells as the rule and the learned gate
         gate_types = (
             [("fixed_gate", {"type": t}) for t in cfg.feature_types]
-            + [("random_gate", {}), ("hydracollab_rule", rule(pre))]
+            + [("random_gate", {})]
+            + [("fixed_gate", {"type": t, **adaptive}) for t in cfg.feature_types]
+            + [("random_gate", adaptive), ("hydracollab_rule", rule(pre))]
             + gates
+            + [("type_oracle", {"gamma": 1.0})]
         )
         jobs += [Job("gate_type", pre, "-", n, p) for n, p in gate_types]
         for lam in lambdas:
@@ -295,8 +299,8 @@ def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
     types = list(make_config(preset).feature_types)
     out += [
         "",
-        "Gate types (fixed and random gates take Where2comm's cells; "
-        "the rule and the learned gate the adaptive masks):",
+        "Gate types (fixed and random gates take Where2comm's cells, or the adaptive masks where stated, "
+        "as the rule and the learned gate do):",
         "",
     ]
     out += [
@@ -304,9 +308,12 @@ def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
         "|---|---|---|" + "---|" * len(types),
     ]
     for r in gate_rows:
-        label = {"fixed_gate": f"fixed: {r['param'].replace('type=', '')}", "random_gate": "random"}.get(
-            r["policy"], f"{r['policy']} {short(r['param'])}"
-        )
+        cells = " (adaptive masks)" if "cells=adaptive" in r["param"] else ""
+        label = {
+            "fixed_gate": f"fixed: {gate_label(r['param'])}",
+            "random_gate": f"random{cells}",
+            "type_oracle": f"type_oracle {short(r['param'])} (privileged: per-frame best type, adaptive masks)",
+        }.get(r["policy"], f"{r['policy']} {short(r['param'])}")
         sel = _sel(r)
         out.append(
             f"| {label} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} | "

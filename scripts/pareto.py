@@ -37,6 +37,18 @@ LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_b
 DEFAULT_POINT = {"where2comm": "threshold=0.3", "hydracollab_rule": "threshold=0.3", "oracle": "iou=0.7"}
 
 
+def privileged(name: str) -> bool:
+    """A policy that reads ground truth (drawn apart, never on the deployable front)."""
+    return name in baselines.available() and bool(getattr(baselines.policy_class(name), "privileged", False))
+
+
+def gate_label(param: str) -> str:
+    """``cells=adaptive,type=lidar`` -> ``lidar (adaptive masks)``; ``type=radar`` -> ``radar``."""
+    prm = dict(p.split("=", 1) for p in param.split(",") if "=" in p)
+    label = prm.get("type", "")
+    return f"{label} (adaptive masks)".strip() if prm.get("cells") == "adaptive" else label
+
+
 def param_key(params: dict) -> str:
     return ",".join(f"{k}={params[k]}" for k in sorted(params)) or "-"
 
@@ -91,26 +103,26 @@ def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
     for k, name in enumerate(names):
         pts = sorted((float(r["comm_log2"]), float(r[y_key]), r["param"]) for r in rows if r["policy"] == name)
         xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-        style = "o-" if len(pts) > 1 and name not in ("fixed_gate",) else "o"
-        ax.plot(xs, ys, style, color=cmap(k % 20), label=LABELS.get(name, name), ms=6, lw=1.2)
-        if name == "fixed_gate":
+        apart = privileged(name)  # privileged: hollow squares, dotted, never on the front
+        marker = "s" if apart else "o"
+        points_only = name in ("fixed_gate", "random_gate")  # variants of one gate, not a sweep
+        style = marker + ("" if len(pts) == 1 or points_only else (":" if apart else "-"))
+        label = LABELS.get(name, name) + (" (privileged)" if apart else "")
+        colour = cmap(k % 20)
+        ax.plot(xs, ys, style, color=colour, mfc="none" if apart else colour, label=label, ms=6, lw=1.2)
+        if points_only:
             for x, y, prm in pts:
-                ax.annotate(
-                    prm.replace("type=", ""),
-                    (x, y),
-                    xytext=(4, -10),
-                    textcoords="offset points",
-                    fontsize=7,
-                    color=cmap(k % 20),
+                text = (
+                    gate_label(prm) if name == "fixed_gate" else "random" + (" (adaptive)" if "adaptive" in prm else "")
                 )
+                ax.annotate(text, (x, y), xytext=(4, -10), textcoords="offset points", fontsize=7, color=colour)
         else:
-            ax.annotate(
-                name, (xs[-1], ys[-1]), xytext=(4, 4), textcoords="offset points", fontsize=8, color=cmap(k % 20)
-            )
-    x = np.array([float(r["comm_log2"]) for r in rows])
-    y = np.array([float(r[y_key]) for r in rows])
+            ax.annotate(name, (xs[-1], ys[-1]), xytext=(4, 4), textcoords="offset points", fontsize=8, color=colour)
+    deployable = [r for r in rows if not privileged(r["policy"])]
+    x = np.array([float(r["comm_log2"]) for r in deployable])
+    y = np.array([float(r[y_key]) for r in deployable])
     f = pareto_front(x, y)
-    ax.step(x[f], y[f], where="post", color="k", ls="--", lw=1, alpha=0.6, label="Pareto front")
+    ax.step(x[f], y[f], where="post", color="k", ls="--", lw=1, alpha=0.6, label="Pareto front (deployable policies)")
     ax.set_xlabel("Comm (log2 bytes per receiver per frame)")
     ax.set_ylabel(y_key.upper().replace("MAP", "mAP (centre distance 0.5 / 1 / 2 / 4 m)"))
     ax.set_title(title, fontsize=10)
@@ -155,20 +167,26 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
             r = pick(name, DEFAULT_POINT.get(name)) or pick(name)
             chosen = [r] if r is not None else []
         for r in chosen:
-            label = LABELS.get(name, name) + (" (privileged)" if name == "oracle" else "")
+            label = LABELS.get(name, name) + (" (privileged)" if privileged(name) else "")
             aps = " | ".join(f"{float(r[n]):.3f}" for n in names_ap)
             bytes_comm = f"{float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f}"
             out.append(f"| {label} | {short(r['param'])} | {aps} | {bytes_comm} |")
-    out += ["", "## Gate-type ablation (cells by Where2comm's rule at lambda = 0.3 unless stated)", ""]
+    out += [
+        "",
+        "## Gate-type ablation (lambda = 0.3; cells by Where2comm's rule, or by the adaptive masks where stated:",
+        "the adaptive-mask rows compare like with like with the rule and the learned gate)",
+        "",
+    ]
     head = (
         f"| Gate | {head_ap.upper().replace('MAP', 'mAP')} | Comm (log2) | "
         + " | ".join(f"sel {t}" for t in feature_types)
         + " |"
     )
     out += [head, "|" + "---|" * (3 + len(feature_types))]
-    gate_rows = [(f"fixed: {r['param'].replace('type=', '')}", r) for r in rows if r["policy"] == "fixed_gate"]
+    gate_rows = [(f"fixed: {gate_label(r['param'])}", r) for r in rows if r["policy"] == "fixed_gate"]
     for name, param, label in (
-        ("random_gate", None, "random"),
+        ("random_gate", "-", "random"),
+        ("random_gate", "cells=adaptive", "random (adaptive masks)"),
         ("hydracollab_rule", "threshold=0.3", "hydracollab_rule (confidence heuristic + adaptive masks)"),
     ):
         r = pick(name, param)
@@ -177,7 +195,7 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
     for name in sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"}):
         for r in rows:
             if r["policy"] == name:
-                gate_rows.append((f"{name} {short(r['param'])}", r))
+                gate_rows.append((f"{name} {short(r['param'])}" + (" (privileged)" if privileged(name) else ""), r))
     for label, r in gate_rows:
         sel = " | ".join(f"{float(r[f'sel_{t}']):.2f}" for t in feature_types)
         out.append(f"| {label} | {float(r[head_ap]):.3f} | {float(r['comm_log2']):.2f} | {sel} |")

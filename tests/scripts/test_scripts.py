@@ -32,7 +32,7 @@ def test_pareto_quick_runs_end_to_end_resumes_and_is_deterministic(tmp_path):
     run("scripts/pareto.py", "--quick", "--out", str(out), "--policies", pols, *TINY)
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert {"policy", "param", "ap@0.3", "ap@0.5", "ap@0.7", "bytes_per_frame", "comm_log2", "frames"} <= set(rows[0])
-    assert len(rows) == 1 + 4 + 3 + 4 + 2
+    assert len(rows) == 1 + 4 + 6 + 4 + 2  # fixed gates: three types on Where2comm's cells, three on the adaptive masks
     assert (out / "pareto.png").stat().st_size > 10_000
     assert "Gate-type ablation" in (out / "tables.md").read_text()
     for r in rows:

@@ -1,0 +1,133 @@
+"""``type_oracle``: PRIVILEGED. The ceiling of any sensor gate on the adaptive masks.
+
+Per receiver and frame it picks, for each live peer, one feature type or nothing,
+maximising the receiver's counterfactual frame objective
+
+    AP@``iou`` of its fused boxes in its region of interest - ``gamma`` * bytes / ``reward.byte_scale``
+
+(on the distance-matched preset, ``uav``, the mean AP at 0.5 / 1 / 2 / 4 m instead)
+(``gamma`` defaults to the env's ``reward.gamma``). Each candidate request is run
+through the env's own delivery, fusion and scoring with the adaptive masks
+(``hydracollab_env.masks.adaptive_regions`` at lambda = ``threshold``, the cells of
+the rule and the learned gate), reading the env's current frame and ground truth.
+
+Search: every uniform choice (each type from every peer that has it; nothing), then
+one greedy pass over the peer slots in order, each slot taking its best option given
+the others; the best candidate seen wins, ties to the cheaper. So it is at least as
+good, per receiver and frame, as every fixed gate on the adaptive masks; it is not
+the joint optimum over all (T + 1)^P combinations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hydracollab_env.comm import deliver_all
+from hydracollab_env.config import V2X_TYPES
+from hydracollab_env.fusion import fuse
+from hydracollab_env.masks import adaptive_regions
+from hydracollab_env.metrics import DISTANCE_THRESHOLDS, frame_ap
+from hydracollab_env.scoring import in_roi
+
+from .protocol import action, available_types
+
+
+class TypeOracle:
+    """Needs the env (``make_for(env, "type_oracle")``); reads its current frame."""
+
+    name = "type_oracle"
+    privileged = True
+
+    def __init__(
+        self,
+        env=None,
+        threshold: float = 0.3,
+        iou: float = 0.7,
+        gamma: float | None = None,
+        feature_types: tuple = V2X_TYPES,
+        seed: int | None = None,
+    ):
+        if env is None:
+            raise ValueError("type_oracle: needs env= (it scores requests on the ground truth; it is privileged)")
+        self.env = env.unwrapped if hasattr(env, "unwrapped") else env
+        self.threshold, self.iou = float(threshold), float(iou)
+        self.gamma = self.env.config.reward.gamma if gamma is None else float(gamma)
+        if self.gamma < 0:
+            raise ValueError(f"type_oracle gamma: must be >= 0, got {gamma}")
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    @classmethod
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
+        return [{"gamma": g} for g in ((1.0,) if quick else (0.25, 1.0, 4.0))]
+
+    def objective(self, agent: int, obs: dict, request: np.ndarray) -> tuple[float, float]:
+        """(objective, bytes) of receiver `agent` asking `request` (P, T) bool with the adaptive masks."""
+        env, state = self.env, self.env.state
+        regions = adaptive_regions(obs, request, self.threshold)
+        cfg = env.config
+        d = deliver_all(state.perception, state.geometry, request[None], regions[None], cfg, receivers=[agent])[0]
+        silent = self._silent()
+        deliveries = [d if k == agent else silent[k] for k in range(len(silent))]
+        boxes = in_roi(fuse(state.perception, state.geometry, deliveries, cfg)[agent], state.perception, agent)
+        thresholds = self.iou if cfg.metric == "iou" else DISTANCE_THRESHOLDS  # the headline: mAP on uav
+        ap = frame_ap(boxes, state.ground_truth[agent], thresholds, cfg.metric)
+        return ap - self.gamma * d.bytes / cfg.reward.byte_scale, d.bytes
+
+    def _silent(self) -> list:
+        """Every receiver's delivery of an empty request this frame (computed once per frame)."""
+        key = (id(self.env.state), self.env.state.frame.index)
+        if getattr(self, "_silent_key", None) != key:
+            p, t, h, w = self.env.n_peers, self.env.n_types, *self.env.grid_shape
+            n = len(self.env.possible_agents)
+            state = self.env.state
+            self._silent_cache = deliver_all(
+                state.perception,
+                state.geometry,
+                np.zeros((n, p, t), dtype=bool),
+                np.zeros((n, p, h, w), dtype=np.int8),
+                self.env.config,
+            )
+            self._silent_key = key
+        return self._silent_cache
+
+    def choose(self, agent: int, obs: dict) -> np.ndarray:
+        """The request (P, T) bool the search above picks for receiver `agent`."""
+        _, peer_av = available_types(obs)
+        peer_av = peer_av & np.asarray(obs["peer_mask"], dtype=bool)[:, None]
+        p, t = peer_av.shape
+        best_req = np.zeros((p, t), dtype=bool)
+        best, best_bytes = self.objective(agent, obs, best_req)
+
+        def consider(req: np.ndarray) -> None:
+            nonlocal best_req, best, best_bytes
+            value, n_bytes = self.objective(agent, obs, req)
+            if value > best or (value == best and n_bytes < best_bytes):
+                best_req, best, best_bytes = req, value, n_bytes
+
+        for k in range(t):  # uniform: type k from every live peer that has it
+            uniform = np.zeros((p, t), dtype=bool)
+            uniform[:, k] = peer_av[:, k]
+            if uniform.any():
+                consider(uniform)
+        for slot in np.nonzero(peer_av.any(axis=1))[0]:  # greedy pass over the slots
+            start = best_req
+            for k in [None] + list(np.nonzero(peer_av[slot])[0]):
+                req = start.copy()
+                req[slot] = False
+                if k is not None:
+                    req[slot, k] = True
+                if not np.array_equal(req, start):
+                    consider(req)
+        return best_req
+
+    def act(self, observations: dict[str, dict]) -> dict[str, dict]:
+        out = {}
+        for i, agent in enumerate(self.env.possible_agents):
+            if agent not in observations:
+                continue
+            obs = observations[agent]
+            req = self.choose(i, obs)
+            out[agent] = action(req, adaptive_regions(obs, req, self.threshold), obs["peer_mask"])
+        return out
