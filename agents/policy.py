@@ -10,6 +10,8 @@ trained with (its checkpoint's ``threshold``).
 ``checkpoint`` is a file or a shipped gate's name (``checkpoints/<preset>/<name>.pt``,
 see :mod:`agents.checkpoint`); without one (and without ``model``) the policy loads
 ``scenario``'s default shipped gate, as ``baselines.make_for(env, "csa_gate")`` does.
+``cells="where2comm"`` takes Where2comm's cells instead (the ablation's "no adaptive
+collaboration" row with the learned gate).
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from baselines.fixed_gate import check_cells, gate_regions
 from baselines.protocol import action
-from hydracollab_env.masks import adaptive_regions
 
 from .checkpoint import default_gate, load, shipped_gates
 from .csa_gate import CSAGate, top_k_choice
@@ -33,14 +35,15 @@ def batch_observations(observations: dict, agents: list) -> tuple:
     return own, peers, mask, avail
 
 
-def env_action(obs: dict, choice: np.ndarray, threshold: float) -> dict:
+def env_action(obs: dict, choice: np.ndarray, threshold: float, cells: str = "adaptive") -> dict:
     """Env actions from gate choices (..., P, T + 1) bool ("nothing" last) for one agent's
-    observation or a batch of them (leading dims ``...``, no loop over samples)."""
+    observation or a batch of them (leading dims ``...``, no loop over samples); the cells
+    by the adaptive masks (the method's) or, for the ablation, by Where2comm's rule."""
     p_n, n_t = np.shape(obs["peers"])[-4:-2]
     avail = np.asarray(obs["available"], dtype=bool).reshape(*np.shape(choice)[:-2], p_n + 1, n_t)[..., 1:, :]
     live = np.asarray(obs["peer_mask"], dtype=bool)
     req = np.asarray(choice, dtype=bool)[..., :n_t] & avail & live[..., None]
-    return action(req, adaptive_regions(obs, req, threshold), obs["peer_mask"])
+    return action(req, gate_regions(obs, req, threshold, cells), obs["peer_mask"])
 
 
 class CSAGatePolicy:
@@ -54,8 +57,10 @@ class CSAGatePolicy:
         model: CSAGate | None = None,
         feature_types: tuple | None = None,
         scenario: str = "v2xr",
+        cells: str = "adaptive",
         seed: int | None = None,
     ):
+        self.cells = check_cells("csa_gate", cells)
         if model is None:
             checkpoint = default_gate(scenario) if checkpoint is None else str(checkpoint)
             model, self.meta = load(checkpoint, {"n_types": len(feature_types)} if feature_types else None)
@@ -91,4 +96,5 @@ class CSAGatePolicy:
         return {a: pick[k].numpy() for k, a in enumerate(agents)}
 
     def act(self, observations: dict) -> dict:
-        return {a: env_action(observations[a], c, self.threshold) for a, c in self.choices(observations).items()}
+        choices = self.choices(observations)
+        return {a: env_action(observations[a], c, self.threshold, self.cells) for a, c in choices.items()}

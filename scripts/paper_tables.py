@@ -103,9 +103,16 @@ def jobs_of(presets: list, quick: bool) -> list:
             ("hydracollab_rule", rule(pre)),
         ]
         jobs += [Job("methods", pre, "-", n, p) for n, p in methods + gates + [("upper_bound", {})]]
-        for gate in (False, True):
-            for adaptive in (False, True):
-                jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=gate, adaptive=adaptive)))
+        # Table V: sensor gating = the learned gate (the preset's default, at this table's lambda);
+        # the crisp rule's gate follows as a labelled extra row pair
+        learned = [("csa_gate", {"checkpoint": c, "threshold": 0.3}) for c in checkpoints(pre)[:1]]
+        for adaptive in (False, True):
+            jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=False, adaptive=adaptive)))
+        for name, params in learned:
+            for cells in ("where2comm", "adaptive"):
+                jobs.append(Job("ablation", pre, "-", name, {**params, "cells": cells}))
+        for adaptive in (False, True):
+            jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=True, adaptive=adaptive)))
         adaptive = {"cells": "adaptive", "threshold": 0.3}  # the same cells as the rule and the learned gate
         gate_types = (
             [("fixed_gate", {"type": t}) for t in cfg.feature_types]
@@ -287,14 +294,22 @@ def hetero_table(rows: list, preset: str, distance: dict) -> list:
 def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
     h = _head(preset)
     out = [
-        f"### Table V: {preset} ablation (lambda = 0.3)",
+        f"### Table V: {preset} ablation (lambda = 0.3 for every row)",
+        "",
+        "Sensor gating is the learned gate (the preset's default shipped gate); without it, every peer's",
+        "fused type (Where2comm's choice). The crisp rule's gate is the extra pair at the end.",
         "",
         f"| sensor gating | adaptive collaboration | {h} | Comm (log2) |",
         "|---|---|---|---|",
     ]
     for r in rows:
-        prm = dict(p.split("=") for p in r["param"].split(","))
-        gate, adaptive = ("yes" if prm.get(k, "True") == "True" else "no" for k in ("gate", "adaptive"))
+        prm = dict(p.split("=", 1) for p in r["param"].split(","))
+        if r["policy"] == "csa_gate":
+            gate, adaptive = "yes (learned gate)", "yes" if prm.get("cells") == "adaptive" else "no"
+        else:
+            on = prm.get("gate", "True") == "True"
+            gate = "yes (crisp rule, extra)" if on else "no"
+            adaptive = "yes" if prm.get("adaptive", "True") == "True" else "no"
         out.append(f"| {gate} | {adaptive} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} |")
     types = list(make_config(preset).feature_types)
     out += [
