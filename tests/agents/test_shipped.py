@@ -59,3 +59,19 @@ def test_a_shipped_gate_matches_where2comms_best_ap_at_half_its_bytes():
     best = max(w2c, key=lambda r: r.ap[0.7])
     gates = [evaluate(env, baselines.make_for(env, "csa_gate", checkpoint=p), 3) for p in SHIPPED]
     assert any(g.ap[0.7] >= best.ap[0.7] and g.bytes_per_frame <= 0.5 * best.bytes_per_frame for g in gates)
+
+
+def test_the_learned_gate_takes_where2comms_cells_for_the_ablation(small_overrides):
+    from baselines.fixed_gate import gated_regions
+
+    env = hc.parallel_env("v2xr", **small_overrides)
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    adaptive = baselines.make_for(env, "csa_gate").act(obs)
+    w2c = baselines.make_for(env, "csa_gate", cells="where2comm").act(obs)
+    for a in env.possible_agents:
+        assert np.array_equal(adaptive[a]["request"], w2c[a]["request"])  # the same choice of types
+        req = np.asarray(w2c[a]["request"]).reshape(env.n_peers, env.n_types).astype(bool)
+        want = gated_regions(obs[a], req, 0.3) * obs[a]["peer_mask"][:, None, None]
+        assert np.array_equal(w2c[a]["regions"], want)
+    with pytest.raises(ValueError, match="cells"):
+        baselines.make_for(env, "csa_gate", cells="all")
