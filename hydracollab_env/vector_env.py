@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .actions import ActionParser
-from .comm import deliver_all
+from .comm import deliver_all, peer_slots
 from .config import Config, make_config
 from .env import HydraCollabEnv
 from .frames import ReplayStore, frame_source
@@ -86,7 +86,8 @@ class VectorEnv:
         self.rngs = [np.random.default_rng() for _ in range(self.num_envs)]
         self.states: list[FrameState | None] = [None] * self.num_envs
         self.steps = np.zeros(self.num_envs, dtype=np.int64)  # steps into each sub-env's episode
-        self._slot_rows = np.array([[i] + self.single._slots[i] for i in range(self.n_agents)])  # (A, P + 1)
+        slots = peer_slots(self.n_agents)
+        self._slot_rows = np.array([[i] + slots[i] for i in range(self.n_agents)])  # (A, P + 1): own row, then slots
         self.last_detections: list = []  # B x A x (K, 6) of the last step
         self.last_gt: list = []  # B x A x (M, 5)
 
@@ -114,7 +115,12 @@ class VectorEnv:
 
     def reset_envs(self, envs: list, seeds: list | None = None, episodes: list | None = None, peers=None) -> None:
         """Start the next episode of the listed sub-envs (seeds / episodes: one per listed env, or None);
-        their peer maps go into rows of `peers` (B, A, P, T, H, W) when given."""
+        their peer maps go into rows of `peers` (B, A, P, T, H, W) when given. A bad episode index is
+        an error before any sub-env changes."""
+        n_eps = self.n_episodes
+        for n, k in enumerate(episodes if episodes is not None else []):
+            if k is not None and not 0 <= int(k) < n_eps:
+                raise ValueError(f"vector_env reset: episode {k} of sub-env {envs[n]}: expected 0..{n_eps - 1}")
         for n, b in enumerate(envs):
             if seeds is not None and seeds[n] is not None:
                 self.rngs[b] = np.random.default_rng(seeds[n])

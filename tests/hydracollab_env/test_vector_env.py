@@ -80,3 +80,12 @@ def test_sub_envs_share_one_scene_bank_and_memo(small_overrides):
     venv.reset(seed=0, options={"episode": 0})
     stores = {id(s.store) for s in venv.sources}
     assert len(stores) == 1 and venv.sources[0].memo_frames == 1  # three sub-envs on one frame: memoised once
+
+
+def test_a_bad_episode_in_a_batched_reset_changes_no_sub_env(small_overrides):
+    venv = hc.vector_env("v2xr", num_envs=2, **small_overrides)
+    venv.reset(seed=0, options={"episode": [0, 1]})
+    before = [(s.episode, s.frame.index) for s in venv.states]
+    with pytest.raises(ValueError, match="episode 9 of sub-env 1"):
+        venv.reset(seed=5, options={"episode": [2, 9]})
+    assert [(s.episode, s.frame.index) for s in venv.states] == before
