@@ -12,6 +12,10 @@ see :mod:`agents.checkpoint`); without one (and without ``model``) the policy lo
 ``scenario``'s default shipped gate, as ``baselines.make_for(env, "csa_gate")`` does.
 ``cells="where2comm"`` takes Where2comm's cells instead (the ablation's "no adaptive
 collaboration" row with the learned gate).
+
+A checkpoint must be made for the env it acts in: its scenario (the ``scenario`` given)
+and, through ``make_for`` (``env_spec``), its feature types, peer slots, grid and top-k;
+a mismatch is a ``CheckpointError`` naming the field, at construction.
 """
 
 from __future__ import annotations
@@ -22,8 +26,10 @@ import torch
 from baselines.fixed_gate import check_cells, gate_regions
 from baselines.protocol import action
 
-from .checkpoint import default_gate, load, shipped_gates
+from .checkpoint import CheckpointError, default_gate, load, shipped_gates
 from .csa_gate import CSAGate, top_k_choice
+
+GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkpoint must share with its env
 
 
 def batch_observations(observations: dict, agents: list) -> tuple:
@@ -58,12 +64,21 @@ class CSAGatePolicy:
         feature_types: tuple | None = None,
         scenario: str = "v2xr",
         cells: str = "adaptive",
+        env_spec: dict | None = None,
         seed: int | None = None,
     ):
         self.cells = check_cells("csa_gate", cells)
         if model is None:
             checkpoint = default_gate(scenario) if checkpoint is None else str(checkpoint)
-            model, self.meta = load(checkpoint, {"n_types": len(feature_types)} if feature_types else None)
+            expect = {"n_types": len(feature_types)} if feature_types else {}
+            expect.update({k: v for k, v in (env_spec or {}).items() if k in GATE_SHAPE})
+            model, self.meta = load(checkpoint, expect or None)
+            made_for = self.meta.get("scenario")
+            if made_for != scenario:
+                raise CheckpointError(
+                    f"checkpoint {checkpoint}: made for scenario {made_for!r}, this env is {scenario!r} "
+                    "(make_for(env, 'csa_gate') passes the env's scenario)"
+                )
         else:
             self.meta = {}
         self.model = model.eval()

@@ -78,14 +78,21 @@ def make(name: str, **params) -> Policy:
 
 
 def make_for(env, name: str, **params) -> Policy:
-    """`make` with what the env tells: its feature types, its scenario (for a policy that
-    takes ``scenario``, e.g. the learned gate's default checkpoint), and the env itself for a
-    privileged policy (one whose class sets ``privileged = True``)."""
+    """`make` with what the env tells: its feature types, its scenario and its shapes (for a
+    policy that takes ``scenario`` / ``env_spec``, e.g. the learned gate: its default checkpoint
+    and the checks that a checkpoint fits), and the env itself for a privileged policy (one
+    whose class sets ``privileged = True``)."""
     cls = policy_class(name)
     config = env.unwrapped.config
     params.setdefault("feature_types", tuple(config.feature_types))
-    if "scenario" in inspect.signature(cls).parameters:
+    accepts = inspect.signature(cls).parameters
+    if "scenario" in accepts:
         params.setdefault("scenario", config.scenario)
+    if "env_spec" in accepts:  # the shapes a learned policy's weights must fit
+        env = env.unwrapped
+        h, w = env.grid_shape
+        spec = {"n_types": env.n_types, "n_peers": env.n_peers, "height": h, "width": w, "top_k": config.gate_top_k}
+        params.setdefault("env_spec", spec)
     if getattr(cls, "privileged", False):
         params.setdefault("env", env)
     return make(name, **params)

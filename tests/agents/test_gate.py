@@ -61,7 +61,7 @@ def saved(tmp_path):
     torch.manual_seed(1)
     gate = CSAGate(CFG)
     path = tmp_path / "g.pt"
-    ckpt.save(path, gate, {"command": "test", "seed": 1})
+    ckpt.save(path, gate, {"command": "test", "seed": 1, "scenario": "v2xr"})
     return gate, path
 
 
@@ -185,3 +185,40 @@ def test_fast_forward_equals_the_reference_on_a_shipped_gate_and_a_real_observat
     allowed = ref > -1e8
     assert torch.equal(allowed, fast > -1e8)
     assert torch.allclose(fast[allowed], ref[allowed], atol=1e-5, rtol=0)
+
+
+def test_regression_a_gate_of_another_preset_is_refused_at_make_for_naming_the_scenario():
+    env = hc.parallel_env("v2xr", **SMALL)
+    with pytest.raises(ckpt.CheckpointError, match="made for n_peers = 1, this env has 4"):
+        baselines.make_for(env, "csa_gate", checkpoint="checkpoints/v2x_radar/gamma_1.pt")
+    with pytest.raises(ckpt.CheckpointError, match="scenario 'uav'"):
+        baselines.make("csa_gate", checkpoint="checkpoints/uav/gamma_1.pt")  # plain make: for v2xr unless told
+    # the same grid and slots, another preset's name: the scenario itself is checked
+    cfg = hc.make_config("v2x_radar")
+    v2xr_env = hc.parallel_env("v2xr", **SMALL)
+    with pytest.raises(ckpt.CheckpointError, match="scenario 'v2xr', this env is 'v2x_radar'"):
+        baselines.make("csa_gate", checkpoint="checkpoints/v2xr/gamma_1.pt", scenario=cfg.scenario)
+    assert baselines.make_for(v2xr_env, "csa_gate").meta["scenario"] == "v2xr"
+
+
+@pytest.mark.parametrize("field, value", [("n_peers", 3), ("height", 64), ("width", 64), ("top_k", 2)])
+def test_regression_a_gate_whose_config_does_not_fit_the_env_is_refused_naming_the_field(tmp_path, field, value):
+    env = hc.parallel_env("v2xr", **SMALL)
+    cfg = {**CFG.to_dict(), field: value}
+    path = tmp_path / "lying.pt"
+    ckpt.save(path, CSAGate(GateConfig(**cfg)), {"command": "test", "seed": 0, "scenario": "v2xr"})
+    with pytest.raises(ckpt.CheckpointError, match=field):
+        baselines.make_for(env, "csa_gate", checkpoint=str(path))
+
+
+def test_regression_last_gt_and_env_state_cannot_be_edited_into_the_memo(small_overrides):
+    env = hc.parallel_env("v2xr", **small_overrides)
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    silent = baselines.make_for(env, "no_comm")
+    _, rew, *_ = env.step(silent.act(obs))
+    for gt in env.last_gt.values():
+        with pytest.raises(ValueError, match="read-only"):
+            gt[:] = 0.0
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    _, again, *_ = env.step(silent.act(obs))
+    assert again == rew
