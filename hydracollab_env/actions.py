@@ -79,7 +79,12 @@ class ActionParser:
 
 def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
     """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""
-    a = np.asarray(value)
+    try:
+        a = np.asarray(value)  # a torch tensor that requires grad, or a ragged list, fails here
+    except (ValueError, TypeError, RuntimeError) as exc:
+        raise ActionError(
+            f"action[{agent!r}][{key!r}]: not convertible to an integer array of shape {shape} ({exc})"
+        ) from None
     if a.shape != shape:
         raise ActionError(f"action[{agent!r}][{key!r}]: expected shape {shape}, got {a.shape}; space {space[key]}")
     kind = a.dtype.kind

@@ -29,6 +29,18 @@ def frame_source(config: Config, store: ReplayStore | None = None) -> FrameSourc
     return ReplaySource(config, store) if config.scene.mode == "replay" else LiveSource(config)
 
 
+def check_episode(episode, n_episodes: int) -> int | None:
+    """`episode` as an index 0..n_episodes-1 (an int, not a bool, float or string) or None; else a
+    ValueError naming ``options['episode']``. Nothing is coerced."""
+    if episode is None:
+        return None
+    if isinstance(episode, (bool, np.bool_)) or not isinstance(episode, (int, np.integer)):
+        raise ValueError(f"reset options['episode']: expected an integer 0..{n_episodes - 1} or None, got {episode!r}")
+    if not 0 <= int(episode) < n_episodes:
+        raise ValueError(f"reset options['episode']: expected 0..{n_episodes - 1}, got {episode}")
+    return int(episode)
+
+
 class ReplayStore:
     """The split's scene bank (loaded on first use) and the memo of frame states, shared by every
     source replaying it (the sub-envs of a vector env): one bank in memory, one memo."""
@@ -54,9 +66,7 @@ class FrameSource:
 
     def start(self, episode: int | None, rng: np.random.Generator) -> FrameState:
         """Frame 0 of `episode` (None: one drawn from `rng`); a bad index is an error before any change."""
-        if episode is not None and not (0 <= int(episode) < self.n_episodes):
-            raise ValueError(f"reset options['episode']: expected 0..{self.n_episodes - 1}, got {episode}")
-        return self._start(episode, rng)
+        return self._start(check_episode(episode, self.n_episodes), rng)
 
     def advance(self) -> FrameState:
         raise NotImplementedError

@@ -31,7 +31,7 @@ from .actions import ActionParser
 from .comm import deliver_all, peer_slots
 from .config import Config, make_config
 from .env import HydraCollabEnv
-from .frames import ReplayStore, frame_source
+from .frames import ReplayStore, check_episode, frame_source
 from .fusion import fuse
 from .scoring import INFO_KEYS, score_batch
 from .state import FrameState
@@ -101,7 +101,7 @@ class VectorEnv:
         envs = list(range(self.num_envs))
         episodes = (options or {}).get("episode")
         if episodes is not None and np.ndim(episodes) == 0:
-            episodes = [int(episodes)] * self.num_envs
+            episodes = [episodes] * self.num_envs
         if episodes is not None and len(episodes) != self.num_envs:
             raise ValueError(f"vector_env reset options['episode']: expected {self.num_envs} episodes, got {episodes}")
         if seed is not None and np.ndim(seed) == 0:
@@ -117,10 +117,11 @@ class VectorEnv:
         """Start the next episode of the listed sub-envs (seeds / episodes: one per listed env, or None);
         their peer maps go into rows of `peers` (B, A, P, T, H, W) when given. A bad episode index is
         an error before any sub-env changes."""
-        n_eps = self.n_episodes
         for n, k in enumerate(episodes if episodes is not None else []):
-            if k is not None and not 0 <= int(k) < n_eps:
-                raise ValueError(f"vector_env reset: episode {k} of sub-env {envs[n]}: expected 0..{n_eps - 1}")
+            try:
+                check_episode(k, self.n_episodes)
+            except ValueError as exc:
+                raise ValueError(f"vector_env reset: episode {k!r} of sub-env {envs[n]}: {exc}") from None
         for n, b in enumerate(envs):
             if seeds is not None and seeds[n] is not None:
                 self.rngs[b] = np.random.default_rng(seeds[n])

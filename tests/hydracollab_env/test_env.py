@@ -226,3 +226,32 @@ def test_replay_cache_changes_nothing_and_is_not_aliased_by_observations():
     again = rollout(cached, 5, {"episode": 1})
     assert cached.source.memo_frames > 0
     assert_same(again, rollout(plain, 5, {"episode": 1}))
+
+
+@pytest.mark.parametrize("bad", ["a", float("nan"), 1.5, True, "3"])
+def test_regression_a_bad_reset_episode_is_refused_naming_it_and_reseeds_nothing(bad):
+    env = make()
+    env.reset(seed=3)
+    state = env._rng.bit_generator.state
+    with pytest.raises(ValueError, match=r"options\['episode'\]"):
+        env.reset(seed=99, options={"episode": bad})
+    assert env._rng.bit_generator.state == state  # the failed reset did not reseed first
+    with pytest.raises(ValueError, match="reset options: expected a dict"):
+        env.reset(seed=99, options="abc")
+    assert env._rng.bit_generator.state == state
+
+
+def test_regression_a_grad_tensor_or_a_ragged_list_as_an_action_is_an_action_error():
+    torch = pytest.importorskip("torch")
+    env = make()
+    env.reset(seed=0)
+    actions = random_actions(env, np.random.default_rng(0))
+    frame = env.frame.index
+    a = env.agents[0]
+    grad = {**actions, a: {**actions[a], "request": torch.ones(actions[a]["request"].shape, requires_grad=True)}}
+    with pytest.raises(ActionError, match=rf"action\['{a}'\]\['request'\]"):
+        env.step(grad)
+    ragged = {**actions, a: {**actions[a], "regions": [[0, 1], [2]]}}
+    with pytest.raises(ActionError, match=rf"action\['{a}'\]\['regions'\]"):
+        env.step(ragged)
+    assert env.frame.index == frame

@@ -86,6 +86,6 @@ def test_a_bad_episode_in_a_batched_reset_changes_no_sub_env(small_overrides):
     venv = hc.vector_env("v2xr", num_envs=2, **small_overrides)
     venv.reset(seed=0, options={"episode": [0, 1]})
     before = [(s.episode, s.frame.index) for s in venv.states]
-    with pytest.raises(ValueError, match="episode 9 of sub-env 1"):
+    with pytest.raises(ValueError, match="episode 9 of sub-env 1: reset options"):
         venv.reset(seed=5, options={"episode": [2, 9]})
     assert [(s.episode, s.frame.index) for s in venv.states] == before
