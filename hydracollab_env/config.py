@@ -38,6 +38,18 @@ def _check(cond: bool, key: str, msg: str) -> None:
         raise ConfigError(f"config {key}: {msg}")
 
 
+def _is_int(v) -> bool:
+    """An integer that is not a bool."""
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_finite(v) -> bool:
+    """A finite real number that is not a bool (and not a string)."""
+    return (
+        isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) and np.isfinite(v)
+    )
+
+
 @dataclass
 class SceneConfig:
     """Traffic simulation (highway-env) and scene banks."""
@@ -91,7 +103,9 @@ class SceneConfig:
         )
         _check(self.replay_cache_frames >= 0, "scene.replay_cache_frames", "must be >= 0")
         _check(
-            set(self.bank_episodes) == {"train", "test"} and all(int(v) >= 1 for v in self.bank_episodes.values()),
+            isinstance(self.bank_episodes, dict)
+            and set(self.bank_episodes) == {"train", "test"}
+            and all(_is_int(v) and v >= 1 for v in self.bank_episodes.values()),
             "scene.bank_episodes",
             f"expected {{'train': n>=1, 'test': n>=1}}, got {self.bank_episodes!r}",
         )
@@ -332,9 +346,13 @@ class CommConfig:
 
     def validate(self) -> None:
         for t, d in self.feature_channels.items():
-            _check(isinstance(d, int) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
-        _check(isinstance(self.box_dim, int) and self.box_dim >= 1, "comm.box_dim", "expected int >= 1")
-        _check(self.budget_bytes is None or self.budget_bytes >= 0, "comm.budget_bytes", "expected None or >= 0")
+            _check(_is_int(d) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
+        _check(_is_int(self.box_dim) and self.box_dim >= 1, "comm.box_dim", f"expected int >= 1, got {self.box_dim!r}")
+        _check(
+            self.budget_bytes is None or (_is_finite(self.budget_bytes) and self.budget_bytes >= 0),
+            "comm.budget_bytes",
+            f"expected None or a finite number of bytes >= 0, got {self.budget_bytes!r}",
+        )
         _check(self.range_m > 0, "comm.range_m", "must be > 0")
         _check(self.fusion in ("sum", "max"), "comm.fusion", f"expected 'sum' or 'max', got {self.fusion!r}")
 
@@ -349,9 +367,13 @@ class RewardConfig:
     baseline: str = "none"  # "none" | "local": subtract the agent's own-sensor AP
 
     def validate(self) -> None:
-        _check(self.gamma >= 0, "reward.gamma", "must be >= 0")
-        _check(self.byte_scale > 0, "reward.byte_scale", "must be > 0")
-        _check(0 < self.iou < 1, "reward.iou", "expected (0, 1)")
+        _check(_is_finite(self.gamma) and self.gamma >= 0, "reward.gamma", f"expected finite >= 0, got {self.gamma!r}")
+        _check(
+            _is_finite(self.byte_scale) and self.byte_scale > 0,
+            "reward.byte_scale",
+            f"expected finite > 0, got {self.byte_scale!r}",
+        )
+        _check(_is_finite(self.iou) and 0 < self.iou < 1, "reward.iou", f"expected (0, 1), got {self.iou!r}")
         _check(
             self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}"
         )
@@ -363,7 +385,7 @@ class EpisodeConfig:
 
     def validate(self) -> None:
         _check(
-            isinstance(self.max_cycles, int) and 1 <= self.max_cycles <= 10_000,
+            _is_int(self.max_cycles) and 1 <= self.max_cycles <= 10_000,
             "episode.max_cycles",
             "expected 1..10000",
         )

@@ -95,7 +95,7 @@ class HydraCollabEnv(ParallelEnv):
         if config is None:
             if max_cycles is not None:
                 overrides = dict(overrides)
-                overrides["episode"] = {**overrides.get("episode", {}), "max_cycles": int(max_cycles)}
+                overrides["episode"] = {**overrides.get("episode", {}), "max_cycles": max_cycles}  # checked there
             config = make_config(scenario, **overrides)
         elif overrides or max_cycles is not None:
             raise ValueError("pass either config= or overrides, not both")

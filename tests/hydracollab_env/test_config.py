@@ -44,3 +44,29 @@ def test_bad_config_names_the_key(overrides, key):
 def test_unknown_scenario():
     with pytest.raises(ConfigError, match="scenario"):
         make_config("mars")
+
+
+@pytest.mark.parametrize(
+    "overrides, key",
+    [
+        ({"reward": {"gamma": float("inf")}}, "reward.gamma"),
+        ({"reward": {"byte_scale": float("nan")}}, "reward.byte_scale"),
+        ({"comm": {"budget_bytes": True}}, "comm.budget_bytes"),
+        ({"comm": {"budget_bytes": "1e5"}}, "comm.budget_bytes"),
+        ({"comm": {"budget_bytes": float("nan")}}, "comm.budget_bytes"),
+        ({"comm": {"feature_channels": {"lidar": True}}}, "comm.feature_channels.lidar"),
+        ({"scene": {"bank_episodes": {"train": 2, "test": 2.5}}}, "scene.bank_episodes"),
+        ({"scene": {"bank_episodes": 3}}, "scene.bank_episodes"),
+    ],
+)
+def test_regression_bad_numbers_are_config_errors_naming_the_key(overrides, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        make_config("v2xr", **overrides)
+
+
+def test_regression_a_fractional_max_cycles_is_refused_not_truncated():
+    import hydracollab_env as hc
+
+    with pytest.raises(ConfigError, match="episode.max_cycles"):
+        hc.parallel_env("v2xr", max_cycles=2.7)
+    assert hc.parallel_env("v2xr", max_cycles=3).config.episode.max_cycles == 3
