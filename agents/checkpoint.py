@@ -100,18 +100,60 @@ def load_blob(checkpoint: str | Path) -> dict:
     return blob
 
 
+#: the largest gate a checkpoint may describe (checked before anything is built from its JSON)
+SIZE_BOUNDS = {"n_types": 16, "n_peers": 32, "height": 1024, "width": 1024, "channels": 256, "heads": 64, "hidden": 256}
+
+
+def gate_config(blob: dict, path) -> GateConfig:
+    """The checkpoint's gate config, checked: JSON, known keys, integer sizes within
+    :data:`SIZE_BOUNDS`, and GateConfig's own rules; else a CheckpointError naming the field."""
+    try:
+        raw = json.loads(blob["gate_config"])
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"checkpoint {path}: gate_config is missing or not JSON ({exc})") from None
+    fields = set(GateConfig.__dataclass_fields__)
+    if not isinstance(raw, dict) or set(raw) - fields:
+        unknown = sorted(set(raw) - fields) if isinstance(raw, dict) else raw
+        raise CheckpointError(f"checkpoint {path}: gate_config has unknown keys {unknown}; expected {sorted(fields)}")
+    for k, v in raw.items():
+        if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= SIZE_BOUNDS.get(k, 64):
+            raise CheckpointError(
+                f"checkpoint {path}: gate_config {k} = {v!r}, expected an int in 1..{SIZE_BOUNDS.get(k, 64)}"
+            )
+    try:
+        return GateConfig(**raw).validate()
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {path}: {exc}") from None
+
+
 def load(path: str | Path, expect: dict | None = None) -> tuple[CSAGate, dict]:
     """(model in eval mode, metadata). `expect` (e.g. {"n_types": 3, "n_peers": 4, ...})
-    must match the checkpoint's gate config, else a CheckpointError names the field."""
+    must match the checkpoint's gate config, else a CheckpointError names the field. The
+    config is checked before the model is built, and the weights (shapes, finite values)
+    before they are loaded."""
     blob = load_blob(path)
-    cfg = GateConfig(**json.loads(blob["gate_config"]))
+    cfg = gate_config(blob, path)
     for k, v in (expect or {}).items():
         if getattr(cfg, k) != v:
             raise CheckpointError(f"checkpoint {path}: made for {k} = {getattr(cfg, k)}, this env has {v}")
-    model = CSAGate(cfg)
     try:
-        model.load_state_dict(blob["state_dict"])
-    except RuntimeError as exc:
-        raise CheckpointError(f"checkpoint {path}: weights do not fit the gate ({exc})") from exc
+        meta = json.loads(blob["meta"])
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"checkpoint {path}: meta is missing or not JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"checkpoint {path}: meta is {type(meta).__name__}, expected a JSON object")
+    model = CSAGate(cfg)
+    state = blob.get("state_dict")
+    want = model.state_dict()
+    if not isinstance(state, dict) or set(state) != set(want):
+        raise CheckpointError(f"checkpoint {path}: weights do not fit the gate (their names differ)")
+    for k, v in state.items():
+        if not isinstance(v, torch.Tensor) or v.shape != want[k].shape:
+            raise CheckpointError(
+                f"checkpoint {path}: weight {k} has shape {getattr(v, 'shape', None)}, expected {tuple(want[k].shape)}"
+            )
+        if not torch.isfinite(v).all():
+            raise CheckpointError(f"checkpoint {path}: weight {k} holds NaN or inf")
+    model.load_state_dict(state)
     model.eval()
-    return model, json.loads(blob["meta"])
+    return model, meta

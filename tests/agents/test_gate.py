@@ -222,3 +222,33 @@ def test_regression_last_gt_and_env_state_cannot_be_edited_into_the_memo(small_o
     obs, _ = env.reset(seed=0, options={"episode": 0})
     _, again, *_ = env.step(silent.act(obs))
     assert again == rew
+
+
+def _forged(tmp_path, saved, edit) -> Path:
+    """A copy of the saved checkpoint with its blob edited by `edit(blob)`."""
+    _, path = saved
+    blob = torch.load(path, weights_only=True)
+    edit(blob)
+    out = tmp_path / "forged.pt"
+    torch.save(blob, out)
+    return out
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda b: b.update(gate_config=json.dumps({**json.loads(b["gate_config"]), "channels": 10**7})), "channels"),
+        (lambda b: b.update(gate_config=json.dumps({**json.loads(b["gate_config"]), "heads": 5})), "heads"),
+        (lambda b: b.update(gate_config=json.dumps({**json.loads(b["gate_config"]), "depth": 3})), "unknown keys"),
+        (lambda b: b.update(gate_config="{not json"), "not JSON"),
+        (lambda b: b.pop("meta"), "meta is missing"),
+        (lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.full((72,), float("nan"))), "NaN"),
+        (lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.zeros(5)), "shape"),
+    ],
+)
+def test_regression_a_malformed_checkpoint_is_a_checkpoint_error_before_anything_big_is_built(
+    tmp_path, saved, edit, message
+):
+    path = _forged(tmp_path, saved, edit)
+    with pytest.raises(ckpt.CheckpointError, match=message):
+        ckpt.load(path)
