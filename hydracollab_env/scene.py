@@ -28,6 +28,7 @@ import json
 import os
 import warnings
 import zipfile
+import zlib
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -279,6 +280,39 @@ class BankError(RuntimeError):
     """A scene bank file is truncated, stale or made with another configuration."""
 
 
+def check_bank_arrays(arrays: dict, n_episodes: int, n_frames: int, n_agents: int, path) -> None:
+    """The arrays of a bank file are those of `n_episodes` x `n_frames` x `n_agents`, with consistent
+    vehicle counts and indices; else a BankError saying what is wrong (the bank is then rebuilt)."""
+    shapes = {
+        "seeds": (n_episodes,),
+        "n_vehicles": (n_episodes,),
+        "agent_vehicle": (n_episodes, n_agents),
+        "agent_pose": (n_episodes, n_frames, n_agents, 3),
+    }
+    for k, shape in shapes.items():
+        if arrays[k].shape != shape:
+            raise BankError(f"scene bank {path}: {k} has shape {arrays[k].shape}, expected {shape}")
+    boxes = arrays["boxes"]
+    if boxes.ndim != 4 or boxes.shape[:2] != (n_episodes, n_frames) or boxes.shape[3] != 5:
+        raise BankError(f"scene bank {path}: boxes has shape {boxes.shape}, expected ({n_episodes}, {n_frames}, N, 5)")
+    n_max = boxes.shape[2]
+    for k in ("heights", "is_truck"):
+        if arrays[k].shape != (n_episodes, n_max):
+            raise BankError(f"scene bank {path}: {k} has shape {arrays[k].shape}, expected {(n_episodes, n_max)}")
+    for k in ("seeds", "n_vehicles", "agent_vehicle"):
+        if arrays[k].dtype.kind not in "iu":
+            raise BankError(f"scene bank {path}: {k} has dtype {arrays[k].dtype}, expected integers")
+    n_veh = arrays["n_vehicles"]
+    if (n_veh < 0).any() or (n_veh > n_max).any():
+        raise BankError(f"scene bank {path}: n_vehicles outside 0..{n_max}: {n_veh.tolist()}")
+    av = arrays["agent_vehicle"]
+    if ((av < -1) | (av >= n_veh[:, None])).any():
+        raise BankError(f"scene bank {path}: agent_vehicle indices outside -1..n_vehicles-1")
+    for k in ("boxes", "heights", "agent_pose"):
+        if arrays[k].dtype.kind != "f" or not np.isfinite(arrays[k]).all():
+            raise BankError(f"scene bank {path}: {k} is not all finite floats")
+
+
 class SceneBank:
     """Episodes of one split, simulated once and replayed (``.npz``, no pickles)."""
 
@@ -361,18 +395,13 @@ class SceneBank:
                     k: z[k]
                     for k in ("seeds", "boxes", "heights", "is_truck", "n_vehicles", "agent_pose", "agent_vehicle")
                 }
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError, zlib.error) as exc:
             raise BankError(f"scene bank {path} is truncated or unreadable ({exc.__class__.__name__}: {exc})") from exc
         if meta != want:
             diff = {k: (meta.get(k), v) for k, v in want.items() if meta.get(k) != v}
             raise BankError(f"scene bank {path} does not match this configuration: (found, expected) {diff}")
-        e_n, f_n = arrays["boxes"].shape[:2]
-        a_n = len(config.agents.names)
-        if e_n != want["n_episodes"] or f_n != want["n_frames"] or arrays["agent_pose"].shape[2] != a_n:
-            raise BankError(
-                f"scene bank {path} has shape {arrays['boxes'].shape}, "
-                f"expected {want['n_episodes']} episodes of {want['n_frames']} frames"
-            )
+        check_bank_arrays(arrays, want["n_episodes"], want["n_frames"], len(config.agents.names), path)
+        e_n = want["n_episodes"]
         episodes = []
         for k in range(e_n):
             n = int(arrays["n_vehicles"][k])

@@ -88,3 +88,36 @@ def test_an_intersection_scene_leaves_highway_traffic_of_the_same_process_unchan
     simulate_episode(LiveScene(make_config("v2x_radar")), 11, 6)  # highway-env writes IDM constants onto the class
     after = simulate_episode(LiveScene(highway), 11, 6)
     assert np.array_equal(before.boxes, after.boxes)
+
+
+def test_regression_a_bank_with_corrupt_compressed_data_is_rebuilt_with_a_warning(cfg):
+    import zipfile
+
+    first = SceneBank.get(cfg, "test", progress=False)
+    path = SceneBank.path_for(cfg, "test")
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as z:  # overwrite the middle of the boxes member's compressed bytes
+        info = z.getinfo("boxes.npy")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra) + 64
+    rng = np.random.default_rng(0)
+    data[start : start + 256] = rng.integers(0, 256, 256, dtype=np.uint8).tobytes()
+    path.write_bytes(bytes(data))
+    with pytest.raises(BankError):
+        SceneBank.load(path, cfg, "test")
+    with pytest.warns(UserWarning, match="rebuilding"):
+        bank = SceneBank.get(cfg, "test", progress=False)
+    assert np.array_equal(bank.episodes[0].boxes, first.episodes[0].boxes)
+
+
+@pytest.mark.parametrize("field", ["agent_vehicle", "n_vehicles"])
+def test_regression_a_valid_npz_with_inconsistent_contents_is_rebuilt(cfg, field):
+    SceneBank.get(cfg, "test", progress=False)
+    path = SceneBank.path_for(cfg, "test")
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays[field] = arrays[field] + 1000  # vehicle indices / counts past the boxes stored
+    np.savez_compressed(path, **arrays)
+    with pytest.raises(BankError, match=field):
+        SceneBank.load(path, cfg, "test")
+    with pytest.warns(UserWarning, match="rebuilding"):
+        assert len(SceneBank.get(cfg, "test", progress=False)) == 2
