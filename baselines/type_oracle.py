@@ -52,6 +52,7 @@ class TypeOracle:
         self.env = env.unwrapped if hasattr(env, "unwrapped") else env
         self.threshold, self.iou = float(threshold), float(iou)
         self.gamma = self.env.config.reward.gamma if gamma is None else float(gamma)
+        self._silent_key, self._silent_cache = None, []  # the empty deliveries of the frame last seen
         if self.gamma < 0:
             raise ValueError(f"type_oracle gamma: must be >= 0, got {gamma}")
 
@@ -78,7 +79,7 @@ class TypeOracle:
     def _silent(self) -> list:
         """Every receiver's delivery of an empty request this frame (computed once per frame)."""
         key = (id(self.env.state), self.env.state.frame.index)
-        if getattr(self, "_silent_key", None) != key:
+        if self._silent_key != key:
             p, t, h, w = self.env.n_peers, self.env.n_types, *self.env.grid_shape
             n = len(self.env.possible_agents)
             state = self.env.state

@@ -60,7 +60,7 @@ class ActionParser:
         lead = (n_envs, len(agents))
         out = []
         for key, shape, high in (("request", self.req_shape, 1), ("regions", self.reg_shape, 2)):
-            a = np.asarray(actions[key])
+            a = _as_array(actions[key], f"actions[{key!r}]", lead + shape)
             if a.shape != lead + shape:
                 raise ActionError(f"actions[{key!r}]: expected shape {lead + shape} (envs, agents, ...), got {a.shape}")
             if a.dtype.kind not in "biu":
@@ -77,14 +77,17 @@ class ActionParser:
         return request, out[1].astype(np.int8, copy=False)
 
 
+def _as_array(value, where: str, shape: tuple) -> np.ndarray:
+    """`value` as a numpy array; a torch tensor that requires grad or a ragged list is an ActionError."""
+    try:
+        return np.asarray(value)
+    except (ValueError, TypeError, RuntimeError) as exc:
+        raise ActionError(f"{where}: not convertible to an integer array of shape {shape} ({exc})") from None
+
+
 def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
     """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""
-    try:
-        a = np.asarray(value)  # a torch tensor that requires grad, or a ragged list, fails here
-    except (ValueError, TypeError, RuntimeError) as exc:
-        raise ActionError(
-            f"action[{agent!r}][{key!r}]: not convertible to an integer array of shape {shape} ({exc})"
-        ) from None
+    a = _as_array(value, f"action[{agent!r}][{key!r}]", shape)
     if a.shape != shape:
         raise ActionError(f"action[{agent!r}][{key!r}]: expected shape {shape}, got {a.shape}; space {space[key]}")
     kind = a.dtype.kind

@@ -72,7 +72,7 @@ from pettingzoo import ParallelEnv
 from .actions import ActionError, ActionParser
 from .comm import deliver_all, peer_slots
 from .config import Config, make_config
-from .frames import check_episode, frame_source
+from .frames import frame_source
 from .fusion import fuse
 from .scene import Frame
 from .scoring import INFO_KEYS, score
@@ -170,10 +170,10 @@ class HydraCollabEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"reset options: expected a dict or None, got {type(options).__name__} {options!r}")
-        episode = check_episode((options or {}).get("episode"), self.n_episodes)  # before anything changes
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        self._state = self.source.start(episode, self._rng)  # only "episode" is read; other keys are ignored
+        rng = self._rng if seed is None else np.random.default_rng(seed)
+        # only "episode" is read (other keys are ignored); a bad one fails here, before anything changes
+        self._state = self.source.start((options or {}).get("episode"), rng)
+        self._rng = rng
         self.agents = list(self.possible_agents)
         self._t = 0
         self.last_detections, self.last_deliveries = {}, {}

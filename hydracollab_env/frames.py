@@ -63,6 +63,7 @@ class FrameSource:
     def __init__(self, config: Config):
         self.config = config
         self.n_episodes = int(config.scene.bank_episodes[config.scene.split])  # the split's size
+        self.maps_out: np.ndarray | None = None  # an (A, P, T, H, W) buffer the next state's peer maps go into
 
     def start(self, episode: int | None, rng: np.random.Generator) -> FrameState:
         """Frame 0 of `episode` (None: one drawn from `rng`); a bad index is an error before any change."""
@@ -70,8 +71,6 @@ class FrameSource:
 
     def advance(self) -> FrameState:
         raise NotImplementedError
-
-    maps_out: np.ndarray | None = None  # an (A, P, T, H, W) buffer the next state's peer maps are written into
 
     def _start(self, episode: int | None, rng: np.random.Generator) -> FrameState:
         raise NotImplementedError

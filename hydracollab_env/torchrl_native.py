@@ -90,13 +90,9 @@ class HydraCollabTorchEnv(EnvBase):
             seed, self._seed = self._seed, None
             self._obs, _ = self.core.reset(seed=seed)
         else:
-            ended = list(np.nonzero(mask)[0])
-            peers = self._obs["peers"].copy()  # the kept rows stay as they were
-            self.core.reset_envs(ended, peers=peers)
-            fresh = self.core.observations(peers)  # rows of the reset envs; others recomputed, then dropped
+            # fresh arrays (the previous ones went out as tensors), the kept rows as they were
             self._obs = {k: v.copy() for k, v in self._obs.items()}
-            for k in fresh:
-                self._obs[k][ended] = fresh[k][ended]
+            self.core.reset_rows(list(np.nonzero(mask)[0]), self._obs)
         zeros = {k: np.zeros((self.core.num_envs, self.core.n_agents)) for k in INFO_KEYS}
         done = np.zeros(self.core.num_envs, dtype=bool)
         return self._tensordict(self._obs, zeros, done, reward=None)

@@ -157,17 +157,20 @@ class VectorEnv:
         infos = dict(scores.infos)
         infos["_final"] = done.copy()
         if done.any() and self.autoreset:
-            ended = np.nonzero(done)[0]
+            ended = list(np.nonzero(done)[0])
             final = {k: np.zeros_like(v) for k, v in obs.items()}
             for k in obs:
                 final[k][ended] = obs[k][ended]
             infos["final_observation"] = final
-            self.reset_envs(list(ended), peers=peers)
-            fresh = self.observations(peers)
-            for k in obs:
-                obs[k][ended] = fresh[k][ended]
+            self.reset_rows(ended, obs)
         truncations = np.repeat(done[:, None], self.n_agents, axis=1)
         return obs, scores.rewards, np.zeros_like(truncations), truncations, infos
+
+    def reset_rows(self, envs: list, obs: dict) -> None:
+        """Start the next episode of the listed sub-envs (drawn from their own generators) and write
+        their rows of `obs` ((B, A, ...) arrays, peer maps included) in place; other rows stay."""
+        self.reset_envs(envs, peers=obs["peers"])
+        self._write_rows(obs, envs)
 
     def close(self) -> None:
         pass
@@ -180,15 +183,25 @@ class VectorEnv:
     def observations(self, peers: np.ndarray) -> dict:
         """Fresh (B, A, ...) observation arrays of the current states; `peers` (B, A, P, T, H, W) already
         holds their peer maps (``reset_envs`` / ``step`` write them there)."""
-        percs = [s.perception for s in self.states]
         n_b, n_a = self.num_envs, self.n_agents
-        return {
-            "own": np.stack([p.type_confidence for p in percs]),
+        h, w = self.grid_shape
+        obs = {
+            "own": np.empty((n_b, n_a, self.n_types, h, w), dtype=np.float32),
             "peers": peers,
-            "peer_mask": np.stack([s.geometry.live for s in self.states]).astype(np.int8),
-            "available": np.stack([p.type_available[self._slot_rows].reshape(n_a, -1) for p in percs]).astype(np.int8),
+            "peer_mask": np.empty((n_b, n_a, self.n_peers), dtype=np.int8),
+            "available": np.empty((n_b, n_a, (self.n_peers + 1) * self.n_types), dtype=np.int8),
             "budget": np.broadcast_to(self.single._budget_obs, (n_b, n_a, 1)).copy(),
         }
+        self._write_rows(obs, range(n_b))
+        return obs
+
+    def _write_rows(self, obs: dict, envs) -> None:
+        """Fill the listed sub-envs' rows of `obs` from their current states (peer maps and budget excepted)."""
+        for b in envs:
+            perc = self.states[b].perception
+            obs["own"][b] = perc.type_confidence
+            obs["peer_mask"][b] = self.states[b].geometry.live
+            obs["available"][b] = perc.type_available[self._slot_rows].reshape(self.n_agents, -1)
 
 
 def vector_env(scenario: str = "v2xr", num_envs: int = 4, **overrides) -> VectorEnv:

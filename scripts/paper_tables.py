@@ -323,10 +323,9 @@ def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
         "|---|---|---|" + "---|" * len(types),
     ]
     for r in gate_rows:
-        cells = " (adaptive masks)" if "cells=adaptive" in r["param"] else ""
         label = {
             "fixed_gate": f"fixed: {gate_label(r['param'])}",
-            "random_gate": f"random{cells}",
+            "random_gate": gate_label(r["param"]),
             "type_oracle": f"type_oracle {short(r['param'])} (privileged: per-frame best type, adaptive masks)",
         }.get(r["policy"], f"{r['policy']} {short(r['param'])}")
         sel = _sel(r)

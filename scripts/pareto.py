@@ -42,10 +42,11 @@ def privileged(name: str) -> bool:
     return name in baselines.available() and bool(getattr(baselines.policy_class(name), "privileged", False))
 
 
-def gate_label(param: str) -> str:
-    """``cells=adaptive,type=lidar`` -> ``lidar (adaptive masks)``; ``type=radar`` -> ``radar``."""
+def gate_label(param: str, untyped: str = "random") -> str:
+    """A fixed or random gate's row label: ``cells=adaptive,type=lidar`` -> ``lidar (adaptive masks)``,
+    ``type=radar`` -> ``radar``, ``cells=adaptive`` -> ``random (adaptive masks)``, ``-`` -> ``random``."""
     prm = dict(p.split("=", 1) for p in param.split(",") if "=" in p)
-    label = prm.get("type", "")
+    label = prm.get("type", untyped)
     return f"{label} (adaptive masks)".strip() if prm.get("cells") == "adaptive" else label
 
 
@@ -112,10 +113,9 @@ def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
         ax.plot(xs, ys, style, color=colour, mfc="none" if apart else colour, label=label, ms=6, lw=1.2)
         if points_only:
             for x, y, prm in pts:
-                text = (
-                    gate_label(prm) if name == "fixed_gate" else "random" + (" (adaptive)" if "adaptive" in prm else "")
+                ax.annotate(
+                    gate_label(prm), (x, y), xytext=(4, -10), textcoords="offset points", fontsize=7, color=colour
                 )
-                ax.annotate(text, (x, y), xytext=(4, -10), textcoords="offset points", fontsize=7, color=colour)
         else:
             ax.annotate(name, (xs[-1], ys[-1]), xytext=(4, 4), textcoords="offset points", fontsize=8, color=colour)
     deployable = [r for r in rows if not privileged(r["policy"])]
@@ -184,14 +184,10 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
     )
     out += [head, "|" + "---|" * (3 + len(feature_types))]
     gate_rows = [(f"fixed: {gate_label(r['param'])}", r) for r in rows if r["policy"] == "fixed_gate"]
-    for name, param, label in (
-        ("random_gate", "-", "random"),
-        ("random_gate", "cells=adaptive", "random (adaptive masks)"),
-        ("hydracollab_rule", "threshold=0.3", "hydracollab_rule (confidence heuristic + adaptive masks)"),
-    ):
-        r = pick(name, param)
-        if r is not None:
-            gate_rows.append((label, r))
+    gate_rows += [(gate_label(r["param"]), r) for r in rows if r["policy"] == "random_gate"]
+    rule = pick("hydracollab_rule", "threshold=0.3")
+    if rule is not None:
+        gate_rows.append(("hydracollab_rule (confidence heuristic + adaptive masks)", rule))
     for name in sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"}):
         for r in rows:
             if r["policy"] == name:
