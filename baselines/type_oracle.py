@@ -7,9 +7,11 @@ maximising the receiver's counterfactual frame objective
 
 (on the distance-matched preset, ``uav``, the mean AP at 0.5 / 1 / 2 / 4 m instead)
 (``gamma`` defaults to the env's ``reward.gamma``). Each candidate request is run
-through the env's own delivery, fusion and scoring with the adaptive masks
+through the env's own two-stage exchange and scoring with the adaptive masks
 (``hydracollab_env.masks.adaptive_regions`` at lambda = ``threshold``, the cells of
-the rule and the learned gate), reading the env's current frame and ground truth.
+the rule and the learned gate), reading the env's current frame and ground truth;
+the other receivers request nothing in the counterfactual, so the peers' late boxes
+are their own detections.
 
 Search: every uniform choice (each type from every peer that has it; nothing), then
 one greedy pass over the peer slots in order, each slot taking its best option given
@@ -22,9 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydracollab_env.comm import deliver_all
 from hydracollab_env.config import V2X_TYPES
-from hydracollab_env.fusion import fuse
+from hydracollab_env.exchange import exchange
 from hydracollab_env.masks import adaptive_regions
 from hydracollab_env.metrics import DISTANCE_THRESHOLDS, frame_ap
 from hydracollab_env.scoring import in_roi
@@ -52,7 +53,6 @@ class TypeOracle:
         self.env = env.unwrapped if hasattr(env, "unwrapped") else env
         self.threshold, self.iou = float(threshold), float(iou)
         self.gamma = self.env.config.reward.gamma if gamma is None else float(gamma)
-        self._silent_key, self._silent_cache = None, []  # the empty deliveries of the frame last seen
         if self.gamma < 0:
             raise ValueError(f"type_oracle gamma: must be >= 0, got {gamma}")
 
@@ -68,30 +68,12 @@ class TypeOracle:
         env, state = self.env, self.env.state
         regions = adaptive_regions(obs, request, self.threshold)
         cfg = env.config
-        d = deliver_all(state.perception, state.geometry, request[None], regions[None], cfg, receivers=[agent])[0]
-        silent = self._silent()
-        deliveries = [d if k == agent else silent[k] for k in range(len(silent))]
-        boxes = in_roi(fuse(state.perception, state.geometry, deliveries, cfg)[agent], state.perception, agent)
+        x = exchange(state.perception, state.geometry, request[None], regions[None], cfg, receivers=[agent])
+        boxes = in_roi(x.fused[agent], state.perception, agent)
         thresholds = self.iou if cfg.metric == "iou" else DISTANCE_THRESHOLDS  # the headline: mAP on uav
         ap = frame_ap(boxes, state.ground_truth[agent], thresholds, cfg.metric)
+        d = x.deliveries[0]
         return ap - self.gamma * d.bytes / cfg.reward.byte_scale, d.bytes
-
-    def _silent(self) -> list:
-        """Every receiver's delivery of an empty request this frame (computed once per frame)."""
-        key = (id(self.env.state), self.env.state.frame.index)
-        if self._silent_key != key:
-            p, t, h, w = self.env.n_peers, self.env.n_types, *self.env.grid_shape
-            n = len(self.env.possible_agents)
-            state = self.env.state
-            self._silent_cache = deliver_all(
-                state.perception,
-                state.geometry,
-                np.zeros((n, p, t), dtype=bool),
-                np.zeros((n, p, h, w), dtype=np.int8),
-                self.env.config,
-            )
-            self._silent_key = key
-        return self._silent_cache
 
     def choose(self, agent: int, obs: dict) -> np.ndarray:
         """The request (P, T) bool the search above picks for receiver `agent`."""

@@ -7,14 +7,21 @@ warping between them is an exact slice copy. Array layout is ``(rows, cols) =
 column ``c`` world x in ``[(ix0 + c)·cell, ...)``.
 
 A feature map has :data:`N_CHANNELS` channels per cell, accumulated from
-detections splatted over the 3x3 cells around their centre:
+detections splatted over the 3x3 cells around their centre with the normalised
+Gaussian weight k of each cell:
 
-``E``  evidence ``-ln(1 - score)·k`` (k the normalised Gaussian splat weight),
-``G``  geometry weight (evidence times the sensor's geometry weight), then
-``G·dx, G·dy, G·l, G·w, G·cos2θ, G·sin2θ`` with ``dx, dy`` the box centre
-relative to the cell centre. Sums of features are sums of evidence and
-evidence-weighted box averages, so fusing two views accumulates confidence:
-confidence ``c = 1 - exp(-E)`` is the noisy-OR of the views' scores.
+``E``   evidence ``-ln(1 - score)·k``;
+``G``   position weight ``k·w_pos``, then ``G·dx, G·dy`` with ``dx, dy`` the box
+        centre relative to the cell centre;
+``GZ``  size weight ``k·w_size``, then ``GZ·l, GZ·w``;
+``GC, GS``  ``k·w_yaw·cos2θ, k·w_yaw·sin2θ``.
+
+``w_pos, w_size, w_yaw`` are each detection's geometry weights (:func:`splat`): the
+inverse variances of its sensor's noise model ("precision" fusion) or its evidence
+times a per-sensor factor ("evidence" fusion; see ``bev.geometry``). Sums of
+features are sums of evidence and weighted box averages, so fusing two views
+accumulates confidence (``c = 1 - exp(-E)`` is the noisy-OR of the views' scores)
+while the box follows the more precise view.
 (The byte model still charges the configured ``D_l`` channels per cell.)
 """
 
@@ -27,8 +34,8 @@ import numpy as np
 
 from .config import BevConfig
 
-N_CHANNELS = 8
-E, G, GX, GY, GL, GW, GC, GS = range(N_CHANNELS)
+N_CHANNELS = 9
+E, G, GX, GY, GZ, GL, GW, GC, GS = range(N_CHANNELS)
 SPLAT_SIGMA_CELLS = 1.0
 
 
@@ -108,9 +115,11 @@ class Splats:
 
 
 def splat(det: np.ndarray, cell: float, geometry_weight: np.ndarray) -> Splats:
-    """Detections (K, 6) world frame, geometry weights (K,) -> their 9·K splat entries."""
+    """Detections (K, 6) world frame, geometry weights (K, 3) [position, size, yaw] (or one
+    weight (K,) for all three) -> their 9·K splat entries."""
     det = np.ascontiguousarray(det, dtype=np.float64)
-    weight = np.ascontiguousarray(np.broadcast_to(np.asarray(geometry_weight, dtype=np.float64), (len(det),)))
+    w = np.asarray(geometry_weight, dtype=np.float64)
+    weight = np.ascontiguousarray(np.broadcast_to(w if w.ndim == 2 else w[..., None], (len(det), 3)))
     row, col, values = _splat_entries(det, float(cell), weight, SPLAT_SIGMA_CELLS)
     return Splats(row, col, np.repeat(np.arange(len(det)), 9), values)
 
@@ -122,7 +131,7 @@ def _splat_entries(det, cell, weight, sigma_cells):
     k_n = det.shape[0]
     row = np.empty(9 * k_n, dtype=np.int64)
     col = np.empty(9 * k_n, dtype=np.int64)
-    values = np.empty((9 * k_n, 8))
+    values = np.empty((9 * k_n, 9))
     d2 = np.empty(9)
     s2 = (sigma_cells * cell) ** 2
     for k in range(k_n):
@@ -140,12 +149,12 @@ def _splat_entries(det, cell, weight, sigma_cells):
             row[m], col[m] = r0 + o // 3 - 1, c0 + o % 3 - 1
             dx = x - (col[m] + 0.5) * cell
             dy = y - (row[m] + 0.5) * cell
-            ev = ev0 * np.exp(-0.5 * (d2[o] - d_min))
-            g = ev * weight[k]
-            values[m, 0], values[m, 1] = ev, g
+            kern = np.exp(-0.5 * (d2[o] - d_min))
+            g, gz, ga = kern * weight[k, 0], kern * weight[k, 1], kern * weight[k, 2]
+            values[m, 0], values[m, 1] = ev0 * kern, g
             values[m, 2], values[m, 3] = g * dx, g * dy
-            values[m, 4], values[m, 5] = g * det[k, 2], g * det[k, 3]
-            values[m, 6], values[m, 7] = g * cos2, g * sin2
+            values[m, 4], values[m, 5], values[m, 6] = gz, gz * det[k, 2], gz * det[k, 3]
+            values[m, 7], values[m, 8] = ga * cos2, ga * sin2
     return row, col, values
 
 
@@ -225,17 +234,17 @@ def accumulate(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHAN
     return out
 
 
-def rasterise(det: np.ndarray, grid: Grid, geometry_weight: float = 1.0) -> np.ndarray:
-    """Detections (K, 6) world frame -> feature map (N_CHANNELS, H, W) float64."""
-    sp = splat(det, grid.cell, np.full(len(det), geometry_weight))
+def rasterise(det: np.ndarray, grid: Grid, geometry_weight: np.ndarray) -> np.ndarray:
+    """Detections (K, 6) world frame, geometry weights (K, 3) -> feature map (N_CHANNELS, H, W) float64."""
+    sp = splat(det, grid.cell, geometry_weight)
     return accumulate(sp, np.zeros(len(sp.row), dtype=np.int64), [grid])[0]
 
 
-def rasterise_reference(det: np.ndarray, grid: Grid, geometry_weight: float = 1.0) -> np.ndarray:
+def rasterise_reference(det: np.ndarray, grid: Grid, geometry_weight: np.ndarray) -> np.ndarray:
     """Plain-loop reference of :func:`rasterise`."""
     out = np.zeros((N_CHANNELS, grid.height, grid.width))
     s2 = (SPLAT_SIGMA_CELLS * grid.cell) ** 2
-    for x, y, length, width, yaw, score in det:
+    for (x, y, length, width, yaw, score), (w_pos, w_size, w_yaw) in zip(det, geometry_weight):
         col = int(np.floor(x / grid.cell)) - grid.ix0
         row = int(np.floor(y / grid.cell)) - grid.iy0
         cells = []
@@ -248,9 +257,20 @@ def rasterise_reference(det: np.ndarray, grid: Grid, geometry_weight: float = 1.
         for r, c, dx, dy, d2 in cells:
             if not (0 <= r < grid.height and 0 <= c < grid.width):
                 continue
-            ev = -np.log(1.0 - score) * np.exp(-0.5 * (d2 - dmin))
-            g = ev * geometry_weight
-            out[:, r, c] += [ev, g, g * dx, g * dy, g * length, g * width, g * np.cos(2 * yaw), g * np.sin(2 * yaw)]
+            kern = np.exp(-0.5 * (d2 - dmin))
+            g, gz, ga = kern * w_pos, kern * w_size, kern * w_yaw
+            ev = -np.log(1.0 - score) * kern
+            out[:, r, c] += [
+                ev,
+                g,
+                g * dx,
+                g * dy,
+                gz,
+                gz * length,
+                gz * width,
+                ga * np.cos(2 * yaw),
+                ga * np.sin(2 * yaw),
+            ]
     return out
 
 

@@ -1,20 +1,23 @@
-"""Messages j -> i and their bytes (the paper's formulas, section V).
+"""Messages j -> i and their bytes (the paper's formulas, section V), in two stages (IV-C).
 
 For receiver i and the peer in slot p (agent j), given i's action:
 
-- intermediate: every requested type l that j carries, in the cells of i's grid
-  marked 2 that also lie in j's grid: ``|I^inter| · D_l · 32/8`` bytes;
-- late: j's own detections (its local output) whose centres fall in cells of i's
-  grid marked 1: ``|O_{j->i}| · D_b · 32/8`` bytes;
+- stage 1, intermediate (:func:`deliver_inter`): every requested type l that j
+  carries, in the cells of i's grid marked 2 that also lie in j's grid:
+  ``|I^inter| · D_l · 32/8`` bytes;
+- stage 2, late (:func:`deliver_late`): the boxes of O_j, j's output after its own
+  intermediate collaboration this frame ("agent i first produces its own
+  perception outputs O_i through intermediate collaboration", IV-C), whose centres
+  fall in cells of i's grid marked 1: ``|O_{j->i}| · D_b · 32/8`` bytes;
 - cells outside j's grid, peers out of comm range and types j lacks carry and
   cost nothing; the ego never pays for itself.
 
-With a budget B, the requested items (one per (peer, type, cell), one per late
-box) are kept in falling sender-confidence order (cell: j's confidence of that
-type there; box: its score) while the running total stays <= B, i.e. the lowest
-confidence items are trimmed first until the message fits. The pre-round
-exchange of confidence maps is reported apart (``bytes_premap``: T_j maps of the
-overlapping cells, float32).
+With a budget B per receiver and frame, stage 1 keeps the requested (peer, type,
+cell) items in falling sender-confidence order (j's confidence of that type there)
+while the running total stays <= B, i.e. the lowest-confidence cells are trimmed
+first; stage 2 then fills what is left of B with late boxes, highest score first.
+The pre-round exchange of confidence maps is reported apart (``bytes_premap``: T_j
+maps of the overlapping cells, float32).
 """
 
 from __future__ import annotations
@@ -141,14 +144,7 @@ class Delivery:
         return self.cells[:, None] & self.types[..., None, None]
 
 
-def deliver(
-    perc: FramePerception, geo: CommGeometry, i: int, request: np.ndarray, regions: np.ndarray, config: Config
-) -> Delivery:
-    """Messages to receiver i. request (P, T) bool, regions (P, H, W) ints in {0, 1, 2}."""
-    return deliver_all(perc, geo, request[None], regions[None], config, receivers=[i])[0]
-
-
-def deliver_all(
+def deliver_inter(
     perc: FramePerception,
     geo: CommGeometry,
     request: np.ndarray,
@@ -156,29 +152,27 @@ def deliver_all(
     config: Config,
     receivers: list | None = None,
 ) -> list:
-    """Messages to each receiver at once. request (R, P, T) bool, regions (R, P, H, W)
-    for the receivers listed (default: every agent, in order)."""
+    """Stage 1: the requested features each receiver gets (no late boxes yet). request (R, P, T)
+    bool, regions (R, P, H, W) for the receivers listed (default: every agent, in order). With a
+    budget, the lowest sender-confidence (peer, type, cell) items are trimmed until the bytes fit."""
     receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
     slots = np.array([geo.slots[i] for i in receivers])  # (R, P)
     live = geo.live[receivers]
-    d_l = np.array([config.comm.feature_channels[t] for t in config.feature_types], dtype=np.float64) * BYTES_PER_FLOAT
-    d_b = float(config.comm.box_dim * BYTES_PER_FLOAT)
+    d_l = feature_bytes(config)
     member = type_members(config)  # (S, T)
     want = request & perc.type_available[slots] & live[..., None]  # (R, P, T)
     cells = (regions == 2) & geo.inside[receivers]  # (R, P, H, W)
     n_cells = np.count_nonzero(cells, axis=(2, 3))  # (R, P)
     n_inter = n_cells[..., None] * want  # (R, P, T)
     sensors = (want[:, :, None, :] & member[None, None]).any(axis=-1) & (n_cells > 0)[..., None]  # (R, P, S)
-    late = _late_boxes(perc, geo, receivers, regions)
-    n_late = np.array([sum(len(b) for b in lk) for lk in late])
     inter_bytes = (n_inter * d_l).sum(axis=(1, 2))
-    requested = inter_bytes + n_late * d_b
     budget = config.comm.budget_bytes
+    n_p = len(geo.slots[0])
     out = []
     for k, i in enumerate(receivers):
-        late_k, trimmed, bytes_inter, sensors_k = late[k], None, float(inter_bytes[k]), sensors[k]
-        if budget is not None and requested[k] > budget:
-            trimmed, late_k = _trim(geo, i, cells[k][:, None] & want[k][..., None, None], late_k, d_l, d_b, budget)
+        trimmed, bytes_inter, sensors_k = None, float(inter_bytes[k]), sensors[k]
+        if budget is not None and bytes_inter > budget:
+            trimmed = _trim_cells(geo, i, cells[k][:, None] & want[k][..., None, None], d_l, budget)
             kept = trimmed.sum(axis=(2, 3))  # (P, T)
             bytes_inter = float((kept * d_l).sum())
             sensors_k = ((kept > 0)[:, None, :] & member[None]).any(axis=-1)
@@ -188,10 +182,10 @@ def deliver_all(
                 types=want[k],
                 member=member,
                 sensors=sensors_k,
-                late=late_k,
+                late=[np.zeros((0, 6)) for _ in range(n_p)],
                 bytes_inter=bytes_inter,
-                bytes_late=float(sum(len(b) for b in late_k) * d_b),
-                bytes_requested=float(requested[k]),
+                bytes_late=0.0,
+                bytes_requested=float(inter_bytes[k]),
                 bytes_premap=float(geo.premap[i]),
                 trimmed=trimmed,
             )
@@ -199,19 +193,58 @@ def deliver_all(
     return out
 
 
-def _late_boxes(perc: FramePerception, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
-    """Per receiver, per slot: the slot's own boxes whose centres lie in cells of the receiver's grid marked 1."""
-    n_a = len(perc.grids)
-    boxes = np.concatenate(perc.local_boxes)
-    bounds = np.cumsum([0] + [len(b) for b in perc.local_boxes]).astype(np.int64)
-    cell = perc.grids[0].cell
+def deliver_late(
+    deliveries: list,
+    outputs: list,
+    perc: FramePerception,
+    geo: CommGeometry,
+    regions: np.ndarray,
+    config: Config,
+    receivers: list | None = None,
+) -> list:
+    """Stage 2: each listed receiver's stage-1 delivery (``deliveries[k]`` of ``receivers[k]``, default
+    every agent) plus the boxes of each peer's output ``outputs[j]`` (A x (K, 6): O_j, after j's own
+    intermediate collaboration, world frame) centred in the receiver's cells marked 1 (regions
+    (R, P, H, W)). With a budget, they get what stage 1 left, highest score first."""
+    receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
+    d_b = float(config.comm.box_dim * BYTES_PER_FLOAT)
+    late = _late_boxes(outputs, perc.grids, geo, receivers, regions)
+    budget = config.comm.budget_bytes
+    out = []
+    for k, d in enumerate(deliveries):
+        late_k = late[k]
+        n_late = sum(len(b) for b in late_k)
+        if budget is not None and d.bytes_inter + n_late * d_b > budget:
+            late_k = _trim_boxes(late_k, d_b, budget - d.bytes_inter)
+        out.append(
+            dataclasses.replace(
+                d,
+                late=late_k,
+                bytes_late=float(sum(len(b) for b in late_k) * d_b),
+                bytes_requested=d.bytes_requested + n_late * d_b,
+            )
+        )
+    return out
+
+
+def feature_bytes(config: Config) -> np.ndarray:
+    """(T,) bytes one cell of each feature type costs: D_l · 32/8."""
+    return np.array([config.comm.feature_channels[t] for t in config.feature_types], dtype=np.float64) * BYTES_PER_FLOAT
+
+
+def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
+    """Per receiver, per slot: the slot agent's boxes of `outputs` centred in cells of the receiver's grid marked 1."""
+    n_a = len(grids)
+    boxes = np.concatenate(outputs)
+    bounds = np.cumsum([0] + [len(b) for b in outputs]).astype(np.int64)
+    cell = grids[0].cell
     idx, cuts = _late_select(
         np.floor(boxes[:, 1] / cell).astype(np.int64),
         np.floor(boxes[:, 0] / cell).astype(np.int64),
         bounds,
         np.array([geo.slots[i] for i in receivers], dtype=np.int64).reshape(len(receivers), -1),
-        np.array([perc.grids[i].iy0 for i in receivers], dtype=np.int64),
-        np.array([perc.grids[i].ix0 for i in receivers], dtype=np.int64),
+        np.array([grids[i].iy0 for i in receivers], dtype=np.int64),
+        np.array([grids[i].ix0 for i in receivers], dtype=np.int64),
         geo.live[receivers],
         np.ascontiguousarray(regions),
     )
@@ -241,23 +274,29 @@ def _late_select(row, col, bounds, slot_agent, iy0, ix0, live, regions):
     return idx[:n], cuts
 
 
-def _trim(geo: CommGeometry, i: int, inter: np.ndarray, late: list, d_l: np.ndarray, d_b: float, budget: float):
-    """Keep the most confident items whose running byte total fits the budget."""
-    pp, tt, rr, cc = np.nonzero(inter)
-    conf = geo.peer_conf[i, pp, tt, rr, cc].astype(np.float64)
-    late_p = np.concatenate([np.full(len(b), p) for p, b in enumerate(late)]).astype(np.int64)
-    late_k = np.concatenate([np.arange(len(b)) for b in late]).astype(np.int64)
-    late_conf = np.concatenate([b[:, 5] for b in late]) if len(late_p) else np.zeros(0)
-    all_conf = np.concatenate([conf, late_conf])
-    cost = np.concatenate([d_l[tt], np.full(len(late_p), d_b)])
-    order = np.argsort(-all_conf, kind="stable")
+def _most_confident(conf: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
+    """Keep mask (K,): the most confident items (conf (K,), bytes cost (K,)) whose running
+    byte total, in falling confidence order, stays within `budget`."""
+    order = np.argsort(-conf, kind="stable")
     fits = np.cumsum(cost[order]) <= budget + 1e-9
-    n_keep = len(order) if fits.all() else int(np.argmin(fits))
     kept = np.zeros(len(order), dtype=bool)
-    kept[order[:n_keep]] = True
-    new_inter = np.zeros_like(inter)
-    k_in = kept[: len(pp)]
-    new_inter[pp[k_in], tt[k_in], rr[k_in], cc[k_in]] = True
-    k_late = kept[len(pp) :]
-    new_late = [b[late_k[(late_p == p) & k_late]] for p, b in enumerate(late)]
-    return new_inter, new_late
+    kept[order[: len(order) if fits.all() else int(np.argmin(fits))]] = True
+    return kept
+
+
+def _trim_cells(geo: CommGeometry, i: int, inter: np.ndarray, d_l: np.ndarray, budget: float) -> np.ndarray:
+    """Receiver i's requested cells inter (P, T, H, W) bool cut to the budget by sender confidence."""
+    pp, tt, rr, cc = np.nonzero(inter)
+    kept = _most_confident(geo.peer_conf[i, pp, tt, rr, cc].astype(np.float64), d_l[tt], budget)
+    out = np.zeros_like(inter)
+    out[pp[kept], tt[kept], rr[kept], cc[kept]] = True
+    return out
+
+
+def _trim_boxes(late: list, d_b: float, budget: float) -> list:
+    """Late boxes P x (K_p, 6) cut to the budget by score."""
+    n = [len(b) for b in late]
+    every = np.concatenate(late)
+    kept = _most_confident(every[:, 5], np.full(len(every), d_b), max(budget, 0.0))
+    cuts = np.cumsum([0] + n)
+    return [b[kept[cuts[p] : cuts[p + 1]]] for p, b in enumerate(late)]

@@ -29,6 +29,9 @@ HEADLINE_METRICS = {"iou": "ap@0.7", "distance": "map"}  # the AP column tables 
 V2X_TYPES = ("lidar", "radar", "lidar+radar")  # feature types of the V2X presets
 
 
+GEOMETRY_WEIGHTINGS = ("precision", "evidence")
+
+
 class ConfigError(ValueError):
     """A configuration key is unknown or its value is impossible."""
 
@@ -213,7 +216,7 @@ class RadarConfig:
     size_noise_m: float = 0.6
     yaw_noise_rad: float = 0.25
     score_max: float = 0.7
-    geometry_weight: float = 0.25  # weight of radar boxes in a fused feature's geometry
+    geometry_weight: float = 0.25  # weight of radar boxes in a fused feature's geometry (bev.geometry = "evidence")
     guardrail_clutter_rate: float = 15.0  # false targets per frame along both guardrails within +-range
     truck_clutter_rate: float = 1.5  # multipath ghosts per detected large vehicle per frame
     clutter_score: tuple = (0.3, 0.75)
@@ -316,6 +319,10 @@ class BevConfig:
     cell_m: float = 0.8
     det_threshold: float = 0.25  # confidence a peak needs to become a box
     nms_iou: float = 0.1
+    # box geometry of summed views: "precision" weights each view by the inverse variance of its
+    # sensor's noise model (position, size, yaw apart); "evidence" by its evidence times the
+    # sensor's geometry_weight (radar 0.25, the first version's operator)
+    geometry: str = "precision"
 
     @property
     def width(self) -> int:  # W: cells along x
@@ -332,6 +339,11 @@ class BevConfig:
             _check(abs(n - round(n)) < 1e-6 and n >= 4, f"bev.{k}", "2*range must be a multiple (>= 4) of cell_m")
         _check(0 < self.det_threshold < 1, "bev.det_threshold", "expected (0, 1)")
         _check(0 < self.nms_iou < 1, "bev.nms_iou", "expected (0, 1)")
+        _check(
+            self.geometry in GEOMETRY_WEIGHTINGS,
+            "bev.geometry",
+            f"expected one of {GEOMETRY_WEIGHTINGS}, got {self.geometry!r}",
+        )
 
 
 @dataclass

@@ -50,7 +50,8 @@ last step are in ``last_gt`` / ``last_detections`` (for dataset-level AP).
 action-independent state: perception, comm geometry, ground truth, own-sensor AP.
 
 Layout of one step (the template; see DESIGN.md): validate (:mod:`actions`) ->
-deliver (:mod:`comm`) -> fuse (:mod:`fusion`) -> score (:mod:`scoring`) -> advance
+the two-stage exchange (:mod:`exchange`: intermediate features, every agent's
+fusion O_j, late boxes of the O_j, merge) -> score (:mod:`scoring`) -> advance
 (:mod:`frames`: replay or live, with the replay memo).
 
 Speed: in replay the action-independent work of a frame (sensing, features,
@@ -70,10 +71,10 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from .actions import ActionError, ActionParser
-from .comm import deliver_all, peer_slots
+from .comm import peer_slots
 from .config import Config, make_config
+from .exchange import exchange
 from .frames import frame_source
-from .fusion import fuse
 from .scene import Frame
 from .scoring import INFO_KEYS, score
 from .state import FrameState
@@ -185,9 +186,9 @@ class HydraCollabEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset() first")
         cfg, state = self.config, self._state
         request, regions = self._actions.parse(actions, self.agents)
-        deliveries = deliver_all(state.perception, state.geometry, request, regions, cfg)
-        fused = fuse(state.perception, state.geometry, deliveries, cfg)
-        scores = score(state, fused, deliveries, self.agents, cfg)
+        frame_exchange = exchange(state.perception, state.geometry, request, regions, cfg)
+        deliveries = frame_exchange.deliveries
+        scores = score(state, frame_exchange.fused, deliveries, self.agents, cfg)
         for i, agent in enumerate(self.agents):
             self.last_detections[agent] = scores.detections[agent]
             self.last_gt[agent] = state.ground_truth[i]

@@ -11,7 +11,10 @@ counted once).
 - ``max`` keeps, per cell, the contributor with the most evidence (F-Cooper's
   max-out fusion).
 
-Then decode (peaks + NMS), add the late boxes received, rotated NMS again.
+Decoding them (peaks + NMS) gives O_i, the receiver's output after its
+intermediate collaboration (:func:`fuse_intermediate`); the late boxes received in
+stage 2 are merged into it with one more rotated NMS (:func:`merge_late`), and
+an agent drops the boxes centred on its own vehicle.
 Everything is batched over receivers and peers.
 """
 
@@ -23,7 +26,8 @@ import numpy as np
 from .bev import CellSums, E, cell_sums
 from .comm import CommGeometry
 from .config import Config
-from .perception import FramePerception, decode
+from .perception import FramePerception, decode, nms_keep
+from .scene import Frame
 
 
 def fused_entries(
@@ -31,10 +35,11 @@ def fused_entries(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Splat entries each receiver fuses: (entry index, receiver position k, contributor: 0 own, 1 + p peer slot p).
 
-    Own entries of every receiver first, then per (receiver, slot) the slot agent's
-    entries whose sensor's features arrive in their cell, each in entry order.
+    ``deliveries[k]`` is what ``receivers[k]`` got. Own entries of every receiver first, then
+    per (receiver, slot) the slot agent's entries whose sensor's features arrive in their
+    cell, each in entry order.
     """
-    ds = [deliveries[i] for i in receivers]
+    ds = list(deliveries)
     n_r = len(ds)
     trimmed_of = np.full(n_r, -1, dtype=np.int64)
     cut = [k for k, d in enumerate(ds) if d.trimmed is not None]
@@ -72,7 +77,7 @@ def fused_entries_reference(
     for k, i in enumerate(receivers):
         out += [(m, k, 0) for m in range(len(perc.entry_agent)) if perc.entry_agent[m] == i]
     for k, i in enumerate(receivers):
-        d, g = deliveries[i], perc.grids[i]
+        d, g = deliveries[k], perc.grids[i]
         inter = d.inter
         for p, j in enumerate(geo.slots[i]):
             for m in range(len(perc.entry_agent)):
@@ -134,26 +139,60 @@ def _max_out(cs: CellSums, n_contrib: int) -> CellSums:
     return CellSums(recv[o], cs.row[o], cs.col[o], cs.values[o], cs.n_slots // n_contrib, cs.height, cs.width)
 
 
-def fuse(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config) -> list:
-    """Fused detections (K_i, 6) of every receiver (world frame, falling score).
+def fuse_intermediate(
+    perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config, receivers: list | None = None
+) -> list:
+    """O_i of every agent (A x (K_i, 6), world frame, falling score): its output after stage 1.
 
-    Each receiver that got anything decodes its own + received entries, adds its
-    late boxes, and one rotated NMS (batched over receivers) settles overlaps.
-    Receivers that got nothing keep their own detections.
+    ``deliveries[k]`` is what ``receivers[k]`` (default: every agent) got; each receiver that
+    got features decodes its own + received entries (peaks + rotated NMS, batched over
+    receivers); every other agent keeps its own detections.
     """
     n_a = len(perc.grids)
+    receivers = list(range(n_a)) if receivers is None else list(receivers)
     out = [perc.local_boxes[i] for i in range(n_a)]
-    touched = [i for i, d in enumerate(deliveries) if d.sensors.any() or any(len(b) for b in d.late)]
-    if not touched:
+    got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
+    if not got:
         return out
+    touched = [receivers[k] for k in got]
     grids = [perc.grids[i] for i in touched]
-    idx, rec, who = fused_entries(perc, geo, touched, deliveries)
+    idx, rec, who = fused_entries(perc, geo, touched, [deliveries[k] for k in got])
     sp = perc.splats.select(idx)
     if config.comm.fusion == "max":
         cs = _max_out(cell_sums(sp, rec * n_a + who, [g for g in grids for _ in range(n_a)]), n_a)
     else:
         cs = cell_sums(sp, rec, grids)
-    late = [np.concatenate(deliveries[i].late) for i in touched]
-    for k, boxes in enumerate(decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou, late)):
+    for k, boxes in enumerate(decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
         out[touched[k]] = boxes
     return out
+
+
+def merge_late(outputs: list, deliveries: list, frame: Frame, config: Config, receivers: list | None = None) -> list:
+    """Final detections of every agent (A x (K_i, 6), falling score): O_i, plus for each receiver
+    ``receivers[k]`` (default every agent) the late boxes of ``deliveries[k]``, settled by one
+    rotated NMS batched over receivers; then each agent drops the boxes centred on its own
+    vehicle (it knows its pose and footprint: peers' views of it are not detections)."""
+    receivers = list(range(len(outputs))) if receivers is None else list(receivers)
+    out = list(outputs)
+    got = [k for k, d in enumerate(deliveries) if any(len(b) for b in d.late)]
+    if got:
+        parts = [np.concatenate([outputs[receivers[k]]] + list(deliveries[k].late)) for k in got]
+        boxes = np.concatenate(parts)
+        group = np.repeat(np.arange(len(parts)), [len(b) for b in parts])
+        order = np.lexsort((-boxes[:, 5], group))  # by receiver, then falling score
+        boxes, group = boxes[order], group[order]
+        keep = nms_keep(boxes, group, config.bev.nms_iou)
+        boxes, group = boxes[keep], group[keep]
+        bounds = np.searchsorted(group, np.arange(len(parts) + 1))
+        for n, k in enumerate(got):
+            out[receivers[k]] = boxes[bounds[n] : bounds[n + 1]]
+    return [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in enumerate(out)]
+
+
+def on_own_vehicle(boxes: np.ndarray, frame: Frame, agent: int) -> np.ndarray:
+    """(K,) bool: box centre (boxes (K, >=2), world frame) inside `agent`'s own vehicle footprint."""
+    x, y, length, width, yaw = frame.boxes[frame.agent_vehicle[agent]]
+    dx, dy = boxes[:, 0] - x, boxes[:, 1] - y
+    along = dx * np.cos(yaw) + dy * np.sin(yaw)
+    across = -dx * np.sin(yaw) + dy * np.cos(yaw)
+    return (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .bev import GC, GL, GS, GW, GX, GY, CellSums, E, G, Grid, Splats, accumulate, cell_sums, confidence, splat
+from .bev import GC, GL, GS, GW, GX, GY, GZ, CellSums, E, G, Grid, Splats, accumulate, cell_sums, confidence, splat
 from .config import SENSOR_KINDS, Config
 from .geometry import box_pair_iou, rotated_iou_reference
 from .scene import Frame, road_layout
-from .sensors import Detections, sense, visibility
+from .sensors import Detections, noise_sigmas, sense, visibility
 
 
 @dataclass
@@ -144,13 +144,18 @@ def _peak_boxes(slot, row, col, values, n_slots, height, width, ix0, iy0, cell, 
     for u in range(slot.shape[0]):
         ev, g = values[u, E], values[u, G]
         c = confidence(ev)
-        if c < threshold or g <= 0 or ev < pad[slot[u], row[u] : row[u] + 3, col[u] : col[u] + 3].max():
+        if (
+            c < threshold
+            or g <= 0
+            or values[u, GZ] <= 0
+            or ev < pad[slot[u], row[u] : row[u] + 3, col[u] : col[u] + 3].max()
+        ):
             continue
         f = values[u]
         boxes[n, 0] = (ix0[slot[u]] + col[u] + 0.5) * cell + f[GX] / g
         boxes[n, 1] = (iy0[slot[u]] + row[u] + 0.5) * cell + f[GY] / g
-        boxes[n, 2] = f[GL] / g
-        boxes[n, 3] = f[GW] / g
+        boxes[n, 2] = f[GL] / f[GZ]
+        boxes[n, 3] = f[GW] / f[GZ]
         boxes[n, 4] = 0.5 * np.arctan2(f[GS], f[GC])
         boxes[n, 5] = c
         owner[n] = slot[u]
@@ -165,7 +170,7 @@ def decode_reference(feature: np.ndarray, grid: Grid, threshold: float) -> np.nd
     for r in range(h):
         for col in range(w):
             e, g = feature[E, r, col], feature[G, r, col]
-            if g <= 0 or 1.0 - np.exp(-e) < threshold:
+            if g <= 0 or feature[GZ, r, col] <= 0 or 1.0 - np.exp(-e) < threshold:
                 continue
             nb = feature[E, max(r - 1, 0) : r + 2, max(col - 1, 0) : col + 2]
             if e < nb.max():
@@ -175,8 +180,8 @@ def decode_reference(feature: np.ndarray, grid: Grid, threshold: float) -> np.nd
                 [
                     (grid.ix0 + col + 0.5) * grid.cell + f[GX] / g,
                     (grid.iy0 + r + 0.5) * grid.cell + f[GY] / g,
-                    f[GL] / g,
-                    f[GW] / g,
+                    f[GL] / f[GZ],
+                    f[GW] / f[GZ],
                     0.5 * np.arctan2(f[GS], f[GC]),
                     1.0 - np.exp(-e),
                 ]
@@ -227,8 +232,7 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
     det = sense(frame, vis, has_sensor, config, heights)
     grids = agent_grids(frame, config)
     n_a, n_t = len(grids), len(config.feature_types)
-    geo = np.where(det.sensor == SENSOR_KINDS.index("radar"), config.sensors.radar.geometry_weight, 1.0)
-    sp = splat(det.boxes, bev.cell_m, geo)
+    sp = splat(det.boxes, bev.cell_m, geometry_weights(det, frame, config, heights))
     e_agent, e_sensor = det.agent[sp.source], det.sensor[sp.source]
     avail = type_table(config)
     # evidence of each available (agent, type): the entries of the type's sensors, summed per cell
@@ -241,6 +245,16 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
     conf = conf.reshape(n_a, n_t, bev.height, bev.width)
     boxes = decode(cell_sums(sp, e_agent, grids), grids, bev.det_threshold, bev.nms_iou)
     return FramePerception(frame, grids, det, sp, e_agent, e_sensor, has_sensor, avail, conf, boxes)
+
+
+def geometry_weights(det: Detections, frame: Frame, config: Config, mount_heights: np.ndarray) -> np.ndarray:
+    """(K, 3) geometry weights [position, size, yaw] of each detection (see ``bev.geometry``):
+    inverse variances of its sensor's noise model (sigmas floored at 1e-3 m / rad, so a noise-free
+    configuration stays finite), or evidence times the sensor's geometry_weight."""
+    if config.bev.geometry == "precision":
+        return np.maximum(noise_sigmas(det, frame, config, mount_heights), 1e-3) ** -2.0
+    factor = np.where(det.sensor == SENSOR_KINDS.index("radar"), config.sensors.radar.geometry_weight, 1.0)
+    return np.repeat((-np.log1p(-det.boxes[:, 5]) * factor)[:, None], 3, axis=1)
 
 
 def type_members(config: Config) -> np.ndarray:

@@ -582,3 +582,31 @@ def _camera_detections(
     keep = seen[src, k] & (fp_slant[src, k] <= reach)
     fp = _clutter_boxes(rng, xy, (0.05, 0.35))
     return [(det, det_agent), (fp[keep], src[keep])]
+
+
+def noise_sigmas(det: Detections, frame: Frame, config: Config, mount_heights: np.ndarray) -> np.ndarray:
+    """(K, 3) each detection's sigmas [position m, size m, yaw rad] from its sensor's noise model at
+    the detection's range from its agent (cameras: slant range from the mount height, position the
+    RMS of the depth and lateral sigmas) in the episode's weather: what the agent knows of its error."""
+    weather = config.scene.weather_of(frame.episode_seed)
+    pose = frame.agent_pose[det.agent]
+    ground = np.hypot(det.boxes[:, 0] - pose[:, 0], det.boxes[:, 1] - pose[:, 1])
+    out = np.empty((len(det.boxes), 3))
+    for s_idx, name in enumerate(SENSOR_KINDS):
+        m = det.sensor == s_idx
+        if not m.any():
+            continue
+        r = ground[m]
+        if name in CAMERAS:
+            p = config.sensors.camera
+            nf = p.weather_noise_factor[weather]
+            slant = np.hypot(r, np.asarray(mount_heights, dtype=np.float64)[det.agent[m]])
+            depth = p.depth_noise_m + p.depth_noise_per_m * slant
+            lateral = p.lateral_noise_m + p.lateral_noise_per_m * slant
+            out[m, 0] = np.sqrt(0.5 * (depth**2 + lateral**2)) * nf
+        else:
+            p = getattr(config.sensors, name)
+            nf = p.weather_noise_factor[weather] if name == "lidar" else 1.0
+            out[m, 0] = (p.pos_noise_m + p.pos_noise_per_m * r) * nf
+        out[m, 1], out[m, 2] = p.size_noise_m * nf, p.yaw_noise_rad * nf
+    return out

@@ -3,7 +3,7 @@
 ``vector_env(scenario, num_envs=B, **overrides)`` returns a :class:`VectorEnv`. Each
 sub-env is the PettingZoo env's scene (same frames, observations, rewards, bytes for the
 same seeds and episodes: a test holds them equal step for step); the step order is the
-env's (validate -> deliver -> fuse -> score -> advance), the scoring one AP pass over
+env's (validate -> exchange -> score -> advance), the scoring one AP pass over
 all B x A agents, and in replay every sub-env reads one scene bank and one memo.
 
 Spaces (``single_observation_space`` / ``single_action_space`` are one agent's, as in
@@ -28,11 +28,11 @@ import numpy as np
 from gymnasium import spaces
 
 from .actions import ActionParser
-from .comm import deliver_all, peer_slots
+from .comm import peer_slots
 from .config import Config, make_config
 from .env import HydraCollabEnv
+from .exchange import exchange
 from .frames import ReplayStore, check_episode, frame_source
-from .fusion import fuse
 from .scoring import INFO_KEYS, score_batch
 from .state import FrameState
 
@@ -140,12 +140,8 @@ class VectorEnv:
                 f"vector_env step(): sub-env(s) {list(ended)} ended their episode; reset_envs them first"
             )
         request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
-        deliveries, fused = [], []
-        for b, s in enumerate(self.states):
-            d = deliver_all(s.perception, s.geometry, request[b], regions[b], cfg)
-            deliveries.append(d)
-            fused.append(fuse(s.perception, s.geometry, d, cfg))
-        scores = score_batch(self.states, fused, deliveries, cfg)
+        frames = [exchange(s.perception, s.geometry, request[b], regions[b], cfg) for b, s in enumerate(self.states)]
+        scores = score_batch(self.states, [x.fused for x in frames], [x.deliveries for x in frames], cfg)
         self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]
         self.steps += 1
         done = self.steps >= cfg.episode.max_cycles

@@ -18,6 +18,7 @@ LAYERS = [
     ["hydracollab_env.scene", "hydracollab_env.sensors", "hydracollab_env.bev"],
     ["hydracollab_env.perception", "hydracollab_env.comm", "hydracollab_env.masks"],
     ["hydracollab_env.fusion"],
+    ["hydracollab_env.exchange"],
     ["hydracollab_env.metrics"],
     ["hydracollab_env.state", "hydracollab_env.scoring", "hydracollab_env.actions", "hydracollab_env.frames"],
     ["hydracollab_env.env", "hydracollab_env.render", "hydracollab_env.evaluation"],

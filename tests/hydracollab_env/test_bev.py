@@ -32,16 +32,18 @@ det = st.tuples(
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(det, min_size=0, max_size=12), st.floats(0.1, 1.0))
-def test_vectorised_rasterise_agrees_with_plain_loop(dets, weight):
+@given(st.lists(st.tuples(det, st.tuples(*[st.floats(0.1, 1e3)] * 3)), min_size=0, max_size=12))
+def test_vectorised_rasterise_agrees_with_plain_loop(views):
     grid = Grid.around(np.array([0.3, 0.1]), make_config("v2xr").bev)
-    d = np.array(dets).reshape(-1, 6)
-    assert np.allclose(rasterise(d, grid, weight), rasterise_reference(d, grid, weight), atol=1e-12)
+    d = np.array([v[0] for v in views]).reshape(-1, 6)
+    weight = np.array([v[1] for v in views]).reshape(-1, 3)
+    got, want = rasterise(d, grid, weight), rasterise_reference(d, grid, weight)
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(want).max(initial=0)))
 
 
 def test_two_weak_views_accumulate_to_a_confident_cell():
     grid = Grid.around(np.array([0.0, 0.0]), make_config("v2xr").bev)
-    one = rasterise(np.array([[10.4, 0.4, 5, 2, 0, 0.2]]), grid)
-    both = one + rasterise(np.array([[10.4, 0.4, 5, 2, 0, 0.2]]), grid)
+    one = rasterise(np.array([[10.4, 0.4, 5, 2, 0, 0.2]]), grid, np.ones((1, 3)))
+    both = one + rasterise(np.array([[10.4, 0.4, 5, 2, 0, 0.2]]), grid, np.ones((1, 3)))
     assert np.isclose(confidence(one[0]).max(), 0.2)
     assert np.isclose(confidence(both[0]).max(), 1 - 0.8**2)  # noisy-OR of the two scores

@@ -6,7 +6,8 @@ from hypothesis import strategies as st
 
 import hydracollab_env as hc
 from hydracollab_env.bev import warp
-from hydracollab_env.comm import comm_geometry, deliver, peer_slots
+from hydracollab_env.comm import comm_geometry, peer_slots
+from hydracollab_env.exchange import exchange
 from hydracollab_env.perception import perceive
 from hydracollab_env.scoring import in_roi
 
@@ -16,6 +17,11 @@ def scene_perception():
     cfg = hc.make_config("v2xr", agents={"per_agent_suites": {"cav_2": ["lidar"]}})
     perc = perceive(live_frame(cfg, 1_000_002, 4), cfg)
     return cfg, perc, comm_geometry(perc, cfg)
+
+
+def deliver(perc, geo, i, request, regions, cfg):
+    """Both stages' messages to receiver i when it alone requests (request (P, T), regions (P, H, W))."""
+    return exchange(perc, geo, request[None], regions[None], cfg, receivers=[i]).deliveries[0]
 
 
 def in_peer_grid(perc, i, j):

@@ -30,6 +30,7 @@ def test_dict_fields_merge_instead_of_replacing():
         ({"scene": {"weather": "snow"}}, "scene.weather"),
         ({"scene": {"test_seed_start": 5}}, "scene.test_seed_start"),
         ({"bev": {"cell_m": 0.7}}, "bev.x_range_m"),
+        ({"bev": {"geometry": "average"}}, "bev.geometry"),
         ({"agents": {"per_agent_suites": {"cav_9": ["lidar"]}}}, "agents.per_agent_suites.cav_9"),
         ({"agents": {"suites": {"cav": ["sonar"], "rsu": ["lidar"]}}}, "agents.suites.cav"),
         ({"episode": {"max_cycles": 2.5}}, "episode.max_cycles"),
