@@ -21,7 +21,7 @@ import numpy as np
 
 CAMERAS = ("cam_front", "cam_rear", "cam_left", "cam_right", "cam_bottom")
 SENSOR_KINDS = ("lidar", "radar") + CAMERAS  # global sensor order: every (A, S) table uses it
-WEATHERS = ("clear", "rain", "fog")
+WEATHERS = ("clear", "rain", "fog", "snow")
 AGENT_KINDS = ("cav", "rsu", "uav")
 ROADS = ("highway", "intersection")
 METRICS = ("iou", "distance")
@@ -30,6 +30,19 @@ V2X_TYPES = ("lidar", "radar", "lidar+radar")  # feature types of the V2X preset
 
 
 GEOMETRY_WEIGHTINGS = ("precision", "evidence")
+
+
+# scene fields that change what sensors see, never the traffic: not part of a bank's key
+SENSING_ONLY_SCENE_FIELDS = (
+    "mode",
+    "split",
+    "cache_dir",
+    "weather",
+    "weather_shares",
+    "barrier_spacing_m",
+    "barrier_length_m",
+    "replay_cache_frames",
+)
 
 
 class ConfigError(ValueError):
@@ -67,7 +80,14 @@ class SceneConfig:
     truck_length_m: float = 8.0
     truck_width_m: float = 2.5
     frame_dt_s: float = 0.1  # one frame = one highway-env road step of this length
-    weather: str = "clear"  # "clear" | "rain" | "fog": degrades lidar and cameras; "mixed": drawn per episode
+    weather: str = "clear"  # one of WEATHERS (degrades lidar and cameras), or "mixed": drawn per episode ...
+    # ... with these shares; the default follows V2X-R, whose evaluation has normal, foggy and snowy
+    # scenes (Huang et al. 2024: every test scene in each of the three conditions), rain not among them
+    weather_shares: dict = field(default_factory=lambda: {"clear": 1 / 3, "rain": 0.0, "fog": 1 / 3, "snow": 1 / 3})
+    # highway noise barriers (concrete walls: radar multipath, sensors.radar.wall_ghost_prob): one
+    # barrier_length_m stretch every barrier_spacing_m, on alternate sides of the road (0: none)
+    barrier_spacing_m: float = 400.0
+    barrier_length_m: float = 150.0
     building_setback_m: float = 7.0  # intersection: corner buildings start this far from the road centre lines
     building_size_m: float = 30.0  # intersection: side of each square corner building
     building_height_m: float = 15.0
@@ -106,6 +126,24 @@ class SceneConfig:
         )
         _check(self.replay_cache_frames >= 0, "scene.replay_cache_frames", "must be >= 0")
         _check(
+            isinstance(self.weather_shares, dict)
+            and set(self.weather_shares) == set(WEATHERS)
+            and all(_is_finite(v) and v >= 0 for v in self.weather_shares.values())
+            and sum(self.weather_shares.values()) > 0,
+            "scene.weather_shares",
+            f"expected a share >= 0 for each of {WEATHERS} (not all 0), got {self.weather_shares!r}",
+        )
+        _check(
+            _is_finite(self.barrier_spacing_m) and self.barrier_spacing_m >= 0,
+            "scene.barrier_spacing_m",
+            "expected a finite spacing >= 0 (0: no barriers)",
+        )
+        _check(
+            _is_finite(self.barrier_length_m) and 0 <= self.barrier_length_m <= self.barrier_spacing_m,
+            "scene.barrier_length_m",
+            "expected a finite length in [0, barrier_spacing_m]",
+        )
+        _check(
             isinstance(self.bank_episodes, dict)
             and set(self.bank_episodes) == {"train", "test"}
             and all(_is_int(v) and v >= 1 for v in self.bank_episodes.values()),
@@ -114,10 +152,13 @@ class SceneConfig:
         )
 
     def weather_of(self, episode_seed: int) -> str:
-        """The episode's weather: the configured one, or for "mixed" one of WEATHERS by seed."""
+        """The episode's weather: the configured one, or for "mixed" one of WEATHERS drawn by seed
+        with ``weather_shares``."""
         if self.weather != "mixed":
             return self.weather
-        return WEATHERS[int(np.random.default_rng([int(episode_seed), 0x3EA]).integers(len(WEATHERS)))]
+        cdf = np.cumsum([self.weather_shares[w] for w in WEATHERS])
+        u = np.random.default_rng([int(episode_seed), 0x3EA]).random() * cdf[-1]
+        return WEATHERS[min(int(np.searchsorted(cdf, u, side="right")), len(WEATHERS) - 1)]
 
     def split_seed_start(self, split: str | None = None) -> int:
         split = split or self.split
@@ -198,8 +239,18 @@ class LidarConfig:
     yaw_noise_rad: float = 0.03
     score_max: float = 0.92
     false_positive_rate: float = 0.2  # per frame, uniform in range
-    weather_range_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 0.7, "fog": 0.4})
-    weather_noise_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 1.6, "fog": 2.5})
+    # weather: attenuation shortens range, scattering adds noise (fog: Bijelic et al. CVPR 2020, about
+    # half the range in moderate fog; snow: Hahner et al. CVPR 2022, attenuation plus returns from
+    # flakes near the sensor, the snow_clutter_* below; rain: Kutila et al. 2018)
+    weather_range_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 0.7, "fog": 0.4, "snow": 0.6})
+    weather_noise_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 1.6, "fog": 2.5, "snow": 1.8})
+    snow_clutter_rate: float = 3.0  # false near-range returns per frame in snow (clustered flakes) ...
+    snow_clutter_range_m: float = 15.0  # ... within this range of the sensor
+    # per-agent condition drawn per episode: a soiled or iced cover blocks part of the beams, which
+    # shortens range and adds noise (the agent's health monitor knows it; fusion weights use it)
+    degraded_prob: float = 0.1
+    degraded_range_factor: float = 0.5
+    degraded_noise_factor: float = 2.0
 
 
 @dataclass
@@ -220,6 +271,11 @@ class RadarConfig:
     guardrail_clutter_rate: float = 15.0  # false targets per frame along both guardrails within +-range
     truck_clutter_rate: float = 1.5  # multipath ghosts per detected large vehicle per frame
     clutter_score: tuple = (0.3, 0.75)
+    # multipath off walls (highway noise barriers, building facades): each detected vehicle casts a
+    # ghost at its mirror image behind each wall within range with this probability (Kraus et al.,
+    # ITSC 2020: ghost targets mirrored behind reflective surfaces), so ghosts depend on where an
+    # agent is and what it sees
+    wall_ghost_prob: float = 0.3
 
 
 @dataclass
@@ -250,8 +306,8 @@ class CameraConfig:
     yaw_noise_rad: float = 0.08
     score_max: float = 0.85
     false_positive_rate: float = 0.5  # per camera per frame, uniform on the road in view
-    weather_range_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 0.8, "fog": 0.5})
-    weather_noise_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 1.3, "fog": 2.0})
+    weather_range_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 0.8, "fog": 0.5, "snow": 0.6})
+    weather_noise_factor: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 1.3, "fog": 2.0, "snow": 1.6})
 
 
 @dataclass
@@ -273,6 +329,16 @@ class SensorsConfig:
             _check(0 < s.score_max < 1, f"sensors.{name}.score_max", "expected (0, 1)")
             for k in ("pos_noise_m", "pos_noise_per_m", "size_noise_m", "yaw_noise_rad"):
                 _check(getattr(s, k) >= 0, f"sensors.{name}.{k}", "must be >= 0")
+        li, ra = self.lidar, self.radar
+        _check(
+            li.snow_clutter_rate >= 0 and li.snow_clutter_range_m > 0,
+            "sensors.lidar.snow_clutter_rate",
+            "rate >= 0, range > 0",
+        )
+        _check(0 <= li.degraded_prob <= 1, "sensors.lidar.degraded_prob", "expected [0, 1]")
+        _check(0 < li.degraded_range_factor <= 1, "sensors.lidar.degraded_range_factor", "expected (0, 1]")
+        _check(li.degraded_noise_factor >= 1, "sensors.lidar.degraded_noise_factor", "expected >= 1")
+        _check(0 <= ra.wall_ghost_prob <= 1, "sensors.radar.wall_ghost_prob", "expected [0, 1]")
         cam = self.camera
         for w in WEATHERS:
             for name, s in (("lidar", self.lidar), ("camera", cam)):
@@ -457,11 +523,7 @@ class Config:
 
     def scene_key(self) -> str:
         """Hash of everything that determines the traffic frames of a bank."""
-        keep = {
-            k: v
-            for k, v in dataclasses.asdict(self.scene).items()
-            if k not in ("mode", "split", "cache_dir", "weather", "replay_cache_frames")
-        }
+        keep = {k: v for k, v in dataclasses.asdict(self.scene).items() if k not in SENSING_ONLY_SCENE_FIELDS}
         keep["agents"] = {
             k: v
             for k, v in dataclasses.asdict(self.agents).items()
@@ -480,7 +542,7 @@ LIDAR_RADAR = {
 def _preset(scenario: str) -> Config:
     """The scenario table of DESIGN.md; every field stays overridable."""
     if scenario == "v2xr":  # V2X-R analog: dense highway, 4 CAVs + 1 RSU
-        return Config(scenario="v2xr", gate_top_k=1, **LIDAR_RADAR)
+        return Config(scenario="v2xr", gate_top_k=1, **LIDAR_RADAR, scene=SceneConfig(weather="mixed"))
     if scenario == "v2x_radar":  # V2X-Radar analog: one CAV approaching an intersection, one RSU at the corner
         return Config(
             scenario="v2x_radar",

@@ -39,6 +39,7 @@ from .atomic import atomic_write
 from .config import Config
 
 BANK_FORMAT_VERSION = 2
+HIGHWAY_BARRIER_SPAN_M = (1000.0, 6000.0)  # noise barriers from x = -1 km to 6 km (where the scenes drive)
 INTERSECTION_ARM_M = 111.0  # highway-env intersection: access length 100 m + outer distance 11 m
 INTERSECTION_HALF_WIDTH_M = 4.0  # one 4 m lane each way
 INTERSECTION_MOUTH_M = 11.0  # road edges stop where the corner kerbs start
@@ -52,6 +53,7 @@ class RoadLayout:
     edges: np.ndarray  # (E, 5) road-edge segments [x0, y0, x1, y1, outward]: outward +1 = left of x0->x1, -1 = right
     buildings: np.ndarray  # (B, 5) static occluders [x, y, length, width, yaw]
     building_heights: np.ndarray  # (B,)
+    walls: np.ndarray  # (W, 5) radar reflectors [x0, y0, x1, y1, outward] (noise barriers, facades), as edges
 
 
 def road_layout(config: Config) -> RoadLayout:
@@ -59,11 +61,19 @@ def road_layout(config: Config) -> RoadLayout:
     if sc.road == "highway":
         far = 1e5
         lo, hi = -2.0, 4.0 * sc.lanes_count - 2.0  # lanes 4 m wide, centres y = 0, 4, ...
+        walls = []
+        if sc.barrier_spacing_m > 0 and sc.barrier_length_m > 0:  # alternate sides, over the scenes' stretch
+            for k, x0 in enumerate(
+                np.arange(-HIGHWAY_BARRIER_SPAN_M[0], HIGHWAY_BARRIER_SPAN_M[1], sc.barrier_spacing_m)
+            ):
+                y, out = (lo - 1.0, -1.0) if k % 2 == 0 else (hi + 1.0, 1.0)  # 1 m beyond the road edge
+                walls.append([x0, y, x0 + sc.barrier_length_m, y, out])
         return RoadLayout(
             areas=np.array([[-far, far, lo, hi]]),
             edges=np.array([[-far, lo, far, lo, -1.0], [-far, hi, far, hi, 1.0]]),
             buildings=np.zeros((0, 5)),
             building_heights=np.zeros(0),
+            walls=np.array(walls, dtype=np.float64).reshape(-1, 5),
         )
     w, arm, mouth = INTERSECTION_HALF_WIDTH_M, INTERSECTION_ARM_M, INTERSECTION_MOUTH_M
     edges = []
@@ -75,11 +85,18 @@ def road_layout(config: Config) -> RoadLayout:
     buildings = np.array(
         [[sx * c, sy * c, sc.building_size_m, sc.building_size_m, 0.0] for sx in (-1, 1) for sy in (-1, 1)]
     )
+    walls = []  # the two facades of each corner building that face the roads (outward: into the building)
+    near, far_side = sc.building_setback_m, sc.building_setback_m + sc.building_size_m
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            walls.append([sx * near, sy * near, sx * near, sy * far_side, sx * sy * -1.0])  # faces the y road
+            walls.append([sx * near, sy * near, sx * far_side, sy * near, sx * sy * 1.0])  # faces the x road
     return RoadLayout(
         areas=np.array([[-w, w, -arm, arm], [-arm, arm, -w, w]]),
         edges=np.array(edges, dtype=np.float64),
         buildings=buildings,
         building_heights=np.full(4, sc.building_height_m),
+        walls=np.array(walls, dtype=np.float64),
     )
 
 

@@ -378,13 +378,14 @@ def _detect(
     frame: Frame,
     p_det: np.ndarray,
     sigma_xy: tuple,
-    size_sigma: float,
-    yaw_sigma: float,
+    size_sigma: np.ndarray,
+    yaw_sigma: np.ndarray,
     score: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Noisy copies of the GT boxes an agent detects. p_det (A, N); sigma_xy: either one
     isotropic sigma (A, N) or ((A, N), (A, N, 2), (A, N), (A, N, 2)) = two sigmas with their
-    ground directions; score (A, N) before noise -> detections (K, 6), agent (K,), target (K,)."""
+    ground directions; size / yaw sigmas one or (A,); score (A, N) before noise -> detections
+    (K, 6), agent (K,), target (K,)."""
     n_a, n = p_det.shape
     u = rng.random((n_a, n))
     z = rng.normal(size=(n_a, n, 6))
@@ -392,6 +393,8 @@ def _detect(
         along = np.broadcast_to(np.array([1.0, 0.0]), (n_a, n, 2))
         sigma_xy = (sigma_xy[0], along, sigma_xy[0], along[..., ::-1])
     s1, d1, s2, d2 = (np.ascontiguousarray(x, dtype=np.float64) for x in sigma_xy)
+    size_sigma = np.ascontiguousarray(np.broadcast_to(size_sigma, (n_a,)), dtype=np.float64)
+    yaw_sigma = np.ascontiguousarray(np.broadcast_to(yaw_sigma, (n_a,)), dtype=np.float64)
     return _noisy_copies(
         frame.boxes, u, z, p_det, s1, d1, s2, d2, size_sigma, yaw_sigma, np.ascontiguousarray(score, dtype=np.float64)
     )
@@ -417,9 +420,9 @@ def _noisy_copies(gt, u, z, p_det, s1, d1, s2, d2, size_sigma, yaw_sigma, score)
             zz = z[a, t]
             det[k, 0] = gt[t, 0] + ((s1[a, t] * zz[0]) * d1[a, t, 0] + (s2[a, t] * zz[1]) * d2[a, t, 0])
             det[k, 1] = gt[t, 1] + ((s1[a, t] * zz[0]) * d1[a, t, 1] + (s2[a, t] * zz[1]) * d2[a, t, 1])
-            det[k, 2] = max(gt[t, 2] + size_sigma * zz[2], 0.5)
-            det[k, 3] = max(gt[t, 3] + 0.5 * size_sigma * zz[3], 0.4)
-            det[k, 4] = gt[t, 4] + yaw_sigma * zz[4]
+            det[k, 2] = max(gt[t, 2] + size_sigma[a] * zz[2], 0.5)
+            det[k, 3] = max(gt[t, 3] + 0.5 * size_sigma[a] * zz[3], 0.4)
+            det[k, 4] = gt[t, 4] + yaw_sigma[a] * zz[4]
             det[k, 5] = min(max(score[a, t] * np.exp(0.15 * zz[5]), 0.02), 0.98)
             agent[k], target[k] = a, t
             k += 1
@@ -477,34 +480,45 @@ def _ranging_terms(
     noise_factor,
     score_max,
 ):
-    """Per (agent, target) (A, N) of a lidar or radar: detection probability (falls with
-    range and hidden fraction, 0 outside the field of view or for agents without the
-    sensor), position noise sigma (m) and score before noise."""
+    """Per (agent, target) (A, N) of a lidar or radar with per-agent reach and noise factor (A,):
+    detection probability (falls with range and hidden fraction, 0 outside the field of view or
+    for agents without the sensor), position noise sigma (m) and score before noise."""
     n_a, n = dist.shape
     p_det, sigma, score = np.empty((n_a, n)), np.empty((n_a, n)), np.empty((n_a, n))
     for a in range(n_a):
         for t in range(n):
-            r = dist[a, t] / reach
+            r = dist[a, t] / reach[a]
             v = visible_term(visible[a, t], min_visible)
             pd = p_max * np.sqrt(v) * min(max(1.0 - r**2, 0.0), 1.0)
             if half_fov < np.inf and not abs((bearing[a, t] - yaw[a] + np.pi) % (2 * np.pi) - np.pi) <= half_fov:
                 pd = 0.0
             p_det[a, t] = pd if carried[a] else 0.0
-            sigma[a, t] = (pos_noise + pos_noise_per_m * dist[a, t]) * noise_factor
+            sigma[a, t] = (pos_noise + pos_noise_per_m * dist[a, t]) * noise_factor[a]
             score[a, t] = score_max * (0.35 + 0.65 * v) * (1.0 - 0.6 * r**2)
     return p_det, sigma, score
+
+
+def lidar_conditions(frame: Frame, config: Config, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per agent (A,): the lidar's range factor and noise factor this episode: the weather's,
+    times the degraded cover's for the agents drawn degraded (by episode seed and agent)."""
+    p = config.sensors.lidar
+    weather = config.scene.weather_of(frame.episode_seed)
+    degraded = np.random.default_rng([int(frame.episode_seed), 0xD15]).random(n_agents) < p.degraded_prob
+    reach = p.weather_range_factor[weather] * np.where(degraded, p.degraded_range_factor, 1.0)
+    noise = p.weather_noise_factor[weather] * np.where(degraded, p.degraded_noise_factor, 1.0)
+    return reach, noise
 
 
 def _ranging_detections(
     rng, frame: Frame, vis: Visibility, carried: np.ndarray, name: str, weather: str, layout: RoadLayout, config: Config
 ) -> list:
-    """Lidar or radar: detections, false positives, radar multipath clutter."""
+    """Lidar or radar: detections, false positives (lidar: snow returns near the sensor), radar
+    multipath clutter (guardrails, ghosts behind trucks, mirror ghosts behind walls)."""
     p = getattr(config.sensors, name)
     n_a = len(carried)
     lidar = name == "lidar"
-    reach_1 = p.range_m * (p.weather_range_factor[weather] if lidar else 1.0)
-    noise_factor = p.weather_noise_factor[weather] if lidar else 1.0
-    reach = np.full(n_a, reach_1)
+    range_factor, noise_factor = lidar_conditions(frame, config, n_a) if lidar else (np.ones(n_a), np.ones(n_a))
+    reach = p.range_m * range_factor
     half_fov = np.deg2rad(p.fov_deg) / 2 if p.fov_deg < 360 else np.inf
     noise = (p.pos_noise_m, p.pos_noise_per_m, noise_factor)
     args = (
@@ -513,7 +527,7 @@ def _ranging_detections(
         vis.visible,
         frame.agent_pose[:, 2].copy(),
         carried,
-        reach_1,
+        reach,
         p.min_visible_fraction,
         p.p_detect_max,
         half_fov,
@@ -524,14 +538,23 @@ def _ranging_detections(
     )
     parts = [(det, det_agent)]
     counts = rng.poisson(p.false_positive_rate if lidar else p.guardrail_clutter_rate, n_a) * carried
-    if lidar:  # spurious returns anywhere on the road
+    if lidar:  # spurious returns anywhere on the road ...
         xy, src = road_points(rng, layout, frame.agent_pose, reach, counts)
         parts.append((_clutter_boxes(rng, xy, (0.05, 0.3)), src))
+        if weather == "snow":  # ... and from snowflakes near the sensor
+            n_snow = rng.poisson(p.snow_clutter_rate, n_a) * carried
+            src = np.repeat(np.arange(n_a), n_snow)
+            r = p.snow_clutter_range_m * np.sqrt(
+                rng.uniform(0.04, 1.0, len(src))
+            )  # uniform on the disc, not on the car
+            phi = rng.uniform(-np.pi, np.pi, len(src))
+            xy = frame.agent_pose[src, :2] + np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+            parts.append((_clutter_boxes(rng, xy, (0.1, 0.45)), src))
         return parts
     # multipath along the road edges ...
     xy, src = edge_points(rng, layout, frame.agent_pose, reach, counts, offset=0.3, spread=0.4)
     parts.append((_clutter_boxes(rng, xy, p.clutter_score), src))
-    # ... and ghosts beyond each detected large vehicle, along the line of sight
+    # ... ghosts beyond each detected large vehicle, along the line of sight ...
     truck = frame.is_truck[det_target]
     ga, gi = det_agent[truck], det_target[truck]
     n_ghost = rng.poisson(p.truck_clutter_rate, len(ga))
@@ -541,7 +564,51 @@ def _ranging_detections(
     pose = frame.agent_pose[ga]
     xy = np.stack([pose[:, 0] + dist * np.cos(bearing), pose[:, 1] + dist * np.sin(bearing)], axis=1)
     parts.append((_clutter_boxes(rng, xy, p.clutter_score), ga))
+    # ... and mirror images of detected vehicles behind walls
+    xy, src = wall_ghosts(
+        rng, layout.walls, frame.agent_pose[det_agent, :2], det[:, :2], det_agent, reach, p.wall_ghost_prob
+    )
+    parts.append((_clutter_boxes(rng, xy, p.clutter_score), src))
     return parts
+
+
+def wall_ghosts(
+    rng: np.random.Generator,
+    walls: np.ndarray,
+    sensor_xy: np.ndarray,
+    target_xy: np.ndarray,
+    agent: np.ndarray,
+    reach: np.ndarray,
+    prob: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Multipath ghosts: each detection k (target_xy (K, 2), seen from sensor_xy (K, 2) by agent (K,))
+    is mirrored across each wall (W, 5) [x0, y0, x1, y1, outward] with probability `prob`, where
+    sensor and target are on the wall's open side, the specular point lies on the wall and the
+    ghost within the agent's reach (A,) -> ghost xy (G, 2), agent (G,). One uniform per (k, wall)."""
+    u = rng.random((len(target_xy), len(walls)))
+    if not len(walls) or not len(target_xy):
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    p0, p1 = walls[None, :, 0:2], walls[None, :, 2:4]
+    length = np.linalg.norm(p1 - p0, axis=-1)
+    d = (p1 - p0) / length[..., None]
+    n_left = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    s_a = ((sensor_xy[:, None] - p0) * n_left).sum(-1)  # signed distances from the wall line, (K, W)
+    s_t = ((target_xy[:, None] - p0) * n_left).sum(-1)
+    ghost = target_xy[:, None] - 2.0 * s_t[..., None] * n_left
+    denom = s_a + s_t  # the ray sensor -> ghost crosses the line at sensor + lam (ghost - sensor)
+    lam = np.divide(s_a, denom, out=np.zeros_like(s_a), where=denom != 0)
+    hit = sensor_xy[:, None] + lam[..., None] * (ghost - sensor_xy[:, None])
+    tau = ((hit - p0) * d).sum(-1)
+    ok = (
+        (s_a * walls[None, :, 4] < 0)  # both on the open (road) side
+        & (s_t * walls[None, :, 4] < 0)
+        & (tau >= 0)
+        & (tau <= length)
+        & (np.linalg.norm(ghost - sensor_xy[:, None], axis=-1) <= reach[agent][:, None])
+        & (u < prob)
+    )
+    k, w = np.nonzero(ok)
+    return ghost[k, w], agent[k]
 
 
 def _camera_detections(
@@ -587,7 +654,8 @@ def _camera_detections(
 def noise_sigmas(det: Detections, frame: Frame, config: Config, mount_heights: np.ndarray) -> np.ndarray:
     """(K, 3) each detection's sigmas [position m, size m, yaw rad] from its sensor's noise model at
     the detection's range from its agent (cameras: slant range from the mount height, position the
-    RMS of the depth and lateral sigmas) in the episode's weather: what the agent knows of its error."""
+    RMS of the depth and lateral sigmas) in the episode's weather and the agent's lidar condition:
+    what the agent knows of its error."""
     weather = config.scene.weather_of(frame.episode_seed)
     pose = frame.agent_pose[det.agent]
     ground = np.hypot(det.boxes[:, 0] - pose[:, 0], det.boxes[:, 1] - pose[:, 1])
@@ -606,7 +674,7 @@ def noise_sigmas(det: Detections, frame: Frame, config: Config, mount_heights: n
             out[m, 0] = np.sqrt(0.5 * (depth**2 + lateral**2)) * nf
         else:
             p = getattr(config.sensors, name)
-            nf = p.weather_noise_factor[weather] if name == "lidar" else 1.0
+            nf = lidar_conditions(frame, config, len(frame.agent_pose))[1][det.agent[m]] if name == "lidar" else 1.0
             out[m, 0] = (p.pos_noise_m + p.pos_noise_per_m * r) * nf
         out[m, 1], out[m, 2] = p.size_noise_m * nf, p.yaw_noise_rad * nf
     return out

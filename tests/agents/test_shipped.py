@@ -54,9 +54,10 @@ def test_a_checkpoint_that_is_neither_a_file_nor_shipped_names_itself():
 
 @pytest.mark.slow
 def test_a_shipped_gate_comes_within_three_points_of_where2comms_best_ap_at_a_tenth_of_its_bytes():
-    # since the two-stage exchange Where2comm's dense intermediate fusion leads (3 episodes: best
-    # 0.922 at 144 kB, gamma_1 0.897 at 8.6 kB); the paper's "equal AP at half the bytes" fails here
-    env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test"})
+    # in clear weather (where these gates were trained): since the two-stage exchange Where2comm's
+    # dense intermediate fusion leads (3 episodes: best 0.922 at 144 kB, gamma_1 0.897 at 8.6 kB);
+    # the paper's "equal AP at half the bytes" fails here
+    env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test", "weather": "clear"})
     w2c = [evaluate(env, baselines.make_for(env, "where2comm", threshold=t), 3) for t in (0.1, 0.3)]
     best = max(w2c, key=lambda r: r.ap[0.7])
     gates = [evaluate(env, baselines.make_for(env, "csa_gate", checkpoint=p), 3) for p in SHIPPED]

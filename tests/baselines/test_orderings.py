@@ -1,4 +1,5 @@
-"""The ordering of the paper's comparison and ablation, on the v2xr test split (quick sweep setting)."""
+"""The ordering of the paper's comparison and ablation, on the v2xr test split (quick sweep setting):
+in clear weather (the first version's setting), and the gate order under v2xr's default mixed weather."""
 
 import pytest
 
@@ -9,7 +10,7 @@ from hydracollab_env.evaluation import evaluate
 
 @pytest.fixture(scope="module")
 def res():
-    env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test"})
+    env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test", "weather": "clear"})
     points = {
         "no_comm": ("no_comm", {}),
         "upper": ("upper_bound", {}),
@@ -67,3 +68,18 @@ def test_oracle_is_not_dominated_by_any_policy(res):
         assert not (r.ap[0.7] > o.ap[0.7] and r.bytes_per_frame <= o.bytes_per_frame), k
         if r.bytes_per_frame <= 10_000:
             assert o.ap[0.7] >= r.ap[0.7], k
+
+
+@pytest.mark.slow
+def test_under_mixed_weather_the_gate_order_on_adaptive_masks_is_the_papers():
+    """V2X-R's conditions (clear, fog, snow per episode), all 8 test episodes (3 snow, 2 fog, 3 clear),
+    adaptive masks for every gate: lidar+radar > lidar > random > radar (measured 0.660 > 0.626 >
+    0.601 > 0.432), as the paper's 82.32 > 79.36 > 65.79 > 4.02."""
+    env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test"})
+    assert env.unwrapped.config.scene.weather == "mixed"
+    ap = {
+        t: evaluate(env, baselines.make_for(env, "fixed_gate", type=t, cells="adaptive"), 8).ap[0.7]
+        for t in ("lidar+radar", "lidar", "radar")
+    }
+    ap["random"] = evaluate(env, baselines.make_for(env, "random_gate", cells="adaptive", seed=0), 8).ap[0.7]
+    assert ap["lidar+radar"] > ap["lidar"] > ap["random"] > ap["radar"], ap

@@ -111,11 +111,11 @@ def test_uav_upper_bound_above_gate_at_least_where2comm_above_lower_bound(uav):
 @pytest.fixture(scope="module")
 def hetero():
     names = hc.make_config("v2xr").agents.names
-    env = replay("v2xr")
+    env = replay("v2xr", scene={"weather": "clear"})  # suites apart from weather
     out = {("-", "full"): evaluate(env, baselines.make_for(env, "hydracollab_rule"), 2, receivers=["cav_0"])}
     for agent in names:
         for sensor in ("lidar", "radar"):
-            env = replay("v2xr", agents={"per_agent_suites": {agent: [sensor]}})
+            env = replay("v2xr", scene={"weather": "clear"}, agents={"per_agent_suites": {agent: [sensor]}})
             out[(agent, sensor)] = evaluate(env, baselines.make_for(env, "hydracollab_rule"), 2, receivers=["cav_0"])
     env = replay("v2xr")
     silent = baselines.make_for(env, "no_comm")

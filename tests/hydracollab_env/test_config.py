@@ -27,7 +27,7 @@ def test_dict_fields_merge_instead_of_replacing():
         ({"reward": {"gamma": -1}}, "reward.gamma"),
         ({"reward": {"iou": 1.5}}, "reward.iou"),
         ({"scene": {"mode": "dream"}}, "scene.mode"),
-        ({"scene": {"weather": "snow"}}, "scene.weather"),
+        ({"scene": {"weather": "hail"}}, "scene.weather"),
         ({"scene": {"test_seed_start": 5}}, "scene.test_seed_start"),
         ({"bev": {"cell_m": 0.7}}, "bev.x_range_m"),
         ({"bev": {"geometry": "average"}}, "bev.geometry"),

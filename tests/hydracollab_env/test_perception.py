@@ -21,7 +21,7 @@ from hydracollab_env.perception import (
     perceive,
 )
 
-P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0}
+P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0, "degraded_prob": 0.0}
 
 
 def test_sparse_decoder_agrees_with_dense_plain_loop_on_real_frames():
@@ -76,6 +76,7 @@ def test_grouped_nms_equals_nms_of_each_group_alone():
 def _pair_config(**sensors):
     return make_config(
         "v2xr",
+        scene={"weather": "clear"},
         agents={"n_cav": 2, "n_rsu": 0, "suites": {"cav": ["lidar"], "rsu": ["lidar"]}},
         sensors={"lidar": {**P_ALL, **sensors}},
     )
@@ -122,6 +123,7 @@ def test_late_boxes_are_the_senders_output_after_its_intermediate_fusion():
     # agent 0 senses nothing and asks agent 1 for its late boxes everywhere
     cfg = make_config(
         "v2xr",
+        scene={"weather": "clear"},
         agents={
             "n_cav": 3,
             "n_rsu": 0,
@@ -169,6 +171,7 @@ def test_an_agent_drops_peers_views_of_its_own_vehicle(regions_value):
 def test_max_fusion_does_not_accumulate_evidence():
     cfg = make_config(
         "v2xr",
+        scene={"weather": "clear"},
         agents={"n_cav": 2, "n_rsu": 0, "suites": {"cav": ["lidar"], "rsu": ["lidar"]}},
         sensors={"lidar": {**P_ALL, "score_max": 0.2, "pos_noise_m": 0.0, "pos_noise_per_m": 0.0}},
         comm={"fusion": "max"},

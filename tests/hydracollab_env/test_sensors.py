@@ -14,9 +14,11 @@ from hydracollab_env.sensors import (
     _edge_windows,
     _noisy_copies,
     _ranging_terms,
+    lidar_conditions,
     sense,
     visibility,
     visibility_reference,
+    wall_ghosts,
 )
 
 
@@ -74,7 +76,7 @@ def test_compiled_noisy_copies_agree_with_plain_formula():
     s1, s2 = rng.random((n_a, n)), rng.random((n_a, n))
     d1 = rng.normal(size=(n_a, n, 2))
     d2 = rng.normal(size=(n_a, n, 2))
-    det, agent, target = _noisy_copies(gt, u, z, p_det, s1, d1, s2, d2, 0.2, 0.05, score)
+    det, agent, target = _noisy_copies(gt, u, z, p_det, s1, d1, s2, d2, np.full(n_a, 0.2), np.full(n_a, 0.05), score)
     want = []
     for a in range(n_a):
         for t in range(n):
@@ -95,16 +97,17 @@ def test_compiled_ranging_terms_agree_with_plain_formula(fov_deg):
     dist, bearing, visible = rng.uniform(0, 150, (3, 9)), rng.uniform(-np.pi, np.pi, (3, 9)), rng.random((3, 9))
     yaw, carried = rng.uniform(-np.pi, np.pi, 3), np.array([True, False, True])
     half = np.radians(fov_deg) / 2 if fov_deg < 360 else np.inf
+    reach, noise = np.array([120.0, 90.0, 60.0]), np.array([1.5, 1.0, 3.0])  # per agent
     p_det, sigma, score = _ranging_terms(
-        dist, bearing, visible, yaw, carried, 120.0, 0.1, 0.9, half, 0.05, 0.002, 1.5, 0.95
+        dist, bearing, visible, yaw, carried, reach, 0.1, 0.9, half, 0.05, 0.002, noise, 0.95
     )
-    r = dist / 120.0
+    r = dist / reach[:, None]
     v = np.clip((visible - 0.1) / 0.9, 0, 1)
     want = 0.9 * np.sqrt(v) * np.clip(1 - r**2, 0, 1) * carried[:, None]
     if fov_deg < 360:
         want *= np.abs((bearing - yaw[:, None] + np.pi) % (2 * np.pi) - np.pi) <= half
     assert np.allclose(p_det, want, atol=1e-12) and (p_det[1] == 0).all() and (p_det > 0).any()
-    assert np.allclose(sigma, (0.05 + 0.002 * dist) * 1.5, atol=1e-12)
+    assert np.allclose(sigma, (0.05 + 0.002 * dist) * noise[:, None], atol=1e-12)
     assert np.allclose(score, 0.95 * (0.35 + 0.65 * v) * (1 - 0.6 * r**2), atol=1e-12)
 
 
@@ -239,9 +242,93 @@ def test_radar_clutter_hurts_lidar_radar_fusion_but_not_lidar(tmp_path):
     assert ap[True]["lidar+radar"][0.3] < ap[False]["lidar+radar"][0.3] - 0.01
 
 
-def test_mixed_weather_is_drawn_per_episode_and_fixed_within_it():
-    cfg = make_config("v2xr", scene={"weather": "mixed"})
-    drawn = [cfg.scene.weather_of(1_000_000 + k) for k in range(30)]
-    assert set(drawn) == {"clear", "rain", "fog"}
-    assert drawn == [cfg.scene.weather_of(1_000_000 + k) for k in range(30)]
+def test_mixed_weather_is_drawn_per_episode_with_its_shares_and_fixed_within_it():
+    cfg = make_config("v2xr")
+    assert cfg.scene.weather == "mixed"  # V2X-R's conditions: normal, fog, snow in equal shares
+    drawn = [cfg.scene.weather_of(1_000_000 + k) for k in range(600)]
+    assert set(drawn) == {"clear", "fog", "snow"}
+    assert all(abs(drawn.count(w) / 600 - 1 / 3) < 0.06 for w in ("clear", "fog", "snow"))
+    assert drawn == [cfg.scene.weather_of(1_000_000 + k) for k in range(600)]
+    rainy = make_config("v2xr", scene={"weather_shares": {"clear": 0, "rain": 1, "fog": 0, "snow": 0}})
+    assert {rainy.scene.weather_of(k) for k in range(20)} == {"rain"}
     assert make_config("v2xr", scene={"weather": "fog"}).scene.weather_of(5) == "fog"
+
+
+def _lone_pair(weather: str, **lidar):
+    cfg = make_config(
+        "v2xr",
+        scene={"weather": weather},
+        agents={"n_cav": 2, "n_rsu": 0, "suites": {"cav": ["lidar"]}},
+        sensors={"lidar": {"false_positive_rate": 0.0, "degraded_prob": 0.0, **lidar}},
+    )
+    frame = synthetic_frame([[0, 4, 5, 2, 0], [400, 4, 5, 2, 0]], [[0, 4, 0], [400, 4, 0]], [0, 1], seed=2)
+    return cfg, frame
+
+
+def test_snow_adds_false_lidar_returns_near_the_sensor_and_only_in_snow():
+    for weather in ("clear", "fog", "snow"):
+        cfg, frame = _lone_pair(weather, snow_clutter_rate=20.0)
+        det = sense(frame, visibility(frame, np.full(2, 1.9), 16), sensor_table(cfg), cfg)
+        reach = np.hypot(*(det.boxes[:, :2] - frame.agent_pose[det.agent, :2]).T)
+        if weather != "snow":
+            assert len(det.boxes) == 0  # nothing to see, no clutter
+        else:
+            assert len(det.boxes) > 20 and (reach <= cfg.sensors.lidar.snow_clutter_range_m).all()
+            assert (reach >= 0.2 * cfg.sensors.lidar.snow_clutter_range_m - 1e-9).all()  # not on the car itself
+
+
+def test_a_degraded_lidar_is_drawn_per_agent_and_episode_from_its_seed():
+    cfg = make_config("v2xr", scene={"weather": "clear"})
+    p = cfg.sensors.lidar
+    rsus = lambda seed, index=0: synthetic_frame([[0, 0, 5, 2, 0]], [[0, 0, 0]] * 5, [-1] * 5, seed=seed, index=index)  # noqa: E731
+    draws = np.array([lidar_conditions(rsus(k), cfg, 5)[0] for k in range(400)])
+    assert set(np.unique(draws)) == {p.degraded_range_factor, 1.0}
+    assert abs((draws < 1).mean() - p.degraded_prob) < 0.03
+    assert (draws < 1).any(axis=1).mean() > 0.3  # many episodes have one degraded peer: context per agent
+    again = lidar_conditions(rsus(7, 30), cfg, 5)
+    assert np.array_equal(again[0], draws[7])  # fixed within the episode
+
+
+def _wall_ghosts_reference(walls, sensor_xy, target_xy, agent, reach, u, prob):
+    """Plain loops: mirror each target across each wall line; keep it when both are on the open side,
+    the specular point lies on the segment and the ghost within reach."""
+    out, who = [], []
+    for k in range(len(target_xy)):
+        for w, (x0, y0, x1, y1, outward) in enumerate(walls):
+            p0, d = np.array([x0, y0]), np.array([x1 - x0, y1 - y0])
+            length = np.hypot(*d)
+            d = d / length
+            n = np.array([-d[1], d[0]])
+            s_a, s_t = (sensor_xy[k] - p0) @ n, (target_xy[k] - p0) @ n
+            ghost = target_xy[k] - 2 * s_t * n
+            if not (s_a * outward < 0 and s_t * outward < 0 and u[k, w] < prob):
+                continue
+            hit = sensor_xy[k] + s_a / (s_a + s_t) * (ghost - sensor_xy[k])
+            if 0 <= (hit - p0) @ d <= length and np.hypot(*(ghost - sensor_xy[k])) <= reach[agent[k]]:
+                out.append(ghost)
+                who.append(agent[k])
+    return np.array(out).reshape(-1, 2), np.array(who, dtype=np.int64)
+
+
+def test_wall_ghosts_are_mirror_images_behind_walls_and_differ_by_position():
+    walls = road_layout(make_config("v2xr")).walls
+    assert len(walls) > 10 and set(walls[:, 4]) == {-1.0, 1.0}  # barriers on both sides, in turn
+    rng = np.random.default_rng(0)
+    sensor = np.c_[rng.uniform(-100, 1500, 60), rng.uniform(-1, 13, 60)]
+    target = sensor + rng.normal(0, 30, (60, 2)) * [1, 0.15]
+    agent = np.arange(60) % 5
+    reach = np.full(5, 150.0)
+    got = wall_ghosts(np.random.default_rng(3), walls, sensor, target, agent, reach, 0.5)
+    u = np.random.default_rng(3).random((60, len(walls)))
+    want = _wall_ghosts_reference(walls, sensor, target, agent, reach, u, 0.5)
+    assert len(got[0]) > 5 and np.allclose(got[0], want[0], atol=1e-9) and np.array_equal(got[1], want[1])
+    y_lo, y_hi = walls[walls[:, 4] < 0, 1][0], walls[walls[:, 4] > 0, 1][0]
+    assert ((got[0][:, 1] < y_lo) | (got[0][:, 1] > y_hi)).all()  # behind the walls, off the road
+    # the same car seen from two places: a ghost only where the specular point falls on a barrier
+    x0, x1 = walls[0, 0], walls[0, 2]
+    car = np.array([[x0 + 20, 4.0]])
+    one = np.zeros(1, dtype=np.int64)
+    near = wall_ghosts(np.random.default_rng(0), walls, np.array([[x0 + 10, 0.0]]), car, one, reach, 1.0)
+    gap = [x1 - x0 + 60, 0]  # past the barrier's end, where the opposite side has none either
+    away = wall_ghosts(np.random.default_rng(0), walls, np.array([[x1 + 60, 0.0]]), car + gap, one, reach, 1.0)
+    assert len(near[0]) >= 1 and len(away[0]) == 0
