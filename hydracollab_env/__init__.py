@@ -7,11 +7,17 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pettingzoo.utils import parallel_to_aec, wrappers
 
-from .config import Config, ConfigError, make_config
-from .env import ActionError, HydraCollabEnv
-from .vector_env import VectorEnv, vector_env
+from .numba_cache import configure as _configure_numba_cache
+
+_configure_numba_cache(Path(__file__).parent)  # before any compiled kernel is defined
+
+from .config import Config, ConfigError, make_config  # noqa: E402
+from .env import ActionError, HydraCollabEnv  # noqa: E402
+from .vector_env import VectorEnv, vector_env  # noqa: E402
 
 
 def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):

@@ -66,6 +66,19 @@ def _is_finite(v) -> bool:
     )
 
 
+def _check_number(value, key: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> None:
+    """`value` a finite real (not a bool or string) within [lo, hi] ((lo, hi] with lo_open)."""
+    ok = _is_finite(value) and (lo is None or (value > lo if lo_open else value >= lo)) and (hi is None or value <= hi)
+    bounds = f"{'(' if lo_open else '['}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
+    _check(ok, key, f"expected a finite number in {bounds}, got {value!r}")
+
+
+def _check_pair(value, key: str) -> None:
+    """`value` a pair of finite reals (x, y), metres."""
+    ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(_is_finite(v) for v in value)
+    _check(ok, key, f"expected (x, y): two finite numbers of metres, got {value!r}")
+
+
 @dataclass
 class SceneConfig:
     """Traffic simulation (highway-env) and scene banks."""
@@ -222,6 +235,12 @@ class AgentsConfig:
                 _check(kind in self.suites, f"agents.suites.{kind}", "missing suite")
                 _check(self.mount_height_m.get(kind, 0) > 0, f"agents.mount_height_m.{kind}", "must be > 0")
         _check(self.uav_spacing_m > 0, "agents.uav_spacing_m", "must be > 0")
+        _check_pair(self.rsu_offset_m, "agents.rsu_offset_m")
+        _check_pair(self.rsu_grid_offset_m, "agents.rsu_grid_offset_m")
+        _check_number(self.cav_grid_ahead_m, "agents.cav_grid_ahead_m")
+        for kind in AGENT_KINDS:
+            if kind in self.mount_height_m:
+                _check_number(self.mount_height_m[kind], f"agents.mount_height_m.{kind}", 0.0, lo_open=True)
 
 
 @dataclass
@@ -329,6 +348,23 @@ class SensorsConfig:
             _check(0 < s.score_max < 1, f"sensors.{name}.score_max", "expected (0, 1)")
             for k in ("pos_noise_m", "pos_noise_per_m", "size_noise_m", "yaw_noise_rad"):
                 _check(getattr(s, k) >= 0, f"sensors.{name}.{k}", "must be >= 0")
+        for name in ("lidar", "radar", "camera"):
+            sec = getattr(self, name)
+            for f in dataclasses.fields(sec):
+                v = getattr(sec, f.name)
+                if f.name in ("weather_range_factor", "weather_noise_factor"):
+                    for w, x in v.items():
+                        _check_number(x, f"sensors.{name}.{f.name}.{w}", 0.0, lo_open=True)
+                elif f.type in (float, "float", int, "int"):
+                    _check_number(v, f"sensors.{name}.{f.name}", 0.0)
+        _check_number(self.car_height_m, "sensors.car_height_m", 0.0, lo_open=True)
+        _check_number(self.truck_height_m, "sensors.truck_height_m", 0.0, lo_open=True)
+        lo, hi = self.radar.clutter_score
+        _check(
+            _is_finite(lo) and _is_finite(hi) and 0 < lo <= hi < 1,
+            "sensors.radar.clutter_score",
+            "expected 0 < lo <= hi < 1",
+        )
         li, ra = self.lidar, self.radar
         _check(
             li.snow_clutter_rate >= 0 and li.snow_clutter_range_m > 0,
@@ -505,6 +541,12 @@ class Config:
             "agents.suites",
             f"no agent carries the sensors of any feature type {self.feature_types}",
         )
+        _check(
+            _is_int(self.scene.vehicles_count) and self.scene.vehicles_count + 1 >= self.agents.n_cav,
+            "scene.vehicles_count",
+            f"{self.scene.vehicles_count!r} traffic vehicles (plus highway-env's own) cannot carry "
+            f"agents.n_cav = {self.agents.n_cav} connected vehicles: expected at least {self.agents.n_cav - 1}",
+        )
         if self.scene.road == "intersection":
             _check(
                 self.agents.n_cav <= 4,
@@ -601,8 +643,13 @@ def _apply(obj: Any, overrides: dict, path: str) -> None:
             setattr(obj, key, value)
 
 
-def make_config(scenario: str = "v2xr", **overrides: Any) -> Config:
+def make_config(scenario: str = "v2xr", /, **overrides: Any) -> Config:
     """A validated preset with nested per-section overrides."""
+    if "scenario" in overrides:
+        raise ConfigError(
+            f"config scenario: the preset is the first argument ({scenario!r}); it is not an override "
+            f"(got scenario={overrides['scenario']!r}: call make_config({overrides['scenario']!r}, ...))"
+        )
     cfg = _preset(scenario)
     _apply(cfg, overrides, "")
     return cfg.validate()

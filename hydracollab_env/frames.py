@@ -72,6 +72,10 @@ class FrameSource:
     def advance(self) -> FrameState:
         raise NotImplementedError
 
+    def resume(self, episode: int, frame: int) -> FrameState:
+        """Frame `frame` of `episode` (an index as ``state.episode`` holds it), as if reached by advancing."""
+        raise NotImplementedError
+
     def _start(self, episode: int | None, rng: np.random.Generator) -> FrameState:
         raise NotImplementedError
 
@@ -109,6 +113,13 @@ class ReplaySource(FrameSource):
 
     def advance(self) -> FrameState:
         return self._observe(self._episode.frame(self._frame + 1))
+
+    def resume(self, episode: int, frame: int) -> FrameState:
+        self._episode, self._index = (
+            self.store.bank.episodes[int(check_episode(episode, self.n_episodes))],
+            int(episode),
+        )
+        return self._observe(self._episode.frame(int(frame)))
 
     @property
     def memo_frames(self) -> int:
@@ -148,3 +159,12 @@ class LiveSource(FrameSource):
 
     def advance(self) -> FrameState:
         return self._fresh(self._compute(self._index, self._live.advance()))
+
+    def resume(self, episode: int, frame: int) -> FrameState:
+        if self._live is None:
+            self._live = LiveScene(self.config)
+        self._index = int(episode)
+        f = self._live.reset(self.config.scene.split_seed_start() + self._index)
+        for _ in range(int(frame)):  # traffic is simulated: replay it to the frame
+            f = self._live.advance()
+        return self._fresh(self._compute(self._index, f))

@@ -297,6 +297,26 @@ class BankError(RuntimeError):
     """A scene bank file is truncated, stale or made with another configuration."""
 
 
+class CacheError(RuntimeError):
+    """The scene-bank cache cannot be used at all: a file where a folder must be, or a folder in a bank's place."""
+
+
+_IN_MEMORY: dict = {}  # bank path -> SceneBank built but not writable to the cache (this process only)
+
+
+def check_cache_path(path: Path) -> None:
+    """A CacheError naming the setting to change if `path` (a bank file) can never be one: a folder in
+    its place, or a regular file where its cache folder or one of its parents must be."""
+    hint = "set HYDRACOLLAB_CACHE (or scene.cache_dir) to a folder"
+    if path.is_dir():
+        raise CacheError(f"scene bank {path} is a folder, not a bank file: remove it, or {hint} elsewhere")
+    for folder in (path.parent, *path.parent.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise CacheError(f"scene cache {path.parent}: {folder} is a file, not a folder; {hint}")
+            return
+
+
 def check_bank_arrays(arrays: dict, n_episodes: int, n_frames: int, n_agents: int, path) -> None:
     """The arrays of a bank file are those of `n_episodes` x `n_frames` x `n_agents`, with consistent
     vehicle counts and indices; else a BankError saying what is wrong (the bank is then rebuilt)."""
@@ -436,13 +456,25 @@ class SceneBank:
 
     @classmethod
     def get(cls, config: Config, split: str, progress: bool = True) -> "SceneBank":
-        """Load the split's bank from the cache, (re)building it when absent or unusable."""
+        """Load the split's bank from the cache, (re)building it when absent or unusable; a cache that
+        refuses the write keeps the built bank in memory for this process, with one warning."""
         path = cls.path_for(config, split)
+        check_cache_path(path)
+        if path in _IN_MEMORY:
+            return _IN_MEMORY[path]
         if path.exists():
             try:
                 return cls.load(path, config, split)
             except BankError as exc:
                 warnings.warn(f"{exc}; rebuilding it", stacklevel=2)
         bank = cls.generate(config, split, progress=progress)
-        bank.save(path, config)
+        try:
+            bank.save(path, config)
+        except OSError as exc:
+            warnings.warn(
+                f"scene cache {path.parent} refused the {split} bank ({exc.__class__.__name__}: {exc}); keeping it "
+                "in memory for this process (set HYDRACOLLAB_CACHE or scene.cache_dir to a writable folder)",
+                stacklevel=2,
+            )
+            _IN_MEMORY[path] = bank
         return bank

@@ -14,7 +14,9 @@ actor and critic modules run on both:
   top (B, 1) and per agent (B, A, 1).
 
 torchrl resets the sub-envs that are done (``_reset`` masks); the others carry on.
-``set_seed(s)`` seeds the next full reset: sub-env b gets ``s + b``.
+``set_seed(s)`` seeds the next full reset: sub-env b gets ``s + b``; ``snapshot()`` /
+``restore(snap)`` carry the sub-envs' positions and generators to another process, whose
+next full reset continues there.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ class HydraCollabTorchEnv(EnvBase):
         super().__init__(batch_size=torch.Size([b]), device="cpu")
         self._seed = seed
         self._obs: dict | None = None
+        self._restored: dict | None = None  # observations of a restore, handed out by the next full reset
         self._build_specs()
 
     @property
@@ -74,6 +77,16 @@ class HydraCollabTorchEnv(EnvBase):
             {**{k: Categorical(2, (b, 1), dtype=torch.bool) for k in flags}, G: per_agent}, shape=(b,)
         )
 
+    def snapshot(self) -> dict:
+        """Where the sub-envs stand (:meth:`VectorEnv.snapshot`)."""
+        return self.core.snapshot()
+
+    def restore(self, snap: dict) -> None:
+        """Continue from `snap`: the next full reset (a collector's first) starts there instead of drawing
+        episodes, and a pending ``set_seed`` is dropped (the snapshot's generators replace it)."""
+        self._restored = self.core.restore(snap)
+        self._seed = None
+
     # -- EnvBase ------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
         self._seed = seed
@@ -86,7 +99,9 @@ class HydraCollabTorchEnv(EnvBase):
                 if m is not None:
                     m = m.reshape(self.core.num_envs, -1).any(-1).numpy()
                     mask = m if mask is None else mask | m
-        if self._obs is None or mask is None or mask.all():
+        if self._restored is not None and (mask is None or mask.all()):  # until the first step
+            self._obs = {k: v.copy() for k, v in self._restored.items()}
+        elif self._obs is None or mask is None or mask.all():
             seed, self._seed = self._seed, None
             self._obs, _ = self.core.reset(seed=seed)
         else:
@@ -98,6 +113,7 @@ class HydraCollabTorchEnv(EnvBase):
         return self._tensordict(self._obs, zeros, done, reward=None)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._restored = None
         act = tensordict.get((G, "action"))
         actions = {"request": act.get("request").numpy(), "regions": act.get("regions").numpy()}
         obs, rewards, _, truncations, infos = self.core.step(actions)

@@ -168,6 +168,32 @@ class VectorEnv:
         self.reset_envs(envs, peers=obs["peers"])
         self._write_rows(obs, envs)
 
+    def snapshot(self) -> dict:
+        """Where every sub-env stands (episode, frame, steps, generator state): JSON-able, for
+        :meth:`restore` to continue exactly here in another process (a resumed training run)."""
+        return {
+            "episodes": [int(s.episode) for s in self.states],
+            "frames": [int(s.frame.index) for s in self.states],
+            "steps": [int(x) for x in self.steps],
+            "rngs": [r.bit_generator.state for r in self.rngs],
+        }
+
+    def restore(self, snap: dict) -> dict:
+        """Put every sub-env where `snap` (:meth:`snapshot`) says -> the observations there, as reset gives."""
+        if len(snap["episodes"]) != self.num_envs:
+            raise ValueError(
+                f"vector_env restore: a snapshot of {len(snap['episodes'])} sub-envs, this has {self.num_envs}"
+            )
+        peers = self._peer_buffer()
+        for b, source in enumerate(self.sources):
+            rng = np.random.default_rng()
+            rng.bit_generator.state = snap["rngs"][b]
+            self.rngs[b] = rng
+            source.maps_out = peers[b]
+            self.states[b] = source.resume(snap["episodes"][b], snap["frames"][b])
+            self.steps[b] = snap["steps"][b]
+        return self.observations(peers)
+
     def close(self) -> None:
         pass
 

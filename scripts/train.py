@@ -45,6 +45,7 @@ from agents.csa_gate import CSAGate, GateConfig, flops_per_frame, parameter_coun
 from agents.policy import CSAGatePolicy
 from agents.training import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, obs_keys
 from hydracollab_env.atomic import atomic_write_csv
+from hydracollab_env.config import WEATHERS
 from hydracollab_env.evaluation import evaluate, replay_overrides
 
 G = "agents"
@@ -74,10 +75,10 @@ class Args:
     )
     threshold: float = field(default=0.3, metadata={"help": "lambda of the adaptive masks"})
     weather: str = field(
-        default="clear",
+        default="preset",
         metadata={
-            "help": "scene weather of train and test (mixed: drawn per episode)",
-            "choices": ["clear", "rain", "fog", "mixed"],
+            "help": "scene weather of train and test: the preset's (v2xr: mixed, drawn per episode), or one",
+            "choices": ["preset", *WEATHERS, "mixed"],
         },
     )
     eval_every: int = field(default=25, metadata={"help": "iterations between test-split evaluations"})
@@ -108,7 +109,8 @@ def parse_args(argv=None) -> Args:
 
 def env_overrides(args: Args, split: str, gamma: float) -> dict:
     over = replay_overrides(split, args.max_cycles, args.bank_episodes)
-    over["scene"]["weather"] = args.weather
+    if args.weather != "preset":
+        over["scene"]["weather"] = args.weather
     over["reward"] = {"gamma": gamma, "baseline": "local"}
     return over
 
@@ -223,14 +225,18 @@ def train_one(args: Args, gamma: float) -> Path:
     cfg = pz.config
     gate_cfg = gate.cfg
     state_path, metrics_path = run / "state.pt", run / "metrics.csv"
-    rows, it, frames, wall = [], 0, 0, 0.0
+    for stale in run.glob("*.tmp*"):  # a killed run's half-written files (atomic_write's temporaries)
+        stale.unlink()
+    rows, it, frames, wall, rng_state = [], 0, 0, 0.0, None
     if args.resume and state_path.exists():
         blob = ckpt.load_blob(state_path)
         gate.load_state_dict(blob["state_dict"])
         critic_net.load_state_dict(blob["critic"])
         optim.load_state_dict(blob["optimizer"])
         it, frames, wall = int(blob["iteration"]), int(blob["frames"]), float(blob["wall_s"])
-        torch.set_rng_state(blob["torch_rng"])
+        rng_state = blob["torch_rng"]
+        if "env" in blob:  # the collector's scenes continue where they stood
+            learner.env.restore(json.loads(blob["env"]))
         rows = [
             r
             for r in (list(csv.DictReader(metrics_path.open())) if metrics_path.exists() else [])
@@ -244,7 +250,7 @@ def train_one(args: Args, gamma: float) -> Path:
         "gamma": gamma,
         "scenario": args.scenario,
         "threshold": args.threshold,
-        "weather": args.weather,
+        "weather": test_env.unwrapped.config.scene.weather,
         "critic": args.critic,
         "params": parameter_count(gate),
         "flops_per_frame": flops_per_frame(gate, len(pz.possible_agents)),
@@ -253,6 +259,8 @@ def train_one(args: Args, gamma: float) -> Path:
     if remaining <= 0:
         return finish(args, gate, meta, run, rows, test_env, frames, wall)
     collector = learner.collector(args, remaining)
+    if rng_state is not None:  # after the collector is built: the stream continues from the saved state
+        torch.set_rng_state(rng_state)
     writer = tensorboard(run)
     bar = tqdm(total=args.total_frames, initial=frames, desc=f"train gamma={gamma:g}", unit="frame")
     t0 = time.perf_counter() - wall
@@ -305,6 +313,7 @@ def train_one(args: Args, gamma: float) -> Path:
                 "frames": frames,
                 "wall_s": wall,
                 "torch_rng": torch.get_rng_state(),
+                "env": json.dumps(learner.env.snapshot()),
             },
         )
         bar.update(n)

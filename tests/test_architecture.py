@@ -14,7 +14,7 @@ PACKAGES = ("hydracollab_env", "agents", "baselines", "scripts")
 
 #: rank of each module, bottom up (DESIGN.md "Layers"); a module imports only its own rank or below
 LAYERS = [
-    ["hydracollab_env.config", "hydracollab_env.geometry", "hydracollab_env.atomic"],
+    ["hydracollab_env.config", "hydracollab_env.geometry", "hydracollab_env.atomic", "hydracollab_env.numba_cache"],
     ["hydracollab_env.scene", "hydracollab_env.sensors", "hydracollab_env.bev"],
     ["hydracollab_env.perception", "hydracollab_env.comm", "hydracollab_env.masks"],
     ["hydracollab_env.fusion"],

@@ -139,6 +139,39 @@ def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]
 
 
+def test_regression_a_killed_and_resumed_training_run_is_the_run_it_resumes(tmp_path):
+    import csv
+    import signal
+    import time
+
+    def command(out, *extra):
+        return [sys.executable, "scripts/train.py", "--total-frames", "120", "--frames-per-batch", "10"] + [
+            "--num-envs", "2", "--max-cycles", "7", "--bank-episodes", "2", "--eval-every", "4",
+            "--eval-episodes", "1", "--final-episodes", "1", "--out", str(out), *extra,
+        ]  # fmt: skip
+
+    def rows(out):
+        with (out / "gamma_1" / "metrics.csv").open() as f:
+            return [{k: v for k, v in r.items() if not k.startswith("time/")} for r in csv.DictReader(f)]
+
+    subprocess.run(command(tmp_path / "whole"), cwd=ROOT, check=True, capture_output=True, timeout=600)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(command(killed), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    metrics = killed / "gamma_1" / "metrics.csv"
+    while proc.poll() is None and (not metrics.exists() or len(metrics.read_text().splitlines()) < 4):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    assert len(rows(killed)) < 12
+    subprocess.run(command(killed, "--resume"), cwd=ROOT, check=True, capture_output=True, timeout=600)
+    assert rows(killed) == rows(tmp_path / "whole")  # every metric of every iteration, evaluations included
+    a = ckpt.load_blob(tmp_path / "whole" / "gamma_1" / "gate.pt")["state_dict"]
+    b = ckpt.load_blob(killed / "gamma_1" / "gate.pt")["state_dict"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert not [p.name for p in (killed / "gamma_1").iterdir() if ".tmp" in p.name]
+
+
 def test_train_help_lists_every_argument():
     out = subprocess.run(
         [sys.executable, "scripts/train.py", "--help"], cwd=ROOT, check=True, capture_output=True, text=True

@@ -1,11 +1,12 @@
 import json
+import os
 import warnings
 
 import numpy as np
 import pytest
 
 from hydracollab_env import make_config
-from hydracollab_env.scene import BankError, LiveScene, SceneBank, simulate_episode
+from hydracollab_env.scene import BankError, CacheError, LiveScene, SceneBank, simulate_episode
 
 
 @pytest.fixture()
@@ -121,3 +122,68 @@ def test_regression_a_valid_npz_with_inconsistent_contents_is_rebuilt(cfg, field
         SceneBank.load(path, cfg, "test")
     with pytest.warns(UserWarning, match="rebuilding"):
         assert len(SceneBank.get(cfg, "test", progress=False)) == 2
+
+
+def test_regression_a_folder_in_the_banks_place_is_a_clear_error_before_any_build(cfg, monkeypatch):
+    path = SceneBank.path_for(cfg, "test")
+    path.mkdir(parents=True)
+    monkeypatch.setattr(SceneBank, "generate", classmethod(lambda *a, **k: pytest.fail("built a bank")))
+    with pytest.raises(CacheError, match="is a folder"):
+        SceneBank.get(cfg, "test", progress=False)
+    assert [p.name for p in path.parent.iterdir()] == [path.name]  # no temp file left behind
+
+
+def test_regression_a_cache_path_under_a_regular_file_names_hydracollab_cache(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    cfg = make_config("v2xr", scene={"cache_dir": str(tmp_path / "afile" / "cache")})
+    with pytest.raises(CacheError, match="HYDRACOLLAB_CACHE") as err:
+        SceneBank.get(cfg, "test", progress=False)
+    assert "afile is a file" in str(err.value)
+
+
+def test_regression_a_cache_that_refuses_the_write_keeps_the_bank_in_memory_with_one_warning(cfg, monkeypatch):
+    built = []
+    real = SceneBank.generate.__func__
+
+    def generate(cls, *a, **k):
+        built.append(1)
+        return real(cls, *a, **k)
+
+    def refuse(self, path, config):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(SceneBank, "generate", classmethod(generate))
+    monkeypatch.setattr(SceneBank, "save", refuse)
+    with pytest.warns(UserWarning, match="keeping it in memory"):
+        first = SceneBank.get(cfg, "test", progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        again = SceneBank.get(cfg, "test", progress=False)  # no second warning, no second build
+    assert again is first and built == [1] and not SceneBank.path_for(cfg, "test").exists()
+
+
+def test_regression_a_non_writable_numba_cache_does_not_break_the_import(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import hydracollab_env
+
+    src = Path(hydracollab_env.__file__).parent
+    shutil.copytree(src, tmp_path / "hydracollab_env", ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "hydracollab_env" / "__pycache__").write_text("a file where numba's cache folder would go")
+    blocked = tmp_path / "not_a_home"
+    blocked.write_text("x")
+    env = {
+        **{k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"},
+        "HOME": str(blocked),
+        "XDG_CACHE_HOME": str(blocked / "cache"),
+        "HYDRACOLLAB_CACHE": str(tmp_path / "cache"),
+        "PYTHONDONTWRITEBYTECODE": "1",
+    }
+    code = "import hydracollab_env, numba; from hydracollab_env.masks import gaussian_smooth; import numpy as np; "
+    code += "print(gaussian_smooth(np.ones((3, 3))).shape, numba.config.CACHE_DIR)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "is not writable" in out.stderr and str(tmp_path / "cache" / "numba") in out.stdout

@@ -89,3 +89,28 @@ def test_a_bad_episode_in_a_batched_reset_changes_no_sub_env(small_overrides):
     with pytest.raises(ValueError, match="episode 9 of sub-env 1: reset options"):
         venv.reset(seed=5, options={"episode": [2, 9]})
     assert [(s.episode, s.frame.index) for s in venv.states] == before
+
+
+@pytest.mark.parametrize("mode", ["replay", "live"])
+def test_a_restored_snapshot_continues_exactly_across_auto_resets(mode, small_overrides):
+    import json
+
+    over = {**small_overrides, "scene": {**small_overrides.get("scene", {}), "mode": mode}}
+    a = hc.vector_env("v2xr", num_envs=2, **over)
+    a.reset(seed=3)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        a.step(batched_actions(a, rng))
+    snap = json.loads(json.dumps(a.snapshot()))  # what a checkpoint carries
+    state = rng.bit_generator.state
+    b = hc.vector_env("v2xr", num_envs=2, **over)
+    obs_b = b.restore(snap)
+    assert all(np.array_equal(obs_b[k], a.observations(a._peer_buffer())[k]) for k in obs_b if k != "peers")
+    steps = 2 * a.config.episode.max_cycles  # through at least one auto-reset
+    ra, rb = np.random.default_rng(), np.random.default_rng()
+    ra.bit_generator.state = rb.bit_generator.state = state
+    for _ in range(steps):
+        out_a, out_b = a.step(batched_actions(a, ra)), b.step(batched_actions(b, rb))
+        assert np.array_equal(out_a[1], out_b[1])
+        assert all(np.array_equal(out_a[0][k], out_b[0][k]) for k in out_a[0])
+        assert np.array_equal(out_a[4]["frame"], out_b[4]["frame"])
