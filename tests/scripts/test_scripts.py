@@ -20,7 +20,14 @@ def run(*args, timeout=600):
 
 @pytest.mark.parametrize(
     "script",
-    ["scripts/bench.py", "scripts/evaluate.py", "scripts/pareto.py", "scripts/paper_tables.py", "scripts/train.py"],
+    [
+        "scripts/bench.py",
+        "scripts/evaluate.py",
+        "scripts/fuzz.py",
+        "scripts/pareto.py",
+        "scripts/paper_tables.py",
+        "scripts/train.py",
+    ],
 )
 def test_every_script_has_help(script):
     assert "usage" in run(script, "--help").stdout

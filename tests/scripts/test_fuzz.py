@@ -1,0 +1,40 @@
+"""The fuzzer finds broken invariants, and finds none in the env."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hydracollab_env as hc
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def fuzz():
+    spec = importlib.util.spec_from_file_location("fuzz", ROOT / "scripts" / "fuzz.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_invariant_checker_flags_a_doctored_step(fuzz, small_overrides):
+    env = hc.parallel_env("v2xr", **{**small_overrides, "comm": {"budget_bytes": 1000.0}})
+    env.reset(seed=0, options={"episode": 0})
+    rng = np.random.default_rng(0)
+    obs, rew, _, _, info = env.step({a: fuzz.valid_action(env, a, "everything", rng) for a in env.agents})
+    assert fuzz.violations(env, obs, rew, info) == []
+    agent = env.possible_agents[0]
+    bad = {a: dict(v) for a, v in info.items()}
+    bad[agent].update(bytes=2000.0, bytes_inter=2000.0, bytes_requested=2000.0, comm_log2=np.log2(2000.0))
+    assert any("over the budget" in v for v in fuzz.violations(env, obs, rew, bad))
+    bad[agent]["ap"] = 1.5
+    assert any("AP outside" in v for v in fuzz.violations(env, obs, rew, bad))
+
+
+@pytest.mark.slow
+def test_a_short_fuzz_over_presets_modes_budgets_and_action_kinds_breaks_nothing(fuzz):
+    res = fuzz.run(400, seed=1, presets=("v2xr", "v2x_radar", "uav"), progress=False)
+    assert res["steps"] == 400 and res["invalid_refused"] > 50
+    assert res["violations"] == 0, res["violation_examples"]
