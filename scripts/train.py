@@ -89,6 +89,13 @@ class Args:
     resume: bool = field(default=False, metadata={"help": "continue the runs found in --out"})
     bank_episodes: int = field(default=0, metadata={"help": "episodes per split bank (0: the preset's); tiny runs"})
     max_cycles: int = field(default=0, metadata={"help": "frames per episode (0: the preset's); tiny runs"})
+    memo_frames: int = field(
+        default=-1,
+        metadata={
+            "help": "replayed frames whose perception is memoised (-1: the whole train bank, ~0.5 MB a frame "
+            "on v2xr, ~0.9 GB; 0: off): collection after the first pass runs warm"
+        },
+    )
 
 
 def parse_args(argv=None) -> Args:
@@ -109,10 +116,20 @@ def parse_args(argv=None) -> Args:
 
 def env_overrides(args: Args, split: str, gamma: float) -> dict:
     over = replay_overrides(split, args.max_cycles, args.bank_episodes)
+    if split == "train":
+        over["scene"]["replay_cache_frames"] = memo_frames(args)
     if args.weather != "preset":
         over["scene"]["weather"] = args.weather
     over["reward"] = {"gamma": gamma, "baseline": "local"}
     return over
+
+
+def memo_frames(args: Args) -> int:
+    """The train env's memo size: ``--memo-frames``, or with -1 every frame of the train bank."""
+    if args.memo_frames >= 0:
+        return args.memo_frames
+    cfg = hc.make_config(args.scenario, **replay_overrides("train", args.max_cycles, args.bank_episodes))
+    return int(cfg.scene.bank_episodes["train"]) * (cfg.episode.max_cycles + 1)
 
 
 def write_csv(path: Path, rows: list) -> None:
