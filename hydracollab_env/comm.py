@@ -234,7 +234,7 @@ def feature_bytes(config: Config) -> np.ndarray:
 
 def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
     """Per receiver, per slot: the slot agent's boxes of `outputs` centred in cells of the receiver's grid marked 1."""
-    n_a = len(grids)
+    n_p = len(geo.slots[0])
     boxes = np.concatenate(outputs)
     bounds = np.cumsum([0] + [len(b) for b in outputs]).astype(np.int64)
     cell = grids[0].cell
@@ -248,7 +248,7 @@ def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, 
         geo.live[receivers],
         np.ascontiguousarray(regions),
     )
-    return [[boxes[idx[cuts[k, q] : cuts[k, q + 1]]] for q in range(n_a - 1)] for k in range(len(receivers))]
+    return [[boxes[idx[cuts[k, q] : cuts[k, q + 1]]] for q in range(n_p)] for k in range(len(receivers))]
 
 
 @numba.njit(cache=True)

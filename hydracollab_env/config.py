@@ -12,6 +12,7 @@ An unknown section or key, a wrong type or an impossible value raises
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -77,6 +78,14 @@ def _check_pair(value, key: str) -> None:
     """`value` a pair of finite reals (x, y), metres."""
     ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(_is_finite(v) for v in value)
     _check(ok, key, f"expected (x, y): two finite numbers of metres, got {value!r}")
+
+
+@functools.lru_cache(maxsize=4096)
+def _drawn_weather(shares: tuple, episode_seed: int) -> str:
+    """One of WEATHERS drawn by `episode_seed` with `shares` (cached: every sensor of every frame asks)."""
+    cdf = np.cumsum(shares)
+    u = np.random.default_rng([episode_seed, 0x3EA]).random() * cdf[-1]
+    return WEATHERS[min(int(np.searchsorted(cdf, u, side="right")), len(WEATHERS) - 1)]
 
 
 @dataclass
@@ -169,9 +178,7 @@ class SceneConfig:
         with ``weather_shares``."""
         if self.weather != "mixed":
             return self.weather
-        cdf = np.cumsum([self.weather_shares[w] for w in WEATHERS])
-        u = np.random.default_rng([int(episode_seed), 0x3EA]).random() * cdf[-1]
-        return WEATHERS[min(int(np.searchsorted(cdf, u, side="right")), len(WEATHERS) - 1)]
+        return _drawn_weather(tuple(self.weather_shares[w] for w in WEATHERS), int(episode_seed))
 
     def split_seed_start(self, split: str | None = None) -> int:
         split = split or self.split

@@ -159,7 +159,8 @@ def fuse_intermediate(
     idx, rec, who = fused_entries(perc, geo, touched, [deliveries[k] for k in got])
     sp = perc.splats.select(idx)
     if config.comm.fusion == "max":
-        cs = _max_out(cell_sums(sp, rec * n_a + who, [g for g in grids for _ in range(n_a)]), n_a)
+        n_c = len(geo.slots[0]) + 1  # contributors per receiver: itself and its peer slots
+        cs = _max_out(cell_sums(sp, rec * n_c + who, [g for g in grids for _ in range(n_c)]), n_c)
     else:
         cs = cell_sums(sp, rec, grids)
     for k, boxes in enumerate(decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):

@@ -68,17 +68,18 @@ def nms_reference(boxes: np.ndarray, iou_threshold: float) -> np.ndarray:
 
 
 def nms_keep(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Rotated NMS within each group at once: boxes (K, 6) sorted by falling score
-    within every group, group (K,) int -> keep mask (K,)."""
-    return _greedy_suppress(
-        np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(group, dtype=np.int64), float(iou_threshold)
-    )
+    """Rotated NMS within each group at once: boxes (K, 6) of contiguous groups, sorted by falling
+    score within every group, group (K,) int -> keep mask (K,)."""
+    group = np.ascontiguousarray(group, dtype=np.int64)
+    if len(group) > 1 and np.count_nonzero(group[1:] != group[:-1]) + 1 != len(np.unique(group)):
+        raise ValueError("nms_keep: each group's boxes must be contiguous (sort by group, then falling score)")
+    return _greedy_suppress(np.ascontiguousarray(boxes, dtype=np.float64), group, float(iou_threshold))
 
 
 @numba.njit(cache=True)
 def _greedy_suppress(boxes: np.ndarray, group: np.ndarray, iou_threshold: float) -> np.ndarray:
     """Keep mask (K,) of greedy NMS: in index order, each kept box i suppresses every
-    later box j of its group whose IoU with it exceeds the threshold (pairs whose
+    later box j of its (contiguous) group whose IoU with it exceeds the threshold (pairs whose
     bounding circles do not touch have IoU 0; settled pairs are not measured)."""
     n = boxes.shape[0]
     keep = np.ones(n, dtype=np.bool_)
@@ -90,7 +91,9 @@ def _greedy_suppress(boxes: np.ndarray, group: np.ndarray, iou_threshold: float)
         if not keep[i]:
             continue
         for j in range(i + 1, n):
-            if not keep[j] or group[j] != group[i]:
+            if group[j] != group[i]:
+                break
+            if not keep[j]:
                 continue
             if (boxes[i, 0] - boxes[j, 0]) ** 2 + (boxes[i, 1] - boxes[j, 1]) ** 2 >= (radius[i] + radius[j]) ** 2:
                 continue

@@ -20,6 +20,7 @@ identical detections.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numba
@@ -498,12 +499,20 @@ def _ranging_terms(
     return p_det, sigma, score
 
 
+@functools.lru_cache(maxsize=4096)
+def _condition_draws(episode_seed: int, n_agents: int) -> np.ndarray:
+    """(A,) uniforms of the episode's per-agent conditions (cached; read only)."""
+    u = np.random.default_rng([episode_seed, 0xD15]).random(n_agents)
+    u.flags.writeable = False
+    return u
+
+
 def lidar_conditions(frame: Frame, config: Config, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
     """Per agent (A,): the lidar's range factor and noise factor this episode: the weather's,
     times the degraded cover's for the agents drawn degraded (by episode seed and agent)."""
     p = config.sensors.lidar
     weather = config.scene.weather_of(frame.episode_seed)
-    degraded = np.random.default_rng([int(frame.episode_seed), 0xD15]).random(n_agents) < p.degraded_prob
+    degraded = _condition_draws(int(frame.episode_seed), n_agents) < p.degraded_prob
     reach = p.weather_range_factor[weather] * np.where(degraded, p.degraded_range_factor, 1.0)
     noise = p.weather_noise_factor[weather] * np.where(degraded, p.degraded_noise_factor, 1.0)
     return reach, noise

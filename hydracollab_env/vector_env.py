@@ -28,11 +28,14 @@ import numpy as np
 from gymnasium import spaces
 
 from .actions import ActionParser
-from .comm import peer_slots
+from .bev import Splats
+from .comm import CommGeometry, peer_slots
 from .config import Config, make_config
 from .env import HydraCollabEnv
 from .exchange import exchange
 from .frames import ReplayStore, check_episode, frame_source
+from .perception import FramePerception
+from .scene import Frame
 from .scoring import INFO_KEYS, score_batch
 from .state import FrameState
 
@@ -140,8 +143,13 @@ class VectorEnv:
                 f"vector_env step(): sub-env(s) {list(ended)} ended their episode; reset_envs them first"
             )
         request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
-        frames = [exchange(s.perception, s.geometry, request[b], regions[b], cfg) for b, s in enumerate(self.states)]
-        scores = score_batch(self.states, [x.fused for x in frames], [x.deliveries for x in frames], cfg)
+        perc, geo = merge_scenes(self.states, with_maps=cfg.comm.budget_bytes is not None)  # one pass over B x A
+        n_a = self.n_agents
+        request = request.reshape((-1,) + request.shape[2:])
+        x = exchange(perc, geo, request, regions.reshape((-1,) + regions.shape[2:]), cfg)
+        fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
+        deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
+        scores = score_batch(self.states, fused, deliveries, cfg)
         self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]
         self.steps += 1
         done = self.steps >= cfg.episode.max_cycles
@@ -224,6 +232,56 @@ class VectorEnv:
             obs["own"][b] = perc.type_confidence
             obs["peer_mask"][b] = self.states[b].geometry.live
             obs["available"][b] = perc.type_available[self._slot_rows].reshape(self.n_agents, -1)
+
+
+def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:
+    """B scenes' frame states as one scene of B x A agents (agent b A + a; each receiver's peer slots
+    stay within its own scene), for one exchange pass over all of them: the perception's grids,
+    splat entries, types and own boxes, the frame's boxes and own vehicles, and the comm geometry
+    (dense peer maps only `with_maps`: a budget's trim reads them). What the exchange does not
+    read (raw detections, sensor tables, confidence maps) is left out (None)."""
+    percs, geos = [s.perception for s in states], [s.geometry for s in states]
+    n_a = len(percs[0].grids)
+    n_boxes = np.cumsum([0] + [len(p.frame.boxes) for p in percs])
+    own = [np.where(p.frame.agent_vehicle >= 0, p.frame.agent_vehicle + n_boxes[b], -1) for b, p in enumerate(percs)]
+    frame = Frame(
+        index=-1,
+        episode_seed=-1,
+        boxes=np.concatenate([p.frame.boxes for p in percs]),
+        heights=np.concatenate([p.frame.heights for p in percs]),
+        is_truck=np.concatenate([p.frame.is_truck for p in percs]),
+        agent_pose=np.concatenate([p.frame.agent_pose for p in percs]),
+        agent_vehicle=np.concatenate(own),
+    )
+    splats = Splats(
+        np.concatenate([p.splats.row for p in percs]),
+        np.concatenate([p.splats.col for p in percs]),
+        np.concatenate([p.splats.source for p in percs]),
+        np.concatenate([p.splats.values for p in percs]),
+    )
+    perc = FramePerception(
+        frame=frame,
+        grids=[g for p in percs for g in p.grids],
+        detections=None,
+        splats=splats,
+        entry_agent=np.concatenate([p.entry_agent + b * n_a for b, p in enumerate(percs)]),
+        entry_sensor=np.concatenate([p.entry_sensor for p in percs]),
+        has_sensor=None,
+        type_available=np.concatenate([p.type_available for p in percs]),
+        type_confidence=None,
+        local_boxes=[x for p in percs for x in p.local_boxes],
+    )
+    geo = CommGeometry(
+        slots=[[j + b * n_a for j in row] for b, g in enumerate(geos) for row in g.slots],
+        live=np.concatenate([g.live for g in geos]),
+        inside=np.concatenate([g.inside for g in geos]),
+        premap=np.concatenate([g.premap for g in geos]),
+        window=np.concatenate([g.window for g in geos]),
+        shift=np.concatenate([g.shift for g in geos]),
+        own_maps=None,
+        peer_conf=np.concatenate([g.peer_conf for g in geos]) if with_maps else None,
+    )
+    return perc, geo
 
 
 def vector_env(scenario: str = "v2xr", num_envs: int = 4, **overrides) -> VectorEnv:

@@ -28,9 +28,14 @@ def assert_obs_equal(batch: dict, b: int, single: dict, agents: list) -> None:
             assert np.array_equal(batch[key][b, k], value), (b, a, key)
 
 
-@pytest.mark.parametrize("mode", ["replay", "live"])
-def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, small_overrides):
+@pytest.mark.parametrize(
+    "mode, comm",
+    [("replay", {}), ("live", {}), ("replay", {"budget_bytes": 2e4}), ("replay", {"fusion": "max"})],
+)
+def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, comm, small_overrides):
+    # the vector env runs one exchange over all B x A agents (merge_scenes); budgets and max fusion too
     over = {**small_overrides, "scene": {**small_overrides["scene"], "mode": mode}, "episode": {"max_cycles": 5}}
+    over["comm"] = {**small_overrides.get("comm", {}), **comm}
     venv = hc.vector_env("v2xr", num_envs=B, **over)
     envs = [hc.parallel_env("v2xr", **over) for _ in range(B)]
     agents = venv.possible_agents
