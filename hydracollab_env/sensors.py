@@ -597,27 +597,47 @@ def wall_ghosts(
     u = rng.random((len(target_xy), len(walls)))
     if not len(walls) or not len(target_xy):
         return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
-    p0, p1 = walls[None, :, 0:2], walls[None, :, 2:4]
-    length = np.linalg.norm(p1 - p0, axis=-1)
-    d = (p1 - p0) / length[..., None]
-    n_left = np.stack([-d[..., 1], d[..., 0]], axis=-1)
-    s_a = ((sensor_xy[:, None] - p0) * n_left).sum(-1)  # signed distances from the wall line, (K, W)
-    s_t = ((target_xy[:, None] - p0) * n_left).sum(-1)
-    ghost = target_xy[:, None] - 2.0 * s_t[..., None] * n_left
-    denom = s_a + s_t  # the ray sensor -> ghost crosses the line at sensor + lam (ghost - sensor)
-    lam = np.divide(s_a, denom, out=np.zeros_like(s_a), where=denom != 0)
-    hit = sensor_xy[:, None] + lam[..., None] * (ghost - sensor_xy[:, None])
-    tau = ((hit - p0) * d).sum(-1)
-    ok = (
-        (s_a * walls[None, :, 4] < 0)  # both on the open (road) side
-        & (s_t * walls[None, :, 4] < 0)
-        & (tau >= 0)
-        & (tau <= length)
-        & (np.linalg.norm(ghost - sensor_xy[:, None], axis=-1) <= reach[agent][:, None])
-        & (u < prob)
+    return _mirror_ghosts(
+        np.ascontiguousarray(walls, dtype=np.float64),
+        np.ascontiguousarray(sensor_xy, dtype=np.float64),
+        np.ascontiguousarray(target_xy, dtype=np.float64),
+        np.ascontiguousarray(agent, dtype=np.int64),
+        np.ascontiguousarray(reach, dtype=np.float64),
+        u,
+        float(prob),
     )
-    k, w = np.nonzero(ok)
-    return ghost[k, w], agent[k]
+
+
+@numba.njit(cache=True)
+def _mirror_ghosts(walls, sensor_xy, target_xy, agent, reach, u, prob):
+    """Kernel of :func:`wall_ghosts`: ghosts (G, 2) and their agents (G,) in (detection, wall) order."""
+    n_k, n_w = target_xy.shape[0], walls.shape[0]
+    ghosts = np.empty((n_k * n_w, 2))
+    who = np.empty(n_k * n_w, dtype=np.int64)
+    n = 0
+    for k in range(n_k):
+        for w in range(n_w):
+            if not u[k, w] < prob:
+                continue
+            dx, dy = walls[w, 2] - walls[w, 0], walls[w, 3] - walls[w, 1]
+            length = np.hypot(dx, dy)
+            dx, dy = dx / length, dy / length
+            nx, ny = -dy, dx  # the wall line's left normal
+            s_a = (sensor_xy[k, 0] - walls[w, 0]) * nx + (sensor_xy[k, 1] - walls[w, 1]) * ny
+            s_t = (target_xy[k, 0] - walls[w, 0]) * nx + (target_xy[k, 1] - walls[w, 1]) * ny
+            if not (s_a * walls[w, 4] < 0 and s_t * walls[w, 4] < 0):  # both on the open (road) side
+                continue
+            gx, gy = target_xy[k, 0] - 2.0 * s_t * nx, target_xy[k, 1] - 2.0 * s_t * ny
+            lam = s_a / (s_a + s_t)  # the ray sensor -> ghost crosses the wall line here
+            hx = sensor_xy[k, 0] + lam * (gx - sensor_xy[k, 0])
+            hy = sensor_xy[k, 1] + lam * (gy - sensor_xy[k, 1])
+            tau = (hx - walls[w, 0]) * dx + (hy - walls[w, 1]) * dy
+            if tau < 0 or tau > length or np.hypot(gx - sensor_xy[k, 0], gy - sensor_xy[k, 1]) > reach[agent[k]]:
+                continue
+            ghosts[n, 0], ghosts[n, 1] = gx, gy
+            who[n] = agent[k]
+            n += 1
+    return ghosts[:n], who[:n]
 
 
 def _camera_detections(
