@@ -155,16 +155,8 @@ class SceneConfig:
             "scene.weather_shares",
             f"expected a share >= 0 for each of {WEATHERS} (not all 0), got {self.weather_shares!r}",
         )
-        _check(
-            _is_finite(self.barrier_spacing_m) and self.barrier_spacing_m >= 0,
-            "scene.barrier_spacing_m",
-            "expected a finite spacing >= 0 (0: no barriers)",
-        )
-        _check(
-            _is_finite(self.barrier_length_m) and 0 <= self.barrier_length_m <= self.barrier_spacing_m,
-            "scene.barrier_length_m",
-            "expected a finite length in [0, barrier_spacing_m]",
-        )
+        _check_number(self.barrier_spacing_m, "scene.barrier_spacing_m", 0.0)  # 0: no barriers
+        _check_number(self.barrier_length_m, "scene.barrier_length_m", 0.0, self.barrier_spacing_m)
         _check(
             isinstance(self.bank_episodes, dict)
             and set(self.bank_episodes) == {"train", "test"}
@@ -353,8 +345,6 @@ class SensorsConfig:
             _check(0 <= s.p_detect_max <= 1, f"sensors.{name}.p_detect_max", "expected [0, 1]")
             _check(0 <= s.min_visible_fraction < 1, f"sensors.{name}.min_visible_fraction", "expected [0, 1)")
             _check(0 < s.score_max < 1, f"sensors.{name}.score_max", "expected (0, 1)")
-            for k in ("pos_noise_m", "pos_noise_per_m", "size_noise_m", "yaw_noise_rad"):
-                _check(getattr(s, k) >= 0, f"sensors.{name}.{k}", "must be >= 0")
         for name in ("lidar", "radar", "camera"):
             sec = getattr(self, name)
             for f in dataclasses.fields(sec):
@@ -373,11 +363,7 @@ class SensorsConfig:
             "expected 0 < lo <= hi < 1",
         )
         li, ra = self.lidar, self.radar
-        _check(
-            li.snow_clutter_rate >= 0 and li.snow_clutter_range_m > 0,
-            "sensors.lidar.snow_clutter_rate",
-            "rate >= 0, range > 0",
-        )
+        _check(li.snow_clutter_range_m > 0, "sensors.lidar.snow_clutter_range_m", "must be > 0")
         _check(0 <= li.degraded_prob <= 1, "sensors.lidar.degraded_prob", "expected [0, 1]")
         _check(0 < li.degraded_range_factor <= 1, "sensors.lidar.degraded_range_factor", "expected (0, 1]")
         _check(li.degraded_noise_factor >= 1, "sensors.lidar.degraded_noise_factor", "expected >= 1")
@@ -405,17 +391,6 @@ class SensorsConfig:
             "range > 0, p_detect_max in [0, 1]",
         )
         _check(0 < cam.score_max < 1, "sensors.camera.score_max", "expected (0, 1)")
-        for k in (
-            "depth_noise_m",
-            "depth_noise_per_m",
-            "lateral_noise_m",
-            "lateral_noise_per_m",
-            "size_noise_m",
-            "yaw_noise_rad",
-        ):
-            _check(getattr(cam, k) >= 0, f"sensors.camera.{k}", "must be >= 0")
-        lo, hi = self.radar.clutter_score
-        _check(0 < lo <= hi < 1, "sensors.radar.clutter_score", "expected 0 < lo <= hi < 1")
         _check(4 <= self.occlusion_samples <= 128, "sensors.occlusion_samples", "expected 4..128")
 
 

@@ -115,10 +115,8 @@ class ReplaySource(FrameSource):
         return self._observe(self._episode.frame(self._frame + 1))
 
     def resume(self, episode: int, frame: int) -> FrameState:
-        self._episode, self._index = (
-            self.store.bank.episodes[int(check_episode(episode, self.n_episodes))],
-            int(episode),
-        )
+        k = check_episode(episode, self.n_episodes)
+        self._episode, self._index = self.store.bank.episodes[k], k
         return self._observe(self._episode.frame(int(frame)))
 
     @property

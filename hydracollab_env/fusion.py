@@ -26,7 +26,7 @@ import numpy as np
 from .bev import CellSums, E, cell_sums
 from .comm import CommGeometry
 from .config import Config
-from .perception import FramePerception, decode, nms_keep
+from .perception import FramePerception, decode, nms_by_group
 from .scene import Frame
 
 
@@ -178,15 +178,9 @@ def merge_late(outputs: list, deliveries: list, frame: Frame, config: Config, re
     got = [k for k, d in enumerate(deliveries) if any(len(b) for b in d.late)]
     if got:
         parts = [np.concatenate([outputs[receivers[k]]] + list(deliveries[k].late)) for k in got]
-        boxes = np.concatenate(parts)
         group = np.repeat(np.arange(len(parts)), [len(b) for b in parts])
-        order = np.lexsort((-boxes[:, 5], group))  # by receiver, then falling score
-        boxes, group = boxes[order], group[order]
-        keep = nms_keep(boxes, group, config.bev.nms_iou)
-        boxes, group = boxes[keep], group[keep]
-        bounds = np.searchsorted(group, np.arange(len(parts) + 1))
-        for n, k in enumerate(got):
-            out[receivers[k]] = boxes[bounds[n] : bounds[n + 1]]
+        for k, boxes in zip(got, nms_by_group(np.concatenate(parts), group, len(parts), config.bev.nms_iou)):
+            out[receivers[k]] = boxes
     return [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in enumerate(out)]
 
 

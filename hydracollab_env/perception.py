@@ -102,10 +102,9 @@ def _greedy_suppress(boxes: np.ndarray, group: np.ndarray, iou_threshold: float)
     return keep
 
 
-def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, extra: list | None = None) -> list:
+def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float) -> list:
     """Sparse feature maps -> per map boxes (K, 6): confidence peaks >= threshold
-    (a cell at least as confident as its 8 neighbours), with `extra` boxes per map
-    added (e.g. late boxes), then rotated NMS per map (skipped if nms_iou is None)."""
+    (a cell at least as confident as its 8 neighbours), then rotated NMS per map."""
     ix0 = np.array([gr.ix0 for gr in grids], dtype=np.int64)
     iy0 = np.array([gr.iy0 for gr in grids], dtype=np.int64)
     boxes, a = _peak_boxes(
@@ -121,16 +120,18 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float | None, e
         grids[0].cell,
         threshold,
     )
-    if extra is not None:
-        boxes = np.concatenate([boxes] + list(extra))
-        a = np.concatenate([a, np.repeat(np.arange(len(extra)), [len(b) for b in extra])])
-    order = np.lexsort((-boxes[:, 5], a))  # by map, then falling score
-    boxes, a = boxes[order], a[order]
-    if nms_iou is not None:
-        keep = nms_keep(boxes, a, nms_iou)
-        boxes, a = boxes[keep], a[keep]
-    bounds = np.searchsorted(a, np.arange(cs.n_slots + 1))
-    return [boxes[bounds[k] : bounds[k + 1]] for k in range(cs.n_slots)]
+    return nms_by_group(boxes, a, cs.n_slots, nms_iou)
+
+
+def nms_by_group(boxes: np.ndarray, group: np.ndarray, n_groups: int, iou_threshold: float) -> list:
+    """Boxes (K, 6) of groups (K,) in 0..n_groups-1 -> per group its boxes after rotated NMS, in
+    falling score (the sort, the batched NMS and the split in one place)."""
+    order = np.lexsort((-boxes[:, 5], group))  # by group, then falling score
+    boxes, group = boxes[order], group[order]
+    keep = nms_keep(boxes, group, iou_threshold)
+    boxes, group = boxes[keep], group[keep]
+    bounds = np.searchsorted(group, np.arange(n_groups + 1))
+    return [boxes[bounds[k] : bounds[k + 1]] for k in range(n_groups)]
 
 
 @numba.njit(cache=True)

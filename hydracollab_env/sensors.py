@@ -553,9 +553,8 @@ def _ranging_detections(
         if weather == "snow":  # ... and from snowflakes near the sensor
             n_snow = rng.poisson(p.snow_clutter_rate, n_a) * carried
             src = np.repeat(np.arange(n_a), n_snow)
-            r = p.snow_clutter_range_m * np.sqrt(
-                rng.uniform(0.04, 1.0, len(src))
-            )  # uniform on the disc, not on the car
+            # uniform on the disc of the clutter range, off the car (r >= 0.2 range)
+            r = p.snow_clutter_range_m * np.sqrt(rng.uniform(0.04, 1.0, len(src)))
             phi = rng.uniform(-np.pi, np.pi, len(src))
             xy = frame.agent_pose[src, :2] + np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
             parts.append((_clutter_boxes(rng, xy, (0.1, 0.45)), src))
