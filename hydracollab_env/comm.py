@@ -130,11 +130,18 @@ class Delivery:
     bytes_late: float  # delivered late bytes
     bytes_requested: float  # what the action asked for, before the budget
     bytes_premap: float  # pre-round confidence-map exchange (reported apart)
+    peer_bytes_inter: np.ndarray  # (P,) delivered intermediate bytes from each slot
+    peer_bytes_late: np.ndarray  # (P,) delivered late bytes from each slot
     trimmed: np.ndarray | None = None  # (P, T, H, W) bool delivered cells per type after a budget cut
 
     @property
     def bytes(self) -> float:
         return self.bytes_inter + self.bytes_late
+
+    @property
+    def peer_bytes(self) -> np.ndarray:
+        """(P,) delivered bytes from each slot, both stages (they sum to ``bytes``)."""
+        return self.peer_bytes_inter + self.peer_bytes_late
 
     @property
     def inter(self) -> np.ndarray:
@@ -165,16 +172,18 @@ def deliver_inter(
     n_cells = np.count_nonzero(cells, axis=(2, 3))  # (R, P)
     n_inter = n_cells[..., None] * want  # (R, P, T)
     sensors = (want[:, :, None, :] & member[None, None]).any(axis=-1) & (n_cells > 0)[..., None]  # (R, P, S)
-    inter_bytes = (n_inter * d_l).sum(axis=(1, 2))
+    peer_inter = (n_inter * d_l).sum(axis=2)  # (R, P)
+    inter_bytes = peer_inter.sum(axis=1)
     budget = config.comm.budget_bytes
     n_p = len(geo.slots[0])
     out = []
     for k, i in enumerate(receivers):
-        trimmed, bytes_inter, sensors_k = None, float(inter_bytes[k]), sensors[k]
+        trimmed, bytes_inter, sensors_k, peer_k = None, float(inter_bytes[k]), sensors[k], peer_inter[k]
         if budget is not None and bytes_inter > budget:
             trimmed = _trim_cells(geo, i, cells[k][:, None] & want[k][..., None, None], d_l, budget)
             kept = trimmed.sum(axis=(2, 3))  # (P, T)
-            bytes_inter = float((kept * d_l).sum())
+            peer_k = (kept * d_l).sum(axis=1)
+            bytes_inter = float(peer_k.sum())
             sensors_k = ((kept > 0)[:, None, :] & member[None]).any(axis=-1)
         out.append(
             Delivery(
@@ -187,6 +196,8 @@ def deliver_inter(
                 bytes_late=0.0,
                 bytes_requested=float(inter_bytes[k]),
                 bytes_premap=float(geo.premap[i]),
+                peer_bytes_inter=np.asarray(peer_k, dtype=np.float64),
+                peer_bytes_late=np.zeros(n_p),
                 trimmed=trimmed,
             )
         )
@@ -221,6 +232,7 @@ def deliver_late(
                 d,
                 late=late_k,
                 bytes_late=float(sum(len(b) for b in late_k) * d_b),
+                peer_bytes_late=np.array([len(b) * d_b for b in late_k], dtype=np.float64),
                 bytes_requested=d.bytes_requested + n_late * d_b,
             )
         )

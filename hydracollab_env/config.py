@@ -461,6 +461,7 @@ class RewardConfig:
     byte_scale: float = 1e6
     iou: float = 0.5  # IoU threshold of the reward's per-frame AP
     baseline: str = "none"  # "none" | "local": subtract the agent's own-sensor AP
+    peer_credit: bool = False  # info gains peer_gain / peer_bytes (P,): leave-one-out AP gain per peer
 
     def validate(self) -> None:
         _check(_is_finite(self.gamma) and self.gamma >= 0, "reward.gamma", f"expected finite >= 0, got {self.gamma!r}")
@@ -473,6 +474,7 @@ class RewardConfig:
         _check(
             self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}"
         )
+        _check(isinstance(self.peer_credit, bool), "reward.peer_credit", f"expected a bool, got {self.peer_credit!r}")
 
 
 @dataclass

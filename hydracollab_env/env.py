@@ -38,7 +38,8 @@ from collaborators this frame, per :mod:`comm`.
 ``info[agent]`` (reset included, zeros there), all floats: ``ap``, ``ap_local``,
 ``bytes``, ``bytes_inter``, ``bytes_late``, ``bytes_requested``, ``bytes_premap``,
 ``comm_log2``, ``n_gt``, ``n_det``, ``reward_ap``, ``reward_baseline``,
-``reward_bytes``, ``frame``.
+``reward_bytes``, ``frame``; with ``reward.peer_credit`` also ``peer_gain`` and
+``peer_bytes``, (P,) arrays per peer slot (see :mod:`scoring`).
 
 Termination never happens; every agent is truncated after ``episode.max_cycles``
 steps. ``reset(seed, options={"episode": k})`` replays episode k of the split (in
@@ -76,7 +77,7 @@ from .config import Config, make_config
 from .exchange import exchange
 from .frames import frame_source
 from .scene import Frame
-from .scoring import INFO_KEYS, score
+from .scoring import INFO_KEYS, score, zero_infos
 from .state import FrameState
 
 __all__ = ["INFO_KEYS", "ActionError", "HydraCollabEnv"]
@@ -178,7 +179,8 @@ class HydraCollabEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._t = 0
         self.last_detections, self.last_deliveries = {}, {}
-        infos = {a: dict.fromkeys(INFO_KEYS, 0.0) for a in self.agents}
+        zeros = zero_infos(self.config, (), self.n_peers)
+        infos = {a: {k: float(v) if v.ndim == 0 else v.copy() for k, v in zeros.items()} for a in self.agents}
         return self._observations(), infos
 
     def step(self, actions: dict):
@@ -186,9 +188,11 @@ class HydraCollabEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset() first")
         cfg, state = self.config, self._state
         request, regions = self._actions.parse(actions, self.agents)
-        frame_exchange = exchange(state.perception, state.geometry, request, regions, cfg)
+        frame_exchange = exchange(
+            state.perception, state.geometry, request, regions, cfg, peer_credit=cfg.reward.peer_credit
+        )
         deliveries = frame_exchange.deliveries
-        scores = score(state, frame_exchange.fused, deliveries, self.agents, cfg)
+        scores = score(state, frame_exchange.fused, deliveries, self.agents, cfg, frame_exchange.without)
         for i, agent in enumerate(self.agents):
             self.last_detections[agent] = scores.detections[agent]
             self.last_gt[agent] = state.ground_truth[i]

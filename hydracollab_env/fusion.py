@@ -145,12 +145,22 @@ def fuse_intermediate(
     """O_i of every agent (A x (K_i, 6), world frame, falling score): its output after stage 1.
 
     ``deliveries[k]`` is what ``receivers[k]`` (default: every agent) got; each receiver that
-    got features decodes its own + received entries (peaks + rotated NMS, batched over
-    receivers); every other agent keeps its own detections.
+    got features decodes its own + received entries (:func:`fuse_receivers`); every other
+    agent keeps its own detections.
     """
     n_a = len(perc.grids)
     receivers = list(range(n_a)) if receivers is None else list(receivers)
     out = [perc.local_boxes[i] for i in range(n_a)]
+    for i, boxes in zip(receivers, fuse_receivers(perc, geo, deliveries, config, receivers)):
+        out[i] = boxes
+    return out
+
+
+def fuse_receivers(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config, receivers: list) -> list:
+    """Per listed receiver (R x (K, 6), world frame, falling score; a receiver may be listed more
+    than once, e.g. with counterfactual deliveries): its own + received entries decoded (peaks +
+    rotated NMS, batched over receivers); a receiver that got no features keeps its own boxes."""
+    out = [perc.local_boxes[i] for i in receivers]
     got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
     if not got:
         return out
@@ -163,25 +173,34 @@ def fuse_intermediate(
         cs = _max_out(cell_sums(sp, rec * n_c + who, [g for g in grids for _ in range(n_c)]), n_c)
     else:
         cs = cell_sums(sp, rec, grids)
-    for k, boxes in enumerate(decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
-        out[touched[k]] = boxes
+    for k, boxes in zip(got, decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
+        out[k] = boxes
     return out
 
 
 def merge_late(outputs: list, deliveries: list, frame: Frame, config: Config, receivers: list | None = None) -> list:
     """Final detections of every agent (A x (K_i, 6), falling score): O_i, plus for each receiver
-    ``receivers[k]`` (default every agent) the late boxes of ``deliveries[k]``, settled by one
-    rotated NMS batched over receivers; then each agent drops the boxes centred on its own
-    vehicle (it knows its pose and footprint: peers' views of it are not detections)."""
+    ``receivers[k]`` (default every agent) the late boxes of ``deliveries[k]`` (:func:`merge_receivers`);
+    then each agent drops the boxes centred on its own vehicle (it knows its pose and footprint:
+    peers' views of it are not detections)."""
     receivers = list(range(len(outputs))) if receivers is None else list(receivers)
     out = list(outputs)
+    for i, boxes in zip(receivers, merge_receivers([outputs[i] for i in receivers], deliveries, config)):
+        out[i] = boxes
+    return [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in enumerate(out)]
+
+
+def merge_receivers(bases: list, deliveries: list, config: Config) -> list:
+    """Per listed receiver k: its boxes ``bases[k]`` (K, 6) and the late boxes of ``deliveries[k]``,
+    settled by one rotated NMS batched over receivers (R x (K', 6), falling score)."""
+    out = list(bases)
     got = [k for k, d in enumerate(deliveries) if any(len(b) for b in d.late)]
     if got:
-        parts = [np.concatenate([outputs[receivers[k]]] + list(deliveries[k].late)) for k in got]
+        parts = [np.concatenate([bases[k]] + list(deliveries[k].late)) for k in got]
         group = np.repeat(np.arange(len(parts)), [len(b) for b in parts])
         for k, boxes in zip(got, nms_by_group(np.concatenate(parts), group, len(parts), config.bev.nms_iou)):
-            out[receivers[k]] = boxes
-    return [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in enumerate(out)]
+            out[k] = boxes
+    return out
 
 
 def on_own_vehicle(boxes: np.ndarray, frame: Frame, agent: int) -> np.ndarray:

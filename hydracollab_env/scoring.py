@@ -7,6 +7,12 @@ in ``info``): ``reward_ap = ap`` (per-frame AP at ``reward.iou``, or with ``conf
 :mod:`metrics` for the no-ground-truth rule), ``reward_baseline = -ap_local`` when
 ``reward.baseline == "local"`` else 0, ``reward_bytes = -gamma * bytes / byte_scale``;
 reward = their sum.
+
+With ``reward.peer_credit`` the info also holds, per agent, two (P,) arrays (:data:`PEER_KEYS`):
+``peer_bytes`` (bytes received from each peer slot, both stages; they sum to ``bytes``) and
+``peer_gain`` (the reward's frame AP with everything received minus without slot p's messages:
+the exchange re-run without p's request and cells, see :func:`exchange.leave_one_out`; 0 for a
+slot that sent nothing). The reward itself is unchanged.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config
+from .exchange import LeaveOneOut
 from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
 from .perception import FramePerception
 from .scene import Frame
@@ -37,6 +44,18 @@ INFO_KEYS = (
     "reward_bytes",
     "frame",
 )
+PEER_KEYS = ("peer_gain", "peer_bytes")  # (P,) per agent, with reward.peer_credit
+
+
+def info_keys(config: Config) -> tuple:
+    """The info keys of `config`'s env: :data:`INFO_KEYS` (floats), then :data:`PEER_KEYS` ((P,) arrays)
+    with ``reward.peer_credit``."""
+    return INFO_KEYS + (PEER_KEYS if config.reward.peer_credit else ())
+
+
+def zero_infos(config: Config, lead: tuple, n_peers: int) -> dict:
+    """The info of a reset: zeros (lead) for each key of :func:`info_keys`, (lead + (P,)) for the peer keys."""
+    return {k: np.zeros(lead + ((n_peers,) if k in PEER_KEYS else ())) for k in info_keys(config)}
 
 
 def reward_thresholds(config: Config) -> float | tuple:
@@ -57,11 +76,16 @@ def ground_truths(frame: Frame, perc: FramePerception) -> list:
 def in_rois(boxes: list, perc: FramePerception, agents: list | None = None) -> list:
     """The boxes of each list entry (K_k, >=2) centred in the grid of agents[k] (default: agent k)."""
     agents = list(range(len(boxes))) if agents is None else agents
+    return in_extents(boxes, perc.extents[np.asarray(agents, dtype=np.int64)])
+
+
+def in_extents(boxes: list, extents: np.ndarray) -> list:
+    """The boxes of each list entry (K_k, >=2) centred in extents[k] (x0, x1, y0, y1), world frame."""
     n = [len(b) for b in boxes]
     if sum(n) == 0:
         return list(boxes)
     every = np.concatenate(boxes)
-    e = perc.extents[np.repeat(agents, n)]
+    e = extents[np.repeat(np.arange(len(boxes)), n)]
     keep = (every[:, 0] >= e[:, 0]) & (every[:, 0] < e[:, 1]) & (every[:, 1] >= e[:, 2]) & (every[:, 1] < e[:, 3])
     cuts = np.cumsum([0] + n)
     return [b[keep[cuts[k] : cuts[k + 1]]] for k, b in enumerate(boxes)]
@@ -100,13 +124,27 @@ class BatchScores:
     detections: list  # B x A x (K, 6) fused boxes centred in each agent's grid, world frame
 
 
-def score_batch(states: list, fused: list, deliveries: list, config: Config) -> BatchScores:
+def score_batch(
+    states: list, fused: list, deliveries: list, config: Config, without: LeaveOneOut | None = None
+) -> BatchScores:
     """Rewards, infos and scored detections of B scenes at once (one AP pass over all B x A frames):
-    states B x FrameState, fused B x A x (K, 6) boxes (world frame), deliveries B x A x Delivery."""
+    states B x FrameState, fused B x A x (K, 6) boxes (world frame), deliveries B x A x Delivery;
+    `without`: the exchange's leave-one-out counterfactuals, receivers numbered b A + a (needed
+    with ``reward.peer_credit``)."""
     boxes = [in_rois(f, s.perception) for s, f in zip(states, fused)]
     gts = [g for s in states for g in s.ground_truth]
     n_b, n_a = len(states), len(states[0].ground_truth)
-    ap = frame_aps([b for env in boxes for b in env], gts, config).reshape(n_b, n_a)
+    flat, flat_gts = [b for env in boxes for b in env], list(gts)
+    n_loo = 0
+    if config.reward.peer_credit:
+        if without is None:
+            raise ValueError("score_batch: reward.peer_credit needs the exchange's leave-one-out (peer_credit=True)")
+        extents = np.concatenate([s.perception.extents for s in states])[without.receiver]
+        flat += in_extents(without.fused, extents)
+        flat_gts += [gts[r] for r in without.receiver]
+        n_loo = len(without.receiver)
+    aps = frame_aps(flat, flat_gts, config)
+    ap = aps[: n_b * n_a].reshape(n_b, n_a)
     ap_local = np.stack([s.ap_local for s in states]).astype(np.float64)
     d = [dv for env in deliveries for dv in env]
 
@@ -134,14 +172,25 @@ def score_batch(states: list, fused: list, deliveries: list, config: Config) -> 
         **terms,
         "frame": np.repeat(np.array([float(s.frame.index) for s in states])[:, None], n_a, axis=1),
     }
+    if config.reward.peer_credit:
+        n_p = len(d[0].peer_bytes)
+        gain = np.zeros((n_b * n_a, n_p))
+        gain[without.receiver, without.slot] = ap.ravel()[without.receiver] - aps[n_b * n_a : n_b * n_a + n_loo]
+        infos["peer_gain"] = gain.reshape(n_b, n_a, n_p)
+        infos["peer_bytes"] = np.stack([x.peer_bytes for x in d]).reshape(n_b, n_a, n_p)
     return BatchScores(rewards, infos, boxes)
 
 
-def score(state: FrameState, fused: list, deliveries: list, agents: list, config: Config) -> FrameScores:
+def score(
+    state: FrameState, fused: list, deliveries: list, agents: list, config: Config, without: LeaveOneOut | None = None
+) -> FrameScores:
     """Rewards, infos and scored detections of `agents` (name k = agent index k) from their
     fused boxes (A x (K, 6), world frame) and deliveries (A x Delivery) in `state`'s frame:
     :func:`score_batch` of one scene."""
-    batch = score_batch([state], [fused], [deliveries], config)
+    batch = score_batch([state], [fused], [deliveries], config, without)
     rewards = {a: float(batch.rewards[0, i]) for i, a in enumerate(agents)}
     infos = {a: {k: float(batch.infos[k][0, i]) for k in INFO_KEYS} for i, a in enumerate(agents)}
+    for k in PEER_KEYS if config.reward.peer_credit else ():
+        for i, a in enumerate(agents):
+            infos[a][k] = batch.infos[k][0, i].copy()
     return FrameScores(rewards, infos, {a: batch.detections[0][i] for i, a in enumerate(agents)})

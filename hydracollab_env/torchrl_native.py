@@ -8,7 +8,8 @@ actor and critic modules run on both:
 
 - ``("agents", "observation", k)`` for k in own, peers, peer_mask, available, budget,
   shapes (B, A, ...) as the vector env's;
-- ``("agents", "info", k)`` (B, A) float32 for every ``scoring.INFO_KEYS``;
+- ``("agents", "info", k)`` (B, A) float32 for every ``scoring.INFO_KEYS``, and (B, A, P) for
+  ``scoring.PEER_KEYS`` with ``reward.peer_credit``;
 - ``("agents", "action", "request" | "regions")`` (B, A, P T) int8, (B, A, P, H, W) int64;
 - ``("agents", "reward")`` (B, A, 1); ``done`` / ``terminated`` / ``truncated`` at the
   top (B, 1) and per agent (B, A, 1).
@@ -27,7 +28,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .scoring import INFO_KEYS
+from .scoring import PEER_KEYS, info_keys, zero_infos
 from .vector_env import VectorEnv
 
 G = "agents"
@@ -62,7 +63,11 @@ class HydraCollabTorchEnv(EnvBase):
             budget=Bounded(0.0, 1.0, lead + (1,), dtype=torch.float32),
             shape=lead,
         )
-        info = Composite({k: Unbounded(lead, dtype=torch.float32) for k in INFO_KEYS}, shape=lead)
+        self._info_keys = info_keys(c.config)
+        info = Composite(
+            {k: Unbounded(lead + ((p,) if k in PEER_KEYS else ()), dtype=torch.float32) for k in self._info_keys},
+            shape=lead,
+        )
         self.observation_spec = Composite({G: Composite(observation=obs, info=info, shape=lead)}, shape=(b,))
         action = Composite(
             request=Binary(p * t, lead + (p * t,), dtype=torch.int8),
@@ -108,7 +113,7 @@ class HydraCollabTorchEnv(EnvBase):
             # fresh arrays (the previous ones went out as tensors), the kept rows as they were
             self._obs = {k: v.copy() for k, v in self._obs.items()}
             self.core.reset_rows(list(np.nonzero(mask)[0]), self._obs)
-        zeros = {k: np.zeros((self.core.num_envs, self.core.n_agents)) for k in INFO_KEYS}
+        zeros = zero_infos(self.core.config, (self.core.num_envs, self.core.n_agents), self.core.n_peers)
         done = np.zeros(self.core.num_envs, dtype=bool)
         return self._tensordict(self._obs, zeros, done, reward=None)
 
@@ -129,7 +134,8 @@ class HydraCollabTorchEnv(EnvBase):
             {
                 "observation": TensorDict({k: torch.from_numpy(v) for k, v in obs.items()}, batch_size=lead),
                 "info": TensorDict(
-                    {k: torch.from_numpy(np.asarray(infos[k], dtype=np.float32)) for k in INFO_KEYS}, batch_size=lead
+                    {k: torch.from_numpy(np.asarray(infos[k], dtype=np.float32)) for k in self._info_keys},
+                    batch_size=lead,
                 ),
                 "done": agent_done,
                 "truncated": agent_done.clone(),

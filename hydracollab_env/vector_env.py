@@ -13,7 +13,7 @@ the PettingZoo env; ``observation_space`` / ``action_space`` the batch's):
   (B, A, P), ``available`` (B, A, (P + 1) T), ``budget`` (B, A, 1);
 - actions: ``request`` (B, A, P T) in {0, 1}, ``regions`` (B, A, P, H, W) in {0, 1, 2};
 - rewards, terminations, truncations (B, A); ``infos[key]`` (B, A) for every key of
-  ``scoring.INFO_KEYS``.
+  ``scoring.INFO_KEYS``, (B, A, P) for ``scoring.PEER_KEYS`` with ``reward.peer_credit``.
 
 Auto-reset (Gymnasium's same-step style): a sub-env that reaches ``episode.max_cycles``
 is truncated, its next episode starts at once (drawn from its own seeded generator, as
@@ -36,7 +36,7 @@ from .exchange import exchange
 from .frames import ReplayStore, check_episode, frame_source
 from .perception import FramePerception
 from .scene import Frame
-from .scoring import INFO_KEYS, score_batch
+from .scoring import score_batch, zero_infos
 from .state import FrameState
 
 
@@ -113,7 +113,7 @@ class VectorEnv:
             raise ValueError(f"vector_env reset seed: expected an int or {self.num_envs} seeds, got {seed}")
         peers = self._peer_buffer()
         self.reset_envs(envs, seed, episodes, peers)
-        zeros = {k: np.zeros((self.num_envs, self.n_agents)) for k in INFO_KEYS}
+        zeros = zero_infos(self.config, (self.num_envs, self.n_agents), self.n_peers)
         return self.observations(peers), zeros
 
     def reset_envs(self, envs: list, seeds: list | None = None, episodes: list | None = None, peers=None) -> None:
@@ -146,10 +146,11 @@ class VectorEnv:
         perc, geo = merge_scenes(self.states, with_maps=cfg.comm.budget_bytes is not None)  # one pass over B x A
         n_a = self.n_agents
         request = request.reshape((-1,) + request.shape[2:])
-        x = exchange(perc, geo, request, regions.reshape((-1,) + regions.shape[2:]), cfg)
+        regions = regions.reshape((-1,) + regions.shape[2:])
+        x = exchange(perc, geo, request, regions, cfg, peer_credit=cfg.reward.peer_credit)
         fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
-        scores = score_batch(self.states, fused, deliveries, cfg)
+        scores = score_batch(self.states, fused, deliveries, cfg, x.without)
         self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]
         self.steps += 1
         done = self.steps >= cfg.episode.max_cycles

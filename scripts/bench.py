@@ -20,6 +20,8 @@ resident memory while it runs, ``batched_rss_mb``), the native torchrl env on th
 B (``torchrl_steps_per_s``), torchrl's ``PettingZooWrapper`` on one env
 (``pettingzoo_wrapper_steps_per_s``), and a short PPO run of ``scripts/train.py``'s
 learner, collection plus update, no evaluation (``train_frames_per_s``, its defaults).
+``peer_credit_steps_per_s``: the vector env again with ``reward.peer_credit`` (every receiver's
+leave-one-out counterfactuals; with random actions every peer sends something, the costliest case).
 
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
@@ -121,9 +123,12 @@ def batched_actions(shape_request: tuple, shape_regions: tuple, rng) -> tuple:
     return rng.integers(0, 2, shape_request).astype(np.int8), rng.integers(0, 3, shape_regions)
 
 
-def batched_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int) -> tuple[float, float]:
-    """(frames/s summed over the sub-envs, RSS MB) of the vector env, replay cold, random actions."""
-    venv = hc.vector_env(scenario, num_envs, **COLD)
+def batched_steps_per_s(
+    scenario: str, num_envs: int, seconds: float, seed: int, peer_credit: bool = False
+) -> tuple[float, float]:
+    """(frames/s summed over the sub-envs, RSS MB) of the vector env, replay cold, random actions
+    (with ``reward.peer_credit``: its leave-one-out pass too)."""
+    venv = hc.vector_env(scenario, num_envs, **COLD, reward={"peer_credit": peer_credit})
     venv.reset(seed=seed, options={"episode": [b % venv.n_episodes for b in range(num_envs)]})
     rng = np.random.default_rng(seed)
     shapes = venv.action_space["request"].shape, venv.action_space["regions"].shape
@@ -235,6 +240,9 @@ def main() -> None:
         batched_envs=args.batched_envs,
         batched_steps_per_s=batched,
         batched_rss_mb=rss,
+        peer_credit_steps_per_s=batched_steps_per_s(
+            args.scenario, args.batched_envs, args.seconds, args.seed, peer_credit=True
+        )[0],
         torchrl_steps_per_s=torchrl_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed),
         pettingzoo_wrapper_steps_per_s=pettingzoo_wrapper_steps_per_s(args.scenario, args.seconds, args.seed),
         train_frames_per_s=train_frames_per_s(args.scenario, args.seconds, args.seed),
@@ -251,6 +259,7 @@ def main() -> None:
     )
     rows += (
         (f"vector env, B = {res['batched_envs']}, replay (cold)", "batched_steps_per_s"),
+        (f"vector env + peer credit, B = {res['batched_envs']}", "peer_credit_steps_per_s"),
         (f"torchrl_env, B = {res['batched_envs']}, replay (cold)", "torchrl_steps_per_s"),
         ("PettingZooWrapper, one env, replay (cold)", "pettingzoo_wrapper_steps_per_s"),
         ("train.py learner (collect + PPO update)", "train_frames_per_s"),
@@ -261,7 +270,8 @@ def main() -> None:
     print(
         f"batched / single cold: {res['batched_steps_per_s'] / cold:.2f}x, torchrl / batched: "
         f"{res['torchrl_steps_per_s'] / res['batched_steps_per_s']:.2f}x, train / single cold: "
-        f"{res['train_frames_per_s'] / cold:.2f}x; batched RSS {res['batched_rss_mb']:.0f} MB"
+        f"{res['train_frames_per_s'] / cold:.2f}x; batched RSS {res['batched_rss_mb']:.0f} MB; peer credit costs "
+        f"{res['batched_steps_per_s'] / res['peer_credit_steps_per_s']:.2f}x a batched step"
     )
     print(
         f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  "

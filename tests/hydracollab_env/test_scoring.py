@@ -1,0 +1,123 @@
+"""Per-peer credit (``reward.peer_credit``): leave-one-out AP gains, per-peer bytes."""
+
+import numpy as np
+import pytest
+from conftest import SMALL, synthetic_frame
+
+import hydracollab_env as hc
+from hydracollab_env import make_config
+from hydracollab_env.comm import comm_geometry
+from hydracollab_env.exchange import exchange
+from hydracollab_env.perception import perceive
+from hydracollab_env.scoring import PEER_KEYS, frame_aps, ground_truths, in_rois, score
+from hydracollab_env.state import FrameState
+
+P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0, "degraded_prob": 0.0}
+
+
+def _three_agent_scene():
+    """Agent 0 (its car at the origin) cannot see the car at (20, 0): the one at (10, 0) hides it.
+    Agent 1 (its car at (20, 8)) sees it. RSU agent 2 at (-30, 0) sees only agent 0's car, which
+    hides everything behind it: its features tell agent 0 nothing."""
+    cfg = make_config(
+        "v2xr",
+        scene={"weather": "clear"},
+        agents={"n_cav": 2, "n_rsu": 1, "suites": {"cav": ["lidar"], "rsu": ["lidar"]}},
+        sensors={"lidar": dict(P_ALL)},
+        reward={"peer_credit": True},
+    )
+    boxes = [[0, 0, 5, 2, 0], [10, 0, 5, 2, 0], [20, 0, 5, 2, 0], [20, 8, 5, 2, 0]]
+    f = synthetic_frame(boxes, [[0, 0, 0], [20, 8, 0], [-30, 0, 0]], [0, 3, -1])
+    perc = perceive(f, cfg)
+    geo = comm_geometry(perc, cfg)
+    gt = tuple(ground_truths(f, perc))
+    state = FrameState(0, f, perc, geo, gt, frame_aps(in_rois(perc.local_boxes, perc), list(gt), cfg))
+    return cfg, state
+
+
+def _ask_everything(cfg, state):
+    n_a, n_t = len(state.perception.grids), len(cfg.feature_types)
+    req = np.ones((n_a, n_a - 1, n_t), dtype=bool)
+    reg = np.full((n_a, n_a - 1, cfg.bev.height, cfg.bev.width), 2)
+    return req, reg
+
+
+def _gains(cfg, state, req, reg):
+    x = exchange(state.perception, state.geometry, req, reg, cfg, peer_credit=True)
+    names = [f"a{i}" for i in range(len(state.perception.grids))]
+    return score(state, x.fused, x.deliveries, names, cfg, x.without).infos
+
+
+def test_peer_gain_credits_the_useful_peer_and_gives_the_useless_one_nothing():
+    cfg, state = _three_agent_scene()
+    req, reg = _ask_everything(cfg, state)
+    info = _gains(cfg, state, req, reg)["a0"]
+    slots = state.geometry.slots[0]  # agent 0's slots: agents 1 and 2
+    useful, useless = slots.index(1), slots.index(2)
+    assert info["peer_bytes"][useful] > 0 and info["peer_bytes"][useless] > 0  # both sent features
+    assert info["peer_bytes"].sum() == pytest.approx(info["bytes"])
+    assert info["peer_gain"][useful] > 0.2  # the hidden car, found only through agent 1
+    assert info["peer_gain"][useless] == 0.0  # agent 2's features change nothing for agent 0
+    assert info["ap"] - info["peer_gain"][useful] == pytest.approx(info["ap_local"])
+
+
+def test_peer_gain_is_zero_for_a_peer_that_sent_nothing():
+    cfg, state = _three_agent_scene()
+    req, reg = _ask_everything(cfg, state)
+    slots = state.geometry.slots[0]
+    req[0, slots.index(1)], reg[0, slots.index(1)] = False, 0
+    info = _gains(cfg, state, req, reg)["a0"]
+    assert info["peer_bytes"][slots.index(1)] == 0 and info["peer_gain"][slots.index(1)] == 0.0
+
+
+@pytest.mark.parametrize("budget", [None, 40_000])
+def test_batched_leave_one_out_equals_one_full_exchange_per_left_out_peer(budget):
+    """On real frames with random actions: peer_gain[i, p] = AP_i(all) - AP_i(a whole exchange in
+    which receiver i alone drops slot p's request and cells), and peer_bytes sum to bytes."""
+    over = {**SMALL, "reward": {"peer_credit": True}, "comm": {"budget_bytes": budget}}
+    env = hc.parallel_env("v2xr", **over)
+    env.reset(seed=3, options={"episode": 1})
+    rng = np.random.default_rng(0)
+    cfg = env.config
+    checked = 0
+    for _ in range(3):
+        state = env.state
+        actions = {}
+        for a in env.agents:
+            sp = env.action_space(a)
+            actions[a] = {
+                "request": rng.integers(0, 2, sp["request"].shape).astype(np.int8),
+                "regions": rng.integers(0, 3, sp["regions"].shape),
+            }
+        n_p, n_t = env.n_peers, env.n_types
+        req = np.stack([actions[a]["request"].reshape(n_p, n_t) for a in env.agents]).astype(bool)
+        reg = np.stack([actions[a]["regions"] for a in env.agents])
+        _, _, _, _, infos = env.step(actions)
+        for i, a in enumerate(env.possible_agents):
+            assert infos[a]["peer_bytes"].sum() == pytest.approx(infos[a]["bytes"])
+            for p in range(n_p):
+                r2, g2 = req.copy(), reg.copy()
+                r2[i, p], g2[i, p] = False, 0
+                x = exchange(state.perception, state.geometry, r2, g2, cfg)
+                ap_without = frame_aps(in_rois([x.fused[i]], state.perception, [i]), [state.ground_truth[i]], cfg)[0]
+                want = infos[a]["ap"] - ap_without if infos[a]["peer_bytes"][p] > 0 else 0.0
+                assert infos[a]["peer_gain"][p] == pytest.approx(want, abs=1e-12)
+                checked += want != 0
+    assert checked > 0  # some peer mattered
+
+
+def test_peer_keys_only_with_peer_credit_and_the_reward_is_unchanged():
+    runs = {}
+    for credit in (False, True):
+        env = hc.vector_env("v2xr", num_envs=2, **{**SMALL, "reward": {"peer_credit": credit}})
+        _, infos0 = env.reset(seed=0)
+        act = {"request": np.ones(env.action_space["request"].shape, np.int8)}
+        act["regions"] = np.full(env.action_space["regions"].shape, 2)
+        _, rew, _, _, infos = env.step(act)
+        runs[credit] = (rew, infos, infos0)
+    assert not set(PEER_KEYS) & set(runs[False][1])
+    assert np.array_equal(runs[False][0], runs[True][0])
+    for k in PEER_KEYS:
+        assert runs[True][1][k].shape == (2, 5, 4) and runs[True][2][k].shape == (2, 5, 4)
+        assert not runs[True][2][k].any()
+    assert np.allclose(runs[True][1]["peer_bytes"].sum(-1), runs[True][1]["bytes"])
