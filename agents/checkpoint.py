@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
 
 FORMAT = "hydracollab-csa-gate"
-VERSION = 1
+VERSION = 2  # 2: the decision network sum-pools (1: average-pooled; those gates must be retrained)
 SHIPPED = "checkpoints"  # folder of the shipped gates inside the agents package
 DEFAULT_GATE = "gamma_1.pt"  # each preset's default shipped gate
 
@@ -96,7 +96,10 @@ def load_blob(checkpoint: str | Path) -> dict:
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path}: not a {FORMAT} file")
     if blob.get("version") != VERSION:
-        raise CheckpointError(f"checkpoint {path}: format version {blob.get('version')}, expected {VERSION}")
+        raise CheckpointError(
+            f"checkpoint {path}: format version {blob.get('version')}, expected {VERSION}"
+            + (" (a version-1 gate average-pools its decision network: retrain it)" if blob.get("version") == 1 else "")
+        )
     return blob
 
 

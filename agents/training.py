@@ -5,8 +5,13 @@
   (log-prob and entropy summed over peers);
 - ``ChoiceToEnvAction``: the chosen types -> the env's (request, regions) with the
   adaptive masks (``agents.policy.env_action``, the Policy's own code);
-- ``Critic``: a value per agent; ``mappo`` also sees the mean of all agents'
-  encodings, ``ippo`` only its own.
+- ``Critic``: a value per agent (or, with ``outputs=P``, per peer slot); ``mappo`` also
+  sees the mean of all agents' encodings, ``ippo`` only its own;
+- ``PeerPPOLoss``: PPO with per-peer credit: each slot's choice has its own log-prob
+  ratio and advantage, from the env's leave-one-out ``peer_gain`` minus the bytes that
+  slot sent (``reward.peer_credit``);
+- ``OptionValueLoss``: the logits regress every option's counterfactual value
+  (``reward.option_credit``).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import torch
 from torch import distributions as D
 from torch import nn
 
-from .csa_gate import CSAGate
+from .csa_gate import NEG, CSAGate
 from .policy import env_action
 
 OBS = ("own", "peers", "peer_mask", "available")
@@ -82,7 +87,7 @@ class ChoiceToEnvAction(nn.Module):
 class Critic(nn.Module):
     """Value per agent from its maps (4x pooled); MAPPO adds the mean encoding of all agents."""
 
-    def __init__(self, n_types: int, n_peers: int, hidden: int = 32, centralised: bool = True):
+    def __init__(self, n_types: int, n_peers: int, hidden: int = 32, centralised: bool = True, outputs: int = 1):
         super().__init__()
         self.centralised = centralised
         self.enc = nn.Sequential(
@@ -92,7 +97,7 @@ class Critic(nn.Module):
             nn.AdaptiveAvgPool2d(1),
             nn.Flatten(),
         )
-        self.head = nn.Sequential(nn.Linear(2 * hidden + n_peers, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.head = nn.Sequential(nn.Linear(2 * hidden + n_peers, hidden), nn.ReLU(), nn.Linear(hidden, outputs))
 
     def forward(self, own, peers, peer_mask, available):
         lead = own.shape[:-3]  # (..., A)
@@ -106,3 +111,79 @@ class Critic(nn.Module):
         f = self.enc[1:](x).reshape(*lead, -1)
         g = f.mean(dim=-2, keepdim=True).expand_as(f) if self.centralised else torch.zeros_like(f)
         return self.head(torch.cat([f, g, peer_mask.float()], dim=-1))
+
+
+def choosable(peer_mask: torch.Tensor, available: torch.Tensor, n_types: int) -> torch.Tensor:
+    """(..., P) bool: live slots whose peer carries at least one type (where the gate has a choice)."""
+    lead = peer_mask.shape[:-1]
+    p = peer_mask.shape[-1]
+    return available.reshape(*lead, p + 1, n_types)[..., 1:, :].bool().any(-1) & peer_mask.bool()
+
+
+def peer_rewards(info, gamma: float, byte_scale: float) -> torch.Tensor:
+    """(..., P) per-slot reward: the leave-one-out AP gain minus gamma * that slot's bytes / byte_scale."""
+    return info["peer_gain"] - gamma * info["peer_bytes"] / byte_scale
+
+
+class PeerPPOLoss(nn.Module):
+    """Clipped PPO over per-slot decisions. Frames are independent (discount 0), so a slot's
+    advantage is its reward (:func:`peer_rewards`) minus the critic's value for that slot
+    (``Critic(outputs=P)``), normalised over the minibatch's choosable slots; the ratio is that
+    slot's own log-prob ratio. Slots without a choice (dead, or no type) are left out."""
+
+    def __init__(self, logits: GateLogits, critic: Critic, clip: float, entropy_coeff: float):
+        super().__init__()
+        self.logits, self.critic = logits, critic
+        self.clip, self.entropy_coeff = float(clip), float(entropy_coeff)
+
+    def log_prob(self, obs: list, choice: torch.Tensor) -> torch.Tensor:
+        """(..., A, P) log-prob of each slot's choice under the current gate."""
+        return D.Categorical(logits=self.logits(*obs)).log_prob(choice)
+
+    def forward(self, obs: list, choice, old_log_prob, reward) -> dict:
+        """obs: the OBS tensors (N, A, ...); choice, old_log_prob, reward (N, A, P) -> loss terms."""
+        dist = D.Categorical(logits=self.logits(*obs))
+        has = choosable(obs[2], obs[3], self.logits.gate.cfg.n_types)
+        value = self.critic(*obs)
+        adv = (reward - value.detach())[has]
+        adv = (adv - adv.mean()) / adv.std().clamp_min(1e-6) if adv.numel() > 1 else adv
+        ratio = torch.exp(dist.log_prob(choice)[has] - old_log_prob[has])
+        clipped = torch.clamp(ratio, 1 - self.clip, 1 + self.clip)
+        entropy = dist.entropy()[has].mean()
+        return {
+            "loss_objective": -torch.minimum(ratio * adv, clipped * adv).mean(),
+            "loss_critic": ((value - reward) ** 2)[has].mean(),
+            "loss_entropy": -self.entropy_coeff * entropy,
+            "entropy": entropy.detach(),
+        }
+
+
+def option_values(info, gamma: float, byte_scale: float) -> torch.Tensor:
+    """(..., P, T + 1) value of each option of each slot: its counterfactual AP gain over "nothing"
+    minus gamma * the bytes it would send / byte_scale (``reward.option_credit``)."""
+    return info["option_gain"] - gamma * info["option_bytes"] / byte_scale
+
+
+class OptionValueLoss(nn.Module):
+    """The gate's logits as option values: every option of every slot is judged on every frame
+    (:func:`option_values`), so the gate regresses them, ``Q(o) ~ q_scale * logit(o)``, by mean
+    squared error over the allowed options of the choosable slots (a contextual bandit with full
+    information). Its top-1 is then the best option it expects; the soft gate of collection
+    samples softmax(logits), i.e. a Boltzmann policy at temperature q_scale in AP units."""
+
+    def __init__(self, logits: GateLogits, q_scale: float = 0.05):
+        super().__init__()
+        self.logits, self.q_scale = logits, float(q_scale)
+
+    def forward(self, obs: list, values) -> dict:
+        """obs: the OBS tensors (N, A, ...); values (N, A, P, T + 1) -> loss terms."""
+        logits = self.logits(*obs)
+        has = choosable(obs[2], obs[3], self.logits.gate.cfg.n_types)
+        lg, q = logits[has], values[has]
+        allowed = lg > NEG / 2
+        err = (lg * self.q_scale - q)[allowed]
+        return {
+            "loss_objective": (err**2).mean() if err.numel() else logits.sum() * 0.0,
+            "loss_critic": torch.zeros(()),
+            "loss_entropy": torch.zeros(()),
+        }

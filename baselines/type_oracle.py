@@ -105,12 +105,13 @@ class TypeOracle:
                     consider(req)
         return best_req
 
+    def action_for(self, obs: dict, request: np.ndarray) -> dict:
+        """The env action of `request` (P, T) bool with the adaptive masks."""
+        return action(request, adaptive_regions(obs, request, self.threshold), obs["peer_mask"])
+
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:
         out = {}
         for i, agent in enumerate(self.env.possible_agents):
-            if agent not in observations:
-                continue
-            obs = observations[agent]
-            req = self.choose(i, obs)
-            out[agent] = action(req, adaptive_regions(obs, req, self.threshold), obs["peer_mask"])
+            if agent in observations:
+                out[agent] = self.action_for(observations[agent], self.choose(i, observations[agent]))
         return out

@@ -462,6 +462,8 @@ class RewardConfig:
     iou: float = 0.5  # IoU threshold of the reward's per-frame AP
     baseline: str = "none"  # "none" | "local": subtract the agent's own-sensor AP
     peer_credit: bool = False  # info gains peer_gain / peer_bytes (P,): leave-one-out AP gain per peer
+    option_credit: bool = False  # info gains option_gain / option_bytes (P, T + 1): every option's counterfactual
+    option_threshold: float = 0.3  # lambda of the adaptive-mask cells of the options' counterfactuals
 
     def validate(self) -> None:
         _check(_is_finite(self.gamma) and self.gamma >= 0, "reward.gamma", f"expected finite >= 0, got {self.gamma!r}")
@@ -475,6 +477,10 @@ class RewardConfig:
             self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}"
         )
         _check(isinstance(self.peer_credit, bool), "reward.peer_credit", f"expected a bool, got {self.peer_credit!r}")
+        _check(
+            isinstance(self.option_credit, bool), "reward.option_credit", f"expected a bool, got {self.option_credit!r}"
+        )
+        _check_number(self.option_threshold, "reward.option_threshold", 0.0, 1.0)
 
 
 @dataclass

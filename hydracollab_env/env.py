@@ -74,7 +74,7 @@ from pettingzoo import ParallelEnv
 from .actions import ActionError, ActionParser
 from .comm import peer_slots
 from .config import Config, make_config
-from .exchange import exchange
+from .exchange import credit_options, exchange
 from .frames import frame_source
 from .scene import Frame
 from .scoring import INFO_KEYS, score, zero_infos
@@ -188,11 +188,9 @@ class HydraCollabEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset() first")
         cfg, state = self.config, self._state
         request, regions = self._actions.parse(actions, self.agents)
-        frame_exchange = exchange(
-            state.perception, state.geometry, request, regions, cfg, peer_credit=cfg.reward.peer_credit
-        )
-        deliveries = frame_exchange.deliveries
-        scores = score(state, frame_exchange.fused, deliveries, self.agents, cfg, frame_exchange.without)
+        x = exchange(state.perception, state.geometry, request, regions, cfg, **credit_options(cfg))
+        deliveries = x.deliveries
+        scores = score(state, x.fused, deliveries, self.agents, cfg, x.without, x.options)
         for i, agent in enumerate(self.agents):
             self.last_detections[agent] = scores.detections[agent]
             self.last_gt[agent] = state.ground_truth[i]

@@ -38,6 +38,18 @@ class EvalResult:
     metric: str = "iou"  # "iou" | "distance" (config.metric)
     extra: dict = field(default_factory=dict)
     per_agent: dict = field(default_factory=dict)  # agent -> {"ap": {threshold: AP}, "bytes_per_frame": float}
+    decisions: dict = field(default_factory=dict)  # per (frame, receiver, live slot): see :func:`decision_context`
+
+    def selection_by(self, key: str) -> dict:
+        """Share of each option (``decisions["option"]``: the requested types joined by "+", or
+        "nothing") among the live-slot decisions of each value of ``decisions[key]`` (e.g.
+        "weather", "distance_band", "peer_kind")."""
+        d = self.decisions
+        out: dict = {}
+        for v in dict.fromkeys(d.get(key, [])):
+            mine = [o for o, x in zip(d["option"], d[key]) if x == v]
+            out[v] = {o: mine.count(o) / len(mine) for o in sorted(set(mine))}
+        return out
 
     @property
     def named(self) -> dict:
@@ -48,6 +60,32 @@ class EvalResult:
     def headline(self) -> float:
         """AP@0.7 (IoU scenarios) or mAP (distance): ``config.HEADLINE_METRICS``."""
         return self.named[HEADLINE_METRICS[self.metric]]
+
+
+DISTANCE_BANDS = (30.0, 60.0)  # m: the peer distance bands of the selection tables (< 30, 30-60, >= 60)
+
+
+def distance_band(d: float) -> str:
+    lo, hi = DISTANCE_BANDS
+    return f"<{lo:g} m" if d < lo else f"{lo:g}-{hi:g} m" if d < hi else f">={hi:g} m"
+
+
+def decision_context(env, agent: int, request: np.ndarray, live: np.ndarray) -> list:
+    """One row per live slot of receiver `agent` (index) this frame: (weather, receiver kind, peer
+    kind, distance band, option), option = the requested types (request (P, T) bool) joined by "+"
+    or "nothing"; kinds are the agent names' prefixes (cav, rsu, uav)."""
+    u = env.unwrapped
+    state, types = u.state, u.config.feature_types
+    weather = u.config.scene.weather_of(state.frame.episode_seed)
+    pose = state.frame.agent_pose
+    rows = []
+    for p in np.nonzero(live)[0]:
+        j = state.geometry.slots[agent][p]
+        d = float(np.hypot(*(pose[agent, :2] - pose[j, :2])))
+        option = "+".join(t for t, r in zip(types, request[p]) if r) or "nothing"
+        kind = u.possible_agents[j].split("_")[0]
+        rows.append((weather, u.possible_agents[agent].split("_")[0], kind, distance_band(d), option))
+    return rows
 
 
 def evaluate(
@@ -77,6 +115,7 @@ def evaluate(
     n_bytes, rewards, owner = [], [], []  # per pooled receiver-frame
     picked = np.zeros(n_types)
     slots = 0
+    context: list = []
     frames = 0
     bar = tqdm(
         total=len(eps) * env.config.episode.max_cycles,
@@ -94,6 +133,7 @@ def evaluate(
                 req = np.asarray(act["request"]).reshape(-1, n_types).astype(bool)
                 picked += req[live].sum(axis=0)
                 slots += int(live.sum())
+                context += decision_context(env, env.possible_agents.index(a), req, live)
             obs, rew, _, _, info = env.step(actions)
             for a in info if receivers is None else [a for a in info if a in receivers]:
                 acc.add(env.last_detections[a], env.last_gt[a])
@@ -120,4 +160,9 @@ def evaluate(
         reward=float(np.mean(rewards)) if rewards else 0.0,
         metric=metric,
         per_agent=per_agent,
+        decisions=dict(
+            zip(("weather", "receiver_kind", "peer_kind", "distance_band", "option"), map(list, zip(*context)))
+        )
+        if context
+        else {},
     )

@@ -11,6 +11,9 @@
 With ``peer_credit`` it also runs each receiver's leave-one-out counterfactuals in one more
 batched pass (:func:`leave_one_out`): for every (receiver i, slot p) that sent i anything, i's
 exchange without p's messages (p's features and late boxes), the peers' outputs O_j unchanged.
+With ``option_threshold`` set it runs every option's counterfactual (:func:`option_outcomes`):
+for every (receiver i, slot p with a choice) and every option (one type with its adaptive-mask
+cells at that lambda, or nothing), i's exchange with slot p switched to it.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 from .comm import CommGeometry, deliver_inter, deliver_late
 from .config import Config
 from .fusion import fuse_intermediate, fuse_receivers, merge_late, merge_receivers, on_own_vehicle
+from .masks import adaptive_regions
 from .perception import FramePerception
 
 
@@ -33,6 +37,7 @@ class Exchange:
     outputs: list  # A x (K, 6) O_j after stage 1 (world frame, falling score)
     fused: list  # A x (K, 6) final detections (O_i merged with its late boxes)
     without: LeaveOneOut | None = None  # the peer-credit counterfactuals (``peer_credit=True``)
+    options: OptionOutcomes | None = None  # every option's counterfactual (``option_threshold`` given)
 
 
 @dataclass(frozen=True)
@@ -44,6 +49,18 @@ class LeaveOneOut:
     fused: list  # N x (K, 6) final detections, world frame
 
 
+@dataclass(frozen=True)
+class OptionOutcomes:
+    """N counterfactuals: receiver ``receiver[n]`` with slot ``slot[n]`` switched to ``option[n]``
+    (a type index, or T for nothing), the other slots as the action had them."""
+
+    receiver: np.ndarray  # (N,) int agent index
+    slot: np.ndarray  # (N,) int peer slot switched
+    option: np.ndarray  # (N,) int 0..T
+    fused: list  # N x (K, 6) final detections, world frame
+    slot_bytes: np.ndarray  # (N,) bytes slot[n] sends receiver[n] under option[n], both stages
+
+
 def exchange(
     perc: FramePerception,
     geo: CommGeometry,
@@ -52,6 +69,7 @@ def exchange(
     config: Config,
     receivers: list | None = None,
     peer_credit: bool = False,
+    option_threshold: float | None = None,
 ) -> Exchange:
     """The frame's exchange. request (R, P, T) bool and regions (R, P, H, W) in {0, 1, 2} for the
     receivers listed (default: every agent, in order); agents not listed request nothing."""
@@ -60,10 +78,53 @@ def exchange(
     outputs = fuse_intermediate(perc, geo, stage1, config, receivers)
     deliveries = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
     fused = merge_late(outputs, deliveries, perc.frame, config, receivers)
-    without = None
+    without = options = None
+    if option_threshold is not None:
+        real = (fused, deliveries)
+        options = option_outcomes(perc, geo, request, regions, outputs, config, receivers, option_threshold, real)
     if peer_credit:
-        without = leave_one_out(perc, geo, request, regions, outputs, deliveries, config, receivers)
-    return Exchange(deliveries, outputs, fused, without)
+        if options is None:
+            without = leave_one_out(perc, geo, request, regions, outputs, deliveries, config, receivers)
+        else:  # a slot's "nothing" option is its leave-one-out
+            without = silent_options(options, deliveries, receivers)
+    return Exchange(deliveries, outputs, fused, without, options)
+
+
+def silent_options(options: OptionOutcomes, deliveries: list, receivers: list) -> LeaveOneOut:
+    """The leave-one-out of every (receiver, slot) that sent something, read off the option
+    outcomes' "nothing" rows (the same counterfactual: the slot's request and cells cleared)."""
+    n_t = int(options.option.max()) if len(options.option) else 0
+    sent = {(receivers[k], p) for k, d in enumerate(deliveries) for p in np.nonzero(d.peer_bytes > 0)[0]}
+    rows = [n for n in np.nonzero(options.option == n_t)[0] if (options.receiver[n], options.slot[n]) in sent]
+    return LeaveOneOut(options.receiver[rows], options.slot[rows], [options.fused[n] for n in rows])
+
+
+def credit_options(config: Config) -> dict:
+    """The :func:`exchange` arguments of the config's reward credit (peer and option counterfactuals)."""
+    r = config.reward
+    return {"peer_credit": r.peer_credit, "option_threshold": r.option_threshold if r.option_credit else None}
+
+
+def counterfactual(
+    perc: FramePerception,
+    geo: CommGeometry,
+    request: np.ndarray,
+    regions: np.ndarray,
+    outputs: list,
+    config: Config,
+    receivers: list,
+) -> tuple:
+    """Receivers (a list that may repeat an agent) each with its own request (R, P, T) and regions
+    (R, P, H, W), against the frame's peer outputs O_j (A x (K, 6)), batched: stage 1, the
+    receiver's fusion, stage 2 from `outputs`, the merge, its own vehicle dropped ->
+    (R x (K, 6) final detections, R x Delivery)."""
+    stage1 = deliver_inter(perc, geo, request, regions, config, receivers)
+    own = fuse_receivers(perc, geo, stage1, config, receivers)
+    stage2 = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
+    fused = merge_receivers(own, stage2, config)
+    frame = perc.frame
+    fused = [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in zip(receivers, fused)]
+    return fused, stage2
 
 
 def leave_one_out(
@@ -87,10 +148,68 @@ def leave_one_out(
     req, reg = request[k_of].copy(), regions[k_of].copy()
     n = np.arange(len(pairs))
     req[n, slot], reg[n, slot] = False, 0
-    stage1 = deliver_inter(perc, geo, req, reg, config, rec)
-    own = fuse_receivers(perc, geo, stage1, config, rec)
-    stage2 = deliver_late(stage1, outputs, perc, geo, reg, config, rec)
-    fused = merge_receivers(own, stage2, config)
-    frame = perc.frame
-    fused = [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in zip(rec, fused)]
+    fused, _ = counterfactual(perc, geo, req, reg, outputs, config, rec)
     return LeaveOneOut(np.array(rec, dtype=np.int64), slot.astype(np.int64), fused)
+
+
+def option_observations(perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
+    """The observation arrays the adaptive masks read, for the listed receivers (the env's own,
+    peers, peer_mask, available); needs the dense peer maps (``geo.peer_conf``)."""
+    slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)
+    avail = perc.type_available[np.concatenate([np.array(receivers)[:, None], slots], axis=1)]  # (R, P + 1, T)
+    return {
+        "own": perc.type_confidence[receivers],
+        "peers": geo.peer_conf[receivers],
+        "peer_mask": geo.live[receivers],
+        "available": avail.reshape(len(receivers), -1),
+    }
+
+
+def option_outcomes(
+    perc: FramePerception,
+    geo: CommGeometry,
+    request: np.ndarray,
+    regions: np.ndarray,
+    outputs: list,
+    config: Config,
+    receivers: list,
+    threshold: float,
+    real: tuple,
+) -> OptionOutcomes:
+    """For every listed receiver and live slot whose peer carries a type, every option: the slot
+    asked for that one type with the adaptive-mask cells at lambda = `threshold` (or nothing), the
+    other slots as in request / regions; one batched :func:`counterfactual` pass over them all.
+    An option the action already took (same request and cells for the slot) reuses `real`, the
+    exchange's own (final detections A x (K, 6), deliveries R x Delivery)."""
+    obs = option_observations(perc, geo, receivers)
+    n_r, n_p, n_t = request.shape
+    peer_av = obs["available"].reshape(n_r, n_p + 1, n_t)[:, 1:].astype(bool) & obs["peer_mask"][..., None]
+    cells = np.zeros((n_t + 1, n_r, n_p) + regions.shape[2:], dtype=regions.dtype)  # option -> regions
+    for o in range(n_t):
+        one = np.zeros((n_r, n_p, n_t), dtype=bool)
+        one[..., o] = peer_av[..., o]
+        cells[o] = adaptive_regions(obs, one, threshold)
+    k_of, slot = np.nonzero(peer_av.any(axis=-1))  # (receiver position, slot) with a choice
+    opts = np.arange(n_t + 1)
+    k_of, slot, option = np.repeat(k_of, n_t + 1), np.repeat(slot, n_t + 1), np.tile(opts, len(k_of))
+    if not len(k_of):
+        empty = np.zeros(0, dtype=np.int64)
+        return OptionOutcomes(empty, empty, empty, [], np.zeros(0))
+    req, reg = request[k_of].copy(), regions[k_of].copy()
+    n = np.arange(len(k_of))
+    req[n, slot] = False
+    typed = option < n_t
+    req[n[typed], slot[typed], option[typed]] = True
+    req[n, slot] &= peer_av[k_of, slot]
+    reg[n, slot] = cells[option, k_of, slot]
+    rec = np.array([receivers[k] for k in k_of], dtype=np.int64)
+    same = (req[n, slot] == request[k_of, slot]).all(-1) & (reg[n, slot] == regions[k_of, slot]).all((-2, -1))
+    todo = np.nonzero(~same)[0]
+    got, deliveries = (
+        ([], []) if not len(todo) else counterfactual(perc, geo, req[todo], reg[todo], outputs, config, list(rec[todo]))
+    )
+    fused = [real[0][r] for r in rec]
+    slot_bytes = np.array([real[1][k].peer_bytes[p] for k, p in zip(k_of, slot)], dtype=np.float64)
+    for m, boxes, d in zip(todo, got, deliveries):
+        fused[m], slot_bytes[m] = boxes, d.peer_bytes[slot[m]]
+    return OptionOutcomes(rec, slot, option, fused, slot_bytes)

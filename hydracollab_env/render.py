@@ -18,7 +18,8 @@ from .scene import road_layout  # noqa: E402
 AGENT_COLOURS = plt.get_cmap("tab10").colors
 
 
-def _boxes(ax, boxes: np.ndarray, **kw) -> None:
+def draw_boxes(ax, boxes: np.ndarray, **kw) -> None:
+    """Outline (or fill) world-frame boxes (K, >=5) on a matplotlib axes."""
     for corners in box_corners(boxes) if len(boxes) else []:
         ax.add_patch(Polygon(corners, closed=True, **kw))
 
@@ -43,14 +44,14 @@ def render_frame(env, agent: int = 0) -> np.ndarray:
     if cfg.scene.road == "highway":
         for k in range(1, cfg.scene.lanes_count):
             ax_road.plot([x0, x1], [4 * k - 2] * 2, color="white", lw=1, ls="--", zorder=1)
-    _boxes(ax_road, layout.buildings, fill=True, fc="0.35", ec="0.2", lw=0.5, zorder=1)
-    _boxes(ax_road, frame.boxes, fill=True, fc="0.55", ec="0.3", lw=0.5, zorder=2)
+    draw_boxes(ax_road, layout.buildings, fill=True, fc="0.35", ec="0.2", lw=0.5, zorder=1)
+    draw_boxes(ax_road, frame.boxes, fill=True, fc="0.55", ec="0.3", lw=0.5, zorder=2)
     for a, name in enumerate(env.possible_agents):
         col = AGENT_COLOURS[a % len(AGENT_COLOURS)]
         gx0, gx1, gy0, gy1 = perc.grids[a].extent
         ax_road.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec=col, lw=0.8, ls=":", zorder=3))
         det = env.last_detections.get(name, perc.local_boxes[a])
-        _boxes(ax_road, det, fill=False, ec=col, lw=1.2, zorder=4)
+        draw_boxes(ax_road, det, fill=False, ec=col, lw=1.2, zorder=4)
         ax_road.plot(
             *frame.agent_pose[a, :2], marker={"rsu": "^", "uav": "P"}.get(name[:3], "o"), color=col, ms=8, zorder=5
         )

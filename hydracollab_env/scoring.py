@@ -12,7 +12,12 @@ With ``reward.peer_credit`` the info also holds, per agent, two (P,) arrays (:da
 ``peer_bytes`` (bytes received from each peer slot, both stages; they sum to ``bytes``) and
 ``peer_gain`` (the reward's frame AP with everything received minus without slot p's messages:
 the exchange re-run without p's request and cells, see :func:`exchange.leave_one_out`; 0 for a
-slot that sent nothing). The reward itself is unchanged.
+slot that sent nothing). With ``reward.option_credit``, two (P, T + 1) arrays
+(:data:`OPTION_KEYS`) give every option of every slot with a choice (a type with its adaptive-mask
+cells at ``reward.option_threshold``, or T: nothing), the other slots as the action had them
+(:func:`exchange.option_outcomes`): ``option_gain`` (the frame AP with the option minus with
+nothing from that slot) and ``option_bytes`` (what the slot would send). Both are privileged
+training signals (they read the ground truth, like the reward). The reward itself is unchanged.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config
-from .exchange import LeaveOneOut
+from .exchange import LeaveOneOut, OptionOutcomes
 from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
 from .perception import FramePerception
 from .scene import Frame
@@ -45,17 +50,28 @@ INFO_KEYS = (
     "frame",
 )
 PEER_KEYS = ("peer_gain", "peer_bytes")  # (P,) per agent, with reward.peer_credit
+OPTION_KEYS = ("option_gain", "option_bytes")  # (P, T + 1) per agent, with reward.option_credit
 
 
 def info_keys(config: Config) -> tuple:
     """The info keys of `config`'s env: :data:`INFO_KEYS` (floats), then :data:`PEER_KEYS` ((P,) arrays)
-    with ``reward.peer_credit``."""
-    return INFO_KEYS + (PEER_KEYS if config.reward.peer_credit else ())
+    with ``reward.peer_credit`` and :data:`OPTION_KEYS` ((P, T + 1)) with ``reward.option_credit``."""
+    r = config.reward
+    return INFO_KEYS + (PEER_KEYS if r.peer_credit else ()) + (OPTION_KEYS if r.option_credit else ())
+
+
+def info_shape(config: Config, key: str, n_peers: int) -> tuple:
+    """The per-agent shape of info `key`: () for :data:`INFO_KEYS`, (P,) or (P, T + 1)."""
+    if key in PEER_KEYS:
+        return (n_peers,)
+    if key in OPTION_KEYS:
+        return (n_peers, len(config.feature_types) + 1)
+    return ()
 
 
 def zero_infos(config: Config, lead: tuple, n_peers: int) -> dict:
-    """The info of a reset: zeros (lead) for each key of :func:`info_keys`, (lead + (P,)) for the peer keys."""
-    return {k: np.zeros(lead + ((n_peers,) if k in PEER_KEYS else ())) for k in info_keys(config)}
+    """The info of a reset: zeros (lead + :func:`info_shape`) for each key of :func:`info_keys`."""
+    return {k: np.zeros(lead + info_shape(config, k, n_peers)) for k in info_keys(config)}
 
 
 def reward_thresholds(config: Config) -> float | tuple:
@@ -125,12 +141,17 @@ class BatchScores:
 
 
 def score_batch(
-    states: list, fused: list, deliveries: list, config: Config, without: LeaveOneOut | None = None
+    states: list,
+    fused: list,
+    deliveries: list,
+    config: Config,
+    without: LeaveOneOut | None = None,
+    options: OptionOutcomes | None = None,
 ) -> BatchScores:
     """Rewards, infos and scored detections of B scenes at once (one AP pass over all B x A frames):
     states B x FrameState, fused B x A x (K, 6) boxes (world frame), deliveries B x A x Delivery;
     `without`: the exchange's leave-one-out counterfactuals, receivers numbered b A + a (needed
-    with ``reward.peer_credit``)."""
+    with ``reward.peer_credit``); `options`: its option outcomes, numbered alike (``reward.option_credit``)."""
     boxes = [in_rois(f, s.perception) for s, f in zip(states, fused)]
     gts = [g for s in states for g in s.ground_truth]
     n_b, n_a = len(states), len(states[0].ground_truth)
@@ -143,6 +164,12 @@ def score_batch(
         flat += in_extents(without.fused, extents)
         flat_gts += [gts[r] for r in without.receiver]
         n_loo = len(without.receiver)
+    if config.reward.option_credit:
+        if options is None:
+            raise ValueError("score_batch: reward.option_credit needs the exchange's option outcomes")
+        extents = np.concatenate([s.perception.extents for s in states])[options.receiver]
+        flat += in_extents(options.fused, extents)
+        flat_gts += [gts[r] for r in options.receiver]
     aps = frame_aps(flat, flat_gts, config)
     ap = aps[: n_b * n_a].reshape(n_b, n_a)
     ap_local = np.stack([s.ap_local for s in states]).astype(np.float64)
@@ -178,19 +205,33 @@ def score_batch(
         gain[without.receiver, without.slot] = ap.ravel()[without.receiver] - aps[n_b * n_a : n_b * n_a + n_loo]
         infos["peer_gain"] = gain.reshape(n_b, n_a, n_p)
         infos["peer_bytes"] = np.stack([x.peer_bytes for x in d]).reshape(n_b, n_a, n_p)
+    if config.reward.option_credit:
+        n_p, n_o = len(d[0].peer_bytes), len(config.feature_types) + 1
+        ap_o = np.zeros((n_b * n_a, n_p, n_o))
+        bytes_o = np.zeros((n_b * n_a, n_p, n_o))
+        ap_o[options.receiver, options.slot, options.option] = aps[n_b * n_a + n_loo :]
+        bytes_o[options.receiver, options.slot, options.option] = options.slot_bytes
+        infos["option_gain"] = (ap_o - ap_o[..., -1:]).reshape(n_b, n_a, n_p, n_o)
+        infos["option_bytes"] = bytes_o.reshape(n_b, n_a, n_p, n_o)
     return BatchScores(rewards, infos, boxes)
 
 
 def score(
-    state: FrameState, fused: list, deliveries: list, agents: list, config: Config, without: LeaveOneOut | None = None
+    state: FrameState,
+    fused: list,
+    deliveries: list,
+    agents: list,
+    config: Config,
+    without: LeaveOneOut | None = None,
+    options: OptionOutcomes | None = None,
 ) -> FrameScores:
     """Rewards, infos and scored detections of `agents` (name k = agent index k) from their
     fused boxes (A x (K, 6), world frame) and deliveries (A x Delivery) in `state`'s frame:
     :func:`score_batch` of one scene."""
-    batch = score_batch([state], [fused], [deliveries], config, without)
+    batch = score_batch([state], [fused], [deliveries], config, without, options)
     rewards = {a: float(batch.rewards[0, i]) for i, a in enumerate(agents)}
     infos = {a: {k: float(batch.infos[k][0, i]) for k in INFO_KEYS} for i, a in enumerate(agents)}
-    for k in PEER_KEYS if config.reward.peer_credit else ():
+    for k in info_keys(config)[len(INFO_KEYS) :]:
         for i, a in enumerate(agents):
             infos[a][k] = batch.infos[k][0, i].copy()
     return FrameScores(rewards, infos, {a: batch.detections[0][i] for i, a in enumerate(agents)})

@@ -8,8 +8,9 @@ actor and critic modules run on both:
 
 - ``("agents", "observation", k)`` for k in own, peers, peer_mask, available, budget,
   shapes (B, A, ...) as the vector env's;
-- ``("agents", "info", k)`` (B, A) float32 for every ``scoring.INFO_KEYS``, and (B, A, P) for
-  ``scoring.PEER_KEYS`` with ``reward.peer_credit``;
+- ``("agents", "info", k)`` (B, A) float32 for every ``scoring.INFO_KEYS``, and (B, A, P) /
+  (B, A, P, T + 1) for ``scoring.PEER_KEYS`` / ``OPTION_KEYS`` with ``reward.peer_credit`` /
+  ``reward.option_credit``;
 - ``("agents", "action", "request" | "regions")`` (B, A, P T) int8, (B, A, P, H, W) int64;
 - ``("agents", "reward")`` (B, A, 1); ``done`` / ``terminated`` / ``truncated`` at the
   top (B, 1) and per agent (B, A, 1).
@@ -28,7 +29,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .scoring import PEER_KEYS, info_keys, zero_infos
+from .scoring import info_keys, info_shape, zero_infos
 from .vector_env import VectorEnv
 
 G = "agents"
@@ -65,7 +66,7 @@ class HydraCollabTorchEnv(EnvBase):
         )
         self._info_keys = info_keys(c.config)
         info = Composite(
-            {k: Unbounded(lead + ((p,) if k in PEER_KEYS else ()), dtype=torch.float32) for k in self._info_keys},
+            {k: Unbounded(lead + info_shape(c.config, k, p), dtype=torch.float32) for k in self._info_keys},
             shape=lead,
         )
         self.observation_spec = Composite({G: Composite(observation=obs, info=info, shape=lead)}, shape=(b,))

@@ -32,7 +32,7 @@ from .bev import Splats
 from .comm import CommGeometry, peer_slots
 from .config import Config, make_config
 from .env import HydraCollabEnv
-from .exchange import exchange
+from .exchange import credit_options, exchange
 from .frames import ReplayStore, check_episode, frame_source
 from .perception import FramePerception
 from .scene import Frame
@@ -143,14 +143,15 @@ class VectorEnv:
                 f"vector_env step(): sub-env(s) {list(ended)} ended their episode; reset_envs them first"
             )
         request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
-        perc, geo = merge_scenes(self.states, with_maps=cfg.comm.budget_bytes is not None)  # one pass over B x A
+        with_maps = cfg.comm.budget_bytes is not None or cfg.reward.option_credit
+        perc, geo = merge_scenes(self.states, with_maps=with_maps)  # one pass over B x A
         n_a = self.n_agents
         request = request.reshape((-1,) + request.shape[2:])
         regions = regions.reshape((-1,) + regions.shape[2:])
-        x = exchange(perc, geo, request, regions, cfg, peer_credit=cfg.reward.peer_credit)
+        x = exchange(perc, geo, request, regions, cfg, **credit_options(cfg))
         fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
-        scores = score_batch(self.states, fused, deliveries, cfg, x.without)
+        scores = score_batch(self.states, fused, deliveries, cfg, x.without, x.options)
         self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]
         self.steps += 1
         done = self.steps >= cfg.episode.max_cycles
@@ -239,7 +240,8 @@ def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGe
     """B scenes' frame states as one scene of B x A agents (agent b A + a; each receiver's peer slots
     stay within its own scene), for one exchange pass over all of them: the perception's grids,
     splat entries, types and own boxes, the frame's boxes and own vehicles, and the comm geometry
-    (dense peer maps only `with_maps`: a budget's trim reads them). What the exchange does not
+    (dense peer maps and own confidence maps only `with_maps`: a budget's trim and the option
+    counterfactuals' masks read them). What the exchange does not
     read (raw detections, sensor tables, confidence maps) is left out (None)."""
     percs, geos = [s.perception for s in states], [s.geometry for s in states]
     n_a = len(percs[0].grids)
@@ -269,7 +271,7 @@ def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGe
         entry_sensor=np.concatenate([p.entry_sensor for p in percs]),
         has_sensor=None,
         type_available=np.concatenate([p.type_available for p in percs]),
-        type_confidence=None,
+        type_confidence=np.concatenate([p.type_confidence for p in percs]) if with_maps else None,
         local_boxes=[x for p in percs for x in p.local_boxes],
     )
     geo = CommGeometry(

@@ -21,7 +21,9 @@ B (``torchrl_steps_per_s``), torchrl's ``PettingZooWrapper`` on one env
 (``pettingzoo_wrapper_steps_per_s``), and a short PPO run of ``scripts/train.py``'s
 learner, collection plus update, no evaluation (``train_frames_per_s``, its defaults).
 ``peer_credit_steps_per_s``: the vector env again with ``reward.peer_credit`` (every receiver's
-leave-one-out counterfactuals; with random actions every peer sends something, the costliest case).
+leave-one-out counterfactuals; with random actions every peer sends something, the costliest case);
+``option_credit_steps_per_s``: with ``reward.option_credit`` (every option of every slot: what
+``train.py --credit options`` collects with).
 
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
@@ -124,11 +126,11 @@ def batched_actions(shape_request: tuple, shape_regions: tuple, rng) -> tuple:
 
 
 def batched_steps_per_s(
-    scenario: str, num_envs: int, seconds: float, seed: int, peer_credit: bool = False
+    scenario: str, num_envs: int, seconds: float, seed: int, credit: dict | None = None
 ) -> tuple[float, float]:
     """(frames/s summed over the sub-envs, RSS MB) of the vector env, replay cold, random actions
-    (with ``reward.peer_credit``: its leave-one-out pass too)."""
-    venv = hc.vector_env(scenario, num_envs, **COLD, reward={"peer_credit": peer_credit})
+    (with `credit`, ``reward`` overrides: its counterfactual passes too)."""
+    venv = hc.vector_env(scenario, num_envs, **COLD, reward=credit or {})
     venv.reset(seed=seed, options={"episode": [b % venv.n_episodes for b in range(num_envs)]})
     rng = np.random.default_rng(seed)
     shapes = venv.action_space["request"].shape, venv.action_space["regions"].shape
@@ -241,7 +243,10 @@ def main() -> None:
         batched_steps_per_s=batched,
         batched_rss_mb=rss,
         peer_credit_steps_per_s=batched_steps_per_s(
-            args.scenario, args.batched_envs, args.seconds, args.seed, peer_credit=True
+            args.scenario, args.batched_envs, args.seconds, args.seed, {"peer_credit": True}
+        )[0],
+        option_credit_steps_per_s=batched_steps_per_s(
+            args.scenario, args.batched_envs, args.seconds, args.seed, {"option_credit": True}
         )[0],
         torchrl_steps_per_s=torchrl_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed),
         pettingzoo_wrapper_steps_per_s=pettingzoo_wrapper_steps_per_s(args.scenario, args.seconds, args.seed),
@@ -260,6 +265,7 @@ def main() -> None:
     rows += (
         (f"vector env, B = {res['batched_envs']}, replay (cold)", "batched_steps_per_s"),
         (f"vector env + peer credit, B = {res['batched_envs']}", "peer_credit_steps_per_s"),
+        (f"vector env + option credit, B = {res['batched_envs']}", "option_credit_steps_per_s"),
         (f"torchrl_env, B = {res['batched_envs']}, replay (cold)", "torchrl_steps_per_s"),
         ("PettingZooWrapper, one env, replay (cold)", "pettingzoo_wrapper_steps_per_s"),
         ("train.py learner (collect + PPO update)", "train_frames_per_s"),

@@ -13,8 +13,12 @@ Writes into --out:
   no_comm and Upperbound = everything everywhere), Table IV (heterogeneous: each
   agent restricted to lidar-only, then radar-only, in turn; the ego's AP@0.7),
   Table V (sensor gating x adaptive collaboration, and the gate-type rows with
-  selection rates), the weather table (fixed gates under clear / rain / fog), and
+  selection rates, and what the gate chose per weather, peer distance band and agent kind),
+  the weather table (fixed gates under clear / rain / fog), and
   the gate's computation (parameters, FLOPs, CPU time per frame);
+- gate_v2xr.png (paper Fig. 7): one v2xr frame: the ego's and a peer's confidence maps per
+  type, the learned gate's choice per peer, the ego's fused detections with it and with each
+  fixed gate;
 - lambda_<preset>.png: the lambda sweep (paper Fig. 6): headline AP and Comm
   (log2) against lambda for the adaptive rule, Where2comm and the learned gate
   (its cells come from the adaptive masks at that lambda).
@@ -56,10 +60,13 @@ COLUMNS = [
     "comm_log2",
     "selection",
     "frames",
+    "selection_context",
 ]
+CONTEXTS = ("weather", "distance_band", "peer_kind", "receiver_kind")  # the gate's selection tables
 EGO = "cav_0"  # the receiver of the heterogeneous table
 HETERO_PRESETS = ("v2xr", "v2x_radar")
 WEATHER_PRESET = "v2xr"
+FIGURE_PRESET, FIGURE_FILE = "v2xr", "gate_v2xr.png"  # Fig. 7
 
 
 @dataclass(frozen=True)
@@ -175,6 +182,10 @@ def run_job(envs: Envs, job: Job, episodes: int) -> dict:
         "headline": f"{r.headline:.6f}", "aps": json.dumps({k: round(v, 6) for k, v in r.named.items()}),
         "bytes_per_frame": f"{r.bytes_per_frame:.6f}", "comm_log2": f"{r.comm_log2:.6f}",
         "selection": json.dumps({k: round(v, 6) for k, v in r.selection.items()}), "frames": str(r.frames),
+        "selection_context": json.dumps(
+            {c: {v: {o: round(x, 6) for o, x in opts.items()} for v, opts in r.selection_by(c).items()}
+             for c in CONTEXTS}
+        ),
     }  # fmt: skip
 
 
@@ -365,6 +376,31 @@ def weather_table(rows: list, preset: str) -> list:
     return out + [""]
 
 
+def selection_table(rows: list, preset: str) -> list:
+    """The default learned gate's choices (and the privileged oracle's) per weather, peer distance
+    band and agent kind: shares of the live-peer decisions (Table V's gate-type rows)."""
+    picked = [r for r in rows if r["policy"] in ("csa_gate", "type_oracle") and r.get("selection_context")]
+    if not picked:
+        return []
+    options = list(make_config(preset).feature_types) + ["nothing"]
+    out = [
+        f"### What the gate chose: {preset} (share of live-peer decisions per context, lambda = 0.3)",
+        "",
+        "| policy | context | value | " + " | ".join(options) + " |",
+        "|---|---|---|" + "---|" * len(options),
+    ]
+    for r in picked:
+        label = "type_oracle (privileged)" if r["policy"] == "type_oracle" else f"csa_gate {short(r['param'])}"
+        for ctx, values in json.loads(r["selection_context"]).items():
+            for v, shares in values.items():
+                out.append(
+                    f"| {label} | {ctx.replace('_', ' ')} | {v} | "
+                    + " | ".join(f"{shares.get(o, 0.0):.2f}" for o in options)
+                    + " |"
+                )
+    return out + [""]
+
+
 def lambda_plot(rows: list, preset: str, path: Path) -> None:
     import matplotlib
 
@@ -399,6 +435,93 @@ def lambda_plot(rows: list, preset: str, path: Path) -> None:
     plt.close(fig)
 
 
+def frame_outcome(env, policy, episode: int, frame: int, agent: int) -> dict:
+    """Step episode `episode` of `env` to `frame` (silent), let `policy` act on it; agent `agent`'s
+    observation, request (P, T) and fused detections, the ground truth, its frame AP@0.7 and bytes."""
+    from hydracollab_env.metrics import frame_ap
+
+    silent = baselines.make_for(env, "no_comm")
+    obs, _ = env.reset(seed=0, options={"episode": episode})
+    for _ in range(frame):
+        obs, *_ = env.step(silent.act(obs))
+    name = env.possible_agents[agent]
+    policy.reset(seed=0)
+    actions = policy.act(obs)
+    _, _, _, _, info = env.step(actions)
+    det, gt = env.last_detections[name], env.last_gt[name]
+    return {
+        "obs": obs[name],
+        "request": np.asarray(actions[name]["request"]).reshape(env.n_peers, env.n_types).astype(bool),
+        "detections": det,
+        "gt": gt,
+        "ap": frame_ap(det, gt, 0.7),
+        "bytes": info[name]["bytes"],
+    }
+
+
+def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10, agent: int = 0) -> None:
+    """Paper Fig. 7: the ego's and one peer's confidence maps per type, the learned gate's choice per
+    peer, and the ego's fused detections with the gate against each fixed gate (adaptive masks)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hydracollab_env.render import draw_boxes
+
+    types = list(env.config.feature_types)
+    gate = frame_outcome(env, baselines.make_for(env, "csa_gate"), episode, frame, agent)
+    fixed = {
+        t: frame_outcome(env, baselines.make_for(env, "fixed_gate", type=t, cells="adaptive"), episode, frame, agent)
+        for t in types
+    }
+    u = env.unwrapped
+    slots = u.state.geometry.slots[agent]
+    names = env.possible_agents
+    live = np.asarray(gate["obs"]["peer_mask"], dtype=bool)
+    choices = [
+        f"{names[slots[p]]}: " + ("+".join(t for t, r in zip(types, gate["request"][p]) if r) or "nothing")
+        for p in range(len(slots))
+        if live[p]
+    ]
+    peer = int(np.nonzero(live)[0][0]) if live.any() else 0
+    n_t = len(types)
+    fig, axes = plt.subplots(3, max(n_t, len(fixed) + 1), figsize=(4 * max(n_t, len(fixed) + 1), 7.5), dpi=100)
+    ext = u.state.perception.grids[agent].extent
+    for k, t in enumerate(types):
+        for row, maps, who in (
+            (0, gate["obs"]["own"][k], names[agent]),
+            (1, gate["obs"]["peers"][peer][k], names[slots[peer]]),
+        ):
+            ax = axes[row, k]
+            ax.imshow(maps, origin="lower", extent=ext, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+            ax.set_title(f"{who}: {t} confidence (in {names[agent]}'s grid)", fontsize=8)
+    for k in range(n_t, axes.shape[1]):
+        axes[0, k].axis("off")
+        axes[1, k].axis("off")
+    panels = [("learned gate", gate)] + [(f"fixed {t}", r) for t, r in fixed.items()]
+    for k, (label, r) in enumerate(panels):
+        ax = axes[2, k]
+        draw_boxes(ax, r["gt"], fill=True, fc="0.75", ec="0.5", lw=0.5)
+        draw_boxes(ax, r["detections"], fill=False, ec="tab:red", lw=1.0)
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
+        ax.set_title(f"{label}: AP@0.7 {r['ap']:.2f}, {r['bytes'] / 1e3:.1f} kB", fontsize=8)
+    for k in range(len(panels), axes.shape[1]):
+        axes[2, k].axis("off")
+    weather = u.config.scene.weather_of(u.state.frame.episode_seed)
+    fig.suptitle(
+        f"{preset} test episode {episode}, frame {frame} ({weather}); {names[agent]} asks "
+        + "; ".join(choices)
+        + "  (grey: ground truth, red: fused detections)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    with atomic_write(path, suffix=".png") as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+
+
 def report(rows: list, presets: list, distances: dict, computation: list, meta: dict) -> str:
     numbers = {"v2xr": "I", "v2x_radar": "II", "uav": "III"}
     out = [
@@ -418,10 +541,13 @@ def report(rows: list, presets: list, distances: dict, computation: list, meta: 
             out += hetero_table(of("hetero", pre), pre, distances.get(pre, {}))
     for pre in presets:
         out += ablation_table(of("ablation", pre), of("gate_type", pre), pre)
+        out += selection_table(of("gate_type", pre), pre)
     for pre in presets:
         if of("weather", pre):
             out += weather_table(of("weather", pre), pre)
     out += ["### Fig. 6: lambda sweep", ""] + [f"![lambda {p}](lambda_{p}.png)" for p in presets] + [""]
+    if FIGURE_PRESET in presets:
+        out += ["### Fig. 7: what the gate asks for, one frame", "", f"![gate]({FIGURE_FILE})", ""]
     out += [
         "### Gate computation (CSA gate, untrained weights; CPU time of one frame, all agents)",
         "",
@@ -473,6 +599,8 @@ def main() -> None:
         atomic_write_csv(csv_path, rows, COLUMNS)
     for pre in presets:
         lambda_plot([r for r in rows if r["table"] == "lambda" and r["preset"] == pre], pre, out / f"lambda_{pre}.png")
+    if FIGURE_PRESET in presets:
+        gate_figure(envs.get(FIGURE_PRESET, {}), FIGURE_PRESET, out / FIGURE_FILE)
     distances = {pre: mean_distance_to_ego(envs.get(pre, {}), episodes) for pre in presets if pre in HETERO_PRESETS}
     text = report(rows, presets, distances, gate_computation(envs, presets), meta)
     atomic_write_text(out / "tables.md", text)

@@ -5,12 +5,26 @@
     python scripts/train.py --gamma 0.5 2 8       # the family: one run per gamma
     python scripts/train.py --resume              # continue an interrupted run
 
-Reward = AP - gamma * bytes / byte_scale from the env (the paper's
-bandwidth-regularised objective), minus the agent's own-sensor AP as a baseline
-(``reward.baseline = "local"``: same optimum, less variance). Communication never
-changes traffic, so frames are independent decisions: the default discount is 0
-and GAE reduces to r - V(s). The gate samples one of {types, nothing} per peer
-during training (soft gate) and takes the top-k at evaluation.
+Credit (``--credit``):
+
+- ``peer``: every peer slot's choice is its own decision, with its own
+  log-prob ratio and advantage (``agents.training.PeerPPOLoss``). Its reward is the env's
+  leave-one-out ``peer_gain`` (the receiver's frame AP at ``--reward-iou`` with everything
+  received, minus without that slot's messages; ``reward.peer_credit``) minus gamma times
+  the bytes that slot sent / byte_scale; the critic has one value per slot.
+- ``options`` (default): every option of every slot is judged on every frame: the env gives
+  each option's counterfactual (``reward.option_credit``: the slot switched to that type with
+  its adaptive-mask cells at ``--threshold``, or to nothing, the other slots as chosen; its
+  value is the AP gain over nothing minus gamma times the bytes it would send / byte_scale),
+  and the gate's logits regress those values (``agents.training.OptionValueLoss``; no
+  critic): a contextual bandit with full information. Slower frames (~6x a plain env step),
+  far more signal per frame: both PPO variants below left the gate constant in the same time.
+- ``agent``: one reward per agent for all its slots, AP - gamma * bytes / byte_scale minus
+  the agent's own-sensor AP (``reward.baseline = "local"``), torchrl's ClipPPOLoss and GAE.
+
+Communication never changes traffic, so frames are independent decisions: the discount is 0
+(``peer`` requires it) and the advantage is r - V(s). The gate samples one of {types,
+nothing} per peer during training (soft gate) and takes the top-k at evaluation.
 
 Frames come from the native batched env (``hydracollab_env.torchrl_env``, ``--num-envs``
 scenes stepped together); ``time/collect_sps`` and ``time/update_sps`` report the
@@ -43,7 +57,17 @@ import hydracollab_env as hc
 from agents import checkpoint as ckpt
 from agents.csa_gate import CSAGate, GateConfig, flops_per_frame, parameter_count
 from agents.policy import CSAGatePolicy
-from agents.training import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, obs_keys
+from agents.training import (
+    ChoiceToEnvAction,
+    Critic,
+    GateLogits,
+    OptionValueLoss,
+    PeerChoices,
+    PeerPPOLoss,
+    obs_keys,
+    option_values,
+    peer_rewards,
+)
 from hydracollab_env.atomic import atomic_write_csv
 from hydracollab_env.config import WEATHERS
 from hydracollab_env.evaluation import evaluate, replay_overrides
@@ -65,7 +89,7 @@ class Args:
     threads: int = field(default=2, metadata={"help": "torch intra-op threads (measured: scripts/bench.py)"})
     epochs: int = field(default=2, metadata={"help": "PPO epochs per iteration"})
     minibatch: int = field(default=50, metadata={"help": "frames per minibatch (x agents samples)"})
-    lr: float = field(default=1e-3, metadata={"help": "Adam learning rate"})
+    lr: float = field(default=0.0, metadata={"help": "Adam learning rate (0: 3e-3 with --credit options, else 1e-3)"})
     clip: float = field(default=0.2, metadata={"help": "PPO clip epsilon"})
     entropy: float = field(default=0.01, metadata={"help": "entropy bonus coefficient"})
     discount: float = field(default=0.0, metadata={"help": "RL discount (frames are independent: 0)"})
@@ -73,6 +97,15 @@ class Args:
     critic: str = field(
         default="mappo", metadata={"help": "mappo (critic sees all agents) or ippo", "choices": ["mappo", "ippo"]}
     )
+    credit: str = field(
+        default="options",
+        metadata={
+            "help": "options: every option of every slot judged per frame; peer: a sampled reward and "
+            "advantage per peer slot; agent: one per agent",
+            "choices": ["options", "peer", "agent"],
+        },
+    )
+    reward_iou: float = field(default=0.7, metadata={"help": "IoU of the reward's per-frame AP (the headline's)"})
     threshold: float = field(default=0.3, metadata={"help": "lambda of the adaptive masks"})
     weather: str = field(
         default="preset",
@@ -120,7 +153,14 @@ def env_overrides(args: Args, split: str, gamma: float) -> dict:
         over["scene"]["replay_cache_frames"] = memo_frames(args)
     if args.weather != "preset":
         over["scene"]["weather"] = args.weather
-    over["reward"] = {"gamma": gamma, "baseline": "local"}
+    over["reward"] = {
+        "gamma": gamma,
+        "baseline": "local",
+        "iou": args.reward_iou,
+        "peer_credit": args.credit == "peer",
+        "option_credit": args.credit == "options",
+        "option_threshold": args.threshold,
+    }
     return over
 
 
@@ -154,8 +194,8 @@ class Learner:
     gate: CSAGate
     critic_net: Critic
     policy: TensorDictSequential  # actor (soft gate) then the env action
-    gae: GAE
-    loss: ClipPPOLoss
+    gae: GAE | None  # agent credit
+    loss: ClipPPOLoss | PeerPPOLoss
     optim: torch.optim.Optimizer
 
     def collector(self, args: Args, total_frames: int) -> Collector:
@@ -169,8 +209,48 @@ class Learner:
             return_same_td=True,
         )
 
+    def update_options(self, batch, args: Args) -> tuple:
+        """`args.epochs` epochs of :class:`OptionValueLoss` over minibatches -> (flat batch, loss stats)."""
+        batch = batch.exclude(("next", G, "observation")).reshape(-1)
+        cfg = self.env.core.config.reward
+        obs = [batch[k] for k in obs_keys(G)]
+        values = option_values(batch["next", G, "info"], cfg.gamma, cfg.byte_scale)
+        return batch, self._epochs(args, batch.numel(), lambda i: self.loss([x[i] for x in obs], values[i]))
+
+    def _epochs(self, args: Args, n: int, loss_of) -> list:
+        """`args.epochs` passes of shuffled minibatches, one Adam step each -> per-minibatch loss stats."""
+        stats = []
+        for _ in range(args.epochs):
+            perm = torch.randperm(n)
+            for start in range(0, n, args.minibatch):
+                out = loss_of(perm[start : start + args.minibatch])
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                self.optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), 1.0)
+                self.optim.step()
+                stats.append({k: v.item() for k, v in out.items()})
+        return stats
+
+    def update_per_peer(self, batch, args: Args) -> tuple:
+        """`args.epochs` epochs of :class:`PeerPPOLoss` over minibatches -> (flat batch, loss stats)."""
+        batch = batch.exclude(("next", G, "observation")).reshape(-1)
+        cfg = self.env.core.config.reward
+        obs = [batch[k] for k in obs_keys(G)]
+        choice = batch[G, "choice"]
+        reward = peer_rewards(batch["next", G, "info"], cfg.gamma, cfg.byte_scale)
+        with torch.no_grad():  # the collecting gate's per-slot log-probs (its parameters are unchanged so far)
+            old = self.loss.log_prob(obs, choice)
+        return batch, self._epochs(
+            args, batch.numel(), lambda i: self.loss([x[i] for x in obs], choice[i], old[i], reward[i])
+        )
+
     def update(self, batch, args: Args) -> tuple:
         """GAE, then `args.epochs` PPO epochs over minibatches -> (flat batch, per-minibatch loss stats)."""
+        if isinstance(self.loss, PeerPPOLoss):
+            return self.update_per_peer(batch, args)
+        if isinstance(self.loss, OptionValueLoss):
+            return self.update_options(batch, args)
         with torch.no_grad():
             self.gae(batch)  # (envs, steps): advantages along each env's time axis
         # the loss reads this frame's maps only: no minibatch copies of the next frame's
@@ -197,8 +277,17 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
     env = hc.torchrl_env(args.scenario, num_envs=args.num_envs, seed=args.seed, **env_overrides(args, split, gamma))
     gate_cfg = GateConfig.for_env(env.core.single)
     gate = CSAGate(gate_cfg)
-    critic_net = Critic(gate_cfg.n_types, gate_cfg.n_peers, centralised=args.critic == "mappo")
-    logits = TensorDictModule(GateLogits(gate), in_keys=obs_keys(G), out_keys=[(G, "logits")])
+    per_peer = args.credit == "peer"
+    if args.credit != "agent" and args.discount != 0:
+        raise SystemExit(f"--credit {args.credit}: frames are independent decisions, --discount must be 0")
+    critic_net = Critic(
+        gate_cfg.n_types,
+        gate_cfg.n_peers,
+        centralised=args.critic == "mappo",
+        outputs=gate_cfg.n_peers if per_peer else 1,
+    )
+    gate_logits = GateLogits(gate)
+    logits = TensorDictModule(gate_logits, in_keys=obs_keys(G), out_keys=[(G, "logits")])
     actor = ProbabilisticActor(
         logits,
         in_keys={"logits": (G, "logits")},
@@ -213,6 +302,13 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
         out_keys=[(G, "action", "request"), (G, "action", "regions")],
     )
     policy = TensorDictSequential(actor, to_env)
+    lr = args.lr or (3e-3 if args.credit == "options" else 1e-3)
+    if args.credit == "options":
+        loss = OptionValueLoss(gate_logits)
+        return Learner(env, gate, critic_net, policy, None, loss, torch.optim.Adam(loss.parameters(), lr=lr))
+    if per_peer:
+        loss = PeerPPOLoss(gate_logits, critic_net, args.clip, args.entropy)
+        return Learner(env, gate, critic_net, policy, None, loss, torch.optim.Adam(loss.parameters(), lr=lr))
     critic = TensorDictModule(critic_net, in_keys=obs_keys(G), out_keys=[(G, "state_value")])
     gae = GAE(gamma=args.discount, lmbda=args.lmbda, value_network=critic)
     loss = ClipPPOLoss(actor, critic, clip_epsilon=args.clip, entropy_coeff=args.entropy, normalize_advantage=True)
@@ -228,7 +324,7 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
     )
     loss.set_keys(**keys)
     gae.set_keys(**{k: v for k, v in keys.items() if k not in ("action", "sample_log_prob")})
-    optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
+    optim = torch.optim.Adam(loss.parameters(), lr=lr)
     return Learner(env, gate, critic_net, policy, gae, loss, optim)
 
 
@@ -269,6 +365,8 @@ def train_one(args: Args, gamma: float) -> Path:
         "threshold": args.threshold,
         "weather": test_env.unwrapped.config.scene.weather,
         "critic": args.critic,
+        "credit": args.credit,
+        "reward_iou": args.reward_iou,
         "params": parameter_count(gate),
         "flops_per_frame": flops_per_frame(gate, len(pz.possible_agents)),
     }

@@ -27,3 +27,21 @@ def test_on_step_sees_every_frame_in_order(small_overrides):
     cycles = env.config.episode.max_cycles
     assert [k for k, _ in seen] == list(range(1, 2 * cycles + 1)) and r.frames == 2 * cycles
     assert [f for _, f in seen] == list(range(1, cycles + 1)) * 2  # the env has advanced to the next frame
+
+
+def test_selection_by_context_counts_every_live_slot_decision_once(small_overrides):
+    over = {**small_overrides, "scene": {**small_overrides["scene"], "weather": "mixed"}}
+    env = hc.parallel_env("v2xr", **over)
+    lidar = evaluate(env, baselines.make_for(env, "fixed_gate", type="lidar", cells="adaptive"), 2)
+    d = lidar.decisions
+    assert set(d) == {"weather", "receiver_kind", "peer_kind", "distance_band", "option"}
+    assert len(d["option"]) == sum(1 for _ in d["weather"]) > 0
+    for ctx in ("weather", "distance_band", "peer_kind", "receiver_kind"):
+        assert all(shares == {"lidar": 1.0} for shares in lidar.selection_by(ctx).values())
+    silent = evaluate(env, baselines.make_for(env, "no_comm"), 2)
+    assert set(silent.decisions["option"]) == {"nothing"}
+    rnd = evaluate(env, baselines.make_for(env, "random_gate", cells="adaptive"), 2)
+    assert len(rnd.decisions["option"]) == len(d["option"])  # the same live slots, whatever the policy
+    rates = rnd.selection  # the overall rates are the decisions' shares
+    for t, share in rates.items():
+        assert abs(share - rnd.decisions["option"].count(t) / len(rnd.decisions["option"])) < 1e-12

@@ -121,3 +121,55 @@ def test_peer_keys_only_with_peer_credit_and_the_reward_is_unchanged():
         assert runs[True][1][k].shape == (2, 5, 4) and runs[True][2][k].shape == (2, 5, 4)
         assert not runs[True][2][k].any()
     assert np.allclose(runs[True][1]["peer_bytes"].sum(-1), runs[True][1]["bytes"])
+
+
+def test_option_gains_equal_one_full_exchange_per_option_and_the_chosen_one_is_the_peer_gain():
+    """option_gain[i, p, o] = AP_i(slot p asks type o with its adaptive cells) - AP_i(slot p silent),
+    each from a whole exchange; where the action is a one-type gate on the same masks, the chosen
+    option's gain is the leave-one-out peer_gain."""
+    from hydracollab_env.masks import adaptive_regions
+
+    over = {**SMALL, "reward": {"peer_credit": True, "option_credit": True, "option_threshold": 0.3}}
+    env = hc.parallel_env("v2xr", **over)
+    obs, _ = env.reset(seed=1, options={"episode": 2})
+    rng = np.random.default_rng(1)
+    cfg, n_p, n_t = env.config, env.n_peers, env.n_types
+    for _ in range(2):
+        state = env.state
+        choice = rng.integers(0, n_t + 1, (len(env.agents), n_p))  # n_t: nothing
+        actions, req, reg = {}, [], []
+        for i, a in enumerate(env.agents):
+            r = np.zeros((n_p, n_t), dtype=bool)
+            typed = choice[i] < n_t
+            r[np.nonzero(typed)[0], choice[i][typed]] = True
+            r &= obs[a]["available"].reshape(n_p + 1, n_t)[1:].astype(bool)
+            g = adaptive_regions(obs[a], r, 0.3)
+            actions[a] = {"request": r.reshape(-1).astype(np.int8), "regions": g}
+            req.append(r)
+            reg.append(g)
+        req, reg = np.stack(req), np.stack(reg)
+        obs2, _, _, _, infos = env.step(actions)
+
+        def ap_of(r2, g2, i, state=state):
+            x = exchange(state.perception, state.geometry, r2, g2, cfg)
+            return frame_aps(in_rois([x.fused[i]], state.perception, [i]), [state.ground_truth[i]], cfg)[0]
+
+        for i, a in enumerate(env.possible_agents):
+            av = obs[a]["available"].reshape(n_p + 1, n_t)[1:].astype(bool) & obs[a]["peer_mask"].astype(bool)[:, None]
+            for p in range(n_p):
+                if not av[p].any():
+                    assert not infos[a]["option_gain"][p].any()
+                    continue
+                r0, g0 = req.copy(), reg.copy()
+                r0[i, p], g0[i, p] = False, 0
+                base = ap_of(r0, g0, i)
+                for o in range(n_t):
+                    r1, g1 = r0.copy(), g0.copy()
+                    r1[i, p, o] = av[p, o]
+                    g1[i, p] = adaptive_regions(obs[a], r1[i], 0.3)[p]
+                    assert infos[a]["option_gain"][p, o] == pytest.approx(ap_of(r1, g1, i) - base, abs=1e-12)
+                chosen = choice[i, p] if choice[i, p] < n_t and av[p, choice[i, p]] else n_t
+                assert infos[a]["option_gain"][p, chosen] == pytest.approx(infos[a]["peer_gain"][p], abs=1e-12)
+                assert infos[a]["option_bytes"][p, chosen] == pytest.approx(infos[a]["peer_bytes"][p])
+                assert infos[a]["option_gain"][p, n_t] == 0.0 and infos[a]["option_bytes"][p, n_t] == 0.0
+        obs = obs2

@@ -75,6 +75,7 @@ def test_bench_json_reports_the_three_rates():
         assert res[k] > 0
     for k in ("batched_steps_per_s", "torchrl_steps_per_s", "pettingzoo_wrapper_steps_per_s", "train_frames_per_s"):
         assert res[k] > 0
+    assert 0 < res["option_credit_steps_per_s"] and 0 < res["peer_credit_steps_per_s"]
     assert res["batched_envs"] == 3 and 0 < res["batched_rss_mb"] < 64_000
 
 
@@ -101,6 +102,7 @@ def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_pat
         "Table IV: v2x_radar",
         "Table V: v2x_radar",
         "Gate types",
+        "What the gate chose: v2x_radar",
         "Fig. 6",
         "Gate computation",
     ):
@@ -121,3 +123,15 @@ def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_pat
     with pytest.raises(subprocess.CalledProcessError) as err:
         run(*[a if a != "1" else "2" for a in args])
     assert "another run" in err.value.stderr
+
+
+def test_gate_figure_draws_maps_choices_and_fused_results(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from conftest import SMALL
+    from paper_tables import gate_figure
+
+    import hydracollab_env as hc
+
+    env = hc.parallel_env("v2xr", **SMALL)
+    gate_figure(env, "v2xr", tmp_path / "gate.png", episode=0, frame=5)
+    assert (tmp_path / "gate.png").stat().st_size > 20_000
