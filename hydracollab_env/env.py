@@ -39,7 +39,9 @@ from collaborators this frame, per :mod:`comm`.
 ``bytes``, ``bytes_inter``, ``bytes_late``, ``bytes_requested``, ``bytes_premap``,
 ``comm_log2``, ``n_gt``, ``n_det``, ``reward_ap``, ``reward_baseline``,
 ``reward_bytes``, ``frame``; with ``reward.peer_credit`` also ``peer_gain`` and
-``peer_bytes``, (P,) arrays per peer slot (see :mod:`scoring`).
+``peer_bytes``, (P,) arrays per peer slot, and with ``reward.option_credit``
+``option_gain`` and ``option_bytes``, (P, T + 1) arrays per slot and option (see
+:mod:`scoring`).
 
 Termination never happens; every agent is truncated after ``episode.max_cycles``
 steps. ``reset(seed, options={"episode": k})`` replays episode k of the split (in
