@@ -23,6 +23,9 @@ Writes into --out:
   (log2) against lambda for the adaptive rule, Where2comm and the learned gate
   (its cells come from the adaptive masks at that lambda).
 
+``--ray local|auto|ADDRESS`` runs one Ray task per job (``scripts/task_runner.py``): the same
+rows and numbers as the serial run, in the same order.
+
 The headline AP is AP@0.7 (IoU) on the V2X presets and the distance-matched mAP
 on ``uav``. The learned gate appears wherever a checkpoint is shipped under
 ``agents/checkpoints/<preset>/``.
@@ -38,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 from pareto import LABELS, gate_label, param_key, read_rows, short
+from task_runner import RAY_HELP, run_tasks
 
 import baselines
 import hydracollab_env as hc
@@ -165,6 +169,17 @@ class Envs:
                 over[sec] = {**over.get(sec, {}), **vals}
             self._envs[key] = hc.parallel_env(preset, **over)
         return self._envs[key]
+
+
+_ENVS: dict = {}  # this process's Envs, by base overrides (a Ray worker keeps its own)
+
+
+def job_row(task: dict) -> dict:
+    """One job (``task``: job, base overrides, episodes) -> its rows.csv row."""
+    key = json.dumps(task["base"], sort_keys=True)
+    if key not in _ENVS:
+        _ENVS[key] = Envs(task["base"])
+    return run_job(_ENVS[key], task["job"], task["episodes"])
 
 
 def run_job(envs: Envs, job: Job, episodes: int) -> dict:
@@ -573,6 +588,7 @@ def main() -> None:
         "--max-cycles", type=int, default=None, help="frames per episode (default: the preset's; tiny runs)"
     )
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the test bank (tiny runs)")
+    ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the jobs on Ray: {RAY_HELP}")
     args = ap.parse_args()
     presets = [p for p in args.presets.split(",") if p]
     unknown = sorted(set(presets) - set(PRESETS))
@@ -591,12 +607,19 @@ def main() -> None:
     csv_path = out / "rows.csv"
     rows = read_rows(csv_path)
     done = {tuple(r[k] for k in COLUMNS[:5]) for r in rows}
-    from tqdm.auto import tqdm
 
-    todo = [j for j in jobs_of(presets, args.quick) if j.key not in done]
-    for job in tqdm(todo, desc="paper tables"):
-        rows.append(run_job(envs, job, episodes))
+    jobs = jobs_of(presets, args.quick)
+    order = {j.key: k for k, j in enumerate(jobs)}
+    todo = [{"job": j, "base": base, "episodes": episodes} for j in jobs if j.key not in done]
+
+    def keep(task: dict, row: dict) -> None:  # the driver writes every row, in job order
+        rows.append(row)
+        rows.sort(key=lambda r: order.get(tuple(r[k] for k in COLUMNS[:5]), len(order)))
         atomic_write_csv(csv_path, rows, COLUMNS)
+
+    if args.ray is None:  # serial: this process's envs serve every job
+        _ENVS[json.dumps(base, sort_keys=True)] = envs
+    run_tasks(job_row, todo, args.ray, "paper tables", keep)
     for pre in presets:
         lambda_plot([r for r in rows if r["table"] == "lambda" and r["preset"] == pre], pre, out / f"lambda_{pre}.png")
     if FIGURE_PRESET in presets:

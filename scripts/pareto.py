@@ -15,6 +15,9 @@ same replayed episodes, and writes to --out:
 - pareto.png: the headline AP (AP@0.7, or mAP for uav) against Comm (log2), each
   policy labelled, the front drawn;
 - tables.md: the paper-style comparison table and the gate-type ablation.
+
+``--ray local|auto|ADDRESS`` runs one Ray task per (policy, parameter) point (see
+``scripts/task_runner.py``); the rows and numbers are the serial run's, in the same order.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from task_runner import RAY_HELP, run_tasks
 
 import baselines
 import hydracollab_env as hc
@@ -198,6 +202,33 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
     return "\n".join(out) + "\n"
 
 
+_ENVS: dict = {}  # this process's replay envs, by env_key (a Ray worker keeps its own)
+
+
+def env_key(task: dict) -> tuple:
+    return (task["scenario"], task["split"], task["max_cycles"], task["bank_episodes"])
+
+
+def evaluate_point(task: dict) -> dict:
+    """One sweep point (``task``: scenario, split, episodes, max_cycles, bank_episodes,
+    feature_types, policy, params) -> its results.csv row (numbers formatted as written)."""
+    key = env_key(task)
+    if key not in _ENVS:
+        _ENVS[key] = hc.parallel_env(task["scenario"], **replay_overrides(*key[1:]))
+    env = _ENVS[key]
+    r = evaluate(env, baselines.make_for(env, task["policy"], **task["params"]), task["episodes"])
+    row = {
+        "policy": task["policy"],
+        "param": param_key(task["params"]),
+        **r.named,
+        "bytes_per_frame": r.bytes_per_frame,
+        "comm_log2": r.comm_log2,
+        "frames": r.frames,
+    }
+    row.update({f"sel_{t}": r.selection[t] for t in task["feature_types"]})
+    return {k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/pareto", help="output folder (results.csv, pareto.png, tables.md)")
@@ -210,6 +241,7 @@ def main() -> None:
     ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's)")
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")
     ap.add_argument("--policies", default=None, help="comma-separated subset of policies")
+    ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the points on Ray: {RAY_HELP}")
     args = ap.parse_args()
     env = hc.parallel_env(args.scenario, **replay_overrides(args.split, args.max_cycles, args.bank_episodes))
     ft = tuple(env.config.feature_types)
@@ -233,28 +265,21 @@ def main() -> None:
     cols = columns(ft, metric)
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
+    points = sweep(ft, args.quick, args.policies.split(",") if args.policies else None, args.scenario)
+    order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}
     done = {(r["policy"], r["param"]) for r in rows}
-    from tqdm.auto import tqdm
+    base = {"scenario": args.scenario, "split": args.split, "episodes": n_eps}
+    base.update(max_cycles=args.max_cycles, bank_episodes=args.bank_episodes, feature_types=ft)
+    todo = [{**base, "policy": n, "params": p} for n, p in points if (n, param_key(p)) not in done]
 
-    todo = [
-        (n, p)
-        for n, p in sweep(ft, args.quick, args.policies.split(",") if args.policies else None, args.scenario)
-        if (n, param_key(p)) not in done
-    ]
-    for name, params in tqdm(todo, desc="pareto sweep"):
-        policy = baselines.make_for(env, name, **params)
-        r = evaluate(env, policy, n_eps)
-        row = {
-            "policy": name,
-            "param": param_key(params),
-            **r.named,
-            "bytes_per_frame": r.bytes_per_frame,
-            "comm_log2": r.comm_log2,
-            "frames": r.frames,
-        }
-        row.update({f"sel_{t}": r.selection[t] for t in ft})
-        rows.append({k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()})
+    def keep(task: dict, row: dict) -> None:  # the driver writes every row, in sweep order
+        rows.append(row)
+        rows.sort(key=lambda r: order.get((r["policy"], r["param"]), len(order)))
         atomic_write_csv(csv_path, rows, cols)
+
+    if args.ray is None:  # serial: this process's env serves every point
+        _ENVS[env_key(base)] = env
+    run_tasks(evaluate_point, todo, args.ray, "pareto sweep", keep)
     plot(
         rows,
         out / "pareto.png",

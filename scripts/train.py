@@ -4,6 +4,7 @@
     python scripts/train.py                       # one gate, gamma = 1, defaults below
     python scripts/train.py --gamma 0.5 2 8       # the family: one run per gamma
     python scripts/train.py --resume              # continue an interrupted run
+    python scripts/train.py --gamma 1 4 16 --ray local   # the family as Ray tasks (scripts/task_runner.py)
 
 Credit (``--credit``):
 
@@ -46,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from task_runner import RAY_HELP, run_tasks
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.modules import ProbabilisticActor
@@ -129,6 +131,10 @@ class Args:
             "on v2xr, ~0.9 GB; 0: off): collection after the first pass runs warm"
         },
     )
+    ray: str = field(
+        default="",
+        metadata={"help": f"train the gammas as Ray tasks, one each: {RAY_HELP}", "metavar": "local|auto|ADDRESS"},
+    )
 
 
 def parse_args(argv=None) -> Args:
@@ -139,7 +145,7 @@ def parse_args(argv=None) -> Args:
         if f.type in (bool, "bool"):
             ap.add_argument(f"--{f.name.replace('_', '-')}", action="store_true", help=kw["help"])
             continue
-        for k in ("nargs", "choices"):
+        for k in ("nargs", "choices", "metavar"):
             if k in f.metadata:
                 kw[k] = f.metadata[k]
         kw["type"] = f.metadata.get("type", type(default))
@@ -328,7 +334,7 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
     return Learner(env, gate, critic_net, policy, gae, loss, optim)
 
 
-def train_one(args: Args, gamma: float) -> Path:
+def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
     run = Path(args.out) / f"gamma_{gamma:g}"
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(args.seed)
@@ -358,7 +364,7 @@ def train_one(args: Args, gamma: float) -> Path:
         print(f"resuming gamma={gamma:g} at iteration {it}, {frames} frames")
     test_env = hc.parallel_env(args.scenario, **env_overrides(args, "test", gamma))
     meta = {
-        "command": "python scripts/train.py " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        "command": command or "python scripts/train.py " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
         "seed": args.seed,
         "gamma": gamma,
         "scenario": args.scenario,
@@ -466,11 +472,22 @@ def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_en
     return path
 
 
+def train_task(task: dict) -> str:
+    """One gate of the family (``task``: args, gamma, command) -> its run folder's gate.pt. The run
+    folder (metrics.csv, state.pt, gate.pt: each written atomically) is the task's own, so a killed
+    family resumes per gamma with ``--resume``; on a cluster ``--out`` must be a shared folder."""
+    args = task["args"]
+    torch.set_num_threads(max(1, min(args.threads, os.cpu_count() or 1)))
+    return str(train_one(args, task["gamma"], task["command"]))
+
+
 def main(argv=None) -> None:
     args = parse_args(argv)
-    torch.set_num_threads(max(1, min(args.threads, os.cpu_count() or 1)))
-    for g in args.gamma:
-        train_one(args, float(g))
+    command = "python scripts/train.py " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    tasks = [{"args": args, "gamma": float(g), "command": command} for g in args.gamma]
+    run_tasks(
+        train_task, tasks, args.ray or None, "gamma family", lambda t, path: print(f"gamma={t['gamma']:g}: {path}")
+    )
 
 
 if __name__ == "__main__":

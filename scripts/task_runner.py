@@ -1,0 +1,81 @@
+"""Run independent tasks (sweep points, paper-table jobs, gates of a gamma family) here or on Ray.
+
+``run_tasks(fn, tasks, ray, desc, on_result)`` calls ``fn(task)`` for every task and hands each
+result to ``on_result(task, result)`` in the driver, one tqdm bar over completed tasks. With
+``ray=None`` it runs them in order in this process; with ``ray="local"`` it starts an
+in-process Ray with this machine's cores, with ``"auto"`` or an address it joins a running
+cluster (``ray start --head`` on one machine, ``ray start --address=HEAD:6379`` on the others).
+On Ray every task is one remote call, retried up to ``RETRIES`` times if it raises or its
+worker dies, and results come back in completion order; the driver alone writes the output
+files (so a killed run resumes from them exactly as a serial one does).
+
+Workers read the scene banks from the shared cache folder (``HYDRACOLLAB_CACHE``, passed to
+them): a bank is built once, atomically, by whoever needs it first, and is a few hundred MB, so
+shipping it through the object store to every task would cost more than reading it from disk.
+On a cluster the cache folder must be a shared filesystem (or each node builds its own copy,
+the same bytes: banks are deterministic) and the checkout must be at the same path on every
+node with the package installed (``pip install -e ".[ray]"``).
+
+Ray is the optional extra ``ray`` (``pip install -e ".[ray]"``); nothing imports it without
+``--ray``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+RETRIES = 3  # re-runs of a task whose call raised or whose worker died
+ROOT = Path(__file__).resolve().parents[1]
+RAY_HELP = "local (an in-process Ray with this machine's cores), auto (the running cluster) or a cluster ADDRESS"
+
+
+def import_ray():
+    """The ray module, or a SystemExit naming the extra to install."""
+    try:
+        import ray
+    except ImportError:
+        raise SystemExit('--ray needs the optional extra "ray": pip install -e ".[ray]"') from None
+    return ray
+
+
+def start_ray(address: str):
+    """Start (``local``) or join (``auto`` / an address) Ray; workers get this checkout's scripts and
+    package on their path and this process's scene-bank cache folder."""
+    ray = import_ray()
+    paths = [str(ROOT / "scripts"), str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env_vars = {"PYTHONPATH": os.pathsep.join(paths)}
+    if "HYDRACOLLAB_CACHE" in os.environ:
+        env_vars["HYDRACOLLAB_CACHE"] = os.environ["HYDRACOLLAB_CACHE"]
+    env_vars["MPLBACKEND"] = "Agg"
+    kwargs = {"runtime_env": {"env_vars": env_vars}, "include_dashboard": False, "log_to_driver": False}
+    if address == "local":
+        ray.init(num_cpus=os.cpu_count() or 1, **kwargs)
+    else:
+        ray.init(address=address, **kwargs)
+    return ray
+
+
+def run_tasks(fn: Callable, tasks: list, ray: str | None, desc: str, on_result: Callable) -> None:
+    """``on_result(task, fn(task))`` for every task: in order here, or on Ray (see the module doc)."""
+    if not tasks:
+        return
+    if ray is None:
+        for task in tqdm(tasks, desc=desc):
+            on_result(task, fn(task))
+        return
+    r = start_ray(ray)
+    try:
+        remote = r.remote(fn).options(max_retries=RETRIES, retry_exceptions=True)
+        pending = {remote.remote(task): task for task in tasks}
+        with tqdm(total=len(tasks), desc=f"{desc} (ray)") as bar:
+            while pending:
+                ready, _ = r.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    on_result(pending.pop(ref), r.get(ref))
+                    bar.update()
+    finally:
+        r.shutdown()
