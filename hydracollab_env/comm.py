@@ -286,7 +286,7 @@ def _late_select(row, col, bounds, slot_agent, iy0, ix0, live, regions):
     return idx[:n], cuts
 
 
-def _most_confident(conf: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
+def most_confident(conf: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
     """Keep mask (K,): the most confident items (conf (K,), bytes cost (K,)) whose running
     byte total, in falling confidence order, stays within `budget`."""
     order = np.argsort(-conf, kind="stable")
@@ -299,7 +299,7 @@ def _most_confident(conf: np.ndarray, cost: np.ndarray, budget: float) -> np.nda
 def _trim_cells(geo: CommGeometry, i: int, inter: np.ndarray, d_l: np.ndarray, budget: float) -> np.ndarray:
     """Receiver i's requested cells inter (P, T, H, W) bool cut to the budget by sender confidence."""
     pp, tt, rr, cc = np.nonzero(inter)
-    kept = _most_confident(geo.peer_conf[i, pp, tt, rr, cc].astype(np.float64), d_l[tt], budget)
+    kept = most_confident(geo.peer_conf[i, pp, tt, rr, cc].astype(np.float64), d_l[tt], budget)
     out = np.zeros_like(inter)
     out[pp[kept], tt[kept], rr[kept], cc[kept]] = True
     return out
@@ -309,6 +309,6 @@ def _trim_boxes(late: list, d_b: float, budget: float) -> list:
     """Late boxes P x (K_p, 6) cut to the budget by score."""
     n = [len(b) for b in late]
     every = np.concatenate(late)
-    kept = _most_confident(every[:, 5], np.full(len(every), d_b), max(budget, 0.0))
+    kept = most_confident(every[:, 5], np.full(len(every), d_b), max(budget, 0.0))
     cuts = np.cumsum([0] + n)
     return [b[kept[cuts[p] : cuts[p + 1]]] for p, b in enumerate(late)]

@@ -454,6 +454,44 @@ class CommConfig:
 
 
 @dataclass
+class ChannelConfig:
+    """The radio medium. ``independent``: each receiver's bytes are its own (no shared limit).
+    ``shared``: all senders share one channel of ``rate_mbps`` (802.11p / DSRC on 10 MHz: 6-27
+    Mbps, IEEE 802.11-2016 clause 17): ``rate_mbps * 1e6 * frame_s / 8`` bytes per frame for
+    everyone together; a sender broadcasts, so with ``multicast`` each (world cell, feature type)
+    and each late box goes on the air once per frame, whoever asked. When the requests exceed
+    the capacity the ``scheduler`` decides: ``confidence`` drops the lowest sender-confidence
+    items across all senders first, ``fair`` gives each sender an equal share (what one leaves
+    unused goes to the others), most confident items first within it."""
+
+    mode: str = "independent"  # "independent" | "shared"
+    rate_mbps: float = 6.0  # shared channel rate (802.11p's lowest robust rate)
+    frame_s: float = 0.1  # frame period: 10 Hz
+    multicast: bool = True
+    scheduler: str = "confidence"  # "confidence" | "fair"
+
+    @property
+    def capacity_bytes(self) -> float:
+        """Air bytes per frame for all senders together (shared mode)."""
+        return self.rate_mbps * 1e6 * self.frame_s / 8
+
+    def validate(self) -> None:
+        _check(
+            self.mode in ("independent", "shared"),
+            "channel.mode",
+            f"expected 'independent' or 'shared', got {self.mode!r}",
+        )
+        _check_number(self.rate_mbps, "channel.rate_mbps", 0.0, 10_000.0, lo_open=True)
+        _check_number(self.frame_s, "channel.frame_s", 0.0, 10.0, lo_open=True)
+        _check(isinstance(self.multicast, bool), "channel.multicast", f"expected a bool, got {self.multicast!r}")
+        _check(
+            self.scheduler in ("confidence", "fair"),
+            "channel.scheduler",
+            f"expected 'confidence' or 'fair', got {self.scheduler!r}",
+        )
+
+
+@dataclass
 class RewardConfig:
     """reward_i = ap_i [- ap_local_i] - gamma * bytes_i / byte_scale."""
 
@@ -509,10 +547,11 @@ class Config:
     sensors: SensorsConfig = field(default_factory=SensorsConfig)
     bev: BevConfig = field(default_factory=BevConfig)
     comm: CommConfig = field(default_factory=CommConfig)
+    channel: ChannelConfig = field(default_factory=ChannelConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
-    SECTIONS = ("scene", "agents", "sensors", "bev", "comm", "reward", "episode")
+    SECTIONS = ("scene", "agents", "sensors", "bev", "comm", "channel", "reward", "episode")
 
     def validate(self) -> "Config":
         for name in self.SECTIONS:
@@ -521,6 +560,12 @@ class Config:
             _check(t in self.type_sensors, f"type_sensors.{t}", "feature type has no sensor list")
             _check(t in self.comm.feature_channels, f"comm.feature_channels.{t}", "missing channel width")
         _check(1 <= self.gate_top_k <= len(self.feature_types), "gate_top_k", "expected 1..T")
+        _check(
+            self.channel.mode == "independent" or not (self.reward.peer_credit or self.reward.option_credit),
+            "channel.mode",
+            "the peer and option credit counterfactuals need channel.mode = 'independent' (a shared channel "
+            "couples every receiver's deliveries)",
+        )
         _check(self.metric in METRICS, "metric", f"expected one of {METRICS}, got {self.metric!r}")
         for t in self.feature_types:
             for s in self.type_sensors[t]:

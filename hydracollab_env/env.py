@@ -19,6 +19,8 @@ observation ``Dict``:
   - ``peer_mask`` MultiBinary (P,): slot holds a peer in comm range
   - ``available`` MultiBinary ((P + 1) * T,): which types each agent has, own row first
   - ``budget``    Box[0, 1] (1,) float32: byte budget / most bytes a frame can cost (1 = unlimited)
+  - ``channel``   Box[0, 1] (1,) float32, only with ``channel.mode = "shared"``: the previous
+    frame's channel load (air bytes / capacity; 0 after a reset)
 
 action ``Dict`` (what the agent asks its peers to send it for the frame it observed):
   - ``request``   MultiBinary (P * T,): peer-major, index ``p * T + t``
@@ -122,6 +124,7 @@ class HydraCollabEnv(ParallelEnv):
                 "peer_mask": spaces.MultiBinary(p),
                 "available": spaces.MultiBinary((p + 1) * n_t),
                 "budget": spaces.Box(0.0, 1.0, (1,), np.float32),
+                **({"channel": spaces.Box(0.0, 1.0, (1,), np.float32)} if config.channel.mode == "shared" else {}),
             }
         )
         act_space = spaces.Dict(
@@ -137,6 +140,7 @@ class HydraCollabEnv(ParallelEnv):
         self.max_frame_bytes = float(p * h * w * d_max)
         b = config.comm.budget_bytes
         self._budget_obs = np.array([1.0 if b is None else min(1.0, b / self.max_frame_bytes)], dtype=np.float32)
+        self._channel_obs = np.zeros(1, dtype=np.float32)  # the previous frame's channel load (shared mode)
         self._rng = np.random.default_rng()
         self.source = frame_source(config)  # replay or live frames, and the replay memo
         self._state: FrameState | None = None
@@ -180,6 +184,7 @@ class HydraCollabEnv(ParallelEnv):
         self._rng = rng
         self.agents = list(self.possible_agents)
         self._t = 0
+        self._channel_obs = np.zeros(1, dtype=np.float32)
         self.last_detections, self.last_deliveries = {}, {}
         zeros = zero_infos(self.config, (), self.n_peers)
         infos = {a: {k: float(v) if v.ndim == 0 else v.copy() for k, v in zeros.items()} for a in self.agents}
@@ -192,7 +197,10 @@ class HydraCollabEnv(ParallelEnv):
         request, regions = self._actions.parse(actions, self.agents)
         x = exchange(state.perception, state.geometry, request, regions, cfg, **credit_options(cfg))
         deliveries = x.deliveries
-        scores = score(state, x.fused, deliveries, self.agents, cfg, x.without, x.options)
+        channel = None if x.air_bytes is None else (x.air_bytes, x.channel_load)
+        scores = score(state, x.fused, deliveries, self.agents, cfg, x.without, x.options, channel)
+        if channel is not None:
+            self._channel_obs = np.array([min(1.0, x.channel_load[0])], dtype=np.float32)
         for i, agent in enumerate(self.agents):
             self.last_detections[agent] = scores.detections[agent]
             self.last_gt[agent] = state.ground_truth[i]
@@ -230,4 +238,6 @@ class HydraCollabEnv(ParallelEnv):
                 "available": avail.astype(np.int8),
                 "budget": self._budget_obs.copy(),
             }
+            if self.config.channel.mode == "shared":
+                out[agent]["channel"] = self._channel_obs.copy()
         return out

@@ -11,6 +11,8 @@
 With ``peer_credit`` it also runs each receiver's leave-one-out counterfactuals in one more
 batched pass (:func:`leave_one_out`): for every (receiver i, slot p) that sent i anything, i's
 exchange without p's messages (p's features and late boxes), the peers' outputs O_j unchanged.
+On a shared channel (``channel.mode = "shared"``) each stage's requests then go through
+:mod:`channel` (multicast, capacity, scheduler) per scene of ``scene_size`` agents.
 With ``option_threshold`` set it runs every option's counterfactual (:func:`option_outcomes`):
 for every (receiver i, slot p with a choice) and every option (one type with its adaptive-mask
 cells at that lambda, or nothing), i's exchange with slot p switched to it.
@@ -22,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .channel import share_features, share_late
 from .comm import CommGeometry, deliver_inter, deliver_late
 from .config import Config
 from .fusion import fuse_intermediate, fuse_receivers, merge_late, merge_receivers, on_own_vehicle
@@ -38,6 +41,8 @@ class Exchange:
     fused: list  # A x (K, 6) final detections (O_i merged with its late boxes)
     without: LeaveOneOut | None = None  # the peer-credit counterfactuals (``peer_credit=True``)
     options: OptionOutcomes | None = None  # every option's counterfactual (``option_threshold`` given)
+    air_bytes: np.ndarray | None = None  # (A,) bytes each agent put on the air as a sender (shared channel)
+    channel_load: np.ndarray | None = None  # (n_scenes,) the frame's air bytes / capacity (shared channel)
 
 
 @dataclass(frozen=True)
@@ -70,13 +75,24 @@ def exchange(
     receivers: list | None = None,
     peer_credit: bool = False,
     option_threshold: float | None = None,
+    scene_size: int | None = None,
 ) -> Exchange:
     """The frame's exchange. request (R, P, T) bool and regions (R, P, H, W) in {0, 1, 2} for the
-    receivers listed (default: every agent, in order); agents not listed request nothing."""
+    receivers listed (default: every agent, in order); agents not listed request nothing.
+    `scene_size`: agents per scene when `perc` holds several (a shared channel is per scene)."""
     receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
+    shared = config.channel.mode == "shared"
     stage1 = deliver_inter(perc, geo, request, regions, config, receivers)
+    if shared:
+        stage1, air, left = share_features(stage1, perc, geo, config, receivers, scene_size)
     outputs = fuse_intermediate(perc, geo, stage1, config, receivers)
     deliveries = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
+    air_bytes = load = None
+    if shared:
+        deliveries, air_late, left = share_late(deliveries, geo, config, receivers, left, scene_size)
+        air_bytes = air + air_late
+        cap = config.channel.capacity_bytes
+        load = (cap - left) / cap
     fused = merge_late(outputs, deliveries, perc.frame, config, receivers)
     without = options = None
     if option_threshold is not None:
@@ -87,7 +103,7 @@ def exchange(
             without = leave_one_out(perc, geo, request, regions, outputs, deliveries, config, receivers)
         else:  # a slot's "nothing" option is its leave-one-out
             without = silent_options(options, deliveries, receivers)
-    return Exchange(deliveries, outputs, fused, without, options)
+    return Exchange(deliveries, outputs, fused, without, options, air_bytes, load)
 
 
 def silent_options(options: OptionOutcomes, deliveries: list, receivers: list) -> LeaveOneOut:

@@ -51,13 +51,15 @@ INFO_KEYS = (
 )
 PEER_KEYS = ("peer_gain", "peer_bytes")  # (P,) per agent, with reward.peer_credit
 OPTION_KEYS = ("option_gain", "option_bytes")  # (P, T + 1) per agent, with reward.option_credit
+CHANNEL_KEYS = ("air_bytes", "channel_load")  # floats per agent, with channel.mode = "shared"
 
 
 def info_keys(config: Config) -> tuple:
     """The info keys of `config`'s env: :data:`INFO_KEYS` (floats), then :data:`PEER_KEYS` ((P,) arrays)
     with ``reward.peer_credit`` and :data:`OPTION_KEYS` ((P, T + 1)) with ``reward.option_credit``."""
     r = config.reward
-    return INFO_KEYS + (PEER_KEYS if r.peer_credit else ()) + (OPTION_KEYS if r.option_credit else ())
+    shared = CHANNEL_KEYS if config.channel.mode == "shared" else ()
+    return INFO_KEYS + shared + (PEER_KEYS if r.peer_credit else ()) + (OPTION_KEYS if r.option_credit else ())
 
 
 def info_shape(config: Config, key: str, n_peers: int) -> tuple:
@@ -147,11 +149,13 @@ def score_batch(
     config: Config,
     without: LeaveOneOut | None = None,
     options: OptionOutcomes | None = None,
+    channel: tuple | None = None,
 ) -> BatchScores:
     """Rewards, infos and scored detections of B scenes at once (one AP pass over all B x A frames):
     states B x FrameState, fused B x A x (K, 6) boxes (world frame), deliveries B x A x Delivery;
     `without`: the exchange's leave-one-out counterfactuals, receivers numbered b A + a (needed
-    with ``reward.peer_credit``); `options`: its option outcomes, numbered alike (``reward.option_credit``)."""
+    with ``reward.peer_credit``); `options`: its option outcomes, numbered alike (``reward.option_credit``);
+    `channel`: (air bytes (B A,) per sender, load (B,) per scene) on a shared channel."""
     boxes = [in_rois(f, s.perception) for s, f in zip(states, fused)]
     gts = [g for s in states for g in s.ground_truth]
     n_b, n_a = len(states), len(states[0].ground_truth)
@@ -199,6 +203,11 @@ def score_batch(
         **terms,
         "frame": np.repeat(np.array([float(s.frame.index) for s in states])[:, None], n_a, axis=1),
     }
+    if config.channel.mode == "shared":
+        if channel is None:
+            raise ValueError("score_batch: a shared channel needs the exchange's air bytes and load")
+        infos["air_bytes"] = np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
+        infos["channel_load"] = np.repeat(np.asarray(channel[1], dtype=np.float64)[:, None], n_a, axis=1)
     if config.reward.peer_credit:
         n_p = len(d[0].peer_bytes)
         gain = np.zeros((n_b * n_a, n_p))
@@ -224,14 +233,16 @@ def score(
     config: Config,
     without: LeaveOneOut | None = None,
     options: OptionOutcomes | None = None,
+    channel: tuple | None = None,
 ) -> FrameScores:
     """Rewards, infos and scored detections of `agents` (name k = agent index k) from their
     fused boxes (A x (K, 6), world frame) and deliveries (A x Delivery) in `state`'s frame:
     :func:`score_batch` of one scene."""
-    batch = score_batch([state], [fused], [deliveries], config, without, options)
+    batch = score_batch([state], [fused], [deliveries], config, without, options, channel)
     rewards = {a: float(batch.rewards[0, i]) for i, a in enumerate(agents)}
     infos = {a: {k: float(batch.infos[k][0, i]) for k in INFO_KEYS} for i, a in enumerate(agents)}
     for k in info_keys(config)[len(INFO_KEYS) :]:
         for i, a in enumerate(agents):
-            infos[a][k] = batch.infos[k][0, i].copy()
+            v = batch.infos[k][0, i]
+            infos[a][k] = float(v) if np.ndim(v) == 0 else v.copy()
     return FrameScores(rewards, infos, {a: batch.detections[0][i] for i, a in enumerate(agents)})

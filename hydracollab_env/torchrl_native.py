@@ -56,12 +56,14 @@ class HydraCollabTorchEnv(EnvBase):
         b, a, p, t = c.num_envs, c.n_agents, c.n_peers, c.n_types
         h, w = c.grid_shape
         lead = (b, a)
+        shared = c.config.channel.mode == "shared"
         obs = Composite(
             own=Bounded(0.0, 1.0, lead + (t, h, w), dtype=torch.float32),
             peers=Bounded(0.0, 1.0, lead + (p, t, h, w), dtype=torch.float32),
             peer_mask=Binary(p, lead + (p,), dtype=torch.int8),
             available=Binary((p + 1) * t, lead + ((p + 1) * t,), dtype=torch.int8),
             budget=Bounded(0.0, 1.0, lead + (1,), dtype=torch.float32),
+            **({"channel": Bounded(0.0, 1.0, lead + (1,), dtype=torch.float32)} if shared else {}),
             shape=lead,
         )
         self._info_keys = info_keys(c.config)

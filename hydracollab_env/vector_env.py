@@ -89,6 +89,7 @@ class VectorEnv:
         self.rngs = [np.random.default_rng() for _ in range(self.num_envs)]
         self.states: list[FrameState | None] = [None] * self.num_envs
         self.steps = np.zeros(self.num_envs, dtype=np.int64)  # steps into each sub-env's episode
+        self.loads = np.zeros(self.num_envs)  # each sub-env's previous channel load (shared mode)
         slots = peer_slots(self.n_agents)
         self._slot_rows = np.array([[i] + slots[i] for i in range(self.n_agents)])  # (A, P + 1): own row, then slots
         self.last_detections: list = []  # B x A x (K, 6) of the last step
@@ -131,6 +132,7 @@ class VectorEnv:
             self.sources[b].maps_out = None if peers is None else peers[b]
             self.states[b] = self.sources[b].start(None if episodes is None else episodes[n], self.rngs[b])
             self.steps[b] = 0
+            self.loads[b] = 0.0
 
     def step(self, actions: dict) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
         """One frame of every sub-env; see the module docstring for shapes and auto-reset."""
@@ -143,15 +145,18 @@ class VectorEnv:
                 f"vector_env step(): sub-env(s) {list(ended)} ended their episode; reset_envs them first"
             )
         request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
-        with_maps = cfg.comm.budget_bytes is not None or cfg.reward.option_credit
+        with_maps = cfg.comm.budget_bytes is not None or cfg.reward.option_credit or cfg.channel.mode == "shared"
         perc, geo = merge_scenes(self.states, with_maps=with_maps)  # one pass over B x A
         n_a = self.n_agents
         request = request.reshape((-1,) + request.shape[2:])
         regions = regions.reshape((-1,) + regions.shape[2:])
-        x = exchange(perc, geo, request, regions, cfg, **credit_options(cfg))
+        x = exchange(perc, geo, request, regions, cfg, **credit_options(cfg), scene_size=n_a)
         fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
-        scores = score_batch(self.states, fused, deliveries, cfg, x.without, x.options)
+        channel = None if x.air_bytes is None else (x.air_bytes, x.channel_load)
+        scores = score_batch(self.states, fused, deliveries, cfg, x.without, x.options, channel)
+        if channel is not None:
+            self.loads = np.minimum(1.0, x.channel_load)
         self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]
         self.steps += 1
         done = self.steps >= cfg.episode.max_cycles
@@ -186,6 +191,7 @@ class VectorEnv:
             "frames": [int(s.frame.index) for s in self.states],
             "steps": [int(x) for x in self.steps],
             "rngs": [r.bit_generator.state for r in self.rngs],
+            "loads": [float(x) for x in self.loads],
         }
 
     def restore(self, snap: dict) -> dict:
@@ -202,6 +208,7 @@ class VectorEnv:
             source.maps_out = peers[b]
             self.states[b] = source.resume(snap["episodes"][b], snap["frames"][b])
             self.steps[b] = snap["steps"][b]
+            self.loads[b] = snap.get("loads", [0.0] * self.num_envs)[b]
         return self.observations(peers)
 
     def close(self) -> None:
@@ -224,6 +231,8 @@ class VectorEnv:
             "available": np.empty((n_b, n_a, (self.n_peers + 1) * self.n_types), dtype=np.int8),
             "budget": np.broadcast_to(self.single._budget_obs, (n_b, n_a, 1)).copy(),
         }
+        if self.config.channel.mode == "shared":
+            obs["channel"] = np.empty((n_b, n_a, 1), dtype=np.float32)
         self._write_rows(obs, range(n_b))
         return obs
 
@@ -234,6 +243,8 @@ class VectorEnv:
             obs["own"][b] = perc.type_confidence
             obs["peer_mask"][b] = self.states[b].geometry.live
             obs["available"][b] = perc.type_available[self._slot_rows].reshape(self.n_agents, -1)
+            if "channel" in obs:
+                obs["channel"][b] = self.loads[b]
 
 
 def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:
