@@ -502,6 +502,7 @@ class RewardConfig:
     peer_credit: bool = False  # info gains peer_gain / peer_bytes (P,): leave-one-out AP gain per peer
     option_credit: bool = False  # info gains option_gain / option_bytes (P, T + 1): every option's counterfactual
     option_threshold: float = 0.3  # lambda of the adaptive-mask cells of the options' counterfactuals
+    team: bool = False  # cooperative: every agent gets the scene's mean AP minus gamma * its total (air) bytes
 
     def validate(self) -> None:
         _check(_is_finite(self.gamma) and self.gamma >= 0, "reward.gamma", f"expected finite >= 0, got {self.gamma!r}")
@@ -519,6 +520,7 @@ class RewardConfig:
             isinstance(self.option_credit, bool), "reward.option_credit", f"expected a bool, got {self.option_credit!r}"
         )
         _check_number(self.option_threshold, "reward.option_threshold", 0.0, 1.0)
+        _check(isinstance(self.team, bool), "reward.team", f"expected a bool, got {self.team!r}")
 
 
 @dataclass

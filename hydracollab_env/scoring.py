@@ -12,7 +12,10 @@ With ``reward.peer_credit`` the info also holds, per agent, two (P,) arrays (:da
 ``peer_bytes`` (bytes received from each peer slot, both stages; they sum to ``bytes``) and
 ``peer_gain`` (the reward's frame AP with everything received minus without slot p's messages:
 the exchange re-run without p's request and cells, see :func:`exchange.leave_one_out`; 0 for a
-slot that sent nothing). With ``reward.option_credit``, two (P, T + 1) arrays
+slot that sent nothing). With ``reward.team`` (cooperative) every agent of a scene gets the
+scene's mean of ``reward_ap`` and ``reward_baseline`` and ``reward_bytes = -gamma * total /
+byte_scale``, total = the scene's air bytes on a shared channel, else the bytes all its
+receivers got (each sent once: unicast). With ``reward.option_credit``, two (P, T + 1) arrays
 (:data:`OPTION_KEYS`) give every option of every slot with a choice (a type with its adaptive-mask
 cells at ``reward.option_threshold``, or T: nothing), the other slots as the action had them
 (:func:`exchange.option_outcomes`): ``option_gain`` (the frame AP with the option minus with
@@ -188,6 +191,12 @@ def score_batch(
         "reward_baseline": -ap_local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
         "reward_bytes": -config.reward.gamma * bytes_ / config.reward.byte_scale,
     }
+    if config.reward.team:  # cooperative: every agent of a scene gets the scene's terms
+        sent = bytes_ if channel is None else np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
+        team = {k: np.repeat(v.mean(axis=1, keepdims=True), n_a, axis=1) for k, v in terms.items()}
+        team["reward_bytes"] = np.repeat(-config.reward.gamma * sent.sum(axis=1, keepdims=True), n_a, axis=1)
+        team["reward_bytes"] /= config.reward.byte_scale
+        terms = team
     rewards = 0.0 + terms["reward_ap"] + terms["reward_baseline"] + terms["reward_bytes"]  # the order of sum()
     infos = {
         "ap": ap,

@@ -173,3 +173,23 @@ def test_option_gains_equal_one_full_exchange_per_option_and_the_chosen_one_is_t
                 assert infos[a]["option_bytes"][p, chosen] == pytest.approx(infos[a]["peer_bytes"][p])
                 assert infos[a]["option_gain"][p, n_t] == 0.0 and infos[a]["option_bytes"][p, n_t] == 0.0
         obs = obs2
+
+
+@pytest.mark.parametrize("mode", ["independent", "shared"])
+def test_team_reward_is_the_scenes_mean_ap_minus_its_total_sent_bytes_for_every_agent(mode):
+    over = {**SMALL, "reward": {"team": True, "gamma": 4.0}, "channel": {"mode": mode, "rate_mbps": 1.0}}
+    solo = {**over, "reward": {"gamma": 4.0}}
+    venv, ref = hc.vector_env("v2xr", num_envs=2, **over), hc.vector_env("v2xr", num_envs=2, **solo)
+    for v in (venv, ref):
+        v.reset(seed=0, options={"episode": [0, 1]})
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        act = {"request": rng.integers(0, 2, venv.action_space["request"].shape).astype(np.int8)}
+        act["regions"] = rng.integers(0, 3, venv.action_space["regions"].shape)
+        _, rew, _, _, info = venv.step(act)
+        _, rew_solo, _, _, info_solo = ref.step(act)
+        sent = info["air_bytes"] if mode == "shared" else info["bytes"]
+        want = info_solo["ap"].mean(axis=1) - 4.0 * sent.sum(axis=1) / 1e6
+        assert np.allclose(rew, want[:, None]) and np.allclose(info["ap"], info_solo["ap"])
+        assert np.allclose(rew, info["reward_ap"] + info["reward_baseline"] + info["reward_bytes"])
+        assert not np.allclose(rew, rew_solo)  # individual rewards differ from the team's
