@@ -39,6 +39,7 @@ class EvalResult:
     extra: dict = field(default_factory=dict)
     per_agent: dict = field(default_factory=dict)  # agent -> {"ap": {threshold: AP}, "bytes_per_frame": float}
     decisions: dict = field(default_factory=dict)  # per (frame, receiver, live slot): see :func:`decision_context`
+    air_bytes_per_frame: float | None = None  # shared channel: mean bytes all senders put on the air per frame
 
     def selection_by(self, key: str) -> dict:
         """Share of each option (``decisions["option"]``: the requested types joined by "+", or
@@ -113,6 +114,7 @@ def evaluate(
     metric = env.config.metric
     acc = APAccumulator(thresholds_of(metric), metric)
     n_bytes, rewards, owner = [], [], []  # per pooled receiver-frame
+    air = []  # per frame: the bytes all senders put on the air (shared channel)
     picked = np.zeros(n_types)
     slots = 0
     context: list = []
@@ -135,6 +137,8 @@ def evaluate(
                 slots += int(live.sum())
                 context += decision_context(env, env.possible_agents.index(a), req, live)
             obs, rew, _, _, info = env.step(actions)
+            if info and "air_bytes" in next(iter(info.values())):
+                air.append(sum(i["air_bytes"] for i in info.values()))
             for a in info if receivers is None else [a for a in info if a in receivers]:
                 acc.add(env.last_detections[a], env.last_gt[a])
                 owner.append(a)
@@ -160,6 +164,7 @@ def evaluate(
         reward=float(np.mean(rewards)) if rewards else 0.0,
         metric=metric,
         per_agent=per_agent,
+        air_bytes_per_frame=float(np.mean(air)) if air else None,
         decisions=dict(
             zip(("weather", "receiver_kind", "peer_kind", "distance_band", "option"), map(list, zip(*context)))
         )

@@ -16,6 +16,11 @@ same replayed episodes, and writes to --out:
   policy labelled, the front drawn;
 - tables.md: the paper-style comparison table and the gate-type ablation.
 
+``--channel shared [--rate-mbps R ...]`` runs the sweep on one shared channel per scene at
+each rate (default 3, 6, 12, 27 Mbps) into ``--out/rate_<R>/`` (results.csv gains
+``air_bytes_per_frame``: what all senders put on the air per frame), plus ``rates.csv`` and
+``ap_vs_rate.png`` (each policy's default point against the rate) in ``--out``.
+
 ``--ray local|auto|ADDRESS`` runs one Ray task per (policy, parameter) point (see
 ``scripts/task_runner.py``); the rows and numbers are the serial run's, in the same order.
 """
@@ -156,11 +161,13 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
 
     out = [f"# {meta['scenario']} / {meta['split']}: {meta['episodes']} episodes, {meta['frames']} frames", ""]
     out += ["## Method comparison (AP as fractions; Comm = log2 bytes per receiver per frame)", ""]
+    on_air = bool(rows) and "air_bytes_per_frame" in rows[0]  # a shared channel: what went on the air too
     out += [
         "| Method | param | "
         + " | ".join(n.upper().replace("MAP", "mAP") for n in names_ap)
-        + " | bytes/frame | Comm (log2) |",
-        "|---|---|" + "---|" * (len(names_ap) + 2),
+        + " | bytes/frame | Comm (log2) |"
+        + (" air bytes/frame (all senders) |" if on_air else ""),
+        "|---|---|" + "---|" * (len(names_ap) + 2 + on_air),
     ]
     order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "hydracollab_rule", "upper_bound", "oracle"]
     names = order + sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"})
@@ -174,6 +181,8 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
             label = LABELS.get(name, name) + (" (privileged)" if privileged(name) else "")
             aps = " | ".join(f"{float(r[n]):.3f}" for n in names_ap)
             bytes_comm = f"{float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f}"
+            if on_air:
+                bytes_comm += f" | {float(r['air_bytes_per_frame']):.0f}"
             out.append(f"| {label} | {short(r['param'])} | {aps} | {bytes_comm} |")
     out += [
         "",
@@ -205,8 +214,11 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
 _ENVS: dict = {}  # this process's replay envs, by env_key (a Ray worker keeps its own)
 
 
+RATES_MBPS = (3.0, 6.0, 12.0, 27.0)  # 802.11p / DSRC rates on 10 MHz: the shared-channel sweep
+
+
 def env_key(task: dict) -> tuple:
-    return (task["scenario"], task["split"], task["max_cycles"], task["bank_episodes"])
+    return (task["scenario"], task["split"], task["max_cycles"], task["bank_episodes"], json.dumps(task["channel"]))
 
 
 def evaluate_point(task: dict) -> dict:
@@ -214,7 +226,10 @@ def evaluate_point(task: dict) -> dict:
     feature_types, policy, params) -> its results.csv row (numbers formatted as written)."""
     key = env_key(task)
     if key not in _ENVS:
-        _ENVS[key] = hc.parallel_env(task["scenario"], **replay_overrides(*key[1:]))
+        over = replay_overrides(task["split"], task["max_cycles"], task["bank_episodes"])
+        if task["channel"]:
+            over["channel"] = task["channel"]
+        _ENVS[key] = hc.parallel_env(task["scenario"], **over)
     env = _ENVS[key]
     r = evaluate(env, baselines.make_for(env, task["policy"], **task["params"]), task["episodes"])
     row = {
@@ -226,6 +241,8 @@ def evaluate_point(task: dict) -> dict:
         "frames": r.frames,
     }
     row.update({f"sel_{t}": r.selection[t] for t in task["feature_types"]})
+    if task["channel"]:
+        row["air_bytes_per_frame"] = r.air_bytes_per_frame
     return {k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()}
 
 
@@ -242,13 +259,41 @@ def main() -> None:
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")
     ap.add_argument("--policies", default=None, help="comma-separated subset of policies")
     ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the points on Ray: {RAY_HELP}")
+    ap.add_argument(
+        "--channel",
+        default="independent",
+        choices=["independent", "shared"],
+        help="the radio medium: independent links (default) or one shared channel per scene",
+    )
+    ap.add_argument(
+        "--rate-mbps",
+        type=float,
+        nargs="+",
+        default=None,
+        help=f"shared channel rates, one sweep each (default {' '.join(f'{r:g}' for r in (3, 6, 12, 27))})",
+    )
     args = ap.parse_args()
-    env = hc.parallel_env(args.scenario, **replay_overrides(args.split, args.max_cycles, args.bank_episodes))
+    out = Path(args.out)
+    if args.channel == "independent":
+        if args.rate_mbps:
+            raise SystemExit("--rate-mbps: only with --channel shared")
+        run_sweep(args, out, None)
+        return
+    rates = args.rate_mbps or list(RATES_MBPS)
+    by_rate = {r: run_sweep(args, out / f"rate_{r:g}", {"mode": "shared", "rate_mbps": r}) for r in rates}
+    rate_summary(by_rate, out, args.scenario)
+
+
+def run_sweep(args, out: Path, channel: dict | None) -> list:
+    """The sweep into `out` (results.csv, pareto.png, tables.md), on a shared channel when given -> rows."""
+    over = replay_overrides(args.split, args.max_cycles, args.bank_episodes)
+    if channel:
+        over["channel"] = channel
+    env = hc.parallel_env(args.scenario, **over)
     ft = tuple(env.config.feature_types)
     metric = env.config.metric
     n_eps = args.episodes or (3 if args.quick else env.n_episodes)
     n_eps = min(n_eps, env.n_episodes)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {
         "scenario": args.scenario,
@@ -258,17 +303,19 @@ def main() -> None:
         "quick": bool(args.quick),
         "bank": env.config.scene_key(),
     }
+    if channel:
+        meta["channel"] = channel
     meta_path = out / "run.json"
     if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
     atomic_write_text(meta_path, json.dumps(meta, indent=1))
-    cols = columns(ft, metric)
+    cols = columns(ft, metric) + (["air_bytes_per_frame"] if channel else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
     points = sweep(ft, args.quick, args.policies.split(",") if args.policies else None, args.scenario)
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}
     done = {(r["policy"], r["param"]) for r in rows}
-    base = {"scenario": args.scenario, "split": args.split, "episodes": n_eps}
+    base = {"scenario": args.scenario, "split": args.split, "episodes": n_eps, "channel": channel}
     base.update(max_cycles=args.max_cycles, bank_episodes=args.bank_episodes, feature_types=ft)
     todo = [{**base, "policy": n, "params": p} for n, p in points if (n, param_key(p)) not in done]
 
@@ -279,17 +326,64 @@ def main() -> None:
 
     if args.ray is None:  # serial: this process's env serves every point
         _ENVS[env_key(base)] = env
-    run_tasks(evaluate_point, todo, args.ray, "pareto sweep", keep)
+    run_tasks(
+        evaluate_point, todo, args.ray, "pareto sweep" + (f" {channel['rate_mbps']:g} Mbps" if channel else ""), keep
+    )
     plot(
         rows,
         out / "pareto.png",
         f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames"
-        f" x {len(env.possible_agents)} agents",
+        f" x {len(env.possible_agents)} agents"
+        + (f", shared channel {channel['rate_mbps']:g} Mbps" if channel else ""),
         env.config.headline_metric,
     )
     atomic_write_text(out / "tables.md", tables(rows, ft, meta, metric))
     print((out / "tables.md").read_text())
     print(f"wrote {csv_path}, {out / 'pareto.png'}, {out / 'tables.md'}")
+    return rows
+
+
+def rate_summary(by_rate: dict, out: Path, scenario: str) -> None:
+    """rates.csv (every point at every rate: headline AP, bytes received per receiver, air bytes per
+    frame) and ap_vs_rate.png (each policy's default point against the channel rate)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    head = HEADLINE_METRICS[hc.make_config(scenario).metric]
+    summary = [
+        {"rate_mbps": f"{rate:g}", "policy": r["policy"], "param": r["param"], "headline": r[head],
+         "bytes_per_frame": r["bytes_per_frame"], "air_bytes_per_frame": r["air_bytes_per_frame"]}
+        for rate, rows in by_rate.items() for r in rows
+    ]  # fmt: skip
+    atomic_write_csv(out / "rates.csv", summary, list(summary[0]) if summary else ["rate_mbps"])
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    rates = sorted(by_rate)
+    first = by_rate[rates[0]]
+    shown = []
+    for name in dict.fromkeys(r["policy"] for r in first):
+        params = [r["param"] for r in first if r["policy"] == name]
+        shown.append((name, DEFAULT_POINT.get(name, params[0]) if DEFAULT_POINT.get(name) in params else params[0]))
+    for name, param in shown:
+        ys = [
+            float(next(r[head] for r in by_rate[rate] if r["policy"] == name and r["param"] == param)) for rate in rates
+        ]
+        apart = privileged(name)
+        ax.plot(rates, ys, "s:" if apart else "o-", mfc="none" if apart else None,
+                label=f"{LABELS.get(name, name)} {short(param)}" + (" (privileged)" if apart else ""))  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xticks(rates, [f"{r:g}" for r in rates])
+    ax.set_xlabel("shared channel rate (Mbps; 10 frames/s, multicast)")
+    ax.set_ylabel(head.upper().replace("MAP", "mAP"))
+    ax.set_title(f"{scenario}: {head} against the channel rate", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    with atomic_write(out / "ap_vs_rate.png", suffix=".png") as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+    print(f"wrote {out / 'rates.csv'} and {out / 'ap_vs_rate.png'}")
 
 
 if __name__ == "__main__":

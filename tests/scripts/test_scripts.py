@@ -135,3 +135,29 @@ def test_gate_figure_draws_maps_choices_and_fused_results(tmp_path):
     env = hc.parallel_env("v2xr", **SMALL)
     gate_figure(env, "v2xr", tmp_path / "gate.png", episode=0, frame=5)
     assert (tmp_path / "gate.png").stat().st_size > 20_000
+
+
+def test_pareto_on_a_shared_channel_sweeps_every_rate_and_matches_independent_links_when_nothing_binds(tmp_path):
+    sweep = ["--max-cycles", "3", "--bank-episodes", "2", "--episodes", "1"]
+    sweep += ["--policies", "no_comm,fixed_gate,where2comm,hydracollab_rule"]
+    run("scripts/pareto.py", *sweep, "--out", str(tmp_path / "links"))
+    run("scripts/pareto.py", *sweep, "--out", str(tmp_path / "air"), "--channel", "shared", "--rate-mbps", "0.3", "27")
+    links = list(csv.DictReader((tmp_path / "links" / "results.csv").open()))
+    for rate in ("0.3", "27"):
+        rows = list(csv.DictReader((tmp_path / "air" / f"rate_{rate}" / "results.csv").open()))
+        assert [(r["policy"], r["param"]) for r in rows] == [(r["policy"], r["param"]) for r in links]
+        cap = float(rate) * 1e6 * 0.1 / 8
+        assert all(0 <= float(r["air_bytes_per_frame"]) <= cap + 1e-6 for r in rows)
+        if rate == "27":  # nothing binds at 27 Mbps: the independent numbers, plus what went on the air
+            for a, b in zip(rows, links):
+                assert all(a[k] == b[k] for k in b)
+        assert "air bytes/frame" in (tmp_path / "air" / f"rate_{rate}" / "tables.md").read_text()
+    tight = list(csv.DictReader((tmp_path / "air" / "rate_0.3" / "results.csv").open()))
+    w2c = [r for r in tight if r["policy"] == "where2comm"]
+    assert any(
+        float(r["bytes_per_frame"]) < float(b["bytes_per_frame"])
+        for r, b in zip(w2c, [x for x in links if x["policy"] == "where2comm"])
+    )
+    summary = list(csv.DictReader((tmp_path / "air" / "rates.csv").open()))
+    assert len(summary) == 2 * len(links) and {r["rate_mbps"] for r in summary} == {"0.3", "27"}
+    assert (tmp_path / "air" / "ap_vs_rate.png").stat().st_size > 10_000
