@@ -14,6 +14,19 @@ import numpy as np
 from gymnasium import spaces
 
 
+def random_actions(env, rng: np.random.Generator) -> dict:
+    """A uniformly random valid action (request bits, region codes) for every live agent of `env`,
+    drawn from `rng` in agent order (benchmarks and tests: the costliest case, every peer sending)."""
+    out = {}
+    for a in env.agents:
+        sp = env.action_space(a)
+        out[a] = {
+            "request": rng.integers(0, 2, sp["request"].shape).astype(np.int8),
+            "regions": rng.integers(0, 3, sp["regions"].shape),
+        }
+    return out
+
+
 class ActionError(ValueError):
     """An action does not belong to the action space; the env state is unchanged."""
 

@@ -51,6 +51,37 @@ def schedule(conf: np.ndarray, cost: np.ndarray, sender: np.ndarray, capacity: f
     return keep
 
 
+def on_air(
+    key: np.ndarray,
+    sender: np.ndarray,
+    conf: np.ndarray,
+    cost: np.ndarray,
+    scene: np.ndarray,
+    left: np.ndarray,
+    air: np.ndarray,
+    scheduler: str,
+) -> np.ndarray:
+    """Requested items (K rows: `key` rows naming the air item, equal rows one transmission; its
+    sender, confidence and bytes) scheduled per scene within `left` (n_scenes,) bytes -> kept (K,).
+    Updates `left` (what stays free) and `air` (A,) (bytes each sender put on the air) in place."""
+    uniq, item = np.unique(key, axis=0, return_inverse=True)
+    item = item.ravel()
+    n_u = len(uniq)
+    u_sender = np.zeros(n_u, dtype=np.int64)
+    u_sender[item] = sender
+    u_conf = np.full(n_u, -np.inf)
+    np.maximum.at(u_conf, item, conf)
+    u_cost = np.zeros(n_u)
+    u_cost[item] = cost
+    kept_u = np.zeros(n_u, dtype=bool)
+    for s in range(len(left)):
+        mine = np.nonzero(scene[u_sender] == s)[0]
+        kept_u[mine] = schedule(u_conf[mine], u_cost[mine], u_sender[mine], max(left[s], 0.0), scheduler)
+        left[s] -= float(u_cost[mine][kept_u[mine]].sum())
+    np.add.at(air, u_sender[kept_u], u_cost[kept_u])
+    return kept_u[item]
+
+
 def share_features(
     deliveries: list, perc: FramePerception, geo: CommGeometry, config: Config, receivers: list, scene_size: int | None
 ) -> tuple[list, np.ndarray, np.ndarray]:
@@ -76,22 +107,7 @@ def share_features(
     ix0 = np.array([g.ix0 for g in perc.grids])[rec]
     conf = geo.peer_conf[rec, p, t, r, c].astype(np.float64)
     key = np.stack([sender, t, iy0 + r, ix0 + c], axis=1) if config.channel.multicast else np.arange(len(k))[:, None]
-    uniq, item = np.unique(key, axis=0, return_inverse=True)
-    item = item.ravel()
-    n_u = len(uniq)
-    u_sender = np.zeros(n_u, dtype=np.int64)
-    u_sender[item] = sender
-    u_conf = np.full(n_u, -np.inf)
-    np.maximum.at(u_conf, item, conf)
-    u_cost = np.zeros(n_u)
-    u_cost[item] = d_l[t]
-    kept_u = np.zeros(n_u, dtype=bool)
-    for s in range(len(left)):
-        mine = np.nonzero(scene[u_sender] == s)[0]
-        kept_u[mine] = schedule(u_conf[mine], u_cost[mine], u_sender[mine], cap, config.channel.scheduler)
-        left[s] = cap - float(u_cost[mine][kept_u[mine]].sum())
-    np.add.at(air, u_sender[kept_u], u_cost[kept_u])
-    kept = kept_u[item]
+    kept = on_air(key, sender, conf, d_l[t], scene, left, air, config.channel.scheduler)
     out = list(deliveries)
     if kept.all():
         return out, air, left
@@ -130,22 +146,7 @@ def share_late(
         key = np.concatenate([sender[:, None].astype(np.float64), boxes], axis=1)
     else:
         key = np.arange(len(rows))[:, None].astype(np.float64)
-    uniq, item = np.unique(key, axis=0, return_inverse=True)
-    item = item.ravel()
-    n_u = len(uniq)
-    u_sender = np.zeros(n_u, dtype=np.int64)
-    u_sender[item] = sender
-    u_score = np.zeros(n_u)
-    u_score[item] = boxes[:, 5]
-    u_cost = np.full(n_u, d_b)
-    kept_u = np.zeros(n_u, dtype=bool)
-    for s in range(len(left)):
-        mine = np.nonzero(scene[u_sender] == s)[0]
-        room = max(left[s], 0.0)
-        kept_u[mine] = schedule(u_score[mine], u_cost[mine], u_sender[mine], room, config.channel.scheduler)
-        left[s] -= float(u_cost[mine][kept_u[mine]].sum())
-    np.add.at(air, u_sender[kept_u], u_cost[kept_u])
-    kept = kept_u[item]
+    kept = on_air(key, sender, boxes[:, 5], np.full(len(rows), d_b), scene, left, air, config.channel.scheduler)
     out = list(deliveries)
     for kk in np.unique(k[~kept]):
         d = deliveries[kk]

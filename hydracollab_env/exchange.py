@@ -27,7 +27,7 @@ import numpy as np
 from .channel import share_features, share_late
 from .comm import CommGeometry, deliver_inter, deliver_late
 from .config import Config
-from .fusion import fuse_intermediate, fuse_receivers, merge_late, merge_receivers, on_own_vehicle
+from .fusion import drop_own_vehicles, fuse_intermediate, fuse_receivers, merge_late, merge_receivers
 from .masks import adaptive_regions
 from .perception import FramePerception
 
@@ -102,14 +102,13 @@ def exchange(
         if options is None:
             without = leave_one_out(perc, geo, request, regions, outputs, deliveries, config, receivers)
         else:  # a slot's "nothing" option is its leave-one-out
-            without = silent_options(options, deliveries, receivers)
+            without = silent_options(options, deliveries, receivers, len(config.feature_types))
     return Exchange(deliveries, outputs, fused, without, options, air_bytes, load)
 
 
-def silent_options(options: OptionOutcomes, deliveries: list, receivers: list) -> LeaveOneOut:
+def silent_options(options: OptionOutcomes, deliveries: list, receivers: list, n_t: int) -> LeaveOneOut:
     """The leave-one-out of every (receiver, slot) that sent something, read off the option
-    outcomes' "nothing" rows (the same counterfactual: the slot's request and cells cleared)."""
-    n_t = int(options.option.max()) if len(options.option) else 0
+    outcomes' "nothing" rows (option `n_t`, the same counterfactual: the slot's request and cells cleared)."""
     sent = {(receivers[k], p) for k, d in enumerate(deliveries) for p in np.nonzero(d.peer_bytes > 0)[0]}
     rows = [n for n in np.nonzero(options.option == n_t)[0] if (options.receiver[n], options.slot[n]) in sent]
     return LeaveOneOut(options.receiver[rows], options.slot[rows], [options.fused[n] for n in rows])
@@ -137,10 +136,7 @@ def counterfactual(
     stage1 = deliver_inter(perc, geo, request, regions, config, receivers)
     own = fuse_receivers(perc, geo, stage1, config, receivers)
     stage2 = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
-    fused = merge_receivers(own, stage2, config)
-    frame = perc.frame
-    fused = [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in zip(receivers, fused)]
-    return fused, stage2
+    return drop_own_vehicles(merge_receivers(own, stage2, config), perc.frame, receivers), stage2
 
 
 def leave_one_out(

@@ -187,7 +187,12 @@ def merge_late(outputs: list, deliveries: list, frame: Frame, config: Config, re
     out = list(outputs)
     for i, boxes in zip(receivers, merge_receivers([outputs[i] for i in receivers], deliveries, config)):
         out[i] = boxes
-    return [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in enumerate(out)]
+    return drop_own_vehicles(out, frame, range(len(out)))
+
+
+def drop_own_vehicles(boxes: list, frame: Frame, agents) -> list:
+    """Each entry of `boxes` (K, 6) without the boxes centred on agents[k]'s own vehicle (RSUs keep all)."""
+    return [b[~on_own_vehicle(b, frame, a)] if frame.agent_vehicle[a] >= 0 else b for a, b in zip(agents, boxes)]
 
 
 def merge_receivers(bases: list, deliveries: list, config: Config) -> list:

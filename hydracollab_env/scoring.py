@@ -164,18 +164,17 @@ def score_batch(
     n_b, n_a = len(states), len(states[0].ground_truth)
     flat, flat_gts = [b for env in boxes for b in env], list(gts)
     n_loo = 0
+    extents = np.concatenate([s.perception.extents for s in states])  # (B A, 4): receiver b A + a's grid
     if config.reward.peer_credit:
         if without is None:
             raise ValueError("score_batch: reward.peer_credit needs the exchange's leave-one-out (peer_credit=True)")
-        extents = np.concatenate([s.perception.extents for s in states])[without.receiver]
-        flat += in_extents(without.fused, extents)
+        flat += in_extents(without.fused, extents[without.receiver])
         flat_gts += [gts[r] for r in without.receiver]
         n_loo = len(without.receiver)
     if config.reward.option_credit:
         if options is None:
             raise ValueError("score_batch: reward.option_credit needs the exchange's option outcomes")
-        extents = np.concatenate([s.perception.extents for s in states])[options.receiver]
-        flat += in_extents(options.fused, extents)
+        flat += in_extents(options.fused, extents[options.receiver])
         flat_gts += [gts[r] for r in options.receiver]
     aps = frame_aps(flat, flat_gts, config)
     ap = aps[: n_b * n_a].reshape(n_b, n_a)

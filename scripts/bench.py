@@ -40,18 +40,8 @@ import warnings
 import numpy as np
 
 import hydracollab_env as hc
+from hydracollab_env.actions import random_actions
 from hydracollab_env.scene import LiveScene
-
-
-def random_actions(env, rng) -> dict:
-    out = {}
-    for a in env.agents:
-        sp = env.action_space(a)
-        out[a] = {
-            "request": rng.integers(0, 2, sp["request"].shape).astype(np.int8),
-            "regions": rng.integers(0, 3, sp["regions"].shape),
-        }
-    return out
 
 
 def run_episode(env, k: int, rng, seed: int) -> tuple[int, float, float]:

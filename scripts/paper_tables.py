@@ -41,13 +41,13 @@ from pathlib import Path
 
 import numpy as np
 from pareto import LABELS, gate_label, param_key, read_rows, short
-from task_runner import RAY_HELP, run_tasks
+from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
 import hydracollab_env as hc
 from baselines.hydracollab_rule import preset_params
 from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
-from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
+from hydracollab_env.atomic import atomic_write, atomic_write_text
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
@@ -612,10 +612,7 @@ def main() -> None:
     order = {j.key: k for k, j in enumerate(jobs)}
     todo = [{"job": j, "base": base, "episodes": episodes} for j in jobs if j.key not in done]
 
-    def keep(task: dict, row: dict) -> None:  # the driver writes every row, in job order
-        rows.append(row)
-        rows.sort(key=lambda r: order.get(tuple(r[k] for k in COLUMNS[:5]), len(order)))
-        atomic_write_csv(csv_path, rows, COLUMNS)
+    keep = row_writer(rows, lambda r: order.get(tuple(r[k] for k in COLUMNS[:5]), len(order)), csv_path, COLUMNS)
 
     if args.ray is None:  # serial: this process's envs serve every job
         _ENVS[json.dumps(base, sort_keys=True)] = envs

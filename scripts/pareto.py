@@ -33,7 +33,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from task_runner import RAY_HELP, run_tasks
+from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
 import hydracollab_env as hc
@@ -319,10 +319,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     base.update(max_cycles=args.max_cycles, bank_episodes=args.bank_episodes, feature_types=ft)
     todo = [{**base, "policy": n, "params": p} for n, p in points if (n, param_key(p)) not in done]
 
-    def keep(task: dict, row: dict) -> None:  # the driver writes every row, in sweep order
-        rows.append(row)
-        rows.sort(key=lambda r: order.get((r["policy"], r["param"]), len(order)))
-        atomic_write_csv(csv_path, rows, cols)
+    keep = row_writer(rows, lambda r: order.get((r["policy"], r["param"]), len(order)), csv_path, cols)
 
     if args.ray is None:  # serial: this process's env serves every point
         _ENVS[env_key(base)] = env

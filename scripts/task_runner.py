@@ -28,6 +28,8 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from hydracollab_env.atomic import atomic_write_csv
+
 RETRIES = 3  # re-runs of a task whose call raised or whose worker died
 ROOT = Path(__file__).resolve().parents[1]
 RAY_HELP = "local (an in-process Ray with this machine's cores), auto (the running cluster) or a cluster ADDRESS"
@@ -57,6 +59,18 @@ def start_ray(address: str):
     else:
         ray.init(address=address, **kwargs)
     return ray
+
+
+def row_writer(rows: list, rank: Callable, path: Path, columns: list) -> Callable:
+    """An ``on_result(task, row)`` that adds `row` to `rows`, keeps them in the serial order
+    (``rank(row)``: a row's place in the task list) and rewrites `path` atomically."""
+
+    def keep(task, row: dict) -> None:
+        rows.append(row)
+        rows.sort(key=rank)
+        atomic_write_csv(path, rows, columns)
+
+    return keep
 
 
 def run_tasks(fn: Callable, tasks: list, ray: str | None, desc: str, on_result: Callable) -> None:

@@ -235,7 +235,7 @@ class Learner:
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), 1.0)
                 self.optim.step()
-                stats.append({k: v.item() for k, v in out.items()})
+                stats.append({k: v.item() for k, v in out.items() if v.numel() == 1})
         return stats
 
     def update_per_peer(self, batch, args: Args) -> tuple:
@@ -261,19 +261,7 @@ class Learner:
             self.gae(batch)  # (envs, steps): advantages along each env's time axis
         # the loss reads this frame's maps only: no minibatch copies of the next frame's
         batch = batch.exclude(("next", G, "observation")).reshape(-1)
-        n = batch.numel()
-        stats = []
-        for _ in range(args.epochs):
-            perm = torch.randperm(n)
-            for start in range(0, n, args.minibatch):
-                out = self.loss(batch[perm[start : start + args.minibatch]])
-                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-                self.optim.zero_grad()
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), 1.0)
-                self.optim.step()
-                stats.append({k: v.item() for k, v in out.items() if v.numel() == 1})
-        return batch, stats
+        return batch, self._epochs(args, batch.numel(), lambda i: self.loss(batch[i]))
 
 
 def build_learner(args: Args, split: str, gamma: float) -> Learner:

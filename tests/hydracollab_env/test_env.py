@@ -4,6 +4,7 @@ from conftest import SMALL
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test
 
 import hydracollab_env as hc
+from hydracollab_env.actions import random_actions
 from hydracollab_env.config import PRESETS
 from hydracollab_env.env import INFO_KEYS, ActionError
 
@@ -16,17 +17,6 @@ def make(scenario="v2xr", **kw):
     for k, v in kw.items():
         over[k] = {**over.get(k, {}), **v} if isinstance(v, dict) else v
     return hc.parallel_env(scenario, **over)
-
-
-def random_actions(env, rng):
-    out = {}
-    for a in env.agents:
-        sp = env.action_space(a)
-        out[a] = {
-            "request": rng.integers(0, 2, sp["request"].shape).astype(np.int8),
-            "regions": rng.integers(0, 3, sp["regions"].shape),
-        }
-    return out
 
 
 def rollout(env, seed, options=None):

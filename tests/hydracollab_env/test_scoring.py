@@ -6,6 +6,7 @@ from conftest import SMALL, synthetic_frame
 
 import hydracollab_env as hc
 from hydracollab_env import make_config
+from hydracollab_env.actions import random_actions
 from hydracollab_env.comm import comm_geometry
 from hydracollab_env.exchange import exchange
 from hydracollab_env.perception import perceive
@@ -82,13 +83,7 @@ def test_batched_leave_one_out_equals_one_full_exchange_per_left_out_peer(budget
     checked = 0
     for _ in range(3):
         state = env.state
-        actions = {}
-        for a in env.agents:
-            sp = env.action_space(a)
-            actions[a] = {
-                "request": rng.integers(0, 2, sp["request"].shape).astype(np.int8),
-                "regions": rng.integers(0, 3, sp["regions"].shape),
-            }
+        actions = random_actions(env, rng)
         n_p, n_t = env.n_peers, env.n_types
         req = np.stack([actions[a]["request"].reshape(n_p, n_t) for a in env.agents]).astype(bool)
         reg = np.stack([actions[a]["regions"] for a in env.agents])
