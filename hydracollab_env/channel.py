@@ -18,11 +18,18 @@ one item. Sender confidence is the sender's own map at that cell; a box's is its
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from .comm import BYTES_PER_FLOAT, CommGeometry, feature_bytes, most_confident
+from .comm import (
+    BYTES_PER_FLOAT,
+    CommGeometry,
+    delivered_boxes,
+    delivered_cells,
+    feature_bytes,
+    keep_cells,
+    keep_late,
+    most_confident,
+)
 from .config import Config
 from .perception import FramePerception
 
@@ -89,40 +96,25 @@ def share_features(
     capacity left (n_scenes,) for stage 2)."""
     n_a = len(perc.grids)
     scene = scene_blocks(n_a, scene_size)
-    cap = config.channel.capacity_bytes
     d_l = feature_bytes(config)
-    parts = []  # per receiver position k: (p, t, r, c) of its delivered cells
-    for k, d in enumerate(deliveries):
-        if d.sensors.any():
-            parts.append((k, *np.nonzero(d.inter)))
     air = np.zeros(n_a)
-    left = np.full(scene.max() + 1, cap)
-    if not parts:
+    left = np.full(scene.max() + 1, config.channel.capacity_bytes)
+    it = delivered_cells(deliveries, perc, geo, receivers)
+    if not len(it["k"]):
         return list(deliveries), air, left
-    k = np.concatenate([np.full(len(p[1]), p[0]) for p in parts])
-    p, t, r, c = (np.concatenate([x[m] for x in parts]) for m in range(1, 5))
-    rec = np.array(receivers)[k]
-    sender = np.array([geo.slots[i][q] for i, q in zip(rec, p)], dtype=np.int64)
-    iy0 = np.array([g.iy0 for g in perc.grids])[rec]
-    ix0 = np.array([g.ix0 for g in perc.grids])[rec]
-    conf = geo.peer_conf[rec, p, t, r, c].astype(np.float64)
-    key = np.stack([sender, t, iy0 + r, ix0 + c], axis=1) if config.channel.multicast else np.arange(len(k))[:, None]
+    k, p, t, r, c, sender = it["k"], it["p"], it["t"], it["r"], it["c"], it["sender"]
+    conf = geo.peer_conf[it["receiver"], p, t, r, c].astype(np.float64)
+    if config.channel.multicast:
+        key = np.stack([sender, t, it["wy"], it["wx"]], axis=1)
+    else:
+        key = np.arange(len(k))[:, None]
     kept = on_air(key, sender, conf, d_l[t], scene, left, air, config.channel.scheduler)
     out = list(deliveries)
-    if kept.all():
-        return out, air, left
-    member = deliveries[0].member
     for kk in np.unique(k[~kept]):
-        d = deliveries[kk]
-        mask = np.zeros_like(d.inter)
+        mask = np.zeros_like(deliveries[kk].inter)
         sel = (k == kk) & kept
         mask[p[sel], t[sel], r[sel], c[sel]] = True
-        per_type = mask.sum(axis=(2, 3))  # (P, T)
-        peer = (per_type * d_l).sum(axis=1)
-        sensors = ((per_type > 0)[:, None, :] & member[None]).any(axis=-1)
-        out[kk] = dataclasses.replace(
-            d, trimmed=mask, bytes_inter=float(peer.sum()), peer_bytes_inter=peer, sensors=sensors
-        )
+        out[kk] = keep_cells(deliveries[kk], mask, d_l)
     return out, air, left
 
 
@@ -134,27 +126,19 @@ def share_late(
     n_a = len(geo.slots)
     scene = scene_blocks(n_a, scene_size)
     d_b = float(config.comm.box_dim * BYTES_PER_FLOAT)
-    rows = [(k, q, b) for k, d in enumerate(deliveries) for q, boxes in enumerate(d.late) for b in range(len(boxes))]
     air = np.zeros(n_a)
     left = left.copy()
-    if not rows:
+    it = delivered_boxes(deliveries, geo, receivers)
+    if not len(it["k"]):
         return list(deliveries), air, left
-    k, q, b = (np.array(x, dtype=np.int64) for x in zip(*rows))
-    sender = np.array([geo.slots[receivers[kk]][qq] for kk, qq in zip(k, q)], dtype=np.int64)
-    boxes = np.stack([deliveries[kk].late[qq][bb] for kk, qq, bb in rows])
+    k, q, sender, boxes = it["k"], it["q"], it["sender"], it["boxes"]
     if config.channel.multicast:  # one sender's box is the same row of its output O_j for every receiver
         key = np.concatenate([sender[:, None].astype(np.float64), boxes], axis=1)
     else:
-        key = np.arange(len(rows))[:, None].astype(np.float64)
-    kept = on_air(key, sender, boxes[:, 5], np.full(len(rows), d_b), scene, left, air, config.channel.scheduler)
+        key = np.arange(len(k))[:, None].astype(np.float64)
+    kept = on_air(key, sender, boxes[:, 5], np.full(len(k), d_b), scene, left, air, config.channel.scheduler)
     out = list(deliveries)
     for kk in np.unique(k[~kept]):
         d = deliveries[kk]
-        late = [d.late[qq][kept[(k == kk) & (q == qq)]] for qq in range(len(d.late))]
-        out[kk] = dataclasses.replace(
-            d,
-            late=late,
-            bytes_late=float(sum(len(x) for x in late) * d_b),
-            peer_bytes_late=np.array([len(x) * d_b for x in late], dtype=np.float64),
-        )
+        out[kk] = keep_late(d, [d.late[qq][kept[(k == kk) & (q == qq)]] for qq in range(len(d.late))], d_b)
     return out, air, left

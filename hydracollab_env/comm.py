@@ -133,6 +133,7 @@ class Delivery:
     peer_bytes_inter: np.ndarray  # (P,) delivered intermediate bytes from each slot
     peer_bytes_late: np.ndarray  # (P,) delivered late bytes from each slot
     trimmed: np.ndarray | None = None  # (P, T, H, W) bool delivered cells per type after a budget cut
+    bytes_lost: float = 0.0  # sent to this receiver (on the air) but lost on the way (``channel.loss``)
 
     @property
     def bytes(self) -> float:
@@ -237,6 +238,65 @@ def deliver_late(
             )
         )
     return out
+
+
+def keep_cells(d: Delivery, mask: np.ndarray, d_l: np.ndarray, lost: float = 0.0) -> Delivery:
+    """`d` with only the cells of `mask` (P, T, H, W) bool (a subset of ``d.inter``) delivered, its
+    bytes recounted (d_l (T,) per cell) and `lost` more bytes lost."""
+    per_type = mask.sum(axis=(2, 3))  # (P, T)
+    peer = (per_type * d_l).sum(axis=1)
+    sensors = ((per_type > 0)[:, None, :] & d.member[None]).any(axis=-1)
+    return dataclasses.replace(
+        d,
+        trimmed=mask,
+        bytes_inter=float(peer.sum()),
+        peer_bytes_inter=peer,
+        sensors=sensors,
+        bytes_lost=d.bytes_lost + lost,
+    )
+
+
+def keep_late(d: Delivery, late: list, d_b: float, lost: float = 0.0) -> Delivery:
+    """`d` with the late boxes `late` (P x (K_p, 6), a subset of ``d.late``), its late bytes recounted
+    (d_b per box) and `lost` more bytes lost."""
+    return dataclasses.replace(
+        d,
+        late=late,
+        bytes_late=float(sum(len(x) for x in late) * d_b),
+        peer_bytes_late=np.array([len(x) * d_b for x in late], dtype=np.float64),
+        bytes_lost=d.bytes_lost + lost,
+    )
+
+
+def delivered_cells(deliveries: list, perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
+    """Every delivered intermediate item (N,) as arrays: ``k`` (receiver position), ``p`` (slot), ``t``
+    (type), ``r``, ``c`` (cell in the receiver's grid), ``receiver``, ``sender`` (agent indices) and
+    ``wy``, ``wx`` (its world lattice cell)."""
+    parts = [(k, *np.nonzero(d.inter)) for k, d in enumerate(deliveries) if d.sensors.any()]
+    if not parts:
+        z = np.zeros(0, dtype=np.int64)
+        return dict(k=z, p=z, t=z, r=z, c=z, receiver=z, sender=z, wy=z, wx=z)
+    k = np.concatenate([np.full(len(x[1]), x[0], dtype=np.int64) for x in parts])
+    p, t, r, c = (np.concatenate([x[m] for x in parts]) for m in range(1, 5))
+    rec = np.array(receivers, dtype=np.int64)[k]
+    slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)  # (R, P)
+    iy0 = np.array([g.iy0 for g in perc.grids], dtype=np.int64)[rec]
+    ix0 = np.array([g.ix0 for g in perc.grids], dtype=np.int64)[rec]
+    return dict(k=k, p=p, t=t, r=r, c=c, receiver=rec, sender=slots[k, p], wy=iy0 + r, wx=ix0 + c)
+
+
+def delivered_boxes(deliveries: list, geo: CommGeometry, receivers: list) -> dict:
+    """Every delivered late box (N,) as arrays: ``k`` (receiver position), ``q`` (slot), ``b`` (row in
+    ``late[q]``), ``receiver``, ``sender`` (agent indices) and ``boxes`` (N, 6), world frame."""
+    rows = [(k, q, b) for k, d in enumerate(deliveries) for q, boxes in enumerate(d.late) for b in range(len(boxes))]
+    if not rows:
+        z = np.zeros(0, dtype=np.int64)
+        return dict(k=z, q=z, b=z, receiver=z, sender=z, boxes=np.zeros((0, 6)))
+    k, q, b = (np.array(x, dtype=np.int64) for x in zip(*rows))
+    rec = np.array(receivers, dtype=np.int64)[k]
+    slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)
+    boxes = np.stack([deliveries[kk].late[qq][bb] for kk, qq, bb in rows])
+    return dict(k=k, q=q, b=b, receiver=rec, sender=slots[k, q], boxes=boxes)
 
 
 def feature_bytes(config: Config) -> np.ndarray:

@@ -462,13 +462,43 @@ class ChannelConfig:
     and each late box goes on the air once per frame, whoever asked. When the requests exceed
     the capacity the ``scheduler`` decides: ``confidence`` drops the lowest sender-confidence
     items across all senders first, ``fair`` gives each sender an equal share (what one leaves
-    unused goes to the others), most confident items first within it."""
+    unused goes to the others), most confident items first within it.
+
+    Link effects, in either mode (each off at 0, the default; see :mod:`link`):
+
+    - ``loss``: the packet loss probability at ``loss_ref_m`` (100 m) sender-receiver distance;
+      at distance d a packet is lost with ``1 - (1 - loss) ** ((d / loss_ref_m) ** loss_exponent)``:
+      the outage of a Rayleigh-faded link under the simplified (log-distance) path-loss model
+      (Goldsmith, *Wireless Communications*, 2005: ch. 2's path loss, ch. 6's outage probability),
+      ``loss_exponent`` the path-loss exponent (default 2.1: the near slope Cheng et al., IEEE JSAC
+      25(8), 2007, measure for 5.9 GHz V2V links, 3.8 beyond ~100 m; Karedal et al., IEEE TVT
+      60(1), 2011, measure 1.6-1.8 on line of sight; validated in [1.5, 4]). A packet holds a
+      run of up to ``cells_per_packet`` cells of one feature type along one row of the world
+      lattice (late boxes: by the cell of their centre); each receiver gets a broadcast packet or
+      not on its own.
+    - ``latency_frames``: the messages a receiver gets were made ``latency_frames`` frames ago
+      (the senders' features and O_j then; objects have moved since; V2X-ViT's time delay).
+    - ``pose_noise_m`` / ``pose_noise_deg``: each sender's pose error per frame, Gaussian in x, y
+      and yaw (CoAlign: 0.2 m / 0.2 deg), moves its features and boxes as the receivers place them.
+    """
 
     mode: str = "independent"  # "independent" | "shared"
     rate_mbps: float = 6.0  # shared channel rate (802.11p's lowest robust rate)
     frame_s: float = 0.1  # frame period: 10 Hz
     multicast: bool = True
     scheduler: str = "confidence"  # "confidence" | "fair"
+    loss: float = 0.0  # packet loss probability at loss_ref_m
+    loss_ref_m: float = 100.0
+    loss_exponent: float = 2.1  # path-loss exponent (Cheng et al.'s near slope)
+    cells_per_packet: int = 4  # a 64-channel float32 cell is 256 B: 4 cells ~ one 1 kB 802.11p frame
+    latency_frames: int = 0
+    pose_noise_m: float = 0.0  # std of each sender's x and y error, m
+    pose_noise_deg: float = 0.0  # std of its yaw error, degrees
+
+    @property
+    def impaired(self) -> bool:
+        """Any link effect on (loss, latency or pose noise)."""
+        return self.loss > 0 or self.latency_frames > 0 or self.pose_noise_m > 0 or self.pose_noise_deg > 0
 
     @property
     def capacity_bytes(self) -> float:
@@ -489,6 +519,22 @@ class ChannelConfig:
             "channel.scheduler",
             f"expected 'confidence' or 'fair', got {self.scheduler!r}",
         )
+        _check_number(self.loss, "channel.loss", 0.0, 1.0)
+        _check(self.loss < 1.0, "channel.loss", f"expected a probability below 1, got {self.loss!r}")
+        _check_number(self.loss_ref_m, "channel.loss_ref_m", 0.0, 10_000.0, lo_open=True)
+        _check_number(self.loss_exponent, "channel.loss_exponent", 1.5, 4.0)
+        _check(
+            _is_int(self.cells_per_packet) and 1 <= self.cells_per_packet <= 4096,
+            "channel.cells_per_packet",
+            f"expected an integer in [1, 4096], got {self.cells_per_packet!r}",
+        )
+        _check(
+            _is_int(self.latency_frames) and 0 <= self.latency_frames <= 100,
+            "channel.latency_frames",
+            f"expected an integer in [0, 100], got {self.latency_frames!r}",
+        )
+        _check_number(self.pose_noise_m, "channel.pose_noise_m", 0.0, 100.0)
+        _check_number(self.pose_noise_deg, "channel.pose_noise_deg", 0.0, 180.0)
 
 
 @dataclass
@@ -567,6 +613,11 @@ class Config:
             "channel.mode",
             "the peer and option credit counterfactuals need channel.mode = 'independent' (a shared channel "
             "couples every receiver's deliveries)",
+        )
+        _check(
+            self.channel.loss == 0 or not (self.reward.peer_credit or self.reward.option_credit),
+            "channel.loss",
+            "the peer and option credit counterfactuals need channel.loss = 0 (they do not draw packet losses)",
         )
         _check(self.metric in METRICS, "metric", f"expected one of {METRICS}, got {self.metric!r}")
         for t in self.feature_types:

@@ -81,6 +81,7 @@ from .comm import peer_slots
 from .config import Config, make_config
 from .exchange import credit_options, exchange
 from .frames import frame_source
+from .link import completed, frame_link, in_flight
 from .scene import Frame
 from .scoring import INFO_KEYS, score, zero_infos
 from .state import FrameState
@@ -142,6 +143,7 @@ class HydraCollabEnv(ParallelEnv):
         b = config.comm.budget_bytes
         self._budget_obs = np.array([1.0 if b is None else min(1.0, b / self.max_frame_bytes)], dtype=np.float32)
         self._channel_obs = np.zeros(1, dtype=np.float32)  # the previous frame's channel load (shared mode)
+        self._inflight = in_flight(config)  # the last latency_frames messages (link.py)
         self._rng = np.random.default_rng()
         self.source = frame_source(config)  # replay or live frames, and the replay memo
         self._state: FrameState | None = None
@@ -186,6 +188,7 @@ class HydraCollabEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._t = 0
         self._channel_obs = np.zeros(1, dtype=np.float32)
+        self._inflight = in_flight(self.config)
         self.last_detections, self.last_deliveries = {}, {}
         zeros = zero_infos(self.config, (), self.n_peers)
         infos = {a: {k: float(v) if v.ndim == 0 else v.copy() for k, v in zeros.items()} for a in self.agents}
@@ -196,7 +199,10 @@ class HydraCollabEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset() first")
         cfg, state = self.config, self._state
         request, regions = self._actions.parse(actions, self.agents)
-        x = exchange(state.perception, state.geometry, request, regions, cfg, **credit_options(cfg))
+        link, made = frame_link(state.perception, cfg, self._inflight)
+        x = exchange(state.perception, state.geometry, request, regions, cfg, **credit_options(cfg), link=link)
+        if made is not None and cfg.channel.latency_frames:
+            self._inflight.append(completed(made, x.outputs))
         deliveries = x.deliveries
         channel = None if x.air_bytes is None else (x.air_bytes, x.channel_load)
         scores = score(state, x.fused, deliveries, self.agents, cfg, x.without, x.options, channel)

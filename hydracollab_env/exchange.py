@@ -12,7 +12,9 @@ With ``peer_credit`` it also runs each receiver's leave-one-out counterfactuals 
 batched pass (:func:`leave_one_out`): for every (receiver i, slot p) that sent i anything, i's
 exchange without p's messages (p's features and late boxes), the peers' outputs O_j unchanged.
 On a shared channel (``channel.mode = "shared"``) each stage's requests then go through
-:mod:`channel` (multicast, capacity, scheduler) per scene of ``scene_size`` agents.
+:mod:`channel` (multicast, capacity, scheduler) per scene of ``scene_size`` agents. A `link`
+(:mod:`link`) replaces what the peers send by the arriving messages (latency, pose error) and
+drops the packets lost on the way after each stage.
 With ``option_threshold`` set it runs every option's counterfactual (:func:`option_outcomes`):
 for every (receiver i, slot p with a choice) and every option (one type with its adaptive-mask
 cells at that lambda, or nothing), i's exchange with slot p switched to it.
@@ -28,6 +30,7 @@ from .channel import share_features, share_late
 from .comm import CommGeometry, deliver_inter, deliver_late
 from .config import Config
 from .fusion import drop_own_vehicles, fuse_intermediate, fuse_receivers, merge_late, merge_receivers
+from .link import Link, lose_features, lose_late, sent_boxes, with_message
 from .masks import adaptive_regions
 from .perception import FramePerception
 
@@ -76,31 +79,41 @@ def exchange(
     peer_credit: bool = False,
     option_threshold: float | None = None,
     scene_size: int | None = None,
+    link: Link | None = None,
 ) -> Exchange:
     """The frame's exchange. request (R, P, T) bool and regions (R, P, H, W) in {0, 1, 2} for the
     receivers listed (default: every agent, in order); agents not listed request nothing.
-    `scene_size`: agents per scene when `perc` holds several (a shared channel is per scene)."""
+    `scene_size`: agents per scene when `perc` holds several (a shared channel is per scene).
+    `link`: the link effects (:func:`link.frame_link`); None: exact delivery."""
     receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
     shared = config.channel.mode == "shared"
-    stage1 = deliver_inter(perc, geo, request, regions, config, receivers)
+    lossy = link is not None and config.channel.loss > 0
+    n_scene = scene_size or len(perc.grids)
+    sent = perc if link is None or link.message is None else with_message(perc, link.message)
+    stage1 = deliver_inter(sent, geo, request, regions, config, receivers)
     if shared:
-        stage1, air, left = share_features(stage1, perc, geo, config, receivers, scene_size)
-    outputs = fuse_intermediate(perc, geo, stage1, config, receivers)
-    deliveries = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
+        stage1, air, left = share_features(stage1, sent, geo, config, receivers, scene_size)
+    if lossy:
+        stage1 = lose_features(stage1, perc, geo, config, receivers, link, n_scene)
+    outputs = fuse_intermediate(sent, geo, stage1, config, receivers)
+    late_src = outputs if link is None or link.message is None else sent_boxes(link.message, outputs)
+    deliveries = deliver_late(stage1, late_src, sent, geo, regions, config, receivers)
     air_bytes = load = None
     if shared:
         deliveries, air_late, left = share_late(deliveries, geo, config, receivers, left, scene_size)
         air_bytes = air + air_late
         cap = config.channel.capacity_bytes
         load = (cap - left) / cap
+    if lossy:
+        deliveries = lose_late(deliveries, perc, geo, config, receivers, link, n_scene)
     fused = merge_late(outputs, deliveries, perc.frame, config, receivers)
     without = options = None
     if option_threshold is not None:
         real = (fused, deliveries)
-        options = option_outcomes(perc, geo, request, regions, outputs, config, receivers, option_threshold, real)
+        options = option_outcomes(sent, geo, request, regions, late_src, config, receivers, option_threshold, real)
     if peer_credit:
         if options is None:
-            without = leave_one_out(perc, geo, request, regions, outputs, deliveries, config, receivers)
+            without = leave_one_out(sent, geo, request, regions, late_src, deliveries, config, receivers)
         else:  # a slot's "nothing" option is its leave-one-out
             without = silent_options(options, deliveries, receivers, len(config.feature_types))
     return Exchange(deliveries, outputs, fused, without, options, air_bytes, load)

@@ -34,6 +34,7 @@ def fused_entries(
     perc: FramePerception, geo: CommGeometry, receivers: list, deliveries: list
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Splat entries each receiver fuses: (entry index, receiver position k, contributor: 0 own, 1 + p peer slot p).
+    Peer j's entries are those of entry agent ``j + perc.sent_offset`` (the message it sent, see :mod:`link`).
 
     ``deliveries[k]`` is what ``receivers[k]`` got. Own entries of every receiver first, then
     per (receiver, slot) the slot agent's entries whose sensor's features arrive in their
@@ -49,7 +50,7 @@ def fused_entries(
         np.stack([ds[k].trimmed for k in cut]) if cut else np.zeros((0, n_p, ds[0].types.shape[1], h, w), dtype=bool)
     )
     order = np.argsort(perc.entry_agent, kind="stable")
-    bounds = np.searchsorted(perc.entry_agent[order], np.arange(len(perc.grids) + 1))
+    bounds = np.searchsorted(perc.entry_agent[order], np.arange(len(perc.grids) + perc.sent_offset + 1))
     gi = [perc.grids[i] for i in receivers]
     return _select_entries(
         order,
@@ -58,7 +59,7 @@ def fused_entries(
         perc.splats.row,
         perc.splats.col,
         np.array(receivers, dtype=np.int64),
-        np.array([geo.slots[i] for i in receivers], dtype=np.int64).reshape(n_r, -1),
+        np.array([geo.slots[i] for i in receivers], dtype=np.int64).reshape(n_r, -1) + perc.sent_offset,
         np.array([g.iy0 for g in gi], dtype=np.int64),
         np.array([g.ix0 for g in gi], dtype=np.int64),
         np.stack([d.cells for d in ds]),
@@ -82,7 +83,7 @@ def fused_entries_reference(
         for p, j in enumerate(geo.slots[i]):
             for m in range(len(perc.entry_agent)):
                 r, c = perc.splats.row[m] - g.iy0, perc.splats.col[m] - g.ix0
-                if perc.entry_agent[m] != j or not (0 <= r < g.height and 0 <= c < g.width):
+                if perc.entry_agent[m] != j + perc.sent_offset or not (0 <= r < g.height and 0 <= c < g.width):
                     continue
                 if any(inter[p, t, r, c] and d.member[perc.entry_sensor[m], t] for t in range(inter.shape[1])):
                     out.append((m, k, 1 + p))

@@ -37,6 +37,7 @@ class FramePerception:
     type_available: np.ndarray  # (A, T) bool: agent has every sensor of type t
     type_confidence: np.ndarray  # (A, T, H, W) float32 in [0, 1]; zeros where unavailable
     local_boxes: list  # A x (K_a, 6) own detections [x, y, l, w, yaw, score], world frame
+    sent_offset: int = 0  # peer j's entries as its receivers get them: entry agent j + sent_offset (link.with_message)
 
     @functools.cached_property
     def extents(self) -> np.ndarray:

@@ -55,14 +55,17 @@ INFO_KEYS = (
 PEER_KEYS = ("peer_gain", "peer_bytes")  # (P,) per agent, with reward.peer_credit
 OPTION_KEYS = ("option_gain", "option_bytes")  # (P, T + 1) per agent, with reward.option_credit
 CHANNEL_KEYS = ("air_bytes", "channel_load")  # floats per agent, with channel.mode = "shared"
+LOSS_KEYS = ("bytes_lost",)  # float per agent: sent to it but lost on the way, with channel.loss > 0
 
 
 def info_keys(config: Config) -> tuple:
-    """The info keys of `config`'s env: :data:`INFO_KEYS` (floats), then :data:`PEER_KEYS` ((P,) arrays)
-    with ``reward.peer_credit`` and :data:`OPTION_KEYS` ((P, T + 1)) with ``reward.option_credit``."""
+    """The info keys of `config`'s env: :data:`INFO_KEYS` (floats), :data:`CHANNEL_KEYS` on a shared
+    channel, :data:`LOSS_KEYS` with packet loss, then :data:`PEER_KEYS` ((P,) arrays) with
+    ``reward.peer_credit`` and :data:`OPTION_KEYS` ((P, T + 1)) with ``reward.option_credit``."""
     r = config.reward
     shared = CHANNEL_KEYS if config.channel.mode == "shared" else ()
-    return INFO_KEYS + shared + (PEER_KEYS if r.peer_credit else ()) + (OPTION_KEYS if r.option_credit else ())
+    lost = LOSS_KEYS if config.channel.loss > 0 else ()
+    return INFO_KEYS + shared + lost + (PEER_KEYS if r.peer_credit else ()) + (OPTION_KEYS if r.option_credit else ())
 
 
 def info_shape(config: Config, key: str, n_peers: int) -> tuple:
@@ -216,6 +219,8 @@ def score_batch(
             raise ValueError("score_batch: a shared channel needs the exchange's air bytes and load")
         infos["air_bytes"] = np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
         infos["channel_load"] = np.repeat(np.asarray(channel[1], dtype=np.float64)[:, None], n_a, axis=1)
+    if config.channel.loss > 0:
+        infos["bytes_lost"] = per_agent(x.bytes_lost for x in d)
     if config.reward.peer_credit:
         n_p = len(d[0].peer_bytes)
         gain = np.zeros((n_b * n_a, n_p))

@@ -34,6 +34,7 @@ from .config import Config, make_config
 from .env import HydraCollabEnv
 from .exchange import credit_options, exchange
 from .frames import ReplayStore, check_episode, frame_source
+from .link import completed, frame_link, in_flight, merge_links
 from .perception import FramePerception
 from .scene import Frame
 from .scoring import score_batch, zero_infos
@@ -90,6 +91,7 @@ class VectorEnv:
         self.states: list[FrameState | None] = [None] * self.num_envs
         self.steps = np.zeros(self.num_envs, dtype=np.int64)  # steps into each sub-env's episode
         self.loads = np.zeros(self.num_envs)  # each sub-env's previous channel load (shared mode)
+        self.inflight = [in_flight(config) for _ in range(self.num_envs)]  # messages in flight (link.py)
         slots = peer_slots(self.n_agents)
         self._slot_rows = np.array([[i] + slots[i] for i in range(self.n_agents)])  # (A, P + 1): own row, then slots
         self.last_detections: list = []  # B x A x (K, 6) of the last step
@@ -133,6 +135,7 @@ class VectorEnv:
             self.states[b] = self.sources[b].start(None if episodes is None else episodes[n], self.rngs[b])
             self.steps[b] = 0
             self.loads[b] = 0.0
+            self.inflight[b].clear()
 
     def step(self, actions: dict) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
         """One frame of every sub-env; see the module docstring for shapes and auto-reset."""
@@ -150,7 +153,12 @@ class VectorEnv:
         n_a = self.n_agents
         request = request.reshape((-1,) + request.shape[2:])
         regions = regions.reshape((-1,) + regions.shape[2:])
-        x = exchange(perc, geo, request, regions, cfg, **credit_options(cfg), scene_size=n_a)
+        links = [frame_link(s.perception, cfg, q) for s, q in zip(self.states, self.inflight)]
+        link = merge_links([lk for lk, _ in links], n_a)
+        x = exchange(perc, geo, request, regions, cfg, **credit_options(cfg), scene_size=n_a, link=link)
+        if cfg.channel.latency_frames:
+            for b, (_, made) in enumerate(links):
+                self.inflight[b].append(completed(made, x.outputs[b * n_a : (b + 1) * n_a]))
         fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         channel = None if x.air_bytes is None else (x.air_bytes, x.channel_load)
@@ -209,6 +217,7 @@ class VectorEnv:
             self.states[b] = source.resume(snap["episodes"][b], snap["frames"][b])
             self.steps[b] = snap["steps"][b]
             self.loads[b] = snap.get("loads", [0.0] * self.num_envs)[b]
+            self.inflight[b].clear()  # messages in flight are not in a snapshot: they start afresh
         return self.observations(peers)
 
     def close(self) -> None:

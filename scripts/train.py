@@ -108,6 +108,19 @@ class Args:
         },
     )
     reward_iou: float = field(default=0.7, metadata={"help": "IoU of the reward's per-frame AP (the headline's)"})
+    channel: str = field(
+        default="independent",
+        metadata={
+            "help": "the radio medium of train and test: independent links or one shared channel per scene "
+            "(shared: --credit agent)",
+            "choices": ["independent", "shared"],
+        },
+    )
+    rate_mbps: float = field(default=6.0, metadata={"help": "shared channel rate (Mbps)"})
+    team: bool = field(
+        default=False,
+        metadata={"help": "cooperative reward: the scene's mean AP minus gamma * its total air bytes (reward.team)"},
+    )
     threshold: float = field(default=0.3, metadata={"help": "lambda of the adaptive masks"})
     weather: str = field(
         default="preset",
@@ -166,7 +179,10 @@ def env_overrides(args: Args, split: str, gamma: float) -> dict:
         "peer_credit": args.credit == "peer",
         "option_credit": args.credit == "options",
         "option_threshold": args.threshold,
+        "team": args.team,
     }
+    if args.channel == "shared":
+        over["channel"] = {"mode": "shared", "rate_mbps": args.rate_mbps}
     return over
 
 
@@ -272,6 +288,11 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
     gate_cfg = GateConfig.for_env(env.core.single)
     gate = CSAGate(gate_cfg)
     per_peer = args.credit == "peer"
+    if args.credit != "agent" and (args.channel == "shared" or args.team):
+        raise SystemExit(
+            f"--credit {args.credit}: its counterfactuals are per receiver; a shared channel or the team "
+            "reward needs --credit agent"
+        )
     if args.credit != "agent" and args.discount != 0:
         raise SystemExit(f"--credit {args.credit}: frames are independent decisions, --discount must be 0")
     critic_net = Critic(

@@ -17,7 +17,7 @@ LAYERS = [
     ["hydracollab_env.config", "hydracollab_env.geometry", "hydracollab_env.atomic", "hydracollab_env.numba_cache"],
     ["hydracollab_env.scene", "hydracollab_env.sensors", "hydracollab_env.bev"],
     ["hydracollab_env.perception", "hydracollab_env.comm", "hydracollab_env.masks"],
-    ["hydracollab_env.fusion", "hydracollab_env.channel"],
+    ["hydracollab_env.fusion", "hydracollab_env.channel", "hydracollab_env.link"],
     ["hydracollab_env.exchange"],
     ["hydracollab_env.metrics"],
     ["hydracollab_env.state", "hydracollab_env.scoring", "hydracollab_env.actions", "hydracollab_env.frames"],

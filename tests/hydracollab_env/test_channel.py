@@ -55,7 +55,9 @@ def test_air_bytes_never_exceed_the_capacity_whatever_the_actions(states, preset
     else:
         assert received == pytest.approx(x.air_bytes.sum())
     free = exchange(state.perception, state.geometry, req, reg, make_config(preset))  # independent: no cut
-    assert all(d.bytes <= f.bytes + 1e-6 for d, f in zip(x.deliveries, free.deliveries))
+    # stage 1 is only ever cut; stage 2's boxes come from the senders' outputs O_j, which the cut changes
+    # (a sender with fewer features may split one box into two), so late bytes may go either way
+    assert all(d.bytes_inter <= f.bytes_inter + 1e-6 for d, f in zip(x.deliveries, free.deliveries))
 
 
 @pytest.mark.parametrize("multicast", [True, False])

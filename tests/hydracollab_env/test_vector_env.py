@@ -5,7 +5,7 @@ import pytest
 
 import hydracollab_env as hc
 from hydracollab_env.actions import ActionError
-from hydracollab_env.scoring import INFO_KEYS
+from hydracollab_env.scoring import INFO_KEYS, info_keys
 
 B = 4
 
@@ -28,14 +28,25 @@ def assert_obs_equal(batch: dict, b: int, single: dict, agents: list) -> None:
             assert np.array_equal(batch[key][b, k], value), (b, a, key)
 
 
+LINK = {"loss": 0.6, "latency_frames": 2, "pose_noise_m": 0.3, "pose_noise_deg": 0.3}
+
+
 @pytest.mark.parametrize(
-    "mode, comm",
-    [("replay", {}), ("live", {}), ("replay", {"budget_bytes": 2e4}), ("replay", {"fusion": "max"})],
+    "mode, comm, channel",
+    [
+        ("replay", {}, {}),
+        ("live", {}, {}),
+        ("replay", {"budget_bytes": 2e4}, {}),
+        ("replay", {"fusion": "max"}, {}),
+        ("replay", {}, LINK),  # loss, latency and pose error: per scene, the same draws
+        ("replay", {}, {**LINK, "mode": "shared", "rate_mbps": 1.0}),
+    ],
 )
-def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, comm, small_overrides):
-    # the vector env runs one exchange over all B x A agents (merge_scenes); budgets and max fusion too
+def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, comm, channel, small_overrides):
+    # the vector env runs one exchange over all B x A agents (merge_scenes); budgets, max fusion and link effects too
     over = {**small_overrides, "scene": {**small_overrides["scene"], "mode": mode}, "episode": {"max_cycles": 5}}
     over["comm"] = {**small_overrides.get("comm", {}), **comm}
+    over["channel"] = channel
     venv = hc.vector_env("v2xr", num_envs=B, **over)
     envs = [hc.parallel_env("v2xr", **over) for _ in range(B)]
     agents = venv.possible_agents
@@ -54,7 +65,7 @@ def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, 
             o, r, _, tr, inf = env.step(one_env_actions(actions, b, agents))
             for k, a in enumerate(agents):
                 assert rew[b, k] == r[a] and trunc[b, k] == tr[a]
-                assert all(info[key][b, k] == inf[a][key] for key in INFO_KEYS), (t, b, a)
+                assert all(np.all(info[key][b, k] == inf[a][key]) for key in info_keys(venv.config)), (t, b, a)
                 assert np.array_equal(venv.last_detections[b][k], env.last_detections[a])
             if tr[agents[0]]:
                 assert info["_final"][b]
