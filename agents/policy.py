@@ -92,9 +92,11 @@ class CSAGatePolicy:
         self.gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
 
     @classmethod
-    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr") -> list:
-        """One point per gate shipped for the scenario (``checkpoints/<scenario>/*.pt``)."""
-        return [{"checkpoint": name} for name in shipped_gates(scenario)]
+    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr", shared: bool = False) -> list:
+        """One point per gate shipped for the scenario (``checkpoints/<scenario>/*.pt``); a gate trained
+        on a shared channel (its metadata's ``channel``) only in a `shared` sweep."""
+        names = shipped_gates(scenario)
+        return [{"checkpoint": n} for n in names if shared or load(n)[1].get("channel", "independent") != "shared"]
 
     def choices(self, observations: dict) -> dict:
         agents = list(observations)

@@ -15,6 +15,7 @@ import inspect
 from .protocol import Policy
 
 ENTRY_POINTS: dict[str, str] = {
+    "channel_where2comm": "baselines.channel_where2comm:ChannelWhere2comm",
     "csa_gate": "agents.policy:CSAGatePolicy",
     "fixed_gate": "baselines.fixed_gate:FixedGate",
     "hydracollab_rule": "baselines.hydracollab_rule:HydraCollabRule",
@@ -93,6 +94,8 @@ def make_for(env, name: str, **params) -> Policy:
         h, w = env.grid_shape
         spec = {"n_types": env.n_types, "n_peers": env.n_peers, "height": h, "width": w, "top_k": config.gate_top_k}
         params.setdefault("env_spec", spec)
+    if "config" in accepts:  # the env's published settings (channel rate, byte widths): no ground truth
+        params.setdefault("config", config)
     if getattr(cls, "privileged", False):
         params.setdefault("env", env)
     return make(name, **params)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import inspect
 import json
 from pathlib import Path
 
@@ -43,7 +44,12 @@ from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
 
 LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
-DEFAULT_POINT = {"where2comm": "threshold=0.3", "hydracollab_rule": "threshold=0.3", "oracle": "iou=0.7"}
+DEFAULT_POINT = {
+    "where2comm": "threshold=0.3",
+    "channel_where2comm": "threshold=0.3",
+    "hydracollab_rule": "threshold=0.3",
+    "oracle": "iou=0.7",
+}
 
 
 def privileged(name: str) -> bool:
@@ -79,13 +85,18 @@ def read_rows(path: Path) -> list:
         return list(csv.DictReader(f))
 
 
-def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr") -> list:
+def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr", shared: bool = False) -> list:
+    """Every (policy, params) point; a policy made for the shared channel (``shared_channel_only``)
+    only on one."""
     points = []
     for name in baselines.available():
         if only and name not in only:
             continue
         cls = baselines.policy_class(name)
-        for params in cls.pareto_points(feature_types, quick, scenario=scenario):
+        if getattr(cls, "shared_channel_only", False) and not shared:
+            continue
+        extra = {"shared": shared} if "shared" in inspect.signature(cls.pareto_points).parameters else {}
+        for params in cls.pareto_points(feature_types, quick, scenario=scenario, **extra):
             points.append((name, params))
     return points
 
@@ -169,7 +180,8 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
         + (" air bytes/frame (all senders) |" if on_air else ""),
         "|---|---|" + "---|" * (len(names_ap) + 2 + on_air),
     ]
-    order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "hydracollab_rule", "upper_bound", "oracle"]
+    order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "channel_where2comm", "hydracollab_rule"]
+    order += ["upper_bound", "oracle"]
     names = order + sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"})
     for name in names:
         if name == "csa_gate":  # the learned family: every shipped gamma
@@ -312,7 +324,8 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     cols = columns(ft, metric) + (["air_bytes_per_frame"] if channel else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
-    points = sweep(ft, args.quick, args.policies.split(",") if args.policies else None, args.scenario)
+    only = args.policies.split(",") if args.policies else None
+    points = sweep(ft, args.quick, only, args.scenario, shared=bool(channel))
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}
     done = {(r["policy"], r["param"]) for r in rows}
     base = {"scenario": args.scenario, "split": args.split, "episodes": n_eps, "channel": channel}

@@ -382,6 +382,9 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
         "critic": args.critic,
         "credit": args.credit,
         "reward_iou": args.reward_iou,
+        "channel": args.channel,
+        **({"rate_mbps": args.rate_mbps} if args.channel == "shared" else {}),
+        "team": args.team,
         "params": parameter_count(gate),
         "flops_per_frame": flops_per_frame(gate, len(pz.possible_agents)),
     }

@@ -91,3 +91,14 @@ def test_the_learned_gate_takes_where2comms_cells_for_the_ablation(small_overrid
         assert np.array_equal(w2c[a]["regions"], want)
     with pytest.raises(ValueError, match="cells"):
         baselines.make_for(env, "csa_gate", cells="all")
+
+
+def test_a_gate_trained_on_the_shared_channel_joins_only_shared_sweeps():
+    from agents.policy import CSAGatePolicy
+
+    plain = [p["checkpoint"] for p in CSAGatePolicy.pareto_points((), True, "v2xr")]
+    shared = [p["checkpoint"] for p in CSAGatePolicy.pareto_points((), True, "v2xr", shared=True)]
+    team = [n for n in SHIPPED if ckpt.load(n)[1].get("channel") == "shared"]
+    assert team and not set(team) & set(plain) and set(shared) == set(SHIPPED)
+    meta = ckpt.load(team[0])[1]
+    assert meta["team"] is True and meta["rate_mbps"] == 6.0 and "--team" in meta["command"]

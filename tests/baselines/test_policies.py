@@ -116,3 +116,43 @@ def test_act_batch_equals_the_one_agent_api_on_every_agent_of_every_scene(name, 
                 continue
             assert np.array_equal(np.asarray(one["request"]), batch["request"][b, k]), (name, b, a)
             assert np.array_equal(one["regions"], batch["regions"][b, k]), (name, b, a)
+
+
+def test_channel_where2comm_backs_off_when_the_channel_is_full_and_is_where2comm_on_independent_links():
+    from baselines import make_for
+    from hydracollab_env.comm import feature_bytes
+    from hydracollab_env.evaluation import evaluate
+
+    env = hc.parallel_env("v2xr", **SMALL)
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    plain = make_for(env, "where2comm").act(obs)
+    aware = make_for(env, "channel_where2comm")
+    assert aware.shared_channel_only
+    for a in obs:  # no channel observation: Where2comm itself
+        assert all(np.array_equal(plain[a][k], aware.act(obs)[a][k]) for k in ("request", "regions"))
+    shared = hc.parallel_env("v2xr", channel={"mode": "shared", "rate_mbps": 1.0}, **SMALL)
+    obs, _ = shared.reset(seed=0, options={"episode": 0})
+    aware = make_for(shared, "channel_where2comm")
+    cap, d_l = shared.config.channel.capacity_bytes, feature_bytes(shared.config)
+
+    def asked(act):  # bytes each receiver asks for (its cells x the requested types' D_l)
+        out = {}
+        for a, x in act.items():
+            req = x["request"].reshape(shared.n_peers, -1).astype(bool)
+            out[a] = float(((x["regions"] == 2).sum(axis=(1, 2)) * (req * d_l).sum(axis=1)).sum())
+        return out
+
+    first = asked(aware.act(obs))
+    assert all(b <= cap for b in first.values())
+    for a in obs:
+        obs[a]["channel"] = np.ones(1, dtype=np.float32)  # the previous frame filled the channel
+    second = asked(aware.act(obs))
+    assert all(b <= cap / 2 + 1e-9 for b in second.values()) and sum(second.values()) < sum(first.values())
+    for a in obs:
+        obs[a]["channel"] = np.zeros(1, dtype=np.float32)  # room again: the target grows by a tenth of a share
+    assert all(b <= cap / 2 + 0.1 * cap / 5 + 1e-9 for b in asked(aware.act(obs)).values())
+    # on a tight channel it asks for less than Where2comm and keeps within the capacity
+    w2c = evaluate(shared, make_for(shared, "where2comm"), 2)
+    cw = evaluate(shared, make_for(shared, "channel_where2comm"), 2)
+    assert cw.bytes_per_frame < w2c.bytes_per_frame
+    assert cw.air_bytes_per_frame <= cap + 1e-6
