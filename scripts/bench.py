@@ -23,7 +23,9 @@ learner, collection plus update, no evaluation (``train_frames_per_s``, its defa
 ``peer_credit_steps_per_s``: the vector env again with ``reward.peer_credit`` (every receiver's
 leave-one-out counterfactuals; with random actions every peer sends something, the costliest case);
 ``option_credit_steps_per_s``: with ``reward.option_credit`` (every option of every slot: what
-``train.py --credit options`` collects with).
+``train.py --credit options`` collects with). ``shared_channel_steps_per_s``: on one shared 6 Mbps
+channel per scene; ``link_effects_steps_per_s``: independent links with packet loss (0.5 at 100 m),
+two frames of latency and 0.2 m / 0.2 deg pose noise (``hydracollab_env/link.py``).
 
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
@@ -111,16 +113,20 @@ def rss_mb() -> float:
     return kb / 1024
 
 
+SHARED = {"mode": "shared", "rate_mbps": 6.0}
+LINK = {"loss": 0.5, "latency_frames": 2, "pose_noise_m": 0.2, "pose_noise_deg": 0.2}
+
+
 def batched_actions(shape_request: tuple, shape_regions: tuple, rng) -> tuple:
     return rng.integers(0, 2, shape_request).astype(np.int8), rng.integers(0, 3, shape_regions)
 
 
 def batched_steps_per_s(
-    scenario: str, num_envs: int, seconds: float, seed: int, credit: dict | None = None
+    scenario: str, num_envs: int, seconds: float, seed: int, overrides: dict | None = None
 ) -> tuple[float, float]:
     """(frames/s summed over the sub-envs, RSS MB) of the vector env, replay cold, random actions
-    (with `credit`, ``reward`` overrides: its counterfactual passes too)."""
-    venv = hc.vector_env(scenario, num_envs, **COLD, reward=credit or {})
+    (`overrides`: config sections, e.g. a reward credit's counterfactual passes or a channel)."""
+    venv = hc.vector_env(scenario, num_envs, **COLD, **(overrides or {}))
     venv.reset(seed=seed, options={"episode": [b % venv.n_episodes for b in range(num_envs)]})
     rng = np.random.default_rng(seed)
     shapes = venv.action_space["request"].shape, venv.action_space["regions"].shape
@@ -233,10 +239,16 @@ def main() -> None:
         batched_steps_per_s=batched,
         batched_rss_mb=rss,
         peer_credit_steps_per_s=batched_steps_per_s(
-            args.scenario, args.batched_envs, args.seconds, args.seed, {"peer_credit": True}
+            args.scenario, args.batched_envs, args.seconds, args.seed, {"reward": {"peer_credit": True}}
         )[0],
         option_credit_steps_per_s=batched_steps_per_s(
-            args.scenario, args.batched_envs, args.seconds, args.seed, {"option_credit": True}
+            args.scenario, args.batched_envs, args.seconds, args.seed, {"reward": {"option_credit": True}}
+        )[0],
+        shared_channel_steps_per_s=batched_steps_per_s(
+            args.scenario, args.batched_envs, args.seconds, args.seed, {"channel": SHARED}
+        )[0],
+        link_effects_steps_per_s=batched_steps_per_s(
+            args.scenario, args.batched_envs, args.seconds, args.seed, {"channel": LINK}
         )[0],
         torchrl_steps_per_s=torchrl_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed),
         pettingzoo_wrapper_steps_per_s=pettingzoo_wrapper_steps_per_s(args.scenario, args.seconds, args.seed),
@@ -256,6 +268,8 @@ def main() -> None:
         (f"vector env, B = {res['batched_envs']}, replay (cold)", "batched_steps_per_s"),
         (f"vector env + peer credit, B = {res['batched_envs']}", "peer_credit_steps_per_s"),
         (f"vector env + option credit, B = {res['batched_envs']}", "option_credit_steps_per_s"),
+        (f"vector env, shared 6 Mbps, B = {res['batched_envs']}", "shared_channel_steps_per_s"),
+        (f"vector env + link effects, B = {res['batched_envs']}", "link_effects_steps_per_s"),
         (f"torchrl_env, B = {res['batched_envs']}, replay (cold)", "torchrl_steps_per_s"),
         ("PettingZooWrapper, one env, replay (cold)", "pettingzoo_wrapper_steps_per_s"),
         ("train.py learner (collect + PPO update)", "train_frames_per_s"),
@@ -267,7 +281,9 @@ def main() -> None:
         f"batched / single cold: {res['batched_steps_per_s'] / cold:.2f}x, torchrl / batched: "
         f"{res['torchrl_steps_per_s'] / res['batched_steps_per_s']:.2f}x, train / single cold: "
         f"{res['train_frames_per_s'] / cold:.2f}x; batched RSS {res['batched_rss_mb']:.0f} MB; peer credit costs "
-        f"{res['batched_steps_per_s'] / res['peer_credit_steps_per_s']:.2f}x a batched step"
+        f"{res['batched_steps_per_s'] / res['peer_credit_steps_per_s']:.2f}x a batched step; a shared channel "
+        f"{res['batched_steps_per_s'] / res['shared_channel_steps_per_s']:.2f}x, link effects "
+        f"{res['batched_steps_per_s'] / res['link_effects_steps_per_s']:.2f}x"
     )
     print(
         f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  "

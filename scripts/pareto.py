@@ -20,6 +20,8 @@ same replayed episodes, and writes to --out:
 each rate (default 3, 6, 12, 27 Mbps) into ``--out/rate_<R>/`` (results.csv gains
 ``air_bytes_per_frame``: what all senders put on the air per frame), plus ``rates.csv`` and
 ``ap_vs_rate.png`` (each policy's default point against the rate) in ``--out``.
+``--loss P``, ``--latency-frames K``, ``--pose-noise-m S`` and ``--pose-noise-deg S`` add the link
+effects (``hydracollab_env/link.py``) to either medium.
 
 ``--ray local|auto|ADDRESS`` runs one Ray task per (policy, parameter) point (see
 ``scripts/task_runner.py``); the rows and numbers are the serial run's, in the same order.
@@ -170,7 +172,11 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
         cand = [r for r in rows if r["policy"] == name and (param is None or r["param"] == param)]
         return cand[0] if cand else None
 
-    out = [f"# {meta['scenario']} / {meta['split']}: {meta['episodes']} episodes, {meta['frames']} frames", ""]
+    out = [
+        f"# {meta['scenario']} / {meta['split']}: {meta['episodes']} episodes, {meta['frames']} frames"
+        + describe(meta.get("channel")),
+        "",
+    ]
     out += ["## Method comparison (AP as fractions; Comm = log2 bytes per receiver per frame)", ""]
     on_air = bool(rows) and "air_bytes_per_frame" in rows[0]  # a shared channel: what went on the air too
     out += [
@@ -253,7 +259,7 @@ def evaluate_point(task: dict) -> dict:
         "frames": r.frames,
     }
     row.update({f"sel_{t}": r.selection[t] for t in task["feature_types"]})
-    if task["channel"]:
+    if r.air_bytes_per_frame is not None:  # a shared channel
         row["air_bytes_per_frame"] = r.air_bytes_per_frame
     return {k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()}
 
@@ -284,20 +290,49 @@ def main() -> None:
         default=None,
         help=f"shared channel rates, one sweep each (default {' '.join(f'{r:g}' for r in (3, 6, 12, 27))})",
     )
+    ap.add_argument("--loss", type=float, default=0.0, help="packet loss probability at 100 m (channel.loss)")
+    ap.add_argument(
+        "--latency-frames", type=int, default=0, help="frames the messages are late (channel.latency_frames)"
+    )
+    ap.add_argument("--pose-noise-m", type=float, default=0.0, help="std of each sender's x, y pose error, m")
+    ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
     args = ap.parse_args()
     out = Path(args.out)
+    effects = link_effects(args)
     if args.channel == "independent":
         if args.rate_mbps:
             raise SystemExit("--rate-mbps: only with --channel shared")
-        run_sweep(args, out, None)
+        run_sweep(args, out, effects or None)
         return
     rates = args.rate_mbps or list(RATES_MBPS)
-    by_rate = {r: run_sweep(args, out / f"rate_{r:g}", {"mode": "shared", "rate_mbps": r}) for r in rates}
+    by_rate = {r: run_sweep(args, out / f"rate_{r:g}", {"mode": "shared", "rate_mbps": r, **effects}) for r in rates}
     rate_summary(by_rate, out, args.scenario)
 
 
+def link_effects(args) -> dict:
+    """The channel overrides of the link effects asked for (loss, latency, pose noise; none: {})."""
+    asked = {
+        "loss": args.loss,
+        "latency_frames": args.latency_frames,
+        "pose_noise_m": args.pose_noise_m,
+        "pose_noise_deg": args.pose_noise_deg,
+    }
+    return {k: v for k, v in asked.items() if v}
+
+
+def describe(channel: dict | None) -> str:
+    """`channel`'s medium and link effects in words (a plot title's tail; '' for exact independent links)."""
+    if not channel:
+        return ""
+    words = [f"shared channel {channel['rate_mbps']:g} Mbps"] if channel.get("mode") == "shared" else []
+    words += [f"{k.replace('_', ' ')} {v:g}" for k, v in channel.items() if k not in ("mode", "rate_mbps")]
+    return ", " + ", ".join(words)
+
+
 def run_sweep(args, out: Path, channel: dict | None) -> list:
-    """The sweep into `out` (results.csv, pareto.png, tables.md), on a shared channel when given -> rows."""
+    """The sweep into `out` (results.csv, pareto.png, tables.md), on `channel` (the config's channel
+    overrides: a shared channel, link effects; None: exact independent links) -> rows."""
+    shared = bool(channel) and channel.get("mode") == "shared"
     over = replay_overrides(args.split, args.max_cycles, args.bank_episodes)
     if channel:
         over["channel"] = channel
@@ -321,11 +356,11 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
     atomic_write_text(meta_path, json.dumps(meta, indent=1))
-    cols = columns(ft, metric) + (["air_bytes_per_frame"] if channel else [])
+    cols = columns(ft, metric) + (["air_bytes_per_frame"] if shared else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
     only = args.policies.split(",") if args.policies else None
-    points = sweep(ft, args.quick, only, args.scenario, shared=bool(channel))
+    points = sweep(ft, args.quick, only, args.scenario, shared=shared)
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}
     done = {(r["policy"], r["param"]) for r in rows}
     base = {"scenario": args.scenario, "split": args.split, "episodes": n_eps, "channel": channel}
@@ -336,15 +371,12 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
 
     if args.ray is None:  # serial: this process's env serves every point
         _ENVS[env_key(base)] = env
-    run_tasks(
-        evaluate_point, todo, args.ray, "pareto sweep" + (f" {channel['rate_mbps']:g} Mbps" if channel else ""), keep
-    )
+    run_tasks(evaluate_point, todo, args.ray, "pareto sweep" + describe(channel).replace(",", ""), keep)
     plot(
         rows,
         out / "pareto.png",
         f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames"
-        f" x {len(env.possible_agents)} agents"
-        + (f", shared channel {channel['rate_mbps']:g} Mbps" if channel else ""),
+        f" x {len(env.possible_agents)} agents" + describe(channel),
         env.config.headline_metric,
     )
     atomic_write_text(out / "tables.md", tables(rows, ft, meta, metric))

@@ -161,3 +161,20 @@ def test_pareto_on_a_shared_channel_sweeps_every_rate_and_matches_independent_li
     summary = list(csv.DictReader((tmp_path / "air" / "rates.csv").open()))
     assert len(summary) == 2 * len(links) and {r["rate_mbps"] for r in summary} == {"0.3", "27"}
     assert (tmp_path / "air" / "ap_vs_rate.png").stat().st_size > 10_000
+
+
+def test_pareto_with_link_effects_records_them_and_sweeps_the_channel_rule_only_on_a_shared_channel(tmp_path):
+    sweep = ["--max-cycles", "3", "--bank-episodes", "2", "--episodes", "1"]
+    sweep += ["--policies", "fixed_gate,channel_where2comm"]
+    run("scripts/pareto.py", *sweep, "--out", str(tmp_path / "exact"))
+    run("scripts/pareto.py", *sweep, "--out", str(tmp_path / "late"), "--latency-frames", "1", "--loss", "0.9")
+    exact = list(csv.DictReader((tmp_path / "exact" / "results.csv").open()))
+    late = list(csv.DictReader((tmp_path / "late" / "results.csv").open()))
+    assert {r["policy"] for r in late} == {"fixed_gate"}  # channel_where2comm: shared channels only
+    assert [(r["policy"], r["param"]) for r in late] == [(r["policy"], r["param"]) for r in exact]
+    assert json.loads((tmp_path / "late" / "run.json").read_text())["channel"] == {"loss": 0.9, "latency_frames": 1}
+    assert "latency frames 1" in (tmp_path / "late" / "tables.md").read_text().splitlines()[0]
+    assert any(float(a["bytes_per_frame"]) < float(b["bytes_per_frame"]) for a, b in zip(late, exact))  # lost
+    run("scripts/pareto.py", *sweep, "--out", str(tmp_path / "air"), "--channel", "shared", "--rate-mbps", "1")
+    air = list(csv.DictReader((tmp_path / "air" / "rate_1" / "results.csv").open()))
+    assert {r["policy"] for r in air} == {"fixed_gate", "channel_where2comm"}
