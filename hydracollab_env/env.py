@@ -44,7 +44,15 @@ scene's mean terms, the bytes term charging the scene's total sent bytes (see :m
 ``reward_bytes``, ``frame``; with ``reward.peer_credit`` also ``peer_gain`` and
 ``peer_bytes``, (P,) arrays per peer slot, and with ``reward.option_credit``
 ``option_gain`` and ``option_bytes``, (P, T + 1) arrays per slot and option (see
-:mod:`scoring`).
+:mod:`scoring`); on a shared channel ``air_bytes`` (what the agent put on the air as a
+sender) and ``channel_load`` (the frame's air bytes / capacity), with ``channel.loss > 0``
+``bytes_lost`` (sent to the agent but lost on the way; ``bytes`` counts what arrived).
+
+Link effects (``channel.loss``, ``channel.latency_frames``, ``channel.pose_noise_m`` /
+``pose_noise_deg``; :mod:`link`), off by default: packet loss growing with the
+sender-receiver distance, messages made ``latency_frames`` frames ago (the env keeps them in
+flight; an episode's first frames get frame 0's), and each sender's pose error moving its
+features and boxes; all drawn from the episode seed and frame, whatever the actions.
 
 Termination never happens; every agent is truncated after ``episode.max_cycles``
 steps. ``reset(seed, options={"episode": k})`` replays episode k of the split (in
