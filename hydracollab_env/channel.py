@@ -58,6 +58,25 @@ def schedule(conf: np.ndarray, cost: np.ndarray, sender: np.ndarray, capacity: f
     return keep
 
 
+def row_ids(key: np.ndarray) -> tuple[int, np.ndarray]:
+    """(number of distinct rows, each row's id (K,)) of `key` (K, C), ids in the rows' lexicographic
+    order, as ``np.unique(key, axis=0, return_inverse=True)`` gives them: each column is ranked on
+    its own (integers: offset from their least) and the ranks flattened into one int64 key (a 1-d
+    sort instead of a row sort)."""
+    key = np.asarray(key)
+    if np.issubdtype(key.dtype, np.integer) and len(key):
+        lo = key.min(axis=0)
+        span = key.max(axis=0) - lo + 1
+        if np.prod(span.astype(np.float64)) < 2.0**62:
+            flat = np.ravel_multi_index(tuple((key - lo).T), tuple(int(x) for x in span))
+            uniq, item = np.unique(flat, return_inverse=True)
+            return len(uniq), item.ravel()
+    ranks = [np.unique(col, return_inverse=True) for col in key.T]
+    flat = np.ravel_multi_index(tuple(inv.ravel() for _, inv in ranks), tuple(len(u) for u, _ in ranks))
+    uniq, item = np.unique(flat, return_inverse=True)
+    return len(uniq), item.ravel()
+
+
 def on_air(
     key: np.ndarray,
     sender: np.ndarray,
@@ -71,9 +90,7 @@ def on_air(
     """Requested items (K rows: `key` rows naming the air item, equal rows one transmission; its
     sender, confidence and bytes) scheduled per scene within `left` (n_scenes,) bytes -> kept (K,).
     Updates `left` (what stays free) and `air` (A,) (bytes each sender put on the air) in place."""
-    uniq, item = np.unique(key, axis=0, return_inverse=True)
-    item = item.ravel()
-    n_u = len(uniq)
+    n_u, item = row_ids(key)
     u_sender = np.zeros(n_u, dtype=np.int64)
     u_sender[item] = sender
     u_conf = np.full(n_u, -np.inf)
@@ -110,10 +127,11 @@ def share_features(
         key = np.arange(len(k))[:, None]
     kept = on_air(key, sender, conf, d_l[t], scene, left, air, config.channel.scheduler)
     out = list(deliveries)
+    start = np.searchsorted(k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
     for kk in np.unique(k[~kept]):
+        rows = np.arange(start[kk], start[kk + 1])[kept[start[kk] : start[kk + 1]]]
         mask = np.zeros_like(deliveries[kk].inter)
-        sel = (k == kk) & kept
-        mask[p[sel], t[sel], r[sel], c[sel]] = True
+        mask[p[rows], t[rows], r[rows], c[rows]] = True
         out[kk] = keep_cells(deliveries[kk], mask, d_l)
     return out, air, left
 

@@ -231,12 +231,13 @@ def lose_features(
     d_l = feature_bytes(config)
     out = list(deliveries)
     k = it["k"]
+    start = np.searchsorted(k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
     for kk in np.unique(k[lost]):
         d = deliveries[kk]
+        rows = np.arange(start[kk], start[kk + 1])[lost[start[kk] : start[kk + 1]]]
         mask = d.inter.copy()
-        sel = (k == kk) & lost
-        mask[it["p"][sel], it["t"][sel], it["r"][sel], it["c"][sel]] = False
-        out[kk] = keep_cells(d, mask, d_l, lost=float(d_l[it["t"][sel]].sum()))
+        mask[it["p"][rows], it["t"][rows], it["r"][rows], it["c"][rows]] = False
+        out[kk] = keep_cells(d, mask, d_l, lost=float(d_l[it["t"][rows]].sum()))
     return out
 
 

@@ -175,3 +175,13 @@ def test_shared_mode_observes_the_previous_frames_load_and_torchrl_env_passes_it
         make_config("v2xr", channel={"mode": "shared"}, reward={"peer_credit": True})
     with pytest.raises(hc.ConfigError, match="channel.scheduler"):
         make_config("v2xr", channel={"scheduler": "lottery"})
+
+
+def test_row_ids_number_rows_as_numpys_row_unique_does():
+    from hydracollab_env.channel import row_ids
+
+    rng = np.random.default_rng(0)
+    for key in (rng.integers(-3, 4, (500, 4)), rng.normal(size=(50, 7)).round(1), np.zeros((3, 1), dtype=np.int64)):
+        uniq, inv = np.unique(key, axis=0, return_inverse=True)
+        n, ids = row_ids(key)
+        assert n == len(uniq) and np.array_equal(ids, inv.ravel())
