@@ -71,10 +71,12 @@ def row_ids(key: np.ndarray) -> tuple[int, np.ndarray]:
             flat = np.ravel_multi_index(tuple((key - lo).T), tuple(int(x) for x in span))
             uniq, item = np.unique(flat, return_inverse=True)
             return len(uniq), item.ravel()
-    ranks = [np.unique(col, return_inverse=True) for col in key.T]
-    flat = np.ravel_multi_index(tuple(inv.ravel() for _, inv in ranks), tuple(len(u) for u, _ in ranks))
-    uniq, item = np.unique(flat, return_inverse=True)
-    return len(uniq), item.ravel()
+    ids, n = np.zeros(len(key), dtype=np.int64), 1
+    for col in key.T:  # fold the columns in one at a time, re-ranking: ids stay below K
+        values, rank = np.unique(col, return_inverse=True)
+        uniq, ids = np.unique(ids * len(values) + rank.ravel(), return_inverse=True)
+        ids, n = ids.ravel(), len(uniq)
+    return n, ids
 
 
 def on_air(

@@ -181,7 +181,10 @@ def test_row_ids_number_rows_as_numpys_row_unique_does():
     from hydracollab_env.channel import row_ids
 
     rng = np.random.default_rng(0)
-    for key in (rng.integers(-3, 4, (500, 4)), rng.normal(size=(50, 7)).round(1), np.zeros((3, 1), dtype=np.int64)):
+    wide = np.c_[rng.integers(0, 5, 400), rng.normal(size=(400, 6)) * 100]  # the late boxes' keys: 7 float columns
+    wide = wide[rng.integers(0, 400, 800)]  # with repeats
+    ints = (rng.integers(-3, 4, (500, 4)), np.zeros((3, 1), dtype=np.int64), rng.integers(0, 2**40, (300, 3)))
+    for key in (*ints, rng.normal(size=(50, 7)).round(1), wide):
         uniq, inv = np.unique(key, axis=0, return_inverse=True)
         n, ids = row_ids(key)
         assert n == len(uniq) and np.array_equal(ids, inv.ravel())
