@@ -184,3 +184,15 @@ def test_loss_latency_and_pose_noise_each_lower_ap_on_the_test_split():
     ap3 = [r["ap@0.3"] for r in late]
     assert all(a >= b for a, b in zip(ap3, ap3[1:])) and ap3[-1] < ap3[0], ap3
     assert all(r["ap@0.7"] < base["ap@0.7"] for r in late[1:])
+
+
+def test_the_torchrl_env_passes_its_specs_with_every_link_effect_and_reports_lost_bytes():
+    from torchrl.envs.utils import check_env_specs
+
+    channel = {"loss": 0.9, "latency_frames": 1, "pose_noise_m": 0.2, "pose_noise_deg": 0.2}
+    env = hc.torchrl_env("v2xr", num_envs=2, seed=0, channel=channel, **SMALL)
+    check_env_specs(env)
+    td = env.rollout(3)
+    assert td["next", "agents", "info", "bytes_lost"].shape[:3] == (2, 3, 5)
+    lost = td["next", "agents", "info", "bytes_lost"]
+    assert (lost >= 0).all() and lost.sum() > 0
