@@ -158,10 +158,16 @@ class PeerPPOLoss(nn.Module):
         }
 
 
-def option_values(info, gamma: float, byte_scale: float) -> torch.Tensor:
+def option_values(info, gamma: float, byte_scale: float, team_size: int = 0) -> torch.Tensor:
     """(..., P, T + 1) value of each option of each slot: its counterfactual AP gain over "nothing"
-    minus gamma * the bytes it would send / byte_scale (``reward.option_credit``)."""
-    return info["option_gain"] - gamma * info["option_bytes"] / byte_scale
+    minus gamma * the bytes it would send / byte_scale (``reward.option_credit``). With the team
+    reward (`team_size` A agents a scene) it is the option's share of the scene's summed rewards:
+    the gain minus A * gamma * the bytes it adds / byte_scale, the bytes it adds being its air
+    bytes on a shared channel (``option_air``: multicast) or the bytes it sends on independent links."""
+    if not team_size:
+        return info["option_gain"] - gamma * info["option_bytes"] / byte_scale
+    added = info["option_air"] if "option_air" in info.keys() else info["option_bytes"]
+    return info["option_gain"] - team_size * gamma * added / byte_scale
 
 
 class OptionValueLoss(nn.Module):

@@ -162,3 +162,53 @@ def share_late(
         d = deliveries[kk]
         out[kk] = keep_late(d, [d.late[qq][kept[(k == kk) & (q == qq)]] for qq in range(len(d.late))], d_b)
     return out, air, left
+
+
+def marginal_air(
+    rows: list, real: list, perc: FramePerception, geo: CommGeometry, config: Config, receivers: list
+) -> np.ndarray:
+    """(N,) the air bytes each of N options would add on the shared channel (multicast), the other
+    receivers' requests as the frame had them: ``rows[n]`` = (receiver agent i, slot p, the
+    option's delivery to i), `real` the frame's deliveries (R, after the channel). A cell of one
+    type (or a late box) that another receiver gets from that sender anyway costs nothing more;
+    without multicast every item is new. The channel's cut is not re-run."""
+    d_l, d_b = feature_bytes(config), float(config.comm.box_dim * BYTES_PER_FLOAT)
+    n_a = len(perc.grids)
+    parts, late = [], []  # the options' items: (row, sender, t, wy, wx) and (row, sender, box)
+    for n, (i, p, d) in enumerate(rows):
+        j, g = geo.slots[i][p], perc.grids[i]
+        t, r, c = np.nonzero(d.inter[p])
+        parts.append(np.stack([np.full(len(t), n), np.full(len(t), j), t, g.iy0 + r, g.ix0 + c], axis=1))
+        b = d.late[p]
+        late.append(np.c_[np.full(len(b), n), np.full(len(b), j), b])
+    feat = np.concatenate(parts) if parts else np.zeros((0, 5), dtype=np.int64)
+    boxes = np.concatenate(late) if late else np.zeros((0, 8))
+    rec = np.array([i for i, _, _ in rows], dtype=np.int64)
+    if not config.channel.multicast:
+        out = np.zeros(len(rows))
+        np.add.at(out, feat[:, 0].astype(np.int64), d_l[feat[:, 2].astype(np.int64)])
+        np.add.at(out, boxes[:, 0].astype(np.int64), d_b)
+        return out
+    it = delivered_cells(real, perc, geo, receivers)
+    got = np.stack([it["sender"], it["t"], it["wy"], it["wx"]], axis=1)
+    new_f = _unshared(got, it["receiver"], feat[:, 1:].astype(np.int64), rec[feat[:, 0].astype(np.int64)], n_a)
+    bx = delivered_boxes(real, geo, receivers)
+    got_b = np.c_[bx["sender"].astype(np.float64), bx["boxes"]]
+    new_b = _unshared(got_b, bx["receiver"], boxes[:, 1:], rec[boxes[:, 0].astype(np.int64)], n_a)
+    out = np.zeros(len(rows))
+    np.add.at(out, feat[new_f, 0].astype(np.int64), d_l[feat[new_f, 2].astype(np.int64)])
+    np.add.at(out, boxes[new_b, 0].astype(np.int64), d_b)
+    return out
+
+
+def _unshared(got: np.ndarray, got_by: np.ndarray, ask: np.ndarray, ask_by: np.ndarray, n_a: int) -> np.ndarray:
+    """(M,) bool: item rows `ask` (M, C) asked by receivers `ask_by` that no other receiver gets
+    (`got` (K, C) rows received by `got_by`)."""
+    if not len(ask):
+        return np.zeros(0, dtype=bool)
+    _, ids = row_ids(np.concatenate([got, ask]).astype(got.dtype if len(got) else ask.dtype))
+    g_id, a_id = ids[: len(got)], ids[len(got) :]
+    pair = np.unique(g_id * n_a + got_by)  # (item, receiver) pairs that arrived
+    takers = np.bincount(pair // n_a, minlength=ids.max() + 1)  # distinct receivers per item
+    own = np.isin(a_id * n_a + ask_by, pair)
+    return takers[a_id] - own == 0

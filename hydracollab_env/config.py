@@ -609,10 +609,10 @@ class Config:
             _check(t in self.comm.feature_channels, f"comm.feature_channels.{t}", "missing channel width")
         _check(1 <= self.gate_top_k <= len(self.feature_types), "gate_top_k", "expected 1..T")
         _check(
-            self.channel.mode == "independent" or not (self.reward.peer_credit or self.reward.option_credit),
+            self.channel.mode == "independent" or not self.reward.peer_credit,
             "channel.mode",
-            "the peer and option credit counterfactuals need channel.mode = 'independent' (a shared channel "
-            "couples every receiver's deliveries)",
+            "the peer credit counterfactuals need channel.mode = 'independent' (a shared channel couples "
+            "every receiver's deliveries; the option credit counts each option's multicast air bytes)",
         )
         _check(
             self.channel.loss == 0 or not (self.reward.peer_credit or self.reward.option_credit),

@@ -17,7 +17,10 @@ On a shared channel (``channel.mode = "shared"``) each stage's requests then go 
 drops the packets lost on the way after each stage.
 With ``option_threshold`` set it runs every option's counterfactual (:func:`option_outcomes`):
 for every (receiver i, slot p with a choice) and every option (one type with its adaptive-mask
-cells at that lambda, or nothing), i's exchange with slot p switched to it.
+cells at that lambda, or nothing), i's exchange with slot p switched to it. On a shared channel
+the counterfactuals run on i's own links (the channel's cut is not re-run: where it binds they
+are optimistic), and each option's added air bytes are counted with multicast
+(:func:`channel.marginal_air`: what no other receiver gets from that sender anyway).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .channel import share_features, share_late
+from .channel import marginal_air, share_features, share_late
 from .comm import CommGeometry, deliver_inter, deliver_late
 from .config import Config
 from .fusion import drop_own_vehicles, fuse_intermediate, fuse_receivers, merge_late, merge_receivers
@@ -67,6 +70,7 @@ class OptionOutcomes:
     option: np.ndarray  # (N,) int 0..T
     fused: list  # N x (K, 6) final detections, world frame
     slot_bytes: np.ndarray  # (N,) bytes slot[n] sends receiver[n] under option[n], both stages
+    slot_air: np.ndarray | None = None  # (N,) air bytes option[n] adds on a shared channel (multicast)
 
 
 def exchange(
@@ -219,7 +223,7 @@ def option_outcomes(
     k_of, slot, option = np.repeat(k_of, n_t + 1), np.repeat(slot, n_t + 1), np.tile(opts, len(k_of))
     if not len(k_of):
         empty = np.zeros(0, dtype=np.int64)
-        return OptionOutcomes(empty, empty, empty, [], np.zeros(0))
+        return OptionOutcomes(empty, empty, empty, [], np.zeros(0), np.zeros(0))
     req, reg = request[k_of].copy(), regions[k_of].copy()
     n = np.arange(len(k_of))
     req[n, slot] = False
@@ -235,6 +239,11 @@ def option_outcomes(
     )
     fused = [real[0][r] for r in rec]
     slot_bytes = np.array([real[1][k].peer_bytes[p] for k, p in zip(k_of, slot)], dtype=np.float64)
+    delivered = [real[1][k] for k in k_of]
     for m, boxes, d in zip(todo, got, deliveries):
-        fused[m], slot_bytes[m] = boxes, d.peer_bytes[slot[m]]
-    return OptionOutcomes(rec, slot, option, fused, slot_bytes)
+        fused[m], slot_bytes[m], delivered[m] = boxes, d.peer_bytes[slot[m]], d
+    air = None
+    if config.channel.mode == "shared":
+        rows = [(int(r), int(p), d) for r, p, d in zip(rec, slot, delivered)]
+        air = marginal_air(rows, real[1], perc, geo, config, receivers)
+    return OptionOutcomes(rec, slot, option, fused, slot_bytes, air)

@@ -54,6 +54,7 @@ INFO_KEYS = (
 )
 PEER_KEYS = ("peer_gain", "peer_bytes")  # (P,) per agent, with reward.peer_credit
 OPTION_KEYS = ("option_gain", "option_bytes")  # (P, T + 1) per agent, with reward.option_credit
+OPTION_AIR_KEYS = ("option_air",)  # (P, T + 1): each option's added air bytes, option credit on a shared channel
 CHANNEL_KEYS = ("air_bytes", "channel_load")  # floats per agent, with channel.mode = "shared"
 LOSS_KEYS = ("bytes_lost",)  # float per agent: sent to it but lost on the way, with channel.loss > 0
 
@@ -65,14 +66,15 @@ def info_keys(config: Config) -> tuple:
     r = config.reward
     shared = CHANNEL_KEYS if config.channel.mode == "shared" else ()
     lost = LOSS_KEYS if config.channel.loss > 0 else ()
-    return INFO_KEYS + shared + lost + (PEER_KEYS if r.peer_credit else ()) + (OPTION_KEYS if r.option_credit else ())
+    options = (OPTION_KEYS + (OPTION_AIR_KEYS if shared else ())) if r.option_credit else ()
+    return INFO_KEYS + shared + lost + (PEER_KEYS if r.peer_credit else ()) + options
 
 
 def info_shape(config: Config, key: str, n_peers: int) -> tuple:
     """The per-agent shape of info `key`: () for :data:`INFO_KEYS`, (P,) or (P, T + 1)."""
     if key in PEER_KEYS:
         return (n_peers,)
-    if key in OPTION_KEYS:
+    if key in OPTION_KEYS + OPTION_AIR_KEYS:
         return (n_peers, len(config.feature_types) + 1)
     return ()
 
@@ -235,6 +237,10 @@ def score_batch(
         bytes_o[options.receiver, options.slot, options.option] = options.slot_bytes
         infos["option_gain"] = (ap_o - ap_o[..., -1:]).reshape(n_b, n_a, n_p, n_o)
         infos["option_bytes"] = bytes_o.reshape(n_b, n_a, n_p, n_o)
+        if config.channel.mode == "shared":
+            air_o = np.zeros((n_b * n_a, n_p, n_o))
+            air_o[options.receiver, options.slot, options.option] = options.slot_air
+            infos["option_air"] = air_o.reshape(n_b, n_a, n_p, n_o)
     return BatchScores(rewards, infos, boxes)
 
 

@@ -23,6 +23,11 @@ Credit (``--credit``):
 - ``agent``: one reward per agent for all its slots, AP - gamma * bytes / byte_scale minus
   the agent's own-sensor AP (``reward.baseline = "local"``), torchrl's ClipPPOLoss and GAE.
 
+``--channel shared --rate-mbps R`` trains (and evaluates) on one shared channel per scene;
+``--team`` on the cooperative reward (``reward.team``). With ``--team`` an option's value is its
+share of the scene's summed rewards: its AP gain minus A * gamma * the air bytes it adds
+(multicast: what no other receiver gets from that sender anyway; ``option_air``) / byte_scale.
+
 Communication never changes traffic, so frames are independent decisions: the discount is 0
 (``peer`` requires it) and the advantage is r - V(s). The gate samples one of {types,
 nothing} per peer during training (soft gate) and takes the top-k at evaluation.
@@ -112,7 +117,7 @@ class Args:
         default="independent",
         metadata={
             "help": "the radio medium of train and test: independent links or one shared channel per scene "
-            "(shared: --credit agent)",
+            "(not with --credit peer)",
             "choices": ["independent", "shared"],
         },
     )
@@ -236,7 +241,8 @@ class Learner:
         batch = batch.exclude(("next", G, "observation")).reshape(-1)
         cfg = self.env.core.config.reward
         obs = [batch[k] for k in obs_keys(G)]
-        values = option_values(batch["next", G, "info"], cfg.gamma, cfg.byte_scale)
+        team = len(self.env.core.possible_agents) if cfg.team else 0
+        values = option_values(batch["next", G, "info"], cfg.gamma, cfg.byte_scale, team)
         return batch, self._epochs(args, batch.numel(), lambda i: self.loss([x[i] for x in obs], values[i]))
 
     def _epochs(self, args: Args, n: int, loss_of) -> list:
@@ -288,11 +294,8 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
     gate_cfg = GateConfig.for_env(env.core.single)
     gate = CSAGate(gate_cfg)
     per_peer = args.credit == "peer"
-    if args.credit != "agent" and (args.channel == "shared" or args.team):
-        raise SystemExit(
-            f"--credit {args.credit}: its counterfactuals are per receiver; a shared channel or the team "
-            "reward needs --credit agent"
-        )
+    if args.credit == "peer" and (args.channel == "shared" or args.team):
+        raise SystemExit("--credit peer: its leave-one-out is per receiver; use --credit options or agent")
     if args.credit != "agent" and args.discount != 0:
         raise SystemExit(f"--credit {args.credit}: frames are independent decisions, --discount must be 0")
     critic_net = Critic(

@@ -100,3 +100,36 @@ def test_peer_ppo_raises_the_log_prob_of_a_slot_choice_with_positive_advantage_o
     loss(obs, choice, old, reward)["loss_objective"].backward()
     g = logits.param.grad  # descending: -grad
     assert (g[:, :, 0, 0] < 0).all() and (g[:, :, 1:, 0] > 0).all()
+
+
+def test_team_option_values_charge_the_scene_for_the_air_bytes_an_option_adds():
+    from tensordict import TensorDict
+
+    from agents.training import option_values
+
+    gain = torch.tensor([[0.10, 0.05, 0.0]])
+    sent = torch.tensor([[2e4, 1e4, 0.0]])
+    air = torch.tensor([[5e3, 0.0, 0.0]])  # the second option's cells go on the air for others anyway
+    info = TensorDict({"option_gain": gain, "option_bytes": sent, "option_air": air}, batch_size=[1])
+    assert torch.allclose(option_values(info, 2.0, 1e6), gain - 2.0 * sent / 1e6)
+    assert torch.allclose(option_values(info, 2.0, 1e6, team_size=5), gain - 5 * 2.0 * air / 1e6)
+    no_air = TensorDict({"option_gain": gain, "option_bytes": sent}, batch_size=[1])
+    assert torch.allclose(option_values(no_air, 2.0, 1e6, team_size=5), gain - 5 * 2.0 * sent / 1e6)
+
+
+def test_option_credit_on_a_shared_channel_reports_each_options_added_air_bytes(small_overrides):
+    over = {**small_overrides, "channel": {"mode": "shared", "rate_mbps": 6.0}}
+    env = hc.parallel_env("v2xr", reward={"option_credit": True, "team": True}, **over)
+    env.reset(seed=0, options={"episode": 0})
+    rng = np.random.default_rng(0)
+    from hydracollab_env.actions import random_actions
+
+    seen = 0.0
+    for _ in range(3):
+        _, _, _, _, info = env.step(random_actions(env, rng))
+        for a in env.possible_agents:
+            air, sent = info[a]["option_air"], info[a]["option_bytes"]
+            assert air.shape == sent.shape == (env.unwrapped.n_peers, env.unwrapped.n_types + 1)
+            assert (air >= 0).all() and (air <= sent + 1e-9).all() and (air[:, -1] == 0).all()
+            seen += (air < sent - 1e-9).sum()  # multicast: some options share cells with other receivers
+    assert seen > 0

@@ -188,3 +188,40 @@ def test_row_ids_number_rows_as_numpys_row_unique_does():
         uniq, inv = np.unique(key, axis=0, return_inverse=True)
         n, ids = row_ids(key)
         assert n == len(uniq) and np.array_equal(ids, inv.ravel())
+
+
+def test_marginal_air_counts_what_no_other_receiver_gets_from_that_sender(states):
+    from hydracollab_env.channel import marginal_air
+
+    cfg = make_config("v2xr", channel={"mode": "shared", "rate_mbps": 27.0})
+    state = states["v2xr"]
+    perc, geo = state.perception, state.geometry
+    req, reg = random_action(state, cfg, np.random.default_rng(5))
+    x = exchange(perc, geo, req, reg, cfg)
+    n_a = len(perc.grids)
+    rows = [(i, p, x.deliveries[i]) for i in range(n_a) for p in range(len(geo.slots[i]))]
+    got = marginal_air(rows, x.deliveries, perc, geo, cfg, list(range(n_a)))
+    d_l = feature_bytes(cfg)
+
+    def items(i, p):  # (type, world cell) features and late boxes receiver i gets from slot p
+        g, d = perc.grids[i], x.deliveries[i]
+        feats = {(t, g.iy0 + r, g.ix0 + c) for t, r, c in zip(*np.nonzero(d.inter[p]))}
+        return feats, {tuple(b) for b in d.late[p]}
+
+    for n, (i, p, _) in enumerate(rows):
+        j = geo.slots[i][p]
+        feats, boxes = items(i, p)
+        other_f, other_b = set(), set()
+        for k in range(n_a):
+            if k != i and j in geo.slots[k]:
+                f, b = items(k, geo.slots[k].index(j))
+                other_f |= f
+                other_b |= b
+        want = sum(d_l[t] for t, _, _ in feats - other_f) + 32.0 * len(boxes - other_b)
+        assert got[n] == pytest.approx(want), (i, p)
+    assert got.sum() <= x.air_bytes.sum() + 1e-6 and got.sum() > 0
+    unicast = make_config("v2xr", channel={"mode": "shared", "rate_mbps": 27.0, "multicast": False})
+    xu = exchange(perc, geo, req, reg, unicast)
+    rows_u = [(i, p, xu.deliveries[i]) for i in range(n_a) for p in range(len(geo.slots[i]))]
+    each = np.array([xu.deliveries[i].peer_bytes[p] for i, p, _ in rows_u])
+    assert np.allclose(marginal_air(rows_u, xu.deliveries, perc, geo, unicast, list(range(n_a))), each)
