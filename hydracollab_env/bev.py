@@ -113,6 +113,11 @@ class Splats:
         """The entries picked by `mask` (bool or indices), with their first `channels` channels."""
         return Splats(self.row[mask], self.col[mask], self.source[mask], self.values[mask, :channels])
 
+    @staticmethod
+    def concat(parts: list) -> "Splats":
+        """The entries of every part, in order (e.g. several scenes' or a frame's and a message's)."""
+        return Splats(*(np.concatenate([getattr(sp, f) for sp in parts]) for f in ("row", "col", "source", "values")))
+
 
 def splat(det: np.ndarray, cell: float, geometry_weight: np.ndarray) -> Splats:
     """Detections (K, 6) world frame, geometry weights (K, 3) [position, size, yaw] (or one

@@ -93,14 +93,15 @@ def exchange(
     shared = config.channel.mode == "shared"
     lossy = link is not None and config.channel.loss > 0
     n_scene = scene_size or len(perc.grids)
-    sent = perc if link is None or link.message is None else with_message(perc, link.message)
+    message = None if link is None else link.message
+    sent = perc if message is None else with_message(perc, message)
     stage1 = deliver_inter(sent, geo, request, regions, config, receivers)
     if shared:
         stage1, air, left = share_features(stage1, sent, geo, config, receivers, scene_size)
     if lossy:
         stage1 = lose_features(stage1, perc, geo, config, receivers, link, n_scene)
     outputs = fuse_intermediate(sent, geo, stage1, config, receivers)
-    late_src = outputs if link is None or link.message is None else sent_boxes(link.message, outputs)
+    late_src = outputs if message is None else sent_boxes(message, outputs)
     deliveries = deliver_late(stage1, late_src, sent, geo, regions, config, receivers)
     air_bytes = load = None
     if shared:

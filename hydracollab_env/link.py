@@ -144,12 +144,7 @@ def merge_links(links: list, n_a: int) -> Link | None:
     if msgs[0] is None:
         return Link(key, None)
     merged = Message(
-        Splats(
-            np.concatenate([m.splats.row for m in msgs]),
-            np.concatenate([m.splats.col for m in msgs]),
-            np.concatenate([m.splats.source for m in msgs]),
-            np.concatenate([m.splats.values for m in msgs]),
-        ),
+        Splats.concat([m.splats for m in msgs]),
         np.concatenate([m.entry_agent + b * n_a for b, m in enumerate(msgs)]),
         np.concatenate([m.entry_sensor for m in msgs]),
         [x for m in msgs for x in m.late],
@@ -163,15 +158,9 @@ def with_message(perc: FramePerception, message: Message) -> FramePerception:
     """`perc` whose peers' entries are the message's (the receivers' own stay): the message's entries
     appended as agents A + j (``sent_offset = A``), which fusion reads for peer j."""
     n_a = len(perc.grids)
-    sp, m = perc.splats, message.splats
     return dataclasses.replace(
         perc,
-        splats=Splats(
-            np.concatenate([sp.row, m.row]),
-            np.concatenate([sp.col, m.col]),
-            np.concatenate([sp.source, m.source]),
-            np.concatenate([sp.values, m.values]),
-        ),
+        splats=Splats.concat([perc.splats, message.splats]),
         entry_agent=np.concatenate([perc.entry_agent, message.entry_agent + n_a]),
         entry_sensor=np.concatenate([perc.entry_sensor, message.entry_sensor]),
         sent_offset=n_a,

@@ -276,12 +276,7 @@ def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGe
         agent_pose=np.concatenate([p.frame.agent_pose for p in percs]),
         agent_vehicle=np.concatenate(own),
     )
-    splats = Splats(
-        np.concatenate([p.splats.row for p in percs]),
-        np.concatenate([p.splats.col for p in percs]),
-        np.concatenate([p.splats.source for p in percs]),
-        np.concatenate([p.splats.values for p in percs]),
-    )
+    splats = Splats.concat([p.splats for p in percs])
     perc = FramePerception(
         frame=frame,
         grids=[g for p in percs for g in p.grids],
