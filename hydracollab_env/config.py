@@ -31,6 +31,7 @@ V2X_TYPES = ("lidar", "radar", "lidar+radar")  # feature types of the V2X preset
 
 
 GEOMETRY_WEIGHTINGS = ("precision", "evidence")
+CALIBRATIONS = ("trained", "matched")  # bev.calibration: what the fusion knows of each view's precision
 
 
 # scene fields that change what sensors see, never the traffic: not part of a bank's key
@@ -265,7 +266,7 @@ class LidarConfig:
     snow_clutter_rate: float = 3.0  # false near-range returns per frame in snow (clustered flakes) ...
     snow_clutter_range_m: float = 15.0  # ... within this range of the sensor
     # per-agent condition drawn per episode: a soiled or iced cover blocks part of the beams, which
-    # shortens range and adds noise (the agent's health monitor knows it; fusion weights use it)
+    # shortens range and adds noise (a fusion knows it only with bev.calibration = "matched")
     degraded_prob: float = 0.1
     degraded_range_factor: float = 0.5
     degraded_noise_factor: float = 2.0
@@ -407,6 +408,19 @@ class BevConfig:
     # sensor's noise model (position, size, yaw apart); "evidence" by its evidence times the
     # sensor's geometry_weight (radar 0.25, the first version's operator)
     geometry: str = "precision"
+    # the precisions "precision" weights by: what the fusion knows of each view's error.
+    # "trained" (default): a deployed detector's, fixed by its training: the sensor's noise model at
+    # the detection's range, averaged (variances, weighted by calibration_weather's shares among the
+    # weathers whose reach covers that range) over the training split's conditions, for a healthy
+    # sensor; it never reads the episode's weather or an agent's lidar condition, so a view noisier
+    # than trained is over-weighted and fusing it can hurt: fixed fusion fails under asymmetric
+    # sensor degradation (Bijelic et al., "Seeing Through Fog Without Seeing Fog", CVPR 2020; the
+    # paper's Fig. 1), which context-aware gating addresses (Malawade et al., HydraFusion, ICCPS 2022).
+    # "matched": an oracle fusion that knows today's weather and each agent's sensor condition.
+    calibration: str = "trained"
+    # weather shares of the detector's training data (the presets set their train split's: v2xr
+    # V2X-R's clear / fog / snow thirds; the others clear); forcing scene.weather does not change it
+    calibration_weather: dict = field(default_factory=lambda: {"clear": 1.0, "rain": 0.0, "fog": 0.0, "snow": 0.0})
 
     @property
     def width(self) -> int:  # W: cells along x
@@ -427,6 +441,19 @@ class BevConfig:
             self.geometry in GEOMETRY_WEIGHTINGS,
             "bev.geometry",
             f"expected one of {GEOMETRY_WEIGHTINGS}, got {self.geometry!r}",
+        )
+        _check(
+            self.calibration in CALIBRATIONS,
+            "bev.calibration",
+            f"expected one of {CALIBRATIONS}, got {self.calibration!r}",
+        )
+        _check(
+            isinstance(self.calibration_weather, dict)
+            and set(self.calibration_weather) == set(WEATHERS)
+            and all(_is_finite(v) and v >= 0 for v in self.calibration_weather.values())
+            and sum(self.calibration_weather.values()) > 0,
+            "bev.calibration_weather",
+            f"expected a share >= 0 for each of {WEATHERS} (not all 0), got {self.calibration_weather!r}",
         )
 
 
@@ -672,7 +699,9 @@ LIDAR_RADAR = {
 def _preset(scenario: str) -> Config:
     """The scenario table of DESIGN.md; every field stays overridable."""
     if scenario == "v2xr":  # V2X-R analog: dense highway, 4 CAVs + 1 RSU
-        return Config(scenario="v2xr", gate_top_k=1, **LIDAR_RADAR, scene=SceneConfig(weather="mixed"))
+        scene = SceneConfig(weather="mixed")
+        bev = BevConfig(calibration_weather=dict(scene.weather_shares))  # trained on the mixed train split
+        return Config(scenario="v2xr", gate_top_k=1, **LIDAR_RADAR, scene=scene, bev=bev)
     if scenario == "v2x_radar":  # V2X-Radar analog: one CAV approaching an intersection, one RSU at the corner
         return Config(
             scenario="v2x_radar",

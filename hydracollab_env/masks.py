@@ -5,7 +5,8 @@
   its request variant also needs the receiver's own confidence to be low.
 - HydraCollab adaptive collaboration (section IV-C): intermediate where both
   agents are confident, ``1(c_i >= lambda) * 1(c_j >= lambda)``; late where only the
-  peer is, ``1(c_j >= lambda) - I^inter``; boundaries Gaussian-smoothed.
+  peer is, ``1(c_j >= lambda) - I^inter``; boundaries Gaussian-smoothed without deleting a
+  region (:func:`smooth_regions`: every cell the equations mark stays marked).
 
 All maps are (..., H, W) on the receiver's grid; region codes are the action's
 ``0`` nothing, ``1`` late, ``2`` intermediate.
@@ -82,23 +83,56 @@ def where2comm_mask(
     return mask
 
 
-def smooth_mask(mask: np.ndarray, keep: float = 0.5) -> np.ndarray:
-    """Gaussian-smoothed boundary of a binary mask: a cell is in when the Gaussian-weighted
-    share of its neighbourhood inside the mask is at least `keep` (0.5: majority)."""
-    return gaussian_smooth(mask) >= keep
+def smooth_regions(inter: np.ndarray, late: np.ndarray, keep: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary smoothing of the adaptive masks that never deletes a region (bool, same shapes).
+
+    The paper's whole rule is "a Gaussian filter is applied to smooth boundary regions in both
+    I^Inter and I^Late" (section IV-C). Read as a soft closing: every cell the equations mark keeps
+    its code, and an unmarked cell joins when the Gaussian-weighted share (k = 5, sigma = 1) of its
+    neighbourhood that is marked is at least `keep`; it takes the code with the larger share
+    (intermediate on a tie). So notches and one-cell gaps between regions fill and the boundary
+    rounds, while a 2x2 region, a 1x3 region or a single confident cell stays as marked (a
+    majority vote over the mask alone is an erosion: it deletes them).
+    :func:`smooth_regions_reference` is its plain loop."""
+    s_inter, s_late = gaussian_smooth(inter), gaussian_smooth(late)
+    fill = ~(inter | late) & (s_inter + s_late >= keep)
+    return inter | (fill & (s_inter >= s_late)), late | (fill & (s_inter < s_late))
+
+
+def smooth_regions_reference(inter: np.ndarray, late: np.ndarray, keep: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Plain-loop reference of :func:`smooth_regions` on one (H, W) pair of masks."""
+    k = gaussian_kernel()
+    r = len(k) // 2
+    h, w = inter.shape
+    out_inter, out_late = inter.copy(), late.copy()
+    for y in range(h):
+        for x in range(w):
+            if inter[y, x] or late[y, x]:
+                continue
+            s_i = s_l = 0.0
+            for dy in range(-r, r + 1):
+                for dx in range(-r, r + 1):
+                    yy, xx = y + dy, x + dx
+                    if 0 <= yy < h and 0 <= xx < w:
+                        s_i += k[dy + r] * k[dx + r] * inter[yy, xx]
+                        s_l += k[dy + r] * k[dx + r] * late[yy, xx]
+            if s_i + s_l >= keep:
+                out_inter[y, x], out_late[y, x] = s_i >= s_l, s_i < s_l
+    return out_inter, out_late
 
 
 def adaptive_masks(
     ego_conf: np.ndarray, peer_conf: np.ndarray, threshold: float, smooth: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(intermediate, late) bool masks of HydraCollab's collaboration identification."""
+    """(intermediate, late) bool masks of HydraCollab's collaboration identification (IV-C):
+    I^Inter = 1(c_i >= lambda) * 1(c_j >= lambda), I^Late = 1(c_j >= lambda) - I^Inter, then the
+    boundaries smoothed by :func:`smooth_regions` (a superset of the unsmoothed masks)."""
     ego = ego_conf >= threshold
     peer = peer_conf >= threshold
     inter = ego & peer
     late = peer & ~inter
-    if smooth:  # intermediate wins where the smoothed masks meet
-        inter = smooth_mask(inter)
-        late = smooth_mask(late) & ~inter
+    if smooth:
+        inter, late = smooth_regions(inter, late)
     return inter, late
 
 

@@ -254,8 +254,9 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
 
 def geometry_weights(det: Detections, frame: Frame, config: Config, mount_heights: np.ndarray) -> np.ndarray:
     """(K, 3) geometry weights [position, size, yaw] of each detection (see ``bev.geometry``):
-    inverse variances of its sensor's noise model (sigmas floored at 1e-3 m / rad, so a noise-free
-    configuration stays finite), or evidence times the sensor's geometry_weight."""
+    inverse variances of its sensor's noise model as ``bev.calibration`` knows it (sigmas floored
+    at 1e-3 m / rad, so a noise-free configuration stays finite), or evidence times the sensor's
+    geometry_weight."""
     if config.bev.geometry == "precision":
         return np.maximum(noise_sigmas(det, frame, config, mount_heights), 1e-3) ** -2.0
     factor = np.where(det.sensor == SENSOR_KINDS.index("radar"), config.sensors.radar.geometry_weight, 1.0)

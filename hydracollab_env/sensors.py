@@ -682,8 +682,10 @@ def _camera_detections(
 def noise_sigmas(det: Detections, frame: Frame, config: Config, mount_heights: np.ndarray) -> np.ndarray:
     """(K, 3) each detection's sigmas [position m, size m, yaw rad] from its sensor's noise model at
     the detection's range from its agent (cameras: slant range from the mount height, position the
-    RMS of the depth and lateral sigmas) in the episode's weather and the agent's lidar condition:
-    what the agent knows of its error."""
+    RMS of the depth and lateral sigmas), with the noise factor ``bev.calibration`` says the fusion
+    knows: "matched", the episode's weather and the agent's lidar condition (an oracle);
+    "trained", :func:`trained_noise_factor` (the training mix, a healthy sensor)."""
+    matched = config.bev.calibration == "matched"
     weather = config.scene.weather_of(frame.episode_seed)
     pose = frame.agent_pose[det.agent]
     ground = np.hypot(det.boxes[:, 0] - pose[:, 0], det.boxes[:, 1] - pose[:, 1])
@@ -695,14 +697,41 @@ def noise_sigmas(det: Detections, frame: Frame, config: Config, mount_heights: n
         r = ground[m]
         if name in CAMERAS:
             p = config.sensors.camera
-            nf = p.weather_noise_factor[weather]
             slant = np.hypot(r, np.asarray(mount_heights, dtype=np.float64)[det.agent[m]])
+            nf = p.weather_noise_factor[weather] if matched else trained_noise_factor(p, slant, config)
             depth = p.depth_noise_m + p.depth_noise_per_m * slant
             lateral = p.lateral_noise_m + p.lateral_noise_per_m * slant
             out[m, 0] = np.sqrt(0.5 * (depth**2 + lateral**2)) * nf
         else:
             p = getattr(config.sensors, name)
-            nf = lidar_conditions(frame, config, len(frame.agent_pose))[1][det.agent[m]] if name == "lidar" else 1.0
+            if name != "lidar":
+                nf = 1.0  # radar: weather-proof
+            elif matched:
+                nf = lidar_conditions(frame, config, len(frame.agent_pose))[1][det.agent[m]]
+            else:
+                nf = trained_noise_factor(p, r, config)
             out[m, 0] = (p.pos_noise_m + p.pos_noise_per_m * r) * nf
         out[m, 1], out[m, 2] = p.size_noise_m * nf, p.yaw_noise_rad * nf
     return out
+
+
+def trained_noise_factor(p, reach_range: np.ndarray, config: Config) -> np.ndarray:
+    """(K,) the noise factor a detector trained on ``bev.calibration_weather`` has learned for a
+    healthy sensor `p` (lidar or camera config) at each range (m; cameras: slant): the root of
+    the mean squared weather noise factor over the training weathers whose reach covers that
+    range, weighted by their shares (a detector learns only from detections that exist: at 50 m
+    a lidar trained on clear / fog / snow has seen clear-weather returns alone). A range no
+    training weather reaches takes the whole mix."""
+    shares = config.bev.calibration_weather
+    r = np.asarray(reach_range, dtype=np.float64)
+    num, den = np.zeros_like(r), np.zeros_like(r)
+    total_num = total_den = 0.0
+    for w, share in shares.items():
+        if share <= 0:
+            continue
+        nf2 = p.weather_noise_factor[w] ** 2
+        covered = r <= p.range_m * p.weather_range_factor[w]
+        num += share * nf2 * covered
+        den += share * covered
+        total_num, total_den = total_num + share * nf2, total_den + share
+    return np.sqrt(np.where(den > 0, num / np.maximum(den, 1e-300), total_num / total_den))

@@ -332,3 +332,81 @@ def test_wall_ghosts_are_mirror_images_behind_walls_and_differ_by_position():
     gap = [x1 - x0 + 60, 0]  # past the barrier's end, where the opposite side has none either
     away = wall_ghosts(np.random.default_rng(0), walls, np.array([[x1 + 60, 0.0]]), car + gap, one, reach, 1.0)
     assert len(near[0]) >= 1 and len(away[0]) == 0
+
+
+# --- what the fusion knows of each view's precision (bev.calibration, issue 22)
+
+
+def _calibration_case():
+    from hydracollab_env.sensors import Detections
+
+    frame = synthetic_frame([[5.0, 0.0, 4.5, 1.8, 0.0]], [[0.0, 0.0, 0.0], [-60.0, 3.0, 0.0]], [0, -1], seed=7)
+    ranges = np.array([5.0, 20.0, 35.0, 60.0])  # within fog's lidar reach, snow's, clear's only, and again
+    boxes = np.c_[ranges, np.zeros(4), np.full(4, 4.5), np.full(4, 1.8), np.zeros(4), np.full(4, 0.8)]
+    det = Detections(
+        boxes=np.r_[boxes, boxes], agent=np.zeros(8, dtype=np.int64), sensor=np.repeat(np.array([0, 1]), 4)
+    )
+    return frame, det, ranges
+
+
+def test_trained_calibration_never_reads_the_weather_or_the_lidar_condition():
+    from hydracollab_env.perception import mount_heights
+    from hydracollab_env.sensors import noise_sigmas
+
+    frame, det, _ = _calibration_case()
+    sig = {}
+    for cal in ("trained", "matched"):
+        for weather in ("clear", "fog", "snow"):
+            for degraded in (0.0, 1.0):
+                cfg = make_config(
+                    "v2xr",
+                    bev={"calibration": cal},
+                    scene={"weather": weather},
+                    sensors={"lidar": {"degraded_prob": degraded}},
+                )
+                sig[cal, weather, degraded] = noise_sigmas(det, frame, cfg, mount_heights(cfg))
+    trained = [v for k, v in sig.items() if k[0] == "trained"]
+    assert all(np.array_equal(trained[0], v) for v in trained)
+    assert not np.allclose(sig["matched", "clear", 0.0], sig["matched", "fog", 0.0])
+    assert np.allclose(sig["matched", "fog", 1.0][:4], 2.0 * sig["matched", "fog", 0.0][:4])  # the iced cover
+    assert all(np.array_equal(v[4:], trained[0][4:]) for v in sig.values())  # radar: weather-proof, both ways
+
+
+def test_trained_lidar_precision_is_the_training_mix_among_the_weathers_that_reach_each_range():
+    from hydracollab_env.perception import mount_heights
+    from hydracollab_env.sensors import noise_sigmas
+
+    frame, det, ranges = _calibration_case()
+    cfg = make_config("v2xr", scene={"weather": "fog"})  # trained on clear / fog / snow thirds
+    lidar = cfg.sensors.lidar
+    base = lidar.pos_noise_m + lidar.pos_noise_per_m * ranges
+    nf = lidar.weather_noise_factor
+    # fog reaches 28 m, snow 42 m, clear 70 m: the mean squared factor of those that reach
+    want = np.array(
+        [
+            np.sqrt((nf["clear"] ** 2 + nf["fog"] ** 2 + nf["snow"] ** 2) / 3),
+            np.sqrt((nf["clear"] ** 2 + nf["fog"] ** 2 + nf["snow"] ** 2) / 3),
+            np.sqrt((nf["clear"] ** 2 + nf["snow"] ** 2) / 2),
+            1.0,
+        ]
+    )
+    got = noise_sigmas(det, frame, cfg, mount_heights(cfg))[:4]
+    assert np.allclose(got[:, 0], base * want) and np.allclose(got[:, 2], lidar.yaw_noise_rad * want)
+    clear_trained = make_config("v2x_radar", scene={"weather": "fog"})  # trained in clear weather only
+    assert clear_trained.bev.calibration_weather["clear"] == 1.0
+    healthy_clear = make_config("v2x_radar", bev={"calibration": "matched"}, sensors={"lidar": {"degraded_prob": 0}})
+    assert np.allclose(
+        noise_sigmas(det, frame, clear_trained, mount_heights(clear_trained)),
+        noise_sigmas(det, frame, healthy_clear, mount_heights(healthy_clear)),
+    )
+
+
+def test_an_unknown_calibration_or_a_bad_training_mix_is_refused_by_name():
+    from hydracollab_env.config import ConfigError
+
+    with pytest.raises(ConfigError, match="bev.calibration"):
+        make_config("v2xr", bev={"calibration": "oracle"})
+    with pytest.raises(ConfigError, match="bev.calibration_weather"):
+        make_config("v2xr", bev={"calibration_weather": {"clear": 0, "rain": 0, "fog": 0, "snow": 0}})
+    with pytest.raises(ConfigError, match="bev.calibration_weather"):
+        make_config("v2xr", bev={"calibration_weather": {"clear": -1.0}})
