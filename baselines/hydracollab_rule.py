@@ -10,7 +10,8 @@ Per peer j, with lambda = ``threshold``:
   listed first;
 - masks (``hydracollab_env.masks.adaptive_masks``): intermediate where both are
   confident, ``1(c_i >= lambda) * 1(c^l_j >= lambda)``; late (j's boxes) where only j
-  is; nothing elsewhere; Gaussian-smoothed boundaries. c_i is the ego's own
+  is; nothing elsewhere; Gaussian-smoothed boundaries that never drop a marked cell
+  (``masks.smooth_regions``). c_i is the ego's own
   confidence of the same type, or its best own map where it lacks that type.
 
 The ablation of the paper's Table V switches each half off: ``gate=False`` asks

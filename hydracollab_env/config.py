@@ -81,6 +81,17 @@ def _check_pair(value, key: str) -> None:
     _check(ok, key, f"expected (x, y): two finite numbers of metres, got {value!r}")
 
 
+def _check_weather_shares(value, key: str) -> None:
+    """`value` a dict of a share >= 0 for each of WEATHERS, not all 0."""
+    ok = (
+        isinstance(value, dict)
+        and set(value) == set(WEATHERS)
+        and all(_is_finite(v) and v >= 0 for v in value.values())
+        and sum(value.values()) > 0
+    )
+    _check(ok, key, f"expected a share >= 0 for each of {WEATHERS} (not all 0), got {value!r}")
+
+
 @functools.lru_cache(maxsize=4096)
 def _drawn_weather(shares: tuple, episode_seed: int) -> str:
     """One of WEATHERS drawn by `episode_seed` with `shares` (cached: every sensor of every frame asks)."""
@@ -148,14 +159,7 @@ class SceneConfig:
             "train and test seed ranges must be disjoint (start at least 100000 apart)",
         )
         _check(self.replay_cache_frames >= 0, "scene.replay_cache_frames", "must be >= 0")
-        _check(
-            isinstance(self.weather_shares, dict)
-            and set(self.weather_shares) == set(WEATHERS)
-            and all(_is_finite(v) and v >= 0 for v in self.weather_shares.values())
-            and sum(self.weather_shares.values()) > 0,
-            "scene.weather_shares",
-            f"expected a share >= 0 for each of {WEATHERS} (not all 0), got {self.weather_shares!r}",
-        )
+        _check_weather_shares(self.weather_shares, "scene.weather_shares")
         _check_number(self.barrier_spacing_m, "scene.barrier_spacing_m", 0.0)  # 0: no barriers
         _check_number(self.barrier_length_m, "scene.barrier_length_m", 0.0, self.barrier_spacing_m)
         _check(
@@ -447,14 +451,7 @@ class BevConfig:
             "bev.calibration",
             f"expected one of {CALIBRATIONS}, got {self.calibration!r}",
         )
-        _check(
-            isinstance(self.calibration_weather, dict)
-            and set(self.calibration_weather) == set(WEATHERS)
-            and all(_is_finite(v) and v >= 0 for v in self.calibration_weather.values())
-            and sum(self.calibration_weather.values()) > 0,
-            "bev.calibration_weather",
-            f"expected a share >= 0 for each of {WEATHERS} (not all 0), got {self.calibration_weather!r}",
-        )
+        _check_weather_shares(self.calibration_weather, "bev.calibration_weather")
 
 
 @dataclass

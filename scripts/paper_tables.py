@@ -9,12 +9,17 @@ Writes into --out:
 - rows.csv: every evaluated point (table, preset, setting, policy, param, the
   headline AP, all APs and selection rates as JSON, bytes, Comm); one row per
   point, the file rewritten atomically as each finishes; rerunning resumes;
-- tables.md: Tables I-III (method comparison per preset, with Lowerbound =
+- tables.md: the claims per preset (each of the paper's headline claims, the numbers, holds or
+  fails; the front claims read HydraCollab's AP at x % of Where2comm's bytes off its own lambda
+  sweep, linear in AP over log-bytes, against Where2comm at lambda = 0.3);
+  Tables I-III (method comparison per preset, with Lowerbound =
   no_comm and Upperbound = everything everywhere), Table IV (heterogeneous: each
   agent restricted to lidar-only, then radar-only, in turn; the ego's AP@0.7),
   Table V (sensor gating x adaptive collaboration, and the gate-type rows with
   selection rates, and what the gate chose per weather, peer distance band and agent kind),
-  the weather table (fixed gates under clear / rain / fog), and
+  the weather table (fixed gates under clear / rain / fog), the conditions table (fixed
+  lidar, radar and lidar+radar on the adaptive masks per weather and lidar condition, under
+  the trained and the matched fusion calibration), and
   the gate's computation (parameters, FLOPs, CPU time per frame);
 - gate_v2xr.png (paper Fig. 7): one v2xr frame: the ego's and a peer's confidence maps per
   type, the learned gate's choice per peer, the ego's fused detections with it and with each
@@ -49,7 +54,7 @@ from baselines.hydracollab_rule import preset_params
 from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
 from hydracollab_env.atomic import atomic_write, atomic_write_text
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
-from hydracollab_env.evaluation import evaluate, replay_overrides
+from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
 from hydracollab_env.metrics import metric_names
 
 COLUMNS = [
@@ -94,6 +99,15 @@ def checkpoints(preset: str) -> list:
     return [p["checkpoint"] for p in baselines.policy_class("csa_gate").pareto_points((), True, scenario=preset)]
 
 
+def gate_lambda(preset: str) -> float:
+    """The lambda the preset's default learned gate was trained with (0.3 without a shipped gate): Table V
+    and the gate-type rows run every row at it, so the gate's rivals share its cells."""
+    from agents import checkpoint as ckpt
+
+    names = checkpoints(preset)
+    return float(ckpt.load(names[0])[1].get("threshold", 0.3)) if names else 0.3
+
+
 def rule(preset: str, threshold: float = 0.3, **kw) -> dict:
     """The adaptive rule's parameters on `preset` (its gate top-k)."""
     return {"threshold": threshold, **preset_params(preset), **kw}
@@ -114,24 +128,26 @@ def jobs_of(presets: list, quick: bool) -> list:
             ("hydracollab_rule", rule(pre)),
         ]
         jobs += [Job("methods", pre, "-", n, p) for n, p in methods + gates + [("upper_bound", {})]]
-        # Table V: sensor gating = the learned gate (the preset's default, at this table's lambda);
-        # the crisp rule's gate follows as a labelled extra row pair
-        learned = [("csa_gate", {"checkpoint": c, "threshold": 0.3}) for c in checkpoints(pre)[:1]]
+        # Table V: sensor gating = the learned gate (the preset's default), every row at the gate's own
+        # lambda (as the paper runs its ablation at one lambda); the crisp rule's gate follows as a
+        # labelled extra row pair
+        lam = gate_lambda(pre)
+        learned = [("csa_gate", {"checkpoint": c, "threshold": lam}) for c in checkpoints(pre)[:1]]
         for adaptive in (False, True):
-            jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=False, adaptive=adaptive)))
+            jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, lam, gate=False, adaptive=adaptive)))
         for name, params in learned:
             for cells in ("where2comm", "adaptive"):
                 jobs.append(Job("ablation", pre, "-", name, {**params, "cells": cells}))
         for adaptive in (False, True):
-            jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, gate=True, adaptive=adaptive)))
-        adaptive = {"cells": "adaptive", "threshold": 0.3}  # the same cells as the rule and the learned gate
+            jobs.append(Job("ablation", pre, "-", "hydracollab_rule", rule(pre, lam, gate=True, adaptive=adaptive)))
+        adaptive = {"cells": "adaptive", "threshold": lam}  # the same cells as the rule and the learned gate
         gate_types = (
-            [("fixed_gate", {"type": t}) for t in cfg.feature_types]
-            + [("random_gate", {})]
+            [("fixed_gate", {"type": t, "threshold": lam}) for t in cfg.feature_types]
+            + [("random_gate", {"threshold": lam})]
             + [("fixed_gate", {"type": t, **adaptive}) for t in cfg.feature_types]
-            + [("random_gate", adaptive), ("hydracollab_rule", rule(pre))]
-            + gates
-            + [("type_oracle", {"gamma": 1.0})]
+            + [("random_gate", adaptive), ("hydracollab_rule", rule(pre, lam))]
+            + [(n, {**p, "threshold": lam}) for n, p in gates]
+            + [("type_oracle", {"gamma": 1.0, "threshold": lam})]
         )
         jobs += [Job("gate_type", pre, "-", n, p) for n, p in gate_types]
         for lam in lambdas:
@@ -147,11 +163,39 @@ def jobs_of(presets: list, quick: bool) -> list:
                         over = {"agents": {"per_agent_suites": {agent: [sensor]}}}
                         jobs.append(Job("hetero", pre, f"{agent} {sensor}-only", name, params, over, (EGO,)))
         if pre == WEATHER_PRESET:
+            jobs += condition_jobs(pre, cfg, lam)
             for w in WEATHERS:
                 for name, params in [("fixed_gate", {"type": t}) for t in cfg.feature_types] + [
                     ("hydracollab_rule", rule(pre))
                 ]:
                     jobs.append(Job("weather", pre, w, name, params, {"scene": {"weather": w}}))
+    return jobs
+
+
+CONDITION_WEATHERS = ("clear", "fog", "snow")  # V2X-R's conditions
+LIDAR_CONDITIONS = {"healthy": 0.0, "degraded": 1.0}  # every agent's lidar cover clean, or soiled / iced
+
+
+def condition_setting(calibration: str, weather: str, lidar: str) -> str:
+    return f"{calibration} {weather} {lidar}"
+
+
+def condition_jobs(pre: str, cfg, lam: float) -> list:
+    """Fixed single-sensor and fused gates on the adaptive masks at the gate's lambda, one weather and one
+    lidar condition at a time, under the fusion a deployed detector has (``bev.calibration = "trained"``)
+    and under the oracle fusion that knows both (``"matched"``)."""
+    jobs = []
+    for cal in ("trained", "matched"):
+        for w in CONDITION_WEATHERS:
+            for lidar, prob in LIDAR_CONDITIONS.items():
+                over = {
+                    "bev": {"calibration": cal},
+                    "scene": {"weather": w},
+                    "sensors": {"lidar": {"degraded_prob": prob}},
+                }
+                for t in cfg.feature_types:
+                    params = {"type": t, "cells": "adaptive", "threshold": lam}
+                    jobs.append(Job("conditions", pre, condition_setting(cal, w, lidar), "fixed_gate", params, over))
     return jobs
 
 
@@ -217,6 +261,45 @@ def mean_distance_to_ego(env, episodes: int) -> dict:
             n += 1
             obs, *_ = env.step(silent.act(obs))
     return {a: float(sums[i] / max(n, 1)) for i, a in enumerate(env.possible_agents)}
+
+
+def option_gains(envs: Envs, preset: str, calibration: str, episodes: int) -> dict:
+    """Per live-slot decision, every type's counterfactual gain (``reward.option_credit``: the
+    receiver's frame headline AP with that slot sending that type on its adaptive-mask cells at the
+    gate's lambda, minus with nothing from it; the other slots as the fixed fused gate has them),
+    pooled by context: {(weather,) or (weather, distance band): (decisions, mean gain per type (T,),
+    share of decisions where each type gains strictly more than every other (T,))}."""
+    lam = gate_lambda(preset)
+    env = envs.get(
+        preset,
+        {"bev": {"calibration": calibration}, "reward": {"option_credit": True, "iou": 0.7, "option_threshold": lam}},
+    )
+    u = env.unwrapped
+    types = list(u.config.feature_types)
+    fused = max(types, key=lambda t: len(t.split("+")))
+    policy = baselines.make_for(env, "fixed_gate", type=fused, cells="adaptive", threshold=lam)
+    gains: dict = {}
+    for k in range(min(episodes, env.n_episodes)):
+        obs, _ = env.reset(seed=k, options={"episode": k})
+        weather = u.config.scene.weather_of(u.state.frame.episode_seed)
+        while env.agents:
+            live = {a: np.asarray(obs[a]["peer_mask"], dtype=bool) for a in env.agents}
+            state = u.state
+            pose = state.frame.agent_pose
+            obs, _, _, _, info = env.step(policy.act(obs))
+            for i, a in enumerate(u.possible_agents):
+                for p in np.nonzero(live[a])[0]:
+                    j = state.geometry.slots[i][p]
+                    band = distance_band(float(np.hypot(*(pose[i, :2] - pose[j, :2]))))
+                    g = info[a]["option_gain"][p, : len(types)]
+                    for key in ((weather,), (weather, band)):
+                        gains.setdefault(key, []).append(g)
+    out = {}
+    for key, g in gains.items():
+        g = np.asarray(g)
+        others = np.stack([np.delete(g, k, axis=1).max(axis=1) for k in range(len(types))], axis=1)
+        out[key] = (len(g), g.mean(axis=0), (g > others).mean(axis=0))
+    return out
 
 
 def gate_computation(envs: Envs, presets: list) -> list:
@@ -320,7 +403,7 @@ def hetero_table(rows: list, preset: str, distance: dict) -> list:
 def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
     h = _head(preset)
     out = [
-        f"### Table V: {preset} ablation (lambda = 0.3 for every row)",
+        f"### Table V: {preset} ablation (lambda = {gate_lambda(preset)} for every row: the learned gate's)",
         "",
         "Sensor gating is the learned gate (the preset's default shipped gate); without it, every peer's",
         "fused type (Where2comm's choice). The crisp rule's gate is the extra pair at the end.",
@@ -388,6 +471,227 @@ def weather_table(rows: list, preset: str) -> list:
             + " | ".join(f"{float(cells[g]['headline']):.3f}" if g in cells else "-" for g in gates)
             + f" | {best} |"
         )
+    return out + [""]
+
+
+def conditions_table(rows: list, preset: str) -> list:
+    """Fixed lidar, radar and lidar+radar on the same (adaptive-mask) cells per weather and lidar
+    condition, under both calibrations of the fusion; the margin of the best single sensor over the fused."""
+    if not rows:
+        return []
+    types = list(make_config(preset).feature_types)
+    fused = max(types, key=lambda t: len(t.split("+")))
+    out = [
+        f"### Conditions: {preset} fixed gates on the adaptive masks, one weather and one lidar condition at a time",
+        "",
+        "`trained`: the fusion weights each view by the precision a detector trained on the preset's mix has "
+        "learned (healthy sensors); `matched`: by the episode's true weather and lidar condition (an oracle).",
+        "",
+        "| calibration | weather | lidars | " + " | ".join(f"{_head(preset)} {t}" for t in types)
+        + f" | best single - {fused} |",
+        "|---|---|---|" + "---|" * (len(types) + 1),
+    ]  # fmt: skip
+    for setting in dict.fromkeys(r["setting"] for r in rows):
+        cells = {_param(r)["type"]: float(r["headline"]) for r in rows if r["setting"] == setting}
+        single = max(v for t, v in cells.items() if t != fused)
+        cal, weather, lidar = setting.split(" ")
+        out.append(
+            f"| {cal} | {weather} | {lidar} | "
+            + " | ".join(f"{cells[t]:.3f}" if t in cells else "-" for t in types)
+            + f" | {single - cells.get(fused, np.nan):+.3f} |"
+        )
+    return out + [""]
+
+
+def option_gain_table(gains: dict, preset: str) -> list:
+    """The per-decision gains of :func:`option_gains`, per calibration and context."""
+    if not gains:
+        return []
+    types = list(make_config(preset).feature_types)
+    fused = max(types, key=lambda t: len(t.split("+")))
+    out = [
+        f"### Per decision: {preset} gain of each type from one peer slot (frame AP@0.7 with it minus without it)",
+        "",
+        f"The other slots send {fused} on the adaptive masks; every live slot of every receiver-frame is one "
+        "decision; 'best' is the share of decisions where that type gains strictly more than every other.",
+        "",
+        "| calibration | context | decisions | " + " | ".join(f"gain {t}" for t in types)
+        + f" | best single - {fused} | " + " | ".join(f"best {t}" for t in types) + " |",
+        "|---|---|---|" + "---|" * (2 * len(types) + 1),
+    ]  # fmt: skip
+    for cal, by_context in gains.items():
+        for key in sorted(by_context, key=lambda k: (k[0], len(k), k)):
+            n, mean, best = by_context[key]
+            single = max(mean[k] for k, t in enumerate(types) if t != fused)
+            out.append(
+                f"| {cal} | {' / '.join(key)} | {n} | "
+                + " | ".join(f"{v:.4f}" for v in mean)
+                + f" | {single - mean[types.index(fused)]:+.4f} | "
+                + " | ".join(f"{v:.2f}" for v in best)
+                + " |"
+            )
+    return out + [""]
+
+
+def _param(r: dict) -> dict:
+    return dict(p.split("=", 1) for p in r["param"].split(",") if "=" in p)
+
+
+def find(rows: list, table: str, policy: str, **params) -> dict | None:
+    """The row of `table` and `policy` whose parameters are exactly `params` (compared as strings)."""
+    want = {k: str(v) for k, v in params.items()}
+    for r in rows:
+        if r["table"] == table and r["policy"] == policy and _param(r) == want:
+            return r
+    return None
+
+
+def ap_at_bytes(points: list, budget: float) -> float | None:
+    """The best headline AP a lambda sweep reaches with at most `budget` bytes per receiver per frame:
+    the sweep's points (bytes, AP), joined linearly in AP over log-bytes, read at the budget and below;
+    None when every point costs more."""
+    pts = sorted(points)
+    best = [ap for b, ap in pts if b <= budget]
+    for (b0, a0), (b1, a1) in zip(pts, pts[1:]):
+        if 0 < b0 <= budget < b1:
+            best.append(a0 + (a1 - a0) * (np.log(budget) - np.log(b0)) / (np.log(b1) - np.log(b0)))
+    return max(best) if best else None
+
+
+FRONT_SHARE = {"v2xr": 0.41, "v2x_radar": 0.264, "uav": 0.88}  # the paper's "at x % of Where2comm's bytes"
+
+
+def claims(rows: list, preset: str, gains: dict | None = None) -> list:
+    """(claim, numbers, holds) of the paper's headline claims on `preset`, from the rows (and the
+    per-decision gains of :func:`option_gains`, by calibration, where measured)."""
+    head = _head(preset)
+    lam = gate_lambda(preset)
+    gate_ckpt = next(iter(checkpoints(preset)), None)
+    out = []
+
+    def num(r: dict | None) -> str:
+        return "-" if r is None else f"{float(r['headline']):.3f} at {float(r['bytes_per_frame']) / 1e3:.1f} kB"
+
+    w2c = find(rows, "methods", "where2comm", threshold=0.3)
+    share = FRONT_SHARE.get(preset)
+    if w2c is not None and share is not None:
+        budget = share * float(w2c["bytes_per_frame"])
+        sweeps = [("hydracollab_rule", "the rule", {k: v for k, v in rule(preset).items() if k != "threshold"})]
+        if gate_ckpt:
+            sweeps.append(("csa_gate", f"the learned gate ({Path(gate_ckpt).stem})", {"checkpoint": gate_ckpt}))
+        for policy, label, fixed in sweeps:
+            pts = [
+                (float(r["bytes_per_frame"]), float(r["headline"]))
+                for r in rows
+                if r["table"] == "lambda"
+                and r["policy"] == policy
+                and {k: v for k, v in _param(r).items() if k != "threshold"} == {k: str(v) for k, v in fixed.items()}
+            ]
+            ap = ap_at_bytes(pts, budget) if pts else None
+            out.append((
+                f"HydraCollab ({label}) >= Where2comm's {head} at <= {share:.1%} of its bytes (its lambda sweep)",
+                f"{'-' if ap is None else f'{ap:.3f}'} at {budget / 1e3:.1f} kB against Where2comm "
+                f"(lambda 0.3) {num(w2c)}",
+                ap is not None and ap >= float(w2c["headline"]),
+            ))  # fmt: skip
+    if preset == "uav":
+        methods = [r for r in rows if r["table"] == "methods" and r["preset"] == preset]
+        top = max(methods, key=lambda r: float(r["headline"]), default=None)
+        ub = find(rows, "methods", "upper_bound")
+        if top is not None and ub is not None:
+            out.append((
+                "the upper bound is the best method", f"upper bound {num(ub)}; best {top['policy']} {num(top)}",
+                float(ub["headline"]) >= float(top["headline"]),
+            ))  # fmt: skip
+    base = find(rows, "ablation", "hydracollab_rule", **rule(preset, lam, gate=False, adaptive=False))
+    adapt = find(rows, "ablation", "hydracollab_rule", **rule(preset, lam, gate=False, adaptive=True))
+    gated = gating = None
+    if gate_ckpt:
+        gated = find(rows, "ablation", "csa_gate", checkpoint=gate_ckpt, threshold=lam, cells="where2comm")
+        gating = find(rows, "ablation", "csa_gate", checkpoint=gate_ckpt, threshold=lam, cells="adaptive")
+    if base and adapt:
+        b, a = float(base["headline"]), float(adapt["headline"])
+        fewer = 1 - float(adapt["bytes_per_frame"]) / max(float(base["bytes_per_frame"]), 1e-9)
+        out.append((
+            "Table V: adaptive collaboration alone raises the AP over the baseline at fewer bytes",
+            f"{a:.3f} against {b:.3f} ({a - b:+.3f}), {fewer:.1%} fewer bytes",
+            a > b and fewer > 0,
+        ))  # fmt: skip
+    if base and gated:
+        g = float(gated["headline"])
+        out.append((
+            "Table V: sensor gating alone (learned gate, Where2comm's cells) raises the AP over the baseline",
+            f"{g:.3f} against {float(base['headline']):.3f} ({g - float(base['headline']):+.3f})",
+            g > float(base["headline"]),
+        ))  # fmt: skip
+    if base and adapt and gated and gating:
+        both = float(gating["headline"])
+        others = [float(r["headline"]) for r in (base, adapt, gated)]
+        out.append((
+            "Table V: gating and adaptive collaboration together the most",
+            f"{both:.3f} against {', '.join(f'{v:.3f}' for v in others)} (baseline, adaptive, gating)",
+            both > max(others),
+        ))  # fmt: skip
+    types = list(make_config(preset).feature_types)
+    fixed = {t: find(rows, "gate_type", "fixed_gate", type=t, cells="adaptive", threshold=lam) for t in types}
+    rnd = find(rows, "gate_type", "random_gate", cells="adaptive", threshold=lam)
+    if preset == "v2xr" and all(fixed.values()) and rnd:
+        order = [fixed["lidar+radar"], fixed["lidar"], rnd, fixed["radar"]]
+        vals = [float(r["headline"]) for r in order]
+        out.append((
+            "gate order on the adaptive masks: lidar+radar > lidar > random > radar (the paper's)",
+            " > ".join(f"{v:.3f}" for v in vals), all(a > b for a, b in zip(vals, vals[1:])),
+        ))  # fmt: skip
+    mine = find(rows, "gate_type", "csa_gate", checkpoint=gate_ckpt, threshold=lam) if gate_ckpt else None
+    rule_row = find(rows, "gate_type", "hydracollab_rule", **rule(preset, lam))
+    rivals = [r for r in list(fixed.values()) + [rnd, rule_row] if r is not None]
+    if mine is not None and rivals and preset != "uav":
+        best = max(rivals, key=lambda r: float(r["headline"]))
+        sel = _sel(mine)
+        chosen = sum(v >= 0.1 for v in sel.values())
+        out.append((
+            f"the learned gate above every same-cell rival at lambda {lam}, with >= 2 types each chosen >= 10 %",
+            f"{num(mine)} against the best rival ({best['policy']} {short(best['param'])}) {num(best)}; "
+            f"{chosen} types chosen >= 10 %",
+            float(mine["headline"]) > float(best["headline"]) and chosen >= 2,
+        ))  # fmt: skip
+    cond = [r for r in rows if r["table"] == "conditions" and r["setting"].startswith("trained ")]
+    if cond:
+        fused = max(types, key=lambda t: len(t.split("+")))
+        margins = []
+        for setting in dict.fromkeys(r["setting"] for r in cond):
+            cells = {_param(r)["type"]: float(r["headline"]) for r in cond if r["setting"] == setting}
+            if fused in cells:
+                t_best = max((t for t in cells if t != fused), key=cells.get)
+                margins.append((cells[t_best] - cells[fused], setting, t_best))
+        m, setting, t_best = max(margins)
+        out.append((
+            "a weather and lidar condition where a fixed single-sensor gate beats the fused gate (trained fusion)",
+            f"best: {setting.split(' ', 1)[1]}: {t_best} {m:+.4f} over {fused}",
+            m > 0,
+        ))  # fmt: skip
+    trained = (gains or {}).get("trained")
+    if trained:
+        fused = max(types, key=lambda t: len(t.split("+")))
+        f = types.index(fused)
+        margin, key, t_best = max(
+            (mean[k] - mean[f], key, t) for key, (_, mean, _) in trained.items() for k, t in enumerate(types) if k != f
+        )
+        out.append((
+            "an observable context (weather, peer distance) where one peer's single sensor gains more than its "
+            "fused type, per decision (trained fusion)",
+            f"best: {' / '.join(key)}: {t_best} {margin:+.4f} AP@0.7 per decision over {fused}",
+            margin > 0,
+        ))  # fmt: skip
+    return out
+
+
+def claims_table(rows: list, preset: str, gains: dict | None = None) -> list:
+    found = claims(rows, preset, gains)
+    if not found:
+        return []
+    out = [f"### Claims: {preset}", "", "| claim | measured | |", "|---|---|---|"]
+    out += [f"| {c} | {n} | {'holds' if ok else '**fails**'} |" for c, n, ok in found]
     return out + [""]
 
 
@@ -485,6 +789,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
     from hydracollab_env.render import draw_boxes
 
     types = list(env.config.feature_types)
+    frame = min(frame, env.config.episode.max_cycles - 1)  # a short episode shows its last frame
     gate = frame_outcome(env, baselines.make_for(env, "csa_gate"), episode, frame, agent)
     fixed = {
         t: frame_outcome(env, baselines.make_for(env, "fixed_gate", type=t, cells="adaptive"), episode, frame, agent)
@@ -537,7 +842,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
     plt.close(fig)
 
 
-def report(rows: list, presets: list, distances: dict, computation: list, meta: dict) -> str:
+def report(rows: list, presets: list, distances: dict, computation: list, meta: dict, gains: dict | None = None) -> str:
     numbers = {"v2xr": "I", "v2x_radar": "II", "uav": "III"}
     out = [
         f"# Paper tables ({'quick: ' if meta['quick'] else ''}{meta['episodes']} test episodes per point)",
@@ -550,6 +855,8 @@ def report(rows: list, presets: list, distances: dict, computation: list, meta: 
         return [r for r in rows if r["table"] == table and r["preset"] == preset]
 
     for pre in presets:
+        out += claims_table([r for r in rows if r["preset"] == pre], pre, (gains or {}).get(pre))
+    for pre in presets:
         out += methods_table(of("methods", pre), pre, numbers.get(pre, pre))
     for pre in presets:
         if of("hetero", pre):
@@ -560,6 +867,8 @@ def report(rows: list, presets: list, distances: dict, computation: list, meta: 
     for pre in presets:
         if of("weather", pre):
             out += weather_table(of("weather", pre), pre)
+        out += conditions_table(of("conditions", pre), pre)
+        out += option_gain_table((gains or {}).get(pre, {}), pre)
     out += ["### Fig. 6: lambda sweep", ""] + [f"![lambda {p}](lambda_{p}.png)" for p in presets] + [""]
     if FIGURE_PRESET in presets:
         out += ["### Fig. 7: what the gate asks for, one frame", "", f"![gate]({FIGURE_FILE})", ""]
@@ -622,7 +931,12 @@ def main() -> None:
     if FIGURE_PRESET in presets:
         gate_figure(envs.get(FIGURE_PRESET, {}), FIGURE_PRESET, out / FIGURE_FILE)
     distances = {pre: mean_distance_to_ego(envs.get(pre, {}), episodes) for pre in presets if pre in HETERO_PRESETS}
-    text = report(rows, presets, distances, gate_computation(envs, presets), meta)
+    gains = {
+        pre: {cal: option_gains(envs, pre, cal, episodes) for cal in ("trained", "matched")}
+        for pre in presets
+        if pre == WEATHER_PRESET
+    }
+    text = report(rows, presets, distances, gate_computation(envs, presets), meta, gains)
     atomic_write_text(out / "tables.md", text)
     print(text)
     print(f"wrote {csv_path}, {out / 'tables.md'} and lambda_<preset>.png")

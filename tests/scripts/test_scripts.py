@@ -98,6 +98,7 @@ def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_pat
     run(*args)
     text = (out / "tables.md").read_text()
     for title in (
+        "Claims: v2x_radar",
         "Table II: v2x_radar",
         "Table IV: v2x_radar",
         "Table V: v2x_radar",
@@ -123,6 +124,18 @@ def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_pat
     with pytest.raises(subprocess.CalledProcessError) as err:
         run(*[a if a != "1" else "2" for a in args])
     assert "another run" in err.value.stderr
+
+
+def test_the_front_claim_reads_the_sweep_linearly_in_ap_over_log_bytes_at_and_below_the_budget():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from paper_tables import ap_at_bytes
+
+    sweep = [(1000.0, 0.5), (10_000.0, 0.7), (100_000.0, 0.6)]
+    assert ap_at_bytes(sweep, 1000.0) == 0.5
+    assert abs(ap_at_bytes(sweep, 10**3.5) - 0.6) < 1e-12  # half way in log-bytes
+    assert ap_at_bytes(sweep, 50_000.0) == 0.7  # the best point within the budget, not the falling edge
+    assert ap_at_bytes(sweep, 999.0) is None  # every point costs more: the claim cannot be read
+    assert ap_at_bytes([(0.0, 0.3), (2000.0, 0.5)], 1000.0) == 0.3  # no log-interpolation from 0 bytes
 
 
 def test_gate_figure_draws_maps_choices_and_fused_results(tmp_path):
