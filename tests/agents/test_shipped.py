@@ -54,10 +54,11 @@ def test_a_checkpoint_that_is_neither_a_file_nor_shipped_names_itself():
 
 @pytest.mark.slow
 def test_the_default_gate_reads_the_weather_and_beats_the_rules_within_a_point_of_the_best_fixed_gate():
-    # v2xr's default conditions, 3 episodes (snow, fog, fog), adaptive masks for every gate. Measured:
-    # the gate 0.439 at 5.0 kB, fixed lidar+radar 0.446 at 6.9 kB, the rule 0.405, random 0.370; it asks
-    # lidar for 42 % of its live peers in snow, 23 % in fog. (The whole split: the gate 0.657 at 7.7 kB
-    # against fixed lidar+radar 0.660 at 10.5 kB: the issue's "above every fixed gate" is missed.)
+    # v2xr's default conditions, 3 episodes (snow, fog, fog), adaptive masks for every gate. Measured
+    # (issue 22's masks and trained fusion): the gate 0.518 at 19.6 kB, fixed lidar+radar 0.527 at 21.4 kB,
+    # the rule 0.480, random 0.462; it asks lidar for 21 % of its live peers in snow, 8 % in fog. (The
+    # whole split: the gate 0.705 at 23.1 kB against fixed lidar+radar 0.710 at 25.8 kB: the issue's
+    # "above every same-cell rival" is missed.)
     env = hc.parallel_env("v2xr", scene={"mode": "replay", "split": "test"})
     fixed = [
         evaluate(env, baselines.make_for(env, "fixed_gate", type=t, cells="adaptive"), 3)
