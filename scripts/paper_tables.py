@@ -558,6 +558,7 @@ def ap_at_bytes(points: list, budget: float) -> float | None:
     return max(best) if best else None
 
 
+MIN_DECISIONS = 100  # a per-decision context claim needs at least this many decisions behind it
 FRONT_SHARE = {"v2xr": 0.41, "v2x_radar": 0.264, "uav": 0.88}  # the paper's "at x % of Where2comm's bytes"
 
 
@@ -614,14 +615,14 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         fewer = 1 - float(adapt["bytes_per_frame"]) / max(float(base["bytes_per_frame"]), 1e-9)
         out.append((
             "Table V: adaptive collaboration alone raises the AP over the baseline at fewer bytes",
-            f"{a:.3f} against {b:.3f} ({a - b:+.3f}), {fewer:.1%} fewer bytes",
+            f"{a:.3f} against {b:.3f} ({a - b:+.4f}), {fewer:.1%} fewer bytes",
             a > b and fewer > 0,
         ))  # fmt: skip
     if base and gated:
         g = float(gated["headline"])
         out.append((
             "Table V: sensor gating alone (learned gate, Where2comm's cells) raises the AP over the baseline",
-            f"{g:.3f} against {float(base['headline']):.3f} ({g - float(base['headline']):+.3f})",
+            f"{g:.3f} against {float(base['headline']):.3f} ({g - float(base['headline']):+.4f})",
             g > float(base["headline"]),
         ))  # fmt: skip
     if base and adapt and gated and gating:
@@ -629,7 +630,7 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         others = [float(r["headline"]) for r in (base, adapt, gated)]
         out.append((
             "Table V: gating and adaptive collaboration together the most",
-            f"{both:.3f} against {', '.join(f'{v:.3f}' for v in others)} (baseline, adaptive, gating)",
+            f"{both:.4f} against {', '.join(f'{v:.4f}' for v in others)} (baseline, adaptive, gating)",
             both > max(others),
         ))  # fmt: skip
     types = list(make_config(preset).feature_types)
@@ -640,7 +641,7 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         vals = [float(r["headline"]) for r in order]
         out.append((
             "gate order on the adaptive masks: lidar+radar > lidar > random > radar (the paper's)",
-            " > ".join(f"{v:.3f}" for v in vals), all(a > b for a, b in zip(vals, vals[1:])),
+            " > ".join(f"{v:.4f}" for v in vals), all(a > b for a, b in zip(vals, vals[1:])),
         ))  # fmt: skip
     mine = find(rows, "gate_type", "csa_gate", checkpoint=gate_ckpt, threshold=lam) if gate_ckpt else None
     rule_row = find(rows, "gate_type", "hydracollab_rule", **rule(preset, lam))
@@ -674,12 +675,21 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
     if trained:
         fused = max(types, key=lambda t: len(t.split("+")))
         f = types.index(fused)
-        margin, key, t_best = max(
-            (mean[k] - mean[f], key, t) for key, (_, mean, _) in trained.items() for k, t in enumerate(types) if k != f
+        top_context = max(
+            (
+                (mean[k] - mean[f], key, t)
+                for key, (n, mean, _) in trained.items()
+                if n >= MIN_DECISIONS
+                for k, t in enumerate(types)
+                if k != f
+            ),
+            default=None,
         )
+    if trained and top_context is not None:
+        margin, key, t_best = top_context
         out.append((
             "an observable context (weather, peer distance) where one peer's single sensor gains more than its "
-            "fused type, per decision (trained fusion)",
+            f"fused type, per decision (trained fusion; contexts of >= {MIN_DECISIONS} decisions)",
             f"best: {' / '.join(key)}: {t_best} {margin:+.4f} AP@0.7 per decision over {fused}",
             margin > 0,
         ))  # fmt: skip
@@ -703,7 +713,7 @@ def selection_table(rows: list, preset: str) -> list:
         return []
     options = list(make_config(preset).feature_types) + ["nothing"]
     out = [
-        f"### What the gate chose: {preset} (share of live-peer decisions per context, lambda = 0.3)",
+        f"### What the gate chose: {preset} (share of live-peer decisions per context, lambda = {gate_lambda(preset)})",
         "",
         "| policy | context | value | " + " | ".join(options) + " |",
         "|---|---|---|" + "---|" * len(options),
