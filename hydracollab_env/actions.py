@@ -91,11 +91,13 @@ class ActionParser:
 
 
 def _as_array(value, where: str, shape: tuple) -> np.ndarray:
-    """`value` as a numpy array; a torch tensor that requires grad or a ragged list is an ActionError."""
+    """`value` as a numpy array in native byte order (the range checks read its bits); a torch tensor
+    that requires grad or a ragged list is an ActionError."""
     try:
-        return np.asarray(value)
+        a = np.asarray(value)
     except (ValueError, TypeError, RuntimeError) as exc:
         raise ActionError(f"{where}: not convertible to an integer array of shape {shape} ({exc})") from None
+    return a if a.dtype.isnative else a.astype(a.dtype.newbyteorder("="))
 
 
 def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:

@@ -217,7 +217,8 @@ def deliver_late(
     """Stage 2: each listed receiver's stage-1 delivery (``deliveries[k]`` of ``receivers[k]``, default
     every agent) plus the boxes of each peer's output ``outputs[j]`` (A x (K, 6): O_j, after j's own
     intermediate collaboration, world frame) centred in the receiver's cells marked 1 (regions
-    (R, P, H, W)). With a budget, they get what stage 1 left, highest score first."""
+    (R, P, H, W)). With a budget, they get what stage 1 left, highest score first: the budget bounds
+    what is sent, so stage 1's bytes lost on the way (``bytes_lost``) stay spent."""
     receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
     d_b = float(config.comm.box_dim * BYTES_PER_FLOAT)
     late = _late_boxes(outputs, perc.grids, geo, receivers, regions)
@@ -226,8 +227,9 @@ def deliver_late(
     for k, d in enumerate(deliveries):
         late_k = late[k]
         n_late = sum(len(b) for b in late_k)
-        if budget is not None and d.bytes_inter + n_late * d_b > budget:
-            late_k = _trim_boxes(late_k, d_b, budget - d.bytes_inter)
+        spent = d.bytes_inter + d.bytes_lost
+        if budget is not None and spent + n_late * d_b > budget:
+            late_k = _trim_boxes(late_k, d_b, max(budget - spent, 0.0))
         out.append(
             dataclasses.replace(
                 d,

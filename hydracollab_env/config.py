@@ -47,6 +47,9 @@ SENSING_ONLY_SCENE_FIELDS = (
 )
 
 
+MAX_FRAME_BYTES = 1e12  # bytes one receiver could get in a frame, far above any preset's (reward range checks)
+
+
 class ConfigError(ValueError):
     """A configuration key is unknown or its value is impossible."""
 
@@ -581,6 +584,14 @@ class RewardConfig:
             "reward.byte_scale",
             f"expected finite > 0, got {self.byte_scale!r}",
         )
+        per_byte = self.gamma / self.byte_scale  # the reward's price of one byte
+        _check(
+            bool(np.isfinite(per_byte)) and per_byte * MAX_FRAME_BYTES < 1e300,
+            "reward.gamma",
+            f"gamma / byte_scale = {self.gamma!r} / {self.byte_scale!r} prices a frame's bytes beyond a finite "
+            f"reward (up to {MAX_FRAME_BYTES:.0e} bytes a frame); expected gamma / byte_scale < "
+            f"{1e300 / MAX_FRAME_BYTES:.0e}",
+        )
         _check(_is_finite(self.iou) and 0 < self.iou < 1, "reward.iou", f"expected (0, 1), got {self.iou!r}")
         _check(
             self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}"
@@ -725,6 +736,14 @@ def _preset(scenario: str) -> Config:
 
 
 PRESETS = ("v2xr", "v2x_radar", "uav")
+
+
+def checked_config(config) -> "Config":
+    """A config handed to a constructor: a :class:`Config` that passes ``validate()`` (a
+    :class:`ConfigError` naming the key otherwise); the same object, unchanged."""
+    if not isinstance(config, Config):
+        raise ConfigError(f"config: expected a hydracollab Config (make_config(...)), got {type(config).__name__}")
+    return config.validate()
 
 
 def _apply(obj: Any, overrides: dict, path: str) -> None:

@@ -86,7 +86,7 @@ from pettingzoo import ParallelEnv
 
 from .actions import ActionError, ActionParser
 from .comm import peer_slots
-from .config import Config, make_config
+from .config import Config, checked_config, make_config
 from .exchange import credit_options, exchange
 from .frames import frame_source
 from .link import completed, frame_link, in_flight
@@ -115,6 +115,8 @@ class HydraCollabEnv(ParallelEnv):
             config = make_config(scenario, **overrides)
         elif overrides or max_cycles is not None:
             raise ValueError("pass either config= or overrides, not both")
+        else:
+            config = checked_config(config)
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}")
         self.config = config

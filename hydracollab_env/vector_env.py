@@ -30,7 +30,7 @@ from gymnasium import spaces
 from .actions import ActionParser
 from .bev import Splats
 from .comm import CommGeometry, peer_slots
-from .config import Config, make_config
+from .config import Config, checked_config, make_config
 from .env import HydraCollabEnv
 from .exchange import credit_options, exchange
 from .frames import ReplayStore, check_episode, frame_source
@@ -71,7 +71,9 @@ class VectorEnv:
     ):
         if int(num_envs) < 1:
             raise ValueError(f"vector_env num_envs: expected >= 1, got {num_envs}")
-        config = make_config(scenario, **overrides) if config is None else config
+        if config is not None and overrides:
+            raise ValueError("vector_env: pass either config= or overrides, not both")
+        config = make_config(scenario, **overrides) if config is None else checked_config(config)
         self.config = config
         self.num_envs = int(num_envs)
         self.autoreset = bool(autoreset)  # False: the caller resets ended sub-envs (reset_envs), as torchrl does

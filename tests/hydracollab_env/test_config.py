@@ -88,3 +88,28 @@ def test_regression_a_fractional_max_cycles_is_refused_not_truncated():
     with pytest.raises(ConfigError, match="episode.max_cycles"):
         hc.parallel_env("v2xr", max_cycles=2.7)
     assert hc.parallel_env("v2xr", max_cycles=3).config.episode.max_cycles == 3
+
+
+def test_a_config_handed_to_a_constructor_is_validated_and_names_the_key():
+    # issue 23: HydraCollabEnv(config=c) and VectorEnv(config=c) stepped a loss of 2 and a rate of -6 Mbps
+    from hydracollab_env.env import HydraCollabEnv
+    from hydracollab_env.vector_env import VectorEnv
+
+    for key, value in (("loss", 2.0), ("rate_mbps", -6.0)):
+        c = make_config("v2xr")
+        setattr(c.channel, key, value)
+        with pytest.raises(ConfigError, match=f"channel.{key}"):
+            HydraCollabEnv(config=c)
+        with pytest.raises(ConfigError, match=f"channel.{key}"):
+            VectorEnv(num_envs=2, config=c)
+    with pytest.raises(ConfigError, match="expected a hydracollab Config"):
+        HydraCollabEnv(config={"channel": {}})
+    with pytest.raises(ValueError, match="not both"):
+        VectorEnv(num_envs=2, config=make_config("v2xr"), channel={"loss": 0.1})
+
+
+def test_a_byte_price_that_overflows_the_reward_is_refused():
+    # issue 23: gamma = 1e308 with byte_scale = 1e-300 passed and gave a -inf reward
+    with pytest.raises(ConfigError, match="reward.gamma"):
+        make_config("v2xr", reward={"gamma": 1e308, "byte_scale": 1e-300})
+    make_config("v2xr", reward={"gamma": 64.0, "byte_scale": 1.0})  # a steep, finite price is fine

@@ -245,3 +245,31 @@ def test_regression_a_grad_tensor_or_a_ragged_list_as_an_action_is_an_action_err
     with pytest.raises(ActionError, match=rf"action\['{a}'\]\['regions'\]"):
         env.step(ragged)
     assert env.frame.index == frame
+
+
+def test_big_endian_actions_are_read_by_value_in_both_envs():
+    # issue 23: the range check read a byte-swapped view: 2 << 56 as ">i8" passed as "nothing", a valid
+    # big-endian action crashed the vector env and was refused by the single env
+    env = hc.parallel_env("v2xr", **SMALL)
+    venv = hc.vector_env("v2xr", num_envs=2, **SMALL)
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    venv.reset(seed=0, options={"episode": [0, 0]})
+    rng = np.random.default_rng(0)
+    native = random_actions(env, rng)
+    swapped = {a: {k: v.astype(v.dtype.newbyteorder(">")) for k, v in act.items()} for a, act in native.items()}
+    _, r_native, _, _, i_native = env.step(native)
+    env.reset(seed=0, options={"episode": 0})
+    _, r_swapped, _, _, i_swapped = env.step(swapped)
+    assert r_native == r_swapped and [i["bytes"] for i in i_native.values()] == [i["bytes"] for i in i_swapped.values()]
+    batch = {k: np.stack([np.stack([swapped[a][k] for a in env.possible_agents])] * 2) for k in ("request", "regions")}
+    _, rewards, *_ = venv.step(batch)
+    assert np.allclose(rewards[0], [r_native[a] for a in env.possible_agents])
+    bad = {a: dict(act) for a, act in native.items()}
+    bad["cav_0"]["regions"] = np.full(env.action_space("cav_0")["regions"].shape, 2 << 56, dtype=">i8")
+    with pytest.raises(ActionError, match="values must lie in"):
+        env.step(bad)
+    big = {k: v.copy() for k, v in batch.items()}
+    big["regions"] = big["regions"].astype(">i8")
+    big["regions"][1, 2, 0, 0, 0] = 2 << 56
+    with pytest.raises(ActionError, match="env 1, agent 'cav_2'"):
+        venv.step(big)

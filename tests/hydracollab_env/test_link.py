@@ -196,3 +196,25 @@ def test_the_torchrl_env_passes_its_specs_with_every_link_effect_and_reports_los
     assert td["next", "agents", "info", "bytes_lost"].shape[:3] == (2, 3, 5)
     lost = td["next", "agents", "info", "bytes_lost"]
     assert (lost >= 0).all() and lost.sum() > 0
+
+
+def test_lost_bytes_stay_spent_the_budget_bounds_what_is_sent_lost_or_not():
+    # issue 23: stage 2 was given budget - (stage 1's arrived bytes), so stage 1's losses went back into
+    # the budget (rsu_0 got 3,808 received + 1,376 lost = 5,184 > 5,000)
+    env = hc.parallel_env("v2xr", channel={"loss": 0.5}, comm={"budget_bytes": 5000}, **SMALL)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    lost_some = 0
+    for _ in range(8):
+        acts = {}
+        for a in env.agents:
+            sp = env.action_space(a)
+            acts[a] = {
+                "request": np.ones(sp["request"].shape, np.int8),
+                "regions": rng.integers(0, 3, sp["regions"].shape),
+            }
+        obs, _, _, _, info = env.step(acts)
+        for a, i in info.items():
+            assert i["bytes"] + i["bytes_lost"] <= 5000 + 1e-9, (a, i["bytes"], i["bytes_lost"])
+            lost_some += i["bytes_lost"] > 0 and i["bytes_late"] > 0
+    assert lost_some  # stage 1 lost bytes and stage 2 still sent boxes: the case of the bug
