@@ -12,7 +12,9 @@ with ``importlib.resources``, so they load the same from a source tree or a plai
 
 from __future__ import annotations
 
+import hashlib
 import json
+import math
 import pickle
 import zipfile
 from importlib import resources
@@ -38,22 +40,47 @@ class CheckpointError(RuntimeError):
     """A checkpoint is missing, truncated, of another format or made for other spaces."""
 
 
+def weights_digest(state: dict) -> str:
+    """SHA-256 of a state dict's names, dtypes, shapes and bytes, in name order (dense tensors)."""
+    h = hashlib.sha256()
+    for k in sorted(state):
+        v = state[k].detach().cpu().contiguous()
+        h.update(f"{k}|{v.dtype}|{tuple(v.shape)}|".encode())
+        h.update(v.numpy().tobytes())
+    return h.hexdigest()
+
+
 def save(path: str | Path, model: CSAGate, meta: dict, extra: dict | None = None) -> None:
-    """Atomic write of the model (and optional extra tensors, e.g. optimiser state for --resume)."""
+    """Atomic write of the model (and optional extra tensors, e.g. optimiser state for --resume); the
+    blob and the sidecar carry the weights' :func:`weights_digest`, checked on load."""
     path = Path(path)
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    digest = weights_digest(state)
     blob = {
         "format": FORMAT,
         "version": VERSION,
         "gate_config": json.dumps(model.cfg.to_dict(), sort_keys=True),
         "meta": json.dumps(meta, sort_keys=True),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "state_dict": state,
+        "weights_sha256": digest,
     }
     if extra:
         blob.update(extra)
     with atomic_write(path) as tmp:
         torch.save(blob, tmp)
-    side = json.dumps({"gate_config": model.cfg.to_dict(), **meta}, indent=1, sort_keys=True)
+    side = json.dumps({"gate_config": model.cfg.to_dict(), **meta, "weights_sha256": digest}, indent=1, sort_keys=True)
     atomic_write_text(path.with_suffix(".json"), side)
+
+
+def sidecar(checkpoint: str | Path) -> dict | None:
+    """The sidecar ``<name>.json`` of a checkpoint file or shipped gate, or None where there is none
+    (or it is not a JSON object)."""
+    try:
+        ref = resolve(Path(checkpoint).with_suffix(".json"))
+        data = json.loads(ref.read_text())
+    except (CheckpointError, OSError, ValueError, RecursionError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def shipped_gates(scenario: str) -> list[str]:
@@ -112,7 +139,7 @@ def gate_config(blob: dict, path) -> GateConfig:
     :data:`SIZE_BOUNDS`, and GateConfig's own rules; else a CheckpointError naming the field."""
     try:
         raw = json.loads(blob["gate_config"])
-    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+    except (KeyError, TypeError, json.JSONDecodeError, RecursionError) as exc:
         raise CheckpointError(f"checkpoint {path}: gate_config is missing or not JSON ({exc})") from None
     fields = set(GateConfig.__dataclass_fields__)
     if not isinstance(raw, dict) or set(raw) - fields:
@@ -141,10 +168,17 @@ def load(path: str | Path, expect: dict | None = None) -> tuple[CSAGate, dict]:
             raise CheckpointError(f"checkpoint {path}: made for {k} = {getattr(cfg, k)}, this env has {v}")
     try:
         meta = json.loads(blob["meta"])
-    except (KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"checkpoint {path}: meta is missing or not JSON ({exc})") from None
+    except (KeyError, TypeError, json.JSONDecodeError, RecursionError) as exc:
+        raise CheckpointError(f"checkpoint {path}: meta is missing or not JSON ({type(exc).__name__})") from None
     if not isinstance(meta, dict):
         raise CheckpointError(f"checkpoint {path}: meta is {type(meta).__name__}, expected a JSON object")
+    threshold = meta.get("threshold", 0.3)
+    if not (
+        isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and math.isfinite(threshold)
+    ) or not (0.0 <= threshold <= 1.0):
+        raise CheckpointError(
+            f"checkpoint {path}: meta threshold = {threshold!r}, expected the masks' lambda in [0, 1]"
+        )
     model = CSAGate(cfg)
     state = blob.get("state_dict")
     want = model.state_dict()
@@ -155,8 +189,23 @@ def load(path: str | Path, expect: dict | None = None) -> tuple[CSAGate, dict]:
             raise CheckpointError(
                 f"checkpoint {path}: weight {k} has shape {getattr(v, 'shape', None)}, expected {tuple(want[k].shape)}"
             )
+        if v.layout != torch.strided or v.dtype != want[k].dtype:
+            raise CheckpointError(
+                f"checkpoint {path}: weight {k} is a {v.layout} {v.dtype} tensor, expected a dense {want[k].dtype} one"
+            )
         if not torch.isfinite(v).all():
             raise CheckpointError(f"checkpoint {path}: weight {k} holds NaN or inf")
+    digest = weights_digest(state)
+    side = sidecar(path)
+    for where, stored in (
+        ("the file", blob.get("weights_sha256")),
+        ("its sidecar", (side or {}).get("weights_sha256")),
+    ):
+        if stored is not None and stored != digest:
+            raise CheckpointError(
+                f"checkpoint {path}: weights differ from the content hash in {where} (corrupted or altered: "
+                f"sha256 {digest[:12]}..., recorded {str(stored)[:12]}...)"
+            )
     model.load_state_dict(state)
     model.eval()
     return model, meta

@@ -84,7 +84,13 @@ class CSAGatePolicy:
         self.model = model.eval()
         if threshold is None:
             threshold = self.meta.get("threshold", 0.3)
-        self.threshold, self.stochastic = float(threshold), bool(stochastic)
+        try:
+            self.threshold = float(threshold)
+        except (TypeError, ValueError):
+            self.threshold = float("nan")
+        if not 0.0 <= self.threshold <= 1.0:  # NaN fails too
+            raise ValueError(f"csa_gate threshold: expected the masks' lambda in [0, 1], got {threshold!r}")
+        self.stochastic = bool(stochastic)
         self.checkpoint = checkpoint
         self.reset(seed)
 

@@ -65,10 +65,14 @@ def _is_int(v) -> bool:
 
 
 def _is_finite(v) -> bool:
-    """A finite real number that is not a bool (and not a string)."""
-    return (
-        isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) and np.isfinite(v)
-    )
+    """A finite real number that is not a bool (and not a string); a Python int too large for a
+    float is not finite."""
+    if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, (bool, np.bool_)):
+        return False
+    try:
+        return bool(np.isfinite(float(v)))
+    except OverflowError:
+        return False
 
 
 def _check_number(value, key: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> None:
@@ -762,6 +766,8 @@ def _apply(obj: Any, overrides: dict, path: str) -> None:
             merged.update(value)
             setattr(obj, key, merged)
         else:
+            if isinstance(value, (np.integer, np.floating, np.bool_)):
+                value = value.item()  # a numpy scalar counts as the Python number it holds
             if isinstance(current, bool) != isinstance(value, bool) and current is not None:
                 raise ConfigError(f"config {where}: expected {type(current).__name__}, got {value!r}")
             if isinstance(current, (int, float)) and not isinstance(current, bool) and value is not None:

@@ -277,6 +277,24 @@ def _forged(tmp_path, saved, edit) -> Path:
         (lambda b: b.pop("meta"), "meta is missing"),
         (lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.full((72,), float("nan"))), "NaN"),
         (lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.zeros(5)), "shape"),
+        # issue 23: complex, integer, half and sparse weights; a meta threshold that is no lambda; deep JSON
+        (
+            lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.zeros(72, dtype=torch.complex64)),
+            "dense",
+        ),
+        (lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.zeros(72, dtype=torch.int64)), "dense"),
+        (
+            lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.zeros(72, dtype=torch.float16)),
+            "dense",
+        ),
+        (lambda b: b["state_dict"].__setitem__("attention.in_proj_bias", torch.zeros(72).to_sparse()), "dense"),
+        (lambda b: b.update(meta=json.dumps({**json.loads(b["meta"]), "threshold": float("nan")})), "threshold"),
+        (lambda b: b.update(meta=json.dumps({**json.loads(b["meta"]), "threshold": -5})), "threshold"),
+        (lambda b: b.update(meta=json.dumps({**json.loads(b["meta"]), "threshold": 1e300})), "threshold"),
+        (lambda b: b.update(meta=json.dumps({**json.loads(b["meta"]), "threshold": "abc"})), "threshold"),
+        (lambda b: b.update(meta="[" * 100_000 + "]" * 100_000), "not JSON"),
+        (lambda b: b.update(gate_config="[" * 100_000 + "]" * 100_000), "not JSON"),
+        (lambda b: b["state_dict"]["attention.in_proj_bias"].add_(1e-3), "content hash in the file"),
     ],
 )
 def test_regression_a_malformed_checkpoint_is_a_checkpoint_error_before_anything_big_is_built(
@@ -285,3 +303,27 @@ def test_regression_a_malformed_checkpoint_is_a_checkpoint_error_before_anything
     path = _forged(tmp_path, saved, edit)
     with pytest.raises(ckpt.CheckpointError, match=message):
         ckpt.load(path)
+
+
+def test_regression_flipped_bytes_in_a_checkpoint_are_caught_by_the_sidecars_content_hash(tmp_path, saved):
+    # issue 23: 20 random byte flips in a .pt loaded with 6 weight tensors changed
+    gate, path = saved
+    side = json.loads(path.with_suffix(".json").read_text())
+    assert side["weights_sha256"] == ckpt.weights_digest(gate.state_dict())
+    blob = torch.load(path, weights_only=True)
+    blob.pop("weights_sha256")  # a file without its own hash: the sidecar's still holds
+    blob["state_dict"]["attention.in_proj_bias"][:3] += 0.5
+    out = tmp_path / "flipped.pt"
+    torch.save(blob, out)
+    out.with_suffix(".json").write_text(path.with_suffix(".json").read_text())
+    with pytest.raises(ckpt.CheckpointError, match="content hash in its sidecar"):
+        ckpt.load(out)
+    out.with_suffix(".json").unlink()
+    ckpt.load(out)  # no hash anywhere: nothing to check against (hand-made files still load)
+
+
+def test_a_csa_gate_threshold_that_is_no_lambda_is_refused_by_name(saved):
+    gate, _ = saved
+    for bad in ("abc", float("nan"), -0.1, 2.0):
+        with pytest.raises(ValueError, match="csa_gate threshold"):
+            CSAGatePolicy(model=gate, threshold=bad)

@@ -113,3 +113,17 @@ def test_a_byte_price_that_overflows_the_reward_is_refused():
     with pytest.raises(ConfigError, match="reward.gamma"):
         make_config("v2xr", reward={"gamma": 1e308, "byte_scale": 1e-300})
     make_config("v2xr", reward={"gamma": 64.0, "byte_scale": 1.0})  # a steep, finite price is fine
+
+
+def test_numpy_scalars_are_numbers_and_a_huge_int_is_a_named_error():
+    # issue 23: _apply refused np.int64(2), and 2**64 for a float key raised a raw TypeError
+    import numpy as np
+
+    cfg = make_config("v2xr", episode={"max_cycles": np.int64(20)}, channel={"rate_mbps": np.float32(12.0)})
+    assert cfg.episode.max_cycles == 20 and isinstance(cfg.episode.max_cycles, int)
+    assert cfg.channel.rate_mbps == 12.0
+    make_config("v2xr", reward={"gamma": np.float16(0.5)}, comm={"box_dim": np.int32(8)})
+    with pytest.raises(ConfigError, match="channel.rate_mbps"):
+        make_config("v2xr", channel={"rate_mbps": 2**64 * 10**300})
+    with pytest.raises(ConfigError, match="channel.rate_mbps"):
+        make_config("v2xr", channel={"rate_mbps": 2**64})
