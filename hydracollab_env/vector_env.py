@@ -195,7 +195,16 @@ class VectorEnv:
 
     def snapshot(self) -> dict:
         """Where every sub-env stands (episode, frame, steps, generator state): JSON-able, for
-        :meth:`restore` to continue exactly here in another process (a resumed training run)."""
+        :meth:`restore` to continue exactly here in another process (a resumed training run). With
+        ``channel.latency_frames > 0`` the messages in flight (feature entries and outputs of earlier
+        frames, made from earlier actions) would not be carried, so a restore could not continue
+        exactly: the snapshot is refused."""
+        if self.config.channel.latency_frames > 0:
+            raise ValueError(
+                f"vector_env snapshot: channel.latency_frames = {self.config.channel.latency_frames} keeps "
+                "messages in flight that a snapshot cannot carry (a restore would not continue exactly); "
+                "snapshots need latency_frames = 0"
+            )
         return {
             "episodes": [int(s.episode) for s in self.states],
             "frames": [int(s.frame.index) for s in self.states],
@@ -205,7 +214,13 @@ class VectorEnv:
         }
 
     def restore(self, snap: dict) -> dict:
-        """Put every sub-env where `snap` (:meth:`snapshot`) says -> the observations there, as reset gives."""
+        """Put every sub-env where `snap` (:meth:`snapshot`) says -> the observations there, as reset gives
+        (refused with latency, as :meth:`snapshot` is)."""
+        if self.config.channel.latency_frames > 0:
+            raise ValueError(
+                f"vector_env restore: channel.latency_frames = {self.config.channel.latency_frames}: the "
+                "messages in flight cannot be restored; snapshots need latency_frames = 0"
+            )
         if len(snap["episodes"]) != self.num_envs:
             raise ValueError(
                 f"vector_env restore: a snapshot of {len(snap['episodes'])} sub-envs, this has {self.num_envs}"
@@ -219,7 +234,6 @@ class VectorEnv:
             self.states[b] = source.resume(snap["episodes"][b], snap["frames"][b])
             self.steps[b] = snap["steps"][b]
             self.loads[b] = snap.get("loads", [0.0] * self.num_envs)[b]
-            self.inflight[b].clear()  # messages in flight are not in a snapshot: they start afresh
         return self.observations(peers)
 
     def close(self) -> None:

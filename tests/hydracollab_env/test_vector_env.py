@@ -130,3 +130,16 @@ def test_a_restored_snapshot_continues_exactly_across_auto_resets(mode, small_ov
         assert np.array_equal(out_a[1], out_b[1])
         assert all(np.array_equal(out_a[0][k], out_b[0][k]) for k in out_a[0])
         assert np.array_equal(out_a[4]["frame"], out_b[4]["frame"])
+
+
+def test_a_snapshot_with_messages_in_flight_is_refused_not_silently_inexact(small_overrides):
+    # issue 23: snapshot() / restore() dropped the messages in flight with latency_frames > 0 (rewards
+    # after a restore differed by up to 0.057 within 3 steps), though the docstring promised exactness
+    venv = hc.vector_env("v2xr", num_envs=2, channel={"latency_frames": 2}, **small_overrides)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="latency_frames = 2"):
+        venv.snapshot()
+    plain = hc.vector_env("v2xr", num_envs=2, **small_overrides)
+    plain.reset(seed=0)
+    with pytest.raises(ValueError, match="latency_frames = 2"):
+        venv.restore(plain.snapshot())
