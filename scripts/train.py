@@ -199,6 +199,42 @@ def memo_frames(args: Args) -> int:
     return int(cfg.scene.bank_episodes["train"]) * (cfg.episode.max_cycles + 1)
 
 
+# the arguments that do not change what a run learns: a resume may change these (and --total-frames)
+RESUMABLE_ARGS = ("gamma", "total_frames", "threads", "eval_every", "eval_episodes", "final_episodes", "out", "ship",
+                  "resume", "memo_frames", "ray")  # fmt: skip
+
+
+def learned_args(args: Args, gamma: float) -> dict:
+    """The arguments that decide what a run learns (every field but :data:`RESUMABLE_ARGS`), with its gamma."""
+    out = {f.name: getattr(args, f.name) for f in dataclasses.fields(args) if f.name not in RESUMABLE_ARGS}
+    return {**out, "gamma": float(gamma)}
+
+
+def check_resume(blob: dict, args: Args, gamma: float, state_path: Path) -> tuple[int, int, float]:
+    """The saved run's (iteration, frames, wall s), after checking that the current arguments would learn
+    what it learned (a SystemExit names the argument and both values) and that its counters are sane."""
+    saved = json.loads(blob.get("args", "null") or "null")
+    if saved is not None:
+        now = learned_args(args, gamma)
+        for k in sorted(set(saved) | set(now)):
+            if saved.get(k) != now.get(k):
+                flag = "--" + k.replace("_", "-")
+                raise SystemExit(
+                    f"train.py --resume {state_path}: the run was trained with {flag} {saved.get(k)!r}, now "
+                    f"{now.get(k)!r}: resuming would change what it learns (use another --out, or the same {flag})"
+                )
+    it, frames, wall = blob.get("iteration"), blob.get("frames"), blob.get("wall_s")
+    ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (it, frames))
+    if not (ints and isinstance(wall, (int, float)) and np.isfinite(wall) and wall >= 0):
+        raise SystemExit(f"train.py --resume {state_path}: counters {it!r}, {frames!r}, {wall!r} are not numbers")
+    if not (it >= 0 and 0 <= frames <= it * args.frames_per_batch):
+        raise SystemExit(
+            f"train.py --resume {state_path}: iteration {it} and frames {frames} are impossible (expected iteration "
+            f">= 0 and 0 <= frames <= iteration x --frames-per-batch {args.frames_per_batch})"
+        )
+    return it, frames, float(wall)
+
+
 def write_csv(path: Path, rows: list) -> None:
     cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "iteration", k))
     atomic_write_csv(path, rows, cols)
@@ -361,10 +397,10 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
     rows, it, frames, wall, rng_state = [], 0, 0, 0.0, None
     if args.resume and state_path.exists():
         blob = ckpt.load_blob(state_path)
+        it, frames, wall = check_resume(blob, args, gamma, state_path)
         gate.load_state_dict(blob["state_dict"])
         critic_net.load_state_dict(blob["critic"])
         optim.load_state_dict(blob["optimizer"])
-        it, frames, wall = int(blob["iteration"]), int(blob["frames"]), float(blob["wall_s"])
         rng_state = blob["torch_rng"]
         if "env" in blob:  # the collector's scenes continue where they stood
             learner.env.restore(json.loads(blob["env"]))
@@ -450,6 +486,7 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
                 "wall_s": wall,
                 "torch_rng": torch.get_rng_state(),
                 "env": json.dumps(learner.env.snapshot()),
+                "args": json.dumps(learned_args(args, gamma)),
             },
         )
         bar.update(n)

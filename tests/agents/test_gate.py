@@ -137,6 +137,18 @@ def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(
     subprocess.run(base[:3] + ["30"] + base[4:] + ["--resume"], cwd=ROOT, check=True, capture_output=True, timeout=600)
     rows = (out / "gamma_1" / "metrics.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]
+    # issue 23: a resume that would change what is learned is refused, naming the argument and both values
+    other = subprocess.run(
+        base[:3] + ["40"] + base[4:] + ["--resume", "--channel", "shared"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert other.returncode != 0 and "--channel 'independent', now 'shared'" in other.stderr
+    state = out / "gamma_1" / "state.pt"
+    blob = torch.load(state, weights_only=True)
+    for it, frames in ((-5, 10**12), (3, 10**12)):
+        torch.save({**blob, "iteration": it, "frames": frames}, state)
+        bad = subprocess.run(base[:3] + ["40"] + base[4:] + ["--resume"], cwd=ROOT, capture_output=True, text=True)
+        assert bad.returncode != 0 and "impossible" in bad.stderr, bad.stderr[-500:]
+    assert ckpt.load(shipped)[1]["train_frames"] == 30  # the refused runs shipped nothing
 
 
 def test_regression_a_killed_and_resumed_training_run_is_the_run_it_resumes(tmp_path):
