@@ -425,6 +425,8 @@ class SceneBank:
     def load(cls, path: Path, config: Config, split: str) -> "SceneBank":
         """Load and check a bank; raises :class:`BankError` saying what is wrong."""
         want = cls.expected_meta(config, split)
+        if not Path(path).is_file():  # a FIFO or a device would block np.load
+            raise BankError(f"scene bank {path} is not a regular file")
         try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))

@@ -57,8 +57,27 @@ def start_ray(address: str):
     if address == "local":
         ray.init(num_cpus=os.cpu_count() or 1, **kwargs)
     else:
+        check_reachable(address)
         ray.init(address=address, **kwargs)
     return ray
+
+
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """A SystemExit naming `address` when it is HOST:PORT and nothing answers there within `timeout_s`
+    (Ray's own connect retries for minutes); ``auto`` and ``ray://`` addresses are left to Ray."""
+    import socket
+
+    host, sep, port = address.rpartition(":")
+    if address == "auto" or address.startswith("ray://") or not sep or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise SystemExit(
+            f"--ray {address}: no Ray cluster answers there ({exc.__class__.__name__}: {exc}); start one with "
+            "`ray start --head` or pass --ray local"
+        ) from None
 
 
 def row_writer(rows: list, rank: Callable, path: Path, columns: list) -> Callable:

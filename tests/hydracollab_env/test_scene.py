@@ -187,3 +187,18 @@ def test_regression_a_non_writable_numba_cache_does_not_break_the_import(tmp_pat
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "is not writable" in out.stderr and str(tmp_path / "cache" / "numba") in out.stdout
+
+
+def test_regression_a_fifo_in_a_banks_place_is_refused_and_rebuilt_not_read(cfg):
+    # issue 23: np.load blocked forever on a FIFO where the bank file should be
+    import os
+
+    SceneBank.get(cfg, "test", progress=False)
+    path = SceneBank.path_for(cfg, "test")
+    path.unlink()
+    os.mkfifo(path)
+    with pytest.raises(BankError, match="not a regular file"):
+        SceneBank.load(path, cfg, "test")
+    with pytest.warns(UserWarning, match="rebuilding"):
+        bank = SceneBank.get(cfg, "test", progress=False)
+    assert len(bank) == 2 and path.is_file()

@@ -191,3 +191,17 @@ def test_pareto_with_link_effects_records_them_and_sweeps_the_channel_rule_only_
     run("scripts/pareto.py", *sweep, "--out", str(tmp_path / "air"), "--channel", "shared", "--rate-mbps", "1")
     air = list(csv.DictReader((tmp_path / "air" / "rate_1" / "results.csv").open()))
     assert {r["policy"] for r in air} == {"fixed_gate", "channel_where2comm"}
+
+
+def test_an_unreachable_ray_address_is_a_quick_named_error():
+    # issue 23: --ray 127.0.0.1:1 hung on Ray's own connect retries
+    import time
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from task_runner import check_reachable
+
+    t0 = time.perf_counter()
+    with pytest.raises(SystemExit, match="--ray 127.0.0.1:1: no Ray cluster answers there"):
+        check_reachable("127.0.0.1:1", timeout_s=2.0)
+    assert time.perf_counter() - t0 < 10
+    check_reachable("auto")  # left to Ray
