@@ -4,15 +4,22 @@ checking every invariant after every step.
 
 For each preset x mode (replay, live) x budget, episodes run with one action kind each
 (valid kinds step; invalid kinds must raise ``ActionError`` and change nothing, the env
-then steps a valid action whose result must equal an untouched twin's). Invariants:
+then steps a valid action whose result must equal an untouched twin's), and with one medium
+and link of :data:`LINKS` each (shared channels from 0.01 to 27 Mbps, multicast on and off,
+both schedulers, packet loss up to 0.99, latency up to 5 frames, pose noise, the team
+reward, option credit). A share of the steps (``--batched``) runs the vector env and the
+native torchrl env over the same grid. Invariants:
 
 - observations lie in their spaces; rewards and every info value are finite;
 - ``ap``, ``ap_local`` in [0, 1]; ``bytes = bytes_inter + bytes_late <= bytes_requested``,
   ``bytes <= budget`` when one is set; ``comm_log2`` is log2(bytes) (0 for none);
 - ``reward = reward_ap + reward_baseline + reward_bytes``;
+- ``bytes + bytes_lost <= budget`` (the budget bounds what is sent, lost or not);
+- shared channel, per scene: air bytes <= capacity, ``channel_load`` = air / capacity, and the
+  air bytes <= the bytes received + lost with multicast, = them without;
 - an invalid action leaves the env exactly as it was (the next valid step equals a twin's).
 
-    python scripts/fuzz.py --steps 13000          # the full figure (several minutes on 2 cores)
+    python scripts/fuzz.py --steps 100000         # the full figure (about half an hour on 2 cores)
     python scripts/fuzz.py --steps 600 --json     # a quick pass, machine-readable
 """
 
@@ -34,6 +41,26 @@ import hydracollab_env as hc
 VALID_KINDS = ("nothing", "everything", "random", "all_late", "all_inter", "bool_arrays", "nested_lists")
 INVALID_KINDS = ("out_of_range", "wrong_shape", "float_values", "missing_key")
 BUDGETS = (None, 0.0, 256.0, 1e4, 1e5, 1e6)
+SHARED = {"mode": "shared"}
+LINKS = (  # (name, config overrides): the media and link effects the grid cycles through
+    ("exact", {}),
+    ("shared 0.01 Mbps", {"channel": {**SHARED, "rate_mbps": 0.01}}),
+    ("shared 0.5 Mbps unicast fair",
+     {"channel": {**SHARED, "rate_mbps": 0.5, "multicast": False, "scheduler": "fair"}}),
+    ("shared 3 Mbps fair", {"channel": {**SHARED, "rate_mbps": 3.0, "scheduler": "fair"}}),
+    ("shared 27 Mbps unicast", {"channel": {**SHARED, "rate_mbps": 27.0, "multicast": False}}),
+    ("loss 0.99", {"channel": {"loss": 0.99}}),
+    ("latency 5", {"channel": {"latency_frames": 5}}),
+    ("pose 0.2 m / 0.2 deg", {"channel": {"pose_noise_m": 0.2, "pose_noise_deg": 0.2}}),
+    ("shared 6 Mbps team", {"channel": {**SHARED, "rate_mbps": 6.0}, "reward": {"team": True}}),
+    ("option credit", {"reward": {"option_credit": True}}),
+    ("shared 1 Mbps option credit team",
+     {"channel": {**SHARED, "rate_mbps": 1.0}, "reward": {"option_credit": True, "team": True}}),
+    ("shared 2 Mbps loss 0.5 latency 2 pose", {"channel": {**SHARED, "rate_mbps": 2.0, "loss": 0.5, "latency_frames": 2,
+                                                           "pose_noise_m": 0.2, "pose_noise_deg": 0.2}}),
+    ("independent loss 0.5 latency 3 pose", {"channel": {"loss": 0.5, "latency_frames": 3, "pose_noise_m": 0.4}}),
+)  # fmt: skip
+ENV_CACHE = 24  # env pairs kept alive (the grid has more cells than memory wants envs)
 
 
 def valid_action(env, agent: str, kind: str, rng) -> dict:
@@ -69,14 +96,42 @@ def invalid_action(env, agent: str, kind: str, rng) -> dict:
     return act
 
 
+def scene_violations(config, infos: list) -> list:
+    """The channel invariants one scene's step broke: `infos` the scene's per-agent info dicts."""
+    out = []
+    budget = config.comm.budget_bytes
+    for k, info in enumerate(infos):
+        lost = info.get("bytes_lost", 0.0)
+        if budget is not None and info["bytes"] + lost > budget + 1e-6:
+            out.append(f"agent {k}: {info['bytes']} received + {lost} lost over the budget {budget}")
+    ch = config.channel
+    if ch.mode != "shared":
+        return out
+    air = sum(float(i["air_bytes"]) for i in infos)
+    got = sum(float(i["bytes"]) + float(i.get("bytes_lost", 0.0)) for i in infos)
+    if air > ch.capacity_bytes * (1 + 1e-9) + 1e-6:
+        out.append(f"air bytes {air} over the capacity {ch.capacity_bytes}")
+    if any(abs(float(i["channel_load"]) - air / ch.capacity_bytes) > 1e-6 for i in infos):
+        out.append(f"channel_load is not air / capacity ({air} / {ch.capacity_bytes})")
+    if ch.multicast and air > got + 1e-6:
+        out.append(f"multicast air bytes {air} above the bytes received + lost {got}")
+    if not ch.multicast and abs(air - got) > 1e-6 * max(1.0, got):
+        out.append(f"unicast air bytes {air} differ from the bytes received + lost {got}")
+    return out
+
+
+def finite(v) -> bool:
+    return bool(np.isfinite(np.asarray(v, dtype=np.float64)).all())
+
+
 def violations(env, obs: dict, rewards: dict, infos: dict) -> list:
     """The invariants a step broke (empty when all hold)."""
-    out = []
+    out = scene_violations(env.config, [infos[a] for a in infos])
     budget = env.config.comm.budget_bytes
     for agent, info in infos.items():
         if not env.observation_space(agent).contains(obs[agent]):
             out.append(f"{agent}: observation outside its space")
-        if not all(math.isfinite(v) for v in info.values()) or not math.isfinite(rewards[agent]):
+        if not all(finite(v) for v in info.values()) or not math.isfinite(rewards[agent]):
             out.append(f"{agent}: non-finite reward or info")
         if not (0 <= info["ap"] <= 1 and 0 <= info["ap_local"] <= 1):
             out.append(f"{agent}: AP outside [0, 1]")
@@ -99,29 +154,49 @@ def same_step(a: tuple, b: tuple) -> bool:
     (oa, ra, _, _, ia), (ob, rb, _, _, ib) = a, b
     return (
         ra == rb
-        and ia == ib
+        and set(ia) == set(ib)
+        and all(set(ia[g]) == set(ib[g]) and all(np.array_equal(ia[g][k], ib[g][k]) for k in ia[g]) for g in ia)
         and all(np.array_equal(oa[g][k], ob[g][k]) for g in oa for k in oa[g])
         and set(oa) == set(ob)
     )
 
 
-def run(steps: int, seed: int, presets: tuple, progress: bool = True) -> dict:
-    """Fuzz `steps` env steps in all; returns the counts and the first violations."""
+def overrides_of(mode: str, budget, link: dict) -> dict:
+    over = {"scene": {"mode": mode, "split": "test"}, "comm": {"budget_bytes": budget}}
+    for sec, vals in link.items():
+        over[sec] = {**over.get(sec, {}), **vals}
+    return over
+
+
+def run(steps: int, seed: int, presets: tuple, progress: bool = True, batched: float = 0.1) -> dict:
+    """Fuzz `steps` env steps in all (a `batched` share of them in the vector and torchrl envs);
+    returns the counts and the first violations."""
     cells = list(itertools.product(presets, ("replay", "live"), BUDGETS))
     kinds = VALID_KINDS + INVALID_KINDS
     rng = np.random.default_rng(seed)
     envs: dict = {}
-    counts = {"steps": 0, "invalid_refused": 0, "violations": 0, "by_preset": {p: 0 for p in presets}}
+    counts = {
+        "steps": 0,
+        "batched_steps": 0,
+        "invalid_refused": 0,
+        "violations": 0,
+        "by_preset": {p: 0 for p in presets},
+        "by_link": {name: 0 for name, _ in LINKS},
+    }
     found: list = []
     bar = tqdm(total=steps, desc="fuzz", unit="step", disable=not progress)
+    single_steps = steps - int(round(batched * steps))
     for n in itertools.count():
-        if counts["steps"] >= steps:
+        if counts["steps"] >= single_steps:
             break
         preset, mode, budget = cells[n % len(cells)]
-        kind = kinds[n % len(kinds)]  # 11 kinds, 36 cells: coprime, so every pair comes within 396 episodes
-        key = (preset, mode, budget)
+        kind = kinds[n % len(kinds)]  # 11 kinds, 36 cells, 13 links: coprime, so every triple comes
+        link_name, link = LINKS[n % len(LINKS)]
+        key = (preset, mode, budget, link_name)
         if key not in envs:
-            over = {"scene": {"mode": mode, "split": "test"}, "comm": {"budget_bytes": budget}}
+            if len(envs) >= ENV_CACHE:
+                envs.pop(next(iter(envs)))
+            over = overrides_of(mode, budget, link)
             envs[key] = (hc.parallel_env(preset, **over), hc.parallel_env(preset, **over))
         env, twin = envs[key]
         episode, ep_seed = int(rng.integers(env.n_episodes)), int(rng.integers(2**31))
@@ -152,10 +227,78 @@ def run(steps: int, seed: int, presets: tuple, progress: bool = True) -> dict:
                 found += [f"{key} {kind}: {b}" for b in broken[:3]]
             counts["steps"] += 1
             counts["by_preset"][preset] += 1
+            counts["by_link"][link_name] += 1
             bar.update(1)
+    envs.clear()
+    run_batched(steps - counts["steps"], presets, rng, counts, found, bar)
     bar.close()
     counts["violation_examples"] = found[:20]
     return counts
+
+
+def run_batched(steps: int, presets: tuple, rng, counts: dict, found: list, bar) -> None:
+    """`steps` frames (all sub-envs together) of random valid actions in the vector env (B = 2, replay)
+    and the native torchrl env, over the presets, budgets and links; every scene's invariants checked."""
+    import torch
+    from torchrl.envs.utils import step_mdp
+
+    cells = list(itertools.product(presets, BUDGETS, range(len(LINKS))))
+    for n in itertools.count():
+        if steps <= 0:
+            return
+        preset, budget, li = cells[(n * 7) % len(cells)]
+        link_name, link = LINKS[li]
+        over = overrides_of("replay", budget, link)
+        if n % 2 == 0:
+            venv = hc.vector_env(preset, num_envs=2, **over)
+            venv.reset(seed=int(rng.integers(2**31)))
+            for _ in range(6):
+                if steps <= 0:
+                    break
+                _, rewards, _, _, infos = venv.step(venv.action_space.sample())
+                problems = [] if finite(rewards) else ["non-finite rewards"]
+                for b in range(venv.num_envs):
+                    scene = [
+                        {k: v[b, a] for k, v in infos.items() if not k.startswith("_")} for a in range(venv.n_agents)
+                    ]
+                    problems += [f"env {b}: {p}" for p in scene_violations(venv.config, scene)]
+                    problems += [f"env {b}: non-finite info" for i in scene if not all(finite(v) for v in i.values())]
+                    terms = [i["reward_ap"] + i["reward_baseline"] + i["reward_bytes"] for i in scene]
+                    if not np.allclose(rewards[b], terms, atol=1e-9):
+                        problems.append(f"env {b}: reward is not the sum of its terms")
+                record(problems, ("vector", preset, budget, link_name), counts, found, venv.num_envs, bar)
+                steps -= venv.num_envs
+        else:
+            tenv = hc.torchrl_env(preset, num_envs=2, seed=int(rng.integers(2**31)), **over)
+            td = tenv.reset()
+            spec = tenv.full_observation_spec
+            for _ in range(6):
+                if steps <= 0:
+                    break
+                td = tenv.step(td.update(tenv.full_action_spec.rand()))
+                nxt = td["next"]
+                problems = [] if spec.is_in(nxt.select(*spec.keys(True, True))) else ["observation outside its spec"]
+                if not torch.isfinite(nxt["agents", "reward"]).all():
+                    problems.append("non-finite rewards")
+                info = nxt["agents", "info"]
+                for b in range(2):
+                    scene = [{k: info[k][b, a].numpy() for k in info.keys()} for a in range(len(tenv.possible_agents))]
+                    problems += [f"env {b}: {p}" for p in scene_violations(tenv.core.config, scene)]
+                record(problems, ("torchrl", preset, budget, link_name), counts, found, 2, bar)
+                steps -= 2
+                td = step_mdp(td)
+            tenv.close()
+
+
+def record(problems: list, key: tuple, counts: dict, found: list, frames: int, bar) -> None:
+    if problems:
+        counts["violations"] += len(problems)
+        found += [f"{key}: {p}" for p in problems[:3]]
+    counts["steps"] += frames
+    counts["batched_steps"] += frames
+    counts["by_preset"][key[1]] += frames
+    counts["by_link"][key[3]] += frames
+    bar.update(frames)
 
 
 def main(argv=None) -> int:
@@ -164,18 +307,22 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the episode draws and the actions")
     ap.add_argument("--presets", default="v2xr,v2x_radar,uav", help="comma-separated presets")
     ap.add_argument("--json", action="store_true", help="print the counts as JSON")
+    ap.add_argument("--batched", type=float, default=0.1, help="share of the steps in the vector and torchrl envs")
     args = ap.parse_args(argv)
+    if not 0 <= args.batched <= 1:
+        ap.error(f"--batched: expected a share in [0, 1], got {args.batched}")
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # highway-env / gymnasium chatter
-        res = run(args.steps, args.seed, tuple(args.presets.split(",")))
+        res = run(args.steps, args.seed, tuple(args.presets.split(",")), batched=args.batched)
     res["seconds"] = round(time.perf_counter() - t0, 1)
     if args.json:
         print(json.dumps(res, indent=1))
     else:
         print(
-            f"{res['steps']} steps ({res['by_preset']}), {res['invalid_refused']} invalid actions refused, "
-            f"{res['violations']} violations, {res['seconds']} s"
+            f"{res['steps']} steps ({res['by_preset']}; {res['batched_steps']} in the vector and torchrl envs), "
+            f"{res['invalid_refused']} invalid actions refused, {res['violations']} violations, {res['seconds']} s\n"
+            f"   per link: {res['by_link']}"
         )
         for line in res["violation_examples"]:
             print("  ", line)

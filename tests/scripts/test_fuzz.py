@@ -36,5 +36,23 @@ def test_the_invariant_checker_flags_a_doctored_step(fuzz, small_overrides):
 @pytest.mark.slow
 def test_a_short_fuzz_over_presets_modes_budgets_and_action_kinds_breaks_nothing(fuzz):
     res = fuzz.run(400, seed=1, presets=("v2xr", "v2x_radar", "uav"), progress=False)
-    assert res["steps"] == 400 and res["invalid_refused"] > 50
+    assert 400 <= res["steps"] <= 410 and res["invalid_refused"] > 40 and res["batched_steps"] >= 30
+    assert all(n > 0 for n in res["by_link"].values()), res["by_link"]  # every medium and link effect ran
     assert res["violations"] == 0, res["violation_examples"]
+
+
+def test_the_channel_invariants_flag_a_doctored_scene(fuzz):
+    # issue 23: the fuzzer never set the channel or a link effect; its scene checks must be able to fail
+    cfg = hc.make_config("v2xr", channel={"mode": "shared", "rate_mbps": 0.1, "multicast": False})
+    cap = cfg.channel.capacity_bytes
+    ok = [{"bytes": 100.0, "bytes_lost": 25.0, "air_bytes": 125.0, "channel_load": 250.0 / cap}] * 2
+    assert fuzz.scene_violations(cfg, ok) == []
+    over = [dict(i, air_bytes=cap, channel_load=2.0) for i in ok]
+    assert any("over the capacity" in v for v in fuzz.scene_violations(cfg, over))
+    assert any(
+        "differ from the bytes received" in v for v in fuzz.scene_violations(cfg, [dict(ok[0], air_bytes=0.0)] + ok[1:])
+    )
+    assert any("channel_load" in v for v in fuzz.scene_violations(cfg, [dict(i, channel_load=0.5) for i in ok]))
+    mc = hc.make_config("v2xr", channel={"mode": "shared", "rate_mbps": 0.1}, comm={"budget_bytes": 110.0})
+    assert any("over the budget" in v for v in fuzz.scene_violations(mc, ok))  # 100 received + 25 lost > 110
+    assert any("multicast air bytes" in v for v in fuzz.scene_violations(mc, [dict(i, air_bytes=200.0) for i in ok]))
