@@ -30,6 +30,7 @@ def test_every_preset_ships_a_gate_that_loads_and_records_how_it_was_made(preset
         assert meta["scenario"] == preset and meta["command"].startswith("python scripts/train.py")
         assert "seed" in meta and "test" in meta
         assert ckpt.resolve(name.replace(".pt", ".json")).is_file()
+        assert ckpt.sidecar(name)["weights_sha256"] == ckpt.weights_digest(model.state_dict())  # checked on load
 
 
 @pytest.mark.parametrize("preset", PRESETS)
