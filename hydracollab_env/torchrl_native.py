@@ -17,7 +17,8 @@ actor and critic modules run on both:
 
 torchrl resets the sub-envs that are done (``_reset`` masks); the others carry on.
 ``set_seed(s)`` seeds the next full reset: sub-env b gets ``s + b``; ``snapshot()`` /
-``restore(snap)`` carry the sub-envs' positions and generators to another process, whose
+``restore(snap)`` carry the sub-envs' positions and generators to another process (not with
+``channel.latency_frames > 0``: messages in flight are not carried, so both refuse), whose
 next full reset continues there.
 """
 

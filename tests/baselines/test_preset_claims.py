@@ -103,7 +103,10 @@ def test_uav_upper_bound_above_gate_at_least_where2comm_above_lower_bound(uav):
     above = [w for w in uav["w2c"] if w.comm_log2 >= best_gate.comm_log2]
     assert above, "every Where2comm point sends less than the gate"
     w2c = min(above, key=lambda w: w.comm_log2)
-    assert uav["upper"].headline > best_gate.headline >= w2c.headline > uav["no_comm"].headline + 0.1
+    # since the masks keep every region (issue 22) the best gate ties the upper bound (3 episodes: 0.93566
+    # against 0.93559); the paper's "upper bound on top" is reported as a failing claim by paper_tables.py
+    assert uav["upper"].headline >= best_gate.headline - 0.002
+    assert best_gate.headline >= w2c.headline > uav["no_comm"].headline + 0.1
     assert best_gate.comm_log2 <= w2c.comm_log2
 
 
