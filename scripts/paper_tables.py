@@ -150,10 +150,10 @@ def jobs_of(presets: list, quick: bool) -> list:
             + [("type_oracle", {"gamma": 1.0, "threshold": lam})]
         )
         jobs += [Job("gate_type", pre, "-", n, p) for n, p in gate_types]
-        for lam in lambdas:
-            jobs.append(Job("lambda", pre, "-", "hydracollab_rule", rule(pre, lam)))
-            jobs.append(Job("lambda", pre, "-", "where2comm", {"threshold": lam}))
-            jobs += [Job("lambda", pre, "-", n, {**p, "threshold": lam}) for n, p in gates[:1]]
+        for swept in lambdas:  # not `lam`: the conditions jobs below run at the gate's lambda
+            jobs.append(Job("lambda", pre, "-", "hydracollab_rule", rule(pre, swept)))
+            jobs.append(Job("lambda", pre, "-", "where2comm", {"threshold": swept}))
+            jobs += [Job("lambda", pre, "-", n, {**p, "threshold": swept}) for n, p in gates[:1]]
         if pre in HETERO_PRESETS:
             hetero = [("hydracollab_rule", rule(pre))] + ([] if quick else gates[:1])
             for name, params in hetero:
@@ -276,7 +276,7 @@ def option_gains(envs: Envs, preset: str, calibration: str, episodes: int) -> di
     )
     u = env.unwrapped
     types = list(u.config.feature_types)
-    fused = max(types, key=lambda t: len(t.split("+")))
+    fused = fused_type(types)
     policy = baselines.make_for(env, "fixed_gate", type=fused, cells="adaptive", threshold=lam)
     gains: dict = {}
     for k in range(min(episodes, env.n_episodes)):
@@ -474,13 +474,18 @@ def weather_table(rows: list, preset: str) -> list:
     return out + [""]
 
 
+def fused_type(types: list) -> str:
+    """The feature type fusing the most sensors (lidar+radar; the first camera on uav)."""
+    return max(types, key=lambda t: len(t.split("+")))
+
+
 def conditions_table(rows: list, preset: str) -> list:
     """Fixed lidar, radar and lidar+radar on the same (adaptive-mask) cells per weather and lidar
     condition, under both calibrations of the fusion; the margin of the best single sensor over the fused."""
     if not rows:
         return []
     types = list(make_config(preset).feature_types)
-    fused = max(types, key=lambda t: len(t.split("+")))
+    fused = fused_type(types)
     out = [
         f"### Conditions: {preset} fixed gates on the adaptive masks, one weather and one lidar condition at a time",
         "",
@@ -508,7 +513,7 @@ def option_gain_table(gains: dict, preset: str) -> list:
     if not gains:
         return []
     types = list(make_config(preset).feature_types)
-    fused = max(types, key=lambda t: len(t.split("+")))
+    fused = fused_type(types)
     out = [
         f"### Per decision: {preset} gain of each type from one peer slot (frame AP@0.7 with it minus without it)",
         "",
@@ -658,7 +663,7 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         ))  # fmt: skip
     cond = [r for r in rows if r["table"] == "conditions" and r["setting"].startswith("trained ")]
     if cond:
-        fused = max(types, key=lambda t: len(t.split("+")))
+        fused = fused_type(types)
         margins = []
         for setting in dict.fromkeys(r["setting"] for r in cond):
             cells = {_param(r)["type"]: float(r["headline"]) for r in cond if r["setting"] == setting}
@@ -673,7 +678,7 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         ))  # fmt: skip
     trained = (gains or {}).get("trained")
     if trained:
-        fused = max(types, key=lambda t: len(t.split("+")))
+        fused = fused_type(types)
         f = types.index(fused)
         top_context = max(
             (

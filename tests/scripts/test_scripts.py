@@ -205,3 +205,15 @@ def test_an_unreachable_ray_address_is_a_quick_named_error():
         check_reachable("127.0.0.1:1", timeout_s=2.0)
     assert time.perf_counter() - t0 < 10
     check_reachable("auto")  # left to Ray
+
+
+def test_regression_every_table_v_gate_type_and_conditions_job_runs_at_the_gates_lambda():
+    # the conditions jobs once took the last swept lambda (0.8) from a loop variable of the same name
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from paper_tables import gate_lambda, jobs_of
+
+    for quick in (True, False):
+        for job in jobs_of(["v2xr", "v2x_radar"], quick):
+            if job.table in ("ablation", "gate_type", "conditions") and "threshold" in job.params:
+                assert job.params["threshold"] == gate_lambda(job.preset), job
+    assert any(j.table == "conditions" for j in jobs_of(["v2xr"], True))
