@@ -4,15 +4,36 @@
 The registry names each policy by an entry point ``"module:Class"`` and imports the
 module when the policy is first asked for (the gymnasium / highway-env style), so
 this package never imports ``agents``: the learned gate is one entry like any other.
-``register(name, "module:Class")`` adds a policy of your own.
+``register(name, "module:Class")`` adds a policy of your own; every script also takes
+``module:Class`` itself as a policy name (the module imported from the current folder or
+the path), and an installed package that declares an entry point in the group
+``hydracollab.policies`` (``[project.entry-points."hydracollab.policies"]``) is found
+without a ``register`` call. An unknown or mistyped name is an :class:`UnknownPolicyError`
+naming the closest registered names.
 """
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import inspect
+import os
+import sys
+import warnings
+from importlib import metadata
 
 from .protocol import Policy
+
+PLUGIN_GROUP = "hydracollab.policies"  # entry-point group of installed policy plug-ins
+
+
+class UnknownPolicyError(KeyError, ValueError):
+    """A policy name that is neither registered, installed as a plug-in, nor an importable
+    ``module:Class``; its message names the closest registered names."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
 
 ENTRY_POINTS: dict[str, str] = {
     "channel_where2comm": "baselines.channel_where2comm:ChannelWhere2comm",
@@ -48,18 +69,64 @@ def register(name: str, entry_point: str | type) -> None:
         _LOADED[name] = entry_point
 
 
+_PLUGINS_LOADED = False
+
+
+def load_plugins() -> None:
+    """Register every installed entry point of :data:`PLUGIN_GROUP` once (nothing is imported yet);
+    a plug-in whose name is taken by another policy is skipped with a warning."""
+    global _PLUGINS_LOADED
+    if _PLUGINS_LOADED:
+        return
+    _PLUGINS_LOADED = True
+    for ep in metadata.entry_points(group=PLUGIN_GROUP):
+        try:
+            register(ep.name, ep.value)
+        except ValueError as exc:
+            warnings.warn(f"policy plug-in {ep.name!r} ({ep.value}) skipped: {exc}", stacklevel=2)
+
+
 def available() -> list[str]:
-    """Every registered policy name (nothing is imported)."""
+    """Every registered policy name, installed plug-ins included (nothing is imported)."""
+    load_plugins()
     return sorted(set(ENTRY_POINTS) | set(_LOADED))
 
 
+def resolve(name: str) -> str:
+    """The registry name of `name`: a registered name or plug-in as it is, or a ``"module:Class"``
+    (imported now, from the current folder or the path) registered under itself. Anything else is
+    an :class:`UnknownPolicyError` naming the closest registered names."""
+    if name in available():
+        return name
+    if isinstance(name, str) and name.count(":") == 1 and all(name.split(":")):
+        module, attr = name.split(":")
+        if os.getcwd() not in sys.path:  # a user's module beside them, as `python -m` would find it
+            sys.path.insert(0, os.getcwd())
+        try:
+            cls = getattr(importlib.import_module(module), attr)
+        except ImportError as exc:
+            raise UnknownPolicyError(f"policy {name!r}: cannot import module {module!r} ({exc})") from None
+        except AttributeError:
+            raise UnknownPolicyError(f"policy {name!r}: module {module!r} has no {attr!r}") from None
+        if not isinstance(cls, type):
+            raise UnknownPolicyError(f"policy {name!r}: {attr!r} is not a class")
+        register(name, name)
+        return name
+    close = difflib.get_close_matches(str(name), available(), n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    raise UnknownPolicyError(
+        f"unknown policy {name!r}{hint} Registered: {available()}; or give 'module:Class' of your own"
+    )
+
+
 def policy_class(name: str) -> type:
-    """The class registered under `name`; an unknown name is an error listing the known ones."""
+    """The class of policy `name` (see :func:`resolve`); an unknown name is an :class:`UnknownPolicyError`."""
+    name = resolve(name)
     if name in _LOADED:
         return _LOADED[name]
-    if name not in ENTRY_POINTS:
-        raise KeyError(f"unknown policy {name!r}; available: {available()}")
     module, attr = ENTRY_POINTS[name].split(":")
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
     cls = getattr(importlib.import_module(module), attr)
     if "name" not in vars(cls):
         cls.name = name
@@ -122,4 +189,17 @@ def parse_params(items: list) -> dict:
     return out
 
 
-__all__ = ["ENTRY_POINTS", "Policy", "available", "make", "make_for", "parse_params", "policy_class", "register"]
+__all__ = [
+    "ENTRY_POINTS",
+    "PLUGIN_GROUP",
+    "Policy",
+    "UnknownPolicyError",
+    "available",
+    "load_plugins",
+    "make",
+    "make_for",
+    "parse_params",
+    "policy_class",
+    "register",
+    "resolve",
+]

@@ -1,7 +1,11 @@
 """The one interface every policy implements, learned or not, and its action helpers.
 
 A policy sees observations only (the env's observation dicts, see
-``hydracollab_env.env``); a privileged policy says so in its name and docs.
+``hydracollab_env.env``); a privileged policy says so in its name and docs and sets
+``privileged = True`` (it then gets ``env=`` and is drawn apart, off the deployable front).
+The README's "Your own policy" documents the protocol in full: ``reset``, ``act``, the
+optional batched ``act_batch`` and ``pareto_points``, the observation keys and the action
+layout.
 """
 
 from __future__ import annotations

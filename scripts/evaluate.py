@@ -3,6 +3,7 @@
 
     python scripts/evaluate.py --policy where2comm --param threshold=0.3
     python scripts/evaluate.py --policy fixed_gate --param type=radar --episodes 4 --json
+    python scripts/evaluate.py --policy mypol:AskNearest        # your own class, from ./mypol.py
 
 Prints AP@0.3/0.5/0.7 (dataset-level, all agents' frames pooled), bytes per
 receiver per frame (mean), Comm (log2), the selection rate of each feature type
@@ -21,13 +22,19 @@ from hydracollab_env.evaluation import evaluate
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--policy", required=True, help=f"one of {baselines.available()}")
+    ap.add_argument(
+        "--policy", required=True, help=f"one of {baselines.available()}, or module:Class of your own policy"
+    )
     ap.add_argument("--param", action="append", default=[], metavar="K=V", help="policy parameter (repeatable)")
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
     ap.add_argument("--episodes", type=int, default=None, help="episodes to evaluate (default: the whole split)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
+    try:  # before any work: a mistyped name is an error naming the closest registered ones
+        args.policy = baselines.resolve(args.policy)
+    except baselines.UnknownPolicyError as exc:
+        ap.error(str(exc))
     env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": args.split})
     params = baselines.parse_params(args.param)
     policy = baselines.make_for(env, args.policy, **params)

@@ -97,10 +97,24 @@ def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = 
         cls = baselines.policy_class(name)
         if getattr(cls, "shared_channel_only", False) and not shared:
             continue
+        if not hasattr(cls, "pareto_points"):  # a user's policy without a sweep of its own: one point
+            points.append((name, {}))
+            continue
         extra = {"shared": shared} if "shared" in inspect.signature(cls.pareto_points).parameters else {}
         for params in cls.pareto_points(feature_types, quick, scenario=scenario, **extra):
             points.append((name, params))
     return points
+
+
+def chosen_policies(arg: str | None) -> list | None:
+    """The ``--policies`` names resolved before any work (registered, plug-ins or ``module:Class``);
+    a mistyped name is a SystemExit naming the closest registered ones."""
+    if not arg:
+        return None
+    try:
+        return [baselines.resolve(n.strip()) for n in arg.split(",") if n.strip()]
+    except baselines.UnknownPolicyError as exc:
+        raise SystemExit(f"--policies: {exc}") from None
 
 
 def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -275,7 +289,9 @@ def main() -> None:
     )
     ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's)")
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")
-    ap.add_argument("--policies", default=None, help="comma-separated subset of policies")
+    ap.add_argument(
+        "--policies", default=None, help="comma-separated policies: registered names, plug-ins or module:Class"
+    )
     ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the points on Ray: {RAY_HELP}")
     ap.add_argument(
         "--channel",
@@ -297,6 +313,7 @@ def main() -> None:
     ap.add_argument("--pose-noise-m", type=float, default=0.0, help="std of each sender's x, y pose error, m")
     ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
     args = ap.parse_args()
+    chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
     out = Path(args.out)
     effects = link_effects(args)
     if args.channel == "independent":
@@ -359,8 +376,10 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     cols = columns(ft, metric) + (["air_bytes_per_frame"] if shared else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
-    only = args.policies.split(",") if args.policies else None
+    only = chosen_policies(args.policies)
     points = sweep(ft, args.quick, only, args.scenario, shared=shared)
+    if not points:
+        raise SystemExit(f"--policies {args.policies}: no point to evaluate on this medium (shared: {shared})")
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}
     done = {(r["policy"], r["param"]) for r in rows}
     base = {"scenario": args.scenario, "split": args.split, "episodes": n_eps, "channel": channel}

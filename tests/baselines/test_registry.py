@@ -49,3 +49,114 @@ def test_register_adds_a_users_policy_by_class_or_entry_point_and_refuses_a_take
         baselines._LOADED.pop("test_my_rule", None)
         baselines.ENTRY_POINTS.pop("test_silent", None)
         baselines._LOADED.pop("test_silent", None)
+
+
+# --- bring your own policy (issue 26): module:Class in every script, plug-ins by entry point
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
+TINY = ["--max-cycles", "4", "--bank-episodes", "2", "--episodes", "1"]
+USER_POLICY = """
+import numpy as np
+from baselines.protocol import action
+
+
+class AskLidar:
+    name = "ask_lidar"
+
+    def __init__(self, feature_types=("lidar", "radar", "lidar+radar")):
+        self.lidar = tuple(feature_types).index("lidar")
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, observations):
+        out = {}
+        for agent, obs in observations.items():
+            p, t, h, w = obs["peers"].shape
+            request = np.zeros((p, t), bool)
+            request[:, self.lidar] = True
+            out[agent] = action(request, np.ones((p, h, w), np.int64), obs["peer_mask"])
+        return out
+"""
+
+
+def script(cwd, *args):
+    env = dict(__import__("os").environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_a_mistyped_policy_is_an_error_naming_the_closest_before_any_work(tmp_path):
+    with pytest.raises(baselines.UnknownPolicyError, match="did you mean 'where2comm'"):
+        baselines.resolve("where2com")
+    with pytest.raises(KeyError):  # what callers of policy_class caught before
+        baselines.policy_class("where2com")
+    out = tmp_path / "p"
+    bad = script(tmp_path, str(ROOT / "scripts/pareto.py"), "--quick", "--policies", "where2com", "--out", str(out))
+    assert bad.returncode != 0 and "did you mean 'where2comm'" in bad.stderr and "wrote" not in bad.stdout
+    assert not out.exists()  # nothing written, not even run.json
+    ev = script(tmp_path, str(ROOT / "scripts/evaluate.py"), "--policy", "no_sucH_policy")
+    assert ev.returncode != 0 and "unknown policy 'no_sucH_policy'" in ev.stderr and "Traceback" not in ev.stderr
+    missing = script(tmp_path, str(ROOT / "scripts/evaluate.py"), "--policy", "nomodule:Nope")
+    assert missing.returncode != 0 and "cannot import module 'nomodule'" in missing.stderr
+
+
+@pytest.mark.slow
+def test_a_users_module_class_runs_in_evaluate_and_gets_its_own_row_in_pareto(tmp_path):
+    (tmp_path / "mypol.py").write_text(USER_POLICY)
+    ev = script(tmp_path, str(ROOT / "scripts/evaluate.py"), "--policy", "mypol:AskLidar", "--json", "--episodes", "1")
+    assert ev.returncode == 0, ev.stderr[-2000:]
+    res = __import__("json").loads(ev.stdout.strip().splitlines()[-1])
+    assert res["selection"]["lidar"] == 1.0 and 0 < res["ap@0.7"] <= 1 and res["bytes_per_frame"] > 0
+    out = tmp_path / "p"
+    pa = script(tmp_path, str(ROOT / "scripts/pareto.py"), "--quick", "--policies", "no_comm,mypol:AskLidar",
+                "--out", str(out), *TINY)  # fmt: skip
+    assert pa.returncode == 0, pa.stderr[-2000:]
+    rows = list(__import__("csv").DictReader((out / "results.csv").open()))
+    assert [(r["policy"], r["param"]) for r in rows] == [("mypol:AskLidar", "-"), ("no_comm", "-")]
+    assert "| mypol:AskLidar | - |" in (out / "tables.md").read_text() and (out / "pareto.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_an_installed_plugin_is_found_by_its_entry_point_without_a_register_call(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "hc_plugin_demo").mkdir(parents=True)
+    (pkg / "hc_plugin_demo" / "__init__.py").write_text(USER_POLICY)
+    (pkg / "pyproject.toml").write_text(
+        '[build-system]\nrequires = ["setuptools>=64"]\nbuild-backend = "setuptools.build_meta"\n'
+        '[project]\nname = "hc-plugin-demo"\nversion = "0.1"\n'
+        '[project.entry-points."hydracollab.policies"]\nask_lidar_plugin = "hc_plugin_demo:AskLidar"\n'
+    )
+    site = tmp_path / "site"
+    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--target", str(site)]
+    subprocess.run([*pip, str(pkg)], check=True, capture_output=True, timeout=300)
+    code = (
+        "import baselines, hydracollab_env as hc; assert 'ask_lidar_plugin' in baselines.available(); "
+        "env = hc.parallel_env('v2xr', scene={'split': 'test', 'bank_episodes': {'train': 2, 'test': 2}}, "
+        "episode={'max_cycles': 3}); obs, _ = env.reset(seed=0); "
+        "act = baselines.make_for(env, 'ask_lidar_plugin').act(obs); "
+        "assert all(env.action_space(a).contains(act[a]) for a in env.agents); print('ok')"
+    )
+    env = dict(__import__("os").environ, PYTHONPATH=str(site))
+    run = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert run.returncode == 0 and "ok" in run.stdout, run.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_the_readmes_own_policy_example_runs_as_written(tmp_path):
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Your own policy") : text.index("## Use")]
+    code = section[section.index("```python") + len("```python") : section.index("```", section.index("```python") + 9)]
+    (tmp_path / "mypol.py").write_text(code)
+    block = section[section.index("```bash") + len("```bash") : section.rindex("```")]
+    commands = [line.split("#")[0].split() for line in block.strip().splitlines()]
+    ev, pa, grep = commands
+    assert ev[:2] == ["python", "scripts/evaluate.py"] and pa[:2] == ["python", "scripts/pareto.py"]
+    run = script(tmp_path, str(ROOT / ev[1]), *ev[2:], "--episodes", "1")
+    assert run.returncode == 0 and "mypol:AskLidar" in run.stdout, run.stderr[-2000:]
+    run = script(tmp_path, str(ROOT / pa[1]), *pa[2:], *TINY)
+    assert run.returncode == 0, run.stderr[-2000:]
+    table = (tmp_path / "out/mine/tables.md").read_text()
+    assert grep[:2] == ["grep", "AskLidar"] and "| mypol:AskLidar | - |" in table
+    assert (tmp_path / "out/mine/pareto.png").stat().st_size > 10_000
