@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import pickle
 import zipfile
 from importlib import resources
@@ -38,6 +37,11 @@ DEFAULT_GATE = "gamma_1.pt"  # each preset's default shipped gate
 
 class CheckpointError(RuntimeError):
     """A checkpoint is missing, truncated, of another format or made for other spaces."""
+
+
+def is_lambda(value) -> bool:
+    """`value` a real number (not a bool) in [0, 1]: a mask threshold lambda (NaN and inf are not)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 <= value <= 1.0
 
 
 def weights_digest(state: dict) -> str:
@@ -173,9 +177,7 @@ def load(path: str | Path, expect: dict | None = None) -> tuple[CSAGate, dict]:
     if not isinstance(meta, dict):
         raise CheckpointError(f"checkpoint {path}: meta is {type(meta).__name__}, expected a JSON object")
     threshold = meta.get("threshold", 0.3)
-    if not (
-        isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and math.isfinite(threshold)
-    ) or not (0.0 <= threshold <= 1.0):
+    if not is_lambda(threshold):
         raise CheckpointError(
             f"checkpoint {path}: meta threshold = {threshold!r}, expected the masks' lambda in [0, 1]"
         )

@@ -26,7 +26,7 @@ import torch
 from baselines.fixed_gate import check_cells, gate_regions
 from baselines.protocol import action
 
-from .checkpoint import CheckpointError, default_gate, load, shipped_gates
+from .checkpoint import CheckpointError, default_gate, is_lambda, load, shipped_gates
 from .csa_gate import CSAGate, top_k_choice
 
 GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkpoint must share with its env
@@ -88,7 +88,7 @@ class CSAGatePolicy:
             self.threshold = float(threshold)
         except (TypeError, ValueError):
             self.threshold = float("nan")
-        if not 0.0 <= self.threshold <= 1.0:  # NaN fails too
+        if not is_lambda(self.threshold):
             raise ValueError(f"csa_gate threshold: expected the masks' lambda in [0, 1], got {threshold!r}")
         self.stochastic = bool(stochastic)
         self.checkpoint = checkpoint

@@ -92,6 +92,14 @@ def available() -> list[str]:
     return sorted(set(ENTRY_POINTS) | set(_LOADED))
 
 
+def _import(module: str):
+    """Import `module`, from the current folder too (a user's module beside them, as ``python -m``
+    would find it)."""
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    return importlib.import_module(module)
+
+
 def resolve(name: str) -> str:
     """The registry name of `name`: a registered name or plug-in as it is, or a ``"module:Class"``
     (imported now, from the current folder or the path) registered under itself. Anything else is
@@ -100,10 +108,8 @@ def resolve(name: str) -> str:
         return name
     if isinstance(name, str) and name.count(":") == 1 and all(name.split(":")):
         module, attr = name.split(":")
-        if os.getcwd() not in sys.path:  # a user's module beside them, as `python -m` would find it
-            sys.path.insert(0, os.getcwd())
         try:
-            cls = getattr(importlib.import_module(module), attr)
+            cls = getattr(_import(module), attr)
         except ImportError as exc:
             raise UnknownPolicyError(f"policy {name!r}: cannot import module {module!r} ({exc})") from None
         except AttributeError:
@@ -125,9 +131,7 @@ def policy_class(name: str) -> type:
     if name in _LOADED:
         return _LOADED[name]
     module, attr = ENTRY_POINTS[name].split(":")
-    if os.getcwd() not in sys.path:
-        sys.path.insert(0, os.getcwd())
-    cls = getattr(importlib.import_module(module), attr)
+    cls = getattr(_import(module), attr)
     if "name" not in vars(cls):
         cls.name = name
     _LOADED[name] = cls

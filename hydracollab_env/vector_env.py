@@ -199,12 +199,7 @@ class VectorEnv:
         ``channel.latency_frames > 0`` the messages in flight (feature entries and outputs of earlier
         frames, made from earlier actions) would not be carried, so a restore could not continue
         exactly: the snapshot is refused."""
-        if self.config.channel.latency_frames > 0:
-            raise ValueError(
-                f"vector_env snapshot: channel.latency_frames = {self.config.channel.latency_frames} keeps "
-                "messages in flight that a snapshot cannot carry (a restore would not continue exactly); "
-                "snapshots need latency_frames = 0"
-            )
+        self._refuse_with_latency("snapshot")
         return {
             "episodes": [int(s.episode) for s in self.states],
             "frames": [int(s.frame.index) for s in self.states],
@@ -216,11 +211,7 @@ class VectorEnv:
     def restore(self, snap: dict) -> dict:
         """Put every sub-env where `snap` (:meth:`snapshot`) says -> the observations there, as reset gives
         (refused with latency, as :meth:`snapshot` is)."""
-        if self.config.channel.latency_frames > 0:
-            raise ValueError(
-                f"vector_env restore: channel.latency_frames = {self.config.channel.latency_frames}: the "
-                "messages in flight cannot be restored; snapshots need latency_frames = 0"
-            )
+        self._refuse_with_latency("restore")
         if len(snap["episodes"]) != self.num_envs:
             raise ValueError(
                 f"vector_env restore: a snapshot of {len(snap['episodes'])} sub-envs, this has {self.num_envs}"
@@ -238,6 +229,15 @@ class VectorEnv:
 
     def close(self) -> None:
         pass
+
+    def _refuse_with_latency(self, what: str) -> None:
+        """A ValueError for a snapshot / restore while messages are in flight (``latency_frames > 0``)."""
+        k = self.config.channel.latency_frames
+        if k > 0:
+            raise ValueError(
+                f"vector_env {what}: channel.latency_frames = {k} keeps messages in flight that a snapshot "
+                "cannot carry (a restore would not continue exactly); snapshots need latency_frames = 0"
+            )
 
     # -- internals ----------------------------------------------------------
     def _peer_buffer(self) -> np.ndarray:

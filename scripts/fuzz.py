@@ -11,15 +11,15 @@ reward, option credit). A share of the steps (``--batched``) runs the vector env
 native torchrl env over the same grid. Invariants:
 
 - observations lie in their spaces; rewards and every info value are finite;
-- ``ap``, ``ap_local`` in [0, 1]; ``bytes = bytes_inter + bytes_late <= bytes_requested``,
-  ``bytes <= budget`` when one is set; ``comm_log2`` is log2(bytes) (0 for none);
+- ``ap``, ``ap_local`` in [0, 1]; ``bytes = bytes_inter + bytes_late <= bytes_requested``;
+  ``comm_log2`` is log2(bytes) (0 for none);
 - ``reward = reward_ap + reward_baseline + reward_bytes``;
 - ``bytes + bytes_lost <= budget`` (the budget bounds what is sent, lost or not);
 - shared channel, per scene: air bytes <= capacity, ``channel_load`` = air / capacity, and the
   air bytes <= the bytes received + lost with multicast, = them without;
 - an invalid action leaves the env exactly as it was (the next valid step equals a twin's).
 
-    python scripts/fuzz.py --steps 100000         # the full figure (about half an hour on 2 cores)
+    python scripts/fuzz.py --steps 40000          # ~20 steps/s on this 2-core machine: about half an hour
     python scripts/fuzz.py --steps 600 --json     # a quick pass, machine-readable
 """
 
@@ -96,14 +96,16 @@ def invalid_action(env, agent: str, kind: str, rng) -> dict:
     return act
 
 
-def scene_violations(config, infos: list) -> list:
-    """The channel invariants one scene's step broke: `infos` the scene's per-agent info dicts."""
+def scene_violations(config, infos: list, names: list | None = None) -> list:
+    """The budget and channel invariants one scene's step broke: `infos` the scene's per-agent info
+    dicts (`names` label them; default ``agent k``)."""
     out = []
     budget = config.comm.budget_bytes
     for k, info in enumerate(infos):
         lost = info.get("bytes_lost", 0.0)
         if budget is not None and info["bytes"] + lost > budget + 1e-6:
-            out.append(f"agent {k}: {info['bytes']} received + {lost} lost over the budget {budget}")
+            who = names[k] if names else f"agent {k}"
+            out.append(f"{who}: {info['bytes']} received + {lost} lost over the budget {budget}")
     ch = config.channel
     if ch.mode != "shared":
         return out
@@ -126,8 +128,7 @@ def finite(v) -> bool:
 
 def violations(env, obs: dict, rewards: dict, infos: dict) -> list:
     """The invariants a step broke (empty when all hold)."""
-    out = scene_violations(env.config, [infos[a] for a in infos])
-    budget = env.config.comm.budget_bytes
+    out = scene_violations(env.config, list(infos.values()), list(infos))
     for agent, info in infos.items():
         if not env.observation_space(agent).contains(obs[agent]):
             out.append(f"{agent}: observation outside its space")
@@ -139,8 +140,6 @@ def violations(env, obs: dict, rewards: dict, infos: dict) -> list:
             out.append(f"{agent}: bytes != inter + late")
         if info["bytes"] > info["bytes_requested"] + 1e-6:
             out.append(f"{agent}: more bytes delivered than requested")
-        if budget is not None and info["bytes"] > budget + 1e-6:
-            out.append(f"{agent}: {info['bytes']} bytes over the budget {budget}")
         want_log2 = math.log2(info["bytes"]) if info["bytes"] > 0 else 0.0
         if abs(info["comm_log2"] - want_log2) > 1e-9:
             out.append(f"{agent}: comm_log2 is not log2(bytes)")

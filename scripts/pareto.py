@@ -313,7 +313,7 @@ def main() -> None:
     ap.add_argument("--pose-noise-m", type=float, default=0.0, help="std of each sender's x, y pose error, m")
     ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
     args = ap.parse_args()
-    chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
+    args.only = chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
     out = Path(args.out)
     effects = link_effects(args)
     if args.channel == "independent":
@@ -376,8 +376,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     cols = columns(ft, metric) + (["air_bytes_per_frame"] if shared else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
-    only = chosen_policies(args.policies)
-    points = sweep(ft, args.quick, only, args.scenario, shared=shared)
+    points = sweep(ft, args.quick, args.only, args.scenario, shared=shared)
     if not points:
         raise SystemExit(f"--policies {args.policies}: no point to evaluate on this medium (shared: {shared})")
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}
