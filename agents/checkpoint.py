@@ -22,9 +22,8 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from agents.csa_gate import CSAGate, GateConfig
 from hydracollab_env.atomic import atomic_write, atomic_write_text
-
-from .csa_gate import CSAGate, GateConfig
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable

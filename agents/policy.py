@@ -3,7 +3,7 @@
 The gate picks, per live peer, ``top_k`` of {feature types, "nothing"}
 (deterministic top-k; ``stochastic=True`` samples from its softmax, the soft gate
 of training); the cells come from the adaptive-collaboration masks
-(``hydracollab_env.masks.adaptive_regions``, the same code as
+(``hydracollab_env.decision.masks.adaptive_regions``, the same code as
 ``hydracollab_rule``) at lambda = ``threshold``, by default the lambda the gate was
 trained with (its checkpoint's ``threshold``).
 
@@ -23,20 +23,19 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from agents.checkpoint import CheckpointError, default_gate, is_lambda, load, shipped_gates
+from agents.csa_gate import CSAGate, top_k_choice
 from baselines.fixed_gate import check_cells, gate_regions
-from baselines.protocol import action
-
-from .checkpoint import CheckpointError, default_gate, is_lambda, load, shipped_gates
-from .csa_gate import CSAGate, top_k_choice
+from baselines.protocol import action, available_types, own_maps, peer_maps, peer_mask, shape_of
 
 GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkpoint must share with its env
 
 
 def batch_observations(observations: dict, agents: list) -> tuple:
     """Env observation dicts of `agents` -> the gate's tensors (own, peers, peer_mask, available)."""
-    own = torch.from_numpy(np.stack([observations[a]["own"] for a in agents]))
-    peers = torch.from_numpy(np.stack([observations[a]["peers"] for a in agents]))
-    mask = torch.from_numpy(np.stack([observations[a]["peer_mask"] for a in agents]).astype(np.float32))
+    own = torch.from_numpy(np.stack([own_maps(observations[a]) for a in agents]))
+    peers = torch.from_numpy(np.stack([peer_maps(observations[a]) for a in agents]))
+    mask = torch.from_numpy(np.stack([peer_mask(observations[a]) for a in agents]).astype(np.float32))
     avail = torch.from_numpy(np.stack([observations[a]["available"] for a in agents]).astype(np.float32))
     return own, peers, mask, avail
 
@@ -45,11 +44,10 @@ def env_action(obs: dict, choice: np.ndarray, threshold: float, cells: str = "ad
     """Env actions from gate choices (..., P, T + 1) bool ("nothing" last) for one agent's
     observation or a batch of them (leading dims ``...``, no loop over samples); the cells
     by the adaptive masks (the method's) or, for the ablation, by Where2comm's rule."""
-    p_n, n_t = np.shape(obs["peers"])[-4:-2]
-    avail = np.asarray(obs["available"], dtype=bool).reshape(*np.shape(choice)[:-2], p_n + 1, n_t)[..., 1:, :]
-    live = np.asarray(obs["peer_mask"], dtype=bool)
-    req = np.asarray(choice, dtype=bool)[..., :n_t] & avail & live[..., None]
-    return action(req, gate_regions(obs, req, threshold, cells), obs["peer_mask"])
+    n_t = shape_of(obs)[1]
+    live = peer_mask(obs)
+    req = np.asarray(choice, dtype=bool)[..., :n_t] & available_types(obs)[1] & live[..., None]
+    return action(req, gate_regions(obs, req, threshold, cells), live)
 
 
 class CSAGatePolicy:

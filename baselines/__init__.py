@@ -22,7 +22,7 @@ import sys
 import warnings
 from importlib import metadata
 
-from .protocol import Policy
+from baselines.protocol import Policy
 
 PLUGIN_GROUP = "hydracollab.policies"  # entry-point group of installed policy plug-ins
 

@@ -18,12 +18,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydracollab_env.comm import feature_bytes
+from baselines.protocol import (
+    INTERMEDIATE,
+    RulePolicy,
+    action,
+    available_types,
+    channel_load,
+    peer_maps,
+    peer_mask,
+    threshold_points,
+)
+from baselines.where2comm import fused_types
+from hydracollab_env.comm.geometry import feature_bytes
 from hydracollab_env.config import V2X_TYPES, Config
-from hydracollab_env.masks import gaussian_smooth
-
-from .protocol import INTERMEDIATE, RulePolicy, action, available_types, threshold_points
-from .where2comm import fused_types
+from hydracollab_env.decision.masks import gaussian_smooth
 
 LAMBDA_STEP = 0.05
 
@@ -78,12 +86,12 @@ class ChannelWhere2comm(RulePolicy):
         """Observations with leading dims (..., the same every frame until ``reset``) -> actions."""
         _, peer_av = available_types(obs)
         req = fused_types(self.feature_types, peer_av)  # (..., P, T)
-        conf = gaussian_smooth(np.max(np.where(req[..., None, None], obs["peers"], 0.0), axis=-3))  # (..., P, H, W)
+        conf = gaussian_smooth(np.max(np.where(req[..., None, None], peer_maps(obs), 0.0), axis=-3))  # (..., P, H, W)
         if "channel" not in obs:
-            return action(req, np.where(conf >= self.threshold, INTERMEDIATE, 0), obs["peer_mask"])
+            return action(req, np.where(conf >= self.threshold, INTERMEDIATE, 0), peer_mask(obs))
         if self.config is None:
             raise ValueError("channel_where2comm on a shared channel: needs the env's config (make_for(env, ...))")
-        load = np.asarray(obs["channel"], dtype=np.float64)[..., 0]
+        load = channel_load(obs)
         if self.target is None or self.target.shape != load.shape:
             self.target = np.full(load.shape, self.capacity)
         else:
@@ -97,4 +105,4 @@ class ChannelWhere2comm(RulePolicy):
         for v in self.lambdas[::-1]:  # the smallest lambda whose requests fit
             fits = ((conf >= v).sum(axis=(-2, -1)) * per_cell).sum(axis=-1) <= self.target
             lam = np.where(fits, v, lam)
-        return action(req, np.where(conf >= lam[..., None, None, None], INTERMEDIATE, 0), obs["peer_mask"])
+        return action(req, np.where(conf >= lam[..., None, None, None], INTERMEDIATE, 0), peer_mask(obs))

@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.protocol import INTERMEDIATE, RulePolicy, action, one_type_request, peer_mask, requested_confidence
 from hydracollab_env.config import V2X_TYPES
-from hydracollab_env.masks import adaptive_regions, where2comm_mask
-
-from .protocol import INTERMEDIATE, RulePolicy, action, one_type_request, requested_confidence
+from hydracollab_env.decision.masks import adaptive_regions, where2comm_mask
 
 CELLS = ("where2comm", "adaptive")
 
@@ -58,5 +57,5 @@ class FixedGate(RulePolicy):
         return [{"type": t} for t in feature_types] + [{"type": t, "cells": "adaptive"} for t in feature_types]
 
     def act_one(self, obs: dict) -> dict:
-        req = one_type_request(obs, np.full(np.shape(obs["peer_mask"]), self.type_index))
-        return action(req, gate_regions(obs, req, self.threshold, self.cells), obs["peer_mask"])
+        req = one_type_request(obs, np.full(np.shape(peer_mask(obs)), self.type_index))
+        return action(req, gate_regions(obs, req, self.threshold, self.cells), peer_mask(obs))

@@ -8,7 +8,7 @@ Per peer j, with lambda = ``threshold``:
   (c^l_j >= lambda) where the ego is not confident carry the highest mean
   confidence (crisp, well-localised evidence the ego lacks); ties go to the type
   listed first;
-- masks (``hydracollab_env.masks.adaptive_masks``): intermediate where both are
+- masks (``hydracollab_env.decision.masks.adaptive_masks``): intermediate where both are
   confident, ``1(c_i >= lambda) * 1(c^l_j >= lambda)``; late (j's boxes) where only j
   is; nothing elsewhere; Gaussian-smoothed boundaries that never drop a marked cell
   (``masks.smooth_regions``). c_i is the ego's own
@@ -23,12 +23,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.fixed_gate import gated_regions
+from baselines.protocol import RulePolicy, action, available_types, own_maps, peer_maps, peer_mask, threshold_points
+from baselines.where2comm import fused_types
 from hydracollab_env.config import V2X_TYPES, make_config
-from hydracollab_env.masks import adaptive_regions
-
-from .fixed_gate import gated_regions
-from .protocol import RulePolicy, action, available_types, threshold_points
-from .where2comm import fused_types
+from hydracollab_env.decision.masks import adaptive_regions
 
 
 def crisp_gate(
@@ -80,9 +79,9 @@ class HydraCollabRule(RulePolicy):
 
     def act_one(self, obs: dict) -> dict:
         _, peer_av = available_types(obs)
-        live_av = peer_av & np.asarray(obs["peer_mask"], dtype=bool)[..., None]
+        live_av = peer_av & peer_mask(obs)[..., None]
         if self.gate:
-            req = crisp_gate(obs["peers"], obs["own"].max(axis=-3), live_av, self.threshold, self.top_k)
+            req = crisp_gate(peer_maps(obs), own_maps(obs).max(axis=-3), live_av, self.threshold, self.top_k)
         else:
             req = fused_types(self.feature_types, live_av)
         regions = (
@@ -90,4 +89,4 @@ class HydraCollabRule(RulePolicy):
             if self.adaptive
             else gated_regions(obs, req, self.threshold)
         )
-        return action(req, regions, obs["peer_mask"])
+        return action(req, regions, peer_mask(obs))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .protocol import LATE, RulePolicy, action, shape_of
+from baselines.protocol import LATE, RulePolicy, action, peer_mask, shape_of
 
 
 class LateOnly(RulePolicy):
@@ -14,5 +14,5 @@ class LateOnly(RulePolicy):
 
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
-        lead = np.shape(obs["peer_mask"])[:-1]
-        return action(np.zeros(lead + (p, t)), np.full(lead + (p, h, w), LATE), obs["peer_mask"])
+        lead = np.shape(peer_mask(obs))[:-1]
+        return action(np.zeros(lead + (p, t)), np.full(lead + (p, h, w), LATE), peer_mask(obs))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .protocol import RulePolicy, action, shape_of
+from baselines.protocol import RulePolicy, action, peer_mask, shape_of
 
 
 class NoComm(RulePolicy):
@@ -14,5 +14,5 @@ class NoComm(RulePolicy):
 
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
-        lead = np.shape(obs["peer_mask"])[:-1]
-        return action(np.zeros(lead + (p, t)), np.zeros(lead + (p, h, w)), obs["peer_mask"])
+        lead = np.shape(peer_mask(obs))[:-1]
+        return action(np.zeros(lead + (p, t)), np.zeros(lead + (p, h, w)), peer_mask(obs))

@@ -20,11 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.protocol import INTERMEDIATE, LATE, action, peer_mask, shape_of
 from hydracollab_env.config import SENSOR_KINDS, V2X_TYPES
-from hydracollab_env.geometry import rotated_iou
-from hydracollab_env.scoring import in_roi
-
-from .protocol import INTERMEDIATE, LATE, action, shape_of
+from hydracollab_env.reward.scoring import in_roi
+from hydracollab_env.world.boxes import rotated_iou
 
 
 class Oracle:
@@ -105,5 +104,5 @@ class Oracle:
                     regions[p, max(r[0] - reach, 0) : r[0] + reach + 1, max(c[0] - reach, 0) : c[0] + reach + 1] = (
                         INTERMEDIATE
                     )
-            out[agent] = action(req, regions, obs["peer_mask"])
+            out[agent] = action(req, regions, peer_mask(obs))
         return out

@@ -1,7 +1,7 @@
 """The one interface every policy implements, learned or not, and its action helpers.
 
 A policy sees observations only (the env's observation dicts, see
-``hydracollab_env.env``); a privileged policy says so in its name and docs and sets
+``hydracollab_env.envs.pettingzoo_env``); a privileged policy says so in its name and docs and sets
 ``privileged = True`` (it then gets ``env=`` and is drawn apart, off the deployable front).
 The README's "Your own policy" documents the protocol in full: ``reset``, ``act``, the
 optional batched ``act_batch`` and ``pareto_points``, the observation keys and the action
@@ -14,7 +14,16 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from hydracollab_env.masks import INTERMEDIATE, LATE, NOTHING  # noqa: F401  (re-exported region codes)
+from hydracollab_env.decision.layout import (  # noqa: F401  (re-exported: what policies read)
+    available_types,
+    budget,
+    channel_load,
+    own_maps,
+    peer_maps,
+    peer_mask,
+    shape_of,
+)
+from hydracollab_env.decision.masks import INTERMEDIATE, LATE, NOTHING  # noqa: F401  (re-exported region codes)
 
 
 @runtime_checkable
@@ -26,31 +35,18 @@ class Policy(Protocol):
     def act(self, observations: dict[str, dict]) -> dict[str, dict]: ...
 
 
-def shape_of(obs: dict) -> tuple[int, int, int, int]:
-    """(P, T, H, W) of one agent's observation (or of each in a batch with leading dims)."""
-    return tuple(np.shape(obs["peers"])[-4:])
-
-
-def action(request: np.ndarray, regions: np.ndarray, peer_mask: np.ndarray) -> dict:
+def action(request: np.ndarray, regions: np.ndarray, live_slots: np.ndarray) -> dict:
     """An env action from request (..., P, T) and regions (..., P, H, W); dead peer slots are cleared.
     Leading dims (none for one agent) carry over: request (..., P * T), regions (..., P, H, W)."""
-    live = np.asarray(peer_mask, dtype=bool)
+    live = np.asarray(live_slots, dtype=bool)
     req = np.asarray(request, dtype=np.int8) * live[..., None]
     reg = np.asarray(regions, dtype=np.int64) * live[..., None, None]
     return {"request": req.reshape(*req.shape[:-2], -1), "regions": reg}
 
 
-def available_types(obs: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(own (..., T), peers (..., P, T)) bool: which feature types each agent carries."""
-    p, t = shape_of(obs)[:2]
-    av = np.asarray(obs["available"], dtype=bool)
-    av = av.reshape(*av.shape[:-1], p + 1, t)
-    return av[..., 0, :], av[..., 1:, :]
-
-
 def requested_confidence(obs: dict, request: np.ndarray) -> np.ndarray:
     """(..., P, H, W): per peer, the max of its confidence maps over the requested types (0 where none)."""
-    return np.max(np.where(request[..., None, None], obs["peers"], 0.0), axis=-3)
+    return np.max(np.where(request[..., None, None], peer_maps(obs), 0.0), axis=-3)
 
 
 def whole_grid(obs: dict, peers: np.ndarray, code: int = INTERMEDIATE) -> np.ndarray:
@@ -107,7 +103,7 @@ class RulePolicy:
         (arrays with leading dims ``...``, as ``vector_env`` gives them)."""
         if self.batched:
             return self.act_one(obs)
-        lead = np.shape(obs["peers"])[:-4]
+        lead = np.shape(peer_maps(obs))[:-4]
         acts = [self.act_one({k: v[i] for k, v in obs.items()}) for i in np.ndindex(*lead)]
         return {k: np.stack([a[k] for a in acts]).reshape(*lead, *acts[0][k].shape) for k in ("request", "regions")}
 

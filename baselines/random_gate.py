@@ -7,10 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.fixed_gate import check_cells, gate_regions
+from baselines.protocol import RulePolicy, action, available_types, one_type_request, peer_mask
 from hydracollab_env.config import V2X_TYPES
-
-from .fixed_gate import check_cells, gate_regions
-from .protocol import RulePolicy, action, available_types, one_type_request
 
 
 class RandomGate(RulePolicy):
@@ -34,4 +33,4 @@ class RandomGate(RulePolicy):
         u = self.rng.random(peer_av.shape)
         choice = np.where(peer_av.any(axis=1), np.argmax(np.where(peer_av, u, -1.0), axis=1), -1)
         req = one_type_request(obs, choice)
-        return action(req, gate_regions(obs, req, self.threshold, self.cells), obs["peer_mask"])
+        return action(req, gate_regions(obs, req, self.threshold, self.cells), peer_mask(obs))

@@ -8,7 +8,7 @@ maximising the receiver's counterfactual frame objective
 (on the distance-matched preset, ``uav``, the mean AP at 0.5 / 1 / 2 / 4 m instead)
 (``gamma`` defaults to the env's ``reward.gamma``). Each candidate request is run
 through the env's own two-stage exchange and scoring with the adaptive masks
-(``hydracollab_env.masks.adaptive_regions`` at lambda = ``threshold``, the cells of
+(``hydracollab_env.decision.masks.adaptive_regions`` at lambda = ``threshold``, the cells of
 the rule and the learned gate), reading the env's current frame and ground truth;
 the other receivers request nothing in the counterfactual, so the peers' late boxes
 are their own detections.
@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.protocol import action, available_types, peer_mask
+from hydracollab_env.comm.exchange import exchange, make_round
 from hydracollab_env.config import V2X_TYPES
-from hydracollab_env.exchange import exchange
-from hydracollab_env.masks import adaptive_regions
-from hydracollab_env.metrics import DISTANCE_THRESHOLDS, frame_ap
-from hydracollab_env.scoring import in_roi
-
-from .protocol import action, available_types
+from hydracollab_env.decision.masks import adaptive_regions
+from hydracollab_env.reward.credit import value
+from hydracollab_env.reward.metrics import DISTANCE_THRESHOLDS, frame_ap
+from hydracollab_env.reward.scoring import in_roi
 
 
 class TypeOracle:
@@ -68,17 +68,17 @@ class TypeOracle:
         env, state = self.env, self.env.state
         regions = adaptive_regions(obs, request, self.threshold)
         cfg = env.config
-        x = exchange(state.perception, state.geometry, request[None], regions[None], cfg, receivers=[agent])
+        x = exchange(make_round(state.perception, state.geometry, cfg, receivers=[agent]), request[None], regions[None])
         boxes = in_roi(x.fused[agent], state.perception, agent)
         thresholds = self.iou if cfg.metric == "iou" else DISTANCE_THRESHOLDS  # the headline: mAP on uav
         ap = frame_ap(boxes, state.ground_truth[agent], thresholds, cfg.metric)
         d = x.deliveries[0]
-        return ap - self.gamma * d.bytes / cfg.reward.byte_scale, d.bytes
+        return value(ap, d.bytes, self.gamma, cfg.reward.byte_scale), d.bytes
 
     def choose(self, agent: int, obs: dict) -> np.ndarray:
         """The request (P, T) bool the search above picks for receiver `agent`."""
         _, peer_av = available_types(obs)
-        peer_av = peer_av & np.asarray(obs["peer_mask"], dtype=bool)[:, None]
+        peer_av = peer_av & peer_mask(obs)[:, None]
         p, t = peer_av.shape
         best_req = np.zeros((p, t), dtype=bool)
         best, best_bytes = self.objective(agent, obs, best_req)
@@ -107,7 +107,7 @@ class TypeOracle:
 
     def action_for(self, obs: dict, request: np.ndarray) -> dict:
         """The env action of `request` (P, T) bool with the adaptive masks."""
-        return action(request, adaptive_regions(obs, request, self.threshold), obs["peer_mask"])
+        return action(request, adaptive_regions(obs, request, self.threshold), peer_mask(obs))
 
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:
         out = {}

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .protocol import INTERMEDIATE, RulePolicy, action, available_types, shape_of
+from baselines.protocol import INTERMEDIATE, RulePolicy, action, available_types, peer_mask, shape_of
 
 
 class UpperBound(RulePolicy):
@@ -15,5 +15,5 @@ class UpperBound(RulePolicy):
 
     def act_one(self, obs: dict) -> dict:
         p, t, h, w = shape_of(obs)
-        lead = np.shape(obs["peer_mask"])[:-1]
-        return action(available_types(obs)[1], np.full(lead + (p, h, w), INTERMEDIATE), obs["peer_mask"])
+        lead = np.shape(peer_mask(obs))[:-1]
+        return action(available_types(obs)[1], np.full(lead + (p, h, w), INTERMEDIATE), peer_mask(obs))

@@ -12,18 +12,26 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.protocol import (
+    RulePolicy,
+    action,
+    available_types,
+    own_maps,
+    peer_mask,
+    requested_confidence,
+    shape_of,
+    whole_grid,
+)
+from baselines.where2comm import fused_types
 from hydracollab_env.config import V2X_TYPES
-
-from .protocol import RulePolicy, action, available_types, requested_confidence, shape_of, whole_grid
-from .where2comm import fused_types
 
 
 def attention(obs: dict, req: np.ndarray) -> np.ndarray:
     """(P + 1,) attention over [ego, peers]; dead peers get 0."""
-    ego = obs["own"].max(axis=0)
+    ego = own_maps(obs).max(axis=0)
     peer = requested_confidence(obs, req)
     s = np.concatenate([[ego.sum()], (peer * (1.0 - ego)[None]).sum(axis=(1, 2))])
-    live = np.concatenate([[True], obs["peer_mask"].astype(bool)])
+    live = np.concatenate([[True], peer_mask(obs)])
     tau = max(float(s[live].mean()), 1e-6)
     z = np.where(live, np.exp((s - s[live].max()) / tau), 0.0)
     return z / z.sum()
@@ -40,4 +48,4 @@ class When2com(RulePolicy):
         req = fused_types(self.feature_types, available_types(obs)[1])
         att = attention(obs, req)
         group = (att[1:] >= 1.0 / (p + 1)) if att[1:].max() > att[0] else np.zeros(p, dtype=bool)
-        return action(req & group[:, None], whole_grid(obs, group), obs["peer_mask"])
+        return action(req & group[:, None], whole_grid(obs, group), peer_mask(obs))

@@ -12,10 +12,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.protocol import (
+    INTERMEDIATE,
+    RulePolicy,
+    action,
+    available_types,
+    own_maps,
+    peer_mask,
+    requested_confidence,
+    threshold_points,
+)
 from hydracollab_env.config import V2X_TYPES
-from hydracollab_env.masks import where2comm_mask
-
-from .protocol import INTERMEDIATE, RulePolicy, action, available_types, requested_confidence, threshold_points
+from hydracollab_env.decision.masks import where2comm_mask
 
 
 def fused_types(feature_types: tuple, available: np.ndarray) -> np.ndarray:
@@ -51,6 +59,6 @@ class Where2comm(RulePolicy):
         own_av, peer_av = available_types(obs)
         req = fused_types(self.feature_types, peer_av)  # (P, T)
         peer_conf = requested_confidence(obs, req)  # (P, H, W)
-        ego = obs["own"].max(axis=-3)[..., None, :, :] if self.request else None
+        ego = own_maps(obs).max(axis=-3)[..., None, :, :] if self.request else None
         mask = where2comm_mask(peer_conf, self.threshold, self.smooth, ego)
-        return action(req, np.where(mask, INTERMEDIATE, 0), obs["peer_mask"])
+        return action(req, np.where(mask, INTERMEDIATE, 0), peer_mask(obs))

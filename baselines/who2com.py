@@ -11,18 +11,26 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.protocol import (
+    RulePolicy,
+    action,
+    available_types,
+    own_maps,
+    peer_mask,
+    requested_confidence,
+    shape_of,
+    whole_grid,
+)
+from baselines.where2comm import fused_types
 from hydracollab_env.config import V2X_TYPES
-
-from .protocol import RulePolicy, action, available_types, requested_confidence, shape_of, whole_grid
-from .where2comm import fused_types
 
 
 def matching_scores(obs: dict, req: np.ndarray) -> np.ndarray:
     """(P,) cosine similarity of the ego's need (1 - c_i) with each peer's requested-type confidence."""
-    need = (1.0 - obs["own"].max(axis=0)).ravel()
+    need = (1.0 - own_maps(obs).max(axis=0)).ravel()
     key = requested_confidence(obs, req).reshape(len(req), -1)
     denom = np.linalg.norm(key, axis=1) * np.linalg.norm(need) + 1e-9
-    return np.where(obs["peer_mask"].astype(bool), key @ need / denom, -np.inf)
+    return np.where(peer_mask(obs), key @ need / denom, -np.inf)
 
 
 class Who2com(RulePolicy):
@@ -38,4 +46,4 @@ class Who2com(RulePolicy):
         chosen = np.zeros(p, dtype=bool)
         if np.isfinite(scores).any():
             chosen[int(np.argmax(scores))] = True
-        return action(req & chosen[:, None], whole_grid(obs, chosen), obs["peer_mask"])
+        return action(req & chosen[:, None], whole_grid(obs, chosen), peer_mask(obs))

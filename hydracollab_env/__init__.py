@@ -1,8 +1,21 @@
 """hydracollab_env: adaptive collaborative perception as a multi-agent RL environment.
 
 ``parallel_env(scenario="v2xr", **overrides)`` returns a PettingZoo ParallelEnv
-(:class:`~hydracollab_env.env.HydraCollabEnv`, whose docstring is the spec);
-``env(...)`` the same as an AEC env; ``make_config(...)`` a validated config.
+(:class:`~hydracollab_env.envs.pettingzoo_env.HydraCollabEnv`, whose docstring is the spec);
+``env(...)`` the same as an AEC env; ``vector_env(...)`` / ``torchrl_env(...)`` B scenes of the
+batched core; ``make_config(...)`` a validated config.
+
+Layers, bottom up, in data-flow order (a module imports only its own layer or a lower one;
+``tests/test_architecture.py`` reads this list, and each sub-package's docstring names its layer):
+
+0. config, atomic, numba_cache: the typed config, atomic file writes, numba's cache folder
+1. world: the traffic scene and box geometry
+2. sensing: sensors, the BEV splat, a frame's perception
+3. comm: comm geometry, delivery and bytes, channel, link, fusion, the two-stage exchange
+4. decision: the observation and action layout, action parsing, the paper's mask rules
+5. reward: metrics, a frame's action-independent state, scoring, reward credit
+6. envs: the batched core, its frame sources, the PettingZoo and torchrl views, render
+7. evaluation, and this package's entry points
 """
 
 from __future__ import annotations
@@ -16,13 +29,13 @@ from .numba_cache import configure as _configure_numba_cache
 _configure_numba_cache(Path(__file__).parent)  # before any compiled kernel is defined
 
 from .config import Config, ConfigError, make_config  # noqa: E402
-from .env import ActionError, HydraCollabEnv  # noqa: E402
-from .vector_env import VectorEnv, vector_env  # noqa: E402
+from .envs.core import VectorEnv, vector_env  # noqa: E402
+from .envs.pettingzoo_env import ActionError, HydraCollabEnv  # noqa: E402
 
 
 def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
     """A native torchrl env of `num_envs` scenes (``torchrl_native.HydraCollabTorchEnv``; imports torch)."""
-    from .torchrl_native import torchrl_env as make
+    from .envs.torchrl_env import torchrl_env as make
 
     return make(scenario, num_envs, seed=seed, **overrides)
 

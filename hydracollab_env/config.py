@@ -782,6 +782,42 @@ def _apply(obj: Any, overrides: dict, path: str) -> None:
             setattr(obj, key, value)
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """Command-line ``section.key=value`` items -> nested overrides for :func:`make_config`:
+    ``["scene.weather=fog", "channel.rate_mbps=6"]`` -> ``{"scene": {"weather": "fog"},
+    "channel": {"rate_mbps": 6}}``. A value is read as JSON (numbers, ``true`` / ``false``, ``null``,
+    lists, quoted strings), else taken as the bare string; the config then checks it by key. A later
+    item for the same key wins. An item without ``=`` or a dotted key is a ConfigError naming it."""
+    out: dict = {}
+    for item in items:
+        key, sep, raw = str(item).partition("=")
+        parts = key.strip().split(".")
+        if not sep or len(parts) < 2 or not all(parts):
+            raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. scene.weather=fog")
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        node = out
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {item!r}: {part} was set to a value before; it is a section here")
+        node[parts[-1]] = value
+    return out
+
+
+def merge_overrides(base: dict, extra: dict) -> dict:
+    """`base` overrides with `extra`'s laid over them, section by section (a new dict; extra wins)."""
+    out = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_overrides(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 def make_config(scenario: str = "v2xr", /, **overrides: Any) -> Config:
     """A validated preset with nested per-section overrides."""
     if "scenario" in overrides:

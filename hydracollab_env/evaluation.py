@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import HEADLINE_METRICS
-from .metrics import APAccumulator, comm_log2, named_aps, thresholds_of
+from .decision.layout import peer_mask
+from .reward.metrics import APAccumulator, comm_log2, named_aps, thresholds_of
 
 
 def replay_overrides(split: str, max_cycles: int | None = None, bank_episodes: int | None = None) -> dict:
@@ -131,7 +132,7 @@ def evaluate(
         while env.agents:
             actions = policy.act(obs)
             for a, act in actions.items():
-                live = np.asarray(obs[a]["peer_mask"], dtype=bool)
+                live = peer_mask(obs[a])
                 req = np.asarray(act["request"]).reshape(-1, n_types).astype(bool)
                 picked += req[live].sum(axis=0)
                 slots += int(live.sum())

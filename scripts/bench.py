@@ -40,10 +40,12 @@ import time
 import warnings
 
 import numpy as np
+from cli import add_set_argument, set_overrides
 
 import hydracollab_env as hc
-from hydracollab_env.actions import random_actions
-from hydracollab_env.scene import LiveScene
+from hydracollab_env.config import merge_overrides
+from hydracollab_env.decision.actions import random_actions
+from hydracollab_env.world.scene import LiveScene
 
 
 def run_episode(env, k: int, rng, seed: int) -> tuple[int, float, float]:
@@ -75,7 +77,7 @@ def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
     """Live env steps and raw highway-env road steps (``road.act(); road.step(dt)``) on
     the same scenes, episode by episode in turn, so both see the same traffic and the
     same machine load. Times step() only; live resets are reported apart."""
-    env = hc.parallel_env(scenario, scene={"mode": "live", "split": "test"})
+    env = hc.parallel_env(scenario, **with_set({"scene": {"mode": "live", "split": "test"}}))
     cfg = env.config
     scene = LiveScene(cfg)
     rng = np.random.default_rng(seed)
@@ -104,6 +106,13 @@ def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
 
 
 COLD = {"scene": {"mode": "replay", "split": "test", "replay_cache_frames": 0}}
+SET: dict = {}  # the --set overrides, laid over every measured env's (main fills it)
+SET_ITEMS: list = []  # the same as given, for train.py's learner
+
+
+def with_set(overrides: dict) -> dict:
+    """A measured env's `overrides` with the ``--set`` ones laid over them."""
+    return merge_overrides(overrides, SET)
 
 
 def rss_mb() -> float:
@@ -126,7 +135,7 @@ def batched_steps_per_s(
 ) -> tuple[float, float]:
     """(frames/s summed over the sub-envs, RSS MB) of the vector env, replay cold, random actions
     (`overrides`: config sections, e.g. a reward credit's counterfactual passes or a channel)."""
-    venv = hc.vector_env(scenario, num_envs, **COLD, **(overrides or {}))
+    venv = hc.vector_env(scenario, num_envs, **with_set({**COLD, **(overrides or {})}))
     venv.reset(seed=seed, options={"episode": [b % venv.n_episodes for b in range(num_envs)]})
     rng = np.random.default_rng(seed)
     shapes = venv.action_space["request"].shape, venv.action_space["regions"].shape
@@ -146,7 +155,7 @@ def torchrl_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int)
     """Frames/s of the native torchrl env (same B, replay cold, random actions, torchrl's partial resets)."""
     import torch
 
-    env = hc.torchrl_env(scenario, num_envs, seed=seed, **COLD)
+    env = hc.torchrl_env(scenario, num_envs, seed=seed, **with_set(COLD))
     td = env.reset()
     rng = np.random.default_rng(seed)
     spec = env.full_action_spec["agents", "action"]
@@ -171,7 +180,7 @@ def pettingzoo_wrapper_steps_per_s(scenario: str, seconds: float, seed: int) -> 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         env = PettingZooWrapper(
-            env=hc.parallel_env(scenario, **COLD),
+            env=hc.parallel_env(scenario, **with_set(COLD)),
             group_map=MarlGroupMapType.ALL_IN_ONE_GROUP,
             use_mask=False,
             seed=seed,
@@ -193,7 +202,7 @@ def train_frames_per_s(scenario: str, seconds: float, seed: int) -> float:
     import torch
     from train import build_learner, parse_args
 
-    args = parse_args(["--scenario", scenario, "--seed", str(seed)])
+    args = parse_args(["--scenario", scenario, "--seed", str(seed)] + [f"--set={s}" for s in SET_ITEMS])
     torch.set_num_threads(max(1, min(args.threads, os.cpu_count() or 1)))
     torch.manual_seed(seed)
     learner = build_learner(args, "test", args.gamma[0])
@@ -216,15 +225,18 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="seed of the episodes and the random actions")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     ap.add_argument("--batched-envs", type=int, default=16, help="sub-envs B of the batched measures")
+    add_set_argument(ap)
     args = ap.parse_args()
-    replay_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test"})
+    SET.update(set_overrides(ap, args.set, args.scenario))
+    SET_ITEMS.extend(args.set)
+    replay_env = hc.parallel_env(args.scenario, **with_set({"scene": {"mode": "replay", "split": "test"}}))
     rng = np.random.default_rng(args.seed)
     for k in range(replay_env.n_episodes):  # builds / loads the bank and fills the memo, untimed
         replay_env.reset(seed=args.seed, options={"episode": k})
         while replay_env.agents:
             replay_env.step(random_actions(replay_env, rng))
     replay = env_steps_per_s(replay_env, args.seconds, args.seed)
-    cold_env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": "test", "replay_cache_frames": 0})
+    cold_env = hc.parallel_env(args.scenario, **with_set(COLD))
     cold = env_steps_per_s(cold_env, args.seconds, args.seed)
     del replay_env, cold_env  # the memo's frames out of the way of the live measurement
     res = {

@@ -4,6 +4,7 @@
     python scripts/evaluate.py --policy where2comm --param threshold=0.3
     python scripts/evaluate.py --policy fixed_gate --param type=radar --episodes 4 --json
     python scripts/evaluate.py --policy mypol:AskNearest        # your own class, from ./mypol.py
+    python scripts/evaluate.py --policy where2comm --set scene.weather=fog --set channel.mode=shared
 
 Prints AP@0.3/0.5/0.7 (dataset-level, all agents' frames pooled), bytes per
 receiver per frame (mean), Comm (log2), the selection rate of each feature type
@@ -14,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import json
+
+from cli import add_set_argument, set_overrides
 
 import baselines
 import hydracollab_env as hc
@@ -30,12 +33,14 @@ def main() -> None:
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
     ap.add_argument("--episodes", type=int, default=None, help="episodes to evaluate (default: the whole split)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    add_set_argument(ap)
     args = ap.parse_args()
+    over = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": args.split}})
     try:  # before any work: a mistyped name is an error naming the closest registered ones
         args.policy = baselines.resolve(args.policy)
     except baselines.UnknownPolicyError as exc:
         ap.error(str(exc))
-    env = hc.parallel_env(args.scenario, scene={"mode": "replay", "split": args.split})
+    env = hc.parallel_env(args.scenario, **over)
     params = baselines.parse_params(args.param)
     policy = baselines.make_for(env, args.policy, **params)
     n = env.n_episodes if args.episodes is None else min(args.episodes, env.n_episodes)
@@ -45,6 +50,7 @@ def main() -> None:
         "params": params,
         "scenario": args.scenario,
         "split": args.split,
+        "set": args.set,
         **r.named,
         "bytes_per_frame": r.bytes_per_frame,
         "comm_log2": r.comm_log2,

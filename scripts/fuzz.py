@@ -34,9 +34,11 @@ import time
 import warnings
 
 import numpy as np
+from cli import add_set_argument, set_overrides
 from tqdm.auto import tqdm
 
 import hydracollab_env as hc
+from hydracollab_env.config import merge_overrides
 
 VALID_KINDS = ("nothing", "everything", "random", "all_late", "all_inter", "bool_arrays", "nested_lists")
 INVALID_KINDS = ("out_of_range", "wrong_shape", "float_values", "missing_key")
@@ -160,16 +162,19 @@ def same_step(a: tuple, b: tuple) -> bool:
     )
 
 
-def overrides_of(mode: str, budget, link: dict) -> dict:
+def overrides_of(mode: str, budget, link: dict, base: dict | None = None) -> dict:
+    """A grid cell's overrides (mode, budget, link effect) laid over `base` (the ``--set`` ones)."""
     over = {"scene": {"mode": mode, "split": "test"}, "comm": {"budget_bytes": budget}}
     for sec, vals in link.items():
         over[sec] = {**over.get(sec, {}), **vals}
-    return over
+    return merge_overrides(base or {}, over)
 
 
-def run(steps: int, seed: int, presets: tuple, progress: bool = True, batched: float = 0.1) -> dict:
-    """Fuzz `steps` env steps in all (a `batched` share of them in the vector and torchrl envs);
-    returns the counts and the first violations."""
+def run(
+    steps: int, seed: int, presets: tuple, progress: bool = True, batched: float = 0.1, base: dict | None = None
+) -> dict:
+    """Fuzz `steps` env steps in all (a `batched` share of them in the vector and torchrl envs), every
+    env's config laid over `base`; returns the counts and the first violations."""
     cells = list(itertools.product(presets, ("replay", "live"), BUDGETS))
     kinds = VALID_KINDS + INVALID_KINDS
     rng = np.random.default_rng(seed)
@@ -195,7 +200,7 @@ def run(steps: int, seed: int, presets: tuple, progress: bool = True, batched: f
         if key not in envs:
             if len(envs) >= ENV_CACHE:
                 envs.pop(next(iter(envs)))
-            over = overrides_of(mode, budget, link)
+            over = overrides_of(mode, budget, link, base)
             envs[key] = (hc.parallel_env(preset, **over), hc.parallel_env(preset, **over))
         env, twin = envs[key]
         episode, ep_seed = int(rng.integers(env.n_episodes)), int(rng.integers(2**31))
@@ -229,13 +234,13 @@ def run(steps: int, seed: int, presets: tuple, progress: bool = True, batched: f
             counts["by_link"][link_name] += 1
             bar.update(1)
     envs.clear()
-    run_batched(steps - counts["steps"], presets, rng, counts, found, bar)
+    run_batched(steps - counts["steps"], presets, rng, counts, found, bar, base)
     bar.close()
     counts["violation_examples"] = found[:20]
     return counts
 
 
-def run_batched(steps: int, presets: tuple, rng, counts: dict, found: list, bar) -> None:
+def run_batched(steps: int, presets: tuple, rng, counts: dict, found: list, bar, base: dict | None = None) -> None:
     """`steps` frames (all sub-envs together) of random valid actions in the vector env (B = 2, replay)
     and the native torchrl env, over the presets, budgets and links; every scene's invariants checked."""
     import torch
@@ -247,7 +252,7 @@ def run_batched(steps: int, presets: tuple, rng, counts: dict, found: list, bar)
             return
         preset, budget, li = cells[(n * 7) % len(cells)]
         link_name, link = LINKS[li]
-        over = overrides_of("replay", budget, link)
+        over = overrides_of("replay", budget, link, base)
         if n % 2 == 0:
             venv = hc.vector_env(preset, num_envs=2, **over)
             venv.reset(seed=int(rng.integers(2**31)))
@@ -307,13 +312,16 @@ def main(argv=None) -> int:
     ap.add_argument("--presets", default="v2xr,v2x_radar,uav", help="comma-separated presets")
     ap.add_argument("--json", action="store_true", help="print the counts as JSON")
     ap.add_argument("--batched", type=float, default=0.1, help="share of the steps in the vector and torchrl envs")
+    add_set_argument(ap)
     args = ap.parse_args(argv)
     if not 0 <= args.batched <= 1:
         ap.error(f"--batched: expected a share in [0, 1], got {args.batched}")
+    presets = tuple(args.presets.split(","))
+    base = set_overrides(ap, args.set, presets)  # under every grid cell's own settings
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # highway-env / gymnasium chatter
-        res = run(args.steps, args.seed, tuple(args.presets.split(",")), batched=args.batched)
+        res = run(args.steps, args.seed, presets, batched=args.batched, base=base)
     res["seconds"] = round(time.perf_counter() - t0, 1)
     if args.json:
         print(json.dumps(res, indent=1))

@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from cli import add_set_argument, set_overrides
 from pareto import LABELS, gate_label, param_key, read_rows, short
 from task_runner import RAY_HELP, row_writer, run_tasks
 
@@ -54,8 +55,9 @@ from baselines.hydracollab_rule import preset_params
 from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
 from hydracollab_env.atomic import atomic_write, atomic_write_text
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
+from hydracollab_env.decision.layout import peer_mask
 from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
-from hydracollab_env.metrics import metric_names
+from hydracollab_env.reward.metrics import metric_names
 
 COLUMNS = [
     "table",
@@ -283,7 +285,7 @@ def option_gains(envs: Envs, preset: str, calibration: str, episodes: int) -> di
         obs, _ = env.reset(seed=k, options={"episode": k})
         weather = u.config.scene.weather_of(u.state.frame.episode_seed)
         while env.agents:
-            live = {a: np.asarray(obs[a]["peer_mask"], dtype=bool) for a in env.agents}
+            live = {a: peer_mask(obs[a]) for a in env.agents}
             state = u.state
             pose = state.frame.agent_pose
             obs, _, _, _, info = env.step(policy.act(obs))
@@ -772,7 +774,7 @@ def lambda_plot(rows: list, preset: str, path: Path) -> None:
 def frame_outcome(env, policy, episode: int, frame: int, agent: int) -> dict:
     """Step episode `episode` of `env` to `frame` (silent), let `policy` act on it; agent `agent`'s
     observation, request (P, T) and fused detections, the ground truth, its frame AP@0.7 and bytes."""
-    from hydracollab_env.metrics import frame_ap
+    from hydracollab_env.reward.metrics import frame_ap
 
     silent = baselines.make_for(env, "no_comm")
     obs, _ = env.reset(seed=0, options={"episode": episode})
@@ -801,7 +803,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hydracollab_env.render import draw_boxes
+    from hydracollab_env.envs.render import draw_boxes
 
     types = list(env.config.feature_types)
     frame = min(frame, env.config.episode.max_cycles - 1)  # a short episode shows its last frame
@@ -813,7 +815,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
     u = env.unwrapped
     slots = u.state.geometry.slots[agent]
     names = env.possible_agents
-    live = np.asarray(gate["obs"]["peer_mask"], dtype=bool)
+    live = peer_mask(gate["obs"])
     choices = [
         f"{names[slots[p]]}: " + ("+".join(t for t, r in zip(types, gate["request"][p]) if r) or "nothing")
         for p in range(len(slots))
@@ -913,12 +915,14 @@ def main() -> None:
     )
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the test bank (tiny runs)")
     ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the jobs on Ray: {RAY_HELP}")
+    add_set_argument(ap)
     args = ap.parse_args()
     presets = [p for p in args.presets.split(",") if p]
     unknown = sorted(set(presets) - set(PRESETS))
     if unknown:
         raise SystemExit(f"--presets: unknown {unknown}; expected some of {PRESETS}")
-    base = replay_overrides("test", args.max_cycles, args.bank_episodes)
+    # --set lies under every job's own settings (a table's weather or lidar condition wins)
+    base = set_overrides(ap, args.set, presets, replay_overrides("test", args.max_cycles, args.bank_episodes))
     episodes = args.episodes or (2 if args.quick else 10**6)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

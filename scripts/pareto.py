@@ -36,14 +36,15 @@ import json
 from pathlib import Path
 
 import numpy as np
+from cli import add_set_argument, set_overrides
 from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
 import hydracollab_env as hc
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
-from hydracollab_env.config import HEADLINE_METRICS
+from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
 from hydracollab_env.evaluation import evaluate, replay_overrides
-from hydracollab_env.metrics import metric_names
+from hydracollab_env.reward.metrics import metric_names
 
 LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
 DEFAULT_POINT = {
@@ -188,7 +189,8 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
 
     out = [
         f"# {meta['scenario']} / {meta['split']}: {meta['episodes']} episodes, {meta['frames']} frames"
-        + describe(meta.get("channel")),
+        + describe(meta.get("channel"))
+        + "".join(f", {s}" for s in meta.get("set", [])),
         "",
     ]
     out += ["## Method comparison (AP as fractions; Comm = log2 bytes per receiver per frame)", ""]
@@ -250,7 +252,19 @@ RATES_MBPS = (3.0, 6.0, 12.0, 27.0)  # 802.11p / DSRC rates on 10 MHz: the share
 
 
 def env_key(task: dict) -> tuple:
-    return (task["scenario"], task["split"], task["max_cycles"], task["bank_episodes"], json.dumps(task["channel"]))
+    return (
+        task["scenario"], task["split"], task["max_cycles"], task["bank_episodes"], json.dumps(task["channel"]),
+        json.dumps(task["set"], sort_keys=True),
+    )  # fmt: skip
+
+
+def sweep_overrides(task: dict) -> dict:
+    """The config overrides of a sweep (``task``): the split replayed, the channel and link effects,
+    then the ``--set`` overrides laid over them."""
+    over = replay_overrides(task["split"], task["max_cycles"], task["bank_episodes"])
+    if task["channel"]:
+        over["channel"] = task["channel"]
+    return merge_overrides(over, task["set"])
 
 
 def evaluate_point(task: dict) -> dict:
@@ -258,10 +272,7 @@ def evaluate_point(task: dict) -> dict:
     feature_types, policy, params) -> its results.csv row (numbers formatted as written)."""
     key = env_key(task)
     if key not in _ENVS:
-        over = replay_overrides(task["split"], task["max_cycles"], task["bank_episodes"])
-        if task["channel"]:
-            over["channel"] = task["channel"]
-        _ENVS[key] = hc.parallel_env(task["scenario"], **over)
+        _ENVS[key] = hc.parallel_env(task["scenario"], **sweep_overrides(task))
     env = _ENVS[key]
     r = evaluate(env, baselines.make_for(env, task["policy"], **task["params"]), task["episodes"])
     row = {
@@ -312,7 +323,9 @@ def main() -> None:
     )
     ap.add_argument("--pose-noise-m", type=float, default=0.0, help="std of each sender's x, y pose error, m")
     ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
+    add_set_argument(ap)
     args = ap.parse_args()
+    args.overrides = set_overrides(ap, args.set, args.scenario)  # checked before any work
     args.only = chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
     out = Path(args.out)
     effects = link_effects(args)
@@ -349,11 +362,10 @@ def describe(channel: dict | None) -> str:
 def run_sweep(args, out: Path, channel: dict | None) -> list:
     """The sweep into `out` (results.csv, pareto.png, tables.md), on `channel` (the config's channel
     overrides: a shared channel, link effects; None: exact independent links) -> rows."""
-    shared = bool(channel) and channel.get("mode") == "shared"
-    over = replay_overrides(args.split, args.max_cycles, args.bank_episodes)
-    if channel:
-        over["channel"] = channel
-    env = hc.parallel_env(args.scenario, **over)
+    base = {"scenario": args.scenario, "split": args.split, "channel": channel, "set": args.overrides}
+    base.update(max_cycles=args.max_cycles, bank_episodes=args.bank_episodes)
+    env = hc.parallel_env(args.scenario, **sweep_overrides(base))
+    shared = env.config.channel.mode == "shared"
     ft = tuple(env.config.feature_types)
     metric = env.config.metric
     n_eps = args.episodes or (3 if args.quick else env.n_episodes)
@@ -369,6 +381,8 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     }
     if channel:
         meta["channel"] = channel
+    if args.set:
+        meta["set"] = args.set
     meta_path = out / "run.json"
     if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
@@ -381,8 +395,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
         raise SystemExit(f"--policies {args.policies}: no point to evaluate on this medium (shared: {shared})")
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}
     done = {(r["policy"], r["param"]) for r in rows}
-    base = {"scenario": args.scenario, "split": args.split, "episodes": n_eps, "channel": channel}
-    base.update(max_cycles=args.max_cycles, bank_episodes=args.bank_episodes, feature_types=ft)
+    base.update(episodes=n_eps, feature_types=ft)
     todo = [{**base, "policy": n, "params": p} for n, p in points if (n, param_key(p)) not in done]
 
     keep = row_writer(rows, lambda r: order.get((r["policy"], r["param"]), len(order)), csv_path, cols)
@@ -394,7 +407,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
         rows,
         out / "pareto.png",
         f"{args.scenario} {args.split}: {n_eps} episodes x {env.config.episode.max_cycles} frames"
-        f" x {len(env.possible_agents)} agents" + describe(channel),
+        f" x {len(env.possible_agents)} agents" + describe(channel) + "".join(f", {s}" for s in args.set),
         env.config.headline_metric,
     )
     atomic_write_text(out / "tables.md", tables(rows, ft, meta, metric))

@@ -9,7 +9,7 @@
 Credit (``--credit``):
 
 - ``peer``: every peer slot's choice is its own decision, with its own
-  log-prob ratio and advantage (``agents.training.PeerPPOLoss``). Its reward is the env's
+  log-prob ratio and advantage (``agents/training/peer_ppo.py``). Its reward is the env's
   leave-one-out ``peer_gain`` (the receiver's frame AP at ``--reward-iou`` with everything
   received, minus without that slot's messages; ``reward.peer_credit``) minus gamma times
   the bytes that slot sent / byte_scale; the critic has one value per slot.
@@ -17,11 +17,12 @@ Credit (``--credit``):
   each option's counterfactual (``reward.option_credit``: the slot switched to that type with
   its adaptive-mask cells at ``--threshold``, or to nothing, the other slots as chosen; its
   value is the AP gain over nothing minus gamma times the bytes it would send / byte_scale),
-  and the gate's logits regress those values (``agents.training.OptionValueLoss``; no
+  and the gate's logits regress those values (``agents/training/options.py``; no
   critic): a contextual bandit with full information. Slower frames (~6x a plain env step),
   far more signal per frame: both PPO variants below left the gate constant in the same time.
 - ``agent``: one reward per agent for all its slots, AP - gamma * bytes / byte_scale minus
-  the agent's own-sensor AP (``reward.baseline = "local"``), torchrl's ClipPPOLoss and GAE.
+  the agent's own-sensor AP (``reward.baseline = "local"``), torchrl's ClipPPOLoss and GAE
+  (``agents/training/agent_ppo.py``).
 
 ``--channel shared --rate-mbps R`` trains (and evaluates) on one shared channel per scene;
 ``--team`` on the cooperative reward (``reward.team``). With ``--team`` an option's value is its
@@ -52,31 +53,18 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from cli import SET_HELP, set_overrides
 from task_runner import RAY_HELP, run_tasks
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.collectors import Collector
-from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.value import GAE
 from tqdm.auto import tqdm
 
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
-from agents.csa_gate import CSAGate, GateConfig, flops_per_frame, parameter_count
+from agents.csa_gate import CSAGate, flops_per_frame, parameter_count
 from agents.policy import CSAGatePolicy
-from agents.training import (
-    ChoiceToEnvAction,
-    Critic,
-    GateLogits,
-    OptionValueLoss,
-    PeerChoices,
-    PeerPPOLoss,
-    obs_keys,
-    option_values,
-    peer_rewards,
-)
+from agents.training.learner import Learner
+from agents.training.learner import build_learner as make_learner
 from hydracollab_env.atomic import atomic_write_csv
-from hydracollab_env.config import WEATHERS
+from hydracollab_env.config import WEATHERS, merge_overrides, parse_overrides
 from hydracollab_env.evaluation import evaluate, replay_overrides
 
 G = "agents"
@@ -153,6 +141,11 @@ class Args:
         default="",
         metadata={"help": f"train the gammas as Ray tasks, one each: {RAY_HELP}", "metavar": "local|auto|ADDRESS"},
     )
+    set: list = field(
+        default_factory=list,
+        metadata={"help": SET_HELP + " (train and test envs, laid over the flags above)", "action": "append",
+                  "metavar": "SECTION.KEY=VALUE"},
+    )  # fmt: skip
 
 
 def parse_args(argv=None) -> Args:
@@ -163,12 +156,15 @@ def parse_args(argv=None) -> Args:
         if f.type in (bool, "bool"):
             ap.add_argument(f"--{f.name.replace('_', '-')}", action="store_true", help=kw["help"])
             continue
-        for k in ("nargs", "choices", "metavar"):
+        for k in ("nargs", "choices", "metavar", "action"):
             if k in f.metadata:
                 kw[k] = f.metadata[k]
-        kw["type"] = f.metadata.get("type", type(default))
+        if "action" not in kw:
+            kw["type"] = f.metadata.get("type", type(default))
         ap.add_argument(f"--{f.name.replace('_', '-')}", default=default, **kw)
-    return Args(**vars(ap.parse_args(argv)))
+    args = Args(**vars(ap.parse_args(argv)))
+    set_overrides(ap, args.set, args.scenario)  # a bad --set stops here, before any work
+    return args
 
 
 def env_overrides(args: Args, split: str, gamma: float) -> dict:
@@ -188,7 +184,7 @@ def env_overrides(args: Args, split: str, gamma: float) -> dict:
     }
     if args.channel == "shared":
         over["channel"] = {"mode": "shared", "rate_mbps": args.rate_mbps}
-    return over
+    return merge_overrides(over, parse_overrides(args.set))
 
 
 def memo_frames(args: Args) -> int:
@@ -216,8 +212,9 @@ def check_resume(blob: dict, args: Args, gamma: float, state_path: Path) -> tupl
     saved = json.loads(blob.get("args", "null") or "null")
     if saved is not None:
         now = learned_args(args, gamma)
+        defaults = learned_args(Args(), gamma)  # a field the saved run predates had its default
         for k in sorted(set(saved) | set(now)):
-            if saved.get(k) != now.get(k):
+            if saved.get(k, defaults.get(k)) != now.get(k):
                 flag = "--" + k.replace("_", "-")
                 raise SystemExit(
                     f"train.py --resume {state_path}: the run was trained with {flag} {saved.get(k)!r}, now "
@@ -249,137 +246,12 @@ def tensorboard(run: Path):
     return SummaryWriter(log_dir=str(run / "tb"))
 
 
-@dataclass
-class Learner:
-    """The gate, its critic and PPO's pieces over one batched env (what an iteration needs)."""
-
-    env: object  # hydracollab_env.torchrl_env
-    gate: CSAGate
-    critic_net: Critic
-    policy: TensorDictSequential  # actor (soft gate) then the env action
-    gae: GAE | None  # agent credit
-    loss: ClipPPOLoss | PeerPPOLoss
-    optim: torch.optim.Optimizer
-
-    def collector(self, args: Args, total_frames: int) -> Collector:
-        # return_same_td: each batch is used up (GAE, PPO epochs) before the next is collected, so the
-        # collector may refill one buffer instead of cloning ~1 MB of maps per frame
-        return Collector(
-            self.env,
-            self.policy,
-            frames_per_batch=args.frames_per_batch,
-            total_frames=total_frames,
-            return_same_td=True,
-        )
-
-    def update_options(self, batch, args: Args) -> tuple:
-        """`args.epochs` epochs of :class:`OptionValueLoss` over minibatches -> (flat batch, loss stats)."""
-        batch = batch.exclude(("next", G, "observation")).reshape(-1)
-        cfg = self.env.core.config.reward
-        obs = [batch[k] for k in obs_keys(G)]
-        team = len(self.env.core.possible_agents) if cfg.team else 0
-        values = option_values(batch["next", G, "info"], cfg.gamma, cfg.byte_scale, team)
-        return batch, self._epochs(args, batch.numel(), lambda i: self.loss([x[i] for x in obs], values[i]))
-
-    def _epochs(self, args: Args, n: int, loss_of) -> list:
-        """`args.epochs` passes of shuffled minibatches, one Adam step each -> per-minibatch loss stats."""
-        stats = []
-        for _ in range(args.epochs):
-            perm = torch.randperm(n)
-            for start in range(0, n, args.minibatch):
-                out = loss_of(perm[start : start + args.minibatch])
-                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-                self.optim.zero_grad()
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), 1.0)
-                self.optim.step()
-                stats.append({k: v.item() for k, v in out.items() if v.numel() == 1})
-        return stats
-
-    def update_per_peer(self, batch, args: Args) -> tuple:
-        """`args.epochs` epochs of :class:`PeerPPOLoss` over minibatches -> (flat batch, loss stats)."""
-        batch = batch.exclude(("next", G, "observation")).reshape(-1)
-        cfg = self.env.core.config.reward
-        obs = [batch[k] for k in obs_keys(G)]
-        choice = batch[G, "choice"]
-        reward = peer_rewards(batch["next", G, "info"], cfg.gamma, cfg.byte_scale)
-        with torch.no_grad():  # the collecting gate's per-slot log-probs (its parameters are unchanged so far)
-            old = self.loss.log_prob(obs, choice)
-        return batch, self._epochs(
-            args, batch.numel(), lambda i: self.loss([x[i] for x in obs], choice[i], old[i], reward[i])
-        )
-
-    def update(self, batch, args: Args) -> tuple:
-        """GAE, then `args.epochs` PPO epochs over minibatches -> (flat batch, per-minibatch loss stats)."""
-        if isinstance(self.loss, PeerPPOLoss):
-            return self.update_per_peer(batch, args)
-        if isinstance(self.loss, OptionValueLoss):
-            return self.update_options(batch, args)
-        with torch.no_grad():
-            self.gae(batch)  # (envs, steps): advantages along each env's time axis
-        # the loss reads this frame's maps only: no minibatch copies of the next frame's
-        batch = batch.exclude(("next", G, "observation")).reshape(-1)
-        return batch, self._epochs(args, batch.numel(), lambda i: self.loss(batch[i]))
-
-
 def build_learner(args: Args, split: str, gamma: float) -> Learner:
-    """A fresh gate and critic with PPO over the batched env of `split`."""
+    """A fresh gate and critic with `args.credit`'s algorithm (``agents/training/``) over the batched env of `split`."""
     if args.frames_per_batch % args.num_envs:
         raise SystemExit(f"--frames-per-batch {args.frames_per_batch} must be a multiple of --num-envs {args.num_envs}")
     env = hc.torchrl_env(args.scenario, num_envs=args.num_envs, seed=args.seed, **env_overrides(args, split, gamma))
-    gate_cfg = GateConfig.for_env(env.core.single)
-    gate = CSAGate(gate_cfg)
-    per_peer = args.credit == "peer"
-    if args.credit == "peer" and (args.channel == "shared" or args.team):
-        raise SystemExit("--credit peer: its leave-one-out is per receiver; use --credit options or agent")
-    if args.credit != "agent" and args.discount != 0:
-        raise SystemExit(f"--credit {args.credit}: frames are independent decisions, --discount must be 0")
-    critic_net = Critic(
-        gate_cfg.n_types,
-        gate_cfg.n_peers,
-        centralised=args.critic == "mappo",
-        outputs=gate_cfg.n_peers if per_peer else 1,
-    )
-    gate_logits = GateLogits(gate)
-    logits = TensorDictModule(gate_logits, in_keys=obs_keys(G), out_keys=[(G, "logits")])
-    actor = ProbabilisticActor(
-        logits,
-        in_keys={"logits": (G, "logits")},
-        out_keys=[(G, "choice")],
-        distribution_class=PeerChoices,
-        return_log_prob=True,
-        log_prob_key=(G, "choice_log_prob"),
-    )
-    to_env = TensorDictModule(
-        ChoiceToEnvAction(args.threshold),
-        in_keys=obs_keys(G) + [(G, "choice")],
-        out_keys=[(G, "action", "request"), (G, "action", "regions")],
-    )
-    policy = TensorDictSequential(actor, to_env)
-    lr = args.lr or (3e-3 if args.credit == "options" else 1e-3)
-    if args.credit == "options":
-        loss = OptionValueLoss(gate_logits)
-        return Learner(env, gate, critic_net, policy, None, loss, torch.optim.Adam(loss.parameters(), lr=lr))
-    if per_peer:
-        loss = PeerPPOLoss(gate_logits, critic_net, args.clip, args.entropy)
-        return Learner(env, gate, critic_net, policy, None, loss, torch.optim.Adam(loss.parameters(), lr=lr))
-    critic = TensorDictModule(critic_net, in_keys=obs_keys(G), out_keys=[(G, "state_value")])
-    gae = GAE(gamma=args.discount, lmbda=args.lmbda, value_network=critic)
-    loss = ClipPPOLoss(actor, critic, clip_epsilon=args.clip, entropy_coeff=args.entropy, normalize_advantage=True)
-    keys = dict(
-        action=(G, "choice"),
-        sample_log_prob=(G, "choice_log_prob"),
-        value=(G, "state_value"),
-        reward=(G, "reward"),
-        done=(G, "done"),
-        terminated=(G, "terminated"),
-        advantage=(G, "advantage"),
-        value_target=(G, "value_target"),
-    )
-    loss.set_keys(**keys)
-    gae.set_keys(**{k: v for k, v in keys.items() if k not in ("action", "sample_log_prob")})
-    optim = torch.optim.Adam(loss.parameters(), lr=lr)
-    return Learner(env, gate, critic_net, policy, gae, loss, optim)
+    return make_learner(env, args)
 
 
 def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
@@ -388,7 +260,7 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
     torch.manual_seed(args.seed)
     learner = build_learner(args, "train", gamma)
     gate, critic_net, optim = learner.gate, learner.critic_net, learner.optim
-    pz = learner.env.core.single  # one scene's spaces and config
+    pz = learner.env.core  # the batched core: its spaces and config
     cfg = pz.config
     gate_cfg = gate.cfg
     state_path, metrics_path = run / "state.pt", run / "metrics.csv"

@@ -12,7 +12,7 @@ if "HYDRACOLLAB_CACHE" not in os.environ:
     os.environ["HYDRACOLLAB_CACHE"] = tempfile.mkdtemp(prefix="hydracollab-test-cache-")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from hydracollab_env.scene import Frame  # noqa: E402
+from hydracollab_env.world.scene import Frame  # noqa: E402
 
 #: small banks so the suite builds them in seconds
 SMALL = {"scene": {"split": "test", "bank_episodes": {"train": 2, "test": 3}}, "episode": {"max_cycles": 12}}
@@ -37,7 +37,7 @@ def synthetic_frame(
 
 def live_frame(config, seed: int, steps: int) -> Frame:
     """Frame `steps` of the live highway-env scene `seed`."""
-    from hydracollab_env.scene import LiveScene
+    from hydracollab_env.world.scene import LiveScene
 
     scene = LiveScene(config)
     frame = scene.reset(seed)

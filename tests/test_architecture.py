@@ -7,25 +7,29 @@ read with ``ast``; nothing is imported.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("hydracollab_env", "agents", "baselines", "scripts")
+SCRIPT_MODULES = ("pareto", "train", "evaluate", "bench", "paper_tables", "cli", "task_runner", "fuzz")
 
-#: rank of each module, bottom up (DESIGN.md "Layers"); a module imports only its own rank or below
-LAYERS = [
-    ["hydracollab_env.config", "hydracollab_env.geometry", "hydracollab_env.atomic", "hydracollab_env.numba_cache"],
-    ["hydracollab_env.scene", "hydracollab_env.sensors", "hydracollab_env.bev"],
-    ["hydracollab_env.perception", "hydracollab_env.comm", "hydracollab_env.masks"],
-    ["hydracollab_env.fusion", "hydracollab_env.channel", "hydracollab_env.link"],
-    ["hydracollab_env.exchange"],
-    ["hydracollab_env.metrics"],
-    ["hydracollab_env.state", "hydracollab_env.scoring", "hydracollab_env.actions", "hydracollab_env.frames"],
-    ["hydracollab_env.env", "hydracollab_env.render", "hydracollab_env.evaluation"],
-    ["hydracollab_env.vector_env", "hydracollab_env.torchrl_native", "hydracollab_env"],
-    ["baselines", "agents"],  # and every module of theirs
-    ["scripts", "hydracollab_env.demo"],  # entry points
-]
+
+def declared_layers() -> list[list[str]]:
+    """The layers of ``hydracollab_env/__init__.py``'s docstring, bottom up, as module or
+    sub-package names (``k. name, name: what``); then agents and baselines, then the scripts."""
+    doc = ast.get_docstring(ast.parse((ROOT / "hydracollab_env" / "__init__.py").read_text()))
+    rows = re.findall(r"^(\d+)\. ([^:]+):?", doc, flags=re.M)
+    assert [int(k) for k, _ in rows] == list(range(len(rows))), f"layers must be numbered 0, 1, ...: {rows}"
+    layers = []
+    for _, names in rows:
+        words = [w.strip() for w in names.replace(" and ", ", ").split(",")]
+        layers.append([f"hydracollab_env.{w}" for w in words if w and " " not in w])
+    layers[-1].append("hydracollab_env")  # the package's entry points
+    return layers + [["baselines", "agents"], ["scripts", "baselines.demo"]]
+
+
+LAYERS = declared_layers()
 
 
 def module_names() -> dict[str, Path]:
@@ -55,7 +59,15 @@ def imports_of(name: str, path: Path, known: dict) -> set[str]:
         else:
             continue
         for t in targets:
-            if t in ("pareto", "train", "evaluate", "bench", "paper_tables"):  # scripts import one another
+            if t in (
+                "pareto",
+                "train",
+                "evaluate",
+                "bench",
+                "paper_tables",
+                "cli",
+                "task_runner",
+            ):  # scripts import one another
                 t = f"scripts.{t}"
             if t in known and t != name:
                 found.add(t)
@@ -71,18 +83,35 @@ def graph() -> dict[str, set[str]]:
 
 
 def rank(name: str) -> int:
-    for k, layer in enumerate(LAYERS):
-        if name in layer:
-            return k
-    for k, layer in enumerate(LAYERS):
-        if name.split(".")[0] in layer and name.split(".")[0] != "hydracollab_env":
-            return k
-    raise AssertionError(f"module {name} has no layer in LAYERS: add it where DESIGN.md puts it")
+    """A module's layer: its own entry, else its sub-package's, else its top package's."""
+    parts = name.split(".")
+    for n in range(len(parts), 0, -1):
+        prefix = ".".join(parts[:n])
+        for k, layer in enumerate(LAYERS):
+            if prefix in layer and (prefix != "hydracollab_env" or name == prefix):
+                return k
+    raise AssertionError(f"module {name} has no layer: name it in hydracollab_env/__init__.py's layer list")
 
 
 def test_every_module_has_a_layer():
     for name in graph():
         rank(name)
+
+
+def test_each_sub_package_names_its_declared_layer():
+    for k, layer in enumerate(LAYERS[:-2]):
+        for name in layer:
+            init = ROOT / name.replace(".", "/") / "__init__.py"
+            if name != "hydracollab_env" and init.exists():
+                doc = ast.get_docstring(ast.parse(init.read_text())) or ""
+                short = name.rpartition(".")[2]
+                assert doc.startswith(f"Layer {k}, {short}:"), f"{init} must open with 'Layer {k}, {short}:'"
+
+
+def test_the_declared_layers_follow_the_data_flow():
+    order = [n.rpartition(".")[2] for layer in LAYERS[:-2] for n in layer]
+    flow = ["config", "world", "sensing", "comm", "decision", "reward", "envs", "evaluation"]
+    assert [n for n in order if n in flow] == flow
 
 
 def test_the_import_graph_has_no_circle():
@@ -114,12 +143,13 @@ def test_baselines_never_import_agents():
 
 def test_the_checker_sees_a_circle_and_an_upward_arrow(tmp_path):
     # the checker itself: a tiny two-module package with both faults
-    known = {"hydracollab_env.config": tmp_path / "config.py", "hydracollab_env.env": tmp_path / "env.py"}
-    known["hydracollab_env.config"].write_text("from .env import HydraCollabEnv\n")
-    known["hydracollab_env.env"].write_text("def f():\n    from .config import Config\n")
+    env = "hydracollab_env.envs.pettingzoo_env"
+    known = {"hydracollab_env.config": tmp_path / "config.py", env: tmp_path / "env.py"}
+    known["hydracollab_env.config"].write_text("from .envs.pettingzoo_env import HydraCollabEnv\n")
+    known[env].write_text("def f():\n    from ..config import Config\n")
     deps = {n: imports_of(n, p, known) for n, p in known.items()}
     assert deps == {
-        "hydracollab_env.config": {"hydracollab_env.env"},
-        "hydracollab_env.env": {"hydracollab_env.config"},
+        "hydracollab_env.config": {env},
+        env: {"hydracollab_env.config"},
     }
-    assert rank("hydracollab_env.env") > rank("hydracollab_env.config")
+    assert rank(env) > rank("hydracollab_env.config")

@@ -45,5 +45,5 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     run = dict(cwd=empty, env=env, check=True, capture_output=True, text=True, timeout=600)
     out = subprocess.run([sys.executable, "-c", ACT, str(target)], **run).stdout
     assert out.startswith("requested ")
-    demo = subprocess.run([sys.executable, "-m", "hydracollab_env.demo", "--out", "demo.png"], **run).stdout
+    demo = subprocess.run([sys.executable, "-m", "baselines.demo", "--out", "demo.png"], **run).stdout
     assert "AP@0.7" in demo and (empty / "demo.png").stat().st_size > 10_000

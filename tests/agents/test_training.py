@@ -122,7 +122,7 @@ def test_option_credit_on_a_shared_channel_reports_each_options_added_air_bytes(
     env = hc.parallel_env("v2xr", reward={"option_credit": True, "team": True}, **over)
     env.reset(seed=0, options={"episode": 0})
     rng = np.random.default_rng(0)
-    from hydracollab_env.actions import random_actions
+    from hydracollab_env.decision.actions import random_actions
 
     seen = 0.0
     for _ in range(3):

@@ -27,7 +27,7 @@ def env():
 
 def test_registry_lists_every_policy_module():
     folder = Path(baselines.__file__).parent
-    modules = {m.name for m in pkgutil.iter_modules([str(folder)])} - {"protocol"}
+    modules = {m.name for m in pkgutil.iter_modules([str(folder)])} - {"protocol", "demo"}  # demo: an entry point
     assert modules <= set(baselines.available())
     assert {
         "no_comm",
@@ -85,7 +85,7 @@ def test_random_gate_is_seeded():
 
 
 def test_hydracollab_masks_send_features_where_both_are_confident_and_boxes_where_only_the_peer_is():
-    from hydracollab_env.masks import INTERMEDIATE, LATE, adaptive_masks, regions_from_masks
+    from hydracollab_env.decision.masks import INTERMEDIATE, LATE, adaptive_masks, regions_from_masks
 
     ego = np.zeros((32, 128))
     peer = np.zeros((32, 128))
@@ -120,7 +120,7 @@ def test_act_batch_equals_the_one_agent_api_on_every_agent_of_every_scene(name, 
 
 def test_channel_where2comm_backs_off_when_the_channel_is_full_and_is_where2comm_on_independent_links():
     from baselines import make_for
-    from hydracollab_env.comm import feature_bytes
+    from hydracollab_env.comm.geometry import feature_bytes
     from hydracollab_env.evaluation import evaluate
 
     env = hc.parallel_env("v2xr", **SMALL)

@@ -35,7 +35,7 @@ def test_type_oracle_is_privileged_and_beats_every_fixed_gate_with_the_same_cell
 def test_fixed_and_random_gates_take_the_adaptive_cells_on_request(small_overrides):
     env = hc.parallel_env("v2xr", **small_overrides)
     obs, _ = env.reset(seed=0, options={"episode": 1})
-    from hydracollab_env.masks import adaptive_regions
+    from hydracollab_env.decision.masks import adaptive_regions
 
     gate = baselines.make_for(env, "fixed_gate", type="lidar+radar", cells="adaptive")
     for a, act in gate.act(obs).items():

@@ -92,8 +92,8 @@ def test_regression_a_fractional_max_cycles_is_refused_not_truncated():
 
 def test_a_config_handed_to_a_constructor_is_validated_and_names_the_key():
     # issue 23: HydraCollabEnv(config=c) and VectorEnv(config=c) stepped a loss of 2 and a rate of -6 Mbps
-    from hydracollab_env.env import HydraCollabEnv
-    from hydracollab_env.vector_env import VectorEnv
+    from hydracollab_env.envs.core import VectorEnv
+    from hydracollab_env.envs.pettingzoo_env import HydraCollabEnv
 
     for key, value in (("loss", 2.0), ("rate_mbps", -6.0)):
         c = make_config("v2xr")
@@ -127,3 +127,30 @@ def test_numpy_scalars_are_numbers_and_a_huge_int_is_a_named_error():
         make_config("v2xr", channel={"rate_mbps": 2**64 * 10**300})
     with pytest.raises(ConfigError, match="channel.rate_mbps"):
         make_config("v2xr", channel={"rate_mbps": 2**64})
+
+
+def test_set_items_parse_into_nested_overrides_that_the_config_checks():
+    from hydracollab_env.config import merge_overrides, parse_overrides
+
+    over = parse_overrides(
+        ["scene.weather=fog", "channel.rate_mbps=6", "channel.mode=shared", "comm.budget_bytes=null",
+         "reward.team=true", "scene.weather=snow", "bev.calibration_weather=[[\"clear\", 1.0]]"]
+    )  # fmt: skip
+    assert over == {
+        "scene": {"weather": "snow"},  # the later item wins
+        "channel": {"rate_mbps": 6, "mode": "shared"},
+        "comm": {"budget_bytes": None},
+        "reward": {"team": True},
+        "bev": {"calibration_weather": [["clear", 1.0]]},
+    }
+    cfg = make_config("v2xr", **{k: v for k, v in over.items() if k != "bev"})
+    assert cfg.scene.weather == "snow" and cfg.channel.rate_mbps == 6.0 and cfg.comm.budget_bytes is None
+    assert merge_overrides({"scene": {"mode": "replay", "weather": "clear"}}, over)["scene"] == {
+        "mode": "replay",
+        "weather": "snow",
+    }
+    for bad in ("fog", "weather=fog", "scene.=fog", ".weather=fog"):
+        with pytest.raises(ConfigError, match="section.key=value"):
+            parse_overrides([bad])
+    with pytest.raises(ConfigError, match="scene.wether"):
+        make_config("v2xr", **parse_overrides(["scene.wether=fog"]))

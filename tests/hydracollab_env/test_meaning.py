@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import hydracollab_env as hc
-from hydracollab_env.metrics import APAccumulator
+from hydracollab_env.reward.metrics import APAccumulator
 
 
 def evaluate(env, make_action, episodes=3):

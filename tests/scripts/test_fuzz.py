@@ -1,6 +1,7 @@
 """The fuzzer finds broken invariants, and finds none in the env."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def fuzz():
+    if str(ROOT / "scripts") not in sys.path:  # fuzz.py imports its sibling cli.py, as a script does
+        sys.path.insert(0, str(ROOT / "scripts"))
     spec = importlib.util.spec_from_file_location("fuzz", ROOT / "scripts" / "fuzz.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -65,7 +65,7 @@ def test_evaluate_json_and_demo(tmp_path):
     gate = json.loads(run("scripts/evaluate.py", "--policy", "csa_gate", "--episodes", "1", "--json").stdout)
     assert gate["params"] == {} and gate["frames"] == 50 and 0 <= gate["ap@0.7"] <= 1  # the preset's default gate
     png = tmp_path / "sub" / "demo.png"
-    out = run("-m", "hydracollab_env.demo", "--out", str(png)).stdout
+    out = run("-m", "baselines.demo", "--out", str(png)).stdout
     assert "AP@0.7" in out and png.stat().st_size > 10_000
 
 
@@ -217,3 +217,31 @@ def test_regression_every_table_v_gate_type_and_conditions_job_runs_at_the_gates
             if job.table in ("ablation", "gate_type", "conditions") and "threshold" in job.params:
                 assert job.params["threshold"] == gate_lambda(job.preset), job
     assert any(j.table == "conditions" for j in jobs_of(["v2xr"], True))
+
+
+@pytest.mark.parametrize(
+    "script, extra",
+    [
+        ("scripts/bench.py", []),
+        ("scripts/evaluate.py", ["--policy", "no_comm"]),
+        ("scripts/fuzz.py", []),
+        ("scripts/pareto.py", []),
+        ("scripts/paper_tables.py", []),
+        ("scripts/train.py", []),
+    ],
+)
+def test_every_script_refuses_a_bad_set_by_key_before_any_work(script, extra):
+    for bad, named in (("scene.wether=fog", "scene.wether"), ("channel.mode=radio", "channel.mode"), ("fog", "fog")):
+        res = subprocess.run(
+            [sys.executable, script, *extra, "--set", bad], cwd=ROOT, capture_output=True, text=True, timeout=120
+        )
+        assert res.returncode == 2 and named in res.stderr, (bad, res.stderr[-400:])
+
+
+def test_evaluate_set_reaches_the_config():
+    base = ["scripts/evaluate.py", "--policy", "fixed_gate", "--param", "type=lidar", "--episodes", "1", "--json"]
+    clear = json.loads(run(*base, "--set", "scene.weather=clear").stdout)
+    fog = json.loads(run(*base, "--set", "scene.weather=fog", "--set", "comm.budget_bytes=20000").stdout)
+    assert fog["set"] == ["scene.weather=fog", "comm.budget_bytes=20000"]
+    assert fog["ap@0.7"] < clear["ap@0.7"]  # fog shortens the lidar's reach (sensors.py)
+    assert fog["bytes_per_frame"] <= 20000 < clear["bytes_per_frame"]

@@ -1,0 +1,115 @@
+"""The torchrl modules every training algorithm shares, over the env's (batch, agents) layout.
+
+- ``GateLogits``: the gate over leading dims (..., A);
+- ``PeerChoices``: the soft gate, one categorical over {types, nothing} per peer
+  (log-prob and entropy summed over peers);
+- ``ChoiceToEnvAction``: the chosen types -> the env's (request, regions) with the
+  adaptive masks (``agents.policy.env_action``, the Policy's own code);
+- ``Critic``: a value per agent (or, with ``outputs=P``, per peer slot); ``mappo`` also
+  sees the mean of all agents' encodings, ``ippo`` only its own;
+- ``choosable``: the slots where the gate has a choice.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import distributions as D
+from torch import nn
+
+from agents.csa_gate import CSAGate
+from agents.policy import env_action
+from hydracollab_env.decision.layout import split_available
+
+OBS = ("own", "peers", "peer_mask", "available")
+
+
+def obs_keys(group: str = "agents") -> list:
+    return [(group, "observation", k) for k in OBS]
+
+
+class GateLogits(nn.Module):
+    """CSAGate over leading dims (..., A): logits (..., A, P, T + 1)."""
+
+    def __init__(self, gate: CSAGate):
+        super().__init__()
+        self.gate = gate
+
+    def forward(self, own, peers, peer_mask, available):
+        lead = own.shape[:-3]
+
+        def flat(x: torch.Tensor) -> torch.Tensor:
+            return x.reshape(-1, *x.shape[len(lead) :])
+
+        out = self.gate(flat(own), flat(peers), flat(peer_mask.float()), flat(available.float()))
+        return out.reshape(*lead, *out.shape[1:])
+
+
+class PeerChoices(D.Independent):
+    """One categorical per peer slot, independent: sample (..., P) ints in [0, T] ("nothing" = T)."""
+
+    def __init__(self, logits: torch.Tensor):
+        super().__init__(D.Categorical(logits=logits), 1)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.base_dist.logits.argmax(-1)
+
+
+class ChoiceToEnvAction(nn.Module):
+    """(obs, choice (..., A, P)) -> env action tensors request (..., A, P*T) int8, regions (..., A, P, H, W)."""
+
+    def __init__(self, threshold: float):
+        super().__init__()
+        self.threshold = threshold
+
+    chunk = 64  # samples per batched mask pass (bounds the temporaries: ~0.2 MB a sample)
+
+    def forward(self, own, peers, peer_mask, available, choice):
+        lead = choice.shape[:-1]
+        p, t, h, w = peers.shape[-4:]
+        n = int(np.prod(lead))
+        req = np.empty((n, p * t), dtype=np.int8)
+        reg = np.empty((n, p, h, w), dtype=np.int64)
+        onehot = np.eye(t + 1, dtype=bool)[choice.reshape(n, p).cpu().numpy()]  # (N, P, T + 1)
+        views = [x.reshape(n, *x.shape[len(lead) :]).cpu().numpy() for x in (own, peers, peer_mask, available)]
+        for s in range(0, n, self.chunk):
+            k = slice(s, s + self.chunk)
+            obs = {"own": views[0][k], "peers": views[1][k], "peer_mask": views[2][k], "available": views[3][k]}
+            act = env_action(obs, onehot[k], self.threshold)
+            req[k], reg[k] = act["request"], act["regions"]
+        return torch.from_numpy(req).reshape(*lead, p * t), torch.from_numpy(reg).reshape(*lead, p, h, w)
+
+
+class Critic(nn.Module):
+    """Value per agent from its maps (4x pooled); MAPPO adds the mean encoding of all agents."""
+
+    def __init__(self, n_types: int, n_peers: int, hidden: int = 32, centralised: bool = True, outputs: int = 1):
+        super().__init__()
+        self.centralised = centralised
+        self.enc = nn.Sequential(
+            nn.AvgPool2d(4),
+            nn.Conv2d(n_types * (n_peers + 1), hidden, 3, padding=1),
+            nn.ReLU(),
+            nn.AdaptiveAvgPool2d(1),
+            nn.Flatten(),
+        )
+        self.head = nn.Sequential(nn.Linear(2 * hidden + n_peers, hidden), nn.ReLU(), nn.Linear(hidden, outputs))
+
+    def forward(self, own, peers, peer_mask, available):
+        lead = own.shape[:-3]  # (..., A)
+        h, w = own.shape[-2:]
+        pool = self.enc[0]  # pooled before the concatenation: the same numbers, 16x less to copy
+        maps = [
+            own.float().reshape(-1, own.shape[-3], h, w),
+            peers.float().reshape(-1, peers.shape[-4] * peers.shape[-3], h, w),
+        ]
+        x = torch.cat([pool(m) for m in maps], dim=1)
+        f = self.enc[1:](x).reshape(*lead, -1)
+        g = f.mean(dim=-2, keepdim=True).expand_as(f) if self.centralised else torch.zeros_like(f)
+        return self.head(torch.cat([f, g, peer_mask.float()], dim=-1))
+
+
+def choosable(peer_mask: torch.Tensor, available: torch.Tensor, n_types: int) -> torch.Tensor:
+    """(..., P) bool: live slots whose peer carries at least one type (where the gate has a choice)."""
+    return split_available(available, peer_mask.shape[-1], n_types)[1].bool().any(-1) & peer_mask.bool()

@@ -1,0 +1,212 @@
+"""The shared radio channel (``channel.mode = "shared"``): what goes on the air, and what fits.
+
+Each stage of the exchange first computes what every receiver asked for (its own budget
+applied, :mod:`comm`); then, per scene, the senders' transmissions are counted on one medium:
+
+- with ``multicast`` a sender transmits each (world cell, feature type) once per frame, and each
+  of its late boxes once, however many receivers asked; without it, once per receiver;
+- if the frame's air bytes exceed ``channel.capacity_bytes`` the scheduler keeps items
+  (``confidence``: most confident first across all senders; ``fair``: an equal share per sender,
+  what a sender leaves unused going to the others, most confident first within each share),
+  and every receiver gets only the kept items it asked for.
+
+Stage 1 (features, :func:`share_features`) is on the air before stage 2 (late boxes,
+:func:`share_late`), which gets what stage 1 left. Grids are cells of one world lattice (a
+grid's cell (r, c) is world cell (iy0 + r, ix0 + c)), so a cell asked for by two receivers is
+one item. Sender confidence is the sender's own map at that cell; a box's is its score.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import Config
+from ..sensing.perception import FramePerception
+from .delivery import (
+    delivered_boxes,
+    delivered_cells,
+    keep_cells,
+    keep_late,
+    most_confident,
+)
+from .geometry import CommGeometry, box_bytes, feature_bytes
+
+
+def scene_blocks(n_agents: int, scene_size: int | None) -> np.ndarray:
+    """(A,) scene index of every agent: blocks of `scene_size` agents (None: one scene)."""
+    return np.arange(n_agents) // (scene_size or n_agents)
+
+
+def schedule(conf: np.ndarray, cost: np.ndarray, sender: np.ndarray, capacity: float, scheduler: str) -> np.ndarray:
+    """Keep mask (K,) of air items (conf, cost in bytes, sender index) within `capacity` bytes."""
+    if cost.sum() <= capacity + 1e-9:
+        return np.ones(len(cost), dtype=bool)
+    if scheduler == "confidence":
+        return most_confident(conf, cost, capacity)
+    keep = np.zeros(len(cost), dtype=bool)
+    senders = list(np.unique(sender))
+    demand = {s: float(cost[sender == s].sum()) for s in senders}
+    left = capacity
+    for k, s in enumerate(sorted(senders, key=lambda s: demand[s])):  # water-filling: smallest demand first
+        share = left / (len(senders) - k)
+        mine = np.nonzero(sender == s)[0]
+        kept = mine[most_confident(conf[mine], cost[mine], share)]
+        keep[kept] = True
+        left -= float(cost[kept].sum())
+    return keep
+
+
+def row_ids(key: np.ndarray) -> tuple[int, np.ndarray]:
+    """(number of distinct rows, each row's id (K,)) of `key` (K, C), ids in the rows' lexicographic
+    order, as ``np.unique(key, axis=0, return_inverse=True)`` gives them: each column is ranked on
+    its own (integers: offset from their least) and the ranks flattened into one int64 key (a 1-d
+    sort instead of a row sort)."""
+    key = np.asarray(key)
+    if np.issubdtype(key.dtype, np.integer) and len(key):
+        lo = key.min(axis=0)
+        span = key.max(axis=0) - lo + 1
+        if np.prod(span.astype(np.float64)) < 2.0**62:
+            flat = np.ravel_multi_index(tuple((key - lo).T), tuple(int(x) for x in span))
+            uniq, item = np.unique(flat, return_inverse=True)
+            return len(uniq), item.ravel()
+    ids, n = np.zeros(len(key), dtype=np.int64), 1
+    for col in key.T:  # fold the columns in one at a time, re-ranking: ids stay below K
+        values, rank = np.unique(col, return_inverse=True)
+        uniq, ids = np.unique(ids * len(values) + rank.ravel(), return_inverse=True)
+        ids, n = ids.ravel(), len(uniq)
+    return n, ids
+
+
+def on_air(
+    key: np.ndarray,
+    sender: np.ndarray,
+    conf: np.ndarray,
+    cost: np.ndarray,
+    scene: np.ndarray,
+    left: np.ndarray,
+    air: np.ndarray,
+    scheduler: str,
+) -> np.ndarray:
+    """Requested items (K rows: `key` rows naming the air item, equal rows one transmission; its
+    sender, confidence and bytes) scheduled per scene within `left` (n_scenes,) bytes -> kept (K,).
+    Updates `left` (what stays free) and `air` (A,) (bytes each sender put on the air) in place."""
+    n_u, item = row_ids(key)
+    u_sender = np.zeros(n_u, dtype=np.int64)
+    u_sender[item] = sender
+    u_conf = np.full(n_u, -np.inf)
+    np.maximum.at(u_conf, item, conf)
+    u_cost = np.zeros(n_u)
+    u_cost[item] = cost
+    kept_u = np.zeros(n_u, dtype=bool)
+    for s in range(len(left)):
+        mine = np.nonzero(scene[u_sender] == s)[0]
+        kept_u[mine] = schedule(u_conf[mine], u_cost[mine], u_sender[mine], max(left[s], 0.0), scheduler)
+        left[s] -= float(u_cost[mine][kept_u[mine]].sum())
+    np.add.at(air, u_sender[kept_u], u_cost[kept_u])
+    return kept_u[item]
+
+
+def share_features(
+    deliveries: list, perc: FramePerception, geo: CommGeometry, config: Config, receivers: list, scene_size: int | None
+) -> tuple[list, np.ndarray, np.ndarray]:
+    """Stage 1 on the shared channel -> (deliveries cut to what was kept, air bytes (A,) per sender,
+    capacity left (n_scenes,) for stage 2)."""
+    n_a = len(perc.grids)
+    scene = scene_blocks(n_a, scene_size)
+    d_l = feature_bytes(config)
+    air = np.zeros(n_a)
+    left = np.full(scene.max() + 1, config.channel.capacity_bytes)
+    it = delivered_cells(deliveries, perc, geo, receivers)
+    if not len(it["k"]):
+        return list(deliveries), air, left
+    k, p, t, r, c, sender = it["k"], it["p"], it["t"], it["r"], it["c"], it["sender"]
+    conf = geo.peer_conf[it["receiver"], p, t, r, c].astype(np.float64)
+    if config.channel.multicast:
+        key = np.stack([sender, t, it["wy"], it["wx"]], axis=1)
+    else:
+        key = np.arange(len(k))[:, None]
+    kept = on_air(key, sender, conf, d_l[t], scene, left, air, config.channel.scheduler)
+    out = list(deliveries)
+    start = np.searchsorted(k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
+    for kk in np.unique(k[~kept]):
+        rows = np.arange(start[kk], start[kk + 1])[kept[start[kk] : start[kk + 1]]]
+        mask = np.zeros_like(deliveries[kk].inter)
+        mask[p[rows], t[rows], r[rows], c[rows]] = True
+        out[kk] = keep_cells(deliveries[kk], mask, d_l)
+    return out, air, left
+
+
+def share_late(
+    deliveries: list, geo: CommGeometry, config: Config, receivers: list, left: np.ndarray, scene_size: int | None
+) -> tuple[list, np.ndarray, np.ndarray]:
+    """Stage 2 on the shared channel, within the capacity `left` per scene after stage 1 ->
+    (deliveries cut to the kept late boxes, air bytes (A,) per sender, capacity left (n_scenes,))."""
+    n_a = len(geo.slots)
+    scene = scene_blocks(n_a, scene_size)
+    d_b = box_bytes(config)
+    air = np.zeros(n_a)
+    left = left.copy()
+    it = delivered_boxes(deliveries, geo, receivers)
+    if not len(it["k"]):
+        return list(deliveries), air, left
+    k, q, sender, boxes = it["k"], it["q"], it["sender"], it["boxes"]
+    if config.channel.multicast:  # one sender's box is the same row of its output O_j for every receiver
+        key = np.concatenate([sender[:, None].astype(np.float64), boxes], axis=1)
+    else:
+        key = np.arange(len(k))[:, None].astype(np.float64)
+    kept = on_air(key, sender, boxes[:, 5], np.full(len(k), d_b), scene, left, air, config.channel.scheduler)
+    out = list(deliveries)
+    for kk in np.unique(k[~kept]):
+        d = deliveries[kk]
+        out[kk] = keep_late(d, [d.late[qq][kept[(k == kk) & (q == qq)]] for qq in range(len(d.late))], d_b)
+    return out, air, left
+
+
+def marginal_air(
+    rows: list, real: list, perc: FramePerception, geo: CommGeometry, config: Config, receivers: list
+) -> np.ndarray:
+    """(N,) the air bytes each of N options would add on the shared channel (multicast), the other
+    receivers' requests as the frame had them: ``rows[n]`` = (receiver agent i, slot p, the
+    option's delivery to i), `real` the frame's deliveries (R, after the channel). A cell of one
+    type (or a late box) that another receiver gets from that sender anyway costs nothing more;
+    without multicast every item is new. The channel's cut is not re-run."""
+    d_l, d_b = feature_bytes(config), box_bytes(config)
+    n_a = len(perc.grids)
+    parts, late = [], []  # the options' items: (row, sender, t, wy, wx) and (row, sender, box)
+    for n, (i, p, d) in enumerate(rows):
+        j, g = geo.slots[i][p], perc.grids[i]
+        t, r, c = np.nonzero(d.inter[p])
+        parts.append(np.stack([np.full(len(t), n), np.full(len(t), j), t, g.iy0 + r, g.ix0 + c], axis=1))
+        b = d.late[p]
+        late.append(np.c_[np.full(len(b), n), np.full(len(b), j), b])
+    feat = np.concatenate(parts) if parts else np.zeros((0, 5), dtype=np.int64)
+    boxes = np.concatenate(late) if late else np.zeros((0, 8))
+    rec = np.array([i for i, _, _ in rows], dtype=np.int64)
+    if not config.channel.multicast:
+        out = np.zeros(len(rows))
+        np.add.at(out, feat[:, 0].astype(np.int64), d_l[feat[:, 2].astype(np.int64)])
+        np.add.at(out, boxes[:, 0].astype(np.int64), d_b)
+        return out
+    it = delivered_cells(real, perc, geo, receivers)
+    got = np.stack([it["sender"], it["t"], it["wy"], it["wx"]], axis=1)
+    new_f = _unshared(got, it["receiver"], feat[:, 1:].astype(np.int64), rec[feat[:, 0].astype(np.int64)], n_a)
+    bx = delivered_boxes(real, geo, receivers)
+    got_b = np.c_[bx["sender"].astype(np.float64), bx["boxes"]]
+    new_b = _unshared(got_b, bx["receiver"], boxes[:, 1:], rec[boxes[:, 0].astype(np.int64)], n_a)
+    out = np.zeros(len(rows))
+    np.add.at(out, feat[new_f, 0].astype(np.int64), d_l[feat[new_f, 2].astype(np.int64)])
+    np.add.at(out, boxes[new_b, 0].astype(np.int64), d_b)
+    return out
+
+
+def _unshared(got: np.ndarray, got_by: np.ndarray, ask: np.ndarray, ask_by: np.ndarray, n_a: int) -> np.ndarray:
+    """(M,) bool: item rows `ask` (M, C) asked by receivers `ask_by` that no other receiver gets
+    (`got` (K, C) rows received by `got_by`)."""
+    if not len(ask):
+        return np.zeros(0, dtype=bool)
+    _, ids = row_ids(np.concatenate([got, ask]).astype(got.dtype if len(got) else ask.dtype))
+    g_id, a_id = ids[: len(got)], ids[len(got) :]
+    pair = np.unique(g_id * n_a + got_by)  # (item, receiver) pairs that arrived
+    takers = np.bincount(pair // n_a, minlength=ids.max() + 1)  # distinct receivers per item
+    own = np.isin(a_id * n_a + ask_by, pair)
+    return takers[a_id] - own == 0

@@ -1,0 +1,292 @@
+"""Messages j -> i and their bytes (the paper's formulas, section V), in two stages (IV-C).
+
+For receiver i and the peer in slot p (agent j), given i's action:
+
+- stage 1, intermediate (:func:`deliver_inter`): every requested type l that j
+  carries, in the cells of i's grid marked 2 that also lie in j's grid:
+  ``|I^inter| · D_l · 32/8`` bytes;
+- stage 2, late (:func:`deliver_late`): the boxes of O_j, j's output after its own
+  intermediate collaboration this frame ("agent i first produces its own
+  perception outputs O_i through intermediate collaboration", IV-C), whose centres
+  fall in cells of i's grid marked 1: ``|O_{j->i}| · D_b · 32/8`` bytes;
+- cells outside j's grid, peers out of comm range and types j lacks carry and
+  cost nothing; the ego never pays for itself.
+
+With a budget B per receiver and frame, stage 1 keeps the requested (peer, type,
+cell) items in falling sender-confidence order (j's confidence of that type there)
+while the running total stays <= B, i.e. the lowest-confidence cells are trimmed
+first; stage 2 then fills what is left of B with late boxes, highest score first.
+The pre-round exchange of confidence maps is reported apart (``bytes_premap``: T_j
+maps of the overlapping cells, float32).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..config import Config
+from ..sensing.perception import FramePerception, type_members
+from .geometry import CommGeometry, box_bytes, feature_bytes
+
+
+@dataclass
+class Delivery:
+    """What one receiver gets in one frame (P peer slots, T types, S sensors, its H x W grid).
+
+    Intermediate cells are kept factorised, ``cells`` (P, H, W) times ``types`` (P, T),
+    unless a budget trimmed single (peer, type, cell) items, in which case the
+    trimmed (P, T, H, W) mask is kept as is; the dense view ``inter`` is built on demand.
+    """
+
+    cells: np.ndarray  # (P, H, W) bool cells marked 2 inside the peer's grid
+    types: np.ndarray  # (P, T) bool requested types the live peer carries
+    member: np.ndarray  # (S, T) bool sensor s is part of type t
+    sensors: np.ndarray  # (P, S) bool sensors whose features arrive from each slot (somewhere)
+    late: list  # P x (K_p, 6) delivered late boxes, world frame
+    bytes_inter: float  # delivered intermediate bytes
+    bytes_late: float  # delivered late bytes
+    bytes_requested: float  # what the action asked for, before the budget
+    bytes_premap: float  # pre-round confidence-map exchange (reported apart)
+    peer_bytes_inter: np.ndarray  # (P,) delivered intermediate bytes from each slot
+    peer_bytes_late: np.ndarray  # (P,) delivered late bytes from each slot
+    trimmed: np.ndarray | None = None  # (P, T, H, W) bool delivered cells per type after a budget cut
+    bytes_lost: float = 0.0  # sent to this receiver (on the air) but lost on the way (``channel.loss``)
+
+    @property
+    def bytes(self) -> float:
+        return self.bytes_inter + self.bytes_late
+
+    @property
+    def peer_bytes(self) -> np.ndarray:
+        """(P,) delivered bytes from each slot, both stages (they sum to ``bytes``)."""
+        return self.peer_bytes_inter + self.peer_bytes_late
+
+    @property
+    def inter(self) -> np.ndarray:
+        """(P, T, H, W) bool delivered intermediate cells per type."""
+        if self.trimmed is not None:
+            return self.trimmed
+        return self.cells[:, None] & self.types[..., None, None]
+
+
+def deliver_inter(
+    perc: FramePerception,
+    geo: CommGeometry,
+    request: np.ndarray,
+    regions: np.ndarray,
+    config: Config,
+    receivers: list | None = None,
+) -> list:
+    """Stage 1: the requested features each receiver gets (no late boxes yet). request (R, P, T)
+    bool, regions (R, P, H, W) for the receivers listed (default: every agent, in order). With a
+    budget, the lowest sender-confidence (peer, type, cell) items are trimmed until the bytes fit."""
+    receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
+    slots = np.array([geo.slots[i] for i in receivers])  # (R, P)
+    live = geo.live[receivers]
+    d_l = feature_bytes(config)
+    member = type_members(config)  # (S, T)
+    want = request & perc.type_available[slots] & live[..., None]  # (R, P, T)
+    cells = (regions == 2) & geo.inside[receivers]  # (R, P, H, W)
+    n_cells = np.count_nonzero(cells, axis=(2, 3))  # (R, P)
+    n_inter = n_cells[..., None] * want  # (R, P, T)
+    sensors = (want[:, :, None, :] & member[None, None]).any(axis=-1) & (n_cells > 0)[..., None]  # (R, P, S)
+    peer_inter = (n_inter * d_l).sum(axis=2)  # (R, P)
+    inter_bytes = peer_inter.sum(axis=1)
+    budget = config.comm.budget_bytes
+    n_p = len(geo.slots[0])
+    out = []
+    for k, i in enumerate(receivers):
+        trimmed, bytes_inter, sensors_k, peer_k = None, float(inter_bytes[k]), sensors[k], peer_inter[k]
+        if budget is not None and bytes_inter > budget:
+            trimmed = _trim_cells(geo, i, cells[k][:, None] & want[k][..., None, None], d_l, budget)
+            kept = trimmed.sum(axis=(2, 3))  # (P, T)
+            peer_k = (kept * d_l).sum(axis=1)
+            bytes_inter = float(peer_k.sum())
+            sensors_k = ((kept > 0)[:, None, :] & member[None]).any(axis=-1)
+        out.append(
+            Delivery(
+                cells=cells[k],
+                types=want[k],
+                member=member,
+                sensors=sensors_k,
+                late=[np.zeros((0, 6)) for _ in range(n_p)],
+                bytes_inter=bytes_inter,
+                bytes_late=0.0,
+                bytes_requested=float(inter_bytes[k]),
+                bytes_premap=float(geo.premap[i]),
+                peer_bytes_inter=np.asarray(peer_k, dtype=np.float64),
+                peer_bytes_late=np.zeros(n_p),
+                trimmed=trimmed,
+            )
+        )
+    return out
+
+
+def deliver_late(
+    deliveries: list,
+    outputs: list,
+    perc: FramePerception,
+    geo: CommGeometry,
+    regions: np.ndarray,
+    config: Config,
+    receivers: list | None = None,
+) -> list:
+    """Stage 2: each listed receiver's stage-1 delivery (``deliveries[k]`` of ``receivers[k]``, default
+    every agent) plus the boxes of each peer's output ``outputs[j]`` (A x (K, 6): O_j, after j's own
+    intermediate collaboration, world frame) centred in the receiver's cells marked 1 (regions
+    (R, P, H, W)). With a budget, they get what stage 1 left, highest score first: the budget bounds
+    what is sent, so stage 1's bytes lost on the way (``bytes_lost``) stay spent."""
+    receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
+    d_b = box_bytes(config)
+    late = _late_boxes(outputs, perc.grids, geo, receivers, regions)
+    budget = config.comm.budget_bytes
+    out = []
+    for k, d in enumerate(deliveries):
+        late_k = late[k]
+        n_late = sum(len(b) for b in late_k)
+        spent = d.bytes_inter + d.bytes_lost
+        if budget is not None and spent + n_late * d_b > budget:
+            late_k = _trim_boxes(late_k, d_b, max(budget - spent, 0.0))
+        out.append(
+            dataclasses.replace(
+                d,
+                late=late_k,
+                bytes_late=float(sum(len(b) for b in late_k) * d_b),
+                peer_bytes_late=np.array([len(b) * d_b for b in late_k], dtype=np.float64),
+                bytes_requested=d.bytes_requested + n_late * d_b,
+            )
+        )
+    return out
+
+
+def keep_cells(d: Delivery, mask: np.ndarray, d_l: np.ndarray, lost: float = 0.0) -> Delivery:
+    """`d` with only the cells of `mask` (P, T, H, W) bool (a subset of ``d.inter``) delivered, its
+    bytes recounted (d_l (T,) per cell) and `lost` more bytes lost."""
+    per_type = mask.sum(axis=(2, 3))  # (P, T)
+    peer = (per_type * d_l).sum(axis=1)
+    sensors = ((per_type > 0)[:, None, :] & d.member[None]).any(axis=-1)
+    return dataclasses.replace(
+        d,
+        trimmed=mask,
+        bytes_inter=float(peer.sum()),
+        peer_bytes_inter=peer,
+        sensors=sensors,
+        bytes_lost=d.bytes_lost + lost,
+    )
+
+
+def keep_late(d: Delivery, late: list, d_b: float, lost: float = 0.0) -> Delivery:
+    """`d` with the late boxes `late` (P x (K_p, 6), a subset of ``d.late``), its late bytes recounted
+    (d_b per box) and `lost` more bytes lost."""
+    return dataclasses.replace(
+        d,
+        late=late,
+        bytes_late=float(sum(len(x) for x in late) * d_b),
+        peer_bytes_late=np.array([len(x) * d_b for x in late], dtype=np.float64),
+        bytes_lost=d.bytes_lost + lost,
+    )
+
+
+def delivered_cells(deliveries: list, perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
+    """Every delivered intermediate item (N,) as arrays: ``k`` (receiver position), ``p`` (slot), ``t``
+    (type), ``r``, ``c`` (cell in the receiver's grid), ``receiver``, ``sender`` (agent indices) and
+    ``wy``, ``wx`` (its world lattice cell)."""
+    parts = [(k, *np.nonzero(d.inter)) for k, d in enumerate(deliveries) if d.sensors.any()]
+    if not parts:
+        z = np.zeros(0, dtype=np.int64)
+        return dict(k=z, p=z, t=z, r=z, c=z, receiver=z, sender=z, wy=z, wx=z)
+    k = np.concatenate([np.full(len(x[1]), x[0], dtype=np.int64) for x in parts])
+    p, t, r, c = (np.concatenate([x[m] for x in parts]) for m in range(1, 5))
+    rec = np.array(receivers, dtype=np.int64)[k]
+    slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)  # (R, P)
+    iy0 = np.array([g.iy0 for g in perc.grids], dtype=np.int64)[rec]
+    ix0 = np.array([g.ix0 for g in perc.grids], dtype=np.int64)[rec]
+    return dict(k=k, p=p, t=t, r=r, c=c, receiver=rec, sender=slots[k, p], wy=iy0 + r, wx=ix0 + c)
+
+
+def delivered_boxes(deliveries: list, geo: CommGeometry, receivers: list) -> dict:
+    """Every delivered late box (N,) as arrays: ``k`` (receiver position), ``q`` (slot), ``b`` (row in
+    ``late[q]``), ``receiver``, ``sender`` (agent indices) and ``boxes`` (N, 6), world frame."""
+    rows = [(k, q, b) for k, d in enumerate(deliveries) for q, boxes in enumerate(d.late) for b in range(len(boxes))]
+    if not rows:
+        z = np.zeros(0, dtype=np.int64)
+        return dict(k=z, q=z, b=z, receiver=z, sender=z, boxes=np.zeros((0, 6)))
+    k, q, b = (np.array(x, dtype=np.int64) for x in zip(*rows))
+    rec = np.array(receivers, dtype=np.int64)[k]
+    slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)
+    boxes = np.stack([deliveries[kk].late[qq][bb] for kk, qq, bb in rows])
+    return dict(k=k, q=q, b=b, receiver=rec, sender=slots[k, q], boxes=boxes)
+
+
+def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
+    """Per receiver, per slot: the slot agent's boxes of `outputs` centred in cells of the receiver's grid marked 1."""
+    n_p = len(geo.slots[0])
+    boxes = np.concatenate(outputs)
+    bounds = np.cumsum([0] + [len(b) for b in outputs]).astype(np.int64)
+    cell = grids[0].cell
+    idx, cuts = _late_select(
+        np.floor(boxes[:, 1] / cell).astype(np.int64),
+        np.floor(boxes[:, 0] / cell).astype(np.int64),
+        bounds,
+        np.array([geo.slots[i] for i in receivers], dtype=np.int64).reshape(len(receivers), -1),
+        np.array([grids[i].iy0 for i in receivers], dtype=np.int64),
+        np.array([grids[i].ix0 for i in receivers], dtype=np.int64),
+        geo.live[receivers],
+        np.ascontiguousarray(regions),
+    )
+    return [[boxes[idx[cuts[k, q] : cuts[k, q + 1]]] for q in range(n_p)] for k in range(len(receivers))]
+
+
+@numba.njit(cache=True)
+def _late_select(row, col, bounds, slot_agent, iy0, ix0, live, regions):
+    """Kernel of :func:`_late_boxes`: boxes (K,) of agent j at bounds[j]:bounds[j + 1], global
+    lattice cell (row, col) -> box indices grouped by (receiver k, slot q) in box order, and
+    cuts (R, P + 1): group (k, q) is idx[cuts[k, q]:cuts[k, q + 1]]."""
+    n_r, n_p, h, w = regions.shape
+    idx = np.empty(n_r * row.shape[0], dtype=np.int64)
+    cuts = np.zeros((n_r, n_p + 1), dtype=np.int64)
+    n = 0
+    for k in range(n_r):
+        cuts[k, 0] = n
+        for q in range(n_p):
+            j = slot_agent[k, q]
+            if live[k, q]:
+                for b in range(bounds[j], bounds[j + 1]):
+                    r, c = row[b] - iy0[k], col[b] - ix0[k]
+                    if 0 <= r < h and 0 <= c < w and regions[k, q, r, c] == 1:
+                        idx[n] = b
+                        n += 1
+            cuts[k, q + 1] = n
+    return idx[:n], cuts
+
+
+def most_confident(conf: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
+    """Keep mask (K,): the most confident items (conf (K,), bytes cost (K,)) whose running
+    byte total, in falling confidence order, stays within `budget`."""
+    order = np.argsort(-conf, kind="stable")
+    fits = np.cumsum(cost[order]) <= budget + 1e-9
+    kept = np.zeros(len(order), dtype=bool)
+    kept[order[: len(order) if fits.all() else int(np.argmin(fits))]] = True
+    return kept
+
+
+def _trim_cells(geo: CommGeometry, i: int, inter: np.ndarray, d_l: np.ndarray, budget: float) -> np.ndarray:
+    """Receiver i's requested cells inter (P, T, H, W) bool cut to the budget by sender confidence."""
+    pp, tt, rr, cc = np.nonzero(inter)
+    kept = most_confident(geo.peer_conf[i, pp, tt, rr, cc].astype(np.float64), d_l[tt], budget)
+    out = np.zeros_like(inter)
+    out[pp[kept], tt[kept], rr[kept], cc[kept]] = True
+    return out
+
+
+def _trim_boxes(late: list, d_b: float, budget: float) -> list:
+    """Late boxes P x (K_p, 6) cut to the budget by score."""
+    n = [len(b) for b in late]
+    every = np.concatenate(late)
+    kept = most_confident(every[:, 5], np.full(len(every), d_b), max(budget, 0.0))
+    cuts = np.cumsum([0] + n)
+    return [b[kept[cuts[p] : cuts[p + 1]]] for p, b in enumerate(late)]

@@ -1,0 +1,97 @@
+"""The two-stage exchange of one frame (paper IV-C), in the one order every env uses.
+
+1. stage 1: every receiver's requested features arrive (:func:`delivery.deliver_inter`,
+   budget-trimmed);
+2. every agent fuses its own and received features: O_j (:func:`fusion.fuse_intermediate`);
+3. stage 2: each receiver gets the boxes of its peers' O_j in its late cells, within
+   what stage 1 left of its budget (:func:`delivery.deliver_late`);
+4. each receiver merges them into its O_i and drops boxes of its own vehicle
+   (:func:`fusion.merge_late`).
+
+On a shared channel (``channel.mode = "shared"``) each stage's requests then go through
+:mod:`channel` (multicast, capacity, scheduler) per scene of ``scene_size`` agents. A link
+(:mod:`link`) replaces what the peers send by the arriving messages (latency, pose error) and
+drops the packets lost on the way after each stage. The round's inputs travel as one
+:class:`Round`; the reward credit's counterfactuals (``reward/credit.py``) re-run parts of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Config
+from ..sensing.perception import FramePerception
+from .channel import share_features, share_late
+from .delivery import deliver_inter, deliver_late
+from .fusion import fuse_intermediate, merge_late
+from .geometry import CommGeometry
+from .link import Link, lose_features, lose_late, sent_boxes, with_message
+
+
+@dataclass(frozen=True)
+class Round:
+    """The inputs of one frame's exchange that no action changes (A agents, possibly B scenes)."""
+
+    perc: FramePerception  # the receivers' own perception (their fusion and own boxes)
+    sent: FramePerception  # what the peers send from: `perc`, or the link's arriving messages
+    geo: CommGeometry  # who hears whom, grid overlaps
+    config: Config
+    receivers: list  # agent indices whose requests the round serves, in order
+    scene_size: int  # agents per scene (a shared channel and the link are per scene)
+    link: Link | None = None  # loss, latency and pose error of the frame (None: exact delivery)
+
+
+def make_round(
+    perc: FramePerception,
+    geo: CommGeometry,
+    config: Config,
+    receivers: list | None = None,
+    scene_size: int | None = None,
+    link: Link | None = None,
+) -> Round:
+    """The round of `perc`'s frame (default receivers: every agent, in order; one scene)."""
+    n_a = len(perc.grids)
+    receivers = list(range(n_a)) if receivers is None else list(receivers)
+    sent = perc if link is None or link.message is None else with_message(perc, link.message)
+    return Round(perc, sent, geo, config, receivers, scene_size or n_a, link)
+
+
+@dataclass(frozen=True)
+class Exchange:
+    """The outcome of one frame's exchange for the receivers listed (R of the A agents)."""
+
+    deliveries: list  # R x Delivery: both stages, bytes by the paper's formulas
+    outputs: list  # A x (K, 6) O_j after stage 1 (world frame, falling score)
+    late_sent: list  # A x (K, 6) the boxes each sender's late stage sent from (O_j, or its message's)
+    fused: list  # A x (K, 6) final detections (O_i merged with its late boxes)
+    air_bytes: np.ndarray | None = None  # (A,) bytes each agent put on the air as a sender (shared channel)
+    channel_load: np.ndarray | None = None  # (n_scenes,) the frame's air bytes / capacity (shared channel)
+
+
+def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray) -> Exchange:
+    """The frame's exchange: request (R, P, T) bool and regions (R, P, H, W) in {0, 1, 2} for the
+    round's receivers; agents not listed request nothing."""
+    perc, sent, geo, config, receivers = rnd.perc, rnd.sent, rnd.geo, rnd.config, rnd.receivers
+    shared = config.channel.mode == "shared"
+    lossy = rnd.link is not None and config.channel.loss > 0
+    stage1 = deliver_inter(sent, geo, request, regions, config, receivers)
+    if shared:
+        stage1, air, left = share_features(stage1, sent, geo, config, receivers, rnd.scene_size)
+    if lossy:
+        stage1 = lose_features(stage1, perc, geo, config, receivers, rnd.link, rnd.scene_size)
+    outputs = fuse_intermediate(sent, geo, stage1, config, receivers)
+    message = None if rnd.link is None else rnd.link.message
+    late_sent = outputs if message is None else sent_boxes(message, outputs)
+    deliveries = deliver_late(stage1, late_sent, sent, geo, regions, config, receivers)
+    air_bytes = load = None
+    if shared:
+        deliveries, air_late, left = share_late(deliveries, geo, config, receivers, left, rnd.scene_size)
+        air_bytes = air + air_late
+        cap = config.channel.capacity_bytes
+        load = (cap - left) / cap
+    if lossy:
+        deliveries = lose_late(deliveries, perc, geo, config, receivers, rnd.link, rnd.scene_size)
+    fused = merge_late(outputs, deliveries, perc.frame, config, receivers)
+    return Exchange(deliveries, outputs, late_sent, fused, air_bytes, load)

@@ -1,0 +1,108 @@
+"""Who hears whom in one frame, and where their grids overlap: the comm geometry (world frame,
+cells of each receiver's grid), and the pre-round exchange of confidence maps it allows.
+
+Agent j is receiver i's peer in slot p (``peer_slots``); it is live when within
+``comm.range_m``; the pre-round exchange sends each live peer's T_j maps over the cells
+where the two grids overlap (``premap`` bytes, float32 each).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..config import Config
+from ..sensing.perception import FramePerception
+
+BYTES_PER_FLOAT = 32 // 8
+
+
+def feature_bytes(config: Config) -> np.ndarray:
+    """(T,) bytes one cell of each feature type costs: D_l · 32/8."""
+    return np.array([config.comm.feature_channels[t] for t in config.feature_types], dtype=np.float64) * BYTES_PER_FLOAT
+
+
+def box_bytes(config: Config) -> float:
+    """Bytes one late box costs: D_b · 32/8 (x, y, z, l, w, h, yaw, score by default)."""
+    return float(config.comm.box_dim * BYTES_PER_FLOAT)
+
+
+def peer_slots(n_agents: int) -> list[list[int]]:
+    """slots[i][p] = agent index of receiver i's peer slot p (all others, in order)."""
+    return [[j for j in range(n_agents) if j != i] for i in range(n_agents)]
+
+
+@dataclass
+class CommGeometry:
+    """How the agents' grids and ranges relate in one frame (A agents, P = A - 1 slots)."""
+
+    slots: list  # slots[i][p] = agent index of receiver i's slot p
+    live: np.ndarray  # (A, P) bool: peer within comm range
+    inside: np.ndarray  # (A, P, H, W) bool: cell of i's grid lies in the slot's grid (live slots only)
+    premap: np.ndarray  # (A,) bytes of the pre-round confidence-map exchange
+    window: np.ndarray  # (A, P, 4) int [r0, r1, c0, c1]: the slot's grid within i's grid, cells (empty if not live)
+    shift: np.ndarray  # (A, P, 2) int: slot grid origin minus i's grid origin, cells (rows, cols)
+    own_maps: np.ndarray  # (A, T, H, W) float32 each agent's confidence maps in its own grid (shared, read only)
+    peer_conf: np.ndarray | None = None  # dense (A, P, T, H, W) float32 maps (0 if not live); see with_maps
+
+    def dense_peer_maps(self, out: np.ndarray | None = None) -> np.ndarray:
+        """A fresh dense copy of the peers' maps in each receiver's grid: cell (r, c) of
+        i's grid is cell (r - dr, c - dc) of the slot's grid (lossless: one lattice).
+        `out`: an (A, P, T, H, W) float32 buffer to fill instead (it is zeroed first)."""
+        n_a, n_t, h, w = self.own_maps.shape
+        if out is None:
+            out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+        else:
+            out[...] = 0.0
+        for i, p in zip(*np.nonzero(self.live)):
+            r0, r1, c0, c1 = self.window[i, p]
+            dr, dc = self.shift[i, p]
+            out[i, p, :, r0:r1, c0:c1] = self.own_maps[self.slots[i][p], :, r0 - dr : r1 - dr, c0 - dc : c1 - dc]
+        return out
+
+    def with_maps(self, out: np.ndarray | None = None) -> "CommGeometry":
+        """This geometry with fresh dense peer maps (what observations hand out)."""
+        return dataclasses.replace(self, peer_conf=self.dense_peer_maps(out))
+
+
+def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> CommGeometry:
+    """The frame's grid and range relations; with `maps`, the dense peer maps too (see with_maps)."""
+    grids = perc.grids
+    h, w = grids[0].height, grids[0].width
+    slots = peer_slots(len(grids))
+    slot_arr = np.array(slots, dtype=np.int64).reshape(len(grids), -1)  # (A, P)
+    origin = np.array([[g.iy0, g.ix0] for g in grids], dtype=np.int64)
+    live, inside, window, shift = _slot_windows(
+        perc.frame.agent_pose, origin, slot_arr, float(config.comm.range_m), h, w
+    )
+    n_cells = (window[..., 1] - window[..., 0]) * (window[..., 3] - window[..., 2])
+    premap = (n_cells * perc.type_available[slot_arr].sum(axis=-1) * BYTES_PER_FLOAT).sum(axis=1).astype(np.float64)
+    geo = CommGeometry(slots, live, inside, premap, window, shift, perc.type_confidence)
+    return geo.with_maps() if maps else geo
+
+
+@numba.njit(cache=True)
+def _slot_windows(pose, origin, slot_agent, range_m, h, w):
+    """Kernel of :func:`comm_geometry`: live (A, P), inside (A, P, H, W), window (A, P, 4) and
+    shift (A, P, 2) from agent poses (A, >=2), grid origins (A, 2) [iy0, ix0] in cells."""
+    n_a, n_p = slot_agent.shape
+    live = np.zeros((n_a, n_p), dtype=np.bool_)
+    inside = np.zeros((n_a, n_p, h, w), dtype=np.bool_)
+    window = np.zeros((n_a, n_p, 4), dtype=np.int64)
+    shift = np.zeros((n_a, n_p, 2), dtype=np.int64)
+    for i in range(n_a):
+        for p in range(n_p):
+            j = slot_agent[i, p]
+            dr, dc = origin[j, 0] - origin[i, 0], origin[j, 1] - origin[i, 1]  # slot grid offset in cells
+            shift[i, p, 0], shift[i, p, 1] = dr, dc
+            live[i, p] = np.hypot(pose[i, 0] - pose[j, 0], pose[i, 1] - pose[j, 1]) <= range_m
+            if not live[i, p]:
+                continue
+            r0, r1 = min(max(dr, 0), h), min(max(dr + h, 0), h)
+            c0, c1 = min(max(dc, 0), w), min(max(dc + w, 0), w)
+            window[i, p, 0], window[i, p, 1], window[i, p, 2], window[i, p, 3] = r0, r1, c0, c1
+            inside[i, p, r0:r1, c0:c1] = True
+    return live, inside, window, shift

@@ -1,0 +1,177 @@
+"""The one owner of the observation and action layout: the spaces, the builders, the accessors.
+
+P = peer slots (agents - 1), T = feature types (``config.feature_types`` order), H x W = the
+BEV grid; slot p of agent i is ``peer_slots(A)[i][p]`` (every other agent, in order).
+
+Observation of one agent (``gymnasium.spaces.Dict``), with any leading dims in a batch:
+
+- ``own``       Box[0, 1] (T, H, W) float32: own confidence maps (zeros for a type the agent lacks)
+- ``peers``     Box[0, 1] (P, T, H, W) float32: each peer's maps in the agent's grid (zeros outside
+  the peer's grid or for a peer out of comm range)
+- ``peer_mask`` MultiBinary (P,): slot holds a peer in comm range
+- ``available`` MultiBinary ((P + 1) T,): which types each agent has, own row first (flat:
+  torchrl cannot convert a multi-dimensional MultiBinary)
+- ``budget``    Box[0, 1] (1,) float32: byte budget / most bytes a frame can cost (1 = unlimited)
+- ``channel``   Box[0, 1] (1,) float32, only with ``channel.mode = "shared"``: the previous
+  frame's channel load (air bytes / capacity; 0 after a reset)
+
+Action of one agent: ``request`` MultiBinary (P T,) peer-major (index ``p T + t``), ``regions``
+MultiDiscrete (P, H, W) in {0 nothing, 1 late, 2 intermediate}.
+
+Policies, the mask rules and the credit read observations through the accessors
+(:func:`own_maps`, :func:`peer_maps`, :func:`peer_mask`, :func:`available_types`,
+:func:`budget`, :func:`channel_load`); the envs build them with :func:`write_observations`.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from gymnasium import spaces
+
+from ..comm.geometry import CommGeometry, feature_bytes, peer_slots
+from ..config import Config
+from ..sensing.perception import FramePerception
+
+KEYS = ("own", "peers", "peer_mask", "available", "budget")  # and "channel" on a shared channel
+
+
+def dims(config: Config) -> tuple[int, int, int, int]:
+    """(P, T, H, W) of `config`'s observations."""
+    return len(config.agents.names) - 1, len(config.feature_types), config.bev.height, config.bev.width
+
+
+def observation_keys(config: Config) -> tuple:
+    """The observation keys of `config`, in order."""
+    return KEYS + (("channel",) if config.channel.mode == "shared" else ())
+
+
+def observation_space(config: Config) -> spaces.Dict:
+    """One agent's observation space (see the module docstring)."""
+    p, t, h, w = dims(config)
+    return spaces.Dict(
+        {
+            "own": spaces.Box(0.0, 1.0, (t, h, w), np.float32),
+            "peers": spaces.Box(0.0, 1.0, (p, t, h, w), np.float32),
+            "peer_mask": spaces.MultiBinary(p),
+            "available": spaces.MultiBinary((p + 1) * t),
+            "budget": spaces.Box(0.0, 1.0, (1,), np.float32),
+            **({"channel": spaces.Box(0.0, 1.0, (1,), np.float32)} if config.channel.mode == "shared" else {}),
+        }
+    )
+
+
+def action_space(config: Config) -> spaces.Dict:
+    """One agent's action space (see the module docstring)."""
+    p, t, h, w = dims(config)
+    return spaces.Dict(
+        {
+            "request": spaces.MultiBinary(p * t),
+            "regions": spaces.MultiDiscrete(np.full((p, h, w), 3, dtype=np.int64)),
+        }
+    )
+
+
+def max_frame_bytes(config: Config) -> float:
+    """The most intermediate bytes one receiver can get in a frame: every type of every slot in every cell."""
+    p, _, h, w = dims(config)
+    return float(p * h * w * feature_bytes(config).sum())
+
+
+def budget_value(config: Config) -> np.ndarray:
+    """(1,) float32: the ``budget`` observation (budget / :func:`max_frame_bytes`, 1 when unlimited)."""
+    b = config.comm.budget_bytes
+    return np.array([1.0 if b is None else min(1.0, b / max_frame_bytes(config))], dtype=np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def slot_rows(n_agents: int) -> np.ndarray:
+    """(A, P + 1) agent index of each agent's own row, then its peer slots (the ``available`` order); read-only."""
+    rows = np.array([[i] + s for i, s in enumerate(peer_slots(n_agents))], dtype=np.int64).reshape(n_agents, -1)
+    rows.flags.writeable = False
+    return rows
+
+
+def empty_observations(config: Config, lead: tuple, peers: np.ndarray | None = None) -> dict:
+    """Fresh observation arrays with leading dims `lead` (e.g. (B, A)); `peers` an already filled
+    (lead, P, T, H, W) buffer to hand out as ``peers``; ``budget`` is set, the rest unset."""
+    p, t, h, w = dims(config)
+    obs = {
+        "own": np.empty(lead + (t, h, w), dtype=np.float32),
+        "peers": np.empty(lead + (p, t, h, w), dtype=np.float32) if peers is None else peers,
+        "peer_mask": np.empty(lead + (p,), dtype=np.int8),
+        "available": np.empty(lead + ((p + 1) * t,), dtype=np.int8),
+        "budget": np.broadcast_to(budget_value(config), lead + (1,)).copy(),
+    }
+    if config.channel.mode == "shared":
+        obs["channel"] = np.empty(lead + (1,), dtype=np.float32)
+    return obs
+
+
+def write_observations(obs: dict, row: int, perc: FramePerception, geo: CommGeometry, load: float) -> None:
+    """Fill scene `row` of batched observations `obs` ((B, A, ...) arrays) from its frame's perception
+    and comm geometry and its previous channel load (peer maps and budget excepted: the frame
+    source writes the peer maps into their buffer, the budget is constant)."""
+    obs["own"][row] = perc.type_confidence
+    obs["peer_mask"][row] = geo.live
+    obs["available"][row] = perc.type_available[slot_rows(len(geo.live))].reshape(len(geo.live), -1)
+    if "channel" in obs:
+        obs["channel"][row] = load
+
+
+def receiver_view(perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
+    """The observation arrays the mask rules read (own, peers, peer_mask, available), (R, ...) for the
+    listed receivers of a frame; needs the dense peer maps (``geo.peer_conf``)."""
+    slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)
+    avail = perc.type_available[np.concatenate([np.array(receivers)[:, None], slots], axis=1)]  # (R, P + 1, T)
+    return {
+        "own": perc.type_confidence[receivers],
+        "peers": geo.peer_conf[receivers],
+        "peer_mask": geo.live[receivers],
+        "available": avail.reshape(len(receivers), -1),
+    }
+
+
+# -- accessors: what policies read (one agent's dict or a batch with leading dims) ----------------
+def shape_of(obs: dict) -> tuple[int, int, int, int]:
+    """(P, T, H, W) of one agent's observation (or of each in a batch with leading dims)."""
+    return tuple(np.shape(obs["peers"])[-4:])
+
+
+def own_maps(obs: dict) -> np.ndarray:
+    """(..., T, H, W) float32: the agent's own confidence maps."""
+    return np.asarray(obs["own"])
+
+
+def peer_maps(obs: dict) -> np.ndarray:
+    """(..., P, T, H, W) float32: each peer slot's maps in the agent's grid."""
+    return np.asarray(obs["peers"])
+
+
+def peer_mask(obs: dict) -> np.ndarray:
+    """(..., P) bool: the slot holds a peer in comm range."""
+    return np.asarray(obs["peer_mask"], dtype=bool)
+
+
+def available_types(obs: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(own (..., T), peers (..., P, T)) bool: which feature types the agent and each slot carry."""
+    p, t = shape_of(obs)[:2]
+    return split_available(np.asarray(obs["available"], dtype=bool), p, t)
+
+
+def split_available(available, n_peers: int, n_types: int) -> tuple:
+    """The flat ``available`` (..., (P + 1) T) (a numpy array or a torch tensor, dtype kept) as
+    (own (..., T), peers (..., P, T))."""
+    av = available.reshape(*available.shape[:-1], n_peers + 1, n_types)
+    return av[..., 0, :], av[..., 1:, :]
+
+
+def budget(obs: dict) -> np.ndarray:
+    """(...,) float64: this frame's byte budget / :func:`max_frame_bytes` (1 = unlimited)."""
+    return np.asarray(obs["budget"], dtype=np.float64)[..., 0]
+
+
+def channel_load(obs: dict) -> np.ndarray:
+    """(...,) float64: the previous frame's channel load (shared channel only; KeyError otherwise)."""
+    return np.asarray(obs["channel"], dtype=np.float64)[..., 0]

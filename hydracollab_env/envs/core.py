@@ -1,0 +1,326 @@
+"""The batched core: B independent scenes of one configuration stepping together, arrays (B, A, ...).
+
+``vector_env(scenario, num_envs=B, **overrides)`` returns a :class:`VectorEnv`; it is the one
+implementation of the env. The PettingZoo env (:mod:`pettingzoo_env`) is its B = 1 view and the
+torchrl env (:mod:`torchrl_env`) its tensor view. The core owns every scene's state (frame
+source and generator, steps, previous channel load, messages in flight), reset and auto-reset,
+and the one step order (:meth:`VectorEnv.step_parsed`):
+
+validate (:mod:`~hydracollab_env.decision.actions`) -> the two-stage exchange of all B x A
+agents in one pass (:mod:`~hydracollab_env.comm.exchange`) -> reward credit
+(:mod:`~hydracollab_env.reward.credit`) -> score, one AP pass (:mod:`~hydracollab_env.reward.scoring`)
+-> advance every scene (:mod:`frames`: replay or live, one scene bank and one memo) -> observe
+(:mod:`~hydracollab_env.decision.layout`).
+
+Spaces (``single_observation_space`` / ``single_action_space`` are one agent's, as in
+the PettingZoo env; ``observation_space`` / ``action_space`` the batch's):
+
+- observations: ``own`` (B, A, T, H, W), ``peers`` (B, A, P, T, H, W), ``peer_mask``
+  (B, A, P), ``available`` (B, A, (P + 1) T), ``budget`` (B, A, 1);
+- actions: ``request`` (B, A, P T) in {0, 1}, ``regions`` (B, A, P, H, W) in {0, 1, 2};
+- rewards, terminations, truncations (B, A); ``infos[key]`` (B, A) for every key of
+  ``scoring.INFO_KEYS``, (B, A, P) for ``scoring.PEER_KEYS`` with ``reward.peer_credit``.
+
+Auto-reset (Gymnasium's same-step style): a sub-env that reaches ``episode.max_cycles``
+is truncated, its next episode starts at once (drawn from its own seeded generator, as
+a single env's ``reset()`` would), the returned observation is that episode's first,
+and ``infos["final_observation"]`` (arrays like the observations) holds the frame it
+ended on where ``infos["_final"]`` (B,) is True.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from ..comm.exchange import exchange, make_round
+from ..comm.geometry import CommGeometry
+from ..comm.link import completed, frame_link, in_flight, merge_links
+from ..config import Config, checked_config, make_config
+from ..decision import layout
+from ..decision.actions import ActionParser
+from ..reward.credit import credit
+from ..reward.frame_state import FrameState
+from ..reward.scoring import BatchScores, score_batch, zero_infos
+from ..sensing.bev import Splats
+from ..sensing.perception import FramePerception
+from ..world.scene import Frame
+from .frames import ReplayStore, check_episode, frame_source
+
+
+def batched(space: spaces.Space, lead: tuple) -> spaces.Space:
+    """`space` (Box, MultiBinary, MultiDiscrete or a Dict of them) with leading dims `lead`."""
+    if isinstance(space, spaces.Dict):
+        return spaces.Dict({k: batched(s, lead) for k, s in space.spaces.items()})
+    if isinstance(space, spaces.Box):
+        return spaces.Box(
+            np.broadcast_to(space.low, lead + space.shape),
+            np.broadcast_to(space.high, lead + space.shape),
+            dtype=space.dtype,
+        )
+    if isinstance(space, spaces.MultiBinary):
+        return spaces.MultiBinary(lead + tuple(np.atleast_1d(space.n)))
+    if isinstance(space, spaces.MultiDiscrete):
+        return spaces.MultiDiscrete(np.broadcast_to(space.nvec, lead + space.nvec.shape).copy())
+    raise TypeError(f"batched: unsupported space {space}")
+
+
+class VectorEnv:
+    """B scenes x A agents of one config (see the module docstring for the spaces)."""
+
+    def __init__(
+        self,
+        scenario: str = "v2xr",
+        num_envs: int = 4,
+        config: Config | None = None,
+        autoreset: bool = True,
+        **overrides,
+    ):
+        if int(num_envs) < 1:
+            raise ValueError(f"vector_env num_envs: expected >= 1, got {num_envs}")
+        if config is not None and overrides:
+            raise ValueError("vector_env: pass either config= or overrides, not both")
+        config = make_config(scenario, **overrides) if config is None else checked_config(config)
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.autoreset = bool(autoreset)  # False: the caller resets ended sub-envs (reset_envs), as torchrl does
+        self.possible_agents = list(config.agents.names)
+        self.n_agents = len(self.possible_agents)
+        self.n_peers, self.n_types, h, w = layout.dims(config)
+        self.grid_shape = (h, w)
+        self.single_observation_space = layout.observation_space(config)
+        self.single_action_space = layout.action_space(config)
+        lead = (self.num_envs, self.n_agents)
+        self.observation_space = batched(self.single_observation_space, lead)
+        self.action_space = batched(self.single_action_space, lead)
+        self._actions = ActionParser(self.n_peers, self.n_types, self.grid_shape, {})
+        store = ReplayStore(config) if config.scene.mode == "replay" else None
+        self.sources = [frame_source(config, store) for _ in range(self.num_envs)]
+        self.rngs = [np.random.default_rng() for _ in range(self.num_envs)]
+        self.states: list[FrameState | None] = [None] * self.num_envs
+        self.steps = np.zeros(self.num_envs, dtype=np.int64)  # steps into each sub-env's episode
+        self.loads = np.zeros(self.num_envs)  # each sub-env's previous channel load (shared mode)
+        self.inflight = [in_flight(config) for _ in range(self.num_envs)]  # messages in flight (link.py)
+        self.last_detections: list = []  # B x A x (K, 6) fused boxes in each agent's grid, of the last step
+        self.last_gt: list = []  # B x A x (M, 5) the ground truth they were scored on
+        self.last_deliveries: list = []  # B x A x Delivery of the last step
+
+    @property
+    def unwrapped(self) -> "VectorEnv":
+        return self
+
+    @property
+    def n_episodes(self) -> int:
+        return self.sources[0].n_episodes
+
+    # -- API ----------------------------------------------------------------
+    def reset(self, seed: int | list | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Every sub-env: seed b is ``seed + b`` (or ``seed[b]``); ``options={"episode": k or [k_b]}``."""
+        envs = list(range(self.num_envs))
+        episodes = (options or {}).get("episode")
+        if episodes is not None and np.ndim(episodes) == 0:
+            episodes = [episodes] * self.num_envs
+        if episodes is not None and len(episodes) != self.num_envs:
+            raise ValueError(f"vector_env reset options['episode']: expected {self.num_envs} episodes, got {episodes}")
+        if seed is not None and np.ndim(seed) == 0:
+            seed = [int(seed) + b for b in envs]
+        if seed is not None and len(seed) != self.num_envs:
+            raise ValueError(f"vector_env reset seed: expected an int or {self.num_envs} seeds, got {seed}")
+        peers = self._peer_buffer()
+        self.reset_envs(envs, seed, episodes, peers)
+        zeros = zero_infos(self.config, (self.num_envs, self.n_agents), self.n_peers)
+        return self.observations(peers), zeros
+
+    def reset_envs(self, envs: list, seeds: list | None = None, episodes: list | None = None, peers=None) -> None:
+        """Start the next episode of the listed sub-envs (seeds / episodes: one per listed env, or None);
+        their peer maps go into rows of `peers` (B, A, P, T, H, W) when given. A bad episode index is
+        an error before any sub-env changes."""
+        for n, k in enumerate(episodes if episodes is not None else []):
+            try:
+                check_episode(k, self.n_episodes)
+            except ValueError as exc:
+                raise ValueError(f"vector_env reset: episode {k!r} of sub-env {envs[n]}: {exc}") from None
+        for n, b in enumerate(envs):
+            if seeds is not None and seeds[n] is not None:
+                self.rngs[b] = np.random.default_rng(seeds[n])
+            self.sources[b].maps_out = None if peers is None else peers[b]
+            self.states[b] = self.sources[b].start(None if episodes is None else episodes[n], self.rngs[b])
+            self.steps[b] = 0
+            self.loads[b] = 0.0
+            self.inflight[b].clear()
+
+    def step(self, actions: dict) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """One frame of every sub-env; see the module docstring for shapes and auto-reset."""
+        if self.states[0] is None:
+            raise RuntimeError("vector_env step() before reset()")
+        cfg = self.config
+        ended = np.nonzero(self.steps >= cfg.episode.max_cycles)[0]
+        if len(ended):
+            raise RuntimeError(
+                f"vector_env step(): sub-env(s) {list(ended)} ended their episode; reset_envs them first"
+            )
+        request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
+        obs, scores, done = self.step_parsed(request, regions)
+        infos = dict(scores.infos)
+        infos["_final"] = done.copy()
+        if done.any() and self.autoreset:
+            ended = list(np.nonzero(done)[0])
+            final = {k: np.zeros_like(v) for k, v in obs.items()}
+            for k in obs:
+                final[k][ended] = obs[k][ended]
+            infos["final_observation"] = final
+            self.reset_rows(ended, obs)
+        truncations = np.repeat(done[:, None], self.n_agents, axis=1)
+        return obs, scores.rewards, np.zeros_like(truncations), truncations, infos
+
+    def step_parsed(self, request: np.ndarray, regions: np.ndarray) -> tuple[dict, BatchScores, np.ndarray]:
+        """The step order of every scene from checked actions: request (B, A, P, T) bool, regions
+        (B, A, P, H, W) int -> (the next frame's observations, the scores, done (B,)); no auto-reset."""
+        cfg = self.config
+        with_maps = cfg.comm.budget_bytes is not None or cfg.reward.option_credit or cfg.channel.mode == "shared"
+        perc, geo = merge_scenes(self.states, with_maps=with_maps)  # one pass over B x A
+        n_a = self.n_agents
+        request = request.reshape((-1,) + request.shape[2:])
+        regions = regions.reshape((-1,) + regions.shape[2:])
+        links = [frame_link(s.perception, cfg, q) for s, q in zip(self.states, self.inflight)]
+        rnd = make_round(perc, geo, cfg, scene_size=n_a, link=merge_links([lk for lk, _ in links], n_a))
+        x = exchange(rnd, request, regions)
+        without, options = credit(rnd, request, regions, x)
+        if cfg.channel.latency_frames:
+            for b, (_, made) in enumerate(links):
+                self.inflight[b].append(completed(made, x.outputs[b * n_a : (b + 1) * n_a]))
+        fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
+        deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
+        channel = None if x.air_bytes is None else (x.air_bytes, x.channel_load)
+        scores = score_batch(self.states, fused, deliveries, cfg, without, options, channel)
+        if channel is not None:
+            self.loads = np.minimum(1.0, x.channel_load)
+        self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]
+        self.last_deliveries = deliveries
+        self.steps += 1
+        done = self.steps >= cfg.episode.max_cycles
+        peers = self._peer_buffer()
+        for b, source in enumerate(self.sources):
+            source.maps_out = peers[b]
+            self.states[b] = source.advance()
+        return self.observations(peers), scores, done
+
+    def reset_rows(self, envs: list, obs: dict) -> None:
+        """Start the next episode of the listed sub-envs (drawn from their own generators) and write
+        their rows of `obs` ((B, A, ...) arrays, peer maps included) in place; other rows stay."""
+        self.reset_envs(envs, peers=obs["peers"])
+        self._write_rows(obs, envs)
+
+    def snapshot(self) -> dict:
+        """Where every sub-env stands (episode, frame, steps, generator state): JSON-able, for
+        :meth:`restore` to continue exactly here in another process (a resumed training run). With
+        ``channel.latency_frames > 0`` the messages in flight (feature entries and outputs of earlier
+        frames, made from earlier actions) would not be carried, so a restore could not continue
+        exactly: the snapshot is refused."""
+        self._refuse_with_latency("snapshot")
+        return {
+            "episodes": [int(s.episode) for s in self.states],
+            "frames": [int(s.frame.index) for s in self.states],
+            "steps": [int(x) for x in self.steps],
+            "rngs": [r.bit_generator.state for r in self.rngs],
+            "loads": [float(x) for x in self.loads],
+        }
+
+    def restore(self, snap: dict) -> dict:
+        """Put every sub-env where `snap` (:meth:`snapshot`) says -> the observations there, as reset gives
+        (refused with latency, as :meth:`snapshot` is)."""
+        self._refuse_with_latency("restore")
+        if len(snap["episodes"]) != self.num_envs:
+            raise ValueError(
+                f"vector_env restore: a snapshot of {len(snap['episodes'])} sub-envs, this has {self.num_envs}"
+            )
+        peers = self._peer_buffer()
+        for b, source in enumerate(self.sources):
+            rng = np.random.default_rng()
+            rng.bit_generator.state = snap["rngs"][b]
+            self.rngs[b] = rng
+            source.maps_out = peers[b]
+            self.states[b] = source.resume(snap["episodes"][b], snap["frames"][b])
+            self.steps[b] = snap["steps"][b]
+            self.loads[b] = snap.get("loads", [0.0] * self.num_envs)[b]
+        return self.observations(peers)
+
+    def close(self) -> None:
+        pass
+
+    def _refuse_with_latency(self, what: str) -> None:
+        """A ValueError for a snapshot / restore while messages are in flight (``latency_frames > 0``)."""
+        k = self.config.channel.latency_frames
+        if k > 0:
+            raise ValueError(
+                f"vector_env {what}: channel.latency_frames = {k} keeps messages in flight that a snapshot "
+                "cannot carry (a restore would not continue exactly); snapshots need latency_frames = 0"
+            )
+
+    # -- internals ----------------------------------------------------------
+    def _peer_buffer(self) -> np.ndarray:
+        p, t, h, w = layout.dims(self.config)
+        return np.empty((self.num_envs, self.n_agents, p, t, h, w), dtype=np.float32)
+
+    def observations(self, peers: np.ndarray) -> dict:
+        """Fresh (B, A, ...) observation arrays of the current states; `peers` (B, A, P, T, H, W) already
+        holds their peer maps (``reset_envs`` / ``step`` write them there)."""
+        obs = layout.empty_observations(self.config, (self.num_envs, self.n_agents), peers)
+        self._write_rows(obs, range(self.num_envs))
+        return obs
+
+    def _write_rows(self, obs: dict, envs) -> None:
+        """Fill the listed sub-envs' rows of `obs` from their current states (peer maps and budget excepted)."""
+        for b in envs:
+            layout.write_observations(obs, b, self.states[b].perception, self.states[b].geometry, self.loads[b])
+
+
+def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:
+    """B scenes' frame states as one scene of B x A agents (agent b A + a; each receiver's peer slots
+    stay within its own scene), for one exchange pass over all of them: the perception's grids,
+    splat entries, types and own boxes, the frame's boxes and own vehicles, and the comm geometry
+    (dense peer maps and own confidence maps only `with_maps`: a budget's trim and the option
+    counterfactuals' masks read them). What the exchange does not
+    read (raw detections, sensor tables, confidence maps) is left out (None)."""
+    percs, geos = [s.perception for s in states], [s.geometry for s in states]
+    n_a = len(percs[0].grids)
+    n_boxes = np.cumsum([0] + [len(p.frame.boxes) for p in percs])
+    own = [np.where(p.frame.agent_vehicle >= 0, p.frame.agent_vehicle + n_boxes[b], -1) for b, p in enumerate(percs)]
+    frame = Frame(
+        index=-1,
+        episode_seed=-1,
+        boxes=np.concatenate([p.frame.boxes for p in percs]),
+        heights=np.concatenate([p.frame.heights for p in percs]),
+        is_truck=np.concatenate([p.frame.is_truck for p in percs]),
+        agent_pose=np.concatenate([p.frame.agent_pose for p in percs]),
+        agent_vehicle=np.concatenate(own),
+    )
+    splats = Splats.concat([p.splats for p in percs])
+    perc = FramePerception(
+        frame=frame,
+        grids=[g for p in percs for g in p.grids],
+        detections=None,
+        splats=splats,
+        entry_agent=np.concatenate([p.entry_agent + b * n_a for b, p in enumerate(percs)]),
+        entry_sensor=np.concatenate([p.entry_sensor for p in percs]),
+        has_sensor=None,
+        type_available=np.concatenate([p.type_available for p in percs]),
+        type_confidence=np.concatenate([p.type_confidence for p in percs]) if with_maps else None,
+        local_boxes=[x for p in percs for x in p.local_boxes],
+    )
+    geo = CommGeometry(
+        slots=[[j + b * n_a for j in row] for b, g in enumerate(geos) for row in g.slots],
+        live=np.concatenate([g.live for g in geos]),
+        inside=np.concatenate([g.inside for g in geos]),
+        premap=np.concatenate([g.premap for g in geos]),
+        window=np.concatenate([g.window for g in geos]),
+        shift=np.concatenate([g.shift for g in geos]),
+        own_maps=None,
+        peer_conf=np.concatenate([g.peer_conf for g in geos]) if with_maps else None,
+    )
+    return perc, geo
+
+
+def vector_env(scenario: str = "v2xr", num_envs: int = 4, **overrides) -> VectorEnv:
+    """`num_envs` scenes of a preset with nested per-section overrides, stepped together."""
+    return VectorEnv(scenario, num_envs, **overrides)

@@ -1,0 +1,198 @@
+"""Reward credit: which slot's messages, and which option of a slot, earned what.
+
+- Peer credit (``reward.peer_credit``, :func:`leave_one_out`): for every (receiver i, slot p)
+  that sent i anything, i's exchange without p's messages (p's features and late boxes), the
+  peers' outputs O_j unchanged.
+- Option credit (``reward.option_credit``, :func:`option_outcomes`): for every (receiver i,
+  slot p with a choice) and every option (one type with its adaptive-mask cells at lambda =
+  ``reward.option_threshold``, or nothing), i's exchange with slot p switched to it. On a shared
+  channel the counterfactuals run on i's own links (the channel's cut is not re-run: where it
+  binds they are optimistic), and each option's added air bytes are counted with multicast
+  (:func:`channel.marginal_air`: what no other receiver gets from that sender anyway).
+- The one value formula (:func:`value`): a gain in AP minus gamma * bytes / byte_scale, used by
+  the reward's bytes term, the training losses and ``type_oracle``.
+
+Counterfactuals run on what the peers sent (the round's ``sent``) and skip packet loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..comm.channel import marginal_air
+from ..comm.delivery import deliver_inter, deliver_late
+from ..comm.exchange import Exchange, Round
+from ..comm.fusion import drop_own_vehicles, fuse_receivers, merge_receivers
+from ..comm.geometry import CommGeometry
+from ..config import Config
+from ..decision.layout import available_types, peer_mask, receiver_view
+from ..decision.masks import adaptive_regions
+from ..sensing.perception import FramePerception
+
+
+def byte_cost(n_bytes, gamma: float, byte_scale: float):
+    """gamma * bytes / byte_scale: what `n_bytes` (a float, array or tensor) cost in reward units."""
+    return gamma * n_bytes / byte_scale
+
+
+def value(gain, n_bytes, gamma: float, byte_scale: float):
+    """The value of sending: an AP `gain` minus :func:`byte_cost` of its `n_bytes` (floats, arrays or tensors)."""
+    return gain - byte_cost(n_bytes, gamma, byte_scale)
+
+
+@dataclass(frozen=True)
+class LeaveOneOut:
+    """N counterfactuals: receiver ``receiver[n]``'s final detections without slot ``slot[n]``'s messages."""
+
+    receiver: np.ndarray  # (N,) int agent index
+    slot: np.ndarray  # (N,) int peer slot left out
+    fused: list  # N x (K, 6) final detections, world frame
+
+
+@dataclass(frozen=True)
+class OptionOutcomes:
+    """N counterfactuals: receiver ``receiver[n]`` with slot ``slot[n]`` switched to ``option[n]``
+    (a type index, or T for nothing), the other slots as the action had them."""
+
+    receiver: np.ndarray  # (N,) int agent index
+    slot: np.ndarray  # (N,) int peer slot switched
+    option: np.ndarray  # (N,) int 0..T
+    fused: list  # N x (K, 6) final detections, world frame
+    slot_bytes: np.ndarray  # (N,) bytes slot[n] sends receiver[n] under option[n], both stages
+    slot_air: np.ndarray | None = None  # (N,) air bytes option[n] adds on a shared channel (multicast)
+
+
+def credit(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Exchange) -> tuple:
+    """The config's reward credit of the round's exchange `x` under (request, regions) ->
+    (LeaveOneOut or None, OptionOutcomes or None); a slot's "nothing" option is its leave-one-out."""
+    r = rnd.config.reward
+    options = without = None
+    if r.option_credit:
+        options = option_outcomes(
+            rnd.sent,
+            rnd.geo,
+            request,
+            regions,
+            x.late_sent,
+            rnd.config,
+            rnd.receivers,
+            r.option_threshold,
+            (x.fused, x.deliveries),
+        )
+    if r.peer_credit:
+        if options is None:
+            without = leave_one_out(
+                rnd.sent, rnd.geo, request, regions, x.late_sent, x.deliveries, rnd.config, rnd.receivers
+            )
+        else:
+            without = silent_options(options, x.deliveries, rnd.receivers, len(rnd.config.feature_types))
+    return without, options
+
+
+def silent_options(options: OptionOutcomes, deliveries: list, receivers: list, n_t: int) -> LeaveOneOut:
+    """The leave-one-out of every (receiver, slot) that sent something, read off the option
+    outcomes' "nothing" rows (option `n_t`, the same counterfactual: the slot's request and cells cleared)."""
+    sent = {(receivers[k], p) for k, d in enumerate(deliveries) for p in np.nonzero(d.peer_bytes > 0)[0]}
+    rows = [n for n in np.nonzero(options.option == n_t)[0] if (options.receiver[n], options.slot[n]) in sent]
+    return LeaveOneOut(options.receiver[rows], options.slot[rows], [options.fused[n] for n in rows])
+
+
+def counterfactual(
+    perc: FramePerception,
+    geo: CommGeometry,
+    request: np.ndarray,
+    regions: np.ndarray,
+    outputs: list,
+    config: Config,
+    receivers: list,
+) -> tuple:
+    """Receivers (a list that may repeat an agent) each with its own request (R, P, T) and regions
+    (R, P, H, W), against the frame's peer outputs O_j (A x (K, 6)), batched: stage 1, the
+    receiver's fusion, stage 2 from `outputs`, the merge, its own vehicle dropped ->
+    (R x (K, 6) final detections, R x Delivery)."""
+    stage1 = deliver_inter(perc, geo, request, regions, config, receivers)
+    own = fuse_receivers(perc, geo, stage1, config, receivers)
+    stage2 = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
+    return drop_own_vehicles(merge_receivers(own, stage2, config), perc.frame, receivers), stage2
+
+
+def leave_one_out(
+    perc: FramePerception,
+    geo: CommGeometry,
+    request: np.ndarray,
+    regions: np.ndarray,
+    outputs: list,
+    deliveries: list,
+    config: Config,
+    receivers: list,
+) -> LeaveOneOut:
+    """Each listed receiver's exchange without one slot's messages, for every slot that sent it
+    something (features or late boxes), batched over all of them: stage 1 with the slot's request
+    and cells cleared, the receiver's fusion, stage 2 from the same peer outputs O_j, the merge."""
+    pairs = [(k, p) for k, d in enumerate(deliveries) for p in np.nonzero(d.peer_bytes > 0)[0]]
+    if not pairs:
+        return LeaveOneOut(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), [])
+    k_of, slot = np.array([k for k, _ in pairs]), np.array([p for _, p in pairs])
+    rec = [receivers[k] for k in k_of]
+    req, reg = request[k_of].copy(), regions[k_of].copy()
+    n = np.arange(len(pairs))
+    req[n, slot], reg[n, slot] = False, 0
+    fused, _ = counterfactual(perc, geo, req, reg, outputs, config, rec)
+    return LeaveOneOut(np.array(rec, dtype=np.int64), slot.astype(np.int64), fused)
+
+
+def option_outcomes(
+    perc: FramePerception,
+    geo: CommGeometry,
+    request: np.ndarray,
+    regions: np.ndarray,
+    outputs: list,
+    config: Config,
+    receivers: list,
+    threshold: float,
+    real: tuple,
+) -> OptionOutcomes:
+    """For every listed receiver and live slot whose peer carries a type, every option: the slot
+    asked for that one type with the adaptive-mask cells at lambda = `threshold` (or nothing), the
+    other slots as in request / regions; one batched :func:`counterfactual` pass over them all.
+    An option the action already took (same request and cells for the slot) reuses `real`, the
+    exchange's own (final detections A x (K, 6), deliveries R x Delivery)."""
+    obs = receiver_view(perc, geo, receivers)
+    n_r, n_p, n_t = request.shape
+    peer_av = available_types(obs)[1] & peer_mask(obs)[..., None]
+    cells = np.zeros((n_t + 1, n_r, n_p) + regions.shape[2:], dtype=regions.dtype)  # option -> regions
+    for o in range(n_t):
+        one = np.zeros((n_r, n_p, n_t), dtype=bool)
+        one[..., o] = peer_av[..., o]
+        cells[o] = adaptive_regions(obs, one, threshold)
+    k_of, slot = np.nonzero(peer_av.any(axis=-1))  # (receiver position, slot) with a choice
+    opts = np.arange(n_t + 1)
+    k_of, slot, option = np.repeat(k_of, n_t + 1), np.repeat(slot, n_t + 1), np.tile(opts, len(k_of))
+    if not len(k_of):
+        empty = np.zeros(0, dtype=np.int64)
+        return OptionOutcomes(empty, empty, empty, [], np.zeros(0), np.zeros(0))
+    req, reg = request[k_of].copy(), regions[k_of].copy()
+    n = np.arange(len(k_of))
+    req[n, slot] = False
+    typed = option < n_t
+    req[n[typed], slot[typed], option[typed]] = True
+    req[n, slot] &= peer_av[k_of, slot]
+    reg[n, slot] = cells[option, k_of, slot]
+    rec = np.array([receivers[k] for k in k_of], dtype=np.int64)
+    same = (req[n, slot] == request[k_of, slot]).all(-1) & (reg[n, slot] == regions[k_of, slot]).all((-2, -1))
+    todo = np.nonzero(~same)[0]
+    got, deliveries = (
+        ([], []) if not len(todo) else counterfactual(perc, geo, req[todo], reg[todo], outputs, config, list(rec[todo]))
+    )
+    fused = [real[0][r] for r in rec]
+    slot_bytes = np.array([real[1][k].peer_bytes[p] for k, p in zip(k_of, slot)], dtype=np.float64)
+    delivered = [real[1][k] for k in k_of]
+    for m, boxes, d in zip(todo, got, deliveries):
+        fused[m], slot_bytes[m], delivered[m] = boxes, d.peer_bytes[slot[m]], d
+    air = None
+    if config.channel.mode == "shared":
+        rows = [(int(r), int(p), d) for r, p, d in zip(rec, slot, delivered)]
+        air = marginal_air(rows, real[1], perc, geo, config, receivers)
+    return OptionOutcomes(rec, slot, option, fused, slot_bytes, air)

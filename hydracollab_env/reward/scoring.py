@@ -1,0 +1,267 @@
+"""Scoring of one frame: what each agent is scored on, its per-frame AP, its reward terms and info.
+
+Agent i is scored on the ground-truth boxes centred in its grid (every vehicle but its
+own), against its fused detections centred there. Reward of agent i (named terms, all
+in ``info``): ``reward_ap = ap`` (per-frame AP at ``reward.iou``, or with ``config.metric
+== "distance"`` the per-frame mean AP at 0.5 / 1 / 2 / 4 m centre distance; see
+:mod:`metrics` for the no-ground-truth rule), ``reward_baseline = -ap_local`` when
+``reward.baseline == "local"`` else 0, ``reward_bytes = -gamma * bytes / byte_scale``;
+reward = their sum.
+
+With ``reward.peer_credit`` the info also holds, per agent, two (P,) arrays (:data:`PEER_KEYS`):
+``peer_bytes`` (bytes received from each peer slot, both stages; they sum to ``bytes``) and
+``peer_gain`` (the reward's frame AP with everything received minus without slot p's messages:
+the exchange re-run without p's request and cells, see :func:`credit.leave_one_out`; 0 for a
+slot that sent nothing). With ``reward.team`` (cooperative) every agent of a scene gets the
+scene's mean of ``reward_ap`` and ``reward_baseline`` and ``reward_bytes = -gamma * total /
+byte_scale``, total = the scene's air bytes on a shared channel, else the bytes all its
+receivers got (each sent once: unicast). With ``reward.option_credit``, two (P, T + 1) arrays
+(:data:`OPTION_KEYS`) give every option of every slot with a choice (a type with its adaptive-mask
+cells at ``reward.option_threshold``, or T: nothing), the other slots as the action had them
+(:func:`credit.option_outcomes`): ``option_gain`` (the frame AP with the option minus with
+nothing from that slot) and ``option_bytes`` (what the slot would send). Both are privileged
+training signals (they read the ground truth, like the reward). The reward itself is unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Config
+from ..sensing.perception import FramePerception
+from ..world.scene import Frame
+from .credit import LeaveOneOut, OptionOutcomes, byte_cost
+from .frame_state import FrameState
+from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
+
+INFO_KEYS = (
+    "ap",
+    "ap_local",
+    "bytes",
+    "bytes_inter",
+    "bytes_late",
+    "bytes_requested",
+    "bytes_premap",
+    "comm_log2",
+    "n_gt",
+    "n_det",
+    "reward_ap",
+    "reward_baseline",
+    "reward_bytes",
+    "frame",
+)
+PEER_KEYS = ("peer_gain", "peer_bytes")  # (P,) per agent, with reward.peer_credit
+OPTION_KEYS = ("option_gain", "option_bytes")  # (P, T + 1) per agent, with reward.option_credit
+OPTION_AIR_KEYS = ("option_air",)  # (P, T + 1): each option's added air bytes, option credit on a shared channel
+CHANNEL_KEYS = ("air_bytes", "channel_load")  # floats per agent, with channel.mode = "shared"
+LOSS_KEYS = ("bytes_lost",)  # float per agent: sent to it but lost on the way, with channel.loss > 0
+
+
+def info_keys(config: Config) -> tuple:
+    """The info keys of `config`'s env: :data:`INFO_KEYS` (floats), :data:`CHANNEL_KEYS` on a shared
+    channel, :data:`LOSS_KEYS` with packet loss, then :data:`PEER_KEYS` ((P,) arrays) with
+    ``reward.peer_credit`` and :data:`OPTION_KEYS` ((P, T + 1)) with ``reward.option_credit``."""
+    r = config.reward
+    shared = CHANNEL_KEYS if config.channel.mode == "shared" else ()
+    lost = LOSS_KEYS if config.channel.loss > 0 else ()
+    options = (OPTION_KEYS + (OPTION_AIR_KEYS if shared else ())) if r.option_credit else ()
+    return INFO_KEYS + shared + lost + (PEER_KEYS if r.peer_credit else ()) + options
+
+
+def info_shape(config: Config, key: str, n_peers: int) -> tuple:
+    """The per-agent shape of info `key`: () for :data:`INFO_KEYS`, (P,) or (P, T + 1)."""
+    if key in PEER_KEYS:
+        return (n_peers,)
+    if key in OPTION_KEYS + OPTION_AIR_KEYS:
+        return (n_peers, len(config.feature_types) + 1)
+    return ()
+
+
+def zero_infos(config: Config, lead: tuple, n_peers: int) -> dict:
+    """The info of a reset: zeros (lead + :func:`info_shape`) for each key of :func:`info_keys`."""
+    return {k: np.zeros(lead + info_shape(config, k, n_peers)) for k in info_keys(config)}
+
+
+def reward_thresholds(config: Config) -> float | tuple:
+    """Threshold(s) of the reward's per-frame AP: one IoU, or the four distances."""
+    return config.reward.iou if config.metric == "iou" else DISTANCE_THRESHOLDS
+
+
+def ground_truths(frame: Frame, perc: FramePerception) -> list:
+    """Per agent, the GT boxes (M_a, 5) it is scored on: every other vehicle centred in its grid."""
+    e = perc.extents
+    x, y = frame.boxes[None, :, 0], frame.boxes[None, :, 1]
+    scored = (x >= e[:, 0:1]) & (x < e[:, 1:2]) & (y >= e[:, 2:3]) & (y < e[:, 3:4])  # (A, N)
+    own = frame.agent_vehicle
+    scored[np.nonzero(own >= 0)[0], own[own >= 0]] = False
+    return [frame.boxes[m] for m in scored]
+
+
+def in_rois(boxes: list, perc: FramePerception, agents: list | None = None) -> list:
+    """The boxes of each list entry (K_k, >=2) centred in the grid of agents[k] (default: agent k)."""
+    agents = list(range(len(boxes))) if agents is None else agents
+    return in_extents(boxes, perc.extents[np.asarray(agents, dtype=np.int64)])
+
+
+def in_extents(boxes: list, extents: np.ndarray) -> list:
+    """The boxes of each list entry (K_k, >=2) centred in extents[k] (x0, x1, y0, y1), world frame."""
+    n = [len(b) for b in boxes]
+    if sum(n) == 0:
+        return list(boxes)
+    every = np.concatenate(boxes)
+    e = extents[np.repeat(np.arange(len(boxes)), n)]
+    keep = (every[:, 0] >= e[:, 0]) & (every[:, 0] < e[:, 1]) & (every[:, 1] >= e[:, 2]) & (every[:, 1] < e[:, 3])
+    cuts = np.cumsum([0] + n)
+    return [b[keep[cuts[k] : cuts[k + 1]]] for k, b in enumerate(boxes)]
+
+
+def ground_truth(frame: Frame, perc: FramePerception, agent: int) -> np.ndarray:
+    """GT boxes (M, 5) agent `agent` is scored on (see :func:`ground_truths`)."""
+    return ground_truths(frame, perc)[agent]
+
+
+def in_roi(boxes: np.ndarray, perc: FramePerception, agent: int) -> np.ndarray:
+    """The boxes (K, >=2) centred in `agent`'s grid."""
+    return in_rois([boxes], perc, [agent])[0]
+
+
+def frame_aps(boxes: list, gts: list, config: Config) -> np.ndarray:
+    """(A,) per-frame AP of the reward (see :func:`reward_thresholds`) of each agent's boxes."""
+    return frame_ap_batch(boxes, gts, reward_thresholds(config), config.metric)
+
+
+@dataclass(frozen=True)
+class FrameScores:
+    """The outcome of one step for the live agents, by name."""
+
+    rewards: dict  # agent -> reward (float)
+    infos: dict  # agent -> {INFO_KEYS: float}
+    detections: dict  # agent -> (K, 6) fused boxes centred in its grid, world frame
+
+
+@dataclass(frozen=True)
+class BatchScores:
+    """The outcome of one step of B scenes x A agents."""
+
+    rewards: np.ndarray  # (B, A) float64
+    infos: dict  # INFO_KEYS -> (B, A) float64
+    detections: list  # B x A x (K, 6) fused boxes centred in each agent's grid, world frame
+
+
+def score_batch(
+    states: list,
+    fused: list,
+    deliveries: list,
+    config: Config,
+    without: LeaveOneOut | None = None,
+    options: OptionOutcomes | None = None,
+    channel: tuple | None = None,
+) -> BatchScores:
+    """Rewards, infos and scored detections of B scenes at once (one AP pass over all B x A frames):
+    states B x FrameState, fused B x A x (K, 6) boxes (world frame), deliveries B x A x Delivery;
+    `without`: the exchange's leave-one-out counterfactuals, receivers numbered b A + a (needed
+    with ``reward.peer_credit``); `options`: its option outcomes, numbered alike (``reward.option_credit``);
+    `channel`: (air bytes (B A,) per sender, load (B,) per scene) on a shared channel."""
+    boxes = [in_rois(f, s.perception) for s, f in zip(states, fused)]
+    gts = [g for s in states for g in s.ground_truth]
+    n_b, n_a = len(states), len(states[0].ground_truth)
+    flat, flat_gts = [b for env in boxes for b in env], list(gts)
+    n_loo = 0
+    extents = np.concatenate([s.perception.extents for s in states])  # (B A, 4): receiver b A + a's grid
+    if config.reward.peer_credit:
+        if without is None:
+            raise ValueError("score_batch: reward.peer_credit needs the exchange's leave-one-out (peer_credit=True)")
+        flat += in_extents(without.fused, extents[without.receiver])
+        flat_gts += [gts[r] for r in without.receiver]
+        n_loo = len(without.receiver)
+    if config.reward.option_credit:
+        if options is None:
+            raise ValueError("score_batch: reward.option_credit needs the exchange's option outcomes")
+        flat += in_extents(options.fused, extents[options.receiver])
+        flat_gts += [gts[r] for r in options.receiver]
+    aps = frame_aps(flat, flat_gts, config)
+    ap = aps[: n_b * n_a].reshape(n_b, n_a)
+    ap_local = np.stack([s.ap_local for s in states]).astype(np.float64)
+    d = [dv for env in deliveries for dv in env]
+
+    def per_agent(values) -> np.ndarray:
+        return np.array(list(values), dtype=np.float64).reshape(n_b, n_a)
+
+    bytes_ = per_agent(x.bytes for x in d)
+    terms = {
+        "reward_ap": ap,
+        "reward_baseline": -ap_local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
+        "reward_bytes": -byte_cost(bytes_, config.reward.gamma, config.reward.byte_scale),
+    }
+    if config.reward.team:  # cooperative: every agent of a scene gets the scene's terms
+        sent = bytes_ if channel is None else np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
+        team = {k: np.repeat(v.mean(axis=1, keepdims=True), n_a, axis=1) for k, v in terms.items()}
+        scene_cost = byte_cost(sent.sum(axis=1, keepdims=True), config.reward.gamma, config.reward.byte_scale)
+        team["reward_bytes"] = np.repeat(-scene_cost, n_a, axis=1)
+        terms = team
+    rewards = 0.0 + terms["reward_ap"] + terms["reward_baseline"] + terms["reward_bytes"]  # the order of sum()
+    infos = {
+        "ap": ap,
+        "ap_local": ap_local,
+        "bytes": bytes_,
+        "bytes_inter": per_agent(x.bytes_inter for x in d),
+        "bytes_late": per_agent(x.bytes_late for x in d),
+        "bytes_requested": per_agent(x.bytes_requested for x in d),
+        "bytes_premap": per_agent(x.bytes_premap for x in d),
+        "comm_log2": per_agent(comm_log2(x.bytes) for x in d),
+        "n_gt": per_agent(len(g) for g in gts),
+        "n_det": per_agent(len(b) for env in boxes for b in env),
+        **terms,
+        "frame": np.repeat(np.array([float(s.frame.index) for s in states])[:, None], n_a, axis=1),
+    }
+    if config.channel.mode == "shared":
+        if channel is None:
+            raise ValueError("score_batch: a shared channel needs the exchange's air bytes and load")
+        infos["air_bytes"] = np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
+        infos["channel_load"] = np.repeat(np.asarray(channel[1], dtype=np.float64)[:, None], n_a, axis=1)
+    if config.channel.loss > 0:
+        infos["bytes_lost"] = per_agent(x.bytes_lost for x in d)
+    if config.reward.peer_credit:
+        n_p = len(d[0].peer_bytes)
+        gain = np.zeros((n_b * n_a, n_p))
+        gain[without.receiver, without.slot] = ap.ravel()[without.receiver] - aps[n_b * n_a : n_b * n_a + n_loo]
+        infos["peer_gain"] = gain.reshape(n_b, n_a, n_p)
+        infos["peer_bytes"] = np.stack([x.peer_bytes for x in d]).reshape(n_b, n_a, n_p)
+    if config.reward.option_credit:
+        n_p, n_o = len(d[0].peer_bytes), len(config.feature_types) + 1
+        ap_o = np.zeros((n_b * n_a, n_p, n_o))
+        bytes_o = np.zeros((n_b * n_a, n_p, n_o))
+        ap_o[options.receiver, options.slot, options.option] = aps[n_b * n_a + n_loo :]
+        bytes_o[options.receiver, options.slot, options.option] = options.slot_bytes
+        infos["option_gain"] = (ap_o - ap_o[..., -1:]).reshape(n_b, n_a, n_p, n_o)
+        infos["option_bytes"] = bytes_o.reshape(n_b, n_a, n_p, n_o)
+        if config.channel.mode == "shared":
+            air_o = np.zeros((n_b * n_a, n_p, n_o))
+            air_o[options.receiver, options.slot, options.option] = options.slot_air
+            infos["option_air"] = air_o.reshape(n_b, n_a, n_p, n_o)
+    return BatchScores(rewards, infos, boxes)
+
+
+def score(
+    state: FrameState,
+    fused: list,
+    deliveries: list,
+    agents: list,
+    config: Config,
+    without: LeaveOneOut | None = None,
+    options: OptionOutcomes | None = None,
+    channel: tuple | None = None,
+) -> FrameScores:
+    """Rewards, infos and scored detections of `agents` (name k = agent index k) from their
+    fused boxes (A x (K, 6), world frame) and deliveries (A x Delivery) in `state`'s frame:
+    :func:`score_batch` of one scene."""
+    batch = score_batch([state], [fused], [deliveries], config, without, options, channel)
+    rewards = {a: float(batch.rewards[0, i]) for i, a in enumerate(agents)}
+    infos = {a: {k: float(batch.infos[k][0, i]) for k in INFO_KEYS} for i, a in enumerate(agents)}
+    for k in info_keys(config)[len(INFO_KEYS) :]:
+        for i, a in enumerate(agents):
+            v = batch.infos[k][0, i]
+            infos[a][k] = float(v) if np.ndim(v) == 0 else v.copy()
+    return FrameScores(rewards, infos, {a: batch.detections[0][i] for i, a in enumerate(agents)})
