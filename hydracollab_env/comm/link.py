@@ -138,8 +138,8 @@ def frame_link(perc: FramePerception, config: Config, inflight: deque) -> tuple[
 
 def merge_links(links: list, n_a: int) -> Link | None:
     """B scenes' links (each of `n_a` agents) as one for the merged exchange (agent b n_a + a)."""
-    if links[0] is None:
-        return None
+    if links[0] is None or len(links) == 1:
+        return links[0]
     key = np.concatenate([lk.frame_key for lk in links])
     msgs = [lk.message for lk in links]
     if msgs[0] is None:

@@ -282,6 +282,8 @@ def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGe
     (dense peer maps and own confidence maps only `with_maps`: a budget's trim and the option
     counterfactuals' masks read them). What the exchange does not
     read (raw detections, sensor tables, confidence maps) is left out (None)."""
+    if len(states) == 1:  # one scene is its own merge (what the exchange reads is all there)
+        return states[0].perception, states[0].geometry
     percs, geos = [s.perception for s in states], [s.geometry for s in states]
     n_a = len(percs[0].grids)
     n_boxes = np.cumsum([0] + [len(p.frame.boxes) for p in percs])
