@@ -32,6 +32,29 @@ from .config import Config, ConfigError, make_config  # noqa: E402
 from .envs.core import VectorEnv, vector_env  # noqa: E402
 from .envs.pettingzoo_env import ActionError, HydraCollabEnv  # noqa: E402
 
+GYMNASIUM_IDS = {"hydracollab/V2XR-v0": "v2xr", "hydracollab/V2XRadar-v0": "v2x_radar", "hydracollab/UAV-v0": "uav"}
+
+
+def register_gymnasium_ids() -> None:
+    """Register :data:`GYMNASIUM_IDS` with Gymnasium (done on import): ``gymnasium.make(id, **kwargs)``
+    gives a single-ego env, ``gymnasium.make_vec(id, num_envs=B)`` B scenes of the batched core
+    (``envs/gymnasium_env.py``; entry points in ``baselines/gymnasium_envs.py``, which name the other
+    agents' policy through the registry). Without a prior import: ``gymnasium.make("hydracollab_env:<id>")``
+    (Gymnasium >= 1.0 has no entry-point plug-in loader)."""
+    from gymnasium.envs.registration import register, registry
+
+    for gid, scenario in GYMNASIUM_IDS.items():
+        if gid not in registry:
+            register(
+                id=gid,
+                entry_point="baselines.gymnasium_envs:ego_env",
+                vector_entry_point="baselines.gymnasium_envs:ego_vector_env",
+                kwargs={"scenario": scenario},
+            )
+
+
+register_gymnasium_ids()
+
 
 def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
     """A native torchrl env of `num_envs` scenes (``torchrl_native.HydraCollabTorchEnv``; imports torch)."""
@@ -54,6 +77,7 @@ def env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int 
 
 
 __all__ = [
+    "GYMNASIUM_IDS",
     "ActionError",
     "Config",
     "ConfigError",
@@ -62,6 +86,7 @@ __all__ = [
     "env",
     "make_config",
     "parallel_env",
+    "register_gymnasium_ids",
     "torchrl_env",
     "vector_env",
 ]

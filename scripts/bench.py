@@ -25,7 +25,10 @@ leave-one-out counterfactuals; with random actions every peer sends something, t
 ``option_credit_steps_per_s``: with ``reward.option_credit`` (every option of every slot: what
 ``train.py --credit options`` collects with). ``shared_channel_steps_per_s``: on one shared 6 Mbps
 channel per scene; ``link_effects_steps_per_s``: independent links with packet loss (0.5 at 100 m),
-two frames of latency and 0.2 m / 0.2 deg pose noise (``hydracollab_env/link.py``).
+two frames of latency and 0.2 m / 0.2 deg pose noise (``hydracollab_env/comm/link.py``).
+``gymnasium_make_vec_steps_per_s`` / ``gymnasium_sync_vec_steps_per_s``: the Gymnasium single-ego
+view, 8 scenes, through ``gymnasium.make_vec`` (the batched core) and through Gymnasium's
+``SyncVectorEnv`` of 8 ``gymnasium.make`` copies.
 
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
@@ -172,6 +175,35 @@ def torchrl_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int)
     return frames / busy
 
 
+def gymnasium_vec_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int, sync: bool) -> float:
+    """Scene-frames/s of ``gymnasium.make_vec`` (the batched core, one ego a scene) or, with `sync`, of
+    Gymnasium's ``SyncVectorEnv`` of `num_envs` ``gymnasium.make`` copies (replay cold, random ego
+    actions, the others Where2comm)."""
+    import gymnasium
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    gid = next(g for g, s in hc.GYMNASIUM_IDS.items() if s == scenario)
+    over = with_set(COLD)
+    if sync:
+        envs = SyncVectorEnv(
+            [lambda: gymnasium.make(gid, **over) for _ in range(num_envs)], autoreset_mode=AutoresetMode.SAME_STEP
+        )
+    else:
+        envs = gymnasium.make_vec(gid, num_envs=num_envs, **over)
+    envs.reset(seed=seed)
+    envs.action_space.seed(seed)
+    acts = [envs.action_space.sample() for _ in range(4)]
+    for k in range(2):  # warm-up
+        envs.step(acts[k])
+    busy, frames, k = 0.0, 0, 0
+    while busy < seconds:
+        t0 = time.perf_counter()
+        envs.step(acts[k % 4])
+        busy += time.perf_counter() - t0
+        frames, k = frames + num_envs, k + 1
+    return frames / busy
+
+
 def pettingzoo_wrapper_steps_per_s(scenario: str, seconds: float, seed: int) -> float:
     """Frames/s of torchrl's PettingZooWrapper on one env (replay cold, random actions from its spec)."""
     from torchrl.envs import PettingZooWrapper
@@ -264,6 +296,8 @@ def main() -> None:
         )[0],
         torchrl_steps_per_s=torchrl_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed),
         pettingzoo_wrapper_steps_per_s=pettingzoo_wrapper_steps_per_s(args.scenario, args.seconds, args.seed),
+        gymnasium_make_vec_steps_per_s=gymnasium_vec_steps_per_s(args.scenario, 8, args.seconds, args.seed, False),
+        gymnasium_sync_vec_steps_per_s=gymnasium_vec_steps_per_s(args.scenario, 8, args.seconds, args.seed, True),
         train_frames_per_s=train_frames_per_s(args.scenario, args.seconds, args.seed),
     )
     if args.json:
@@ -284,6 +318,8 @@ def main() -> None:
         (f"vector env + link effects, B = {res['batched_envs']}", "link_effects_steps_per_s"),
         (f"torchrl_env, B = {res['batched_envs']}, replay (cold)", "torchrl_steps_per_s"),
         ("PettingZooWrapper, one env, replay (cold)", "pettingzoo_wrapper_steps_per_s"),
+        ("gymnasium.make_vec, B = 8, one ego a scene", "gymnasium_make_vec_steps_per_s"),
+        ("SyncVectorEnv of 8 gymnasium.make", "gymnasium_sync_vec_steps_per_s"),
         ("train.py learner (collect + PPO update)", "train_frames_per_s"),
     )
     for name, key in rows:
@@ -295,7 +331,8 @@ def main() -> None:
         f"{res['train_frames_per_s'] / cold:.2f}x; batched RSS {res['batched_rss_mb']:.0f} MB; peer credit costs "
         f"{res['batched_steps_per_s'] / res['peer_credit_steps_per_s']:.2f}x a batched step; a shared channel "
         f"{res['batched_steps_per_s'] / res['shared_channel_steps_per_s']:.2f}x, link effects "
-        f"{res['batched_steps_per_s'] / res['link_effects_steps_per_s']:.2f}x"
+        f"{res['batched_steps_per_s'] / res['link_effects_steps_per_s']:.2f}x; make_vec / SyncVectorEnv: "
+        f"{res['gymnasium_make_vec_steps_per_s'] / res['gymnasium_sync_vec_steps_per_s']:.2f}x"
     )
     print(
         f"live step cost / raw road step cost: {res['live_cost_ratio']:.2f}x  "

@@ -27,6 +27,18 @@ print("requested", int(sum(np.asarray(a["request"]).sum() for a in acts.values()
 """
 
 
+GYM = """
+import sys
+import gymnasium
+from gymnasium.utils.env_checker import check_env
+env = gymnasium.make("hydracollab_env:hydracollab/V2XR-v0")  # imports the package, then makes: one call
+import hydracollab_env as hc
+assert hc.__file__.startswith(sys.argv[1]), hc.__file__
+check_env(env.unwrapped, skip_render_check=True)
+print("checked", *[g.split("/")[1] for g in hc.GYMNASIUM_IDS if gymnasium.spec(g)])
+"""
+
+
 @pytest.mark.slow
 def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_folder(tmp_path):
     src = tmp_path / "src"
@@ -47,3 +59,5 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     assert out.startswith("requested ")
     demo = subprocess.run([sys.executable, "-m", "baselines.demo", "--out", "demo.png"], **run).stdout
     assert "AP@0.7" in demo and (empty / "demo.png").stat().st_size > 10_000
+    gym = subprocess.run([sys.executable, "-c", GYM, str(target)], **run).stdout
+    assert gym.split() == ["checked", "V2XR-v0", "V2XRadar-v0", "UAV-v0"], gym

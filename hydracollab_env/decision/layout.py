@@ -175,3 +175,50 @@ def budget(obs: dict) -> np.ndarray:
 def channel_load(obs: dict) -> np.ndarray:
     """(...,) float64: the previous frame's channel load (shared channel only; KeyError otherwise)."""
     return np.asarray(obs["channel"], dtype=np.float64)[..., 0]
+
+
+# -- the flat form: one Box observation and one MultiDiscrete action, for libraries without Dict spaces --
+def flat_observation_space(config: Config) -> spaces.Box:
+    """Box[0, 1] (N,) float32: the observation keys in :func:`observation_keys` order (own, peers,
+    peer_mask, available, budget[, channel]; not the Dict space's sorted order), each flattened (C
+    order) and concatenated."""
+    n = sum(int(np.prod(s.shape)) for s in observation_space(config).spaces.values())
+    return spaces.Box(0.0, 1.0, (n,), np.float32)
+
+
+def flatten_observation(obs: dict, config: Config) -> np.ndarray:
+    """(..., N) float32 of one observation or a batch (leading dims ``...``), the layout of
+    :func:`flat_observation_space`."""
+    lead = np.shape(obs["peers"])[:-4]
+    parts = [np.asarray(obs[k], dtype=np.float32).reshape(*lead, -1) for k in observation_keys(config)]
+    return np.concatenate(parts, axis=-1)
+
+
+def flat_action_space(config: Config) -> spaces.MultiDiscrete:
+    """MultiDiscrete (P T + P H W,): ``request`` (P T entries in {0, 1}, peer-major) then ``regions``
+    (P H W entries in {0, 1, 2}, C order over (slot, row, col))."""
+    p, t, h, w = dims(config)
+    return spaces.MultiDiscrete(np.concatenate([np.full(p * t, 2), np.full(p * h * w, 3)]).astype(np.int64))
+
+
+def flatten_action(action: dict) -> np.ndarray:
+    """A Dict action (or a batch: leading dims ``...``) -> its flat form (..., P T + P H W) int64."""
+    req = np.asarray(action["request"])
+    reg = np.asarray(action["regions"])
+    lead = req.shape[:-1]
+    return np.concatenate([req.reshape(*lead, -1), reg.reshape(*lead, -1)], axis=-1).astype(np.int64)
+
+
+def unflatten_action(flat: np.ndarray, config: Config) -> dict:
+    """A flat action (..., P T + P H W) -> the Dict action: request (..., P T) int8, regions (..., P, H, W) int64."""
+    p, t, h, w = dims(config)
+    flat = np.asarray(flat)
+    if flat.shape[-1:] != (p * t + p * h * w,):
+        raise ValueError(
+            f"flat action: expected a last dim of {p * t + p * h * w} (P T + P H W), got shape {flat.shape}"
+        )
+    lead = flat.shape[:-1]
+    return {
+        "request": flat[..., : p * t].astype(np.int8),
+        "regions": flat[..., p * t :].reshape(*lead, p, h, w).astype(np.int64),
+    }

@@ -109,6 +109,18 @@ class VectorEnv:
     def unwrapped(self) -> "VectorEnv":
         return self
 
+    def last_by_agent(self, b: int) -> tuple[dict, dict, dict]:
+        """Scene b's last step by agent name: (fused detections (K, 6) centred in its grid, the
+        ground truth (M, 5) it was scored on, its Delivery); empty dicts before the first step."""
+        if not self.last_detections:
+            return {}, {}, {}
+        names = self.possible_agents
+        return (
+            dict(zip(names, self.last_detections[b])),
+            dict(zip(names, self.last_gt[b])),
+            dict(zip(names, self.last_deliveries[b])),
+        )
+
     @property
     def n_episodes(self) -> int:
         return self.sources[0].n_episodes

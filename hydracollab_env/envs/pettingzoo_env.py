@@ -167,17 +167,17 @@ class HydraCollabEnv(ParallelEnv):
     @property
     def last_detections(self) -> dict:
         """agent -> (K, 6) fused boxes of the last step centred in its grid (world frame); for dataset-level AP."""
-        return dict(zip(self.possible_agents, self.core.last_detections[0])) if self.core.last_detections else {}
+        return self.core.last_by_agent(0)[0]
 
     @property
     def last_gt(self) -> dict:
         """agent -> (M, 5) ground-truth boxes the last step scored it on."""
-        return dict(zip(self.possible_agents, self.core.last_gt[0])) if self.core.last_gt else {}
+        return self.core.last_by_agent(0)[1]
 
     @property
     def last_deliveries(self) -> dict:
         """agent -> :class:`~hydracollab_env.comm.delivery.Delivery` of the last step."""
-        return dict(zip(self.possible_agents, self.core.last_deliveries[0])) if self.core.last_deliveries else {}
+        return self.core.last_by_agent(0)[2]
 
     # -- API ----------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):

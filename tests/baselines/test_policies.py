@@ -27,7 +27,8 @@ def env():
 
 def test_registry_lists_every_policy_module():
     folder = Path(baselines.__file__).parent
-    modules = {m.name for m in pkgutil.iter_modules([str(folder)])} - {"protocol", "demo"}  # demo: an entry point
+    not_policies = {"protocol", "demo", "gymnasium_envs"}  # the protocol and two entry points
+    modules = {m.name for m in pkgutil.iter_modules([str(folder)])} - not_policies
     assert modules <= set(baselines.available())
     assert {
         "no_comm",

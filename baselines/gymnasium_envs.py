@@ -1,0 +1,51 @@
+"""The Gymnasium entry points of the registered ids: the other agents' policy by its registry name.
+
+    import gymnasium, hydracollab_env
+    env = gymnasium.make("hydracollab/V2XR-v0")                      # others: Where2comm at lambda 0.3
+    env = gymnasium.make("hydracollab/V2XR-v0", ego="cav_0", others="fixed_gate",
+                         others_params={"type": "lidar"}, flat=True, comm={"budget_bytes": 2e5})
+    venv = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=8)    # the batched core, not 8 copies
+
+Every keyword but ``others`` / ``others_params`` goes to
+:class:`~hydracollab_env.envs.gymnasium_env.EgoEnv` (``ego``, ``flat``, ``render_mode``) or, as
+config overrides, to the env (``scene={...}``, ``comm={...}``: ``parallel_env``'s ``**overrides``).
+The ids live in ``hydracollab_env`` (registered on its import); the name lookup lives here, above
+it, as the registry does.
+"""
+
+from __future__ import annotations
+
+from baselines import make_for, policy_class
+from hydracollab_env.envs.gymnasium_env import EgoEnv, EgoVectorEnv
+
+DEFAULT_OTHERS = "where2comm"
+
+
+def others_factory(name: str, params: dict | None):
+    """A factory the ego envs call with their core: the registry policy `name` with `params` (a
+    privileged one, which reads ground truth, is refused: the others must be deployable)."""
+    if getattr(policy_class(name), "privileged", False):
+        raise ValueError(f"others: {name!r} reads ground truth (privileged); choose a deployable policy")
+
+    def build(core):
+        return make_for(core, name, **(params or {}))
+
+    return build
+
+
+def ego_env(
+    scenario: str = "v2xr", others: str = DEFAULT_OTHERS, others_params: dict | None = None, **kwargs
+) -> EgoEnv:
+    """``gymnasium.make``'s entry point: one scene, one ego (see :class:`EgoEnv`)."""
+    return EgoEnv(scenario, others=others_factory(others, others_params), **kwargs)
+
+
+def ego_vector_env(
+    num_envs: int = 4,
+    scenario: str = "v2xr",
+    others: str = DEFAULT_OTHERS,
+    others_params: dict | None = None,
+    **kwargs,
+) -> EgoVectorEnv:
+    """``gymnasium.make_vec``'s entry point: `num_envs` scenes of the batched core (see :class:`EgoVectorEnv`)."""
+    return EgoVectorEnv(num_envs, scenario, others=others_factory(others, others_params), **kwargs)

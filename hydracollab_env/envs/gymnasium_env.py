@@ -1,0 +1,247 @@
+"""Gymnasium views of the batched core: in each scene one learner-controlled agent, the ego.
+
+:class:`EgoVectorEnv` (``gymnasium.make_vec(id, num_envs=B)``) runs B scenes of the core at once;
+:class:`EgoEnv` (``gymnasium.make(id)``) is its B = 1 case. The ids (``hydracollab/V2XR-v0``,
+``hydracollab/V2XRadar-v0``, ``hydracollab/UAV-v0``) are registered when ``hydracollab_env`` is
+imported; their entry points (``baselines/gymnasium_envs.py``) resolve the other agents' policy
+by its registry name.
+
+- The ego: ``ego="cav_0"`` (fixed), or ``None`` (default): drawn per episode, uniformly over the
+  agents, from the scene's own seeded generator.
+- Every other agent acts by ``others``: a policy object with ``act_batch`` (a batch of
+  observations (B, A, ...) -> actions (B, A, ...)) or ``act`` (one dict per agent), or a factory
+  that makes one from the core; it is applied to all agents, and the ego's rows are then replaced
+  by the learner's action. A deterministic ``others`` (the default, Where2comm) makes the B scenes
+  exactly B single envs.
+- Spaces: the ego's (``decision/layout.py``), or with ``flat=True`` a Box observation and a
+  MultiDiscrete action (:func:`~hydracollab_env.decision.layout.flat_observation_space`,
+  :func:`~hydracollab_env.decision.layout.flat_action_space`: request bits, then region codes).
+- Reward: the ego's (with ``reward.team`` the scene's team reward); ``info``: the ego's info keys
+  (floats; (P,) / (P, T + 1) arrays for the credit keys) and ``ego`` (its agent index).
+- Termination never happens; truncation after ``episode.max_cycles`` steps. The vector env
+  auto-resets in the same step (Gymnasium's ``AutoresetMode.SAME_STEP``): ``infos["final_obs"]``
+  holds the ended episodes' last observations, ``infos["final_info"]`` their infos.
+- Seeding: ``reset(seed=s)`` seeds scene b with ``s + b`` (its episode draw, its ego draw) and resets
+  ``others`` with ``s``; without a seed every generator carries on.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import gymnasium
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from ..decision import layout
+from ..reward.scoring import info_keys
+from .core import VectorEnv
+
+
+class _EgoScenes:
+    """The ego of each of B scenes, the others' policy, and the step that combines their actions."""
+
+    def __init__(self, core: VectorEnv, others, ego: str | None, flat: bool):
+        if callable(others) and not (hasattr(others, "act_batch") or hasattr(others, "act")):
+            others = others(core)  # a factory of the policy, given the core (its config and shapes)
+        if not (hasattr(others, "act_batch") or hasattr(others, "act")):
+            raise TypeError(f"others: expected a policy (act_batch or act), got {type(others).__name__}")
+        if getattr(others, "privileged", False):
+            raise ValueError(f"others: {getattr(others, 'name', others)!r} reads ground truth; choose a deployable one")
+        names = core.possible_agents
+        if ego is not None and ego not in names:
+            raise ValueError(f"ego: expected None or one of {names}, got {ego!r}")
+        self.core, self.others, self.flat = core, others, bool(flat)
+        self.fixed = None if ego is None else names.index(ego)
+        self.ego = np.zeros(core.num_envs, dtype=np.int64)
+        self.rngs = [np.random.default_rng() for _ in range(core.num_envs)]
+        self.obs: dict | None = None  # the core's current observations (B, A, ...)
+        others.reset(seed=None)
+        self.keys = info_keys(core.config)
+        cfg = core.config
+        self.observation_space = layout.flat_observation_space(cfg) if flat else layout.observation_space(cfg)
+        self.action_space = layout.flat_action_space(cfg) if flat else layout.action_space(cfg)
+
+    def draw(self, envs) -> None:
+        """Each listed scene's ego for its new episode."""
+        for b in envs:
+            self.ego[b] = self.fixed if self.fixed is not None else self.rngs[b].integers(self.core.n_agents)
+
+    def reset(self, seeds: list | None, episodes: list | None) -> tuple[dict, dict]:
+        """Every scene's next episode (seeds / episodes: one per scene or None) -> (ego obs, ego infos)."""
+        if seeds is not None:
+            self.rngs = [np.random.default_rng([int(s), 1]) for s in seeds]  # apart from the core's stream
+            self.others.reset(seed=int(seeds[0]))
+        self.obs, infos = self.core.reset(seed=seeds, options=None if episodes is None else {"episode": episodes})
+        self.draw(range(self.core.num_envs))
+        return self.view(self.obs), self.ego_infos(infos)
+
+    def step(self, action) -> tuple:
+        """The ego's action per scene (batched: leading dim B) -> the core's step, ego rows out."""
+        act = layout.unflatten_action(action, self.core.config) if self.flat else action
+        joint = self.others_actions(self.obs)
+        rows = np.arange(self.core.num_envs)
+        request = np.array(joint["request"], dtype=np.int8)
+        regions = np.array(joint["regions"], dtype=np.int64)
+        request[rows, self.ego] = np.asarray(act["request"]).reshape(request[rows, self.ego].shape)
+        regions[rows, self.ego] = np.asarray(act["regions"]).reshape(regions[rows, self.ego].shape)
+        obs, rewards, terms, truncs, infos = self.core.step({"request": request, "regions": regions})
+        scored = (rewards[rows, self.ego], terms[rows, self.ego], truncs[rows, self.ego])
+        ego_infos = self.ego_infos(infos)  # of the egos that acted
+        final = None
+        if "final_observation" in infos:
+            ended = list(np.nonzero(infos["_final"])[0])
+            final = (ended, self.view(infos["final_observation"]))
+            self.draw(ended)  # the new episodes' egos, for the auto-reset observations
+        self.obs = obs
+        return (self.view(obs),) + scored, ego_infos, final
+
+    def others_actions(self, obs: dict) -> dict:
+        """Every agent's action by the others' policy, (B, A, ...)."""
+        if hasattr(self.others, "act_batch"):
+            return self.others.act_batch(obs)
+        names = self.core.possible_agents
+        per_scene = []
+        for b in range(self.core.num_envs):
+            acts = self.others.act({a: {k: v[b, i] for k, v in obs.items()} for i, a in enumerate(names)})
+            per_scene.append(acts)
+        return {k: np.stack([np.stack([s[a][k] for a in names]) for s in per_scene]) for k in ("request", "regions")}
+
+    def view(self, obs: dict):
+        """The egos' rows of batched observations (B, ...), flat when asked."""
+        rows = np.arange(self.core.num_envs)
+        mine = {k: v[rows, self.ego] for k, v in obs.items()}
+        return layout.flatten_observation(mine, self.core.config) if self.flat else mine
+
+    def ego_infos(self, infos: dict) -> dict:
+        """The egos' info entries, (B, ...) per key, and ``ego`` (B,)."""
+        rows = np.arange(self.core.num_envs)
+        out = {k: np.asarray(infos[k])[rows, self.ego] for k in self.keys}
+        out["ego"] = self.ego.copy()
+        return out
+
+
+class EgoVectorEnv(gymnasium.vector.VectorEnv):
+    """B scenes of the core, one ego each, as a Gymnasium vector env (see the module docstring)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 4,
+        scenario: str = "v2xr",
+        others=None,
+        ego: str | None = None,
+        flat: bool = False,
+        max_episode_steps: int | None = None,
+        **overrides,
+    ):
+        if max_episode_steps is not None:  # make_vec passes the spec's; the config's episode length rules
+            overrides["episode"] = {**overrides.get("episode", {}), "max_cycles": int(max_episode_steps)}
+        self.core = VectorEnv(scenario, num_envs, autoreset=True, **overrides)
+        self.scenes = _EgoScenes(self.core, others, ego, flat)
+        self.num_envs = self.core.num_envs
+        self.single_observation_space = self.scenes.observation_space
+        self.single_action_space = self.scenes.action_space
+        self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, self.num_envs)
+
+    def reset(self, *, seed: int | list | None = None, options: dict | None = None):
+        seeds = None
+        if seed is not None:
+            seeds = [int(seed) + b for b in range(self.num_envs)] if np.ndim(seed) == 0 else [int(s) for s in seed]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset seed: expected an int or {self.num_envs} seeds, got {seed}")
+        episodes = (options or {}).get("episode")
+        if episodes is not None and np.ndim(episodes) == 0:
+            episodes = [episodes] * self.num_envs
+        obs, infos = self.scenes.reset(seeds, episodes)
+        return obs, self._with_masks(infos)
+
+    def step(self, actions):
+        (obs, rewards, terms, truncs), infos, final = self.scenes.step(actions)
+        infos = self._with_masks(infos)
+        if final is not None:
+            ended, last = final
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for b in ended:
+                final_obs[b] = last[b] if self.scenes.flat else {k: v[b] for k, v in last.items()}
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = np.isin(np.arange(self.num_envs), ended)
+            infos["final_info"] = {k: v for k, v in infos.items() if not k.startswith(("_", "final"))}
+            infos["_final_info"] = infos["_final_obs"].copy()
+        return obs, rewards.astype(np.float64), terms.astype(bool), truncs.astype(bool), infos
+
+    def _with_masks(self, infos: dict) -> dict:
+        """Gymnasium's vector info layout: every key with its ``_key`` mask (every scene has every key)."""
+        out = dict(infos)
+        for k in list(infos):
+            out[f"_{k}"] = np.ones(self.num_envs, dtype=bool)
+        return out
+
+
+class EgoEnv(gymnasium.Env):
+    """One scene of the core, one ego, as a Gymnasium env: the B = 1 case of :class:`EgoVectorEnv`."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: str = "v2xr",
+        others=None,
+        ego: str | None = None,
+        flat: bool = False,
+        render_mode: str | None = None,
+        **overrides,
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}: expected None or 'rgb_array'")
+        self.core = VectorEnv(scenario, 1, autoreset=False, **overrides)
+        self.scenes = _EgoScenes(self.core, others, ego, flat)
+        self.observation_space = self.scenes.observation_space
+        self.action_space = self.scenes.action_space
+        self.render_mode = render_mode
+        self._done = True
+
+    @property
+    def ego(self) -> str:
+        """The ego of the current episode (an agent name)."""
+        return self.core.possible_agents[int(self.scenes.ego[0])]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        episode = (options or {}).get("episode")
+        obs, infos = self.scenes.reset(None if seed is None else [seed], None if episode is None else [episode])
+        self._done = False
+        return self._one(obs), self._one_info(infos)
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        batched = action[None] if self.scenes.flat else {k: np.asarray(v)[None] for k, v in action.items()}
+        (obs, rewards, terms, truncs), infos, _ = self.scenes.step(batched)
+        self._done = bool(truncs[0] or terms[0])
+        return self._one(obs), float(rewards[0]), bool(terms[0]), bool(truncs[0]), self._one_info(infos)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import render_frame
+
+        return render_frame(self._scene_view(), int(self.scenes.ego[0]))
+
+    def _scene_view(self):
+        """What :func:`render.render_frame` reads of an env, for this env's one scene."""
+        det, gt, deliveries = self.core.last_by_agent(0)
+        names = self.core.possible_agents
+        return SimpleNamespace(
+            state=self.core.states[0], config=self.core.config, possible_agents=names,
+            grid_shape=self.core.grid_shape, last_detections=det, last_gt=gt, last_deliveries=deliveries,
+        )  # fmt: skip
+
+    def _one(self, obs):
+        return obs[0] if self.scenes.flat else {k: v[0] for k, v in obs.items()}
+
+    @staticmethod
+    def _one_info(infos: dict) -> dict:
+        return {k: (float(v[0]) if np.ndim(v[0]) == 0 else np.array(v[0])) for k, v in infos.items()}

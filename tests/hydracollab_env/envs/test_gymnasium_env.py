@@ -1,0 +1,162 @@
+"""The Gymnasium views: registered ids, a single ego, make_vec over the batched core, a flat variant."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+from conftest import SMALL
+from gymnasium.utils.env_checker import check_env
+
+import hydracollab_env as hc
+from hydracollab_env.decision import layout
+
+ROOT = Path(__file__).resolve().parents[3]
+TINY = {**SMALL, "episode": {"max_cycles": 5}}
+
+
+@pytest.mark.parametrize("gid", list(hc.GYMNASIUM_IDS))
+def test_every_preset_id_makes_an_ego_env_that_passes_gymnasiums_checker(gid):
+    env = gymnasium.make(gid, **TINY)
+    assert env.unwrapped.core.config.scenario == hc.GYMNASIUM_IDS[gid]
+    check_env(env.unwrapped, skip_render_check=True)
+    flat = gymnasium.make(gid, flat=True, **TINY)
+    check_env(flat.unwrapped, skip_render_check=True)
+    assert isinstance(flat.observation_space, gymnasium.spaces.Box)
+    assert isinstance(flat.action_space, gymnasium.spaces.MultiDiscrete)
+
+
+def test_an_id_is_found_in_a_fresh_interpreter_with_the_module_prefix():
+    code = (
+        "import gymnasium; env = gymnasium.make('hydracollab_env:hydracollab/UAV-v0', "
+        "scene={'split': 'test', 'bank_episodes': {'train': 2, 'test': 3}}); "
+        "obs, info = env.reset(seed=0); print(sorted(obs), env.unwrapped.ego)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "'peers'" in out.stdout and "uav_" in out.stdout
+
+
+def run(env, seed: int, steps: int, actions: list) -> tuple:
+    obs, info = env.reset(seed=seed)
+    rewards, egos, firsts = [], [info["ego"]], [obs["own"].copy()]
+    for k in range(steps):
+        obs, r, term, trunc, info = env.step(actions[k])
+        rewards.append(r)
+        egos.append(info["ego"])
+        if term or trunc:
+            obs, info = env.reset()
+            firsts.append(obs["own"].copy())
+    return np.array(rewards), egos, firsts
+
+
+def test_the_same_seed_gives_the_same_episode_and_the_ego_is_drawn_per_episode():
+    env = gymnasium.make("hydracollab/V2XR-v0", **TINY)
+    actions = [env.action_space.sample() for _ in range(15)]
+    a, b = run(env, 4, 15, actions), run(env, 4, 15, actions)
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+    assert all(np.array_equal(x, y) for x, y in zip(a[2], b[2]))
+    egos = {run(env, s, 1, actions)[1][0] for s in range(8)}
+    assert len(egos) > 1  # drawn, not fixed
+    fixed = gymnasium.make("hydracollab/V2XR-v0", ego="rsu_0", **TINY)
+    assert {run(fixed, s, 1, actions)[1][0] for s in range(4)} == {4.0}
+
+
+def test_the_egos_reward_and_info_are_its_row_of_the_core():
+    env = gymnasium.make("hydracollab/V2XR-v0", ego="cav_2", **TINY).unwrapped
+    env.reset(seed=1)
+    act = env.action_space.sample()
+    obs, r, _, _, info = env.step(act)
+    core = env.core
+    i = core.possible_agents.index("cav_2")
+    det, gt, deliveries = core.last_by_agent(0)
+    assert info["bytes"] == deliveries["cav_2"].bytes
+    assert info["ego"] == i and np.isfinite(r)
+    assert r == pytest.approx(info["reward_ap"] + info["reward_baseline"] + info["reward_bytes"])
+
+
+def test_make_vec_is_the_batched_core_and_equals_single_envs_on_the_same_seeds():
+    b, steps = 8, 12
+    venv = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=b, **TINY)
+    assert type(venv).__name__ == "EgoVectorEnv" and venv.unwrapped.core.num_envs == b
+    singles = [gymnasium.make("hydracollab/V2XR-v0", **TINY) for _ in range(b)]
+    acts = [venv.action_space.sample() for _ in range(steps)]
+    obs, infos = venv.reset(seed=10)
+    single_obs = [e.reset(seed=10 + k)[0] for k, e in enumerate(singles)]
+    for k in range(b):
+        assert np.array_equal(obs["peers"][k], single_obs[k]["peers"])
+    for t in range(steps):
+        obs, rewards, terms, truncs, infos = venv.step(acts[t])
+        for k, e in enumerate(singles):
+            one = {key: v[k] for key, v in acts[t].items()}
+            o, r, term, trunc, info = e.step(one)
+            assert r == rewards[k] and trunc == truncs[k] and info["ego"] == infos["ego"][k]
+            if trunc:  # the vector env reset in the same step; the single one is reset by hand
+                assert np.array_equal(infos["final_obs"][k]["own"], o["own"])
+                o, _ = e.reset()
+            assert np.array_equal(o["own"], obs["own"][k]) and np.array_equal(o["peers"], obs["peers"][k])
+    assert truncs.dtype == bool and rewards.shape == (b,)
+
+
+def test_the_flat_forms_map_one_to_one_onto_the_dict_forms():
+    cfg = hc.make_config("v2xr")
+    space, flat_space = layout.action_space(cfg), layout.flat_action_space(cfg)
+    space.seed(0)
+    flat_space.seed(0)
+    for _ in range(5):
+        act = space.sample()
+        flat = layout.flatten_action(act)
+        assert flat_space.contains(flat)
+        back = layout.unflatten_action(flat, cfg)
+        assert np.array_equal(back["request"], act["request"]) and np.array_equal(back["regions"], act["regions"])
+        f = flat_space.sample()
+        assert np.array_equal(layout.flatten_action(layout.unflatten_action(f, cfg)), f)
+    batch = np.stack([flat_space.sample() for _ in range(3)])
+    assert layout.unflatten_action(batch, cfg)["regions"].shape == (3, 4, 32, 128)
+    with pytest.raises(ValueError, match="P T \\+ P H W"):
+        layout.unflatten_action(np.zeros(7), cfg)
+    p, t, h, w = layout.dims(cfg)
+    assert flat_space.nvec.tolist() == [2] * (p * t) + [3] * (p * h * w)
+
+
+def test_the_flat_env_is_the_dict_env_through_the_documented_layout():
+    dict_env = gymnasium.make("hydracollab/V2XR-v0", **TINY).unwrapped
+    flat_env = gymnasium.make("hydracollab/V2XR-v0", flat=True, **TINY).unwrapped
+    obs, _ = dict_env.reset(seed=3)
+    flat, _ = flat_env.reset(seed=3)
+    cfg = dict_env.core.config
+    assert np.array_equal(flat, layout.flatten_observation(obs, cfg))
+    n_own = int(np.prod(obs["own"].shape))
+    assert np.array_equal(flat[:n_own], obs["own"].ravel())  # own first, then peers, ...
+    for _ in range(3):
+        act = dict_env.action_space.sample()
+        o, r, *_ = dict_env.step(act)
+        f, rf, *_ = flat_env.step(layout.flatten_action(act))
+        assert r == rf and np.array_equal(f, layout.flatten_observation(o, cfg))
+
+
+def test_the_ego_envs_refuse_bad_arguments_by_name():
+    with pytest.raises(ValueError, match="ego: expected None or one of"):
+        gymnasium.make("hydracollab/V2XR-v0", ego="cav_9", **TINY)
+    with pytest.raises(ValueError, match="reads ground truth"):
+        gymnasium.make("hydracollab/V2XR-v0", others="oracle", **TINY)
+    with pytest.raises(KeyError, match="where2com"):
+        gymnasium.make("hydracollab/V2XR-v0", others="where2com", **TINY)
+    env = gymnasium.make("hydracollab/V2XR-v0", **TINY).unwrapped
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(env.action_space.sample())
+
+
+@pytest.mark.slow
+def test_the_readmes_gymnasium_example_runs_as_written():
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Gymnasium: one ego") : text.index("## Model in one paragraph")]
+    start = section.index("```python") + len("```python")
+    code = section[start : section.index("```", start)]
+    assert len([line for line in code.strip().splitlines() if line.strip()]) <= 20
+    code = code.replace('scene={"split": "test"}', 'scene={"split": "test"}, episode={"max_cycles": 6}')
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "6 frames, ego cav_0" in out.stdout
