@@ -44,7 +44,7 @@ def _edges_inside(p: np.ndarray, q: np.ndarray, keep_shared: bool) -> float:
 
     p, q: (4, 2) convex ccw quads (metres). Each edge of p is clipped to q's four
     half-planes (Cyrus-Beck); the kept sub-segment (a, b) adds cross(a, b) / 2. An
-    edge of p lying on an edge of q counts only where `keep_shared` and both run
+    edge of p lying on an edge of q counts only where `keep_shared` (p is A) and both run
     the same way, so a shared boundary counts once.
     """
     total = 0.0
@@ -57,7 +57,10 @@ def _edges_inside(p: np.ndarray, q: np.ndarray, keep_shared: bool) -> float:
             num = ex * (ay - q[m, 1]) - ey * (ax - q[m, 0])  # side at t = 0; inside: >= 0
             den = ex * dy - ey * dx  # change of side per unit t
             if abs(den) <= 1e-12:  # parallel: wholly inside or outside this half-plane
-                if abs(num) <= 1e-9:
+                # collinear? judged on A's start against B's line in both passes (the same numbers in
+                # the same order), so a boundary piece counts once even where the lines lie ~1e-9 apart
+                sep = num if keep_shared else dx * (q[m, 1] - ay) - dy * (q[m, 0] - ax)
+                if abs(sep) <= 1e-9:
                     dead |= not (keep_shared and dx * ex + dy * ey > 0)
                 else:
                     dead |= num < 0

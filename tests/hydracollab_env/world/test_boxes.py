@@ -58,3 +58,15 @@ def test_iou_of_identical_flipped_touching_and_nested_boxes():
     assert rotated_iou(axis, np.array([[4, 0, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.0, abs=1e-9)  # edge contact
     assert rotated_iou(axis, np.array([[0, 2, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.0, abs=1e-9)
     assert rotated_iou(axis, np.array([[1, 0, 4, 2, 0.0]]))[0, 0] == pytest.approx(0.6, abs=1e-9)
+
+
+def test_regression_nearly_collinear_edges_count_once():
+    # hypothesis found it: yaw 1e-9 puts the two right edges 1e-9 m apart; one pass called them shared,
+    # the other did not, and the shared piece was counted twice (IoU 0.263 for 0.2)
+    a = np.array([[0.0, 0.0, 1.0, 2.0, 1e-9]])
+    b = np.array([[0.0, 1.0, 1.0, 1.0, 1e-9]])
+    assert rotated_iou(a, b)[0, 0] == pytest.approx(0.2, abs=1e-9)
+    assert rotated_iou(b, a)[0, 0] == pytest.approx(0.2, abs=1e-9)
+    for yaw in (0.0, 1e-12, 1e-10, 1e-9, 3e-9, 1e-8, 1e-6):
+        a[0, 4] = b[0, 4] = yaw
+        assert rotated_iou(a, b)[0, 0] == pytest.approx(rotated_iou_reference(a, b)[0, 0], abs=1e-7), yaw
