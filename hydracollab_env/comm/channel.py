@@ -10,8 +10,8 @@ applied, :mod:`comm`); then, per scene, the senders' transmissions are counted o
   what a sender leaves unused going to the others, most confident first within each share),
   and every receiver gets only the kept items it asked for.
 
-Stage 1 (features, :func:`share_features`) is on the air before stage 2 (late boxes,
-:func:`share_late`), which gets what stage 1 left. Grids are cells of one world lattice (a
+Stage 1 (features, :func:`schedule_features`) is on the air before stage 2 (late boxes,
+:func:`schedule_late`), which gets what stage 1 left. Grids are cells of one world lattice (a
 grid's cell (r, c) is world cell (iy0 + r, ix0 + c)), so a cell asked for by two receivers is
 one item. Sender confidence is the sender's own map at that cell; a box's is its score.
 """
@@ -25,8 +25,6 @@ from ..sensing.perception import FramePerception
 from .delivery import (
     delivered_boxes,
     delivered_cells,
-    keep_cells,
-    keep_late,
     most_confident,
 )
 from .geometry import CommGeometry, box_bytes, feature_bytes
@@ -106,60 +104,44 @@ def on_air(
     return kept_u[item]
 
 
-def share_features(
-    deliveries: list, perc: FramePerception, geo: CommGeometry, config: Config, receivers: list, scene_size: int | None
-) -> tuple[list, np.ndarray, np.ndarray]:
-    """Stage 1 on the shared channel -> (deliveries cut to what was kept, air bytes (A,) per sender,
-    capacity left (n_scenes,) for stage 2)."""
-    n_a = len(perc.grids)
+def schedule_features(
+    items: dict, geo: CommGeometry, config: Config, n_a: int, scene_size: int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 1's item table (:func:`delivery.delivered_cells`) on the shared channel -> (kept (N,),
+    air bytes (A,) per sender, capacity left (n_scenes,) for stage 2)."""
     scene = scene_blocks(n_a, scene_size)
-    d_l = feature_bytes(config)
     air = np.zeros(n_a)
     left = np.full(scene.max() + 1, config.channel.capacity_bytes)
-    it = delivered_cells(deliveries, perc, geo, receivers)
-    if not len(it["k"]):
-        return list(deliveries), air, left
-    k, p, t, r, c, sender = it["k"], it["p"], it["t"], it["r"], it["c"], it["sender"]
-    conf = geo.peer_conf[it["receiver"], p, t, r, c].astype(np.float64)
+    k, p, t, r, c, sender = items["k"], items["p"], items["t"], items["r"], items["c"], items["sender"]
+    if not len(k):
+        return np.zeros(0, dtype=bool), air, left
+    conf = geo.peer_conf[items["receiver"], p, t, r, c].astype(np.float64)
     if config.channel.multicast:
-        key = np.stack([sender, t, it["wy"], it["wx"]], axis=1)
+        key = np.stack([sender, t, items["wy"], items["wx"]], axis=1)
     else:
         key = np.arange(len(k))[:, None]
-    kept = on_air(key, sender, conf, d_l[t], scene, left, air, config.channel.scheduler)
-    out = list(deliveries)
-    start = np.searchsorted(k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
-    for kk in np.unique(k[~kept]):
-        rows = np.arange(start[kk], start[kk + 1])[kept[start[kk] : start[kk + 1]]]
-        mask = np.zeros_like(deliveries[kk].inter)
-        mask[p[rows], t[rows], r[rows], c[rows]] = True
-        out[kk] = keep_cells(deliveries[kk], mask, d_l)
-    return out, air, left
+    kept = on_air(key, sender, conf, feature_bytes(config)[t], scene, left, air, config.channel.scheduler)
+    return kept, air, left
 
 
-def share_late(
-    deliveries: list, geo: CommGeometry, config: Config, receivers: list, left: np.ndarray, scene_size: int | None
-) -> tuple[list, np.ndarray, np.ndarray]:
-    """Stage 2 on the shared channel, within the capacity `left` per scene after stage 1 ->
-    (deliveries cut to the kept late boxes, air bytes (A,) per sender, capacity left (n_scenes,))."""
-    n_a = len(geo.slots)
+def schedule_late(
+    items: dict, config: Config, n_a: int, scene_size: int | None, left: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 2's item table (:func:`delivery.delivered_boxes`) on the shared channel, within the
+    capacity `left` per scene after stage 1 -> (kept (N,), air bytes (A,) per sender, capacity left)."""
     scene = scene_blocks(n_a, scene_size)
-    d_b = box_bytes(config)
     air = np.zeros(n_a)
     left = left.copy()
-    it = delivered_boxes(deliveries, geo, receivers)
-    if not len(it["k"]):
-        return list(deliveries), air, left
-    k, q, sender, boxes = it["k"], it["q"], it["sender"], it["boxes"]
+    k, sender, boxes = items["k"], items["sender"], items["boxes"]
+    if not len(k):
+        return np.zeros(0, dtype=bool), air, left
     if config.channel.multicast:  # one sender's box is the same row of its output O_j for every receiver
         key = np.concatenate([sender[:, None].astype(np.float64), boxes], axis=1)
     else:
         key = np.arange(len(k))[:, None].astype(np.float64)
-    kept = on_air(key, sender, boxes[:, 5], np.full(len(k), d_b), scene, left, air, config.channel.scheduler)
-    out = list(deliveries)
-    for kk in np.unique(k[~kept]):
-        d = deliveries[kk]
-        out[kk] = keep_late(d, [d.late[qq][kept[(k == kk) & (q == qq)]] for qq in range(len(d.late))], d_b)
-    return out, air, left
+    cost = np.full(len(k), box_bytes(config))
+    kept = on_air(key, sender, boxes[:, 5], cost, scene, left, air, config.channel.scheduler)
+    return kept, air, left
 
 
 def marginal_air(

@@ -191,6 +191,37 @@ def keep_late(d: Delivery, late: list, d_b: float, lost: float = 0.0) -> Deliver
     )
 
 
+def cut_cells(deliveries: list, items: dict, drop: np.ndarray, d_l: np.ndarray, lost: np.ndarray | None = None) -> list:
+    """Stage 1's deliveries without the items `drop` (N,) bool of their item table `items`
+    (:func:`delivered_cells`), bytes recounted (d_l (T,) per cell); the items of `lost` (a subset
+    of `drop`: sent but lost on the way) count in ``bytes_lost``."""
+    out = list(deliveries)
+    k = items["k"]
+    start = np.searchsorted(k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
+    for kk in np.unique(k[drop]):
+        d = deliveries[kk]
+        span = slice(start[kk], start[kk + 1])
+        rows = np.arange(start[kk], start[kk + 1])[drop[span]]
+        mask = d.inter.copy()
+        mask[items["p"][rows], items["t"][rows], items["r"][rows], items["c"][rows]] = False
+        gone = 0.0 if lost is None else float(d_l[items["t"][np.arange(start[kk], start[kk + 1])[lost[span]]]].sum())
+        out[kk] = keep_cells(d, mask, d_l, lost=gone)
+    return out
+
+
+def cut_boxes(deliveries: list, items: dict, drop: np.ndarray, d_b: float, lost: np.ndarray | None = None) -> list:
+    """Stage 2's deliveries without the late boxes `drop` (N,) bool of their item table `items`
+    (:func:`delivered_boxes`), bytes recounted (d_b per box); those of `lost` count in ``bytes_lost``."""
+    out = list(deliveries)
+    k, q = items["k"], items["q"]
+    for kk in np.unique(k[drop]):
+        d = deliveries[kk]
+        late = [d.late[qq][~drop[(k == kk) & (q == qq)]] for qq in range(len(d.late))]
+        gone = 0.0 if lost is None else float(((k == kk) & lost).sum() * d_b)
+        out[kk] = keep_late(d, late, d_b, lost=gone)
+    return out
+
+
 def delivered_cells(deliveries: list, perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
     """Every delivered intermediate item (N,) as arrays: ``k`` (receiver position), ``p`` (slot), ``t``
     (type), ``r``, ``c`` (cell in the receiver's grid), ``receiver``, ``sender`` (agent indices) and

@@ -8,11 +8,14 @@
 4. each receiver merges them into its O_i and drops boxes of its own vehicle
    (:func:`fusion.merge_late`).
 
-On a shared channel (``channel.mode = "shared"``) each stage's requests then go through
-:mod:`channel` (multicast, capacity, scheduler) per scene of ``scene_size`` agents. A link
-(:mod:`link`) replaces what the peers send by the arriving messages (latency, pose error) and
-drops the packets lost on the way after each stage. The round's inputs travel as one
-:class:`Round`; the reward credit's counterfactuals (``reward/credit.py``) re-run parts of it.
+Each stage's deliveries become one item table (:func:`delivery.delivered_cells` /
+:func:`delivery.delivered_boxes`); on a shared channel (``channel.mode = "shared"``) the
+channel's scheduler keeps some of its items (:mod:`channel`: multicast, capacity, scheduler, per
+scene of ``scene_size`` agents), then packet loss drops some of the kept ones (:mod:`link`), and
+the table becomes the stage's deliveries once (:func:`delivery.cut_cells` / :func:`delivery.cut_boxes`).
+A link also replaces what the peers send by the arriving messages (latency, pose error). The
+round's inputs travel as one :class:`Round`; the reward credit's counterfactuals
+(``reward/credit.py``) re-run parts of it.
 """
 
 from __future__ import annotations
@@ -23,11 +26,11 @@ import numpy as np
 
 from ..config import Config
 from ..sensing.perception import FramePerception
-from .channel import share_features, share_late
-from .delivery import deliver_inter, deliver_late
+from .channel import schedule_features, schedule_late
+from .delivery import cut_boxes, cut_cells, deliver_inter, deliver_late, delivered_boxes, delivered_cells
 from .fusion import fuse_intermediate, merge_late
-from .geometry import CommGeometry
-from .link import Link, lose_features, lose_late, sent_boxes, with_message
+from .geometry import CommGeometry, box_bytes, feature_bytes
+from .link import Link, lost_features, lost_late, sent_boxes, with_message
 
 
 @dataclass(frozen=True)
@@ -76,22 +79,36 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray) -> Exchange:
     perc, sent, geo, config, receivers = rnd.perc, rnd.sent, rnd.geo, rnd.config, rnd.receivers
     shared = config.channel.mode == "shared"
     lossy = rnd.link is not None and config.channel.loss > 0
+    n_a = len(perc.grids)
     stage1 = deliver_inter(sent, geo, request, regions, config, receivers)
-    if shared:
-        stage1, air, left = share_features(stage1, sent, geo, config, receivers, rnd.scene_size)
-    if lossy:
-        stage1 = lose_features(stage1, perc, geo, config, receivers, rnd.link, rnd.scene_size)
+    air = left = None
+    if shared or lossy:  # one item table: the channel's scheduler, then packet loss, then one cut
+        items = delivered_cells(stage1, sent, geo, receivers)
+        drop, lost = np.zeros(len(items["k"]), dtype=bool), None
+        if shared:
+            kept, air, left = schedule_features(items, geo, config, n_a, rnd.scene_size)
+            drop |= ~kept
+        if lossy:
+            lost = lost_features(items, perc, config, rnd.link, rnd.scene_size) & ~drop
+            drop |= lost
+        stage1 = cut_cells(stage1, items, drop, feature_bytes(config), lost)
     outputs = fuse_intermediate(sent, geo, stage1, config, receivers)
     message = None if rnd.link is None else rnd.link.message
     late_sent = outputs if message is None else sent_boxes(message, outputs)
     deliveries = deliver_late(stage1, late_sent, sent, geo, regions, config, receivers)
     air_bytes = load = None
-    if shared:
-        deliveries, air_late, left = share_late(deliveries, geo, config, receivers, left, rnd.scene_size)
-        air_bytes = air + air_late
-        cap = config.channel.capacity_bytes
-        load = (cap - left) / cap
-    if lossy:
-        deliveries = lose_late(deliveries, perc, geo, config, receivers, rnd.link, rnd.scene_size)
+    if shared or lossy:
+        items = delivered_boxes(deliveries, geo, receivers)
+        drop, lost = np.zeros(len(items["k"]), dtype=bool), None
+        if shared:
+            kept, air_late, left = schedule_late(items, config, n_a, rnd.scene_size, left)
+            drop |= ~kept
+            air_bytes = air + air_late
+            cap = config.channel.capacity_bytes
+            load = (cap - left) / cap
+        if lossy:
+            lost = lost_late(items, perc, config, rnd.link, rnd.scene_size) & ~drop
+            drop |= lost
+        deliveries = cut_boxes(deliveries, items, drop, box_bytes(config), lost)
     fused = merge_late(outputs, deliveries, perc.frame, config, receivers)
     return Exchange(deliveries, outputs, late_sent, fused, air_bytes, load)

@@ -35,8 +35,6 @@ from ..config import Config
 from ..sensing.bev import Splats, splat
 from ..sensing.perception import FramePerception, geometry_weights, mount_heights
 from ..world.scene import Frame
-from .delivery import delivered_boxes, delivered_cells, keep_cells, keep_late
-from .geometry import CommGeometry, box_bytes, feature_bytes
 
 POSE_SEED_TAG = 0x905E  # seeds each frame's pose errors with (episode seed, frame)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -201,62 +199,24 @@ def _lost(link: Link, perc: FramePerception, config: Config, stage: int, rec, se
     return u < packet_loss(d, config)
 
 
-def lose_features(
-    deliveries: list,
-    perc: FramePerception,
-    geo: CommGeometry,
-    config: Config,
-    receivers: list,
-    link: Link,
-    n_scene: int,
-) -> list:
-    """Stage 1's deliveries after packet loss (each receiver's lost cells removed, their bytes in
-    ``bytes_lost``); `n_scene` agents per scene."""
-    it = delivered_cells(deliveries, perc, geo, receivers)
-    if not len(it["k"]):
-        return list(deliveries)
-    n = config.channel.cells_per_packet
-    packet = (it["t"], it["wy"], it["wx"] // n)
-    lost = _lost(link, perc, config, 1, it["receiver"], it["sender"], packet, n_scene)
-    d_l = feature_bytes(config)
-    out = list(deliveries)
-    k = it["k"]
-    start = np.searchsorted(k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
-    for kk in np.unique(k[lost]):
-        d = deliveries[kk]
-        rows = np.arange(start[kk], start[kk + 1])[lost[start[kk] : start[kk + 1]]]
-        mask = d.inter.copy()
-        mask[it["p"][rows], it["t"][rows], it["r"][rows], it["c"][rows]] = False
-        out[kk] = keep_cells(d, mask, d_l, lost=float(d_l[it["t"][rows]].sum()))
-    return out
+def lost_features(items: dict, perc: FramePerception, config: Config, link: Link, n_scene: int) -> np.ndarray:
+    """(N,) bool: stage 1's items (:func:`delivery.delivered_cells`) lost on the way; `n_scene` agents a scene."""
+    if not len(items["k"]):
+        return np.zeros(0, dtype=bool)
+    packet = (items["t"], items["wy"], items["wx"] // config.channel.cells_per_packet)
+    return _lost(link, perc, config, 1, items["receiver"], items["sender"], packet, n_scene)
 
 
-def lose_late(
-    deliveries: list,
-    perc: FramePerception,
-    geo: CommGeometry,
-    config: Config,
-    receivers: list,
-    link: Link,
-    n_scene: int,
-) -> list:
-    """Stage 2's deliveries after packet loss (lost late boxes removed, their bytes in ``bytes_lost``)."""
-    it = delivered_boxes(deliveries, geo, receivers)
-    if not len(it["k"]):
-        return list(deliveries)
+def lost_late(items: dict, perc: FramePerception, config: Config, link: Link, n_scene: int) -> np.ndarray:
+    """(N,) bool: stage 2's late boxes (:func:`delivery.delivered_boxes`) lost on the way (a box
+    travels in the packet of its centre's cell)."""
+    if not len(items["k"]):
+        return np.zeros(0, dtype=bool)
     cell, n = config.bev.cell_m, config.channel.cells_per_packet
-    wy = np.floor(it["boxes"][:, 1] / cell).astype(np.int64)
-    wx = np.floor(it["boxes"][:, 0] / cell).astype(np.int64)
+    wy = np.floor(items["boxes"][:, 1] / cell).astype(np.int64)
+    wx = np.floor(items["boxes"][:, 0] / cell).astype(np.int64)
     packet = (np.full(len(wy), -1), wy, wx // n)  # type -1: the late stream
-    lost = _lost(link, perc, config, 2, it["receiver"], it["sender"], packet, n_scene)
-    d_b = box_bytes(config)
-    out = list(deliveries)
-    k, q = it["k"], it["q"]
-    for kk in np.unique(k[lost]):
-        d = deliveries[kk]
-        late = [d.late[qq][~lost[(k == kk) & (q == qq)]] for qq in range(len(d.late))]
-        out[kk] = keep_late(d, late, d_b, lost=float(((k == kk) & lost).sum() * d_b))
-    return out
+    return _lost(link, perc, config, 2, items["receiver"], items["sender"], packet, n_scene)
 
 
 def in_flight(config: Config) -> deque:

@@ -136,3 +136,35 @@ def test_shifted_peer_maps_equal_the_plain_warp_of_each_peer_map(scene_perceptio
         for p, j in enumerate(row):
             want = warp(perc.type_confidence[j], perc.grids[j], perc.grids[i]) if geo.live[i, p] else 0.0
             assert np.array_equal(geo.peer_conf[i, p], np.broadcast_to(want, geo.peer_conf[i, p].shape))
+
+
+def test_a_stage_cut_keeps_what_it_does_not_drop_and_counts_the_lost_bytes(scene_perception):
+    """cut_cells / cut_boxes: the one place an item table becomes deliveries again."""
+    from hydracollab_env.comm.delivery import cut_boxes, cut_cells, delivered_boxes, delivered_cells
+    from hydracollab_env.comm.geometry import box_bytes, feature_bytes
+
+    cfg, perc, geo = scene_perception
+    n_a, n_t = len(perc.grids), len(cfg.feature_types)
+    req = np.ones((n_a, n_a - 1, n_t), dtype=bool)
+    reg = np.full((n_a, n_a - 1, cfg.bev.height, cfg.bev.width), 2)
+    reg[..., : cfg.bev.width // 2] = 1  # half the cells late
+    x = exchange(make_round(perc, geo, cfg), req, reg)
+    d_l, d_b = feature_bytes(cfg), box_bytes(cfg)
+    for items, cut, width in (
+        (delivered_cells(x.deliveries, perc, geo, list(range(n_a))), cut_cells, None),
+        (delivered_boxes(x.deliveries, geo, list(range(n_a))), cut_boxes, d_b),
+    ):
+        n = len(items["k"])
+        assert n > 0
+        same = cut(x.deliveries, items, np.zeros(n, dtype=bool), d_l if width is None else width)
+        assert all(a is b for a, b in zip(same, x.deliveries))  # nothing dropped: untouched
+        rng = np.random.default_rng(0)
+        drop = rng.random(n) < 0.5
+        lost = drop & (rng.random(n) < 0.5)
+        got = cut(x.deliveries, items, drop, d_l if width is None else width, lost)
+        cost = d_l[items["t"]] if width is None else np.full(n, width)
+        for k, (before, after) in enumerate(zip(x.deliveries, got)):
+            mine = items["k"] == k
+            stage = (lambda d: d.bytes_inter) if width is None else (lambda d: d.bytes_late)
+            assert stage(after) == pytest.approx(stage(before) - cost[mine & drop].sum())
+            assert after.bytes_lost == pytest.approx(before.bytes_lost + cost[mine & lost].sum())
