@@ -1,7 +1,7 @@
 """The shared radio channel (``channel.mode = "shared"``): what goes on the air, and what fits.
 
 Each stage of the exchange first computes what every receiver asked for (its own budget
-applied, :mod:`comm`); then, per scene, the senders' transmissions are counted on one medium:
+applied, :mod:`delivery`); then, per scene, the senders' transmissions are counted on one medium:
 
 - with ``multicast`` a sender transmits each (world cell, feature type) once per frame, and each
   of its late boxes once, however many receivers asked; without it, once per receiver;

@@ -35,7 +35,7 @@ Reward of agent i for the frame it acted on (named terms, all in ``info``):
 :mod:`metrics` for the no-ground-truth rule), ``reward_baseline = -ap_local`` when ``reward.baseline ==
 "local"`` else 0, ``reward_bytes = -gamma * bytes / byte_scale``;
 reward = their sum. ``bytes`` are delivered bytes (intermediate + late) received
-from collaborators this frame, per :mod:`comm`. With ``reward.team`` every agent gets the
+from collaborators this frame, per :mod:`~hydracollab_env.comm.delivery`. With ``reward.team`` every agent gets the
 scene's mean terms, the bytes term charging the scene's total sent bytes (see :mod:`scoring`).
 
 ``info[agent]`` (reset included, zeros there), all floats: ``ap``, ``ap_local``,
