@@ -57,7 +57,7 @@ register_gymnasium_ids()
 
 
 def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
-    """A native torchrl env of `num_envs` scenes (``torchrl_native.HydraCollabTorchEnv``; imports torch)."""
+    """A native torchrl env of `num_envs` scenes (``envs.torchrl_env.HydraCollabTorchEnv``; imports torch)."""
     from .envs.torchrl_env import torchrl_env as make
 
     return make(scenario, num_envs, seed=seed, **overrides)

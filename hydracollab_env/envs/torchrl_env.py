@@ -1,7 +1,7 @@
 """A native torchrl env over the batched core: ``hydracollab_env.torchrl_env(scenario, num_envs=B, **overrides)``.
 
 An ``EnvBase`` with ``batch_size=[B]`` whose tensors come straight from
-:class:`~vector_env.VectorEnv` (``torch.from_numpy`` of its fresh per-step arrays: no
+:class:`~core.VectorEnv` (``torch.from_numpy`` of its fresh per-step arrays: no
 per-agent spec indexing, no copies). The keys are the layout of torchrl's
 ``PettingZooWrapper(group_map=ALL_IN_ONE_GROUP)`` on the PettingZoo env, so the same
 actor and critic modules run on both:
