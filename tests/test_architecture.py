@@ -153,3 +153,72 @@ def test_the_checker_sees_a_circle_and_an_upward_arrow(tmp_path):
         env: {"hydracollab_env.config"},
     }
     assert rank(env) > rank("hydracollab_env.config")
+
+
+def _calls_and_names(path: Path):
+    """(kind, name, enclosing function) of every call, attribute read and subscript store in `path`."""
+    tree = ast.parse(path.read_text())
+    out = []
+
+    def walk(node, func):
+        for child in ast.iter_child_nodes(node):
+            f = child.name if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)) else func
+            if isinstance(child, ast.Call) and isinstance(child.func, ast.Attribute):
+                base = child.func.value
+                if isinstance(base, ast.Name) and base.id == "spaces":
+                    out.append(("space", child.func.attr, f))
+            if isinstance(child, ast.Attribute):
+                out.append(("attr", child.attr, f))
+            if isinstance(child, ast.Name):
+                out.append(("name", child.id, f))
+            if isinstance(child, ast.BinOp) and isinstance(child.op, ast.Div):
+                right = child.right
+                rname = right.attr if isinstance(right, ast.Attribute) else getattr(right, "id", None)
+                if rname == "byte_scale":
+                    out.append(("per_byte_scale", "/", f))
+            if isinstance(child, ast.Assign):
+                for target in child.targets:
+                    while isinstance(target, ast.Subscript):
+                        key = target.slice
+                        if isinstance(key, ast.Constant) and key.value in ("own", "peer_mask", "available"):
+                            out.append(("obs_store", key.value, f))
+                        target = target.value
+            walk(child, f)
+
+    walk(tree, None)
+    return out
+
+
+def test_each_layout_piece_formula_and_byte_width_is_written_once():
+    """One space declaration and observation builder (decision/layout.py), one value formula
+    (reward/credit.py), one byte width (comm/geometry.py)."""
+    layout, core = "hydracollab_env/decision/layout.py", "hydracollab_env/envs/core.py"
+    found = {"space": set(), "obs_store": set(), "width": set(), "value": set()}
+    for path in module_names().values():
+        rel = str(path.relative_to(ROOT))
+        for kind, what, func in _calls_and_names(path):
+            if kind == "space":
+                found["space"].add((rel, func))
+            elif kind == "obs_store":
+                found["obs_store"].add(rel)
+            elif kind in ("attr", "name") and what in ("BYTES_PER_FLOAT", "box_dim", "feature_channels"):
+                found["width"].add(rel)
+            elif kind == "per_byte_scale":
+                found["value"].add(rel)
+    assert {rel for rel, _ in found["space"]} <= {layout, core}
+    assert {func for rel, func in found["space"] if rel == core} == {"batched"}  # batching the layout's spaces
+    assert found["obs_store"] == {layout}
+    assert "hydracollab_env/comm/geometry.py" in found["width"]
+    assert found["width"] <= {"hydracollab_env/comm/geometry.py", "hydracollab_env/config.py"}
+    assert "hydracollab_env/reward/credit.py" in found["value"]
+    assert found["value"] <= {"hydracollab_env/reward/credit.py", "hydracollab_env/config.py"}
+
+
+def test_the_written_once_checker_sees_a_second_copy(tmp_path):
+    f = tmp_path / "copy.py"
+    f.write_text(
+        "def build(obs, cfg, b):\n    obs['own'][b] = 0\n    s = spaces.Box(0, 1, (3,))\n"
+        "    return cfg.comm.box_dim * 4, 1.0 / cfg.reward.byte_scale\n"
+    )
+    kinds = {(k, w) for k, w, _ in _calls_and_names(f)}
+    assert {("obs_store", "own"), ("space", "Box"), ("attr", "box_dim"), ("per_byte_scale", "/")} <= kinds
