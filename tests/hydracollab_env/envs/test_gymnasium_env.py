@@ -160,3 +160,15 @@ def test_the_readmes_gymnasium_example_runs_as_written():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "6 frames, ego cav_0" in out.stdout
+
+
+def test_with_the_team_reward_the_ego_gets_the_scenes_team_reward():
+    env = gymnasium.make("hydracollab/V2XR-v0", ego="cav_1", reward={"team": True}, **TINY).unwrapped
+    env.reset(seed=2)
+    _, r, _, _, info = env.step(env.action_space.sample())
+    core = env.core
+    det, gt, deliveries = core.last_by_agent(0)
+    total = sum(d.bytes for d in deliveries.values())  # unicast: every receiver's bytes, each sent once
+    cfg = core.config.reward
+    assert info["reward_bytes"] == pytest.approx(-cfg.gamma * total / cfg.byte_scale)
+    assert r == pytest.approx(info["reward_ap"] + info["reward_baseline"] + info["reward_bytes"])
