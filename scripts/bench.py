@@ -46,7 +46,7 @@ import numpy as np
 from cli import add_set_argument, set_overrides
 
 import hydracollab_env as hc
-from hydracollab_env.config import merge_overrides
+from hydracollab_env.config import merge_overrides, parse_overrides
 from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.world.scene import LiveScene
 
@@ -109,13 +109,12 @@ def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
 
 
 COLD = {"scene": {"mode": "replay", "split": "test", "replay_cache_frames": 0}}
-SET: dict = {}  # the --set overrides, laid over every measured env's (main fills it)
-SET_ITEMS: list = []  # the same as given, for train.py's learner
+SET_ITEMS: list = []  # the --set items, laid over every measured env's overrides (main fills it)
 
 
 def with_set(overrides: dict) -> dict:
     """A measured env's `overrides` with the ``--set`` ones laid over them."""
-    return merge_overrides(overrides, SET)
+    return merge_overrides(overrides, parse_overrides(SET_ITEMS))
 
 
 def rss_mb() -> float:
@@ -259,7 +258,7 @@ def main() -> None:
     ap.add_argument("--batched-envs", type=int, default=16, help="sub-envs B of the batched measures")
     add_set_argument(ap)
     args = ap.parse_args()
-    SET.update(set_overrides(ap, args.set, args.scenario))
+    set_overrides(ap, args.set, args.scenario)  # a bad item stops here, before any measurement
     SET_ITEMS.extend(args.set)
     replay_env = hc.parallel_env(args.scenario, **with_set({"scene": {"mode": "replay", "split": "test"}}))
     rng = np.random.default_rng(args.seed)

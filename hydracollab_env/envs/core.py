@@ -129,19 +129,26 @@ class VectorEnv:
     def reset(self, seed: int | list | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Every sub-env: seed b is ``seed + b`` (or ``seed[b]``); ``options={"episode": k or [k_b]}``."""
         envs = list(range(self.num_envs))
-        episodes = (options or {}).get("episode")
+        peers = self._peer_buffer()
+        self.reset_envs(envs, self.scene_seeds(seed), self.scene_episodes((options or {}).get("episode")), peers)
+        zeros = zero_infos(self.config, (self.num_envs, self.n_agents), self.n_peers)
+        return self.observations(peers), zeros
+
+    def scene_seeds(self, seed) -> list | None:
+        """A reset's seed per scene: ``seed + b`` for an int, the list as given, or None."""
+        if seed is not None and np.ndim(seed) == 0:
+            seed = [int(seed) + b for b in range(self.num_envs)]
+        if seed is not None and len(seed) != self.num_envs:
+            raise ValueError(f"vector_env reset seed: expected an int or {self.num_envs} seeds, got {seed}")
+        return seed
+
+    def scene_episodes(self, episodes) -> list | None:
+        """A reset's ``options['episode']`` per scene: one index for all, the list as given, or None."""
         if episodes is not None and np.ndim(episodes) == 0:
             episodes = [episodes] * self.num_envs
         if episodes is not None and len(episodes) != self.num_envs:
             raise ValueError(f"vector_env reset options['episode']: expected {self.num_envs} episodes, got {episodes}")
-        if seed is not None and np.ndim(seed) == 0:
-            seed = [int(seed) + b for b in envs]
-        if seed is not None and len(seed) != self.num_envs:
-            raise ValueError(f"vector_env reset seed: expected an int or {self.num_envs} seeds, got {seed}")
-        peers = self._peer_buffer()
-        self.reset_envs(envs, seed, episodes, peers)
-        zeros = zero_infos(self.config, (self.num_envs, self.n_agents), self.n_peers)
-        return self.observations(peers), zeros
+        return episodes
 
     def reset_envs(self, envs: list, seeds: list | None = None, episodes: list | None = None, peers=None) -> None:
         """Start the next episode of the listed sub-envs (seeds / episodes: one per listed env, or None);

@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from ..decision import layout
-from ..reward.scoring import info_keys
+from ..reward.scoring import info_keys, one_info
 from .core import VectorEnv
 
 
@@ -67,8 +67,10 @@ class _EgoScenes:
         for b in envs:
             self.ego[b] = self.fixed if self.fixed is not None else self.rngs[b].integers(self.core.n_agents)
 
-    def reset(self, seeds: list | None, episodes: list | None) -> tuple[dict, dict]:
-        """Every scene's next episode (seeds / episodes: one per scene or None) -> (ego obs, ego infos)."""
+    def reset(self, seed, episode) -> tuple[dict, dict]:
+        """Every scene's next episode (`seed` / `episode`: as the core's reset takes them, or None) ->
+        (ego obs, ego infos)."""
+        seeds, episodes = self.core.scene_seeds(seed), self.core.scene_episodes(episode)
         if seeds is not None:
             self.rngs = [np.random.default_rng([int(s), 1]) for s in seeds]  # apart from the core's stream
             self.others.reset(seed=int(seeds[0]))
@@ -147,15 +149,7 @@ class EgoVectorEnv(gymnasium.vector.VectorEnv):
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, self.num_envs)
 
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
-        seeds = None
-        if seed is not None:
-            seeds = [int(seed) + b for b in range(self.num_envs)] if np.ndim(seed) == 0 else [int(s) for s in seed]
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"reset seed: expected an int or {self.num_envs} seeds, got {seed}")
-        episodes = (options or {}).get("episode")
-        if episodes is not None and np.ndim(episodes) == 0:
-            episodes = [episodes] * self.num_envs
-        obs, infos = self.scenes.reset(seeds, episodes)
+        obs, infos = self.scenes.reset(seed, (options or {}).get("episode"))
         return obs, self._with_masks(infos)
 
     def step(self, actions):
@@ -210,10 +204,9 @@ class EgoEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        episode = (options or {}).get("episode")
-        obs, infos = self.scenes.reset(None if seed is None else [seed], None if episode is None else [episode])
+        obs, infos = self.scenes.reset(seed, (options or {}).get("episode"))
         self._done = False
-        return self._one(obs), self._one_info(infos)
+        return self._one(obs), one_info(infos, (0,))
 
     def step(self, action):
         if self._done:
@@ -221,7 +214,7 @@ class EgoEnv(gymnasium.Env):
         batched = action[None] if self.scenes.flat else {k: np.asarray(v)[None] for k, v in action.items()}
         (obs, rewards, terms, truncs), infos, _ = self.scenes.step(batched)
         self._done = bool(truncs[0] or terms[0])
-        return self._one(obs), float(rewards[0]), bool(terms[0]), bool(truncs[0]), self._one_info(infos)
+        return self._one(obs), float(rewards[0]), bool(terms[0]), bool(truncs[0]), one_info(infos, (0,))
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -241,7 +234,3 @@ class EgoEnv(gymnasium.Env):
 
     def _one(self, obs):
         return obs[0] if self.scenes.flat else {k: v[0] for k, v in obs.items()}
-
-    @staticmethod
-    def _one_info(infos: dict) -> dict:
-        return {k: (float(v[0]) if np.ndim(v[0]) == 0 else np.array(v[0])) for k, v in infos.items()}

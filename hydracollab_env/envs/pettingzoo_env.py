@@ -83,7 +83,6 @@ from __future__ import annotations
 import copy
 from collections.abc import Mapping
 
-import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
@@ -91,7 +90,7 @@ from ..config import Config, checked_config, make_config
 from ..decision import layout
 from ..decision.actions import ActionError, ActionParser
 from ..reward.frame_state import FrameState
-from ..reward.scoring import INFO_KEYS, info_keys, zero_infos
+from ..reward.scoring import INFO_KEYS, one_info, zero_infos
 from ..world.scene import Frame
 from .core import VectorEnv
 from .frames import FrameSource, check_episode
@@ -132,7 +131,6 @@ class HydraCollabEnv(ParallelEnv):
         self._obs_spaces = {a: copy.deepcopy(self.core.single_observation_space) for a in self.possible_agents}
         self._act_spaces = {a: copy.deepcopy(self.core.single_action_space) for a in self.possible_agents}
         self._actions = ActionParser(self.n_peers, self.n_types, self.grid_shape, self._act_spaces)
-        self._info_keys = info_keys(config)
 
     # -- spaces -------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Dict:
@@ -188,8 +186,8 @@ class HydraCollabEnv(ParallelEnv):
         obs, _ = self.core.reset(seed=seed, options=None if episode is None else {"episode": episode})
         self.core.last_detections, self.core.last_gt, self.core.last_deliveries = [], [], []
         self.agents = list(self.possible_agents)
-        zeros = zero_infos(self.config, (), self.n_peers)
-        infos = {a: {k: float(v) if v.ndim == 0 else v.copy() for k, v in zeros.items()} for a in self.agents}
+        zeros = zero_infos(self.config, (1, len(self.agents)), self.n_peers)
+        infos = {a: one_info(zeros, (0, i)) for i, a in enumerate(self.agents)}
         return self._split(obs), infos
 
     def step(self, actions: dict):
@@ -198,11 +196,7 @@ class HydraCollabEnv(ParallelEnv):
         request, regions = self._actions.parse(actions, self.agents)
         obs, scores, done = self.core.step_parsed(request[None], regions[None])
         rewards = {a: float(scores.rewards[0, i]) for i, a in enumerate(self.agents)}
-        infos = {a: {} for a in self.agents}
-        for k in self._info_keys:
-            for i, a in enumerate(self.agents):
-                v = scores.infos[k][0, i]
-                infos[a][k] = float(v) if np.ndim(v) == 0 else v.copy()
+        infos = {a: one_info(scores.infos, (0, i)) for i, a in enumerate(self.agents)}
         terminations = {a: False for a in self.agents}
         truncations = {a: bool(done[0]) for a in self.agents}
         if done[0]:

@@ -25,11 +25,8 @@ from ..comm.channel import marginal_air
 from ..comm.delivery import deliver_inter, deliver_late
 from ..comm.exchange import Exchange, Round
 from ..comm.fusion import drop_own_vehicles, fuse_receivers, merge_receivers
-from ..comm.geometry import CommGeometry
-from ..config import Config
 from ..decision.layout import available_types, peer_mask, receiver_view
 from ..decision.masks import adaptive_regions
-from ..sensing.perception import FramePerception
 
 
 def byte_cost(n_bytes, gamma: float, byte_scale: float):
@@ -68,24 +65,11 @@ def credit(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Exchange) ->
     """The config's reward credit of the round's exchange `x` under (request, regions) ->
     (LeaveOneOut or None, OptionOutcomes or None); a slot's "nothing" option is its leave-one-out."""
     r = rnd.config.reward
-    options = without = None
-    if r.option_credit:
-        options = option_outcomes(
-            rnd.sent,
-            rnd.geo,
-            request,
-            regions,
-            x.late_sent,
-            rnd.config,
-            rnd.receivers,
-            r.option_threshold,
-            (x.fused, x.deliveries),
-        )
+    options = option_outcomes(rnd, request, regions, x) if r.option_credit else None
+    without = None
     if r.peer_credit:
         if options is None:
-            without = leave_one_out(
-                rnd.sent, rnd.geo, request, regions, x.late_sent, x.deliveries, rnd.config, rnd.receivers
-            )
+            without = leave_one_out(rnd, request, regions, x)
         else:
             without = silent_options(options, x.deliveries, rnd.receivers, len(rnd.config.feature_types))
     return without, options
@@ -99,38 +83,23 @@ def silent_options(options: OptionOutcomes, deliveries: list, receivers: list, n
     return LeaveOneOut(options.receiver[rows], options.slot[rows], [options.fused[n] for n in rows])
 
 
-def counterfactual(
-    perc: FramePerception,
-    geo: CommGeometry,
-    request: np.ndarray,
-    regions: np.ndarray,
-    outputs: list,
-    config: Config,
-    receivers: list,
-) -> tuple:
+def counterfactual(rnd: Round, request: np.ndarray, regions: np.ndarray, outputs: list, receivers: list) -> tuple:
     """Receivers (a list that may repeat an agent) each with its own request (R, P, T) and regions
-    (R, P, H, W), against the frame's peer outputs O_j (A x (K, 6)), batched: stage 1, the
-    receiver's fusion, stage 2 from `outputs`, the merge, its own vehicle dropped ->
-    (R x (K, 6) final detections, R x Delivery)."""
+    (R, P, H, W), against the frame's peer outputs O_j (A x (K, 6)), batched over what the round's
+    peers sent: stage 1, the receiver's fusion, stage 2 from `outputs`, the merge, its own vehicle
+    dropped -> (R x (K, 6) final detections, R x Delivery)."""
+    perc, geo, config = rnd.sent, rnd.geo, rnd.config
     stage1 = deliver_inter(perc, geo, request, regions, config, receivers)
     own = fuse_receivers(perc, geo, stage1, config, receivers)
     stage2 = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
     return drop_own_vehicles(merge_receivers(own, stage2, config), perc.frame, receivers), stage2
 
 
-def leave_one_out(
-    perc: FramePerception,
-    geo: CommGeometry,
-    request: np.ndarray,
-    regions: np.ndarray,
-    outputs: list,
-    deliveries: list,
-    config: Config,
-    receivers: list,
-) -> LeaveOneOut:
-    """Each listed receiver's exchange without one slot's messages, for every slot that sent it
+def leave_one_out(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Exchange) -> LeaveOneOut:
+    """Each of the round's receivers' exchange without one slot's messages, for every slot that sent it
     something (features or late boxes), batched over all of them: stage 1 with the slot's request
     and cells cleared, the receiver's fusion, stage 2 from the same peer outputs O_j, the merge."""
+    deliveries, receivers = x.deliveries, rnd.receivers
     pairs = [(k, p) for k, d in enumerate(deliveries) for p in np.nonzero(d.peer_bytes > 0)[0]]
     if not pairs:
         return LeaveOneOut(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), [])
@@ -139,26 +108,18 @@ def leave_one_out(
     req, reg = request[k_of].copy(), regions[k_of].copy()
     n = np.arange(len(pairs))
     req[n, slot], reg[n, slot] = False, 0
-    fused, _ = counterfactual(perc, geo, req, reg, outputs, config, rec)
+    fused, _ = counterfactual(rnd, req, reg, x.late_sent, rec)
     return LeaveOneOut(np.array(rec, dtype=np.int64), slot.astype(np.int64), fused)
 
 
-def option_outcomes(
-    perc: FramePerception,
-    geo: CommGeometry,
-    request: np.ndarray,
-    regions: np.ndarray,
-    outputs: list,
-    config: Config,
-    receivers: list,
-    threshold: float,
-    real: tuple,
-) -> OptionOutcomes:
-    """For every listed receiver and live slot whose peer carries a type, every option: the slot
-    asked for that one type with the adaptive-mask cells at lambda = `threshold` (or nothing), the
-    other slots as in request / regions; one batched :func:`counterfactual` pass over them all.
-    An option the action already took (same request and cells for the slot) reuses `real`, the
-    exchange's own (final detections A x (K, 6), deliveries R x Delivery)."""
+def option_outcomes(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Exchange) -> OptionOutcomes:
+    """For each of the round's receivers and every live slot whose peer carries a type, every option:
+    the slot asked for that one type with the adaptive-mask cells at lambda =
+    ``reward.option_threshold`` (or nothing), the other slots as in request / regions; one batched
+    :func:`counterfactual` pass over them all. An option the action already took (same request and
+    cells for the slot) reuses the exchange `x`'s own final detections and deliveries."""
+    perc, geo, config, receivers = rnd.sent, rnd.geo, rnd.config, rnd.receivers
+    threshold, real = config.reward.option_threshold, (x.fused, x.deliveries)
     obs = receiver_view(perc, geo, receivers)
     n_r, n_p, n_t = request.shape
     peer_av = available_types(obs)[1] & peer_mask(obs)[..., None]
@@ -184,7 +145,7 @@ def option_outcomes(
     same = (req[n, slot] == request[k_of, slot]).all(-1) & (reg[n, slot] == regions[k_of, slot]).all((-2, -1))
     todo = np.nonzero(~same)[0]
     got, deliveries = (
-        ([], []) if not len(todo) else counterfactual(perc, geo, req[todo], reg[todo], outputs, config, list(rec[todo]))
+        ([], []) if not len(todo) else counterfactual(rnd, req[todo], reg[todo], x.late_sent, list(rec[todo]))
     )
     fused = [real[0][r] for r in rec]
     slot_bytes = np.array([real[1][k].peer_bytes[p] for k, p in zip(k_of, slot)], dtype=np.float64)

@@ -33,7 +33,6 @@ from ..config import Config
 from ..sensing.perception import FramePerception
 from ..world.scene import Frame
 from .credit import LeaveOneOut, OptionOutcomes, byte_cost
-from .frame_state import FrameState
 from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
 
 INFO_KEYS = (
@@ -130,15 +129,6 @@ def in_roi(boxes: np.ndarray, perc: FramePerception, agent: int) -> np.ndarray:
 def frame_aps(boxes: list, gts: list, config: Config) -> np.ndarray:
     """(A,) per-frame AP of the reward (see :func:`reward_thresholds`) of each agent's boxes."""
     return frame_ap_batch(boxes, gts, reward_thresholds(config), config.metric)
-
-
-@dataclass(frozen=True)
-class FrameScores:
-    """The outcome of one step for the live agents, by name."""
-
-    rewards: dict  # agent -> reward (float)
-    infos: dict  # agent -> {INFO_KEYS: float}
-    detections: dict  # agent -> (K, 6) fused boxes centred in its grid, world frame
 
 
 @dataclass(frozen=True)
@@ -244,24 +234,11 @@ def score_batch(
     return BatchScores(rewards, infos, boxes)
 
 
-def score(
-    state: FrameState,
-    fused: list,
-    deliveries: list,
-    agents: list,
-    config: Config,
-    without: LeaveOneOut | None = None,
-    options: OptionOutcomes | None = None,
-    channel: tuple | None = None,
-) -> FrameScores:
-    """Rewards, infos and scored detections of `agents` (name k = agent index k) from their
-    fused boxes (A x (K, 6), world frame) and deliveries (A x Delivery) in `state`'s frame:
-    :func:`score_batch` of one scene."""
-    batch = score_batch([state], [fused], [deliveries], config, without, options, channel)
-    rewards = {a: float(batch.rewards[0, i]) for i, a in enumerate(agents)}
-    infos = {a: {k: float(batch.infos[k][0, i]) for k in INFO_KEYS} for i, a in enumerate(agents)}
-    for k in info_keys(config)[len(INFO_KEYS) :]:
-        for i, a in enumerate(agents):
-            v = batch.infos[k][0, i]
-            infos[a][k] = float(v) if np.ndim(v) == 0 else v.copy()
-    return FrameScores(rewards, infos, {a: batch.detections[0][i] for i, a in enumerate(agents)})
+def one_info(infos: dict, index: tuple) -> dict:
+    """One agent's info (or one scene's ego's) from batched infos: ``infos[k][index]`` for every key, a
+    float where that is a scalar, else a copy of the array."""
+    out = {}
+    for k, v in infos.items():
+        x = np.asarray(v)[index]
+        out[k] = float(x) if np.ndim(x) == 0 else np.array(x)
+    return out

@@ -11,7 +11,7 @@ from hydracollab_env.comm.geometry import comm_geometry
 from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.reward.credit import credit
 from hydracollab_env.reward.frame_state import FrameState
-from hydracollab_env.reward.scoring import PEER_KEYS, frame_aps, ground_truths, in_rois, score
+from hydracollab_env.reward.scoring import PEER_KEYS, frame_aps, ground_truths, in_rois, one_info, score_batch
 from hydracollab_env.sensing.perception import perceive
 
 P_ALL = {"p_detect_max": 1.0, "false_positive_rate": 0.0, "degraded_prob": 0.0}
@@ -48,8 +48,8 @@ def _gains(cfg, state, req, reg):
     rnd = make_round(state.perception, state.geometry, cfg)
     x = exchange(rnd, req, reg)
     without, _ = credit(rnd, req, reg, x)
-    names = [f"a{i}" for i in range(len(state.perception.grids))]
-    return score(state, x.fused, x.deliveries, names, cfg, without).infos
+    batch = score_batch([state], [x.fused], [x.deliveries], cfg, without)
+    return {f"a{i}": one_info(batch.infos, (0, i)) for i in range(len(state.perception.grids))}
 
 
 def test_peer_gain_credits_the_useful_peer_and_gives_the_useless_one_nothing():
