@@ -569,6 +569,43 @@ class ChannelConfig:
 
 
 @dataclass
+class FusionConfig:
+    """How a receiver treats a message's age (``channel.latency_frames``; see :mod:`comm.link`).
+
+    Every message carries its capture frame; a receiver places it with its sender's pose (and
+    pose error) of that frame, whatever these settings.
+
+    - ``compensation``: ``"velocity"`` (default) moves a message's late boxes and the geometry
+      of its feature entries by velocity x age, the velocities estimated by the sender from its
+      own last two frames (greedy closest-centre association of its detections, as CenterPoint's
+      tracker, Yin et al. CVPR 2021; not from ground truth): the time-compensated late fusion
+      (TCLF) of DAIR-V2X (Yu et al., CVPR 2022) for boxes, a constant-velocity flow in the spirit
+      of CoBEVFlow (Wei et al., NeurIPS 2023) for features. ``"none"`` fuses stale evidence where
+      it was captured (V2X-ViT's uncompensated time delay). At zero age both are the exact path.
+    - ``age_weight``: tau (seconds); a message aged a seconds weighs ``1 / (1 + (a / tau) ** 2)``
+      in the receiver's fusion: its feature entries' evidence and geometry weights, and its late
+      boxes' evidence (score s -> 1 - (1 - s) ** w). Rationale: inverse-variance weighting under a
+      constant-velocity prediction, whose position variance grows from sigma_p ** 2 by
+      (sigma_v a) ** 2, so the weight relative to a fresh view is 1 / (1 + (a sigma_v / sigma_p) ** 2)
+      with tau = sigma_p / sigma_v. A velocity from two frames dt apart has sigma_v = sqrt(2)
+      sigma_p / dt, hence tau = dt / sqrt(2) (~0.071 s at 10 Hz) with ``"velocity"``; without
+      compensation sigma_v is the object's speed (tau ~ 0.01 s on a highway). 0 (default): off,
+      every message weighs 1 (V2X-ViT learns this weighting instead: its delay-aware encoding).
+    """
+
+    compensation: str = "velocity"  # "velocity" | "none"
+    age_weight: float = 0.0  # tau, s; 0: off
+
+    def validate(self) -> None:
+        _check(
+            self.compensation in ("velocity", "none"),
+            "fusion.compensation",
+            f"expected 'velocity' or 'none', got {self.compensation!r}",
+        )
+        _check_number(self.age_weight, "fusion.age_weight", 0.0, 100.0)
+
+
+@dataclass
 class RewardConfig:
     """reward_i = ap_i [- ap_local_i] - gamma * bytes_i / byte_scale."""
 
@@ -635,10 +672,11 @@ class Config:
     bev: BevConfig = field(default_factory=BevConfig)
     comm: CommConfig = field(default_factory=CommConfig)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
-    SECTIONS = ("scene", "agents", "sensors", "bev", "comm", "channel", "reward", "episode")
+    SECTIONS = ("scene", "agents", "sensors", "bev", "comm", "channel", "fusion", "reward", "episode")
 
     def validate(self) -> "Config":
         for name in self.SECTIONS:

@@ -6,9 +6,9 @@ For each preset x mode (replay, live) x budget, episodes run with one action kin
 (valid kinds step; invalid kinds must raise ``ActionError`` and change nothing, the env
 then steps a valid action whose result must equal an untouched twin's), and with one medium
 and link of :data:`LINKS` each (shared channels from 0.01 to 27 Mbps, multicast on and off,
-both schedulers, packet loss up to 0.99, latency up to 5 frames, pose noise, the team
-reward, option credit). A share of the steps (``--batched``) runs the vector env and the
-native torchrl env over the same grid. Invariants:
+both schedulers, packet loss up to 0.99, latency up to 5 frames, compensated or not and
+age-weighted, pose noise, the team reward, option credit). A share of the steps
+(``--batched``) runs the vector env and the native torchrl env over the same grid. Invariants:
 
 - observations lie in their spaces; rewards and every info value are finite;
 - ``ap``, ``ap_local`` in [0, 1]; ``bytes = bytes_inter + bytes_late <= bytes_requested``;
@@ -53,6 +53,9 @@ LINKS = (  # (name, config overrides): the media and link effects the grid cycle
     ("shared 27 Mbps unicast", {"channel": {**SHARED, "rate_mbps": 27.0, "multicast": False}}),
     ("loss 0.99", {"channel": {"loss": 0.99}}),
     ("latency 5", {"channel": {"latency_frames": 5}}),
+    ("latency 2 uncompensated", {"channel": {"latency_frames": 2}, "fusion": {"compensation": "none"}}),
+    ("latency 1 age-weighted option credit",
+     {"channel": {"latency_frames": 1}, "fusion": {"age_weight": 0.07}, "reward": {"option_credit": True}}),
     ("pose 0.2 m / 0.2 deg", {"channel": {"pose_noise_m": 0.2, "pose_noise_deg": 0.2}}),
     ("shared 6 Mbps team", {"channel": {**SHARED, "rate_mbps": 6.0}, "reward": {"team": True}}),
     ("option credit", {"reward": {"option_credit": True}}),

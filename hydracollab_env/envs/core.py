@@ -35,7 +35,7 @@ from gymnasium import spaces
 
 from ..comm.exchange import exchange, make_round
 from ..comm.geometry import CommGeometry
-from ..comm.link import completed, frame_link, in_flight, merge_links
+from ..comm.link import SenderMemory, completed, frame_link, in_flight, merge_links
 from ..config import Config, checked_config, make_config
 from ..decision import layout
 from ..decision.actions import ActionParser
@@ -101,6 +101,7 @@ class VectorEnv:
         self.steps = np.zeros(self.num_envs, dtype=np.int64)  # steps into each sub-env's episode
         self.loads = np.zeros(self.num_envs)  # each sub-env's previous channel load (shared mode)
         self.inflight = [in_flight(config) for _ in range(self.num_envs)]  # messages in flight (link.py)
+        self.memory: list = [None] * self.num_envs  # each scene's senders' previous frame (link.SenderMemory)
         self.last_detections: list = []  # B x A x (K, 6) fused boxes in each agent's grid, of the last step
         self.last_gt: list = []  # B x A x (M, 5) the ground truth they were scored on
         self.last_deliveries: list = []  # B x A x Delivery of the last step
@@ -167,6 +168,7 @@ class VectorEnv:
             self.steps[b] = 0
             self.loads[b] = 0.0
             self.inflight[b].clear()
+            self.memory[b] = None
 
     def step(self, actions: dict) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
         """One frame of every sub-env; see the module docstring for shapes and auto-reset."""
@@ -201,13 +203,15 @@ class VectorEnv:
         n_a = self.n_agents
         request = request.reshape((-1,) + request.shape[2:])
         regions = regions.reshape((-1,) + regions.shape[2:])
-        links = [frame_link(s.perception, cfg, q) for s, q in zip(self.states, self.inflight)]
+        links = [frame_link(s.perception, cfg, q, m) for s, q, m in zip(self.states, self.inflight, self.memory)]
         rnd = make_round(perc, geo, cfg, scene_size=n_a, link=merge_links([lk for lk, _ in links], n_a))
         x = exchange(rnd, request, regions)
         without, options = credit(rnd, request, regions, x)
         if cfg.channel.latency_frames:
             for b, (_, made) in enumerate(links):
-                self.inflight[b].append(completed(made, x.outputs[b * n_a : (b + 1) * n_a]))
+                outputs = x.outputs[b * n_a : (b + 1) * n_a]
+                self.inflight[b].append(completed(made, outputs, cfg, self.memory[b]))
+                self.memory[b] = SenderMemory(self.states[b].perception.detections, outputs)
         fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         channel = None if x.air_bytes is None else (x.air_bytes, x.channel_load)

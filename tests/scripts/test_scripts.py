@@ -24,6 +24,7 @@ def run(*args, timeout=600):
         "scripts/bench.py",
         "scripts/evaluate.py",
         "scripts/fuzz.py",
+        "scripts/link_table.py",
         "scripts/pareto.py",
         "scripts/paper_tables.py",
         "scripts/train.py",
@@ -225,6 +226,7 @@ def test_regression_every_table_v_gate_type_and_conditions_job_runs_at_the_gates
         ("scripts/bench.py", []),
         ("scripts/evaluate.py", ["--policy", "no_comm"]),
         ("scripts/fuzz.py", []),
+        ("scripts/link_table.py", []),
         ("scripts/pareto.py", []),
         ("scripts/paper_tables.py", []),
         ("scripts/train.py", []),
@@ -245,3 +247,22 @@ def test_evaluate_set_reaches_the_config():
     assert fog["set"] == ["scene.weather=fog", "comm.budget_bytes=20000"]
     assert fog["ap@0.7"] < clear["ap@0.7"]  # fog shortens the lidar's reach (sensors.py)
     assert fog["bytes_per_frame"] <= 20000 < clear["bytes_per_frame"]
+
+
+def test_link_table_runs_every_setting_resumes_and_keeps_exact_links_uncompensated(tmp_path):
+    out = tmp_path / "link"
+    tiny = ["--episodes", "1", "--set", "episode.max_cycles=4", "--set", 'scene.bank_episodes={"train": 2, "test": 2}']
+    args = ["scripts/link_table.py", "--out", str(out), "--policies", "no_comm,late_only", *tiny]
+    run(*args)
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert len(rows) == 2 * (2 + 3 * 3)  # exact and pose once, three aged settings under three compensations
+    assert {r["compensation"] for r in rows if r["latency_frames"] == "0"} == {"-"}
+    assert all(0.0 <= float(r[k]) <= 1.0 for r in rows for k in ("ap@0.3", "ap@0.5", "ap@0.7"))
+    no_comm = {r["ap@0.5"] for r in rows if r["policy"] == "no_comm"}
+    assert len(no_comm) == 1  # nothing sent: no link effect reaches it
+    assert (out / "link.png").stat().st_size > 10_000 and "AP@0.5" in (out / "tables.md").read_text()
+    first = (out / "results.csv").read_text()
+    lines = first.splitlines(keepends=True)
+    (out / "results.csv").write_text("".join(lines[:-4]))
+    run(*args)
+    assert (out / "results.csv").read_text() == first

@@ -1,5 +1,6 @@
 """Link effects: packet loss with distance, latency and pose error (hydracollab_env/link.py)."""
 
+import dataclasses
 from collections import deque
 
 import numpy as np
@@ -15,6 +16,13 @@ from hydracollab_env.comm.geometry import feature_bytes
 from hydracollab_env.comm.link import (
     Link,
     Message,
+    SenderMemory,
+    age_weights,
+    along_heading,
+    arrived,
+    completed,
+    estimate_motion,
+    estimate_motion_reference,
     frame_link,
     move,
     outgoing,
@@ -26,6 +34,7 @@ from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.evaluation import evaluate
 from hydracollab_env.sensing.bev import splat
 from hydracollab_env.sensing.perception import geometry_weights, mount_heights
+from hydracollab_env.sensing.sensors import Detections
 
 
 @pytest.fixture(scope="module")
@@ -164,8 +173,8 @@ def test_loss_is_refused_with_the_credit_counterfactuals():
             make_config("v2xr", channel=bad)
 
 
-def headline(channel: dict) -> dict:
-    env = hc.parallel_env("v2xr", channel=channel, **SMALL)
+def headline(channel: dict, fusion: dict | None = None) -> dict:
+    env = hc.parallel_env("v2xr", channel=channel, fusion=fusion or {}, **SMALL)
     r = evaluate(env, make_for(env, "fixed_gate", type="lidar+radar"), env.n_episodes)
     return r.named
 
@@ -176,7 +185,7 @@ def test_loss_latency_and_pose_noise_each_lower_ap_on_the_test_split():
     base = headline({})
     loss = [base] + [headline({"loss": p}) for p in (0.5, 0.9)]
     pose = [base] + [headline({"pose_noise_m": s, "pose_noise_deg": s}) for s in (0.2, 0.5, 1.0)]
-    late = [base] + [headline({"latency_frames": k}) for k in (1, 2, 4)]
+    late = [base] + [headline({"latency_frames": k}, {"compensation": "none"}) for k in (1, 2, 4)]
     for curve in (loss, pose):
         aps = [r["ap@0.7"] for r in curve]
         assert all(a >= b for a, b in zip(aps, aps[1:])) and aps[-1] < aps[0], aps
@@ -185,6 +194,9 @@ def test_loss_latency_and_pose_noise_each_lower_ap_on_the_test_split():
     ap3 = [r["ap@0.3"] for r in late]
     assert all(a >= b for a, b in zip(ap3, ap3[1:])) and ap3[-1] < ap3[0], ap3
     assert all(r["ap@0.7"] < base["ap@0.7"] for r in late[1:])
+    # compensated (the default): one frame late keeps most of it, still below exact
+    comp = headline({"latency_frames": 1})
+    assert late[1]["ap@0.5"] < comp["ap@0.5"] < base["ap@0.5"] and comp["ap@0.7"] > late[1]["ap@0.7"]
 
 
 def test_the_torchrl_env_passes_its_specs_with_every_link_effect_and_reports_lost_bytes():
@@ -219,3 +231,90 @@ def test_lost_bytes_stay_spent_the_budget_bounds_what_is_sent_lost_or_not():
             assert i["bytes"] + i["bytes_lost"] <= 5000 + 1e-9, (a, i["bytes"], i["bytes_lost"])
             lost_some += i["bytes_lost"] > 0 and i["bytes_late"] > 0
     assert lost_some  # stage 1 lost bytes and stage 2 still sent boxes: the case of the bug
+
+
+# -- latency compensation (fusion.compensation, fusion.age_weight) ------------------------------
+
+
+def test_motion_estimates_match_their_plain_loop_and_pair_the_closest_first():
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        now, before = rng.uniform(-20, 20, (30, 6)), rng.uniform(-20, 20, (25, 6))
+        gn, gb = rng.integers(0, 3, 30), rng.integers(0, 3, 25)
+        assert np.allclose(
+            estimate_motion(now, gn, before, gb, 4.5), estimate_motion_reference(now, gn, before, gb, 4.5)
+        )
+    # hand-made: (0.5, 0) takes (1, 0), the closest pair, so (0, 0) finds nothing free within the gate
+    # (a box matches once; unmatched: no motion); (9, 0)'s only candidate is of another group
+    now = np.array([[0.0, 0.0], [0.5, 0.0], [9.0, 0.0]])
+    before = np.array([[1.0, 0.0], [9.5, 0.0]])
+    m = estimate_motion(now, np.array([0, 0, 0]), before, np.array([0, 1]), 1.0)
+    assert np.array_equal(m, [[0.0, 0.0], [-0.5, 0.0], [0.0, 0.0]])
+
+
+def test_motion_along_the_heading_drops_the_across_part_whatever_the_axis_sign():
+    motion = np.array([[2.0, 0.3], [0.0, 1.0]])
+    assert np.allclose(along_heading(motion, np.array([0.0, 0.0])), [[2.0, 0.0], [0.0, 0.0]])
+    assert np.allclose(along_heading(motion, np.array([np.pi, np.pi / 2])), [[2.0, 0.0], [0.0, 1.0]])
+
+
+def test_age_weights_halve_at_tau_and_fall_with_age():
+    cfg = make_config("v2xr", fusion={"age_weight": 0.2})
+    w = age_weights(np.array([0, 1, 2, 3]), cfg)  # 0.1 s frames
+    assert w[0] == 1 and w[2] == pytest.approx(0.5) and np.all(np.diff(w) < 0)
+    assert np.all(age_weights(np.array([0, 5]), make_config("v2xr")) == 1)
+
+
+def two_frames(state, cfg):
+    """Agent 0's noise-free lidar detections of a car moving 2 m a frame along its heading (yaw 0.3)
+    and of a static car, at frame t - 1 (memory) and t; returns (perc at t, memory, boxes at t, motion)."""
+    step = 2.0 * np.array([np.cos(0.3), np.sin(0.3)])
+    x0 = state.frame.agent_pose[0, :2] + [10.0, 4.0]
+    now = np.array([[*(x0 + step), 4.5, 1.8, 0.3, 0.9], [*(x0 + [0.0, 8.0]), 4.5, 1.8, 0.0, 0.8]])
+    before = now.copy()
+    before[0, :2] -= step
+    zeros = np.zeros(2, dtype=np.int64)
+    det = Detections(now, zeros, zeros)
+    sp = splat(now, cfg.bev.cell_m, geometry_weights(det, state.frame, cfg, mount_heights(cfg)))
+    perc = dataclasses.replace(
+        state.perception, detections=det, splats=sp, entry_agent=zeros[sp.source], entry_sensor=zeros[sp.source]
+    )
+    n_a = len(perc.grids)
+    outputs = [before if a == 0 else np.zeros((0, 6)) for a in range(n_a)]
+    return perc, SenderMemory(Detections(before, zeros, zeros), outputs), now, step
+
+
+@pytest.mark.parametrize("age", [1, 2, 3])
+def test_velocity_compensation_places_a_constant_velocity_car_exactly_and_never_moves_a_static_one(state, age):
+    cfg = make_config("v2xr", channel={"latency_frames": age})
+    perc, memory, now, step = two_frames(state, cfg)
+    n_a = len(perc.grids)
+    outputs = [now if a == 0 else np.zeros((0, 6)) for a in range(n_a)]
+    made = completed(outgoing(perc, cfg, memory), outputs, cfg, memory)
+    assert np.array_equal(made.capture, np.full(n_a, state.frame.index))
+    got = arrived(made, state.frame.index + age, cfg)
+    truth = now.copy()
+    truth[0, :2] += age * step  # where the car is when the message is fused; the static one stays
+    assert np.allclose(got.late[0], truth) and np.array_equal(got.late[0][1], now[1])
+    want = splat(truth, cfg.bev.cell_m, made.weights)
+    assert np.array_equal(got.splats.row, want.row) and np.array_equal(got.splats.col, want.col)
+    assert np.allclose(got.splats.values, want.values)
+    # uncompensated: the message is fused where it was captured
+    none = make_config("v2xr", channel={"latency_frames": age}, fusion={"compensation": "none"})
+    stale = arrived(completed(outgoing(perc, none, memory), outputs, none, memory), state.frame.index + age, none)
+    assert np.array_equal(stale.late[0], now) and np.array_equal(stale.splats.values, perc.splats.values)
+    # at age 0 (an episode's first frames) the message is the exact one
+    assert arrived(made, state.frame.index, cfg) is made
+
+
+def test_age_weights_scale_a_late_message_evidence_and_geometry(state):
+    cfg = make_config("v2xr", channel={"latency_frames": 1}, fusion={"age_weight": 0.1})
+    perc, memory, now, step = two_frames(state, cfg)
+    n_a = len(perc.grids)
+    outputs = [now if a == 0 else np.zeros((0, 6)) for a in range(n_a)]
+    made = completed(outgoing(perc, cfg, memory), outputs, cfg, memory)
+    got = arrived(made, state.frame.index + 1, cfg)  # 0.1 s old: weight 1/2
+    unweighted = arrived(made, state.frame.index + 1, make_config("v2xr", channel={"latency_frames": 1}))
+    assert np.allclose(got.splats.values, 0.5 * unweighted.splats.values)
+    assert np.allclose(got.late[0][:, 5], 1 - (1 - now[:, 5]) ** 0.5)
+    assert np.array_equal(got.late[0][:, :5], unweighted.late[0][:, :5])

@@ -32,21 +32,24 @@ LINK = {"loss": 0.6, "latency_frames": 2, "pose_noise_m": 0.3, "pose_noise_deg":
 
 
 @pytest.mark.parametrize(
-    "mode, comm, channel",
+    "mode, comm, channel, fusion",
     [
-        ("replay", {}, {}),
-        ("live", {}, {}),
-        ("replay", {"budget_bytes": 2e4}, {}),
-        ("replay", {"fusion": "max"}, {}),
-        ("replay", {}, LINK),  # loss, latency and pose error: per scene, the same draws
-        ("replay", {}, {**LINK, "mode": "shared", "rate_mbps": 1.0}),
+        ("replay", {}, {}, {}),
+        ("live", {}, {}, {}),
+        ("replay", {"budget_bytes": 2e4}, {}, {}),
+        ("replay", {"fusion": "max"}, {}, {}),
+        ("replay", {}, LINK, {}),  # loss, latency and pose error: per scene, the same draws
+        ("replay", {}, LINK, {"compensation": "none"}),
+        ("replay", {}, LINK, {"age_weight": 0.07}),  # velocity compensation (the default) and age weights
+        ("replay", {}, {**LINK, "mode": "shared", "rate_mbps": 1.0}, {"age_weight": 0.07}),
     ],
 )
-def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, comm, channel, small_overrides):
+def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, comm, channel, fusion, small_overrides):
     # the vector env runs one exchange over all B x A agents (merge_scenes); budgets, max fusion and link effects too
     over = {**small_overrides, "scene": {**small_overrides["scene"], "mode": mode}, "episode": {"max_cycles": 5}}
     over["comm"] = {**small_overrides.get("comm", {}), **comm}
     over["channel"] = channel
+    over["fusion"] = fusion
     venv = hc.vector_env("v2xr", num_envs=B, **over)
     envs = [hc.parallel_env("v2xr", **over) for _ in range(B)]
     agents = venv.possible_agents
