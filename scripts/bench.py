@@ -23,7 +23,8 @@ learner, collection plus update, no evaluation (``train_frames_per_s``, its defa
 ``peer_credit_steps_per_s``: the vector env again with ``reward.peer_credit`` (every receiver's
 leave-one-out counterfactuals; with random actions every peer sends something, the costliest case);
 ``option_credit_steps_per_s``: with ``reward.option_credit`` (every option of every slot: what
-``train.py --credit options`` collects with). ``shared_channel_steps_per_s``: on one shared 6 Mbps
+``train.py --credit options`` collects with); ``channel_option_credit_steps_per_s``: the same on a
+shared 3 Mbps channel, each option through the channel's cut. ``shared_channel_steps_per_s``: on one shared 6 Mbps
 channel per scene; ``link_effects_steps_per_s``: independent links with packet loss (0.5 at 100 m),
 two frames of latency and 0.2 m / 0.2 deg pose noise (``hydracollab_env/comm/link.py``).
 ``gymnasium_make_vec_steps_per_s`` / ``gymnasium_sync_vec_steps_per_s``: the Gymnasium single-ego
@@ -287,6 +288,13 @@ def main() -> None:
         option_credit_steps_per_s=batched_steps_per_s(
             args.scenario, args.batched_envs, args.seconds, args.seed, {"reward": {"option_credit": True}}
         )[0],
+        channel_option_credit_steps_per_s=batched_steps_per_s(
+            args.scenario,
+            args.batched_envs,
+            args.seconds,
+            args.seed,
+            {"channel": {**SHARED, "rate_mbps": 3.0}, "reward": {"option_credit": True}},
+        )[0],
         shared_channel_steps_per_s=batched_steps_per_s(
             args.scenario, args.batched_envs, args.seconds, args.seed, {"channel": SHARED}
         )[0],
@@ -313,6 +321,7 @@ def main() -> None:
         (f"vector env, B = {res['batched_envs']}, replay (cold)", "batched_steps_per_s"),
         (f"vector env + peer credit, B = {res['batched_envs']}", "peer_credit_steps_per_s"),
         (f"vector env + option credit, B = {res['batched_envs']}", "option_credit_steps_per_s"),
+        (f"vector env + option credit, 3 Mbps, B = {res['batched_envs']}", "channel_option_credit_steps_per_s"),
         (f"vector env, shared 6 Mbps, B = {res['batched_envs']}", "shared_channel_steps_per_s"),
         (f"vector env + link effects, B = {res['batched_envs']}", "link_effects_steps_per_s"),
         (f"torchrl_env, B = {res['batched_envs']}, replay (cold)", "torchrl_steps_per_s"),

@@ -80,28 +80,38 @@ def on_air(
     sender: np.ndarray,
     conf: np.ndarray,
     cost: np.ndarray,
-    scene: np.ndarray,
+    group: np.ndarray,
     left: np.ndarray,
     air: np.ndarray,
     scheduler: str,
 ) -> np.ndarray:
     """Requested items (K rows: `key` rows naming the air item, equal rows one transmission; its
-    sender, confidence and bytes) scheduled per scene within `left` (n_scenes,) bytes -> kept (K,).
-    Updates `left` (what stays free) and `air` (A,) (bytes each sender put on the air) in place."""
+    sender, confidence, bytes and channel `group`: a scene, or one counterfactual) scheduled per
+    group within `left` (n_groups,) bytes -> kept (K,). Updates `left` (what stays free) and `air`
+    (A,) (bytes each sender put on the air) in place. Rows of one air item share its group."""
     n_u, item = row_ids(key)
     u_sender = np.zeros(n_u, dtype=np.int64)
     u_sender[item] = sender
+    u_group = np.zeros(n_u, dtype=np.int64)
+    u_group[item] = group
     u_conf = np.full(n_u, -np.inf)
     np.maximum.at(u_conf, item, conf)
     u_cost = np.zeros(n_u)
     u_cost[item] = cost
     kept_u = np.zeros(n_u, dtype=bool)
+    order = np.argsort(u_group, kind="stable")
+    bounds = np.searchsorted(u_group[order], np.arange(len(left) + 1))
     for s in range(len(left)):
-        mine = np.nonzero(scene[u_sender] == s)[0]
+        mine = order[bounds[s] : bounds[s + 1]]
         kept_u[mine] = schedule(u_conf[mine], u_cost[mine], u_sender[mine], max(left[s], 0.0), scheduler)
         left[s] -= float(u_cost[mine][kept_u[mine]].sum())
     np.add.at(air, u_sender[kept_u], u_cost[kept_u])
     return kept_u[item]
+
+
+def _cell_conf(items: dict, geo: CommGeometry) -> np.ndarray:
+    """(N,) the sender's confidence of each stage-1 item (its map at the cell, as its receiver sees it)."""
+    return geo.peer_conf[items["receiver"], items["p"], items["t"], items["r"], items["c"]].astype(np.float64)
 
 
 def schedule_features(
@@ -112,15 +122,15 @@ def schedule_features(
     scene = scene_blocks(n_a, scene_size)
     air = np.zeros(n_a)
     left = np.full(scene.max() + 1, config.channel.capacity_bytes)
-    k, p, t, r, c, sender = items["k"], items["p"], items["t"], items["r"], items["c"], items["sender"]
+    k, t, sender = items["k"], items["t"], items["sender"]
     if not len(k):
         return np.zeros(0, dtype=bool), air, left
-    conf = geo.peer_conf[items["receiver"], p, t, r, c].astype(np.float64)
     if config.channel.multicast:
         key = np.stack([sender, t, items["wy"], items["wx"]], axis=1)
     else:
         key = np.arange(len(k))[:, None]
-    kept = on_air(key, sender, conf, feature_bytes(config)[t], scene, left, air, config.channel.scheduler)
+    conf, cost = _cell_conf(items, geo), feature_bytes(config)[t]
+    kept = on_air(key, sender, conf, cost, scene[sender], left, air, config.channel.scheduler)
     return kept, air, left
 
 
@@ -140,8 +150,140 @@ def schedule_late(
     else:
         key = np.arange(len(k))[:, None].astype(np.float64)
     cost = np.full(len(k), box_bytes(config))
-    kept = on_air(key, sender, boxes[:, 5], cost, scene, left, air, config.channel.scheduler)
+    kept = on_air(key, sender, boxes[:, 5], cost, scene[sender], left, air, config.channel.scheduler)
     return kept, air, left
+
+
+def alongside(receivers: np.ndarray, base: dict, scene_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The frame's other requests beside each of N counterfactual receivers (agents `receivers` (N,)):
+    (rows of `base`, the frame's item table before the channel's cut, and the counterfactual n each
+    copy serves): for counterfactual n, the base rows of its scene that other receivers asked for."""
+    b_scene = base["sender"] // scene_size
+    order = np.argsort(b_scene, kind="stable")
+    bounds = np.searchsorted(b_scene[order], np.arange(int(np.max(receivers, initial=0)) // scene_size + 2))
+    rows, group = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
+    for n, i in enumerate(receivers):
+        s = i // scene_size
+        mine = order[bounds[s] : bounds[s + 1]]
+        mine = mine[base["receiver"][mine] != i]
+        rows.append(mine)
+        group.append(np.full(len(mine), n, dtype=np.int64))
+    return np.concatenate(rows), np.concatenate(group)
+
+
+def beside(opt: dict, base: dict, receivers: np.ndarray, scene_size: int, left: np.ndarray, config: Config):
+    """Counterfactual receivers' air items, each scheduled on its scene's channel with the frame's other
+    requests, as the frame's exchange would schedule them with that receiver's request replaced.
+
+    `opt`: the counterfactuals' items (``k``: which counterfactual, ``key`` (N, C) the air item as the
+    exchange names it, ``sender``, ``conf``, ``cost``); `base`: the frame's item table before the cut
+    (``key``, ``sender``, ``receiver``, ``conf``, ``cost``); `receivers` (R,) each counterfactual's
+    agent; `left` (R,) the capacity each has -> (kept (N,), capacity left (R,)).
+    The confidence scheduler with multicast keeps a prefix of the items in falling confidence (ties
+    by key) within the capacity, so one ranking of the scene's items serves every counterfactual
+    (:func:`_beside_ranked`); otherwise each gets a copy of the others' items (:func:`_beside_copied`,
+    also the reference of the ranked form)."""
+    if config.channel.scheduler == "confidence" and config.channel.multicast:
+        return _beside_ranked(opt, base, receivers, scene_size, left)
+    return _beside_copied(opt, base, receivers, scene_size, left, config)
+
+
+def _beside_copied(opt: dict, base: dict, receivers, scene_size: int, left: np.ndarray, config: Config):
+    """:func:`beside` by one scheduling pass over a copy of the others' items per counterfactual."""
+    rows, group = alongside(receivers, base, scene_size)
+    g = np.concatenate([opt["k"], group])
+    if config.channel.multicast:
+        key = np.concatenate([opt["key"], base["key"][rows]]).astype(np.float64)
+        key = np.concatenate([g[:, None].astype(np.float64), key], axis=1)
+    else:  # every request its own item, in the exchange's order: by receiver, then as each asked
+        receiver = np.concatenate([np.asarray(receivers)[opt["k"]], base["receiver"][rows]])
+        key = np.stack([g, receiver, np.concatenate([np.arange(len(opt["k"])), rows])], axis=1)
+    sender = np.concatenate([opt["sender"], base["sender"][rows]])
+    conf = np.concatenate([opt["conf"], base["conf"][rows]])
+    cost = np.concatenate([opt["cost"], base["cost"][rows]])
+    left = left.copy()
+    kept = on_air(key, sender, conf, cost, g, left, np.zeros(int(sender.max(initial=0)) + 1), config.channel.scheduler)
+    return kept[: len(opt["k"])], left
+
+
+def _beside_ranked(opt: dict, base: dict, receivers, scene_size: int, left: np.ndarray):
+    """:func:`beside` for the confidence scheduler with multicast: the scene's air items ranked once by
+    falling confidence (ties by key, as :func:`delivery.most_confident` breaks them); counterfactual
+    n keeps its items whose running cost, over the union of its items and the others' in rank
+    order, stays within its capacity."""
+    n_b = len(base["key"])
+    n_u, ids = row_ids(np.concatenate([base["key"], opt["key"]]))
+    conf_u = np.full(n_u, -np.inf)
+    np.maximum.at(conf_u, ids, np.concatenate([base["conf"], opt["conf"]]))
+    cost_u = np.zeros(n_u)
+    cost_u[ids] = np.concatenate([base["cost"], opt["cost"]])
+    order = np.lexsort((np.arange(n_u), -conf_u))
+    rank = np.empty(n_u, dtype=np.int64)
+    rank[order] = np.arange(n_u)
+    cost_r = cost_u[order]  # cost by rank
+    b_rank, o_rank = rank[ids[:n_b]], rank[ids[n_b:]]
+    b_scene = base["sender"] // scene_size
+    kept = np.zeros(len(opt["k"]), dtype=bool)
+    left = left.astype(np.float64).copy()
+    bounds = np.searchsorted(opt["k"], np.arange(len(receivers) + 1))  # items come counterfactual by counterfactual
+    others_of: dict = {}
+    for n, i in enumerate(receivers):
+        if i not in others_of:
+            others = _sorted_set(b_rank[(b_scene == i // scene_size) & (base["receiver"] != i)])
+            others_of[i] = (others, np.concatenate([[0.0], np.cumsum(cost_r[others])]))
+        others, s_cum = others_of[i]
+        mine = _sorted_set(o_rank[bounds[n] : bounds[n + 1]])
+        at = np.minimum(np.searchsorted(others, mine), max(len(others) - 1, 0))
+        new = mine[~(others[at] == mine)] if len(others) else mine
+        t_cum = np.concatenate([[0.0], np.cumsum(cost_r[new])])
+        cap = max(left[n], 0.0) + 1e-9
+        at_mine = s_cum[np.searchsorted(others, mine, "right")] + t_cum[np.searchsorted(new, mine, "right")]
+        kept[bounds[n] : bounds[n + 1]] = (at_mine <= cap)[np.searchsorted(mine, o_rank[bounds[n] : bounds[n + 1]])]
+        at_others = s_cum[1:] + t_cum[np.searchsorted(new, others, "right")]
+        at_new = t_cum[1:] + s_cum[np.searchsorted(others, new, "right")]
+        used = np.concatenate([[0.0], at_others[at_others <= cap], at_new[at_new <= cap]]).max()
+        left[n] -= used
+    return kept, left
+
+
+def _sorted_set(x: np.ndarray) -> np.ndarray:
+    """The distinct values of the int array `x`, ascending (``np.unique`` by one sort)."""
+    x = np.sort(x)
+    return x[np.concatenate([[True], x[1:] != x[:-1]])] if len(x) else x
+
+
+def _cell_table(items: dict, geo: CommGeometry, config: Config) -> dict:
+    """Stage 1's items (:func:`delivery.delivered_cells`) as air items: key (sender, t, wy, wx), conf, cost."""
+    key = np.stack([items["sender"], items["t"], items["wy"], items["wx"]], axis=1)
+    conf, cost = _cell_conf(items, geo), feature_bytes(config)[items["t"]]
+    return {**items, "key": key, "conf": conf, "cost": cost}
+
+
+def _box_table(items: dict, config: Config) -> dict:
+    """Stage 2's items (:func:`delivery.delivered_boxes`) as air items: key (sender, box), conf (score), cost."""
+    key = np.concatenate([items["sender"][:, None].astype(np.float64), items["boxes"]], axis=1)
+    cost = np.full(len(items["k"]), box_bytes(config))
+    return {**items, "key": key, "conf": items["boxes"][:, 5].astype(np.float64), "cost": cost}
+
+
+def schedule_features_alongside(
+    items: dict, base: dict, geo: CommGeometry, config: Config, scene_size: int, receivers: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stage 1's item table of counterfactual receivers (agents `receivers` (N,); ``items["k"]``: which
+    one), each scheduled on its scene's channel together with the frame's other requests (`base`: the
+    frame's stage-1 item table before the cut; :func:`beside`), as the frame's exchange would
+    with that receiver's request replaced -> (kept of `items`, capacity left (N,) for stage 2)."""
+    left = np.full(len(receivers), config.channel.capacity_bytes)
+    return beside(_cell_table(items, geo, config), _cell_table(base, geo, config), receivers, scene_size, left, config)
+
+
+def schedule_late_alongside(
+    items: dict, base: dict, config: Config, scene_size: int, receivers: np.ndarray, left: np.ndarray
+) -> np.ndarray:
+    """Stage 2's item table of counterfactual receivers (agents `receivers` (N,); ``items["k"]``), each
+    scheduled with the frame's other late requests (`base`: the frame's stage-2 item table before the
+    cut) within what its stage 1 left (`left` (N,)) -> kept of `items`."""
+    return beside(_box_table(items, config), _box_table(base, config), receivers, scene_size, left, config)[0]
 
 
 def marginal_air(
@@ -151,7 +293,8 @@ def marginal_air(
     receivers' requests as the frame had them: ``rows[n]`` = (receiver agent i, slot p, the
     option's delivery to i), `real` the frame's deliveries (R, after the channel). A cell of one
     type (or a late box) that another receiver gets from that sender anyway costs nothing more;
-    without multicast every item is new. The channel's cut is not re-run."""
+    without multicast every item is new (the options' deliveries as given: after the cut, see
+    :func:`schedule_features_alongside`)."""
     d_l, d_b = feature_bytes(config), box_bytes(config)
     n_a = len(perc.grids)
     parts, late = [], []  # the options' items: (row, sender, t, wy, wx) and (row, sender, box)

@@ -226,12 +226,24 @@ def delivered_cells(deliveries: list, perc: FramePerception, geo: CommGeometry, 
     """Every delivered intermediate item (N,) as arrays: ``k`` (receiver position), ``p`` (slot), ``t``
     (type), ``r``, ``c`` (cell in the receiver's grid), ``receiver``, ``sender`` (agent indices) and
     ``wy``, ``wx`` (its world lattice cell)."""
-    parts = [(k, *np.nonzero(d.inter)) for k, d in enumerate(deliveries) if d.sensors.any()]
-    if not parts:
+    got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
+    if not got:
         z = np.zeros(0, dtype=np.int64)
         return dict(k=z, p=z, t=z, r=z, c=z, receiver=z, sender=z, wy=z, wx=z)
-    k = np.concatenate([np.full(len(x[1]), x[0], dtype=np.int64) for x in parts])
-    p, t, r, c = (np.concatenate([x[m] for x in parts]) for m in range(1, 5))
+    dense = [k for k in got if deliveries[k].trimmed is not None]
+    fact = [k for k in got if deliveries[k].trimmed is None]
+    parts = []
+    if dense:
+        kk, p, t, r, c = np.nonzero(np.stack([deliveries[k].trimmed for k in dense]))
+        parts.append((np.asarray(dense, dtype=np.int64)[kk], p, t, r, c))
+    if fact:  # cells x types: each marked cell once per requested type
+        kk, p, r, c = np.nonzero(np.stack([deliveries[k].cells for k in fact]))
+        types = np.stack([deliveries[k].types for k in fact])[kk, p]  # (N, T)
+        row, t = np.nonzero(types)
+        parts.append((np.asarray(fact, dtype=np.int64)[kk[row]], p[row], t, r[row], c[row]))
+    k, p, t, r, c = (np.concatenate([x[m] for x in parts]) for m in range(5))
+    order = np.lexsort((c, r, t, p, k))  # the (k, p, t, r, c) order of each delivery's dense cells
+    k, p, t, r, c = k[order], p[order], t[order], r[order], c[order]
     rec = np.array(receivers, dtype=np.int64)[k]
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)  # (R, P)
     iy0 = np.array([g.iy0 for g in perc.grids], dtype=np.int64)[rec]

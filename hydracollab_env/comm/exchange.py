@@ -71,6 +71,7 @@ class Exchange:
     fused: list  # A x (K, 6) final detections (O_i merged with its late boxes)
     air_bytes: np.ndarray | None = None  # (A,) bytes each agent put on the air as a sender (shared channel)
     channel_load: np.ndarray | None = None  # (n_scenes,) the frame's air bytes / capacity (shared channel)
+    requested: tuple | None = None  # (stage 1, stage 2) item tables before the channel's cut (shared channel)
 
 
 def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray) -> Exchange:
@@ -82,8 +83,9 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray) -> Exchange:
     n_a = len(perc.grids)
     stage1 = deliver_inter(sent, geo, request, regions, config, receivers)
     air = left = None
+    requested: list = [None, None]
     if shared or lossy:  # one item table: the channel's scheduler, then packet loss, then one cut
-        items = delivered_cells(stage1, sent, geo, receivers)
+        items = requested[0] = delivered_cells(stage1, sent, geo, receivers)
         drop, lost = np.zeros(len(items["k"]), dtype=bool), None
         if shared:
             kept, air, left = schedule_features(items, geo, config, n_a, rnd.scene_size)
@@ -98,7 +100,7 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray) -> Exchange:
     deliveries = deliver_late(stage1, late_sent, sent, geo, regions, config, receivers)
     air_bytes = load = None
     if shared or lossy:
-        items = delivered_boxes(deliveries, geo, receivers)
+        items = requested[1] = delivered_boxes(deliveries, geo, receivers)
         drop, lost = np.zeros(len(items["k"]), dtype=bool), None
         if shared:
             kept, air_late, left = schedule_late(items, config, n_a, rnd.scene_size, left)
@@ -111,4 +113,4 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray) -> Exchange:
             drop |= lost
         deliveries = cut_boxes(deliveries, items, drop, box_bytes(config), lost)
     fused = merge_late(outputs, deliveries, perc.frame, config, receivers)
-    return Exchange(deliveries, outputs, late_sent, fused, air_bytes, load)
+    return Exchange(deliveries, outputs, late_sent, fused, air_bytes, load, tuple(requested) if shared else None)

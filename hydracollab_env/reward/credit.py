@@ -6,9 +6,10 @@
 - Option credit (``reward.option_credit``, :func:`option_outcomes`): for every (receiver i,
   slot p with a choice) and every option (one type with its adaptive-mask cells at lambda =
   ``reward.option_threshold``, or nothing), i's exchange with slot p switched to it. On a shared
-  channel the counterfactuals run on i's own links (the channel's cut is not re-run: where it
-  binds they are optimistic), and each option's added air bytes are counted with multicast
-  (:func:`channel.marginal_air`: what no other receiver gets from that sender anyway).
+  channel each option goes through the channel's cut beside the frame's other requests (stage 1
+  exactly as the frame's exchange would cut it; see :func:`counterfactual`), and its added air
+  bytes are counted with multicast (:func:`channel.marginal_air`: what no other receiver gets from
+  that sender anyway).
 - The one value formula (:func:`value`): a gain in AP minus gamma * bytes / byte_scale, used by
   the reward's bytes term, the training losses and ``type_oracle``.
 
@@ -21,10 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..comm.channel import marginal_air
-from ..comm.delivery import deliver_inter, deliver_late
+from ..comm.channel import marginal_air, schedule_features_alongside, schedule_late_alongside
+from ..comm.delivery import cut_boxes, cut_cells, deliver_inter, deliver_late, delivered_boxes, delivered_cells
 from ..comm.exchange import Exchange, Round
 from ..comm.fusion import drop_own_vehicles, fuse_receivers, merge_receivers
+from ..comm.geometry import box_bytes, feature_bytes
 from ..decision.layout import available_types, peer_mask, receiver_view
 from ..decision.masks import adaptive_regions
 
@@ -83,15 +85,32 @@ def silent_options(options: OptionOutcomes, deliveries: list, receivers: list, n
     return LeaveOneOut(options.receiver[rows], options.slot[rows], [options.fused[n] for n in rows])
 
 
-def counterfactual(rnd: Round, request: np.ndarray, regions: np.ndarray, outputs: list, receivers: list) -> tuple:
+def counterfactual(
+    rnd: Round, request: np.ndarray, regions: np.ndarray, outputs: list, receivers: list, x: Exchange | None = None
+) -> tuple:
     """Receivers (a list that may repeat an agent) each with its own request (R, P, T) and regions
     (R, P, H, W), against the frame's peer outputs O_j (A x (K, 6)), batched over what the round's
     peers sent: stage 1, the receiver's fusion, stage 2 from `outputs`, the merge, its own vehicle
-    dropped -> (R x (K, 6) final detections, R x Delivery)."""
+    dropped -> (R x (K, 6) final detections, R x Delivery). On a shared channel, given the frame's
+    exchange `x`, each stage's deliveries go through the channel's cut together with the frame's
+    other requests (:func:`channel.schedule_features_alongside`, ``schedule_late_alongside``):
+    stage 1 as the frame's exchange would cut it with that receiver's request replaced; stage 2
+    against the frame's other late requests and outputs O_j (which the replaced request would
+    change a little: another cut of the others' stage 1)."""
     perc, geo, config = rnd.sent, rnd.geo, rnd.config
     stage1 = deliver_inter(perc, geo, request, regions, config, receivers)
+    cut = x is not None and x.requested is not None
+    if cut:
+        rec = np.asarray(receivers, dtype=np.int64)
+        items = delivered_cells(stage1, perc, geo, receivers)
+        kept, left = schedule_features_alongside(items, x.requested[0], geo, config, rnd.scene_size, rec)
+        stage1 = cut_cells(stage1, items, ~kept, feature_bytes(config))
     own = fuse_receivers(perc, geo, stage1, config, receivers)
     stage2 = deliver_late(stage1, outputs, perc, geo, regions, config, receivers)
+    if cut:
+        items = delivered_boxes(stage2, geo, receivers)
+        kept = schedule_late_alongside(items, x.requested[1], config, rnd.scene_size, rec, left)
+        stage2 = cut_boxes(stage2, items, ~kept, box_bytes(config))
     return drop_own_vehicles(merge_receivers(own, stage2, config), perc.frame, receivers), stage2
 
 
@@ -145,7 +164,7 @@ def option_outcomes(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Exc
     same = (req[n, slot] == request[k_of, slot]).all(-1) & (reg[n, slot] == regions[k_of, slot]).all((-2, -1))
     todo = np.nonzero(~same)[0]
     got, deliveries = (
-        ([], []) if not len(todo) else counterfactual(rnd, req[todo], reg[todo], x.late_sent, list(rec[todo]))
+        ([], []) if not len(todo) else counterfactual(rnd, req[todo], reg[todo], x.late_sent, list(rec[todo]), x)
     )
     fused = [real[0][r] for r in rec]
     slot_bytes = np.array([real[1][k].peer_bytes[p] for k, p in zip(k_of, slot)], dtype=np.float64)

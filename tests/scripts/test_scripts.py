@@ -77,6 +77,7 @@ def test_bench_json_reports_the_three_rates():
     for k in ("batched_steps_per_s", "torchrl_steps_per_s", "pettingzoo_wrapper_steps_per_s", "train_frames_per_s"):
         assert res[k] > 0
     assert 0 < res["option_credit_steps_per_s"] and 0 < res["peer_credit_steps_per_s"]
+    assert 0 < res["channel_option_credit_steps_per_s"]
     assert res["batched_envs"] == 3 and 0 < res["batched_rss_mb"] < 64_000
 
 

@@ -1,0 +1,99 @@
+"""Option credit on a shared channel: each option goes through the channel's cut (reward/credit.py)."""
+
+import numpy as np
+import pytest
+from conftest import SMALL
+
+import hydracollab_env as hc
+from hydracollab_env.comm.exchange import exchange, make_round
+from hydracollab_env.reward.credit import counterfactual
+
+
+def frame_round(rate_mbps: float, seed: int = 0):
+    env = hc.parallel_env("v2xr", channel={"mode": "shared", "rate_mbps": rate_mbps}, **SMALL)
+    env.reset(seed=seed, options={"episode": 1})
+    state = env.unwrapped.state
+    cfg = env.unwrapped.config
+    return make_round(state.perception, state.geometry, cfg, scene_size=len(state.perception.grids)), state
+
+
+def random_action(rnd, rng):
+    n_a, (n_p, n_t) = len(rnd.perc.grids), (len(rnd.geo.slots[0]), len(rnd.config.feature_types))
+    h, w = rnd.config.bev.height, rnd.config.bev.width
+    return rng.random((n_a, n_p, n_t)) < 0.7, rng.integers(0, 3, (n_a, n_p, h, w))
+
+
+@pytest.mark.parametrize(
+    "rate_mbps, scheduler, multicast",
+    [(0.5, "confidence", True), (1.0, "confidence", True), (1.0, "fair", True), (1.0, "confidence", False)],
+)
+def test_an_options_stage_one_is_cut_exactly_as_a_full_exchange_with_that_request_cuts_it(
+    rate_mbps, scheduler, multicast
+):
+    rnd, _ = frame_round(rate_mbps)
+    channel = {"mode": "shared", "rate_mbps": rate_mbps, "scheduler": scheduler, "multicast": multicast}
+    rnd = make_round(rnd.perc, rnd.geo, hc.make_config("v2xr", channel=channel, **SMALL), scene_size=rnd.scene_size)
+    rng = np.random.default_rng(3)
+    req, reg = random_action(rnd, rng)
+    x = exchange(rnd, req, reg)
+    assert x.channel_load[0] > 0.99  # the channel binds
+    n_a = len(rnd.perc.grids)
+    rows_req, rows_reg, rec = [], [], []
+    for i in range(n_a):  # each receiver with another request: some slots cleared, some asked more
+        r2, g2 = random_action(rnd, rng)
+        rows_req.append(r2[i]), rows_reg.append(g2[i]), rec.append(i)
+    rows_req, rows_reg = np.stack(rows_req), np.stack(rows_reg)
+    _, cut = counterfactual(rnd, rows_req, rows_reg, x.late_sent, rec, x)
+    _, uncut = counterfactual(rnd, rows_req, rows_reg, x.late_sent, rec)
+    optimistic = 0
+    for n, i in enumerate(rec):
+        r_full, g_full = req.copy(), reg.copy()
+        r_full[i], g_full[i] = rows_req[n], rows_reg[n]
+        full = exchange(rnd, r_full, g_full).deliveries[i]
+        assert np.array_equal(cut[n].inter, full.inter), i
+        assert cut[n].bytes_inter == pytest.approx(full.bytes_inter)
+        assert cut[n].bytes_inter <= uncut[n].bytes_inter + 1e-9
+        optimistic += uncut[n].bytes_inter > full.bytes_inter + 1e-9
+    assert optimistic > 0  # without the cut the counterfactuals would have been optimistic
+
+
+def test_where_the_channel_does_not_bind_the_cut_changes_no_option():
+    rnd, _ = frame_round(1000.0)
+    rng = np.random.default_rng(5)
+    req, reg = random_action(rnd, rng)
+    x = exchange(rnd, req, reg)
+    r2, g2 = random_action(rnd, rng)
+    rec = list(range(len(rnd.perc.grids)))
+    fused_cut, cut = counterfactual(rnd, r2, g2, x.late_sent, rec, x)
+    fused, uncut = counterfactual(rnd, r2, g2, x.late_sent, rec)
+    for a, b, fa, fb in zip(cut, uncut, fused_cut, fused):
+        assert np.array_equal(a.inter, b.inter) and a.bytes == b.bytes and np.array_equal(fa, fb)
+
+
+def test_the_ranked_cut_equals_one_scheduling_pass_over_copies_of_the_others_requests():
+    from hydracollab_env.comm.channel import _beside_copied, _beside_ranked, _cell_table
+    from hydracollab_env.comm.delivery import deliver_inter, delivered_cells
+
+    rnd, _ = frame_round(0.5)
+    rng = np.random.default_rng(11)
+    req, reg = random_action(rnd, rng)
+    x = exchange(rnd, req, reg)
+    rec = np.array([0, 1, 1, 2, 3, 4, 4], dtype=np.int64)  # a receiver may be listed twice
+    r2 = np.stack([random_action(rnd, rng)[0][i] for i in rec])
+    g2 = np.stack([random_action(rnd, rng)[1][i] for i in rec])
+    stage1 = deliver_inter(rnd.sent, rnd.geo, r2, g2, rnd.config, list(rec))
+    items = delivered_cells(stage1, rnd.sent, rnd.geo, list(rec))
+    opt, base = _cell_table(items, rnd.geo, rnd.config), _cell_table(x.requested[0], rnd.geo, rnd.config)
+    left = np.full(len(rec), rnd.config.channel.capacity_bytes)
+    a = _beside_ranked(opt, base, rec, rnd.scene_size, left)
+    b = _beside_copied(opt, base, rec, rnd.scene_size, left, rnd.config)
+    assert np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1]) and not a[0].all()
+    # hand-made, one scene of capacity 3 items: receiver 1 asked items 0 and 1; the counterfactual
+    # receiver 0 asks 1, 2, 3 (item 1 shared: on the air once), so 0, 1, 2 fit and 3 does not
+    key = np.array([[0, 0], [0, 1], [0, 2], [0, 3]])
+    base = {"key": key[:2], "sender": np.zeros(2, dtype=np.int64), "receiver": np.array([1, 1])}
+    base.update(conf=np.array([0.9, 0.8]), cost=np.ones(2))
+    opt = {"k": np.zeros(3, dtype=np.int64), "key": key[1:], "sender": np.zeros(3, dtype=np.int64)}
+    opt.update(conf=np.array([0.8, 0.7, 0.6]), cost=np.ones(3))
+    kept, left = _beside_ranked(opt, base, np.array([0]), 2, np.array([3.0]))
+    assert kept.tolist() == [True, True, False] and left.tolist() == [0.0]
