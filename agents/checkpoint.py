@@ -24,12 +24,14 @@ import torch
 
 from agents.csa_gate import CSAGate, GateConfig
 from hydracollab_env.atomic import atomic_write, atomic_write_text
+from hydracollab_env.decision.options import OPTION_SETS
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
 
 FORMAT = "hydracollab-csa-gate"
-VERSION = 2  # 2: the decision network sum-pools (1: average-pooled; those gates must be retrained)
+VERSION = 3  # 3: options ("types" | "modes") and link inputs in the gate config (2: the paper's gate, loads as is)
+READABLE = (2, 3)  # versions that load (1: average-pooled; those gates must be retrained)
 SHIPPED = "checkpoints"  # folder of the shipped gates inside the agents package
 DEFAULT_GATE = "gamma_1.pt"  # each preset's default shipped gate
 
@@ -125,9 +127,9 @@ def load_blob(checkpoint: str | Path) -> dict:
         raise CheckpointError(f"checkpoint {path}: truncated or unreadable ({exc.__class__.__name__}: {exc})") from exc
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path}: not a {FORMAT} file")
-    if blob.get("version") != VERSION:
+    if blob.get("version") not in READABLE:
         raise CheckpointError(
-            f"checkpoint {path}: format version {blob.get('version')}, expected {VERSION}"
+            f"checkpoint {path}: format version {blob.get('version')}, expected one of {READABLE}"
             + (" (a version-1 gate average-pools its decision network: retrain it)" if blob.get("version") == 1 else "")
         )
     return blob
@@ -149,6 +151,10 @@ def gate_config(blob: dict, path) -> GateConfig:
         unknown = sorted(set(raw) - fields) if isinstance(raw, dict) else raw
         raise CheckpointError(f"checkpoint {path}: gate_config has unknown keys {unknown}; expected {sorted(fields)}")
     for k, v in raw.items():
+        if k == "options" and v in OPTION_SETS or k == "link" and isinstance(v, bool):
+            continue
+        if k in ("options", "link"):
+            raise CheckpointError(f"checkpoint {path}: gate_config {k} = {v!r}, expected one of {OPTION_SETS} / a bool")
         if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= SIZE_BOUNDS.get(k, 64):
             raise CheckpointError(
                 f"checkpoint {path}: gate_config {k} = {v!r}, expected an int in 1..{SIZE_BOUNDS.get(k, 64)}"

@@ -17,7 +17,13 @@ Unavailable types and dead peers are masked to -inf (a dead peer can only get
 "nothing"), so the gate never reads a missing sensor's zeros as evidence.
 
 Shapes: own (B, T, H, W), peers (B, P, T, H, W), peer_mask (B, P),
-available (B, (P + 1) * T); logits (B, P, T + 1), "nothing" last.
+available (B, (P + 1) * T); logits (B, P, O), "nothing" last: O = T + 1 options for the paper's
+gate (``options = "types"``: a type on the adaptive masks, or nothing), 2 T + 2 for a gate that
+also picks the collaboration mode (``"modes"``: a type on the adaptive masks or on Where2comm's
+dense cells, late boxes only, or nothing; ``hydracollab_env/decision/options.py``). A gate with
+``link`` also reads, per peer, the previous frame's channel load, its message's age and the byte
+budget (:func:`link_features`): they join the decision network's pooled features before its last
+linear layer.
 
 Two forwards, one function and one set of parameters: :meth:`CSAGate.forward_reference`
 is the structure above written out; :meth:`CSAGate.forward` computes the same at the
@@ -35,6 +41,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from hydracollab_env.decision.layout import MAX_AGE_FRAMES
+from hydracollab_env.decision.options import OPTION_SETS, n_options
+
 NEG = -1e9
 
 
@@ -48,17 +57,32 @@ class GateConfig:
     heads: int = 2  # attention heads (must divide T * channels)
     hidden: int = 16  # decision-network channels
     top_k: int = 1  # choices per live peer at inference
+    options: str = "types"  # "types": the paper's T + 1 | "modes": 2 T + 2 (type x collaboration mode)
+    link: bool = False  # the decision network also reads the link (:func:`link_features`)
+
+    SIZES = ("n_types", "n_peers", "height", "width", "channels", "heads", "hidden", "top_k")
+
+    @property
+    def n_options(self) -> int:
+        """Logits per peer slot (decision/options.py), "nothing" last."""
+        return n_options(self.options, self.n_types)
 
     def validate(self) -> "GateConfig":
-        for k in ("n_types", "n_peers", "height", "width", "channels", "heads", "hidden", "top_k"):
+        for k in self.SIZES:
             if int(getattr(self, k)) < 1:
                 raise ValueError(f"gate config {k}: must be >= 1, got {getattr(self, k)}")
+        if self.options not in OPTION_SETS:
+            raise ValueError(f"gate config options: expected one of {OPTION_SETS}, got {self.options!r}")
+        if not isinstance(self.link, bool):
+            raise ValueError(f"gate config link: expected a bool, got {self.link!r}")
+        if self.options == "modes" and self.top_k != 1:
+            raise ValueError(f"gate config top_k: a modes gate picks one option per peer, got top_k = {self.top_k}")
         if (self.n_types * self.channels) % self.heads:
             raise ValueError(
                 f"gate config heads: {self.heads} must divide n_types * channels = {self.n_types * self.channels}"
             )
-        if self.top_k > self.n_types + 1:
-            raise ValueError(f"gate config top_k: at most n_types + 1 = {self.n_types + 1}")
+        if self.top_k > self.n_options:
+            raise ValueError(f"gate config top_k: at most the {self.n_options} options")
         return self
 
     def to_dict(self) -> dict:
@@ -100,16 +124,33 @@ class CSAGate(nn.Module):
             nn.ReLU(),
             SumPool2d(),
             nn.Flatten(),
-            nn.Linear(cfg.hidden, t + 1),
+            *([] if cfg.link else [nn.Linear(cfg.hidden, cfg.n_options)]),
         )
+        if cfg.link:  # the pooled maps' features beside each peer's link features
+            self.head = nn.Linear(cfg.hidden + LINK_FEATURES, cfg.n_options)
+
+    def _decide(self, first: torch.Tensor, b: int, p: int, link: torch.Tensor | None) -> torch.Tensor:
+        """The decision network from its first feature map (B P, hidden, h', w') -> logits (B, P, O)."""
+        x = self.decision(first)
+        if self.cfg.link:
+            if link is None:
+                raise ValueError("a link gate needs its link features (B, P, 3): agents.csa_gate.link_features")
+            x = self.head(torch.cat([x, link.float().reshape(b * p, LINK_FEATURES)], dim=-1))
+        return x.reshape(b, p, self.cfg.n_options)
 
     def forward(
-        self, own: torch.Tensor, peers: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor
+        self,
+        own: torch.Tensor,
+        peers: torch.Tensor,
+        peer_mask: torch.Tensor,
+        available: torch.Tensor,
+        link: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Logits (B, P, T + 1); the fast form of :meth:`forward_reference` (same parameters)."""
+        """Logits (B, P, O); the fast form of :meth:`forward_reference` (same parameters). `link` (B, P, 3):
+        :func:`link_features`, for a gate with ``link``."""
         b, p, t, h, w = peers.shape
         if h % 4 or w % 4:  # the folded upsample needs exact x4 scaling
-            return self.forward_reference(own, peers, peer_mask, available)
+            return self.forward_reference(own, peers, peer_mask, available, link)
         w1 = torch.cat([e[0].weight for e in self.encoders])  # (T*C, 1, 4, 4): type k -> channels k*C..
         b1 = torch.cat([e[0].bias for e in self.encoders])
         w2 = torch.cat([e[2].weight for e in self.encoders])  # (T*C, C, 3, 3)
@@ -128,8 +169,7 @@ class CSAGate(nn.Module):
         e = F.conv2d(F.pad(ego, (1, 1, 1, 1), mode="replicate"), kernel, self.decide_ego.bias)  # (B, hidden, h', w')
         q = self.decide_peer(peers.float().reshape(b * p, t, h, w))
         first = (q.reshape(b, p, *q.shape[1:]) + e.unsqueeze(1)).reshape(b * p, *q.shape[1:])
-        logits = self.decision(first).reshape(b, p, t + 1)
-        return mask_logits(logits, peer_mask, available, t)
+        return mask_logits(self._decide(first, b, p, link), peer_mask, available, t, self.cfg.options)
 
     def _ego_attention(self, enc: torch.Tensor, live: torch.Tensor) -> torch.Tensor:
         """nn.MultiheadAttention of the ego's token over all agents' tokens, at every location,
@@ -154,7 +194,12 @@ class CSAGate(nn.Module):
         return torch.matmul(att.out_proj.weight, out) + att.out_proj.bias[:, None]
 
     def forward_reference(
-        self, own: torch.Tensor, peers: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor
+        self,
+        own: torch.Tensor,
+        peers: torch.Tensor,
+        peer_mask: torch.Tensor,
+        available: torch.Tensor,
+        link: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """The paper's structure written out: per-type encoders, attention over token sequences,
         bilinear upsample to map resolution, then the decision network."""
@@ -176,8 +221,25 @@ class CSAGate(nn.Module):
         e = self.decide_ego(ego)  # (B, hidden, h', w')
         q = self.decide_peer(peers.float().reshape(b * p, t, h, w))  # (B*P, hidden, h', w')
         first = (q.reshape(b, p, *q.shape[1:]) + e.unsqueeze(1)).reshape(b * p, *q.shape[1:])
-        logits = self.decision(first).reshape(b, p, t + 1)
-        return mask_logits(logits, peer_mask, available, t)
+        return mask_logits(self._decide(first, b, p, link), peer_mask, available, t, self.cfg.options)
+
+
+#: the link features a gate with ``link`` reads per peer slot, and the observation keys they come from
+LINK_FEATURES = 3
+LINK_KEYS = ("budget", "channel", "age")
+
+
+def link_features(peer_mask, budget=None, channel=None, age=None) -> torch.Tensor:
+    """(..., P, 3) float32 per peer slot: [the previous frame's channel load, the age of its message
+    in frames / 10, the byte budget / the most a frame can cost] from the observation tensors
+    peer_mask (..., P), budget (..., 1), channel (..., 1) and age (..., P) (layout.py; a key the env
+    does not have is None: load 0, age 0, budget 1). Empty slots read zeros."""
+    mask = torch.as_tensor(peer_mask).float()
+    ones = torch.ones_like(mask)
+    load = ones * (0.0 if channel is None else torch.as_tensor(channel).float())
+    frames = torch.zeros_like(mask) if age is None else torch.as_tensor(age).float() * (MAX_AGE_FRAMES / 10)
+    room = ones * (1.0 if budget is None else torch.as_tensor(budget).float())
+    return torch.stack([load, frames, room], dim=-1) * mask.unsqueeze(-1)
 
 
 #: bilinear x4 upsampling (align_corners=False) as weights on the coarse offsets (-1, 0, +1) of each
@@ -194,11 +256,17 @@ def upsample_conv_kernel(weight: torch.Tensor) -> torch.Tensor:
     return torch.einsum("ocab,au,bv->ocuv", weight, m, m)
 
 
-def mask_logits(logits: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor, n_types: int) -> torch.Tensor:
-    """Forbid types a peer lacks and everything but "nothing" for dead peers."""
+def mask_logits(
+    logits: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor, n_types: int, options: str = "types"
+) -> torch.Tensor:
+    """Forbid options of types a peer lacks (and late boxes from an empty slot) and everything but
+    "nothing" for dead peers."""
     b, p, _ = logits.shape
-    peer_av = available.reshape(b, p + 1, n_types)[:, 1:].bool() & peer_mask.bool().unsqueeze(-1)  # (B, P, T)
-    allowed = torch.cat([peer_av, torch.ones(b, p, 1, dtype=torch.bool, device=logits.device)], dim=-1)
+    live = peer_mask.bool().unsqueeze(-1)
+    peer_av = available.reshape(b, p + 1, n_types)[:, 1:].bool() & live  # (B, P, T)
+    nothing = torch.ones(b, p, 1, dtype=torch.bool, device=logits.device)
+    parts = [peer_av] if options == "types" else [peer_av, peer_av, live]
+    allowed = torch.cat(parts + [nothing], dim=-1)
     return logits.masked_fill(~allowed, NEG)
 
 
@@ -210,11 +278,6 @@ def top_k_choice(logits: torch.Tensor, k: int) -> torch.Tensor:
     idx = logits.topk(kk, dim=-1).indices
     pick = torch.zeros_like(logits, dtype=torch.bool).scatter(-1, idx, True)
     return pick & allowed
-
-
-def choice_to_request(choice: torch.Tensor) -> torch.Tensor:
-    """(…, P, T + 1) bool -> (…, P, T) request ("nothing" dropped)."""
-    return choice[..., :-1]
 
 
 def parameter_count(model: nn.Module) -> int:
@@ -236,4 +299,10 @@ def example_inputs(c: GateConfig, batch: int) -> tuple:
     g = torch.Generator().manual_seed(0)
     own = torch.rand(batch, c.n_types, c.height, c.width, generator=g)
     peers = torch.rand(batch, c.n_peers, c.n_types, c.height, c.width, generator=g)
-    return own, peers, torch.ones(batch, c.n_peers), torch.ones(batch, (c.n_peers + 1) * c.n_types)
+    mask, available = torch.ones(batch, c.n_peers), torch.ones(batch, (c.n_peers + 1) * c.n_types)
+    link = (
+        link_features(
+            mask, torch.full((batch, 1), 0.5), torch.full((batch, 1), 0.5), torch.full((batch, c.n_peers), 0.01)
+        ),
+    )
+    return (own, peers, mask, available) + (link if c.link else ())

@@ -24,28 +24,40 @@ import numpy as np
 import torch
 
 from agents.checkpoint import CheckpointError, default_gate, is_lambda, load, shipped_gates
-from agents.csa_gate import CSAGate, top_k_choice
+from agents.csa_gate import LINK_KEYS, CSAGate, link_features, top_k_choice
 from baselines.fixed_gate import check_cells, gate_regions
 from baselines.protocol import action, available_types, own_maps, peer_maps, peer_mask, shape_of
+from hydracollab_env.decision.options import slot_actions
 
 GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkpoint must share with its env
 
 
-def batch_observations(observations: dict, agents: list) -> tuple:
-    """Env observation dicts of `agents` -> the gate's tensors (own, peers, peer_mask, available)."""
+def batch_observations(observations: dict, agents: list, link: bool = False) -> tuple:
+    """Env observation dicts of `agents` -> the gate's tensors (own, peers, peer_mask, available[, link
+    features]: :func:`agents.csa_gate.link_features` for a gate with ``link``)."""
     own = torch.from_numpy(np.stack([own_maps(observations[a]) for a in agents]))
     peers = torch.from_numpy(np.stack([peer_maps(observations[a]) for a in agents]))
     mask = torch.from_numpy(np.stack([peer_mask(observations[a]) for a in agents]).astype(np.float32))
     avail = torch.from_numpy(np.stack([observations[a]["available"] for a in agents]).astype(np.float32))
-    return own, peers, mask, avail
+    if not link:
+        return own, peers, mask, avail
+    stacked = {k: torch.from_numpy(np.stack([observations[a][k] for a in agents])) for k in LINK_KEYS
+               if k in observations[agents[0]]}  # fmt: skip
+    return own, peers, mask, avail, link_features(mask, **stacked)
 
 
-def env_action(obs: dict, choice: np.ndarray, threshold: float, cells: str = "adaptive") -> dict:
-    """Env actions from gate choices (..., P, T + 1) bool ("nothing" last) for one agent's
-    observation or a batch of them (leading dims ``...``, no loop over samples); the cells
-    by the adaptive masks (the method's) or, for the ablation, by Where2comm's rule."""
+def env_action(
+    obs: dict, choice: np.ndarray, threshold: float, cells: str = "adaptive", options: str = "types"
+) -> dict:
+    """Env actions from gate choices (..., P, O) bool ("nothing" last) for one agent's observation or
+    a batch of them (leading dims ``...``, no loop over samples). A "types" gate's chosen types get
+    the cells of the adaptive masks (the method's) or, for the ablation, of Where2comm's rule; a
+    "modes" gate's one option per peer is its own request and cells (:func:`decision.options.slot_actions`)."""
     n_t = shape_of(obs)[1]
     live = peer_mask(obs)
+    if options == "modes":
+        req, regions = slot_actions(obs, np.asarray(choice, dtype=bool).argmax(axis=-1), "modes", threshold)
+        return action(req, regions, live)
     req = np.asarray(choice, dtype=bool)[..., :n_t] & available_types(obs)[1] & live[..., None]
     return action(req, gate_regions(obs, req, threshold, cells), live)
 
@@ -105,7 +117,7 @@ class CSAGatePolicy:
     def choices(self, observations: dict) -> dict:
         agents = list(observations)
         with torch.no_grad():
-            logits = self.model(*batch_observations(observations, agents))
+            logits = self.model(*batch_observations(observations, agents, self.model.cfg.link))
             if self.stochastic:
                 probs = torch.softmax(logits, dim=-1)
                 idx = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=self.gen).reshape(
@@ -118,4 +130,5 @@ class CSAGatePolicy:
 
     def act(self, observations: dict) -> dict:
         choices = self.choices(observations)
-        return {a: env_action(observations[a], c, self.threshold, self.cells) for a, c in choices.items()}
+        opts = self.model.cfg.options
+        return {a: env_action(observations[a], c, self.threshold, self.cells, opts) for a, c in choices.items()}

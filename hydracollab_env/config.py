@@ -614,8 +614,9 @@ class RewardConfig:
     iou: float = 0.5  # IoU threshold of the reward's per-frame AP
     baseline: str = "none"  # "none" | "local": subtract the agent's own-sensor AP
     peer_credit: bool = False  # info gains peer_gain / peer_bytes (P,): leave-one-out AP gain per peer
-    option_credit: bool = False  # info gains option_gain / option_bytes (P, T + 1): every option's counterfactual
+    option_credit: bool = False  # info gains option_gain / option_bytes (P, O): every option's counterfactual
     option_threshold: float = 0.3  # lambda of the adaptive-mask cells of the options' counterfactuals
+    option_set: str = "types"  # the options judged (decision/options.py): "types" (T + 1) | "modes" (2 T + 2)
     team: bool = False  # cooperative: every agent gets the scene's mean AP minus gamma * its total (air) bytes
 
     def validate(self) -> None:
@@ -638,6 +639,11 @@ class RewardConfig:
             self.baseline in ("none", "local"), "reward.baseline", f"expected 'none' or 'local', got {self.baseline!r}"
         )
         _check(isinstance(self.peer_credit, bool), "reward.peer_credit", f"expected a bool, got {self.peer_credit!r}")
+        _check(
+            self.option_set in ("types", "modes"),
+            "reward.option_set",
+            f"expected 'types' or 'modes', got {self.option_set!r}",
+        )
         _check(
             isinstance(self.option_credit, bool), "reward.option_credit", f"expected a bool, got {self.option_credit!r}"
         )

@@ -65,6 +65,7 @@ from agents.training.learner import Learner
 from agents.training.learner import build_learner as make_learner
 from hydracollab_env.atomic import atomic_write_csv
 from hydracollab_env.config import WEATHERS, merge_overrides, parse_overrides
+from hydracollab_env.decision.options import option_names
 from hydracollab_env.evaluation import evaluate, replay_overrides
 
 G = "agents"
@@ -115,6 +116,19 @@ class Args:
         metadata={"help": "cooperative reward: the scene's mean AP minus gamma * its total air bytes (reward.team)"},
     )
     threshold: float = field(default=0.3, metadata={"help": "lambda of the adaptive masks"})
+    options: str = field(
+        default="types",
+        metadata={
+            "help": "the gate's options per peer (hydracollab_env/decision/options.py): the paper's types on the "
+            "adaptive masks, or modes (a type on the adaptive masks or on Where2comm's dense cells, late boxes "
+            "only, nothing); modes with --credit options",
+            "choices": ["types", "modes"],
+        },
+    )
+    link: bool = field(
+        default=False,
+        metadata={"help": "the gate also reads the link: channel load, message age, budget (with --credit options)"},
+    )
     weather: str = field(
         default="preset",
         metadata={
@@ -180,6 +194,7 @@ def env_overrides(args: Args, split: str, gamma: float) -> dict:
         "peer_credit": args.credit == "peer",
         "option_credit": args.credit == "options",
         "option_threshold": args.threshold,
+        "option_set": args.options,
         "team": args.team,
     }
     if args.channel == "shared":
@@ -250,6 +265,8 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
     """A fresh gate and critic with `args.credit`'s algorithm (``agents/training/``) over the batched env of `split`."""
     if args.frames_per_batch % args.num_envs:
         raise SystemExit(f"--frames-per-batch {args.frames_per_batch} must be a multiple of --num-envs {args.num_envs}")
+    if (args.options != "types" or args.link) and args.credit != "options":
+        raise SystemExit(f"--options {args.options} / --link: with --credit options (got --credit {args.credit})")
     env = hc.torchrl_env(args.scenario, num_envs=args.num_envs, seed=args.seed, **env_overrides(args, split, gamma))
     return make_learner(env, args)
 
@@ -329,8 +346,10 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
             "comm/bytes": float(info["bytes"].mean()),
             "comm/log2": float(np.log2(max(float(info["bytes"].mean()), 1.0))),
             "reward/mean": float(batch["next", G, "reward"].mean()),
-            "gate/nothing": float((batch[G, "choice"] == gate_cfg.n_types).float().mean()),
-            **{f"gate/{t}": float((batch[G, "choice"] == k).float().mean()) for k, t in enumerate(cfg.feature_types)},
+            **{
+                f"gate/{name}": float((batch[G, "choice"] == k).float().mean())
+                for k, name in enumerate(option_names(gate_cfg.options, cfg.feature_types))
+            },
             **{
                 f"loss/{k.replace('loss_', '')}": float(np.mean([s[k] for s in stats]))
                 for k in stats[0]

@@ -16,7 +16,7 @@ from torchrl.modules import ProbabilisticActor
 
 from agents.csa_gate import CSAGate, GateConfig
 from agents.training import agent_ppo, options, peer_ppo
-from agents.training.modules import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, obs_keys
+from agents.training.modules import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, link_keys, obs_keys
 
 G = "agents"
 ALGORITHMS = {"options": options, "peer": peer_ppo, "agent": agent_ppo}  # --credit -> its module
@@ -35,6 +35,7 @@ class Learner:
     loss: torch.nn.Module
     optim: torch.optim.Optimizer
     algorithm: ModuleType  # one of ALGORITHMS
+    link: tuple = ()  # the link observation keys the gate reads (modules.link_keys)
 
     def collector(self, args, total_frames: int) -> Collector:
         # return_same_td: each batch is used up (GAE, PPO epochs) before the next is collected, so the
@@ -74,16 +75,19 @@ def build_learner(env, args) -> Learner:
         raise SystemExit(f"--credit {args.credit!r}: expected one of {sorted(ALGORITHMS)}")
     algorithm = ALGORITHMS[args.credit]
     algorithm.check(args)
-    gate_cfg = GateConfig.for_env(env.core)
+    gate_cfg = GateConfig.for_env(
+        env.core, options=getattr(args, "options", "types"), link=getattr(args, "link", False)
+    )
     gate = CSAGate(gate_cfg)
+    link = link_keys(gate, env.core.single_observation_space.spaces)
     critic_net = Critic(
         gate_cfg.n_types,
         gate_cfg.n_peers,
         centralised=args.critic == "mappo",
         outputs=algorithm.critic_outputs(gate_cfg.n_peers),
     )
-    gate_logits = GateLogits(gate)
-    logits = TensorDictModule(gate_logits, in_keys=obs_keys(G), out_keys=[(G, "logits")])
+    gate_logits = GateLogits(gate, link)
+    logits = TensorDictModule(gate_logits, in_keys=obs_keys(G, link), out_keys=[(G, "logits")])
     actor = ProbabilisticActor(
         logits,
         in_keys={"logits": (G, "logits")},
@@ -93,11 +97,11 @@ def build_learner(env, args) -> Learner:
         log_prob_key=(G, "choice_log_prob"),
     )
     to_env = TensorDictModule(
-        ChoiceToEnvAction(args.threshold),
+        ChoiceToEnvAction(args.threshold, gate_cfg.options),
         in_keys=obs_keys(G) + [(G, "choice")],
         out_keys=[(G, "action", "request"), (G, "action", "regions")],
     )
     policy = TensorDictSequential(actor, to_env)
     loss, gae = algorithm.build(gate_logits, critic_net, actor, args)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr or DEFAULT_LR[args.credit])
-    return Learner(env, gate, critic_net, policy, gae, loss, optim, algorithm)
+    return Learner(env, gate, critic_net, policy, gae, loss, optim, algorithm, link)

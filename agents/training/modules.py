@@ -17,36 +17,47 @@ import torch
 from torch import distributions as D
 from torch import nn
 
-from agents.csa_gate import CSAGate
+from agents.csa_gate import LINK_KEYS, CSAGate, link_features
 from agents.policy import env_action
 from hydracollab_env.decision.layout import split_available
+from hydracollab_env.decision.options import n_options
 
 OBS = ("own", "peers", "peer_mask", "available")
 
 
-def obs_keys(group: str = "agents") -> list:
-    return [(group, "observation", k) for k in OBS]
+def link_keys(gate: CSAGate, observation_keys) -> tuple:
+    """The link observation keys a gate reads from an env with `observation_keys` (none without ``link``)."""
+    return tuple(k for k in LINK_KEYS if gate.cfg.link and k in observation_keys)
+
+
+def obs_keys(group: str = "agents", link: tuple = ()) -> list:
+    """The torchrl keys of the gate's inputs: the maps, mask and types, then the `link` keys."""
+    return [(group, "observation", k) for k in OBS + tuple(link)]
 
 
 class GateLogits(nn.Module):
-    """CSAGate over leading dims (..., A): logits (..., A, P, T + 1)."""
+    """CSAGate over leading dims (..., A): logits (..., A, P, O); after the maps, mask and types it
+    takes the observation tensors of `link` (:func:`link_keys`) for the gate's link features."""
 
-    def __init__(self, gate: CSAGate):
+    def __init__(self, gate: CSAGate, link: tuple = ()):
         super().__init__()
-        self.gate = gate
+        self.gate, self.link = gate, tuple(link)
 
-    def forward(self, own, peers, peer_mask, available):
+    def forward(self, own, peers, peer_mask, available, *link_obs):
         lead = own.shape[:-3]
 
         def flat(x: torch.Tensor) -> torch.Tensor:
             return x.reshape(-1, *x.shape[len(lead) :])
 
-        out = self.gate(flat(own), flat(peers), flat(peer_mask.float()), flat(available.float()))
+        extra = ()
+        if self.gate.cfg.link:
+            extra = (link_features(flat(peer_mask), **{k: flat(v) for k, v in zip(self.link, link_obs)}),)
+        out = self.gate(flat(own), flat(peers), flat(peer_mask.float()), flat(available.float()), *extra)
         return out.reshape(*lead, *out.shape[1:])
 
 
 class PeerChoices(D.Independent):
-    """One categorical per peer slot, independent: sample (..., P) ints in [0, T] ("nothing" = T)."""
+    """One categorical per peer slot, independent: sample (..., P) ints in [0, O) ("nothing" last)."""
 
     def __init__(self, logits: torch.Tensor):
         super().__init__(D.Categorical(logits=logits), 1)
@@ -59,24 +70,25 @@ class PeerChoices(D.Independent):
 class ChoiceToEnvAction(nn.Module):
     """(obs, choice (..., A, P)) -> env action tensors request (..., A, P*T) int8, regions (..., A, P, H, W)."""
 
-    def __init__(self, threshold: float):
+    def __init__(self, threshold: float, options: str = "types"):
         super().__init__()
-        self.threshold = threshold
+        self.threshold, self.options = threshold, options
 
     chunk = 64  # samples per batched mask pass (bounds the temporaries: ~0.2 MB a sample)
 
-    def forward(self, own, peers, peer_mask, available, choice):
+    def forward(self, own, peers, peer_mask, available, *rest):
+        choice = rest[-1]  # after the link observations the actor also reads (unused here)
         lead = choice.shape[:-1]
         p, t, h, w = peers.shape[-4:]
         n = int(np.prod(lead))
         req = np.empty((n, p * t), dtype=np.int8)
         reg = np.empty((n, p, h, w), dtype=np.int64)
-        onehot = np.eye(t + 1, dtype=bool)[choice.reshape(n, p).cpu().numpy()]  # (N, P, T + 1)
+        onehot = np.eye(n_options(self.options, t), dtype=bool)[choice.reshape(n, p).cpu().numpy()]  # (N, P, O)
         views = [x.reshape(n, *x.shape[len(lead) :]).cpu().numpy() for x in (own, peers, peer_mask, available)]
         for s in range(0, n, self.chunk):
             k = slice(s, s + self.chunk)
             obs = {"own": views[0][k], "peers": views[1][k], "peer_mask": views[2][k], "available": views[3][k]}
-            act = env_action(obs, onehot[k], self.threshold)
+            act = env_action(obs, onehot[k], self.threshold, options=self.options)
             req[k], reg[k] = act["request"], act["regions"]
         return torch.from_numpy(req).reshape(*lead, p * t), torch.from_numpy(reg).reshape(*lead, p, h, w)
 

@@ -76,7 +76,7 @@ def update(learner, batch, args) -> tuple:
     """`args.epochs` epochs of :class:`OptionValueLoss` over minibatches -> (flat batch, loss stats)."""
     batch = batch.exclude(("next", G, "observation")).reshape(-1)
     cfg = learner.env.core.config.reward
-    obs = [batch[k] for k in obs_keys(G)]
+    obs = [batch[k] for k in obs_keys(G, learner.link)]
     team = len(learner.env.core.possible_agents) if cfg.team else 0
     values = option_values(batch["next", G, "info"], cfg.gamma, cfg.byte_scale, team)
     return batch, learner.epochs(args, batch.numel(), lambda i: learner.loss([x[i] for x in obs], values[i]))

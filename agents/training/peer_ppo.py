@@ -78,7 +78,7 @@ def update(learner, batch, args) -> tuple:
     """`args.epochs` epochs of :class:`PeerPPOLoss` over minibatches -> (flat batch, loss stats)."""
     batch = batch.exclude(("next", G, "observation")).reshape(-1)
     cfg = learner.env.core.config.reward
-    obs = [batch[k] for k in obs_keys(G)]
+    obs = [batch[k] for k in obs_keys(G, learner.link)]
     choice = batch[G, "choice"]
     reward = peer_rewards(batch["next", G, "info"], cfg.gamma, cfg.byte_scale)
     with torch.no_grad():  # the collecting gate's per-slot log-probs (its parameters are unchanged so far)

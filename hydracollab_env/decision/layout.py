@@ -14,13 +14,16 @@ Observation of one agent (``gymnasium.spaces.Dict``), with any leading dims in a
 - ``budget``    Box[0, 1] (1,) float32: byte budget / most bytes a frame can cost (1 = unlimited)
 - ``channel``   Box[0, 1] (1,) float32, only with ``channel.mode = "shared"``: the previous
   frame's channel load (air bytes / capacity; 0 after a reset)
+- ``age``       Box[0, 1] (P,) float32, only with ``channel.latency_frames > 0``: the age of the
+  message each peer's features and boxes will arrive in this frame, in frames / :data:`MAX_AGE_FRAMES`
+  (the messages' capture frames: ``min(latency_frames, frames into the episode)``; 0 for an empty slot)
 
 Action of one agent: ``request`` MultiBinary (P T,) peer-major (index ``p T + t``), ``regions``
 MultiDiscrete (P, H, W) in {0 nothing, 1 late, 2 intermediate}.
 
 Policies, the mask rules and the credit read observations through the accessors
 (:func:`own_maps`, :func:`peer_maps`, :func:`peer_mask`, :func:`available_types`,
-:func:`budget`, :func:`channel_load`); the envs build them with :func:`write_observations`.
+:func:`budget`, :func:`channel_load`, :func:`message_age`); the envs build them with :func:`write_observations`.
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ from ..comm.geometry import CommGeometry, feature_bytes, peer_slots
 from ..config import Config
 from ..sensing.perception import FramePerception
 
-KEYS = ("own", "peers", "peer_mask", "available", "budget")  # and "channel" on a shared channel
+KEYS = ("own", "peers", "peer_mask", "available", "budget")  # and "channel" on a shared channel, "age" with latency
+MAX_AGE_FRAMES = 100  # the ``age`` observation's scale: channel.latency_frames' largest value
 
 
 def dims(config: Config) -> tuple[int, int, int, int]:
@@ -44,7 +48,11 @@ def dims(config: Config) -> tuple[int, int, int, int]:
 
 def observation_keys(config: Config) -> tuple:
     """The observation keys of `config`, in order."""
-    return KEYS + (("channel",) if config.channel.mode == "shared" else ())
+    return KEYS + (("channel",) if config.channel.mode == "shared" else ()) + (("age",) if _aged(config) else ())
+
+
+def _aged(config: Config) -> bool:
+    return config.channel.latency_frames > 0
 
 
 def observation_space(config: Config) -> spaces.Dict:
@@ -58,6 +66,7 @@ def observation_space(config: Config) -> spaces.Dict:
             "available": spaces.MultiBinary((p + 1) * t),
             "budget": spaces.Box(0.0, 1.0, (1,), np.float32),
             **({"channel": spaces.Box(0.0, 1.0, (1,), np.float32)} if config.channel.mode == "shared" else {}),
+            **({"age": spaces.Box(0.0, 1.0, (p,), np.float32)} if _aged(config) else {}),
         }
     )
 
@@ -106,18 +115,25 @@ def empty_observations(config: Config, lead: tuple, peers: np.ndarray | None = N
     }
     if config.channel.mode == "shared":
         obs["channel"] = np.empty(lead + (1,), dtype=np.float32)
+    if _aged(config):
+        obs["age"] = np.empty(lead + (p,), dtype=np.float32)
     return obs
 
 
-def write_observations(obs: dict, row: int, perc: FramePerception, geo: CommGeometry, load: float) -> None:
+def write_observations(
+    obs: dict, row: int, perc: FramePerception, geo: CommGeometry, load: float, age_frames: int = 0
+) -> None:
     """Fill scene `row` of batched observations `obs` ((B, A, ...) arrays) from its frame's perception
-    and comm geometry and its previous channel load (peer maps and budget excepted: the frame
-    source writes the peer maps into their buffer, the budget is constant)."""
+    and comm geometry, its previous channel load and the age (frames) of the messages arriving this
+    frame (peer maps and budget excepted: the frame source writes the peer maps into their buffer,
+    the budget is constant)."""
     obs["own"][row] = perc.type_confidence
     obs["peer_mask"][row] = geo.live
     obs["available"][row] = perc.type_available[slot_rows(len(geo.live))].reshape(len(geo.live), -1)
     if "channel" in obs:
         obs["channel"][row] = load
+    if "age" in obs:
+        obs["age"][row] = geo.live * np.float32(age_frames / MAX_AGE_FRAMES)
 
 
 def receiver_view(perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
@@ -175,6 +191,13 @@ def budget(obs: dict) -> np.ndarray:
 def channel_load(obs: dict) -> np.ndarray:
     """(...,) float64: the previous frame's channel load (shared channel only; KeyError otherwise)."""
     return np.asarray(obs["channel"], dtype=np.float64)[..., 0]
+
+
+def message_age(obs: dict) -> np.ndarray:
+    """(..., P) float64: the age in frames of each peer's message arriving this frame (0 without latency)."""
+    if "age" not in obs:
+        return np.zeros(np.shape(obs["peer_mask"]))
+    return np.asarray(obs["age"], dtype=np.float64) * MAX_AGE_FRAMES
 
 
 # -- the flat form: one Box observation and one MultiDiscrete action, for libraries without Dict spaces --

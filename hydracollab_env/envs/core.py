@@ -295,7 +295,8 @@ class VectorEnv:
     def _write_rows(self, obs: dict, envs) -> None:
         """Fill the listed sub-envs' rows of `obs` from their current states (peer maps and budget excepted)."""
         for b in envs:
-            layout.write_observations(obs, b, self.states[b].perception, self.states[b].geometry, self.loads[b])
+            age = min(int(self.steps[b]), self.config.channel.latency_frames)  # frame 0's messages at first
+            layout.write_observations(obs, b, self.states[b].perception, self.states[b].geometry, self.loads[b], age)
 
 
 def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:

@@ -28,7 +28,7 @@ from ..comm.exchange import Exchange, Round
 from ..comm.fusion import drop_own_vehicles, fuse_receivers, merge_receivers
 from ..comm.geometry import box_bytes, feature_bytes
 from ..decision.layout import available_types, peer_mask, receiver_view
-from ..decision.masks import adaptive_regions
+from ..decision.options import n_options, slot_actions
 
 
 def byte_cost(n_bytes, gamma: float, byte_scale: float):
@@ -53,11 +53,12 @@ class LeaveOneOut:
 @dataclass(frozen=True)
 class OptionOutcomes:
     """N counterfactuals: receiver ``receiver[n]`` with slot ``slot[n]`` switched to ``option[n]``
-    (a type index, or T for nothing), the other slots as the action had them."""
+    (an index into :func:`decision.options.option_names`; the last is nothing), the other slots as the
+    action had them."""
 
     receiver: np.ndarray  # (N,) int agent index
     slot: np.ndarray  # (N,) int peer slot switched
-    option: np.ndarray  # (N,) int 0..T
+    option: np.ndarray  # (N,) int 0..O-1 (O options, nothing last)
     fused: list  # N x (K, 6) final detections, world frame
     slot_bytes: np.ndarray  # (N,) bytes slot[n] sends receiver[n] under option[n], both stages
     slot_air: np.ndarray | None = None  # (N,) air bytes option[n] adds on a shared channel (multicast)
@@ -73,15 +74,17 @@ def credit(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Exchange) ->
         if options is None:
             without = leave_one_out(rnd, request, regions, x)
         else:
-            without = silent_options(options, x.deliveries, rnd.receivers, len(rnd.config.feature_types))
+            nothing = n_options(r.option_set, len(rnd.config.feature_types)) - 1
+            without = silent_options(options, x.deliveries, rnd.receivers, nothing)
     return without, options
 
 
-def silent_options(options: OptionOutcomes, deliveries: list, receivers: list, n_t: int) -> LeaveOneOut:
+def silent_options(options: OptionOutcomes, deliveries: list, receivers: list, nothing: int) -> LeaveOneOut:
     """The leave-one-out of every (receiver, slot) that sent something, read off the option
-    outcomes' "nothing" rows (option `n_t`, the same counterfactual: the slot's request and cells cleared)."""
+    outcomes' "nothing" rows (option `nothing`, the last; the same counterfactual: the slot's request and
+    cells cleared)."""
     sent = {(receivers[k], p) for k, d in enumerate(deliveries) for p in np.nonzero(d.peer_bytes > 0)[0]}
-    rows = [n for n in np.nonzero(options.option == n_t)[0] if (options.receiver[n], options.slot[n]) in sent]
+    rows = [n for n in np.nonzero(options.option == nothing)[0] if (options.receiver[n], options.slot[n]) in sent]
     return LeaveOneOut(options.receiver[rows], options.slot[rows], [options.fused[n] for n in rows])
 
 
@@ -132,34 +135,32 @@ def leave_one_out(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Excha
 
 
 def option_outcomes(rnd: Round, request: np.ndarray, regions: np.ndarray, x: Exchange) -> OptionOutcomes:
-    """For each of the round's receivers and every live slot whose peer carries a type, every option:
-    the slot asked for that one type with the adaptive-mask cells at lambda =
-    ``reward.option_threshold`` (or nothing), the other slots as in request / regions; one batched
-    :func:`counterfactual` pass over them all. An option the action already took (same request and
-    cells for the slot) reuses the exchange `x`'s own final detections and deliveries."""
+    """For each of the round's receivers and every live slot whose peer carries a type, every option
+    of ``reward.option_set`` (:mod:`decision.options`: one type with the adaptive-mask cells at lambda
+    = ``reward.option_threshold``, with ``"modes"`` also on Where2comm's dense cells and late boxes
+    only, or nothing), the other slots as in request / regions; one batched :func:`counterfactual`
+    pass over them all. An option the action already took (same request and cells for the slot)
+    reuses the exchange `x`'s own final detections and deliveries."""
     perc, geo, config, receivers = rnd.sent, rnd.geo, rnd.config, rnd.receivers
     threshold, real = config.reward.option_threshold, (x.fused, x.deliveries)
     obs = receiver_view(perc, geo, receivers)
     n_r, n_p, n_t = request.shape
+    n_o = n_options(config.reward.option_set, n_t)
     peer_av = available_types(obs)[1] & peer_mask(obs)[..., None]
-    cells = np.zeros((n_t + 1, n_r, n_p) + regions.shape[2:], dtype=regions.dtype)  # option -> regions
-    for o in range(n_t):
-        one = np.zeros((n_r, n_p, n_t), dtype=bool)
-        one[..., o] = peer_av[..., o]
-        cells[o] = adaptive_regions(obs, one, threshold)
+    opt_req = np.zeros((n_o, n_r, n_p, n_t), dtype=bool)  # option -> every slot's request and cells under it
+    opt_reg = np.zeros((n_o, n_r, n_p) + regions.shape[2:], dtype=regions.dtype)
+    for o in range(n_o - 1):
+        opt_req[o], opt_reg[o] = slot_actions(obs, np.full((n_r, n_p), o), config.reward.option_set, threshold)
     k_of, slot = np.nonzero(peer_av.any(axis=-1))  # (receiver position, slot) with a choice
-    opts = np.arange(n_t + 1)
-    k_of, slot, option = np.repeat(k_of, n_t + 1), np.repeat(slot, n_t + 1), np.tile(opts, len(k_of))
+    opts = np.arange(n_o)
+    k_of, slot, option = np.repeat(k_of, n_o), np.repeat(slot, n_o), np.tile(opts, len(k_of))
     if not len(k_of):
         empty = np.zeros(0, dtype=np.int64)
         return OptionOutcomes(empty, empty, empty, [], np.zeros(0), np.zeros(0))
     req, reg = request[k_of].copy(), regions[k_of].copy()
     n = np.arange(len(k_of))
-    req[n, slot] = False
-    typed = option < n_t
-    req[n[typed], slot[typed], option[typed]] = True
-    req[n, slot] &= peer_av[k_of, slot]
-    reg[n, slot] = cells[option, k_of, slot]
+    req[n, slot] = opt_req[option, k_of, slot]
+    reg[n, slot] = opt_reg[option, k_of, slot]
     rec = np.array([receivers[k] for k in k_of], dtype=np.int64)
     same = (req[n, slot] == request[k_of, slot]).all(-1) & (reg[n, slot] == regions[k_of, slot]).all((-2, -1))
     todo = np.nonzero(~same)[0]

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
+from ..decision.options import n_options
 from ..sensing.perception import FramePerception
 from ..world.scene import Frame
 from .credit import LeaveOneOut, OptionOutcomes, byte_cost
@@ -52,8 +53,8 @@ INFO_KEYS = (
     "frame",
 )
 PEER_KEYS = ("peer_gain", "peer_bytes")  # (P,) per agent, with reward.peer_credit
-OPTION_KEYS = ("option_gain", "option_bytes")  # (P, T + 1) per agent, with reward.option_credit
-OPTION_AIR_KEYS = ("option_air",)  # (P, T + 1): each option's added air bytes, option credit on a shared channel
+OPTION_KEYS = ("option_gain", "option_bytes")  # (P, O) per agent, with reward.option_credit (O options)
+OPTION_AIR_KEYS = ("option_air",)  # (P, O): each option's added air bytes, option credit on a shared channel
 CHANNEL_KEYS = ("air_bytes", "channel_load")  # floats per agent, with channel.mode = "shared"
 LOSS_KEYS = ("bytes_lost",)  # float per agent: sent to it but lost on the way, with channel.loss > 0
 
@@ -74,7 +75,7 @@ def info_shape(config: Config, key: str, n_peers: int) -> tuple:
     if key in PEER_KEYS:
         return (n_peers,)
     if key in OPTION_KEYS + OPTION_AIR_KEYS:
-        return (n_peers, len(config.feature_types) + 1)
+        return (n_peers, n_options(config.reward.option_set, len(config.feature_types)))
     return ()
 
 
@@ -220,7 +221,7 @@ def score_batch(
         infos["peer_gain"] = gain.reshape(n_b, n_a, n_p)
         infos["peer_bytes"] = np.stack([x.peer_bytes for x in d]).reshape(n_b, n_a, n_p)
     if config.reward.option_credit:
-        n_p, n_o = len(d[0].peer_bytes), len(config.feature_types) + 1
+        n_p, n_o = len(d[0].peer_bytes), n_options(config.reward.option_set, len(config.feature_types))
         ap_o = np.zeros((n_b * n_a, n_p, n_o))
         bytes_o = np.zeros((n_b * n_a, n_p, n_o))
         ap_o[options.receiver, options.slot, options.option] = aps[n_b * n_a + n_loo :]

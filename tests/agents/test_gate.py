@@ -11,7 +11,15 @@ from conftest import SMALL
 import baselines
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
-from agents.csa_gate import CSAGate, GateConfig, example_inputs, flops_per_frame, parameter_count, top_k_choice
+from agents.csa_gate import (
+    CSAGate,
+    GateConfig,
+    example_inputs,
+    flops_per_frame,
+    link_features,
+    parameter_count,
+    top_k_choice,
+)
 from agents.policy import CSAGatePolicy
 from hydracollab_env.evaluation import evaluate
 
@@ -193,26 +201,35 @@ def test_train_help_lists_every_argument():
 
 
 @pytest.mark.parametrize(
-    "cfg", [CFG, GateConfig(5, 4, 32, 32, top_k=4), GateConfig(3, 1, 128, 128), GateConfig(3, 2, 30, 60)]
+    "cfg",
+    [
+        CFG,
+        GateConfig(5, 4, 32, 32, top_k=4),
+        GateConfig(3, 1, 128, 128),
+        GateConfig(3, 2, 30, 60),
+        GateConfig(3, 4, 32, 64, options="modes", link=True),
+        GateConfig(3, 2, 30, 60, options="modes", link=True),
+    ],
 )
 def test_fast_forward_equals_the_paper_structured_reference_values_and_gradients(cfg):
     torch.manual_seed(3)
     gate = CSAGate(cfg)
-    own, peers, mask, avail = example_inputs(cfg, 5)
+    own, peers, mask, avail, *link = example_inputs(cfg, 5)
     mask[:, 0] = 0  # a dead slot everywhere
     mask[2] = 0  # an ego alone
     avail = avail.reshape(5, cfg.n_peers + 1, cfg.n_types)
     avail[1, -1, :-1] = 0  # a peer with one type
     avail = avail.reshape(5, -1)
-    ref = gate.forward_reference(own, peers, mask, avail)
-    fast = gate(own, peers, mask, avail)
+    ref = gate.forward_reference(own, peers, mask, avail, *link)
+    fast = gate(own, peers, mask, avail, *link)
+    assert ref.shape == (5, cfg.n_peers, cfg.n_options)
     allowed = ref > -1e8
     assert torch.equal(allowed, fast > -1e8)
     assert torch.allclose(fast[allowed], ref[allowed], atol=1e-5, rtol=0)
     grads = []
     for f in (gate.forward_reference, gate.forward):
         gate.zero_grad()
-        (f(own, peers, mask, avail).masked_fill(~allowed, 0.0) ** 2).sum().backward()
+        (f(own, peers, mask, avail, *link).masked_fill(~allowed, 0.0) ** 2).sum().backward()
         grads.append([p.grad.clone() for p in gate.parameters()])
     for a, b in zip(*grads):
         assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
@@ -339,3 +356,53 @@ def test_a_csa_gate_threshold_that_is_no_lambda_is_refused_by_name(saved):
     for bad in ("abc", float("nan"), -0.1, 2.0):
         with pytest.raises(ValueError, match="csa_gate threshold"):
             CSAGatePolicy(model=gate, threshold=bad)
+
+
+def test_a_modes_gate_allows_each_option_only_where_it_can_be_served_and_reads_the_link():
+    cfg = GateConfig(3, 4, 32, 64, options="modes", link=True)
+    torch.manual_seed(0)
+    gate = CSAGate(cfg)
+    own, peers, mask, avail, link = example_inputs(cfg, 2)
+    mask[0, 1] = 0  # a dead slot: nothing only
+    avail = avail.reshape(2, 5, 3)
+    avail[0, 3, 1:] = 0  # slot 2 carries lidar only
+    avail = avail.reshape(2, -1)
+    allowed = gate(own, peers, mask, avail, link)[0] > -1e8  # (P, 8): 3 adaptive, 3 dense, late, nothing
+    assert allowed[1].tolist() == [False] * 7 + [True]
+    assert allowed[2].tolist() == [True, False, False, True, False, False, True, True]
+    assert allowed[0].all()
+    with pytest.raises(ValueError, match="link features"):
+        gate(own, peers, mask, avail)
+    # the link features move the logits: a loaded channel, an old message, a tight budget
+    busy = link_features(mask, torch.full((2, 1), 0.1), torch.full((2, 1), 1.0), torch.full((2, 4), 0.02))
+    assert not torch.allclose(gate(own, peers, mask, avail, link), gate(own, peers, mask, avail, busy))
+    assert torch.equal(busy[0, 1], torch.zeros(3)) and torch.allclose(
+        busy[1, 0], torch.tensor([1.0, 0.2, 0.1])
+    )  # age 2 frames: 0.2
+    with pytest.raises(ValueError, match="top_k"):
+        GateConfig(3, 4, 32, 64, options="modes", top_k=2).validate()
+
+
+def test_a_modes_link_gate_round_trips_its_checkpoint_and_acts_through_the_options(tmp_path):
+    from hydracollab_env.decision.options import slot_actions
+
+    over = {**SMALL, "channel": {"mode": "shared", "rate_mbps": 3.0, "latency_frames": 1}}
+    env = hc.parallel_env("v2xr", **over)
+    obs, _ = env.reset(seed=0)
+    torch.manual_seed(2)
+    gate = CSAGate(GateConfig.for_env(env, options="modes", link=True))
+    path = tmp_path / "m.pt"
+    ckpt.save(path, gate, {"command": "test", "seed": 2, "scenario": "v2xr"})
+    assert torch.load(path, weights_only=True)["version"] == ckpt.VERSION == 3
+    policy = baselines.make_for(env, "csa_gate", checkpoint=str(path))
+    assert policy.model.cfg.options == "modes" and policy.model.cfg.link
+    acts, choices = policy.act(obs), policy.choices(obs)
+    for a in env.agents:
+        req, reg = slot_actions(obs[a], choices[a].argmax(-1), "modes", policy.threshold)
+        live = obs[a]["peer_mask"].astype(bool)
+        assert np.array_equal(acts[a]["request"], (req & live[:, None]).reshape(-1).astype(np.int8))
+        assert np.array_equal(acts[a]["regions"], reg * live[:, None, None]) and env.action_space(a).contains(acts[a])
+    env.step(acts)
+    # the paper's gates (format 2) still load, as "types" gates without link inputs
+    shipped, _ = ckpt.load("checkpoints/v2xr/gamma_1.pt")
+    assert shipped.cfg.options == "types" and not shipped.cfg.link

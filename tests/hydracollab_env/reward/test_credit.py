@@ -97,3 +97,43 @@ def test_the_ranked_cut_equals_one_scheduling_pass_over_copies_of_the_others_req
     opt.update(conf=np.array([0.8, 0.7, 0.6]), cost=np.ones(3))
     kept, left = _beside_ranked(opt, base, np.array([0]), 2, np.array([3.0]))
     assert kept.tolist() == [True, True, False] and left.tolist() == [0.0]
+
+
+def test_modes_option_gains_equal_one_full_exchange_per_option():
+    """option_gain[i, p, o] = AP_i(slot p switched to option o: decision.options.slot_actions) - AP_i(slot p
+    silent), each from a whole exchange, for every option of the "modes" set (2 T + 2), independent links
+    (a shared channel's stage 1 is held exact above)."""
+    from hydracollab_env.decision.layout import receiver_view
+    from hydracollab_env.decision.options import n_options, slot_actions
+    from hydracollab_env.reward.credit import option_outcomes
+    from hydracollab_env.reward.scoring import frame_aps, in_rois
+
+    over = {**SMALL, "reward": {"option_credit": True, "option_set": "modes"}}
+    env = hc.parallel_env("v2xr", **over)
+    env.reset(seed=2, options={"episode": 0})
+    state, cfg = env.unwrapped.state, env.unwrapped.config
+    rnd = make_round(state.perception, state.geometry, cfg, scene_size=len(state.perception.grids))
+    rng = np.random.default_rng(4)
+    req, reg = random_action(rnd, rng)
+    x = exchange(rnd, req, reg)
+    out = option_outcomes(rnd, req, reg, x)
+    n_o = n_options("modes", len(cfg.feature_types))
+    assert set(out.option) == set(range(n_o))
+    obs = receiver_view(rnd.sent, rnd.geo, rnd.receivers)
+    gts = list(state.ground_truth)
+
+    def ap(fused, i):
+        return frame_aps(in_rois([fused], state.perception, [i]), [gts[i]], cfg)[0]
+
+    checked = 0
+    for n in rng.choice(len(out.receiver), 12, replace=False):
+        i, p, o = out.receiver[n], out.slot[n], out.option[n]
+        r2, g2 = req.copy(), reg.copy()
+        one = {k: v[i] for k, v in obs.items()}
+        r_o, g_o = slot_actions(one, np.full(len(g2[i]), o), "modes", cfg.reward.option_threshold)
+        r2[i, p], g2[i, p] = r_o[p], g_o[p]
+        full = exchange(rnd, r2, g2)
+        assert ap(out.fused[n], i) == pytest.approx(ap(full.fused[i], i), abs=1e-12)
+        assert out.slot_bytes[n] == pytest.approx(full.deliveries[i].peer_bytes[p])
+        checked += 1
+    assert checked == 12

@@ -1,0 +1,100 @@
+"""Gate options (hydracollab_env/decision/options.py): each option is the rule it names, slot by slot."""
+
+import numpy as np
+import pytest
+from conftest import SMALL
+
+import hydracollab_env as hc
+from baselines import make_for
+from hydracollab_env.decision.masks import INTERMEDIATE, LATE, adaptive_regions, where2comm_mask
+from hydracollab_env.decision.options import n_options, option_names, slot_actions
+
+
+@pytest.fixture(scope="module")
+def obs():
+    env = hc.parallel_env("v2xr", **SMALL)
+    o, _ = env.reset(seed=0, options={"episode": 1})
+    return env, o
+
+
+def test_option_sets_count_and_name_their_options():
+    types = ("lidar", "radar", "lidar+radar")
+    assert n_options("types", 3) == 4 and n_options("modes", 3) == 8
+    assert option_names("modes", types) == [
+        "lidar", "radar", "lidar+radar", "dense:lidar", "dense:radar", "dense:lidar+radar", "late", "nothing"
+    ]  # fmt: skip
+    with pytest.raises(ValueError, match="option set"):
+        n_options("cells", 3)
+
+
+@pytest.mark.parametrize("option_set", ["types", "modes"])
+def test_each_option_is_the_rule_it_names(obs, option_set):
+    env, o = obs
+    t = env.n_types
+    for a in env.agents:
+        ob = o[a]
+        live = ob["peer_mask"].astype(bool)
+        peer_av = ob["available"].reshape(-1, t)[1:].astype(bool) & live[:, None]
+        for opt in range(n_options(option_set, t)):
+            req, reg = slot_actions(ob, np.full(env.n_peers, opt), option_set, 0.3)
+            name = option_names(option_set, env.config.feature_types)[opt]
+            if name == "nothing":
+                assert not req.any() and not reg.any()
+            elif name == "late":
+                assert not req.any() and np.array_equal(
+                    reg, np.broadcast_to(np.where(live, LATE, 0)[:, None, None], reg.shape)
+                )
+            elif name.startswith("dense:"):
+                k = opt - t
+                want = peer_av & (np.arange(t) == k)
+                assert np.array_equal(req, want)
+                conf = np.max(np.where(want[..., None, None], ob["peers"], 0.0), axis=-3)
+                cells = where2comm_mask(conf, 0.3) & want.any(-1)[:, None, None]
+                assert np.array_equal(reg, np.where(cells, INTERMEDIATE, 0)) and not (reg == LATE).any()
+            else:
+                want = peer_av & (np.arange(t) == opt)
+                assert np.array_equal(req, want)
+                assert np.array_equal(reg, adaptive_regions(ob, want, 0.3))
+
+
+def test_options_mix_per_slot_and_batch_over_agents(obs):
+    env, o = obs
+    t, p = env.n_types, env.n_peers
+    rng = np.random.default_rng(0)
+    batch = {k: np.stack([o[a][k] for a in env.agents]) for k in o[env.agents[0]]}
+    opts = rng.integers(0, n_options("modes", t), (len(env.agents), p))
+    req, reg = slot_actions(batch, opts, "modes", 0.3)
+    for i, a in enumerate(env.agents):
+        for s in range(p):  # slot s alone under its option is slot s of the mixed action
+            r1, g1 = slot_actions(o[a], np.full(p, opts[i, s]), "modes", 0.3)
+            assert np.array_equal(req[i, s], r1[s]) and np.array_equal(reg[i, s], g1[s])
+    with pytest.raises(ValueError, match="slot_actions"):
+        slot_actions(o[env.agents[0]], np.full(p, 8), "modes", 0.3)
+
+
+def test_the_late_option_is_late_only_and_the_dense_one_is_a_fixed_gate_on_where2comm_cells(obs):
+    env, o = obs
+    a = env.agents[0]
+    late = make_for(env, "late_only").act({a: o[a]})[a]
+    req, reg = slot_actions(o[a], np.full(env.n_peers, 2 * env.n_types), "modes", 0.3)
+    assert np.array_equal(reg, late["regions"]) and not req.any()
+    fixed = make_for(env, "fixed_gate", type="lidar+radar").act({a: o[a]})[a]
+    req, reg = slot_actions(o[a], np.full(env.n_peers, env.n_types + 2), "modes", 0.3)
+    assert np.array_equal(req.reshape(-1).astype(np.int8), fixed["request"]) and np.array_equal(reg, fixed["regions"])
+
+
+def test_the_age_observation_is_the_age_of_the_message_that_arrives():
+    from hydracollab_env.comm.link import frame_link
+    from hydracollab_env.decision.layout import message_age
+
+    env = hc.parallel_env("v2xr", channel={"latency_frames": 2}, **SMALL)
+    obs, _ = env.reset(seed=0, options={"episode": 0})
+    core = env.unwrapped.core
+    a0 = env.agents[0]
+    for t in range(4):  # frame 0's message for the first two frames, then two frames old
+        live = obs[a0]["peer_mask"].astype(bool)
+        assert np.allclose(message_age(obs[a0]), np.where(live, min(t, 2), 0)), t
+        link, _ = frame_link(core.states[0].perception, core.config, core.inflight[0], core.memory[0])
+        assert core.states[0].frame.index - link.message.capture[0] == min(t, 2)
+        obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+    assert "age" not in hc.parallel_env("v2xr", **SMALL).reset(seed=0)[0][a0]
