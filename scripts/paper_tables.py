@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 from cli import add_set_argument, set_overrides
-from pareto import LABELS, gate_label, param_key, read_rows, short
+from pareto import LABELS, ap_at_bytes, gate_label, param_key, read_rows, short
 from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
@@ -551,18 +551,6 @@ def find(rows: list, table: str, policy: str, **params) -> dict | None:
         if r["table"] == table and r["policy"] == policy and _param(r) == want:
             return r
     return None
-
-
-def ap_at_bytes(points: list, budget: float) -> float | None:
-    """The best headline AP a lambda sweep reaches with at most `budget` bytes per receiver per frame:
-    the sweep's points (bytes, AP), joined linearly in AP over log-bytes, read at the budget and below;
-    None when every point costs more."""
-    pts = sorted(points)
-    best = [ap for b, ap in pts if b <= budget]
-    for (b0, a0), (b1, a1) in zip(pts, pts[1:]):
-        if 0 < b0 <= budget < b1:
-            best.append(a0 + (a1 - a0) * (np.log(budget) - np.log(b0)) / (np.log(b1) - np.log(b0)))
-    return max(best) if best else None
 
 
 MIN_DECISIONS = 100  # a per-decision context claim needs at least this many decisions behind it

@@ -129,6 +129,60 @@ def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.array(front, dtype=int)
 
 
+def ap_at_bytes(points: list, budget: float) -> float | None:
+    """The best headline AP a lambda sweep reaches with at most `budget` bytes per receiver per frame:
+    the sweep's points (bytes, AP), joined linearly in AP over log-bytes, read at the budget and below;
+    None when every point costs more."""
+    pts = sorted(points)
+    best = [ap for b, ap in pts if b <= budget]
+    for (b0, a0), (b1, a1) in zip(pts, pts[1:]):
+        if 0 < b0 <= budget < b1:
+            best.append(a0 + (a1 - a0) * (np.log(budget) - np.log(b0)) / (np.log(b1) - np.log(b0)))
+    return max(best) if best else None
+
+
+RULE_FRONTS = {  # the rules' fronts a learned gate answers to: policy -> label
+    "where2comm": "Where2comm's lambda sweep",
+    "hydracollab_rule": "the rule's lambda sweep",
+    "fixed_gate": "fixed gates (either cells)",
+}
+FRONT_TOLERANCE = 0.005  # "on" a front: within this much AP of it
+
+
+def front_margins(rows: list, head_ap: str) -> list:
+    """Each learned gate point (csa_gate rows) against each rule's front at its bytes (:func:`ap_at_bytes`
+    of the rule's points): [(row, {policy: front AP or None where every rule point costs more})]."""
+    fronts = {
+        name: [(float(r["bytes_per_frame"]), float(r[head_ap])) for r in rows if r["policy"] == name]
+        for name in RULE_FRONTS
+    }
+    out = []
+    for r in rows:
+        if r["policy"] == "csa_gate":
+            b = float(r["bytes_per_frame"])
+            out.append((r, {n: ap_at_bytes(pts, b) if pts else None for n, pts in fronts.items()}))
+    return out
+
+
+def front_table(rows: list, head_ap: str) -> list:
+    """Markdown lines: each learned gate point's AP minus each rule's front at its bytes."""
+    margins = front_margins(rows, head_ap)
+    if not margins:
+        return []
+    name = head_ap.upper().replace("MAP", "mAP")
+    out = ["", f"## Learned gates against the rules' fronts ({name} minus the front's at the gate's bytes;", ""]
+    out[-2] += f" fronts joined linearly in AP over log-bytes; on a front: within {FRONT_TOLERANCE})"
+    out += ["| gate | bytes/frame | " + name + " | " + " | ".join(RULE_FRONTS.values()) + " | on or above all |"]
+    out += ["|---|---|---|" + "---|" * (len(RULE_FRONTS) + 1)]
+    for r, front in margins:
+        ap = float(r[head_ap])
+        cells = ["-" if f is None else f"{ap - f:+.3f}" for f in front.values()]
+        ok = all(f is None or ap - f >= -FRONT_TOLERANCE for f in front.values())
+        out.append(f"| {short(r['param'])} | {float(r['bytes_per_frame']):.0f} | {ap:.3f} | " + " | ".join(cells)
+                   + f" | {'yes' if ok else 'no'} |")  # fmt: skip
+    return out
+
+
 def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
     import matplotlib
 
@@ -242,6 +296,7 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
     for label, r in gate_rows:
         sel = " | ".join(f"{float(r[f'sel_{t}']):.2f}" for t in feature_types)
         out.append(f"| {label} | {float(r[head_ap]):.3f} | {float(r['comm_log2']):.2f} | {sel} |")
+    out += front_table(rows, head_ap)
     return "\n".join(out) + "\n"
 
 

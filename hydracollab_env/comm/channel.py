@@ -232,11 +232,17 @@ def _beside_ranked(opt: dict, base: dict, receivers, scene_size: int, left: np.n
             others = _sorted_set(b_rank[(b_scene == i // scene_size) & (base["receiver"] != i)])
             others_of[i] = (others, np.concatenate([[0.0], np.cumsum(cost_r[others])]))
         others, s_cum = others_of[i]
+        cap = max(left[n], 0.0) + 1e-9
+        if cap <= 1e-9:  # nothing left on the channel: nothing more goes on the air
+            continue
         mine = _sorted_set(o_rank[bounds[n] : bounds[n + 1]])
         at = np.minimum(np.searchsorted(others, mine), max(len(others) - 1, 0))
         new = mine[~(others[at] == mine)] if len(others) else mine
         t_cum = np.concatenate([[0.0], np.cumsum(cost_r[new])])
-        cap = max(left[n], 0.0) + 1e-9
+        if s_cum[-1] + t_cum[-1] <= cap:  # everything fits
+            kept[bounds[n] : bounds[n + 1]] = True
+            left[n] -= s_cum[-1] + t_cum[-1]
+            continue
         at_mine = s_cum[np.searchsorted(others, mine, "right")] + t_cum[np.searchsorted(new, mine, "right")]
         kept[bounds[n] : bounds[n + 1]] = (at_mine <= cap)[np.searchsorted(mine, o_rank[bounds[n] : bounds[n + 1]])]
         at_others = s_cum[1:] + t_cum[np.searchsorted(new, others, "right")]

@@ -63,10 +63,13 @@ def slot_actions(obs: dict, option: np.ndarray, option_set: str, threshold: floa
     onehot = (option % t)[..., None] == np.arange(t)  # (..., P, T)
     adaptive = onehot & (kind == 0)[..., None] & peer_av
     dense = onehot & (kind == 1)[..., None] & peer_av
-    regions = adaptive_regions(obs, adaptive, threshold)  # NOTHING where a slot asks nothing adaptive
-    conf = np.max(np.where(dense[..., None, None], peer_maps(obs), 0.0), axis=-3)  # (..., P, H, W)
-    dense_cells = where2comm_mask(conf, threshold) & dense.any(axis=-1)[..., None, None]
-    regions = np.where(dense_cells, INTERMEDIATE, regions)
+    regions = np.zeros(option.shape + (h, w), dtype=np.int64)
+    if adaptive.any():
+        regions = adaptive_regions(obs, adaptive, threshold)  # NOTHING where a slot asks nothing adaptive
+    if dense.any():
+        conf = np.max(np.where(dense[..., None, None], peer_maps(obs), 0.0), axis=-3)  # (..., P, H, W)
+        dense_cells = where2comm_mask(conf, threshold) & dense.any(axis=-1)[..., None, None]
+        regions = np.where(dense_cells, INTERMEDIATE, regions)
     late = (kind == 2) & live
     regions = np.where(late[..., None, None], LATE, regions)
     regions = np.where((kind == 3)[..., None, None], NOTHING, regions)
