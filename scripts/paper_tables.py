@@ -98,7 +98,13 @@ class Job:
 
 
 def checkpoints(preset: str) -> list:
-    return [p["checkpoint"] for p in baselines.policy_class("csa_gate").pareto_points((), True, scenario=preset)]
+    """The preset's shipped paper gates (types on the adaptive masks, no link inputs; independent links):
+    the gates the paper's tables are about. Gates that pick the collaboration mode join pareto.py's sweeps."""
+    from agents import checkpoint as ckpt
+
+    names = [p["checkpoint"] for p in baselines.policy_class("csa_gate").pareto_points((), True, scenario=preset)]
+    cfgs = {n: ckpt.load(n)[0].cfg for n in names}
+    return [n for n in names if cfgs[n].options == "types" and not cfgs[n].link]
 
 
 def gate_lambda(preset: str) -> float:

@@ -150,12 +150,12 @@ FRONT_TOLERANCE = 0.005  # "on" a front: within this much AP of it
 
 
 def front_margins(rows: list, head_ap: str) -> list:
-    """Each learned gate point (csa_gate rows) against each rule's front at its bytes (:func:`ap_at_bytes`
-    of the rule's points): [(row, {policy: front AP or None where every rule point costs more})]."""
-    fronts = {
-        name: [(float(r["bytes_per_frame"]), float(r[head_ap])) for r in rows if r["policy"] == name]
-        for name in RULE_FRONTS
-    }
+    """Each learned gate point (csa_gate rows) against each rule's Pareto front at its bytes (:func:`ap_at_bytes`
+    of the rule's non-dominated points): [(row, {policy: front AP or None where every rule point costs more})]."""
+    fronts = {}
+    for name in RULE_FRONTS:  # each rule's Pareto front: its points no other of its points beats
+        pts = np.array([(float(r["bytes_per_frame"]), float(r[head_ap])) for r in rows if r["policy"] == name])
+        fronts[name] = [tuple(pts[k]) for k in pareto_front(pts[:, 0], pts[:, 1])] if len(pts) else []
     out = []
     for r in rows:
         if r["policy"] == "csa_gate":

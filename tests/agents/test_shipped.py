@@ -102,5 +102,7 @@ def test_a_gate_trained_on_the_shared_channel_joins_only_shared_sweeps():
     shared = [p["checkpoint"] for p in CSAGatePolicy.pareto_points((), True, "v2xr", shared=True)]
     team = [n for n in SHIPPED if ckpt.load(n)[1].get("channel") == "shared"]
     assert team and not set(team) & set(plain) and set(shared) == set(SHIPPED)
-    meta = ckpt.load(team[0])[1]
-    assert meta["team"] is True and meta["rate_mbps"] == 6.0 and "--team" in meta["command"]
+    for name in team:
+        meta = ckpt.load(name)[1]
+        assert meta["team"] is True and "--team" in meta["command"]
+        assert f"--rate-mbps {meta['rate_mbps']:g}" in meta["command"]

@@ -267,3 +267,22 @@ def test_link_table_runs_every_setting_resumes_and_keeps_exact_links_uncompensat
     (out / "results.csv").write_text("".join(lines[:-4]))
     run(*args)
     assert (out / "results.csv").read_text() == first
+
+
+def test_a_learned_gate_is_read_against_each_rules_pareto_front_in_log_bytes():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from pareto import front_margins, front_table
+
+    def row(policy, b, ap, param="-"):
+        return {"policy": policy, "param": param, "bytes_per_frame": str(b), "ap@0.7": str(ap)}
+
+    rows = [row("where2comm", 1000, 0.4), row("where2comm", 100_000, 0.6), row("hydracollab_rule", 5000, 0.5)]
+    rows += [row("fixed_gate", 1000, 0.3), row("fixed_gate", 2000, 0.1), row("fixed_gate", 100_000, 0.7)]
+    rows += [row("csa_gate", 10_000, 0.55, "checkpoint=a"), row("csa_gate", 500, 0.2, "checkpoint=b")]
+    (a, fa), (b, fb) = front_margins(rows, "ap@0.7")
+    assert abs(fa["where2comm"] - 0.5) < 1e-12  # half way in log-bytes
+    assert fa["hydracollab_rule"] == 0.5  # the best the rule reaches within the gate's bytes
+    assert abs(fa["fixed_gate"] - 0.5) < 1e-12  # the dominated (2000, 0.1) point is off the front
+    assert fb == {"where2comm": None, "hydracollab_rule": None, "fixed_gate": None}  # no rule point that cheap
+    lines = front_table(rows, "ap@0.7")
+    assert any("checkpoint=a" in line and "+0.050" in line and line.endswith("| yes |") for line in lines)
