@@ -170,8 +170,11 @@ def front_table(rows: list, head_ap: str) -> list:
     if not margins:
         return []
     name = head_ap.upper().replace("MAP", "mAP")
-    out = ["", f"## Learned gates against the rules' fronts ({name} minus the front's at the gate's bytes;", ""]
-    out[-2] += f" fronts joined linearly in AP over log-bytes; on a front: within {FRONT_TOLERANCE})"
+    title = (
+        f"## Learned gates against the rules' fronts ({name} minus the front's at the gate's bytes; "
+        f"fronts joined linearly in AP over log-bytes; on a front: within {FRONT_TOLERANCE})"
+    )
+    out = ["", title, ""]
     out += ["| gate | bytes/frame | " + name + " | " + " | ".join(RULE_FRONTS.values()) + " | on or above all |"]
     out += ["|---|---|---|" + "---|" * (len(RULE_FRONTS) + 1)]
     for r, front in margins:

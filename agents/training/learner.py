@@ -70,14 +70,13 @@ class Learner:
 
 def build_learner(env, args) -> Learner:
     """A fresh gate and critic with `args.credit`'s algorithm over the torchrl `env` (``args``: the
-    fields of ``scripts/train.py``'s Args: credit, critic, threshold, lr, clip, entropy, discount, lmbda)."""
+    fields of ``scripts/train.py``'s Args: credit, critic, threshold, options, link, lr, clip, entropy,
+    discount, lmbda)."""
     if args.credit not in ALGORITHMS:
         raise SystemExit(f"--credit {args.credit!r}: expected one of {sorted(ALGORITHMS)}")
     algorithm = ALGORITHMS[args.credit]
     algorithm.check(args)
-    gate_cfg = GateConfig.for_env(
-        env.core, options=getattr(args, "options", "types"), link=getattr(args, "link", False)
-    )
+    gate_cfg = GateConfig.for_env(env.core, options=args.options, link=args.link)
     gate = CSAGate(gate_cfg)
     link = link_keys(gate, env.core.single_observation_space.spaces)
     critic_net = Critic(

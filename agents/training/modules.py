@@ -76,8 +76,7 @@ class ChoiceToEnvAction(nn.Module):
 
     chunk = 64  # samples per batched mask pass (bounds the temporaries: ~0.2 MB a sample)
 
-    def forward(self, own, peers, peer_mask, available, *rest):
-        choice = rest[-1]  # after the link observations the actor also reads (unused here)
+    def forward(self, own, peers, peer_mask, available, choice):
         lead = choice.shape[:-1]
         p, t, h, w = peers.shape[-4:]
         n = int(np.prod(lead))

@@ -109,9 +109,20 @@ def on_air(
     return kept_u[item]
 
 
-def _cell_conf(items: dict, geo: CommGeometry) -> np.ndarray:
-    """(N,) the sender's confidence of each stage-1 item (its map at the cell, as its receiver sees it)."""
-    return geo.peer_conf[items["receiver"], items["p"], items["t"], items["r"], items["c"]].astype(np.float64)
+def _cell_table(items: dict, geo: CommGeometry, config: Config) -> dict:
+    """Stage 1's items (:func:`delivery.delivered_cells`) as air items: ``key`` (sender, t, wy, wx), ``conf``
+    (the sender's map at the cell, as its receiver sees it), ``cost`` (bytes)."""
+    key = np.stack([items["sender"], items["t"], items["wy"], items["wx"]], axis=1)
+    conf = geo.peer_conf[items["receiver"], items["p"], items["t"], items["r"], items["c"]].astype(np.float64)
+    return {**items, "key": key, "conf": conf, "cost": feature_bytes(config)[items["t"]]}
+
+
+def _box_table(items: dict, config: Config) -> dict:
+    """Stage 2's items (:func:`delivery.delivered_boxes`) as air items: ``key`` (sender, box: one sender's box
+    is the same row of its output O_j for every receiver), ``conf`` (its score), ``cost`` (bytes)."""
+    key = np.concatenate([items["sender"][:, None].astype(np.float64), items["boxes"]], axis=1)
+    cost = np.full(len(items["k"]), box_bytes(config))
+    return {**items, "key": key, "conf": items["boxes"][:, 5].astype(np.float64), "cost": cost}
 
 
 def schedule_features(
@@ -122,15 +133,12 @@ def schedule_features(
     scene = scene_blocks(n_a, scene_size)
     air = np.zeros(n_a)
     left = np.full(scene.max() + 1, config.channel.capacity_bytes)
-    k, t, sender = items["k"], items["t"], items["sender"]
+    k, sender = items["k"], items["sender"]
     if not len(k):
         return np.zeros(0, dtype=bool), air, left
-    if config.channel.multicast:
-        key = np.stack([sender, t, items["wy"], items["wx"]], axis=1)
-    else:
-        key = np.arange(len(k))[:, None]
-    conf, cost = _cell_conf(items, geo), feature_bytes(config)[t]
-    kept = on_air(key, sender, conf, cost, scene[sender], left, air, config.channel.scheduler)
+    tab = _cell_table(items, geo, config)
+    key = tab["key"] if config.channel.multicast else np.arange(len(k))[:, None]
+    kept = on_air(key, sender, tab["conf"], tab["cost"], scene[sender], left, air, config.channel.scheduler)
     return kept, air, left
 
 
@@ -142,15 +150,12 @@ def schedule_late(
     scene = scene_blocks(n_a, scene_size)
     air = np.zeros(n_a)
     left = left.copy()
-    k, sender, boxes = items["k"], items["sender"], items["boxes"]
+    k, sender = items["k"], items["sender"]
     if not len(k):
         return np.zeros(0, dtype=bool), air, left
-    if config.channel.multicast:  # one sender's box is the same row of its output O_j for every receiver
-        key = np.concatenate([sender[:, None].astype(np.float64), boxes], axis=1)
-    else:
-        key = np.arange(len(k))[:, None].astype(np.float64)
-    cost = np.full(len(k), box_bytes(config))
-    kept = on_air(key, sender, boxes[:, 5], cost, scene[sender], left, air, config.channel.scheduler)
+    tab = _box_table(items, config)
+    key = tab["key"] if config.channel.multicast else np.arange(len(k))[:, None].astype(np.float64)
+    kept = on_air(key, sender, tab["conf"], tab["cost"], scene[sender], left, air, config.channel.scheduler)
     return kept, air, left
 
 
@@ -256,20 +261,6 @@ def _sorted_set(x: np.ndarray) -> np.ndarray:
     """The distinct values of the int array `x`, ascending (``np.unique`` by one sort)."""
     x = np.sort(x)
     return x[np.concatenate([[True], x[1:] != x[:-1]])] if len(x) else x
-
-
-def _cell_table(items: dict, geo: CommGeometry, config: Config) -> dict:
-    """Stage 1's items (:func:`delivery.delivered_cells`) as air items: key (sender, t, wy, wx), conf, cost."""
-    key = np.stack([items["sender"], items["t"], items["wy"], items["wx"]], axis=1)
-    conf, cost = _cell_conf(items, geo), feature_bytes(config)[items["t"]]
-    return {**items, "key": key, "conf": conf, "cost": cost}
-
-
-def _box_table(items: dict, config: Config) -> dict:
-    """Stage 2's items (:func:`delivery.delivered_boxes`) as air items: key (sender, box), conf (score), cost."""
-    key = np.concatenate([items["sender"][:, None].astype(np.float64), items["boxes"]], axis=1)
-    cost = np.full(len(items["k"]), box_bytes(config))
-    return {**items, "key": key, "conf": items["boxes"][:, 5].astype(np.float64), "cost": cost}
 
 
 def schedule_features_alongside(
