@@ -3,9 +3,10 @@
 :class:`ReplaySource` replays episodes of the split's scene bank; :class:`LiveSource`
 steps highway-env itself. Both turn each frame into a :class:`~state.FrameState`
 (perception, comm geometry, ground truth, own-sensor AP). Communication never changes
-traffic, so this work depends on the frame alone: in replay it is memoised per
-(episode, frame), ``scene.replay_cache_frames`` frames at most, least recently used
-first out; results are identical with or without the memo.
+traffic, so this work depends on the frame alone: in replay the perception comes from the
+bank's stored perception (:mod:`~hydracollab_env.sensing.perception_store`, built once beside
+the bank), and the whole state is memoised per (episode, frame), ``scene.replay_cache_frames``
+frames at most, least recently used first out; results are identical with or without either.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from ..comm.geometry import comm_geometry
 from ..config import Config
 from ..reward.frame_state import FrameState
 from ..reward.scoring import frame_aps, ground_truths, in_rois
-from ..sensing.perception import perceive
+from ..sensing.perception import FramePerception, perceive
+from ..sensing.perception_store import PerceptionStore
 from ..world.scene import Episode, Frame, LiveScene, SceneBank
 
 
@@ -42,19 +44,26 @@ def check_episode(episode, n_episodes: int) -> int | None:
 
 
 class ReplayStore:
-    """The split's scene bank (loaded on first use) and the memo of frame states, shared by every
-    source replaying it (the sub-envs of a vector env): one bank in memory, one memo."""
+    """The split's scene bank and its stored perception (loaded on first use) and the memo of frame
+    states, shared by every source replaying it (the sub-envs of a vector env): one of each in memory."""
 
     def __init__(self, config: Config):
         self.config = config
         self.memo: OrderedDict = OrderedDict()  # (episode, frame) -> FrameState without peer maps
         self._bank: SceneBank | None = None
+        self._perceptions: PerceptionStore | None = None
 
     @property
     def bank(self) -> SceneBank:
         if self._bank is None:
             self._bank = SceneBank.get(self.config, self.config.scene.split)
         return self._bank
+
+    @property
+    def perceptions(self) -> PerceptionStore:
+        if self._perceptions is None:
+            self._perceptions = PerceptionStore.get(self.config, self.config.scene.split, self.bank)
+        return self._perceptions
 
 
 class FrameSource:
@@ -79,9 +88,13 @@ class FrameSource:
     def _start(self, episode: int | None, rng: np.random.Generator) -> FrameState:
         raise NotImplementedError
 
+    def _perceive(self, episode: int, frame: Frame) -> FramePerception:
+        """Every agent's perception of `frame` (sensed; replay reads the bank's stored perception)."""
+        return perceive(frame, self.config)
+
     def _compute(self, episode: int, frame: Frame) -> FrameState:
         """The state of `frame`, computed (no memo); its maps are fresh (see :meth:`_fresh`)."""
-        perc = perceive(frame, self.config)
+        perc = self._perceive(episode, frame)
         geo = comm_geometry(perc, self.config, maps=False)
         gt = tuple(ground_truths(frame, perc))
         ap_local = frame_aps(in_rois(perc.local_boxes, perc), list(gt), self.config)
@@ -118,6 +131,9 @@ class ReplaySource(FrameSource):
         k = check_episode(episode, self.n_episodes)
         self._episode, self._index = self.store.bank.episodes[k], k
         return self._observe(self._episode.frame(int(frame)))
+
+    def _perceive(self, episode: int, frame: Frame) -> FramePerception:
+        return self.store.perceptions.perception(episode, frame, self.config)
 
     @property
     def memo_frames(self) -> int:

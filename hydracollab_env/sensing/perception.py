@@ -230,26 +230,46 @@ def type_table(config: Config) -> np.ndarray:
 
 
 def perceive(frame: Frame, config: Config) -> FramePerception:
-    bev = config.bev
-    has_sensor = sensor_table(config)
+    """Every agent's perception of `frame`: its sensors' detections (:func:`sensors.sense`), then
+    :func:`perception_of` them."""
     heights = mount_heights(config)
     vis = visibility(frame, heights, config.sensors.occlusion_samples, road_layout(config))
-    det = sense(frame, vis, has_sensor, config, heights)
+    return perception_of(frame, sense(frame, vis, sensor_table(config), config, heights), config)
+
+
+def perception_of(
+    frame: Frame,
+    det: Detections,
+    config: Config,
+    confidence_maps: np.ndarray | None = None,
+    local_boxes: list | None = None,
+) -> FramePerception:
+    """The perception of `frame` from its detections: their splat entries, each available type's
+    confidence map (A, T, H, W) and each agent's decoded boxes A x (K, 6); the maps and boxes are
+    computed unless given (a frame's stored perception, :mod:`perception_store`, gives them)."""
+    bev = config.bev
     grids = agent_grids(frame, config)
     n_a, n_t = len(grids), len(config.feature_types)
-    sp = splat(det.boxes, bev.cell_m, geometry_weights(det, frame, config, heights))
+    sp = splat(det.boxes, bev.cell_m, geometry_weights(det, frame, config, mount_heights(config)))
     e_agent, e_sensor = det.agent[sp.source], det.sensor[sp.source]
     avail = type_table(config)
-    # evidence of each available (agent, type): the entries of the type's sensors, summed per cell
-    e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
-    cs = cell_sums(
-        sp.select(e_idx, channels=1), e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], channels=1
+    if confidence_maps is None:
+        # evidence of each available (agent, type): the entries of the type's sensors, summed per cell
+        e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
+        cs = cell_sums(
+            sp.select(e_idx, channels=1),
+            e_agent[e_idx] * n_t + t_idx,
+            [g for g in grids for _ in range(n_t)],
+            channels=1,
+        )
+        conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
+        conf[cs.slot, cs.row, cs.col] = confidence(cs.values[:, 0])
+        confidence_maps = conf.reshape(n_a, n_t, bev.height, bev.width)
+    if local_boxes is None:
+        local_boxes = decode(cell_sums(sp, e_agent, grids), grids, bev.det_threshold, bev.nms_iou)
+    return FramePerception(
+        frame, grids, det, sp, e_agent, e_sensor, sensor_table(config), avail, confidence_maps, local_boxes
     )
-    conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
-    conf[cs.slot, cs.row, cs.col] = confidence(cs.values[:, 0])
-    conf = conf.reshape(n_a, n_t, bev.height, bev.width)
-    boxes = decode(cell_sums(sp, e_agent, grids), grids, bev.det_threshold, bev.nms_iou)
-    return FramePerception(frame, grids, det, sp, e_agent, e_sensor, has_sensor, avail, conf, boxes)
 
 
 def geometry_weights(det: Detections, frame: Frame, config: Config, mount_heights: np.ndarray) -> np.ndarray:
