@@ -168,12 +168,11 @@ def fuse_receivers(perc: FramePerception, geo: CommGeometry, deliveries: list, c
     touched = [receivers[k] for k in got]
     grids = [perc.grids[i] for i in touched]
     idx, rec, who = fused_entries(perc, geo, touched, [deliveries[k] for k in got])
-    sp = perc.splats.select(idx)
     if config.comm.fusion == "max":
         n_c = len(geo.slots[0]) + 1  # contributors per receiver: itself and its peer slots
-        cs = _max_out(cell_sums(sp, rec * n_c + who, [g for g in grids for _ in range(n_c)]), n_c)
+        cs = _max_out(cell_sums(perc.splats, rec * n_c + who, [g for g in grids for _ in range(n_c)], entries=idx), n_c)
     else:
-        cs = cell_sums(sp, rec, grids)
+        cs = cell_sums(perc.splats, rec, grids, entries=idx)
     for k, boxes in zip(got, decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
         out[k] = boxes
     return out

@@ -39,22 +39,36 @@ def gaussian_smooth(maps: np.ndarray, size: int = 5, sigma: float = 1.0) -> np.n
 
 @numba.njit(cache=True)
 def _smooth_kernel(a: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """(N, H, W) float64 -> (N, H, W): rows then columns, zero padding, taps summed first to last."""
+    """(N, H, W) float64 -> (N, H, W): rows then columns, zero padding, taps summed first to last.
+    A row whose inputs are all zero is zero without its sums (the masks are mostly empty)."""
     n, h, w = a.shape
     size = k.shape[0]
     r = size // 2
     line = np.zeros(w + 2 * r)  # one zero-padded row
     rows = np.zeros((h + 2 * r, w))  # the row pass, zero-padded above and below
+    busy = np.zeros(h + 2 * r, dtype=np.bool_)  # rows of the row pass holding a nonzero input
     out = np.empty((n, h, w))
     for m in range(n):  # per cell the taps add first to last; the inner loops run along x (vectorised)
         for y in range(h):
-            line[r : r + w] = a[m, y]
             rows[r + y] = 0.0
+            busy[r + y] = False
+            for x in range(w):
+                if a[m, y, x] != 0.0:
+                    busy[r + y] = True
+                    break
+            if not busy[r + y]:
+                continue
+            line[r : r + w] = a[m, y]
             for t in range(size):
                 for x in range(w):
                     rows[r + y, x] += k[t] * line[x + t]
         for y in range(h):
             out[m, y] = 0.0
+            near = False
+            for t in range(size):
+                near = near or busy[y + t]
+            if not near:
+                continue
             for t in range(size):
                 for x in range(w):
                     out[m, y, x] += k[t] * rows[y + t, x]
@@ -161,10 +175,16 @@ def adaptive_regions(obs: dict, request: np.ndarray, threshold: float, smooth: b
     request = np.asarray(request, dtype=bool)
     own_av = available_types(obs)[0]  # (..., T)
     asked = peer_mask(obs) & request.any(axis=-1)  # (..., P)
-    peer = np.where(request[..., None, None], peers, -np.inf).max(axis=-3)  # (..., P, H, W)
     mine = request & own_av[..., None, :]  # (..., P, T): requested types the ego has
-    ego_same = np.where(mine[..., None, None], own[..., None, :, :, :], -np.inf).max(axis=-3)
-    ego = np.where(mine.any(axis=-1)[..., None, None], ego_same, own.max(axis=-3)[..., None, :, :])
+    best_own = own.max(axis=-3)[..., None, :, :]  # (..., 1, H, W)
+    if (request.sum(axis=-1) <= 1).all():  # one type a slot (a gate's options): its maps, no max over T
+        t = request.argmax(axis=-1)[..., None, None, None]  # (..., P, 1, 1, 1); a slot asking nothing: NOTHING
+        peer = np.take_along_axis(peers, t, axis=-3)[..., 0, :, :]
+        ego_same = np.take_along_axis(np.broadcast_to(own[..., None, :, :, :], peers.shape), t, axis=-3)[..., 0, :, :]
+    else:
+        peer = np.where(request[..., None, None], peers, -np.inf).max(axis=-3)  # (..., P, H, W)
+        ego_same = np.where(mine[..., None, None], own[..., None, :, :, :], -np.inf).max(axis=-3)
+    ego = np.where(mine.any(axis=-1)[..., None, None], ego_same, best_own)
     inter, late = adaptive_masks(ego, peer, threshold, smooth)
     regions = regions_from_masks(inter, late)
     regions[~asked] = NOTHING

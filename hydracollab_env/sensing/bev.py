@@ -176,13 +176,19 @@ class CellSums:
     width: int
 
 
-def cell_sums(sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANNELS) -> CellSums:
-    """Sparse form of :func:`accumulate`: per occupied (map, cell), the sum of its entries."""
+def cell_sums(
+    sp: Splats, slot: np.ndarray, grids: list, channels: int = N_CHANNELS, entries: np.ndarray | None = None
+) -> CellSums:
+    """Sparse form of :func:`accumulate`: per occupied (map, cell), the sum of its entries. With
+    `entries` (M,) indices into `sp`, the entries are ``sp.select(entries)`` (`slot` (M,) theirs),
+    read in place (a fusion's entries are many: their channel values are never copied)."""
     h, w = grids[0].height, grids[0].width
     iy0 = np.array([g.iy0 for g in grids], dtype=np.int64)
     ix0 = np.array([g.ix0 for g in grids], dtype=np.int64)
-    composite = np.sort(_cell_keys(sp.row, sp.col, np.asarray(slot, dtype=np.int64), iy0, ix0, h, w))
-    u_slot, u_row, u_col, sums = _sum_sorted(composite, len(sp.row), sp.values, channels, h, w)
+    entries = np.arange(len(sp.row)) if entries is None else np.asarray(entries, dtype=np.int64)
+    row, col = sp.row[entries], sp.col[entries]
+    composite = np.sort(_cell_keys(row, col, np.asarray(slot, dtype=np.int64), iy0, ix0, h, w))
+    u_slot, u_row, u_col, sums = _sum_sorted(composite, len(row), sp.values, entries, channels, h, w)
     return CellSums(u_slot, u_row, u_col, sums, len(grids), h, w)
 
 
@@ -202,10 +208,10 @@ def _cell_keys(row, col, slot, iy0, ix0, h, w):
 
 
 @numba.njit(cache=True)
-def _sum_sorted(composite, n, values, channels, h, w):
-    """Per distinct cell of the sorted composite keys (see :func:`_cell_keys`): its slot,
-    row, col (U,) and the sum of its entries' first `channels` values (U, channels),
-    added in entry order."""
+def _sum_sorted(composite, n, values, entries, channels, h, w):
+    """Per distinct cell of the sorted composite keys (see :func:`_cell_keys`; entry m is row
+    ``entries[m]`` of `values`): its slot, row, col (U,) and the sum of its entries' first
+    `channels` values (U, channels), added in entry order."""
     n_u, prev = 0, -1
     for k in range(composite.shape[0]):
         if composite[k] // n != prev:
@@ -223,7 +229,7 @@ def _sum_sorted(composite, n, values, channels, h, w):
             u_slot[u], u_row[u], u_col[u] = key // (h * w), (key // w) % h, key % w
             prev = key
         for ch in range(channels):
-            sums[u, ch] += values[m, ch]
+            sums[u, ch] += values[entries[m], ch]
     return u_slot, u_row, u_col, sums
 
 

@@ -105,7 +105,10 @@ def _greedy_suppress(boxes: np.ndarray, group: np.ndarray, iou_threshold: float)
 
 def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float) -> list:
     """Sparse feature maps -> per map boxes (K, 6): confidence peaks >= threshold
-    (a cell at least as confident as its 8 neighbours), then rotated NMS per map."""
+    (a cell at least as confident as its 8 neighbours), then rotated NMS per map. The occupied
+    cells come map by map (``cs.slot`` ascending, as :func:`bev.cell_sums` gives them)."""
+    if len(cs.slot) > 1 and (np.diff(cs.slot) < 0).any():
+        raise ValueError("decode: the cell sums must come map by map (slot ascending)")
     ix0 = np.array([gr.ix0 for gr in grids], dtype=np.int64)
     iy0 = np.array([gr.iy0 for gr in grids], dtype=np.int64)
     boxes, a = _peak_boxes(
@@ -113,7 +116,6 @@ def decode(cs: CellSums, grids: list, threshold: float, nms_iou: float) -> list:
         cs.row,
         cs.col,
         np.ascontiguousarray(cs.values),
-        cs.n_slots,
         cs.height,
         cs.width,
         ix0,
@@ -136,35 +138,44 @@ def nms_by_group(boxes: np.ndarray, group: np.ndarray, n_groups: int, iou_thresh
 
 
 @numba.njit(cache=True)
-def _peak_boxes(slot, row, col, values, n_slots, height, width, ix0, iy0, cell, threshold):
+def _peak_boxes(slot, row, col, values, height, width, ix0, iy0, cell, threshold):
     """Kernel of :func:`decode` before NMS: boxes (K, 6) world frame and their map (K,) of the
-    occupied cells (U,) whose confidence reaches `threshold`, with geometry weight, and at
-    least the evidence of each of their 8 neighbours (map k's grid origin: ix0[k], iy0[k])."""
-    pad = np.zeros((n_slots, height + 2, width + 2))
-    for u in range(slot.shape[0]):
-        pad[slot[u], row[u] + 1, col[u] + 1] = values[u, E]
+    occupied cells (U,), map by map, whose confidence reaches `threshold`, with geometry weight,
+    and at least the evidence of each of their 8 neighbours (map k's grid origin: ix0[k], iy0[k]).
+    One padded evidence map serves every map in turn: filled with a map's cells, then cleared."""
+    pad = np.zeros((height + 2, width + 2))
     boxes = np.empty((slot.shape[0], 6))
     owner = np.empty(slot.shape[0], dtype=np.int64)
     n = 0
-    for u in range(slot.shape[0]):
-        ev, g = values[u, E], values[u, G]
-        c = confidence(ev)
-        if (
-            c < threshold
-            or g <= 0
-            or values[u, GZ] <= 0
-            or ev < pad[slot[u], row[u] : row[u] + 3, col[u] : col[u] + 3].max()
-        ):
-            continue
-        f = values[u]
-        boxes[n, 0] = (ix0[slot[u]] + col[u] + 0.5) * cell + f[GX] / g
-        boxes[n, 1] = (iy0[slot[u]] + row[u] + 0.5) * cell + f[GY] / g
-        boxes[n, 2] = f[GL] / f[GZ]
-        boxes[n, 3] = f[GW] / f[GZ]
-        boxes[n, 4] = 0.5 * np.arctan2(f[GS], f[GC])
-        boxes[n, 5] = c
-        owner[n] = slot[u]
-        n += 1
+    start = 0
+    while start < slot.shape[0]:
+        end = start
+        while end < slot.shape[0] and slot[end] == slot[start]:
+            end += 1
+        for u in range(start, end):
+            pad[row[u] + 1, col[u] + 1] = values[u, E]
+        for u in range(start, end):
+            ev, g = values[u, E], values[u, G]
+            c = confidence(ev)
+            if (
+                c < threshold
+                or g <= 0
+                or values[u, GZ] <= 0
+                or ev < pad[row[u] : row[u] + 3, col[u] : col[u] + 3].max()
+            ):
+                continue
+            f = values[u]
+            boxes[n, 0] = (ix0[slot[u]] + col[u] + 0.5) * cell + f[GX] / g
+            boxes[n, 1] = (iy0[slot[u]] + row[u] + 0.5) * cell + f[GY] / g
+            boxes[n, 2] = f[GL] / f[GZ]
+            boxes[n, 3] = f[GW] / f[GZ]
+            boxes[n, 4] = 0.5 * np.arctan2(f[GS], f[GC])
+            boxes[n, 5] = c
+            owner[n] = slot[u]
+            n += 1
+        for u in range(start, end):
+            pad[row[u] + 1, col[u] + 1] = 0.0
+        start = end
     return boxes[:n], owner[:n]
 
 
@@ -256,12 +267,7 @@ def perception_of(
     if confidence_maps is None:
         # evidence of each available (agent, type): the entries of the type's sensors, summed per cell
         e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
-        cs = cell_sums(
-            sp.select(e_idx, channels=1),
-            e_agent[e_idx] * n_t + t_idx,
-            [g for g in grids for _ in range(n_t)],
-            channels=1,
-        )
+        cs = cell_sums(sp, e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], 1, e_idx)
         conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
         conf[cs.slot, cs.row, cs.col] = confidence(cs.values[:, 0])
         confidence_maps = conf.reshape(n_a, n_t, bev.height, bev.width)

@@ -216,7 +216,9 @@ class PerceptionStore:
             raise PerceptionStoreError(f"perception store {path}: det_agent outside 0..{n_a - 1}")
         n_cells = n_a * n_t * config.bev.height * config.bev.width
         if ((self.conf_index < 0) | (self.conf_index >= n_cells)).any() or len(self.conf_value) != len(self.conf_index):
-            raise PerceptionStoreError(f"perception store {path}: conf_index / conf_value: cells outside 0..{n_cells - 1}")
+            raise PerceptionStoreError(
+                f"perception store {path}: conf_index / conf_value: cells outside 0..{n_cells - 1}"
+            )
         if not ((self.conf_value > 0) & (self.conf_value <= 1)).all():
             raise PerceptionStoreError(f"perception store {path}: conf_value outside (0, 1]")
 

@@ -24,6 +24,24 @@ def test_batched_adaptive_regions_equal_the_plain_loop_for_every_agent(small_ove
         assert (batch == 2).any() and (batch == 1).any()  # both codes occur: the comparison is not vacuous
 
 
+def test_one_type_a_slot_takes_the_fast_path_and_equals_the_plain_loop(small_overrides):
+    """A gate's options ask at most one type a slot: adaptive_regions then reads that type's maps
+    directly (no max over types), and still equals the loop, for types the ego lacks too."""
+    over = {**small_overrides, "agents": {"per_agent_suites": {"cav_1": ["lidar"], "rsu_0": ["radar"]}}}
+    venv = hc.vector_env("v2xr", num_envs=2, **over)
+    obs, _ = venv.reset(seed=0, options={"episode": [1, 2]})
+    rng = np.random.default_rng(2)
+    choice = rng.integers(0, venv.n_types + 1, obs["peer_mask"].shape)  # T: nothing
+    request = choice[..., None] == np.arange(venv.n_types)  # (B, A, P, T) one-hot or empty
+    assert (request.sum(-1) <= 1).all() and (request.sum(-1) == 0).any()
+    batch = adaptive_regions(obs, request, 0.3)
+    for b in range(2):
+        for a in range(venv.n_agents):
+            one = {k: v[b, a] for k, v in obs.items()}
+            assert np.array_equal(batch[b, a], adaptive_regions_reference(one, request[b, a], 0.3))
+    assert (batch == 2).any() and (batch == 1).any()
+
+
 def test_compiled_gaussian_smoothing_equals_its_numpy_twin_bit_for_bit():
     from hydracollab_env.decision.masks import gaussian_smooth, gaussian_smooth_reference
 
@@ -33,6 +51,24 @@ def test_compiled_gaussian_smoothing_equals_its_numpy_twin_bit_for_bit():
         for a in (x, x > 0.5):
             got = gaussian_smooth(a)
             assert got.dtype == np.float64 and np.array_equal(got, gaussian_smooth_reference(a)), shape
+
+
+def test_compiled_smoothing_of_mostly_empty_maps_skips_no_nonzero_sum():
+    """The kernel skips the sums of rows whose inputs are zero: single cells, a row at each border,
+    a full row and an empty map all smooth exactly as the numpy twin does."""
+    from hydracollab_env.decision.masks import gaussian_smooth, gaussian_smooth_reference
+
+    maps = np.zeros((6, 12, 10))
+    maps[0, 5, 4] = 1.0  # one confident cell
+    maps[1, 0, :] = 0.7  # the first row
+    maps[2, 11, 9] = 0.3  # the last corner
+    maps[3, 2, 0], maps[3, 9, 9] = 1.0, 0.5  # two far rows
+    maps[4, 6] = np.linspace(0, 1, 10)  # a full row, a zero at its start
+    for m in range(6):
+        got = gaussian_smooth(maps[m])
+        assert np.array_equal(got, gaussian_smooth_reference(maps[m])), m
+    assert (gaussian_smooth(maps[0])[3:8, 2:7] > 0).all() and gaussian_smooth(maps[0])[0].sum() == 0
+    assert not gaussian_smooth(maps[5]).any()
 
 
 # --- what the boundary smoothing keeps (issue 22: a majority vote over the mask deleted small regions)
