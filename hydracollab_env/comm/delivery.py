@@ -73,6 +73,46 @@ class Delivery:
         return self.cells[:, None] & self.types[..., None, None]
 
 
+@dataclass(frozen=True)
+class ItemTable:
+    """N delivered items of one stage, one row each, receiver by receiver: what the channel's
+    scheduler, packet loss and the counterfactual cut read, and :func:`cut_cells` / :func:`cut_boxes`
+    turn back into deliveries. Stage 1: one feature type in one cell; stage 2: one late box."""
+
+    stage: int  # 1 (intermediate features) or 2 (late boxes)
+    k: np.ndarray  # (N,) int receiver position (non-decreasing)
+    slot: np.ndarray  # (N,) int peer slot the item comes from
+    receiver: np.ndarray  # (N,) int receiver agent
+    sender: np.ndarray  # (N,) int sender agent
+    t: np.ndarray  # (N,) int feature type (stage 2: -1, the late stream)
+    r: np.ndarray  # (N,) int cell row in the receiver's grid (stage 2: -1)
+    c: np.ndarray  # (N,) int cell column in the receiver's grid (stage 2: -1)
+    b: np.ndarray  # (N,) int row of the box in ``late[slot]`` (stage 1: -1)
+    wy: np.ndarray  # (N,) int world lattice row of the cell (stage 2: of the box centre)
+    wx: np.ndarray  # (N,) int world lattice column
+    boxes: np.ndarray  # (N, 6) the late boxes, world frame (stage 1: (N, 0))
+    key: np.ndarray  # (N, C) the air item each is: equal rows are one transmission (multicast)
+    cost: np.ndarray  # (N,) float64 bytes
+    conf: np.ndarray | None  # (N,) float64 the sender's confidence (stage 1: its map at the cell, as the
+    #   receiver sees it; None without dense peer maps), stage 2: the box's score
+
+    def __len__(self) -> int:
+        return len(self.k)
+
+    def where(self, mask: np.ndarray) -> "ItemTable":
+        """The items of `mask` (N,) bool or indices, in order."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return ItemTable(**{n: v if n == "stage" or v is None else v[mask] for n, v in fields.items()})
+
+
+def _empty_table(stage: int) -> ItemTable:
+    z = np.zeros(0, dtype=np.int64)
+    key = np.zeros((0, 4), dtype=np.int64) if stage == 1 else np.zeros((0, 7))
+    return ItemTable(
+        stage, z, z, z, z, z, z, z, z, z, z, np.zeros((0, 6 if stage == 2 else 0)), key, np.zeros(0), np.zeros(0)
+    )
+
+
 def deliver_inter(
     perc: FramePerception,
     geo: CommGeometry,
@@ -191,29 +231,30 @@ def keep_late(d: Delivery, late: list, d_b: float, lost: float = 0.0) -> Deliver
     )
 
 
-def cut_cells(deliveries: list, items: dict, drop: np.ndarray, d_l: np.ndarray, lost: np.ndarray | None = None) -> list:
+def cut_cells(
+    deliveries: list, items: ItemTable, drop: np.ndarray, d_l: np.ndarray, lost: np.ndarray | None = None
+) -> list:
     """Stage 1's deliveries without the items `drop` (N,) bool of their item table `items`
     (:func:`delivered_cells`), bytes recounted (d_l (T,) per cell); the items of `lost` (a subset
     of `drop`: sent but lost on the way) count in ``bytes_lost``."""
     out = list(deliveries)
-    k = items["k"]
-    start = np.searchsorted(k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
-    for kk in np.unique(k[drop]):
+    start = np.searchsorted(items.k, np.arange(len(deliveries) + 1))  # items come receiver by receiver
+    for kk in np.unique(items.k[drop]):
         d = deliveries[kk]
         span = slice(start[kk], start[kk + 1])
         rows = np.arange(start[kk], start[kk + 1])[drop[span]]
         mask = d.inter.copy()
-        mask[items["p"][rows], items["t"][rows], items["r"][rows], items["c"][rows]] = False
-        gone = 0.0 if lost is None else float(d_l[items["t"][np.arange(start[kk], start[kk + 1])[lost[span]]]].sum())
+        mask[items.slot[rows], items.t[rows], items.r[rows], items.c[rows]] = False
+        gone = 0.0 if lost is None else float(d_l[items.t[np.arange(start[kk], start[kk + 1])[lost[span]]]].sum())
         out[kk] = keep_cells(d, mask, d_l, lost=gone)
     return out
 
 
-def cut_boxes(deliveries: list, items: dict, drop: np.ndarray, d_b: float, lost: np.ndarray | None = None) -> list:
+def cut_boxes(deliveries: list, items: ItemTable, drop: np.ndarray, d_b: float, lost: np.ndarray | None = None) -> list:
     """Stage 2's deliveries without the late boxes `drop` (N,) bool of their item table `items`
     (:func:`delivered_boxes`), bytes recounted (d_b per box); those of `lost` count in ``bytes_lost``."""
     out = list(deliveries)
-    k, q = items["k"], items["q"]
+    k, q = items.k, items.slot
     for kk in np.unique(k[drop]):
         d = deliveries[kk]
         late = [d.late[qq][~drop[(k == kk) & (q == qq)]] for qq in range(len(d.late))]
@@ -222,14 +263,15 @@ def cut_boxes(deliveries: list, items: dict, drop: np.ndarray, d_b: float, lost:
     return out
 
 
-def delivered_cells(deliveries: list, perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
-    """Every delivered intermediate item (N,) as arrays: ``k`` (receiver position), ``p`` (slot), ``t``
-    (type), ``r``, ``c`` (cell in the receiver's grid), ``receiver``, ``sender`` (agent indices) and
-    ``wy``, ``wx`` (its world lattice cell)."""
+def delivered_cells(
+    deliveries: list, perc: FramePerception, geo: CommGeometry, receivers: list, config: Config
+) -> ItemTable:
+    """Every delivered intermediate item of stage 1's `deliveries` (``deliveries[k]`` of ``receivers[k]``)
+    as an :class:`ItemTable`, each delivery's cells in (slot, type, row, col) order; an item's air key is
+    (sender, type, world cell) and its confidence the sender's map there (with dense peer maps)."""
     got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
     if not got:
-        z = np.zeros(0, dtype=np.int64)
-        return dict(k=z, p=z, t=z, r=z, c=z, receiver=z, sender=z, wy=z, wx=z)
+        return _empty_table(1)
     dense = [k for k in got if deliveries[k].trimmed is not None]
     fact = [k for k in got if deliveries[k].trimmed is None]
     parts = []
@@ -248,21 +290,35 @@ def delivered_cells(deliveries: list, perc: FramePerception, geo: CommGeometry, 
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)  # (R, P)
     iy0 = np.array([g.iy0 for g in perc.grids], dtype=np.int64)[rec]
     ix0 = np.array([g.ix0 for g in perc.grids], dtype=np.int64)[rec]
-    return dict(k=k, p=p, t=t, r=r, c=c, receiver=rec, sender=slots[k, p], wy=iy0 + r, wx=ix0 + c)
+    sender, wy, wx = slots[k, p], iy0 + r, ix0 + c
+    conf = None if geo.peer_conf is None else geo.peer_conf[rec, p, t, r, c].astype(np.float64)
+    none = np.full(len(k), -1, dtype=np.int64)
+    key = np.stack([sender, t, wy, wx], axis=1)
+    cost = feature_bytes(config)[t]
+    return ItemTable(1, k, p, rec, sender, t, r, c, none, wy, wx, np.zeros((len(k), 0)), key, cost, conf)
 
 
-def delivered_boxes(deliveries: list, geo: CommGeometry, receivers: list) -> dict:
-    """Every delivered late box (N,) as arrays: ``k`` (receiver position), ``q`` (slot), ``b`` (row in
-    ``late[q]``), ``receiver``, ``sender`` (agent indices) and ``boxes`` (N, 6), world frame."""
+def delivered_boxes(deliveries: list, geo: CommGeometry, receivers: list, config: Config) -> ItemTable:
+    """Every delivered late box of stage 2's `deliveries` as an :class:`ItemTable`, by receiver, slot and
+    row; an item's air key is (sender, box: one sender's box is the same row of its O_j for every
+    receiver), its confidence the box's score, its lattice cell that of its centre."""
     rows = [(k, q, b) for k, d in enumerate(deliveries) for q, boxes in enumerate(d.late) for b in range(len(boxes))]
     if not rows:
-        z = np.zeros(0, dtype=np.int64)
-        return dict(k=z, q=z, b=z, receiver=z, sender=z, boxes=np.zeros((0, 6)))
+        return _empty_table(2)
     k, q, b = (np.array(x, dtype=np.int64) for x in zip(*rows))
     rec = np.array(receivers, dtype=np.int64)[k]
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)
     boxes = np.stack([deliveries[kk].late[qq][bb] for kk, qq, bb in rows])
-    return dict(k=k, q=q, b=b, receiver=rec, sender=slots[k, q], boxes=boxes)
+    sender = slots[k, q]
+    cell = config.bev.cell_m
+    wy = np.floor(boxes[:, 1] / cell).astype(np.int64)
+    wx = np.floor(boxes[:, 0] / cell).astype(np.int64)
+    none = np.full(len(k), -1, dtype=np.int64)
+    key = np.concatenate([sender[:, None].astype(np.float64), boxes], axis=1)
+    cost = np.full(len(k), box_bytes(config))
+    return ItemTable(
+        2, k, q, rec, sender, none, none, none, b, wy, wx, boxes, key, cost, boxes[:, 5].astype(np.float64)
+    )
 
 
 def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:

@@ -12,9 +12,9 @@ counted once).
   max-out fusion).
 
 Decoding them (peaks + NMS) gives O_i, the receiver's output after its
-intermediate collaboration (:func:`fuse_intermediate`); the late boxes received in
-stage 2 are merged into it with one more rotated NMS (:func:`merge_late`), and
-an agent drops the boxes centred on its own vehicle.
+intermediate collaboration (:func:`fuse_receivers`); the late boxes received in
+stage 2 are merged into it with one more rotated NMS (:func:`merge_receivers`), and
+an agent drops the boxes centred on its own vehicle (:func:`drop_own_vehicles`).
 Everything is batched over receivers and peers.
 """
 
@@ -140,23 +140,6 @@ def _max_out(cs: CellSums, n_contrib: int) -> CellSums:
     return CellSums(recv[o], cs.row[o], cs.col[o], cs.values[o], cs.n_slots // n_contrib, cs.height, cs.width)
 
 
-def fuse_intermediate(
-    perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config, receivers: list | None = None
-) -> list:
-    """O_i of every agent (A x (K_i, 6), world frame, falling score): its output after stage 1.
-
-    ``deliveries[k]`` is what ``receivers[k]`` (default: every agent) got; each receiver that
-    got features decodes its own + received entries (:func:`fuse_receivers`); every other
-    agent keeps its own detections.
-    """
-    n_a = len(perc.grids)
-    receivers = list(range(n_a)) if receivers is None else list(receivers)
-    out = [perc.local_boxes[i] for i in range(n_a)]
-    for i, boxes in zip(receivers, fuse_receivers(perc, geo, deliveries, config, receivers)):
-        out[i] = boxes
-    return out
-
-
 def fuse_receivers(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config, receivers: list) -> list:
     """Per listed receiver (R x (K, 6), world frame, falling score; a receiver may be listed more
     than once, e.g. with counterfactual deliveries): its own + received entries decoded (peaks +
@@ -176,18 +159,6 @@ def fuse_receivers(perc: FramePerception, geo: CommGeometry, deliveries: list, c
     for k, boxes in zip(got, decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
         out[k] = boxes
     return out
-
-
-def merge_late(outputs: list, deliveries: list, frame: Frame, config: Config, receivers: list | None = None) -> list:
-    """Final detections of every agent (A x (K_i, 6), falling score): O_i, plus for each receiver
-    ``receivers[k]`` (default every agent) the late boxes of ``deliveries[k]`` (:func:`merge_receivers`);
-    then each agent drops the boxes centred on its own vehicle (it knows its pose and footprint:
-    peers' views of it are not detections)."""
-    receivers = list(range(len(outputs))) if receivers is None else list(receivers)
-    out = list(outputs)
-    for i, boxes in zip(receivers, merge_receivers([outputs[i] for i in receivers], deliveries, config)):
-        out[i] = boxes
-    return drop_own_vehicles(out, frame, range(len(out)))
 
 
 def drop_own_vehicles(boxes: list, frame: Frame, agents) -> list:

@@ -45,6 +45,7 @@ from ..sensing.bev import Splats, splat
 from ..sensing.perception import FramePerception, geometry_weights, mount_heights
 from ..sensing.sensors import Detections
 from ..world.scene import Frame
+from .delivery import ItemTable
 
 POSE_SEED_TAG = 0x905E  # seeds each frame's pose errors with (episode seed, frame)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -397,24 +398,14 @@ def _lost(link: Link, perc: FramePerception, config: Config, stage: int, rec, se
     return u < packet_loss(d, config)
 
 
-def lost_features(items: dict, perc: FramePerception, config: Config, link: Link, n_scene: int) -> np.ndarray:
-    """(N,) bool: stage 1's items (:func:`delivery.delivered_cells`) lost on the way; `n_scene` agents a scene."""
-    if not len(items["k"]):
+def lost_items(items: ItemTable, perc: FramePerception, config: Config, link: Link, n_scene: int) -> np.ndarray:
+    """(N,) bool: a stage's delivered items (:func:`delivery.delivered_cells` / ``delivered_boxes``) lost
+    on the way; `n_scene` agents a scene. A packet is a run of ``cells_per_packet`` world cells of one
+    type along a lattice row; a late box travels in the packet of its centre's cell (type -1: the late stream)."""
+    if not len(items):
         return np.zeros(0, dtype=bool)
-    packet = (items["t"], items["wy"], items["wx"] // config.channel.cells_per_packet)
-    return _lost(link, perc, config, 1, items["receiver"], items["sender"], packet, n_scene)
-
-
-def lost_late(items: dict, perc: FramePerception, config: Config, link: Link, n_scene: int) -> np.ndarray:
-    """(N,) bool: stage 2's late boxes (:func:`delivery.delivered_boxes`) lost on the way (a box
-    travels in the packet of its centre's cell)."""
-    if not len(items["k"]):
-        return np.zeros(0, dtype=bool)
-    cell, n = config.bev.cell_m, config.channel.cells_per_packet
-    wy = np.floor(items["boxes"][:, 1] / cell).astype(np.int64)
-    wx = np.floor(items["boxes"][:, 0] / cell).astype(np.int64)
-    packet = (np.full(len(wy), -1), wy, wx // n)  # type -1: the late stream
-    return _lost(link, perc, config, 2, items["receiver"], items["sender"], packet, n_scene)
+    packet = (items.t, items.wy, items.wx // config.channel.cells_per_packet)
+    return _lost(link, perc, config, items.stage, items.receiver, items.sender, packet, n_scene)
 
 
 def in_flight(config: Config) -> deque:

@@ -7,8 +7,8 @@ source and generator, steps, previous channel load, messages in flight), reset a
 and the one step order (:meth:`VectorEnv.step_parsed`):
 
 validate (:mod:`~hydracollab_env.decision.actions`) -> the two-stage exchange of all B x A
-agents in one pass (:mod:`~hydracollab_env.comm.exchange`) -> reward credit
-(:mod:`~hydracollab_env.reward.credit`) -> score, one AP pass (:mod:`~hydracollab_env.reward.scoring`)
+agents in one pass, with the reward credit's counterfactual rows (:mod:`~hydracollab_env.comm.exchange`,
+:mod:`~hydracollab_env.reward.credit`) -> score, one AP pass (:mod:`~hydracollab_env.reward.scoring`)
 -> advance every scene (:mod:`frames`: replay or live, one scene bank and one memo) -> observe
 (:mod:`~hydracollab_env.decision.layout`).
 
@@ -39,7 +39,7 @@ from ..comm.link import SenderMemory, completed, frame_link, in_flight, merge_li
 from ..config import Config, checked_config, make_config
 from ..decision import layout
 from ..decision.actions import ActionParser
-from ..reward.credit import credit
+from ..reward.credit import credit, credit_rows
 from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
 from ..sensing.bev import Splats
@@ -205,8 +205,9 @@ class VectorEnv:
         regions = regions.reshape((-1,) + regions.shape[2:])
         links = [frame_link(s.perception, cfg, q, m) for s, q, m in zip(self.states, self.inflight, self.memory)]
         rnd = make_round(perc, geo, cfg, scene_size=n_a, link=merge_links([lk for lk, _ in links], n_a))
-        x = exchange(rnd, request, regions)
-        without, options = credit(rnd, request, regions, x)
+        plan = credit_rows(rnd, request, regions)  # the reward credit's counterfactual rows
+        x = exchange(rnd, request, regions, plan.rows)
+        without, options = credit(rnd, plan, x)
         if cfg.channel.latency_frames:
             for b, (_, made) in enumerate(links):
                 outputs = x.outputs[b * n_a : (b + 1) * n_a]

@@ -191,7 +191,7 @@ def test_row_ids_number_rows_as_numpys_row_unique_does():
 
 
 def test_marginal_air_counts_what_no_other_receiver_gets_from_that_sender(states):
-    from hydracollab_env.comm.channel import marginal_air
+    from hydracollab_env.comm.channel_beside import marginal_air
 
     cfg = make_config("v2xr", channel={"mode": "shared", "rate_mbps": 27.0})
     state = states["v2xr"]
@@ -200,7 +200,12 @@ def test_marginal_air_counts_what_no_other_receiver_gets_from_that_sender(states
     x = exchange(make_round(perc, geo, cfg), req, reg)
     n_a = len(perc.grids)
     rows = [(i, p, x.deliveries[i]) for i in range(n_a) for p in range(len(geo.slots[i]))]
-    got = marginal_air(rows, x.deliveries, perc, geo, cfg, list(range(n_a)))
+
+    def air(rows, x, config):
+        rec, slot, ds = (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), [r[2] for r in rows])
+        return marginal_air(rec, slot, ds, x.deliveries, perc, geo, config, list(range(n_a)))
+
+    got = air(rows, x, cfg)
     d_l = feature_bytes(cfg)
 
     def items(i, p):  # (type, world cell) features and late boxes receiver i gets from slot p
@@ -224,4 +229,4 @@ def test_marginal_air_counts_what_no_other_receiver_gets_from_that_sender(states
     xu = exchange(make_round(perc, geo, unicast), req, reg)
     rows_u = [(i, p, xu.deliveries[i]) for i in range(n_a) for p in range(len(geo.slots[i]))]
     each = np.array([xu.deliveries[i].peer_bytes[p] for i, p, _ in rows_u])
-    assert np.allclose(marginal_air(rows_u, xu.deliveries, perc, geo, unicast, list(range(n_a))), each)
+    assert np.allclose(air(rows_u, xu, unicast), each)

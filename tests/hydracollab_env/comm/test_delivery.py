@@ -151,10 +151,10 @@ def test_a_stage_cut_keeps_what_it_does_not_drop_and_counts_the_lost_bytes(scene
     x = exchange(make_round(perc, geo, cfg), req, reg)
     d_l, d_b = feature_bytes(cfg), box_bytes(cfg)
     for items, cut, width in (
-        (delivered_cells(x.deliveries, perc, geo, list(range(n_a))), cut_cells, None),
-        (delivered_boxes(x.deliveries, geo, list(range(n_a))), cut_boxes, d_b),
+        (delivered_cells(x.deliveries, perc, geo, list(range(n_a)), cfg), cut_cells, None),
+        (delivered_boxes(x.deliveries, geo, list(range(n_a)), cfg), cut_boxes, d_b),
     ):
-        n = len(items["k"])
+        n = len(items)
         assert n > 0
         same = cut(x.deliveries, items, np.zeros(n, dtype=bool), d_l if width is None else width)
         assert all(a is b for a, b in zip(same, x.deliveries))  # nothing dropped: untouched
@@ -162,9 +162,10 @@ def test_a_stage_cut_keeps_what_it_does_not_drop_and_counts_the_lost_bytes(scene
         drop = rng.random(n) < 0.5
         lost = drop & (rng.random(n) < 0.5)
         got = cut(x.deliveries, items, drop, d_l if width is None else width, lost)
-        cost = d_l[items["t"]] if width is None else np.full(n, width)
+        cost = d_l[items.t] if width is None else np.full(n, width)
+        assert np.array_equal(items.cost, cost)
         for k, (before, after) in enumerate(zip(x.deliveries, got)):
-            mine = items["k"] == k
+            mine = items.k == k
             stage = (lambda d: d.bytes_inter) if width is None else (lambda d: d.bytes_late)
             assert stage(after) == pytest.approx(stage(before) - cost[mine & drop].sum())
             assert after.bytes_lost == pytest.approx(before.bytes_lost + cost[mine & lost].sum())

@@ -5,8 +5,13 @@ import pytest
 from conftest import SMALL
 
 import hydracollab_env as hc
-from hydracollab_env.comm.exchange import exchange, make_round
-from hydracollab_env.reward.credit import counterfactual
+from hydracollab_env.comm.exchange import Rows, exchange, make_round
+
+
+def counterfactual(rnd, req, reg, rows_req, rows_reg, rec, beside=True):
+    """The rows' (final detections, deliveries) through the frame's exchange under (req, reg)."""
+    out = exchange(rnd, req, reg, Rows(np.asarray(rec, dtype=np.int64), rows_req, rows_reg, beside)).rows
+    return out.fused, out.deliveries
 
 
 def frame_round(rate_mbps: float, seed: int = 0):
@@ -43,8 +48,8 @@ def test_an_options_stage_one_is_cut_exactly_as_a_full_exchange_with_that_reques
         r2, g2 = random_action(rnd, rng)
         rows_req.append(r2[i]), rows_reg.append(g2[i]), rec.append(i)
     rows_req, rows_reg = np.stack(rows_req), np.stack(rows_reg)
-    _, cut = counterfactual(rnd, rows_req, rows_reg, x.late_sent, rec, x)
-    _, uncut = counterfactual(rnd, rows_req, rows_reg, x.late_sent, rec)
+    _, cut = counterfactual(rnd, req, reg, rows_req, rows_reg, rec)
+    _, uncut = counterfactual(rnd, req, reg, rows_req, rows_reg, rec, beside=False)
     optimistic = 0
     for n, i in enumerate(rec):
         r_full, g_full = req.copy(), reg.copy()
@@ -61,17 +66,27 @@ def test_where_the_channel_does_not_bind_the_cut_changes_no_option():
     rnd, _ = frame_round(1000.0)
     rng = np.random.default_rng(5)
     req, reg = random_action(rnd, rng)
-    x = exchange(rnd, req, reg)
     r2, g2 = random_action(rnd, rng)
     rec = list(range(len(rnd.perc.grids)))
-    fused_cut, cut = counterfactual(rnd, r2, g2, x.late_sent, rec, x)
-    fused, uncut = counterfactual(rnd, r2, g2, x.late_sent, rec)
+    fused_cut, cut = counterfactual(rnd, req, reg, r2, g2, rec)
+    fused, uncut = counterfactual(rnd, req, reg, r2, g2, rec, beside=False)
     for a, b, fa, fb in zip(cut, uncut, fused_cut, fused):
         assert np.array_equal(a.inter, b.inter) and a.bytes == b.bytes and np.array_equal(fa, fb)
 
 
+def table(k, key, sender, receiver, conf, cost):
+    """A hand-made stage-1 item table of the fields the channel's cut reads."""
+    from hydracollab_env.comm.delivery import ItemTable
+
+    n, none = len(key), np.full(len(key), -1, dtype=np.int64)
+    k = np.zeros(n, dtype=np.int64) if k is None else np.asarray(k)
+    receiver = none if receiver is None else np.asarray(receiver)
+    return ItemTable(1, k, none, receiver, np.asarray(sender), none, none, none, none, none, none,
+                     np.zeros((n, 0)), np.asarray(key), np.asarray(cost, dtype=float), np.asarray(conf))  # fmt: skip
+
+
 def test_the_ranked_cut_equals_one_scheduling_pass_over_copies_of_the_others_requests():
-    from hydracollab_env.comm.channel import _beside_copied, _beside_ranked, _cell_table
+    from hydracollab_env.comm.channel_beside import _beside_copied, _beside_ranked
     from hydracollab_env.comm.delivery import deliver_inter, delivered_cells
 
     rnd, _ = frame_round(0.5)
@@ -82,8 +97,7 @@ def test_the_ranked_cut_equals_one_scheduling_pass_over_copies_of_the_others_req
     r2 = np.stack([random_action(rnd, rng)[0][i] for i in rec])
     g2 = np.stack([random_action(rnd, rng)[1][i] for i in rec])
     stage1 = deliver_inter(rnd.sent, rnd.geo, r2, g2, rnd.config, list(rec))
-    items = delivered_cells(stage1, rnd.sent, rnd.geo, list(rec))
-    opt, base = _cell_table(items, rnd.geo, rnd.config), _cell_table(x.requested[0], rnd.geo, rnd.config)
+    opt, base = delivered_cells(stage1, rnd.sent, rnd.geo, list(rec), rnd.config), x.requested[0]
     left = np.full(len(rec), rnd.config.channel.capacity_bytes)
     a = _beside_ranked(opt, base, rec, rnd.scene_size, left)
     b = _beside_copied(opt, base, rec, rnd.scene_size, left, rnd.config)
@@ -91,10 +105,8 @@ def test_the_ranked_cut_equals_one_scheduling_pass_over_copies_of_the_others_req
     # hand-made, one scene of capacity 3 items: receiver 1 asked items 0 and 1; the counterfactual
     # receiver 0 asks 1, 2, 3 (item 1 shared: on the air once), so 0, 1, 2 fit and 3 does not
     key = np.array([[0, 0], [0, 1], [0, 2], [0, 3]])
-    base = {"key": key[:2], "sender": np.zeros(2, dtype=np.int64), "receiver": np.array([1, 1])}
-    base.update(conf=np.array([0.9, 0.8]), cost=np.ones(2))
-    opt = {"k": np.zeros(3, dtype=np.int64), "key": key[1:], "sender": np.zeros(3, dtype=np.int64)}
-    opt.update(conf=np.array([0.8, 0.7, 0.6]), cost=np.ones(3))
+    base = table(None, key[:2], np.zeros(2, dtype=np.int64), [1, 1], [0.9, 0.8], np.ones(2))
+    opt = table(None, key[1:], np.zeros(3, dtype=np.int64), None, [0.8, 0.7, 0.6], np.ones(3))
     kept, left = _beside_ranked(opt, base, np.array([0]), 2, np.array([3.0]))
     assert kept.tolist() == [True, True, False] and left.tolist() == [0.0]
 
@@ -105,7 +117,7 @@ def test_modes_option_gains_equal_one_full_exchange_per_option():
     (a shared channel's stage 1 is held exact above)."""
     from hydracollab_env.decision.layout import receiver_view
     from hydracollab_env.decision.options import n_options, slot_actions
-    from hydracollab_env.reward.credit import option_outcomes
+    from hydracollab_env.reward.credit import credit_rows, option_outcomes
     from hydracollab_env.reward.scoring import frame_aps, in_rois
 
     over = {**SMALL, "reward": {"option_credit": True, "option_set": "modes"}}
@@ -115,8 +127,8 @@ def test_modes_option_gains_equal_one_full_exchange_per_option():
     rnd = make_round(state.perception, state.geometry, cfg, scene_size=len(state.perception.grids))
     rng = np.random.default_rng(4)
     req, reg = random_action(rnd, rng)
-    x = exchange(rnd, req, reg)
-    out = option_outcomes(rnd, req, reg, x)
+    plan = credit_rows(rnd, req, reg)
+    out = option_outcomes(rnd, plan, exchange(rnd, req, reg, plan.rows))
     n_o = n_options("modes", len(cfg.feature_types))
     assert set(out.option) == set(range(n_o))
     obs = receiver_view(rnd.sent, rnd.geo, rnd.receivers)
@@ -137,3 +149,35 @@ def test_modes_option_gains_equal_one_full_exchange_per_option():
         assert out.slot_bytes[n] == pytest.approx(full.deliveries[i].peer_bytes[p])
         checked += 1
     assert checked == 12
+
+
+@pytest.mark.parametrize("option_set, budget", [("types", None), ("modes", None), ("types", 30_000)])
+def test_every_option_row_equals_a_full_exchange_with_that_option_bit_for_bit(option_set, budget):
+    """Each option's outcome, a row of the frame's own exchange, is what a whole exchange with receiver
+    i's slot p switched to that option gives: the same final detections (equal arrays) and bytes."""
+    from hydracollab_env.decision.layout import receiver_view
+    from hydracollab_env.decision.options import slot_actions
+    from hydracollab_env.reward.credit import credit_rows, option_outcomes
+
+    over = {**SMALL, "reward": {"option_credit": True, "option_set": option_set}, "comm": {"budget_bytes": budget}}
+    env = hc.parallel_env("v2xr", **over)
+    env.reset(seed=1, options={"episode": 2})
+    state, cfg = env.unwrapped.state, env.unwrapped.config
+    rnd = make_round(state.perception, state.geometry, cfg, scene_size=len(state.perception.grids))
+    req, reg = random_action(rnd, np.random.default_rng(6))
+    plan = credit_rows(rnd, req, reg)
+    out = option_outcomes(rnd, plan, exchange(rnd, req, reg, plan.rows))
+    obs = receiver_view(rnd.sent, rnd.geo, rnd.receivers)
+    assert len(out.receiver) >= 4 * len(rnd.receivers)
+    differ = 0
+    for n in range(len(out.receiver)):
+        i, p, o = out.receiver[n], out.slot[n], out.option[n]
+        one = {k: v[i] for k, v in obs.items()}
+        r_o, g_o = slot_actions(one, np.full(len(reg[i]), o), option_set, cfg.reward.option_threshold)
+        r2, g2 = req.copy(), reg.copy()
+        r2[i, p], g2[i, p] = r_o[p], g_o[p]
+        full = exchange(rnd, r2, g2)
+        assert np.array_equal(out.fused[n], full.fused[i]), (i, p, o)
+        assert out.slot_bytes[n] == full.deliveries[i].peer_bytes[p], (i, p, o)
+        differ += not np.array_equal(out.fused[n], out.fused[n - 1])
+    assert differ > len(out.receiver) // 4  # the options change what the receiver detects

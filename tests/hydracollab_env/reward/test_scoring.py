@@ -9,7 +9,7 @@ from hydracollab_env import make_config
 from hydracollab_env.comm.exchange import exchange, make_round
 from hydracollab_env.comm.geometry import comm_geometry
 from hydracollab_env.decision.actions import random_actions
-from hydracollab_env.reward.credit import credit
+from hydracollab_env.reward.credit import credit, credit_rows
 from hydracollab_env.reward.frame_state import FrameState
 from hydracollab_env.reward.scoring import PEER_KEYS, frame_aps, ground_truths, in_rois, one_info, score_batch
 from hydracollab_env.sensing.perception import perceive
@@ -46,8 +46,9 @@ def _ask_everything(cfg, state):
 
 def _gains(cfg, state, req, reg):
     rnd = make_round(state.perception, state.geometry, cfg)
-    x = exchange(rnd, req, reg)
-    without, _ = credit(rnd, req, reg, x)
+    plan = credit_rows(rnd, req, reg)
+    x = exchange(rnd, req, reg, plan.rows)
+    without, _ = credit(rnd, plan, x)
     batch = score_batch([state], [x.fused], [x.deliveries], cfg, without)
     return {f"a{i}": one_info(batch.infos, (0, i)) for i in range(len(state.perception.grids))}
 
