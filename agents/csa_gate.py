@@ -166,7 +166,7 @@ class CSAGate(nn.Module):
         live = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=own.device), peer_mask.bool()], dim=1)
         ego = self._ego_attention(enc, live).reshape(b, d, hh, ww)
         kernel = upsample_conv_kernel(self.decide_ego.weight)
-        e = F.conv2d(F.pad(ego, (1, 1, 1, 1), mode="replicate"), kernel, self.decide_ego.bias)  # (B, hidden, h', w')
+        e = F.conv2d(replicate_pad1(ego), kernel, self.decide_ego.bias)  # (B, hidden, h', w')
         q = self.decide_peer(peers.float().reshape(b * p, t, h, w))
         first = (q.reshape(b, p, *q.shape[1:]) + e.unsqueeze(1)).reshape(b * p, *q.shape[1:])
         return mask_logits(self._decide(first, b, p, link), peer_mask, available, t, self.cfg.options)
@@ -247,6 +247,14 @@ def link_features(peer_mask, budget=None, channel=None, age=None) -> torch.Tenso
 UPSAMPLE_X4 = torch.tensor(
     [[0.375, 0.625, 0.0], [0.125, 0.875, 0.0], [0.0, 0.875, 0.125], [0.0, 0.625, 0.375]], dtype=torch.float32
 )
+
+
+def replicate_pad1(x: torch.Tensor) -> torch.Tensor:
+    """(N, C, h, w) -> (N, C, h + 2, w + 2): one border cell copied from the edge on each side, as
+    ``F.pad(x, (1, 1, 1, 1), mode="replicate")`` (the same values) by concatenation, which
+    ``torch.compile`` handles (its replication_pad2d_backward does not)."""
+    x = torch.cat([x[..., :1], x, x[..., -1:]], dim=-1)
+    return torch.cat([x[..., :1, :], x, x[..., -1:, :]], dim=-2)
 
 
 def upsample_conv_kernel(weight: torch.Tensor) -> torch.Tensor:

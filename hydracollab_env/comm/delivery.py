@@ -138,6 +138,8 @@ def deliver_inter(
     inter_bytes = peer_inter.sum(axis=1)
     budget = config.comm.budget_bytes
     n_p = len(geo.slots[0])
+    no_late = [np.zeros((0, 6))] * n_p  # no late boxes yet: one empty array serves every slot
+    no_late_bytes = np.zeros((len(receivers), n_p))
     out = []
     for k, i in enumerate(receivers):
         trimmed, bytes_inter, sensors_k, peer_k = None, float(inter_bytes[k]), sensors[k], peer_inter[k]
@@ -153,13 +155,13 @@ def deliver_inter(
                 types=want[k],
                 member=member,
                 sensors=sensors_k,
-                late=[np.zeros((0, 6)) for _ in range(n_p)],
+                late=list(no_late),
                 bytes_inter=bytes_inter,
                 bytes_late=0.0,
                 bytes_requested=float(inter_bytes[k]),
                 bytes_premap=float(geo.premap[i]),
                 peer_bytes_inter=np.asarray(peer_k, dtype=np.float64),
-                peer_bytes_late=np.zeros(n_p),
+                peer_bytes_late=no_late_bytes[k],
                 trimmed=trimmed,
             )
         )
@@ -182,22 +184,32 @@ def deliver_late(
     what is sent, so stage 1's bytes lost on the way (``bytes_lost``) stay spent."""
     receivers = list(range(len(perc.grids))) if receivers is None else list(receivers)
     d_b = box_bytes(config)
-    late = _late_boxes(outputs, perc.grids, geo, receivers, regions)
+    late, counts = _late_boxes(outputs, perc.grids, geo, receivers, regions)
+    n_late = counts.sum(axis=1)  # (R,)
     budget = config.comm.budget_bytes
     out = []
     for k, d in enumerate(deliveries):
-        late_k = late[k]
-        n_late = sum(len(b) for b in late_k)
+        late_k, n_kept, peer_late = late[k], n_late[k], counts[k] * d_b
         spent = d.bytes_inter + d.bytes_lost
-        if budget is not None and spent + n_late * d_b > budget:
+        if budget is not None and spent + n_late[k] * d_b > budget:
             late_k = _trim_boxes(late_k, d_b, max(budget - spent, 0.0))
+            n_kept = sum(len(b) for b in late_k)
+            peer_late = np.array([len(b) * d_b for b in late_k], dtype=np.float64)
         out.append(
-            dataclasses.replace(
-                d,
+            Delivery(
+                cells=d.cells,
+                types=d.types,
+                member=d.member,
+                sensors=d.sensors,
                 late=late_k,
-                bytes_late=float(sum(len(b) for b in late_k) * d_b),
-                peer_bytes_late=np.array([len(b) * d_b for b in late_k], dtype=np.float64),
-                bytes_requested=d.bytes_requested + n_late * d_b,
+                bytes_inter=d.bytes_inter,
+                bytes_late=float(n_kept * d_b),
+                bytes_requested=d.bytes_requested + n_late[k] * d_b,
+                bytes_premap=d.bytes_premap,
+                peer_bytes_inter=d.peer_bytes_inter,
+                peer_bytes_late=peer_late,
+                trimmed=d.trimmed,
+                bytes_lost=d.bytes_lost,
             )
         )
     return out
@@ -321,8 +333,9 @@ def delivered_boxes(deliveries: list, geo: CommGeometry, receivers: list, config
     )
 
 
-def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, regions: np.ndarray) -> list:
-    """Per receiver, per slot: the slot agent's boxes of `outputs` centred in cells of the receiver's grid marked 1."""
+def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, regions: np.ndarray) -> tuple:
+    """Per receiver, per slot: the slot agent's boxes of `outputs` centred in cells of the receiver's grid
+    marked 1 (R x P x (K, 6)), and how many (R, P)."""
     n_p = len(geo.slots[0])
     boxes = np.concatenate(outputs)
     bounds = np.cumsum([0] + [len(b) for b in outputs]).astype(np.int64)
@@ -337,7 +350,9 @@ def _late_boxes(outputs: list, grids: list, geo: CommGeometry, receivers: list, 
         geo.live[receivers],
         np.ascontiguousarray(regions),
     )
-    return [[boxes[idx[cuts[k, q] : cuts[k, q + 1]]] for q in range(n_p)] for k in range(len(receivers))]
+    chosen = boxes[idx]
+    lists = [[chosen[cuts[k, q] : cuts[k, q + 1]] for q in range(n_p)] for k in range(len(receivers))]
+    return lists, np.diff(cuts, axis=1)
 
 
 @numba.njit(cache=True)

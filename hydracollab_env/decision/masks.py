@@ -32,14 +32,14 @@ def gaussian_kernel(size: int = 5, sigma: float = 1.0) -> np.ndarray:
 def gaussian_smooth(maps: np.ndarray, size: int = 5, sigma: float = 1.0) -> np.ndarray:
     """Separable Gaussian filter over the last two axes, zero padding; same shape, float64.
     Compiled; :func:`gaussian_smooth_reference` is its numpy twin (the same sums in the same order)."""
-    a = np.ascontiguousarray(maps, dtype=np.float64)
+    a = np.ascontiguousarray(maps, dtype=bool if maps.dtype == bool else np.float64)  # a mask is read as 0 / 1
     h, w = a.shape[-2:]
     return _smooth_kernel(a.reshape(-1, h, w), gaussian_kernel(size, sigma)).reshape(a.shape)
 
 
 @numba.njit(cache=True)
 def _smooth_kernel(a: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """(N, H, W) float64 -> (N, H, W): rows then columns, zero padding, taps summed first to last.
+    """(N, H, W) float64 or bool -> (N, H, W) float64: rows then columns, zero padding, taps summed first to last.
     A row whose inputs are all zero is zero without its sums (the masks are mostly empty)."""
     n, h, w = a.shape
     size = k.shape[0]
@@ -109,10 +109,83 @@ def smooth_regions(inter: np.ndarray, late: np.ndarray, keep: float = 0.5) -> tu
     (intermediate on a tie). So notches and one-cell gaps between regions fill and the boundary
     rounds, while a 2x2 region, a 1x3 region or a single confident cell stays as marked (a
     majority vote over the mask alone is an erosion: it deletes them).
-    :func:`smooth_regions_reference` is its plain loop."""
+    :func:`smooth_regions_reference` is its plain loop; compiled (:func:`_smooth_regions_kernel`, both
+    masks in one pass, the filter's sums exactly :func:`gaussian_smooth`'s), its numpy twin is
+    :func:`smooth_regions_by_filters`."""
+    inter, late = np.asarray(inter, dtype=bool), np.asarray(late, dtype=bool)
+    h, w = inter.shape[-2:]
+    out_i, out_l = _smooth_regions_kernel(
+        np.ascontiguousarray(inter).reshape(-1, h, w),
+        np.ascontiguousarray(late).reshape(-1, h, w),
+        gaussian_kernel(),
+        keep,
+    )
+    return out_i.reshape(inter.shape), out_l.reshape(inter.shape)
+
+
+def smooth_regions_by_filters(inter: np.ndarray, late: np.ndarray, keep: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Numpy twin of :func:`smooth_regions`: the two masks filtered by :func:`gaussian_smooth`, then the fill."""
     s_inter, s_late = gaussian_smooth(inter), gaussian_smooth(late)
     fill = ~(inter | late) & (s_inter + s_late >= keep)
     return inter | (fill & (s_inter >= s_late)), late | (fill & (s_inter < s_late))
+
+
+@numba.njit(cache=True)
+def _smooth_regions_kernel(inter, late, k, keep):
+    """Kernel of :func:`smooth_regions` on (N, H, W) bool masks: per map, the row pass of both masks
+    (all-zero rows skipped), then per output row the column pass where a marked row is near, and the
+    fill rule; the sums are :func:`_smooth_kernel`'s, in its order."""
+    n, h, w = inter.shape
+    size = k.shape[0]
+    r = size // 2
+    out_i, out_l = inter.copy(), late.copy()
+    rows = np.zeros((2, h + 2 * r, w))  # the row pass of each mask, zero-padded above and below
+    busy = np.zeros((2, h + 2 * r), dtype=np.bool_)
+    line = np.zeros(w + 2 * r)
+    s = np.zeros((2, w))
+    for m in range(n):
+        any_busy = False
+        for y in range(h):
+            for q in range(2):
+                a = inter if q == 0 else late
+                rows[q, r + y] = 0.0
+                busy[q, r + y] = False
+                for x in range(w):
+                    if a[m, y, x]:
+                        busy[q, r + y] = True
+                        break
+                if not busy[q, r + y]:
+                    continue
+                any_busy = True
+                for x in range(w):
+                    line[r + x] = 1.0 if a[m, y, x] else 0.0
+                for t in range(size):
+                    for x in range(w):
+                        rows[q, r + y, x] += k[t] * line[x + t]
+        if not any_busy:
+            continue
+        for y in range(h):
+            near = False
+            for q in range(2):
+                s[q] = 0.0
+                nq = False
+                for t in range(size):
+                    nq = nq or busy[q, y + t]
+                if not nq:
+                    continue
+                near = True
+                for t in range(size):
+                    for x in range(w):
+                        s[q, x] += k[t] * rows[q, y + t, x]
+            if not near:
+                continue
+            for x in range(w):
+                if not (inter[m, y, x] or late[m, y, x]) and s[0, x] + s[1, x] >= keep:
+                    if s[0, x] >= s[1, x]:
+                        out_i[m, y, x] = True
+                    else:
+                        out_l[m, y, x] = True
+    return out_i, out_l
 
 
 def smooth_regions_reference(inter: np.ndarray, late: np.ndarray, keep: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
@@ -178,9 +251,11 @@ def adaptive_regions(obs: dict, request: np.ndarray, threshold: float, smooth: b
     mine = request & own_av[..., None, :]  # (..., P, T): requested types the ego has
     best_own = own.max(axis=-3)[..., None, :, :]  # (..., 1, H, W)
     if (request.sum(axis=-1) <= 1).all():  # one type a slot (a gate's options): its maps, no max over T
-        t = request.argmax(axis=-1)[..., None, None, None]  # (..., P, 1, 1, 1); a slot asking nothing: NOTHING
-        peer = np.take_along_axis(peers, t, axis=-3)[..., 0, :, :]
-        ego_same = np.take_along_axis(np.broadcast_to(own[..., None, :, :, :], peers.shape), t, axis=-3)[..., 0, :, :]
+        n_p, (n_t, h, w) = request.shape[-2], peers.shape[-3:]
+        t = request.argmax(axis=-1).reshape(-1)  # (N,) per (sample, slot); a slot asking nothing: NOTHING
+        n = np.arange(len(t))
+        peer = peers.reshape(-1, n_t, h, w)[n, t].reshape(request.shape[:-1] + (h, w))
+        ego_same = own.reshape(-1, n_t, h, w)[n // n_p, t].reshape(request.shape[:-1] + (h, w))
     else:
         peer = np.where(request[..., None, None], peers, -np.inf).max(axis=-3)  # (..., P, H, W)
         ego_same = np.where(mine[..., None, None], own[..., None, :, :, :], -np.inf).max(axis=-3)

@@ -87,11 +87,13 @@ def credit_rows(rnd: Round, request: np.ndarray, regions: np.ndarray) -> CreditR
         return CreditRows(None)
     parts, plan = [], {}
     if r.option_credit:
-        k_of, slot, option, req, reg = _option_rows(rnd, request, regions)
-        n = np.arange(len(k_of))
-        same = (req[n, slot] == request[k_of, slot]).all(-1) & (reg[n, slot] == regions[k_of, slot]).all((-2, -1))
+        k_of, slot, option, opt_req, opt_reg = _option_rows(rnd, request, regions)
+        same = (opt_req == request[k_of, slot]).all(-1) & (opt_reg == regions[k_of, slot]).all((-2, -1))
         todo = np.nonzero(~same)[0]
-        parts.append((k_of[todo], req[todo], reg[todo]))
+        k_t, s_t, n = k_of[todo], slot[todo], np.arange(len(todo))
+        req, reg = request[k_t], regions.astype(np.int8)[k_t]  # a row's regions: int8 (N x P x H x W of them)
+        req[n, s_t], reg[n, s_t] = opt_req[todo], opt_reg[todo]
+        parts.append((k_t, req, reg))
         plan.update(option_k=k_of, option_slot=slot, option=option, option_todo=todo)
     else:
         live = np.array([rnd.geo.live[i] for i in rnd.receivers]).reshape(request.shape[:2])
@@ -146,8 +148,7 @@ def _option_rows(rnd: Round, request: np.ndarray, regions: np.ndarray) -> tuple:
     """Every (receiver position k, live slot p whose peer carries a type) x option o of
     ``reward.option_set`` (:mod:`decision.options`: one type with the adaptive-mask cells at lambda
     = ``reward.option_threshold``, with ``"modes"`` also on Where2comm's dense cells and late boxes
-    only, or nothing), the other slots as in request / regions -> (k, p, o (N,), request (N, P, T),
-    regions (N, P, H, W))."""
+    only, or nothing) -> (k, p, o (N,), the slot's request (N, T) and regions (N, H, W) int8 under it)."""
     perc, geo, config, receivers = rnd.sent, rnd.geo, rnd.config, rnd.receivers
     threshold = config.reward.option_threshold
     obs = receiver_view(perc, geo, receivers)
@@ -155,16 +156,12 @@ def _option_rows(rnd: Round, request: np.ndarray, regions: np.ndarray) -> tuple:
     n_o = n_options(config.reward.option_set, n_t)
     peer_av = available_types(obs)[1] & peer_mask(obs)[..., None]
     opt_req = np.zeros((n_o, n_r, n_p, n_t), dtype=bool)  # option -> every slot's request and cells under it
-    opt_reg = np.zeros((n_o, n_r, n_p) + regions.shape[2:], dtype=regions.dtype)
+    opt_reg = np.zeros((n_o, n_r, n_p) + regions.shape[2:], dtype=np.int8)
     for o in range(n_o - 1):
         opt_req[o], opt_reg[o] = slot_actions(obs, np.full((n_r, n_p), o), config.reward.option_set, threshold)
     k_of, slot = np.nonzero(peer_av.any(axis=-1))  # (receiver position, slot) with a choice
     k_of, slot, option = np.repeat(k_of, n_o), np.repeat(slot, n_o), np.tile(np.arange(n_o), len(k_of))
-    req, reg = request[k_of].copy(), regions[k_of].copy()
-    n = np.arange(len(k_of))
-    req[n, slot] = opt_req[option, k_of, slot]
-    reg[n, slot] = opt_reg[option, k_of, slot]
-    return k_of, slot, option, req, reg
+    return k_of, slot, option, opt_req[option, k_of, slot], opt_reg[option, k_of, slot]
 
 
 def option_outcomes(rnd: Round, plan: CreditRows, x: Exchange) -> OptionOutcomes:

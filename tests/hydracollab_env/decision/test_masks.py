@@ -156,3 +156,21 @@ def test_smooth_regions_equals_its_plain_loop_on_batched_masks():
         want_i, want_l = smooth_regions_reference(inter[idx], late[idx])
         assert np.array_equal(got_i[idx], want_i) and np.array_equal(got_l[idx], want_l)
     assert (got_i & ~inter).any()  # the smoothing added cells: the comparison is not vacuous
+
+
+def test_the_compiled_region_smoothing_equals_its_numpy_twin_bit_for_bit():
+    """smooth_regions (one kernel for both masks) against smooth_regions_by_filters (two Gaussian
+    filters, then the fill) on masks from empty to dense, batched and single."""
+    from hydracollab_env.decision.masks import smooth_regions_by_filters
+
+    rng = np.random.default_rng(7)
+    for shape, density in [((3, 4, 32, 128), 0.02), ((7, 9), 0.3), ((2, 12, 10), 0.0), ((5, 16, 16), 0.6)]:
+        inter = rng.random(shape) < density
+        late = (rng.random(shape) < density) & ~inter
+        got, want = smooth_regions(inter, late), smooth_regions_by_filters(inter, late)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]), shape
+        assert got[0].shape == shape and (got[0] >= inter).all() and (got[1] >= late).all()
+    inter = rng.random((2, 32, 128)) < 0.3
+    late = (rng.random(inter.shape) < 0.3) & ~inter
+    got = smooth_regions(inter, late)
+    assert (got[0] & ~inter).any() and (got[1] & ~late).any()  # the fill added cells: not vacuous
