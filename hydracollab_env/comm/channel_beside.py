@@ -11,6 +11,7 @@ outputs O_j), and :func:`marginal_air` counts the air bytes a row's slot would a
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from ..config import Config
@@ -139,9 +140,9 @@ def marginal_air(
     ``rows[n]`` (after the cut), its slot ``slots[n]``; `real` the frame's deliveries (of
     `frame_receivers`, after the channel). A cell of one type (or a late box) that another receiver
     gets from that sender anyway costs nothing more; without multicast every item is new."""
-    rec = list(np.asarray(receivers, dtype=np.int64))
-    cells, late = delivered_cells(rows, perc, geo, rec, config), delivered_boxes(rows, geo, rec, config)
-    cells, late = cells.where(cells.slot == slots[cells.k]), late.where(late.slot == slots[late.k])
+    rec, slots = list(np.asarray(receivers, dtype=np.int64)), np.asarray(slots, dtype=np.int64)
+    cells = delivered_cells(rows, perc, geo, rec, config, only_slot=slots)
+    late = delivered_boxes(rows, geo, rec, config, only_slot=slots)
     out = np.zeros(len(rows))
     if not config.channel.multicast:
         np.add.at(out, cells.k, cells.cost)
@@ -168,3 +169,111 @@ def _unshared(got: np.ndarray, got_by: np.ndarray, ask: np.ndarray, ask_by: np.n
     takers = np.bincount(pair // n_a, minlength=ids.max() + 1)  # distinct receivers per item
     own = np.isin(a_id * n_a + ask_by, pair)
     return takers[a_id] - own == 0
+
+
+def ranked_rows(
+    opt: ItemTable,
+    base: ItemTable,
+    receivers: np.ndarray,
+    senders: np.ndarray,
+    scene_size: int,
+    left: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`cut_beside` (confidence scheduler, multicast) for rows that differ from the frame in one
+    slot each and whose other slots ask what the frame's receiver asked (no budget trim): `opt` holds
+    only each row's items from that slot (``k``: the row; their sender ``senders[k]``), `base` the
+    frame's items before the cut. The frame's items are ranked once; a row keeps a prefix of its union
+    with the others' items in rank order, so only its last kept rank is sought, by a walk over its
+    scene's items that stops at the capacity (:func:`_walk_prefix`) -> (last kept rank (R,) (-1: none),
+    capacity left (R,), the base items' ranks, the opt items' ranks)."""
+    n_b = len(base)
+    n_u, ids = row_ids(np.concatenate([base.key, opt.key]))
+    conf_u = np.full(n_u, -np.inf)
+    np.maximum.at(conf_u, ids, np.concatenate([base.conf, opt.conf]))
+    cost_u = np.zeros(n_u)
+    cost_u[ids] = np.concatenate([base.cost, opt.cost])
+    rank = np.empty(n_u, dtype=np.int64)
+    rank[np.lexsort((np.arange(n_u), -conf_u))] = np.arange(n_u)
+    b_rank, o_rank = rank[ids[:n_b]], rank[ids[n_b:]]
+    # the scene's distinct requested items, by scene then rank: cost, requesters (how many, one of them), sender
+    n_a = int(max(base.receiver.max(initial=0), np.max(receivers, initial=0))) + 1
+    pair = np.unique(b_rank * n_a + base.receiver)  # (item, receiver) requests, each once
+    p_rank, p_rec = pair // n_a, pair % n_a
+    first = np.concatenate([[True], p_rank[1:] != p_rank[:-1]]) if len(pair) else np.zeros(0, dtype=bool)
+    starts = np.flatnonzero(first)
+    u_rank = p_rank[starts]
+    n_req = np.diff(np.concatenate([starts, [len(pair)]]))
+    sender_of = np.zeros(n_u, dtype=np.int64)
+    sender_of[b_rank] = base.sender
+    u_sender = sender_of[u_rank]
+    u_scene = u_sender // scene_size
+    order = np.lexsort((u_rank, u_scene))
+    u_rank, u_req1, u_nreq, u_sender, u_scene = (
+        u_rank[order],
+        p_rec[starts][order],
+        n_req[order],
+        u_sender[order],
+        u_scene[order],
+    )
+    n_scenes = int(max(u_scene.max(initial=0), np.max(receivers, initial=0) // scene_size)) + 1
+    scene_start = np.searchsorted(u_scene, np.arange(n_scenes + 1))
+    o_order = np.lexsort((o_rank, opt.k))
+    opt_start = np.searchsorted(opt.k[o_order], np.arange(len(receivers) + 1))
+    last, used = _walk_prefix(
+        np.asarray(receivers, dtype=np.int64) // scene_size,
+        np.asarray(receivers, dtype=np.int64),
+        np.asarray(senders, dtype=np.int64),
+        np.maximum(left, 0.0) + 1e-9,
+        scene_start,
+        u_rank,
+        cost_u[u_rank],
+        u_nreq,
+        u_req1,
+        u_sender,
+        opt_start,
+        o_rank[o_order],
+        opt.cost[o_order].astype(np.float64),
+    )
+    return last, left - used, b_rank, o_rank
+
+
+@numba.njit(cache=True)
+def _walk_prefix(
+    scene, receiver, sender, cap, scene_start, u_rank, u_cost, u_nreq, u_req1, u_sender, opt_start, o_rank, o_cost
+):
+    """Kernel of :func:`ranked_rows`: for row n (receiver ``receiver[n]``, its one slot's sender
+    ``sender[n]``), walk its scene's requested items (by rank; one counts when another receiver asks
+    for it, or the row's receiver does from another slot) merged with the row's own items (by rank;
+    an item in both counts once), adding costs while they fit in ``cap[n]`` -> (last rank that fits
+    (-1: none), bytes used)."""
+    n_rows = receiver.shape[0]
+    last = np.full(n_rows, -1, dtype=np.int64)
+    used = np.zeros(n_rows)
+    big = np.iinfo(np.int64).max
+    for n in range(n_rows):
+        if cap[n] <= 1e-9:  # nothing left on the channel: nothing more goes on the air
+            continue
+        a, a_end = scene_start[scene[n]], scene_start[scene[n] + 1]
+        b, b_end = opt_start[n], opt_start[n + 1]
+        cum = 0.0
+        while True:
+            while a < a_end and not (u_nreq[a] > 1 or u_req1[a] != receiver[n] or u_sender[a] != sender[n]):
+                a += 1  # only the row's receiver asked for it, from the slot the row replaces
+            ra = u_rank[a] if a < a_end else big
+            rb = o_rank[b] if b < b_end else big
+            if ra == big and rb == big:
+                break
+            if ra <= rb:
+                r, c = ra, u_cost[a]
+                a += 1
+                if ra == rb:
+                    b += 1
+            else:
+                r, c = rb, o_cost[b]
+                b += 1
+            if cum + c > cap[n]:
+                break
+            cum += c
+            last[n] = r
+        used[n] = cum
+    return last, used

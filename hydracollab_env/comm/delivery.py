@@ -72,6 +72,12 @@ class Delivery:
             return self.trimmed
         return self.cells[:, None] & self.types[..., None, None]
 
+    def slot_inter(self, p: int) -> np.ndarray:
+        """(T, H, W) bool delivered intermediate cells per type from slot p (``inter[p]``)."""
+        if self.trimmed is not None:
+            return self.trimmed[p]
+        return self.cells[p][None] & self.types[p][:, None, None]
+
 
 @dataclass(frozen=True)
 class ItemTable:
@@ -276,28 +282,28 @@ def cut_boxes(deliveries: list, items: ItemTable, drop: np.ndarray, d_b: float, 
 
 
 def delivered_cells(
-    deliveries: list, perc: FramePerception, geo: CommGeometry, receivers: list, config: Config
+    deliveries: list,
+    perc: FramePerception,
+    geo: CommGeometry,
+    receivers: list,
+    config: Config,
+    only_slot: np.ndarray | None = None,
 ) -> ItemTable:
     """Every delivered intermediate item of stage 1's `deliveries` (``deliveries[k]`` of ``receivers[k]``)
-    as an :class:`ItemTable`, each delivery's cells in (slot, type, row, col) order; an item's air key is
-    (sender, type, world cell) and its confidence the sender's map there (with dense peer maps)."""
+    as an :class:`ItemTable`, each delivery's cells in (slot, type, row, col) order (`only_slot` (R,):
+    only slot ``only_slot[k]`` of delivery k); an item's air key is (sender, type, world cell) and its
+    confidence the sender's map there (with dense peer maps)."""
     got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
+    if only_slot is not None:
+        got = [k for k in got if deliveries[k].sensors[only_slot[k]].any()]
     if not got:
         return _empty_table(1)
-    dense = [k for k in got if deliveries[k].trimmed is not None]
-    fact = [k for k in got if deliveries[k].trimmed is None]
-    parts = []
-    if dense:
-        kk, p, t, r, c = np.nonzero(np.stack([deliveries[k].trimmed for k in dense]))
-        parts.append((np.asarray(dense, dtype=np.int64)[kk], p, t, r, c))
-    if fact:  # cells x types: each marked cell once per requested type
-        kk, p, r, c = np.nonzero(np.stack([deliveries[k].cells for k in fact]))
-        types = np.stack([deliveries[k].types for k in fact])[kk, p]  # (N, T)
-        row, t = np.nonzero(types)
-        parts.append((np.asarray(fact, dtype=np.int64)[kk[row]], p[row], t, r[row], c[row]))
-    k, p, t, r, c = (np.concatenate([x[m] for x in parts]) for m in range(5))
-    order = np.lexsort((c, r, t, p, k))  # the (k, p, t, r, c) order of each delivery's dense cells
-    k, p, t, r, c = k[order], p[order], t[order], r[order], c[order]
+    if only_slot is None:  # the dense (slot, type, cell) masks in C order: (k, p, t, r, c), no sort
+        kk, p, t, r, c = np.nonzero(np.stack([deliveries[k].inter for k in got]))
+    else:
+        kk, t, r, c = np.nonzero(np.stack([deliveries[k].slot_inter(only_slot[k]) for k in got]))
+        p = np.asarray(only_slot, dtype=np.int64)[got][kk]
+    k = np.asarray(got, dtype=np.int64)[kk]
     rec = np.array(receivers, dtype=np.int64)[k]
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)  # (R, P)
     iy0 = np.array([g.iy0 for g in perc.grids], dtype=np.int64)[rec]
@@ -310,11 +316,20 @@ def delivered_cells(
     return ItemTable(1, k, p, rec, sender, t, r, c, none, wy, wx, np.zeros((len(k), 0)), key, cost, conf)
 
 
-def delivered_boxes(deliveries: list, geo: CommGeometry, receivers: list, config: Config) -> ItemTable:
+def delivered_boxes(
+    deliveries: list, geo: CommGeometry, receivers: list, config: Config, only_slot: np.ndarray | None = None
+) -> ItemTable:
     """Every delivered late box of stage 2's `deliveries` as an :class:`ItemTable`, by receiver, slot and
-    row; an item's air key is (sender, box: one sender's box is the same row of its O_j for every
-    receiver), its confidence the box's score, its lattice cell that of its centre."""
-    rows = [(k, q, b) for k, d in enumerate(deliveries) for q, boxes in enumerate(d.late) for b in range(len(boxes))]
+    row (`only_slot` (R,): only slot ``only_slot[k]`` of delivery k); an item's air key is (sender, box:
+    one sender's box is the same row of its O_j for every receiver), its confidence the box's score,
+    its lattice cell that of its centre."""
+    rows = [
+        (k, q, b)
+        for k, d in enumerate(deliveries)
+        for q, boxes in enumerate(d.late)
+        if only_slot is None or q == only_slot[k]
+        for b in range(len(boxes))
+    ]
     if not rows:
         return _empty_table(2)
     k, q, b = (np.array(x, dtype=np.int64) for x in zip(*rows))

@@ -31,8 +31,18 @@ import numpy as np
 from ..config import Config
 from ..sensing.perception import FramePerception
 from .channel import on_channel
-from .channel_beside import cut_beside
-from .delivery import ItemTable, cut_boxes, cut_cells, deliver_inter, deliver_late, delivered_boxes, delivered_cells
+from .channel_beside import cut_beside, ranked_rows
+from .delivery import (
+    ItemTable,
+    cut_boxes,
+    cut_cells,
+    deliver_inter,
+    deliver_late,
+    delivered_boxes,
+    delivered_cells,
+    keep_cells,
+    keep_late,
+)
 from .fusion import drop_own_vehicles, fuse_receivers, merge_receivers
 from .geometry import CommGeometry, box_bytes, feature_bytes
 from .link import Link, lost_items, sent_boxes, with_message
@@ -75,6 +85,7 @@ class Rows:
     request: np.ndarray  # (N, P, T) bool
     regions: np.ndarray  # (N, P, H, W) int in {0, 1, 2}
     beside: bool = True  # on a shared channel, cut beside the frame's other requests (False: no channel)
+    slot: np.ndarray | None = None  # (N,) the one slot where row n differs from the frame's request (None: unknown)
 
 
 @dataclass(frozen=True)
@@ -102,29 +113,49 @@ class Exchange:
 class NoCut:
     """No cut beyond each receiver's budget: exact delivery."""
 
-    active = False  # whether the stages build item tables for this cut at all
+    def features(self, deliveries: list, receivers: list) -> list:
+        """Stage 1's `deliveries` (of `receivers`) after the cut."""
+        return deliveries
 
-    def features(self, items: ItemTable) -> tuple:
-        """(drop (N,), lost (N,) or None) of stage 1's item table."""
-        return np.zeros(len(items), dtype=bool), None
-
-    def boxes(self, items: ItemTable) -> tuple:
-        return np.zeros(len(items), dtype=bool), None
+    def boxes(self, deliveries: list, receivers: list) -> list:
+        """Stage 2's `deliveries` after the cut."""
+        return deliveries
 
 
-class FrameCut(NoCut):
-    """The frame's cut: the shared channel's scheduler (its air bytes and load kept here), then packet loss."""
+class TableCut(NoCut):
+    """A cut that drops items of each stage's item table (:meth:`drop`), then rebuilds the deliveries once."""
 
     def __init__(self, rnd: Round):
         self.rnd = rnd
+
+    def drop(self, items: ItemTable) -> tuple:
+        """(drop (N,), lost (N,) or None) of a stage's item table."""
+        raise NotImplementedError
+
+    def features(self, deliveries: list, receivers: list) -> list:
+        rnd = self.rnd
+        items = delivered_cells(deliveries, rnd.sent, rnd.geo, receivers, rnd.config)
+        drop, lost = self.drop(items)
+        return cut_cells(deliveries, items, drop, feature_bytes(rnd.config), lost) if drop.any() else deliveries
+
+    def boxes(self, deliveries: list, receivers: list) -> list:
+        items = delivered_boxes(deliveries, self.rnd.geo, receivers, self.rnd.config)
+        drop, lost = self.drop(items)
+        return cut_boxes(deliveries, items, drop, box_bytes(self.rnd.config), lost) if drop.any() else deliveries
+
+
+class FrameCut(TableCut):
+    """The frame's cut: the shared channel's scheduler (its air bytes and load kept here), then packet loss."""
+
+    def __init__(self, rnd: Round):
+        super().__init__(rnd)
         self.shared = rnd.config.channel.mode == "shared"
         self.lossy = rnd.link is not None and rnd.config.channel.loss > 0
-        self.active = self.shared or self.lossy
         self.requested: list = [None, None]
         self.air = self.left = None
         self.air_bytes = self.load = None
 
-    def _cut(self, items: ItemTable) -> tuple:
+    def drop(self, items: ItemTable) -> tuple:
         rnd, config = self.rnd, self.rnd.config
         self.requested[items.stage - 1] = items
         drop, lost = np.zeros(len(items), dtype=bool), None
@@ -140,24 +171,98 @@ class FrameCut(NoCut):
             self.air_bytes, self.load = self.air, (cap - self.left) / cap
         return drop, lost
 
-    features = boxes = _cut
 
-
-class BesideCut(NoCut):
+class BesideCut(TableCut):
     """Counterfactual rows on the shared channel, each beside the frame's other requests (`frame`: its
-    exchange); stage 2 gets what each row's stage 1 left."""
+    exchange); stage 2 gets what each row's stage 1 left. Rows that differ from the frame in one known
+    slot (``Rows.slot``; no budget, the confidence scheduler with multicast) take the ranked walk
+    (:func:`channel_beside.ranked_rows`) over the frame's item tables and their own slot's items only;
+    the others, and the walk's reference, cut their whole item tables (:func:`channel_beside.cut_beside`)."""
 
-    def __init__(self, rnd: Round, frame: Exchange, receivers: np.ndarray):
-        self.rnd, self.frame, self.receivers = rnd, frame, np.asarray(receivers, dtype=np.int64)
-        self.left = np.full(len(receivers), rnd.config.channel.capacity_bytes)
-        self.active = True
+    def __init__(self, rnd: Round, frame: Exchange, rows: Rows):
+        super().__init__(rnd)
+        self.frame, self.rows = frame, rows
+        self.receivers = np.asarray(rows.receiver, dtype=np.int64)
+        self.left = np.full(len(rows.receiver), rnd.config.channel.capacity_bytes)
+        ch = rnd.config.channel
+        self.walk = (
+            rows.slot is not None
+            and set(self.receivers.tolist()) <= set(rnd.receivers)  # their other slots ask what the frame's did
+            and rnd.config.comm.budget_bytes is None
+            and ch.scheduler == "confidence"
+            and ch.multicast
+        )
 
-    def _cut(self, items: ItemTable) -> tuple:
+    def drop(self, items: ItemTable) -> tuple:
         base = self.frame.requested[items.stage - 1]
         kept, self.left = cut_beside(items, base, self.receivers, self.rnd.scene_size, self.left, self.rnd.config)
         return ~kept, None
 
-    features = boxes = _cut
+    def features(self, deliveries: list, receivers: list) -> list:
+        if not self.walk:
+            return super().features(deliveries, receivers)
+        rnd, slot = self.rnd, self.rows.slot
+        opt = delivered_cells(deliveries, rnd.sent, rnd.geo, receivers, rnd.config, only_slot=slot)
+        base = self.frame.requested[0]
+        last, b_rank, o_rank = self._walk(opt, base)
+        mask = np.zeros((len(deliveries),) + deliveries[0].cells.shape[:1] + (len(rnd.config.feature_types),)
+                        + deliveries[0].cells.shape[1:], dtype=bool)  # fmt: skip
+        n, mine, asked = self._kept_base(base, b_rank, last)
+        mask[n, base.slot[mine], base.t[mine], base.r[mine], base.c[mine]] = True
+        ok = o_rank <= last[opt.k]
+        mask[opt.k[ok], opt.slot[ok], opt.t[ok], opt.r[ok], opt.c[ok]] = True
+        n_rows = len(deliveries)
+        kept = np.bincount(n, minlength=n_rows) + np.bincount(opt.k[ok], minlength=n_rows)
+        asked = asked + np.bincount(opt.k, minlength=n_rows)  # the row's items: its other slots' and its own
+        d_l = feature_bytes(rnd.config)
+        out = list(deliveries)
+        for k in np.nonzero(kept < asked)[0]:
+            out[k] = keep_cells(deliveries[k], mask[k], d_l)
+        return out
+
+    def boxes(self, deliveries: list, receivers: list) -> list:
+        if not self.walk:
+            return super().boxes(deliveries, receivers)
+        rnd, slot = self.rnd, self.rows.slot
+        opt = delivered_boxes(deliveries, rnd.geo, receivers, rnd.config, only_slot=slot)
+        base = self.frame.requested[1]
+        last, b_rank, o_rank = self._walk(opt, base)
+        n, mine, _ = self._kept_base(base, b_rank, last)
+        keep = [[np.zeros(len(b), dtype=bool) for b in d.late] for d in deliveries]
+        for m, q, b in zip(n, base.slot[mine], base.b[mine]):
+            keep[m][q][b] = True
+        for m, q, b, ok in zip(opt.k, opt.slot, opt.b, o_rank <= last[opt.k]):
+            keep[m][q][b] = ok
+        d_b = box_bytes(rnd.config)
+        out = list(deliveries)
+        for k, d in enumerate(deliveries):
+            if not all(x.all() for x in keep[k]):
+                out[k] = keep_late(d, [b[x] for b, x in zip(d.late, keep[k])], d_b)
+        return out
+
+    def _walk(self, opt: ItemTable, base: ItemTable) -> tuple:
+        """The rows' last kept ranks (updating what each has left), and the base and opt items' ranks."""
+        senders = np.array([self.rnd.geo.slots[i][p] for i, p in zip(self.receivers, self.rows.slot)], dtype=np.int64)
+        last, self.left, b_rank, o_rank = ranked_rows(
+            opt, base, self.receivers, senders, self.rnd.scene_size, self.left
+        )
+        return last, b_rank, o_rank
+
+    def _kept_base(self, base: ItemTable, b_rank: np.ndarray, last: np.ndarray) -> tuple:
+        """(row n, base item index) of every frame item a row keeps (its receiver's, from another slot
+        than the row's, ranked within the row's prefix), and how many such items each row asks (R,)."""
+        by_rec = np.argsort(base.receiver, kind="stable")
+        bounds = np.searchsorted(base.receiver[by_rec], np.arange(len(self.rnd.perc.grids) + 1))
+        rows, items = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        asked = np.zeros(len(self.receivers), dtype=np.int64)
+        for n, (i, p) in enumerate(zip(self.receivers, self.rows.slot)):
+            mine = by_rec[bounds[i] : bounds[i + 1]]
+            mine = mine[base.slot[mine] != p]
+            asked[n] = len(mine)
+            mine = mine[b_rank[mine] <= last[n]]
+            rows.append(np.full(len(mine), n, dtype=np.int64))
+            items.append(mine)
+        return np.concatenate(rows), np.concatenate(items), asked
 
 
 def two_stages(
@@ -168,20 +273,10 @@ def two_stages(
     ``late_from(O)`` (A x (K, 6); `O` the R receivers' outputs), its cut, the merge, the own vehicle
     dropped -> (stage-1 outputs O (R), boxes sent from (A), deliveries (R), final detections (R))."""
     sent, geo, config = rnd.sent, rnd.geo, rnd.config
-    stage1 = deliver_inter(sent, geo, request, regions, config, receivers)
-    if cut.active:
-        items = delivered_cells(stage1, sent, geo, receivers, config)
-        drop, lost = cut.features(items)
-        if drop.any():
-            stage1 = cut_cells(stage1, items, drop, feature_bytes(config), lost)
+    stage1 = cut.features(deliver_inter(sent, geo, request, regions, config, receivers), receivers)
     received = fuse_receivers(sent, geo, stage1, config, receivers)
     late_sent = late_from(received)
-    stage2 = deliver_late(stage1, late_sent, sent, geo, regions, config, receivers)
-    if cut.active:
-        items = delivered_boxes(stage2, geo, receivers, config)
-        drop, lost = cut.boxes(items)
-        if drop.any():
-            stage2 = cut_boxes(stage2, items, drop, box_bytes(config), lost)
+    stage2 = cut.boxes(deliver_late(stage1, late_sent, sent, geo, regions, config, receivers), receivers)
     fused = drop_own_vehicles(merge_receivers(received, stage2, config), rnd.perc.frame, receivers)
     return received, late_sent, stage2, fused
 
@@ -201,7 +296,8 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray, rows: Rows | 
         return outputs if message is None else sent_boxes(message, outputs)
 
     cut = FrameCut(rnd)
-    _, late_sent, deliveries, fused_rows = two_stages(rnd, receivers, request, regions, cut, late_from)
+    frame_cut = cut if cut.shared or cut.lossy else NoCut()  # exact delivery builds no item tables
+    _, late_sent, deliveries, fused_rows = two_stages(rnd, receivers, request, regions, frame_cut, late_from)
     fused = drop_own_vehicles(outputs, perc.frame, range(n_a))  # agents not listed keep their O_j
     for i, boxes in zip(receivers, fused_rows):
         fused[i] = boxes
@@ -217,7 +313,7 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray, rows: Rows | 
     if rows is None or not len(rows.receiver):
         return x if rows is None else _with_rows(x, RowOutcomes([], []))
     rec = list(np.asarray(rows.receiver, dtype=np.int64))
-    row_cut = BesideCut(rnd, x, rows.receiver) if cut.shared and rows.beside else NoCut()
+    row_cut = BesideCut(rnd, x, rows) if cut.shared and rows.beside else NoCut()
     _, _, row_deliveries, row_fused = two_stages(rnd, rec, rows.request, rows.regions, row_cut, lambda _: late_sent)
     return _with_rows(x, RowOutcomes(row_fused, row_deliveries))
 

@@ -93,7 +93,7 @@ def credit_rows(rnd: Round, request: np.ndarray, regions: np.ndarray) -> CreditR
         k_t, s_t, n = k_of[todo], slot[todo], np.arange(len(todo))
         req, reg = request[k_t], regions.astype(np.int8)[k_t]  # a row's regions: int8 (N x P x H x W of them)
         req[n, s_t], reg[n, s_t] = opt_req[todo], opt_reg[todo]
-        parts.append((k_t, req, reg))
+        parts.append((k_t, req, reg, s_t))
         plan.update(option_k=k_of, option_slot=slot, option=option, option_todo=todo)
     else:
         live = np.array([rnd.geo.live[i] for i in rnd.receivers]).reshape(request.shape[:2])
@@ -101,11 +101,13 @@ def credit_rows(rnd: Round, request: np.ndarray, regions: np.ndarray) -> CreditR
         req, reg = request[k_of].copy(), regions[k_of].copy()
         n = np.arange(len(k_of))
         req[n, slot], reg[n, slot] = False, 0
-        parts.append((k_of, req, reg))
+        parts.append((k_of, req, reg, slot))
         plan.update(loo_k=k_of, loo_slot=slot)
     k_all = np.concatenate([p[0] for p in parts]).astype(np.int64)
     rec = np.array(rnd.receivers, dtype=np.int64)[k_all] if len(k_all) else np.zeros(0, dtype=np.int64)
-    rows = Rows(rec, np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]))
+    rows = Rows(
+        rec, *(np.concatenate([p[m] for p in parts]) for m in (1, 2)), slot=np.concatenate([p[3] for p in parts])
+    )
     return CreditRows(rows, **plan)
 
 

@@ -181,3 +181,27 @@ def test_every_option_row_equals_a_full_exchange_with_that_option_bit_for_bit(op
         assert out.slot_bytes[n] == full.deliveries[i].peer_bytes[p], (i, p, o)
         differ += not np.array_equal(out.fused[n], out.fused[n - 1])
     assert differ > len(out.receiver) // 4  # the options change what the receiver detects
+
+
+@pytest.mark.parametrize("rate_mbps", [0.5, 1.0, 3.0, 1000.0])
+def test_the_ranked_walk_of_one_slot_rows_equals_cutting_their_whole_item_tables(rate_mbps):
+    """Rows that differ from the frame in one known slot take the ranked walk over the frame's item
+    tables (channel_beside.ranked_rows); it gives each row what cutting its whole item tables beside
+    the frame's other requests gives: the same cells and late boxes, bytes and detections."""
+    from hydracollab_env.reward.credit import credit_rows
+
+    rnd, _ = frame_round(rate_mbps)
+    over = {**SMALL, "channel": {"mode": "shared", "rate_mbps": rate_mbps}, "reward": {"option_credit": True}}
+    rnd = make_round(rnd.perc, rnd.geo, hc.make_config("v2xr", **over), scene_size=rnd.scene_size)
+    req, reg = random_action(rnd, np.random.default_rng(8))
+    rows = credit_rows(rnd, req, reg).rows
+    assert rows.slot is not None and len(rows.receiver) > 20
+    walked = exchange(rnd, req, reg, rows)
+    whole = exchange(rnd, req, reg, Rows(rows.receiver, rows.request, rows.regions)).rows  # slot unknown
+    trimmed = 0
+    for a, b, fa, fb in zip(walked.rows.deliveries, whole.deliveries, walked.rows.fused, whole.fused):
+        assert np.array_equal(a.inter, b.inter) and a.bytes_inter == b.bytes_inter
+        assert all(np.array_equal(x, y) for x, y in zip(a.late, b.late)) and a.bytes_late == b.bytes_late
+        assert np.array_equal(fa, fb)
+        trimmed += a.trimmed is not None
+    assert (trimmed > 0) == (rate_mbps < 100)  # a binding channel cuts rows; a wide one none
