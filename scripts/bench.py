@@ -4,9 +4,11 @@ highway-env road steps/s (``road.act(); road.step(dt)``) on the same traffic, in
 one run.
 
 Replay is measured twice: "warm" after one untimed pass over the test split, so
-each frame's action-independent perception is memoised (what training epochs and
-policy sweeps over a bank see), and "cold" with the memo off (every frame's
-sensing, rasterising and decoding paid each step, as in live mode).
+each frame's action-independent state is memoised (what training epochs and
+policy sweeps over a bank see), and "cold" with the memo off (each frame's state
+rebuilt each step from the perception stored beside the bank,
+``hydracollab_env/sensing/perception_store.py``: its splat entries, comm geometry,
+ground truth and own-sensor AP; ``perception_store_mb`` is that file's size).
 
 Live mode and the raw road step run the same scenes of the test split, one
 episode each in turn, so they see the same traffic and the same machine load;
@@ -49,6 +51,7 @@ from cli import add_set_argument, set_overrides
 import hydracollab_env as hc
 from hydracollab_env.config import merge_overrides, parse_overrides
 from hydracollab_env.decision.actions import random_actions
+from hydracollab_env.sensing.perception_store import PerceptionStore
 from hydracollab_env.world.scene import LiveScene
 
 
@@ -270,13 +273,15 @@ def main() -> None:
     replay = env_steps_per_s(replay_env, args.seconds, args.seed)
     cold_env = hc.parallel_env(args.scenario, **with_set(COLD))
     cold = env_steps_per_s(cold_env, args.seconds, args.seed)
-    del replay_env, cold_env  # the memo's frames out of the way of the live measurement
+    store = PerceptionStore.path_for(cold_env.config, "test")
     res = {
         "scenario": args.scenario,
         "replay_steps_per_s": replay,
         "replay_cold_steps_per_s": cold,
-        **live_vs_road(args.scenario, args.seconds, args.seed),
+        "perception_store_mb": store.stat().st_size / 1e6 if store.exists() else float("nan"),
     }
+    del replay_env, cold_env  # the memo's frames out of the way of the live measurement
+    res.update(live_vs_road(args.scenario, args.seconds, args.seed))
     batched, rss = batched_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed)
     res.update(
         batched_envs=args.batched_envs,
@@ -349,6 +354,7 @@ def main() -> None:
     print(
         f"live reset (highway-env reset + scene setup, not in the step cost): {res['live_reset_ms']:.0f} ms per episode"
     )
+    print(f"stored perception of the test split's bank: {res['perception_store_mb']:.1f} MB on disk")
 
 
 if __name__ == "__main__":

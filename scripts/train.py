@@ -79,11 +79,13 @@ class Args:
         metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": float},
     )
     seed: int = field(default=0, metadata={"help": "seed of torch, the collector's episode draw and the env"})
-    total_frames: int = field(default=3_000, metadata={"help": "env frames (steps) per run"})
+    total_frames: int = field(default=20_000, metadata={"help": "env frames (steps) per run (~9 min on 2 cores)"})
     frames_per_batch: int = field(default=100, metadata={"help": "env frames collected per PPO iteration (all envs)"})
     num_envs: int = field(default=4, metadata={"help": "scenes stepped together by the batched env"})
     threads: int = field(default=2, metadata={"help": "torch intra-op threads (measured: scripts/bench.py)"})
-    epochs: int = field(default=2, metadata={"help": "PPO epochs per iteration"})
+    epochs: int = field(
+        default=1, metadata={"help": "epochs per iteration over its batch (1: measured as good as 2 in equal time)"}
+    )
     minibatch: int = field(default=50, metadata={"help": "frames per minibatch (x agents samples)"})
     lr: float = field(default=0.0, metadata={"help": "Adam learning rate (0: 3e-3 with --credit options, else 1e-3)"})
     clip: float = field(default=0.2, metadata={"help": "PPO clip epsilon"})

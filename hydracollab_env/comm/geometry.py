@@ -54,9 +54,17 @@ class CommGeometry:
         `out`: an (A, P, T, H, W) float32 buffer to fill instead (it is zeroed first)."""
         n_a, n_t, h, w = self.own_maps.shape
         if out is None:
-            out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
-        else:
-            out[...] = 0.0
+            out = np.empty((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+        slot_agent = np.array(self.slots, dtype=np.int64).reshape(n_a, -1)
+        _dense_maps(
+            np.ascontiguousarray(self.own_maps, dtype=np.float32), self.live, self.window, self.shift, slot_agent, out
+        )
+        return out
+
+    def dense_peer_maps_reference(self) -> np.ndarray:
+        """Plain-loop reference of :meth:`dense_peer_maps`: a slice copy per live slot."""
+        n_a, n_t, h, w = self.own_maps.shape
+        out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
         for i, p in zip(*np.nonzero(self.live)):
             r0, r1, c0, c1 = self.window[i, p]
             dr, dc = self.shift[i, p]
@@ -106,3 +114,24 @@ def _slot_windows(pose, origin, slot_agent, range_m, h, w):
             window[i, p, 0], window[i, p, 1], window[i, p, 2], window[i, p, 3] = r0, r1, c0, c1
             inside[i, p, r0:r1, c0:c1] = True
     return live, inside, window, shift
+
+
+@numba.njit(cache=True)
+def _dense_maps(own, live, window, shift, slot_agent, out):
+    """Kernel of :meth:`CommGeometry.dense_peer_maps`: every cell of `out` (A, P, T, H, W) written once,
+    the slot agent's map where its grid overlaps (live slots), else zero."""
+    n_a, n_p, n_t, h, w = out.shape
+    for i in range(n_a):
+        for p in range(n_p):
+            r0, r1, c0, c1 = window[i, p, 0], window[i, p, 1], window[i, p, 2], window[i, p, 3]
+            if not live[i, p]:
+                r0, r1 = 0, 0
+            dr, dc = shift[i, p, 0], shift[i, p, 1]
+            j = slot_agent[i, p]
+            for t in range(n_t):
+                for r in range(h):
+                    if r < r0 or r >= r1:
+                        out[i, p, t, r, :] = 0.0
+                        continue
+                    for c in range(w):
+                        out[i, p, t, r, c] = own[j, t, r - dr, c - dc] if c0 <= c < c1 else 0.0

@@ -248,25 +248,49 @@ def perceive(frame: Frame, config: Config) -> FramePerception:
     return perception_of(frame, sense(frame, vis, sensor_table(config), config, heights), config)
 
 
+@dataclass(frozen=True)
+class SensingTables:
+    """What a configuration fixes about every frame's perception (A agents, S sensors, T types)."""
+
+    has_sensor: np.ndarray  # (A, S) bool: :func:`sensor_table`
+    type_available: np.ndarray  # (A, T) bool: :func:`type_table`
+    mount_heights: np.ndarray  # (A,) m: :func:`mount_heights`
+    members: np.ndarray  # (S, T) bool: :func:`type_members`
+
+
+def sensing_tables(config: Config) -> SensingTables:
+    """The config's :class:`SensingTables` (read-only arrays: every frame's perception shares them)."""
+    out = SensingTables(sensor_table(config), type_table(config), mount_heights(config), type_members(config))
+    for a in (out.has_sensor, out.type_available, out.mount_heights, out.members):
+        a.flags.writeable = False
+    return out
+
+
 def perception_of(
     frame: Frame,
     det: Detections,
     config: Config,
     confidence_maps: np.ndarray | None = None,
     local_boxes: list | None = None,
+    weights: np.ndarray | None = None,
+    tables: SensingTables | None = None,
 ) -> FramePerception:
-    """The perception of `frame` from its detections: their splat entries, each available type's
-    confidence map (A, T, H, W) and each agent's decoded boxes A x (K, 6); the maps and boxes are
-    computed unless given (a frame's stored perception, :mod:`perception_store`, gives them)."""
+    """The perception of `frame` from its detections: their splat entries (geometry `weights` (K, 3),
+    :func:`geometry_weights`), each available type's confidence map (A, T, H, W) and each agent's
+    decoded boxes A x (K, 6); weights, maps and boxes are computed unless given (a frame's stored
+    perception, :mod:`perception_store`, gives them), as are the config's `tables`."""
     bev = config.bev
+    tables = sensing_tables(config) if tables is None else tables
     grids = agent_grids(frame, config)
     n_a, n_t = len(grids), len(config.feature_types)
-    sp = splat(det.boxes, bev.cell_m, geometry_weights(det, frame, config, mount_heights(config)))
+    if weights is None:
+        weights = geometry_weights(det, frame, config, tables.mount_heights)
+    sp = splat(det.boxes, bev.cell_m, weights)
     e_agent, e_sensor = det.agent[sp.source], det.sensor[sp.source]
-    avail = type_table(config)
+    avail = tables.type_available
     if confidence_maps is None:
         # evidence of each available (agent, type): the entries of the type's sensors, summed per cell
-        e_idx, t_idx = np.nonzero(type_members(config)[e_sensor] & avail[e_agent])
+        e_idx, t_idx = np.nonzero(tables.members[e_sensor] & avail[e_agent])
         cs = cell_sums(sp, e_agent[e_idx] * n_t + t_idx, [g for g in grids for _ in range(n_t)], 1, e_idx)
         conf = np.zeros((n_a * n_t, bev.height, bev.width), dtype=np.float32)
         conf[cs.slot, cs.row, cs.col] = confidence(cs.values[:, 0])
@@ -274,7 +298,7 @@ def perception_of(
     if local_boxes is None:
         local_boxes = decode(cell_sums(sp, e_agent, grids), grids, bev.det_threshold, bev.nms_iou)
     return FramePerception(
-        frame, grids, det, sp, e_agent, e_sensor, sensor_table(config), avail, confidence_maps, local_boxes
+        frame, grids, det, sp, e_agent, e_sensor, tables.has_sensor, avail, confidence_maps, local_boxes
     )
 
 

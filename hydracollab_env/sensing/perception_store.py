@@ -22,7 +22,7 @@ import json
 import warnings
 import zipfile
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,15 +30,24 @@ import numpy as np
 from ..atomic import atomic_write
 from ..config import Config
 from ..world.scene import Frame, SceneBank
-from .perception import FramePerception, perceive, perception_of
+from .perception import (
+    FramePerception,
+    SensingTables,
+    geometry_weights,
+    mount_heights,
+    perceive,
+    perception_of,
+    sensing_tables,
+)
 from .sensors import Detections
 
-STORE_FORMAT_VERSION = 1
+STORE_FORMAT_VERSION = 2
 #: scene fields that perception never reads (how frames are served, not what they hold)
 SERVING_SCENE_FIELDS = ("mode", "split", "cache_dir", "replay_cache_frames")
 #: the modules whose code decides a frame's perception (:func:`code_key`)
 SENSING_MODULES = ("sensing/sensors.py", "sensing/bev.py", "sensing/perception.py", "world/scene.py", "world/boxes.py")
-_ARRAYS = ("frame_cut", "det_boxes", "det_agent", "det_sensor", "det_cut", "conf_index", "conf_value", "conf_cut")
+_ARRAYS = ("frame_cut", "det_boxes", "det_agent", "det_sensor", "det_weights", "det_cut", "conf_index", "conf_value")
+_ARRAYS += ("conf_cut",)
 _ARRAYS += ("box_cut", "boxes")
 
 
@@ -78,12 +87,14 @@ class PerceptionStore:
     det_boxes: np.ndarray  # (K, 6) float64 [x, y, l, w, yaw, score], world frame
     det_agent: np.ndarray  # (K,) int64
     det_sensor: np.ndarray  # (K,) int64 index into SENSOR_KINDS
+    det_weights: np.ndarray  # (K, 3) float64 their geometry weights (perception.geometry_weights)
     det_cut: np.ndarray  # (F + 1,) int64
     conf_index: np.ndarray  # (N,) int64 flat (A, T, H, W) index of a nonzero confidence cell
     conf_value: np.ndarray  # (N,) float32 its confidence
     conf_cut: np.ndarray  # (F + 1,) int64
     box_cut: np.ndarray  # (F A + 1,) int64
     boxes: np.ndarray  # (L, 6) float64 own decoded boxes, world frame
+    _tables: SensingTables | None = field(default=None, repr=False, compare=False)  # the config's, on first use
 
     @staticmethod
     def path_for(config: Config, split: str) -> Path:
@@ -111,13 +122,15 @@ class PerceptionStore:
             raise IndexError(f"perception store: episode {episode} has no frame {frame.index}")
         d = slice(self.det_cut[f], self.det_cut[f + 1])
         det = Detections(self.det_boxes[d].copy(), self.det_agent[d].copy(), self.det_sensor[d].copy())
+        if self._tables is None:
+            object.__setattr__(self, "_tables", sensing_tables(config))
         n_a, n_t = len(config.agents.names), len(config.feature_types)
         conf = np.zeros((n_a, n_t, config.bev.height, config.bev.width), dtype=np.float32)
         c = slice(self.conf_cut[f], self.conf_cut[f + 1])
         conf.reshape(-1)[self.conf_index[c]] = self.conf_value[c]
         cut = self.box_cut[f * n_a : (f + 1) * n_a + 1]
         local = [self.boxes[cut[a] : cut[a + 1]].copy() for a in range(n_a)]
-        return perception_of(frame, det, config, conf, local)
+        return perception_of(frame, det, config, conf, local, self.det_weights[d], self._tables)
 
     @classmethod
     def build(cls, bank: SceneBank, config: Config, split: str, progress: bool = True) -> "PerceptionStore":
@@ -125,13 +138,15 @@ class PerceptionStore:
         from tqdm.auto import tqdm
 
         frames = [(k, e.frame(i)) for k, e in enumerate(bank.episodes) for i in range(e.n_frames)]
-        det_b, det_a, det_s, c_idx, c_val, boxes = [], [], [], [], [], []
+        det_b, det_a, det_s, det_w, c_idx, c_val, boxes = [], [], [], [], [], [], []
+        heights = mount_heights(config)
         n_det, n_conf, n_box = [], [], []
         for _, frame in tqdm(frames, desc=f"perception {config.scenario}/{split}", disable=not progress, leave=False):
             p = perceive(frame, config)
             det_b.append(p.detections.boxes)
             det_a.append(p.detections.agent)
             det_s.append(p.detections.sensor)
+            det_w.append(geometry_weights(p.detections, frame, config, heights))
             flat = p.type_confidence.reshape(-1)
             nz = np.flatnonzero(flat)
             c_idx.append(nz)
@@ -150,6 +165,7 @@ class PerceptionStore:
             det_boxes=np.concatenate(det_b).reshape(-1, 6).astype(np.float64),
             det_agent=np.concatenate(det_a).astype(np.int64),
             det_sensor=np.concatenate(det_s).astype(np.int64),
+            det_weights=np.concatenate(det_w).reshape(-1, 3).astype(np.float64),
             det_cut=cuts(n_det),
             conf_index=np.concatenate(c_idx).astype(np.int64),
             conf_value=np.concatenate(c_val).astype(np.float32),
@@ -190,7 +206,7 @@ class PerceptionStore:
     def check(self, bank: SceneBank, config: Config, path) -> None:
         """A PerceptionStoreError unless the arrays are those of `bank`'s frames: dtypes, shapes,
         monotone cuts that end at their arrays' lengths, indices in range, finite values."""
-        dtypes = {"det_boxes": "f", "conf_value": "f", "boxes": "f"}
+        dtypes = {"det_boxes": "f", "det_weights": "f", "conf_value": "f", "boxes": "f"}
         for k in _ARRAYS:
             a = getattr(self, k)
             if a.dtype.kind != dtypes.get(k, "i"):
@@ -205,13 +221,15 @@ class PerceptionStore:
                 raise PerceptionStoreError(f"perception store {path}: {k} is not {n} + 1 monotone cuts ending at {end}")
         if not np.array_equal(self.frame_cut, np.cumsum([0] + [e.n_frames for e in bank.episodes])):
             raise PerceptionStoreError(f"perception store {path}: frame_cut does not match the bank's episodes")
-        shapes = {"det_boxes": 6, "boxes": 6}
+        shapes = {"det_boxes": 6, "det_weights": 3, "boxes": 6}
         for k, width in shapes.items():
             a = getattr(self, k)
             if a.ndim != 2 or a.shape[1] != width or not np.isfinite(a).all():
                 raise PerceptionStoreError(f"perception store {path}: {k} is not (K, {width}) finite floats")
-        if len(self.det_agent) != len(self.det_boxes) or len(self.det_sensor) != len(self.det_boxes):
-            raise PerceptionStoreError(f"perception store {path}: det_agent / det_sensor do not match det_boxes")
+        if not all(len(getattr(self, k)) == len(self.det_boxes) for k in ("det_agent", "det_sensor", "det_weights")):
+            raise PerceptionStoreError(
+                f"perception store {path}: det_agent / det_sensor / det_weights do not match det_boxes"
+            )
         if ((self.det_agent < 0) | (self.det_agent >= n_a)).any():
             raise PerceptionStoreError(f"perception store {path}: det_agent outside 0..{n_a - 1}")
         n_cells = n_a * n_t * config.bev.height * config.bev.width

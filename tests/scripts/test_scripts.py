@@ -79,6 +79,7 @@ def test_bench_json_reports_the_three_rates():
     assert 0 < res["option_credit_steps_per_s"] and 0 < res["peer_credit_steps_per_s"]
     assert 0 < res["channel_option_credit_steps_per_s"]
     assert res["batched_envs"] == 3 and 0 < res["batched_rss_mb"] < 64_000
+    assert 0 < res["perception_store_mb"] < 100  # the test split's stored perception, beside its bank
 
 
 def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_path):

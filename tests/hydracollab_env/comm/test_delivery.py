@@ -169,3 +169,19 @@ def test_a_stage_cut_keeps_what_it_does_not_drop_and_counts_the_lost_bytes(scene
             stage = (lambda d: d.bytes_inter) if width is None else (lambda d: d.bytes_late)
             assert stage(after) == pytest.approx(stage(before) - cost[mine & drop].sum())
             assert after.bytes_lost == pytest.approx(before.bytes_lost + cost[mine & lost].sum())
+
+
+@pytest.mark.parametrize("range_m", [1e6, 40.0])
+def test_the_dense_peer_maps_kernel_equals_one_slice_copy_per_live_slot(scene_perception, range_m):
+    """Every cell written once: the slot agent's map where the grids overlap, zero elsewhere and for
+    slots out of range; into a reused buffer too (stale values overwritten)."""
+    import dataclasses
+
+    cfg, perc, _ = scene_perception
+    cfg = dataclasses.replace(cfg, comm=dataclasses.replace(cfg.comm, range_m=range_m))
+    geo = comm_geometry(perc, cfg, maps=False)
+    want = geo.dense_peer_maps_reference()
+    assert np.array_equal(geo.dense_peer_maps(), want)
+    stale = np.full(want.shape, 7.0, dtype=np.float32)
+    assert geo.dense_peer_maps(stale) is stale and np.array_equal(stale, want)
+    assert want.any() and (range_m > 1e5 or not geo.live.all())
