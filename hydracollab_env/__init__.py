@@ -10,7 +10,7 @@ Layers, bottom up, in data-flow order (a module imports only its own layer or a 
 
 0. config, atomic, numba_cache: the typed config, atomic file writes, numba's cache folder
 1. world: the traffic scene and box geometry
-2. sensing: sensors, the BEV splat, a frame's perception
+2. sensing: sensors, the BEV splat, a frame's perception and a bank's stored perception
 3. comm: comm geometry, delivery and bytes, channel, link, fusion, the two-stage exchange
 4. decision: the observation and action layout, action parsing, the paper's mask rules
 5. reward: metrics, a frame's action-independent state, scoring, reward credit

@@ -67,14 +67,16 @@ This env is the B = 1 view of the batched core (:class:`~hydracollab_env.envs.co
 ``env.core``): per-agent dicts in, the core's arrays split per agent out. The core owns the
 scene's state, reset and the step order: validate (:mod:`~hydracollab_env.decision.actions`) ->
 the two-stage exchange (:mod:`~hydracollab_env.comm.exchange`: intermediate features, every
-agent's fusion O_j, late boxes of the O_j, merge) -> reward credit -> score
-(:mod:`~hydracollab_env.reward.scoring`) -> advance (:mod:`frames`: replay or live, with the
-replay memo). The spaces and the observation builders are :mod:`~hydracollab_env.decision.layout`'s.
+agent's fusion O_j, late boxes of the O_j, merge; the reward credit's counterfactual rows in
+the same order) -> score (:mod:`~hydracollab_env.reward.scoring`) -> advance (:mod:`frames`:
+replay or live, with the replay memo). The spaces and the observation builders are
+:mod:`~hydracollab_env.decision.layout`'s.
 
-Speed: in replay the action-independent work of a frame (sensing, features,
-confidence maps, own boxes and their AP, grid geometry) is memoised per
-(episode, frame), ``scene.replay_cache_frames`` frames at most; results are
-identical with or without it. The per-frame kernels are compiled with numba
+Speed: in replay a frame's perception (sensing, detections, confidence maps, own boxes) is
+computed once per scene bank and stored beside it (:mod:`~hydracollab_env.sensing.perception_store`),
+and the rest of its action-independent state (own boxes' AP, grid geometry) is memoised per
+(episode, frame), ``scene.replay_cache_frames`` frames at most; results are identical with or
+without either. The per-frame kernels are compiled with numba
 (cached next to the sources after the first run's ~10 s of compiling).
 """
 
