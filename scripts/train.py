@@ -79,7 +79,7 @@ class Args:
         metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": float},
     )
     seed: int = field(default=0, metadata={"help": "seed of torch, the collector's episode draw and the env"})
-    total_frames: int = field(default=20_000, metadata={"help": "env frames (steps) per run (~9 min on 2 cores)"})
+    total_frames: int = field(default=16_000, metadata={"help": "env frames (steps) per run (~9.5 min on 2 cores)"})
     frames_per_batch: int = field(default=100, metadata={"help": "env frames collected per PPO iteration (all envs)"})
     num_envs: int = field(default=4, metadata={"help": "scenes stepped together by the batched env"})
     threads: int = field(default=2, metadata={"help": "torch intra-op threads (measured: scripts/bench.py)"})
