@@ -221,10 +221,13 @@ def deliver_late(
     return out
 
 
-def keep_cells(d: Delivery, mask: np.ndarray, d_l: np.ndarray, lost: float = 0.0) -> Delivery:
+def keep_cells(
+    d: Delivery, mask: np.ndarray, d_l: np.ndarray, lost: float = 0.0, per_type: np.ndarray | None = None
+) -> Delivery:
     """`d` with only the cells of `mask` (P, T, H, W) bool (a subset of ``d.inter``) delivered, its
-    bytes recounted (d_l (T,) per cell) and `lost` more bytes lost."""
-    per_type = mask.sum(axis=(2, 3))  # (P, T)
+    bytes recounted (d_l (T,) per cell; `per_type` (P, T): the mask's cells per slot and type when
+    the caller counted them) and `lost` more bytes lost."""
+    per_type = mask.sum(axis=(2, 3)) if per_type is None else per_type  # (P, T)
     peer = (per_type * d_l).sum(axis=1)
     sensors = ((per_type > 0)[:, None, :] & d.member[None]).any(axis=-1)
     return dataclasses.replace(

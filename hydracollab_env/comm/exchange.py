@@ -211,13 +211,17 @@ class BesideCut(TableCut):
         mask[n, base.slot[mine], base.t[mine], base.r[mine], base.c[mine]] = True
         ok = o_rank <= last[opt.k]
         mask[opt.k[ok], opt.slot[ok], opt.t[ok], opt.r[ok], opt.c[ok]] = True
-        n_rows = len(deliveries)
+        n_rows, (n_p, n_t) = len(deliveries), mask.shape[1:3]
         kept = np.bincount(n, minlength=n_rows) + np.bincount(opt.k[ok], minlength=n_rows)
         asked = asked + np.bincount(opt.k, minlength=n_rows)  # the row's items: its other slots' and its own
+        cell = np.concatenate(
+            [(n * n_p + base.slot[mine]) * n_t + base.t[mine], ((opt.k * n_p + opt.slot) * n_t + opt.t)[ok]]
+        )
+        per_type = np.bincount(cell, minlength=n_rows * n_p * n_t).reshape(n_rows, n_p, n_t)  # kept cells
         d_l = feature_bytes(rnd.config)
         out = list(deliveries)
         for k in np.nonzero(kept < asked)[0]:
-            out[k] = keep_cells(deliveries[k], mask[k], d_l)
+            out[k] = keep_cells(deliveries[k], mask[k], d_l, per_type=per_type[k])
         return out
 
     def boxes(self, deliveries: list, receivers: list) -> list:
@@ -227,17 +231,22 @@ class BesideCut(TableCut):
         opt = delivered_boxes(deliveries, rnd.geo, receivers, rnd.config, only_slot=slot)
         base = self.frame.requested[1]
         last, b_rank, o_rank = self._walk(opt, base)
-        n, mine, _ = self._kept_base(base, b_rank, last)
-        keep = [[np.zeros(len(b), dtype=bool) for b in d.late] for d in deliveries]
-        for m, q, b in zip(n, base.slot[mine], base.b[mine]):
-            keep[m][q][b] = True
-        for m, q, b, ok in zip(opt.k, opt.slot, opt.b, o_rank <= last[opt.k]):
-            keep[m][q][b] = ok
+        n, mine, asked = self._kept_base(base, b_rank, last)
+        n_p = len(deliveries[0].late)
+        counts = np.array([[len(b) for b in d.late] for d in deliveries], dtype=np.int64).reshape(-1)  # (R P,)
+        start = np.concatenate([[0], np.cumsum(counts)])  # flat box index of (row, slot)'s first box
+        keep = np.zeros(start[-1], dtype=bool)
+        keep[start[n * n_p + base.slot[mine]] + base.b[mine]] = True
+        ok = o_rank <= last[opt.k]
+        keep[start[opt.k * n_p + opt.slot] + opt.b] = ok
+        kept = np.bincount(n, minlength=len(deliveries)) + np.bincount(opt.k[ok], minlength=len(deliveries))
+        asked = asked + np.bincount(opt.k, minlength=len(deliveries))
         d_b = box_bytes(rnd.config)
         out = list(deliveries)
-        for k, d in enumerate(deliveries):
-            if not all(x.all() for x in keep[k]):
-                out[k] = keep_late(d, [b[x] for b, x in zip(d.late, keep[k])], d_b)
+        for k in np.nonzero(kept < asked)[0]:
+            d = deliveries[k]
+            late = [b[keep[start[k * n_p + q] : start[k * n_p + q + 1]]] for q, b in enumerate(d.late)]
+            out[k] = keep_late(d, late, d_b)
         return out
 
     def _walk(self, opt: ItemTable, base: ItemTable) -> tuple:
