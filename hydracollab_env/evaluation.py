@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .bootstrap import EpisodeFrames
 from .config import HEADLINE_METRICS
 from .decision.layout import peer_mask
 from .reward.metrics import APAccumulator, comm_log2, named_aps, thresholds_of
@@ -41,6 +42,7 @@ class EvalResult:
     per_agent: dict = field(default_factory=dict)  # agent -> {"ap": {threshold: AP}, "bytes_per_frame": float}
     decisions: dict = field(default_factory=dict)  # per (frame, receiver, live slot): see :func:`decision_context`
     air_bytes_per_frame: float | None = None  # shared channel: mean bytes all senders put on the air per frame
+    episode_frames: EpisodeFrames | None = None  # the pooled frames by episode, for paired intervals (bootstrap.py)
 
     def selection_by(self, key: str) -> dict:
         """Share of each option (``decisions["option"]``: the requested types joined by "+", or
@@ -90,6 +92,24 @@ def decision_context(env, agent: int, request: np.ndarray, live: np.ndarray) -> 
     return rows
 
 
+def episode_frames(acc: APAccumulator, episode_of: list, n_bytes: list, weathers: list, metric: str) -> EpisodeFrames:
+    """The accumulator's pooled receiver-frames with each one's episode (position in the run), bytes
+    and the episodes' weathers (the bootstrap's strata)."""
+    scores, tp, sizes, frame_gt = acc.pooled()
+    out = EpisodeFrames(
+        scores=scores,
+        tp=tp,
+        pred_episode=np.repeat(np.asarray(episode_of, dtype=np.int64), sizes),
+        frame_episode=np.asarray(episode_of, dtype=np.int64),
+        frame_gt=frame_gt,
+        frame_bytes=np.asarray(n_bytes, dtype=np.float64),
+        strata=tuple(weathers),
+        metric=metric,
+    )
+    out.validate()
+    return out
+
+
 def evaluate(
     env,
     policy,
@@ -114,7 +134,8 @@ def evaluate(
     n_types = env.n_types
     metric = env.config.metric
     acc = APAccumulator(thresholds_of(metric), metric)
-    n_bytes, rewards, owner = [], [], []  # per pooled receiver-frame
+    n_bytes, rewards, owner, episode_of = [], [], [], []  # per pooled receiver-frame
+    weathers = []  # per episode: its stratum for the bootstrap
     air = []  # per frame: the bytes all senders put on the air (shared channel)
     picked = np.zeros(n_types)
     slots = 0
@@ -129,6 +150,7 @@ def evaluate(
     for k, ep in enumerate(eps):
         policy.reset(seed=k)
         obs, _ = env.reset(seed=k, options={"episode": ep})
+        weathers.append(env.unwrapped.config.scene.weather_of(env.unwrapped.state.frame.episode_seed))
         while env.agents:
             actions = policy.act(obs)
             for a, act in actions.items():
@@ -143,6 +165,7 @@ def evaluate(
             for a in info if receivers is None else [a for a in info if a in receivers]:
                 acc.add(env.last_detections[a], env.last_gt[a])
                 owner.append(a)
+                episode_of.append(k)
                 n_bytes.append(info[a]["bytes"])
                 rewards.append(rew[a])
             frames += 1
@@ -166,6 +189,7 @@ def evaluate(
         metric=metric,
         per_agent=per_agent,
         air_bytes_per_frame=float(np.mean(air)) if air else None,
+        episode_frames=episode_frames(acc, episode_of, n_bytes, weathers, metric),
         decisions=dict(
             zip(("weather", "receiver_kind", "peer_kind", "distance_band", "option"), map(list, zip(*context)))
         )

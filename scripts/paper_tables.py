@@ -39,6 +39,7 @@ on ``uav``. The learned gate appears wherever a checkpoint is shipped under
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -46,7 +47,18 @@ from pathlib import Path
 
 import numpy as np
 from cli import add_set_argument, set_overrides
-from pareto import LABELS, ap_at_bytes, gate_label, param_key, read_rows, short
+from pareto import (
+    INTERVAL_NOTE,
+    LABELS,
+    RowSamples,
+    add_bootstrap_argument,
+    ap_at_bytes,
+    bootstrap_of,
+    gate_label,
+    param_key,
+    read_rows,
+    short,
+)
 from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
@@ -54,6 +66,7 @@ import hydracollab_env as hc
 from baselines.hydracollab_rule import preset_params
 from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
 from hydracollab_env.atomic import atomic_write, atomic_write_text
+from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, joint_verdict, verdict
 from hydracollab_env.config import PRESETS, WEATHERS, make_config
 from hydracollab_env.decision.layout import peer_mask
 from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
@@ -226,15 +239,15 @@ class Envs:
 _ENVS: dict = {}  # this process's Envs, by base overrides (a Ray worker keeps its own)
 
 
-def job_row(task: dict) -> dict:
-    """One job (``task``: job, base overrides, episodes) -> its rows.csv row."""
+def job_row(task: dict) -> tuple[dict, EpisodeFrames]:
+    """One job (``task``: job, base overrides, episodes) -> its rows.csv row and pooled frames."""
     key = json.dumps(task["base"], sort_keys=True)
     if key not in _ENVS:
         _ENVS[key] = Envs(task["base"])
     return run_job(_ENVS[key], task["job"], task["episodes"])
 
 
-def run_job(envs: Envs, job: Job, episodes: int) -> dict:
+def run_job(envs: Envs, job: Job, episodes: int) -> tuple[dict, EpisodeFrames]:
     env = envs.get(job.preset, job.overrides)
     n = min(episodes, env.n_episodes)
     r = evaluate(
@@ -244,7 +257,7 @@ def run_job(envs: Envs, job: Job, episodes: int) -> dict:
         receivers=list(job.receivers) if job.receivers else None,
     )
     table, preset, setting, policy, param = job.key
-    return {
+    row = {
         "table": table, "preset": preset, "setting": setting, "policy": policy, "param": param,
         "headline": f"{r.headline:.6f}", "aps": json.dumps({k: round(v, 6) for k, v in r.named.items()}),
         "bytes_per_frame": f"{r.bytes_per_frame:.6f}", "comm_log2": f"{r.comm_log2:.6f}",
@@ -254,6 +267,13 @@ def run_job(envs: Envs, job: Job, episodes: int) -> dict:
              for c in CONTEXTS}
         ),
     }  # fmt: skip
+    return row, r.episode_frames
+
+
+def frames_path(out: Path, row: dict) -> Path:
+    """Where a row's pooled frames (its bootstrap input) are kept."""
+    key = "\x1f".join(row[k] for k in COLUMNS[:5])
+    return out / "frames" / f"{row['table']}__{row['preset']}__{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
 
 
 def mean_distance_to_ego(env, episodes: int) -> dict:
@@ -364,22 +384,27 @@ def _head(preset: str) -> str:
     return make_config(preset).headline_metric.upper().replace("MAP", "mAP")
 
 
-def methods_table(rows: list, preset: str, number: str) -> list:
+def ci_of(samples: RowSamples | None, r: dict) -> str:
+    """The row's headline AP's 95 % interval ("-" without its frames)."""
+    return "-" if samples is None else samples.ci(r, make_config(r["preset"]).headline_metric)
+
+
+def methods_table(rows: list, preset: str, number: str, samples: RowSamples | None = None) -> list:
     names = metric_names(make_config(preset).metric)
     out = [
         f"### Table {number}: {preset} method comparison",
         "",
         "| Method | param | "
         + " | ".join(n.upper().replace("MAP", "mAP") for n in names)
-        + " | bytes/frame | Comm (log2) |",
-        "|---|---|" + "---|" * (len(names) + 2),
+        + f" | {_head(preset)} 95 % CI | bytes/frame | Comm (log2) |",
+        "|---|---|" + "---|" * (len(names) + 3),
     ]
     for r in rows:
         aps = _aps(r)
         out.append(
             f"| {_label(r)} | {short(r['param'])} | "
             + " | ".join(f"{aps[n]:.3f}" for n in names)
-            + f" | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |"
+            + f" | {ci_of(samples, r)} | {float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f} |"
         )
     return out + [""]
 
@@ -408,17 +433,29 @@ def hetero_table(rows: list, preset: str, distance: dict) -> list:
     return out + [""]
 
 
-def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
+def ablation_table(rows: list, gate_rows: list, preset: str, samples: RowSamples | None = None) -> list:
+    """Table V and the gate-type rows; each row's headline AP with its 95 % interval and its paired
+    difference (with interval) from Table V's baseline / from the best fixed gate on the adaptive masks."""
     h = _head(preset)
+    judge = Judge(preset, samples)
+
+    def minus(r: dict, ref: dict | None) -> str:
+        if ref is None:
+            return "-"
+        point = float(r["headline"]) - float(ref["headline"])
+        ci, _ = judge.judge(point, judge.draws([r, ref], lambda x, y: x["ap"] - y["ap"]))
+        return f"{point:+.4f}{ci}"
+
     out = [
         f"### Table V: {preset} ablation (lambda = {gate_lambda(preset)} for every row: the learned gate's)",
         "",
         "Sensor gating is the learned gate (the preset's default shipped gate); without it, every peer's",
         "fused type (Where2comm's choice). The crisp rule's gate is the extra pair at the end.",
         "",
-        f"| sensor gating | adaptive collaboration | {h} | Comm (log2) |",
-        "|---|---|---|---|",
+        f"| sensor gating | adaptive collaboration | {h} | 95 % CI | - baseline (95 % CI) | Comm (log2) |",
+        "|---|---|---|---|---|---|",
     ]
+    base = rows[0] if rows else None  # the first row: no gating, no adaptive collaboration
     for r in rows:
         prm = dict(p.split("=", 1) for p in r["param"].split(","))
         if r["policy"] == "csa_gate":
@@ -427,7 +464,10 @@ def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
             on = prm.get("gate", "True") == "True"
             gate = "yes (crisp rule, extra)" if on else "no"
             adaptive = "yes" if prm.get("adaptive", "True") == "True" else "no"
-        out.append(f"| {gate} | {adaptive} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} |")
+        out.append(
+            f"| {gate} | {adaptive} | {float(r['headline']):.3f} | {ci_of(samples, r)} | "
+            f"{'-' if r is base else minus(r, base)} | {float(r['comm_log2']):.2f} |"
+        )
     types = list(make_config(preset).feature_types)
     out += [
         "",
@@ -435,9 +475,12 @@ def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
         "as the rule and the learned gate do):",
         "",
     ]
+    fixed = [r for r in gate_rows if r["policy"] == "fixed_gate" and _param(r).get("cells") == "adaptive"]
+    best_fixed = max(fixed, key=lambda r: float(r["headline"])) if fixed else None
+    ref = f"best fixed gate on the adaptive masks ({gate_label(best_fixed['param'])})" if best_fixed else "-"
     out += [
-        f"| gate | {h} | Comm (log2) | " + " | ".join(f"sel {t}" for t in types) + " |",
-        "|---|---|---|" + "---|" * len(types),
+        f"| gate | {h} | 95 % CI | - {ref} (95 % CI) | Comm (log2) | " + " | ".join(f"sel {t}" for t in types) + " |",
+        "|---|---|---|---|---|" + "---|" * len(types),
     ]
     for r in gate_rows:
         label = {
@@ -447,7 +490,8 @@ def ablation_table(rows: list, gate_rows: list, preset: str) -> list:
         }.get(r["policy"], f"{r['policy']} {short(r['param'])}")
         sel = _sel(r)
         out.append(
-            f"| {label} | {float(r['headline']):.3f} | {float(r['comm_log2']):.2f} | "
+            f"| {label} | {float(r['headline']):.3f} | {ci_of(samples, r)} | "
+            f"{'-' if r is best_fixed else minus(r, best_fixed)} | {float(r['comm_log2']):.2f} | "
             + " | ".join(f"{sel[t]:.2f}" for t in types)
             + " |"
         )
@@ -563,16 +607,69 @@ MIN_DECISIONS = 100  # a per-decision context claim needs at least this many dec
 FRONT_SHARE = {"v2xr": 0.41, "v2x_radar": 0.264, "uav": 0.88}  # the paper's "at x % of Where2comm's bytes"
 
 
-def claims(rows: list, preset: str, gains: dict | None = None) -> list:
-    """(claim, numbers, holds) of the paper's headline claims on `preset`, from the rows (and the
-    per-decision gains of :func:`option_gains`, by calibration, where measured)."""
+class Judge:
+    """Reads a claim's statistic off the rows: its point value and, where every row it needs has its
+    frames (``samples``, a :class:`~pareto.RowSamples`), its paired bootstrap draws and verdict."""
+
+    def __init__(self, preset: str, samples: RowSamples | None):
+        self.head = make_config(preset).headline_metric
+        self.samples = samples
+
+    def draws(self, rows: list, fn) -> np.ndarray | None:
+        """``fn(*per_row)`` over the rows' samples ({"ap": (B,), "bytes": (B,)} each) -> (B,), or None."""
+        if self.samples is None:
+            return None
+        got = [self.samples(r) for r in rows]
+        if any(g is None for g in got):
+            return None
+        return np.asarray(fn(*({"ap": g[self.head], "bytes": g["bytes_per_frame"]} for g in got)), dtype=float)
+
+    def per_draw(self, rows: list, fn) -> np.ndarray | None:
+        """As :meth:`draws` with ``fn`` taking one draw's values ({"ap": float, "bytes": float} per row)."""
+        if self.samples is None:
+            return None
+        n = self.samples.boot.n_draws
+        return self.draws(rows, lambda *g: [fn(*({k: v[b] for k, v in x.items()} for x in g)) for b in range(n)])
+
+    def judge(self, point: float, draws: np.ndarray | None, threshold: float = 0.0, digits: int = 4) -> tuple:
+        """(" [lo, hi]" or "", verdict): on the interval where there are draws, else on the point."""
+        if draws is None:
+            return "", ("holds" if point > threshold else "fails") + " (point; no interval)"
+        lo, hi = self.samples.boot.interval(draws)
+        return " " + fmt_interval(lo, hi, signed=True, digits=digits), verdict(lo, hi, threshold)
+
+
+def _point(r: dict) -> dict:
+    return {"ap": float(r["headline"]), "bytes": float(r["bytes_per_frame"])}
+
+
+def claims(rows: list, preset: str, gains: dict | None = None, samples: RowSamples | None = None) -> list:
+    """(claim, numbers, verdict) of the paper's headline claims on `preset`, from the rows (and the
+    per-decision gains of :func:`option_gains`, by calibration, where measured). The verdict reads the
+    claim's statistic's paired 95 % interval: "holds" above its threshold, "fails" below, "tie" across
+    (or on the point alone, so marked, where a row has no frames)."""
     head = _head(preset)
     lam = gate_lambda(preset)
     gate_ckpt = next(iter(checkpoints(preset)), None)
+    judge = Judge(preset, samples)
     out = []
 
     def num(r: dict | None) -> str:
         return "-" if r is None else f"{float(r['headline']):.3f} at {float(r['bytes_per_frame']) / 1e3:.1f} kB"
+
+    def diff(a: dict, b: dict) -> tuple[float, np.ndarray | None]:
+        return float(a["headline"]) - float(b["headline"]), judge.draws([a, b], lambda x, y: x["ap"] - y["ap"])
+
+    def above_all(mine: dict, rivals: list) -> tuple[str, str]:
+        """ "mine above every rival": each paired difference judged, the verdict joint (holds if every one
+        holds, fails if any fails); the text gives the difference from the best rival (by point)."""
+        parts = [(*diff(mine, r), r) for r in rivals]
+        words = [judge.judge(point, d)[1] for point, d, _ in parts]
+        point, d, _ = min(parts, key=lambda x: x[0])
+        ci, _ = judge.judge(point, d)
+        word = joint_verdict([w.split(" ")[0] for w in words]) + (" (point)" if judge.samples is None else "")
+        below = [f"{r['policy']} {short(r['param'])}" for (_, _, r), w in zip(parts, words) if w.startswith("fails")]
+        return f"{point:+.4f}{ci}" + (f"; below: {', '.join(below)}" if below else ""), word
 
     w2c = find(rows, "methods", "where2comm", threshold=0.3)
     share = FRONT_SHARE.get(preset)
@@ -582,28 +679,35 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         if gate_ckpt:
             sweeps.append(("csa_gate", f"the learned gate ({Path(gate_ckpt).stem})", {"checkpoint": gate_ckpt}))
         for policy, label, fixed in sweeps:
-            pts = [
-                (float(r["bytes_per_frame"]), float(r["headline"]))
-                for r in rows
-                if r["table"] == "lambda"
-                and r["policy"] == policy
+            sweep = [
+                r for r in rows
+                if r["table"] == "lambda" and r["policy"] == policy
                 and {k: v for k, v in _param(r).items() if k != "threshold"} == {k: str(v) for k, v in fixed.items()}
-            ]
-            ap = ap_at_bytes(pts, budget) if pts else None
+            ]  # fmt: skip
+
+            def front_minus_w2c(w: dict, *pts: dict) -> float:
+                ap = ap_at_bytes([(p["bytes"], p["ap"]) for p in pts], share * w["bytes"]) if pts else None
+                return np.nan if ap is None else ap - w["ap"]
+
+            point = front_minus_w2c(_point(w2c), *map(_point, sweep))
+            ci, word = judge.judge(point, judge.per_draw([w2c, *sweep], front_minus_w2c), -1e-12)
+            ap = None if np.isnan(point) else point + float(w2c["headline"])
             out.append((
                 f"HydraCollab ({label}) >= Where2comm's {head} at <= {share:.1%} of its bytes (its lambda sweep)",
                 f"{'-' if ap is None else f'{ap:.3f}'} at {budget / 1e3:.1f} kB against Where2comm "
-                f"(lambda 0.3) {num(w2c)}",
-                ap is not None and ap >= float(w2c["headline"]),
+                f"(lambda 0.3) {num(w2c)}: {point:+.4f}{ci}",
+                word if ap is not None else "fails",
             ))  # fmt: skip
     if preset == "uav":
         methods = [r for r in rows if r["table"] == "methods" and r["preset"] == preset]
-        top = max(methods, key=lambda r: float(r["headline"]), default=None)
         ub = find(rows, "methods", "upper_bound")
-        if top is not None and ub is not None:
+        others = [r for r in methods if r is not ub]
+        if ub is not None and others:
+            top = max(others, key=lambda r: float(r["headline"]))
+            text, word = above_all(ub, others)
             out.append((
-                "the upper bound is the best method", f"upper bound {num(ub)}; best {top['policy']} {num(top)}",
-                float(ub["headline"]) >= float(top["headline"]),
+                "the upper bound is the best method",
+                f"upper bound {num(ub)}; best other {top['policy']} {num(top)}: {text}", word,
             ))  # fmt: skip
     base = find(rows, "ablation", "hydracollab_rule", **rule(preset, lam, gate=False, adaptive=False))
     adapt = find(rows, "ablation", "hydracollab_rule", **rule(preset, lam, gate=False, adaptive=True))
@@ -612,37 +716,48 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         gated = find(rows, "ablation", "csa_gate", checkpoint=gate_ckpt, threshold=lam, cells="where2comm")
         gating = find(rows, "ablation", "csa_gate", checkpoint=gate_ckpt, threshold=lam, cells="adaptive")
     if base and adapt:
-        b, a = float(base["headline"]), float(adapt["headline"])
+        point, d = diff(adapt, base)
         fewer = 1 - float(adapt["bytes_per_frame"]) / max(float(base["bytes_per_frame"]), 1e-9)
+        d_kb = judge.draws([base, adapt], lambda b, a: (b["bytes"] - a["bytes"]) / 1e3)
+        ci, word = judge.judge(point, d)
+        saved = (float(base["bytes_per_frame"]) - float(adapt["bytes_per_frame"])) / 1e3
+        ci_b, word_b = judge.judge(saved, d_kb, digits=1)
         out.append((
             "Table V: adaptive collaboration alone raises the AP over the baseline at fewer bytes",
-            f"{a:.3f} against {b:.3f} ({a - b:+.4f}), {fewer:.1%} fewer bytes",
-            a > b and fewer > 0,
+            f"{float(adapt['headline']):.3f} against {float(base['headline']):.3f} ({point:+.4f}{ci}), "
+            f"{fewer:.1%} fewer bytes ({saved:.1f} kB{ci_b} saved)",
+            joint_verdict([word.split(" ")[0], word_b.split(" ")[0]]) + (" (point)" if d is None else ""),
         ))  # fmt: skip
     if base and gated:
-        g = float(gated["headline"])
+        point, d = diff(gated, base)
+        ci, word = judge.judge(point, d)
         out.append((
             "Table V: sensor gating alone (learned gate, Where2comm's cells) raises the AP over the baseline",
-            f"{g:.3f} against {float(base['headline']):.3f} ({g - float(base['headline']):+.4f})",
-            g > float(base["headline"]),
+            f"{float(gated['headline']):.3f} against {float(base['headline']):.3f} ({point:+.4f}{ci})", word,
         ))  # fmt: skip
     if base and adapt and gated and gating:
-        both = float(gating["headline"])
-        others = [float(r["headline"]) for r in (base, adapt, gated)]
+        text, word = above_all(gating, [base, adapt, gated])
+        others = ", ".join(f"{float(r['headline']):.4f}" for r in (base, adapt, gated))
         out.append((
             "Table V: gating and adaptive collaboration together the most",
-            f"{both:.4f} against {', '.join(f'{v:.4f}' for v in others)} (baseline, adaptive, gating)",
-            both > max(others),
+            f"{float(gating['headline']):.4f} against {others} (baseline, adaptive, gating); over the best: {text}",
+            word,
         ))  # fmt: skip
     types = list(make_config(preset).feature_types)
     fixed = {t: find(rows, "gate_type", "fixed_gate", type=t, cells="adaptive", threshold=lam) for t in types}
     rnd = find(rows, "gate_type", "random_gate", cells="adaptive", threshold=lam)
     if preset == "v2xr" and all(fixed.values()) and rnd:
         order = [fixed["lidar+radar"], fixed["lidar"], rnd, fixed["radar"]]
-        vals = [float(r["headline"]) for r in order]
+        parts, words = [], []
+        for a, b in zip(order, order[1:]):
+            point, d = diff(a, b)
+            ci, word = judge.judge(point, d)
+            parts.append(f"{point:+.4f}{ci}")
+            words.append(word.split(" ")[0])
         out.append((
             "gate order on the adaptive masks: lidar+radar > lidar > random > radar (the paper's)",
-            " > ".join(f"{v:.4f}" for v in vals), all(a > b for a, b in zip(vals, vals[1:])),
+            " > ".join(f"{float(r['headline']):.4f}" for r in order) + "; steps " + ", ".join(parts),
+            joint_verdict(words) + (" (point)" if judge.samples is None else ""),
         ))  # fmt: skip
     mine = find(rows, "gate_type", "csa_gate", checkpoint=gate_ckpt, threshold=lam) if gate_ckpt else None
     rule_row = find(rows, "gate_type", "hydracollab_rule", **rule(preset, lam))
@@ -651,28 +766,31 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
         best = max(rivals, key=lambda r: float(r["headline"]))
         sel = _sel(mine)
         chosen = sum(v >= 0.1 for v in sel.values())
+        text, word = above_all(mine, rivals)
         out.append((
             f"the learned gate above every same-cell rival at lambda {lam}, with >= 2 types each chosen >= 10 %",
-            f"{num(mine)} against the best rival ({best['policy']} {short(best['param'])}) {num(best)}; "
-            f"{chosen} types chosen >= 10 %",
-            float(mine["headline"]) > float(best["headline"]) and chosen >= 2,
+            f"{num(mine)} against the best rival ({best['policy']} {short(best['param'])}) {num(best)}: "
+            f"{text}; {chosen} types chosen >= 10 %",
+            word if chosen >= 2 else "fails",
         ))  # fmt: skip
     cond = [r for r in rows if r["table"] == "conditions" and r["setting"].startswith("trained ")]
     if cond:
         fused = fused_type(types)
         margins = []
         for setting in dict.fromkeys(r["setting"] for r in cond):
-            cells = {_param(r)["type"]: float(r["headline"]) for r in cond if r["setting"] == setting}
+            cells = {_param(r)["type"]: r for r in cond if r["setting"] == setting}
             if fused in cells:
-                t_best = max((t for t in cells if t != fused), key=cells.get)
-                margins.append((cells[t_best] - cells[fused], setting, t_best))
-        m, setting, t_best = max(margins)
+                t_best = max((t for t in cells if t != fused), key=lambda t: float(cells[t]["headline"]))
+                margins.append((*diff(cells[t_best], cells[fused]), setting, t_best))
+        m, d, setting, t_best = max(margins, key=lambda x: x[0])
+        ci, word = judge.judge(m, d)
         out.append((
-            "a weather and lidar condition where a fixed single-sensor gate beats the fused gate (trained fusion)",
-            f"best: {setting.split(' ', 1)[1]}: {t_best} {m:+.4f} over {fused}",
-            m > 0,
+            "a weather and lidar condition where a fixed single-sensor gate beats the fused gate (trained fusion; "
+            "the condition of the largest point margin)",
+            f"best: {setting.split(' ', 1)[1]}: {t_best} {m:+.4f}{ci} over {fused}", word,
         ))  # fmt: skip
     trained = (gains or {}).get("trained")
+    top_context = None
     if trained:
         fused = fused_type(types)
         f = types.index(fused)
@@ -686,23 +804,30 @@ def claims(rows: list, preset: str, gains: dict | None = None) -> list:
             ),
             default=None,
         )
-    if trained and top_context is not None:
+    if top_context is not None:
         margin, key, t_best = top_context
         out.append((
             "an observable context (weather, peer distance) where one peer's single sensor gains more than its "
             f"fused type, per decision (trained fusion; contexts of >= {MIN_DECISIONS} decisions)",
             f"best: {' / '.join(key)}: {t_best} {margin:+.4f} AP@0.7 per decision over {fused}",
-            margin > 0,
+            judge.judge(margin, None)[1],
         ))  # fmt: skip
     return out
 
 
-def claims_table(rows: list, preset: str, gains: dict | None = None) -> list:
-    found = claims(rows, preset, gains)
+def claims_table(rows: list, preset: str, gains: dict | None = None, samples: RowSamples | None = None) -> list:
+    found = claims(rows, preset, gains, samples)
     if not found:
         return []
-    out = [f"### Claims: {preset}", "", "| claim | measured | |", "|---|---|---|"]
-    out += [f"| {c} | {n} | {'holds' if ok else '**fails**'} |" for c, n, ok in found]
+    out = [f"### Claims: {preset}", ""]
+    if samples is not None:
+        out += [
+            f"Verdicts on {INTERVAL_NOTE.format(n=samples.boot.n_draws)}: holds (the interval above the "
+            "claim's threshold, 0 unless stated), fails (below it), tie (it spans it).",
+            "",
+        ]
+    out += ["| claim | measured | verdict |", "|---|---|---|"]
+    out += [f"| {c} | {n} | {w if w.startswith('holds') else f'**{w}**'} |" for c, n, w in found]
     return out + [""]
 
 
@@ -853,7 +978,15 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
     plt.close(fig)
 
 
-def report(rows: list, presets: list, distances: dict, computation: list, meta: dict, gains: dict | None = None) -> str:
+def report(
+    rows: list,
+    presets: list,
+    distances: dict,
+    computation: list,
+    meta: dict,
+    gains: dict | None = None,
+    samples: RowSamples | None = None,
+) -> str:
     numbers = {"v2xr": "I", "v2x_radar": "II", "uav": "III"}
     out = [
         f"# Paper tables ({'quick: ' if meta['quick'] else ''}{meta['episodes']} test episodes per point)",
@@ -861,19 +994,21 @@ def report(rows: list, presets: list, distances: dict, computation: list, meta: 
         "AP are fractions, dataset-level; Comm (log2) = log2 of the mean bytes a receiver gets per frame.",
         "",
     ]
+    if samples is not None:
+        out += [f"Intervals: {INTERVAL_NOTE.format(n=samples.boot.n_draws)}.", ""]
 
     def of(table: str, preset: str) -> list:
         return [r for r in rows if r["table"] == table and r["preset"] == preset]
 
     for pre in presets:
-        out += claims_table([r for r in rows if r["preset"] == pre], pre, (gains or {}).get(pre))
+        out += claims_table([r for r in rows if r["preset"] == pre], pre, (gains or {}).get(pre), samples)
     for pre in presets:
-        out += methods_table(of("methods", pre), pre, numbers.get(pre, pre))
+        out += methods_table(of("methods", pre), pre, numbers.get(pre, pre), samples)
     for pre in presets:
         if of("hetero", pre):
             out += hetero_table(of("hetero", pre), pre, distances.get(pre, {}))
     for pre in presets:
-        out += ablation_table(of("ablation", pre), of("gate_type", pre), pre)
+        out += ablation_table(of("ablation", pre), of("gate_type", pre), pre, samples)
         out += selection_table(of("gate_type", pre), pre)
     for pre in presets:
         if of("weather", pre):
@@ -909,8 +1044,10 @@ def main() -> None:
     )
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the test bank (tiny runs)")
     ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the jobs on Ray: {RAY_HELP}")
+    add_bootstrap_argument(ap)
     add_set_argument(ap)
     args = ap.parse_args()
+    boot = bootstrap_of(ap, args.bootstrap)
     presets = [p for p in args.presets.split(",") if p]
     unknown = sorted(set(presets) - set(PRESETS))
     if unknown:
@@ -934,7 +1071,12 @@ def main() -> None:
     order = {j.key: k for k, j in enumerate(jobs)}
     todo = [{"job": j, "base": base, "episodes": episodes} for j in jobs if j.key not in done]
 
-    keep = row_writer(rows, lambda r: order.get(tuple(r[k] for k in COLUMNS[:5]), len(order)), csv_path, COLUMNS)
+    write_row = row_writer(rows, lambda r: order.get(tuple(r[k] for k in COLUMNS[:5]), len(order)), csv_path, COLUMNS)
+
+    def keep(task: dict, result: tuple) -> None:
+        row, frames = result
+        frames.save(frames_path(out, row))  # before its row: a row always has its frames
+        write_row(task, row)
 
     if args.ray is None:  # serial: this process's envs serve every job
         _ENVS[json.dumps(base, sort_keys=True)] = envs
@@ -949,7 +1091,8 @@ def main() -> None:
         for pre in presets
         if pre == WEATHER_PRESET
     }
-    text = report(rows, presets, distances, gate_computation(envs, presets), meta, gains)
+    samples = RowSamples(lambda r: frames_path(out, r), boot)
+    text = report(rows, presets, distances, gate_computation(envs, presets), meta, gains, samples)
     atomic_write_text(out / "tables.md", text)
     print(text)
     print(f"wrote {csv_path}, {out / 'tables.md'} and lambda_<preset>.png")

@@ -14,7 +14,11 @@ same replayed episodes, and writes to --out:
   finishes; rerunning resumes where it stopped;
 - pareto.png: the headline AP (AP@0.7, or mAP for uav) against Comm (log2), each
   policy labelled, the front drawn;
-- tables.md: the paper-style comparison table and the gate-type ablation.
+- tables.md: the paper-style comparison table and the gate-type ablation, each headline AP with its
+  95 % interval, and each learned gate's margin over the rules' fronts with its interval and verdict;
+- frames/: each point's pooled frames by episode (``hydracollab_env/bootstrap.py``), from which the
+  intervals are drawn: a paired bootstrap over the test episodes (``--bootstrap N`` resamples, default
+  1,000, a fixed seed; the same draws for every method; within each weather where the preset draws it).
 
 ``--channel shared [--rate-mbps R ...]`` runs the sweep on one shared channel per scene at
 each rate (default 3, 6, 12, 27 Mbps) into ``--out/rate_<R>/`` (results.csv gains
@@ -31,8 +35,10 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import inspect
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +48,7 @@ from task_runner import RAY_HELP, row_writer, run_tasks
 import baselines
 import hydracollab_env as hc
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
+from hydracollab_env.bootstrap import N_DRAWS, EpisodeFrames, PairedBootstrap, fmt_interval, joint_verdict, verdict
 from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.reward.metrics import metric_names
@@ -149,13 +156,22 @@ RULE_FRONTS = {  # the rules' fronts a learned gate answers to: policy -> label
 FRONT_TOLERANCE = 0.005  # "on" a front: within this much AP of it
 
 
+def rule_fronts(rows: list, head_ap: str, ap_key: Callable | None = None, bytes_key: Callable | None = None) -> dict:
+    """Each rule's Pareto front (its points no other of its points beats): {policy: [(bytes, AP)]}; the
+    values read by ``bytes_key(row)`` / ``ap_key(row)`` (default: the row's own)."""
+    ap_key = ap_key or (lambda r: float(r[head_ap]))
+    bytes_key = bytes_key or (lambda r: float(r["bytes_per_frame"]))
+    fronts = {}
+    for name in RULE_FRONTS:
+        pts = np.array([(bytes_key(r), ap_key(r)) for r in rows if r["policy"] == name])
+        fronts[name] = [tuple(pts[k]) for k in pareto_front(pts[:, 0], pts[:, 1])] if len(pts) else []
+    return fronts
+
+
 def front_margins(rows: list, head_ap: str) -> list:
     """Each learned gate point (csa_gate rows) against each rule's Pareto front at its bytes (:func:`ap_at_bytes`
     of the rule's non-dominated points): [(row, {policy: front AP or None where every rule point costs more})]."""
-    fronts = {}
-    for name in RULE_FRONTS:  # each rule's Pareto front: its points no other of its points beats
-        pts = np.array([(float(r["bytes_per_frame"]), float(r[head_ap])) for r in rows if r["policy"] == name])
-        fronts[name] = [tuple(pts[k]) for k in pareto_front(pts[:, 0], pts[:, 1])] if len(pts) else []
+    fronts = rule_fronts(rows, head_ap)
     out = []
     for r in rows:
         if r["policy"] == "csa_gate":
@@ -164,8 +180,33 @@ def front_margins(rows: list, head_ap: str) -> list:
     return out
 
 
-def front_table(rows: list, head_ap: str) -> list:
-    """Markdown lines: each learned gate point's AP minus each rule's front at its bytes."""
+def margin_draws(rows: list, gate: dict, head_ap: str, samples: Callable, boot: PairedBootstrap) -> dict | None:
+    """The gate row's margin over each rule's front, per bootstrap draw: {policy: (n_draws,) or None};
+    None when a row lacks its frames. Each draw rebuilds every front from its own points' APs and bytes."""
+    used = [r for r in rows if r["policy"] in RULE_FRONTS] + [gate]
+    got = {id(r): samples(r) for r in used}
+    if any(v is None for v in got.values()):
+        return None
+    mine = got[id(gate)]
+    out: dict = {n: np.full(boot.n_draws, np.nan) for n in RULE_FRONTS}
+    rivals = [r for r in rows if r["policy"] in RULE_FRONTS]
+    for b in range(boot.n_draws):
+        fronts = rule_fronts(
+            rivals,
+            head_ap,
+            lambda r, b=b: got[id(r)][head_ap][b],
+            lambda r, b=b: got[id(r)]["bytes_per_frame"][b],
+        )
+        for n, pts in fronts.items():
+            f = ap_at_bytes(pts, mine["bytes_per_frame"][b]) if pts else None
+            out[n][b] = np.nan if f is None else mine[head_ap][b] - f
+    return {n: (None if np.isnan(v).all() else v) for n, v in out.items()}
+
+
+def front_table(rows: list, head_ap: str, samples: Callable | None = None, boot: PairedBootstrap | None = None) -> list:
+    """Markdown lines: each learned gate point's AP minus each rule's front at its bytes; with
+    ``samples(row)`` (its bootstrap samples, or None) each margin's paired 95 % interval and a verdict
+    on "on or above every front" (holds / tie / fails against -FRONT_TOLERANCE)."""
     margins = front_margins(rows, head_ap)
     if not margins:
         return []
@@ -175,15 +216,63 @@ def front_table(rows: list, head_ap: str) -> list:
         f"fronts joined linearly in AP over log-bytes; on a front: within {FRONT_TOLERANCE})"
     )
     out = ["", title, ""]
+    if samples is not None and boot is not None:
+        out += [f"Intervals: {INTERVAL_NOTE.format(n=boot.n_draws)}", ""]
     out += ["| gate | bytes/frame | " + name + " | " + " | ".join(RULE_FRONTS.values()) + " | on or above all |"]
     out += ["|---|---|---|" + "---|" * (len(RULE_FRONTS) + 1)]
     for r, front in margins:
         ap = float(r[head_ap])
-        cells = ["-" if f is None else f"{ap - f:+.3f}" for f in front.values()]
-        ok = all(f is None or ap - f >= -FRONT_TOLERANCE for f in front.values())
+        draws = margin_draws(rows, r, head_ap, samples, boot) if samples is not None and boot is not None else None
+        cells, verdicts = [], []
+        for n, f in front.items():
+            if f is None:
+                cells.append("-")
+                continue
+            cell = f"{ap - f:+.3f}"
+            if draws is not None and draws[n] is not None:
+                lo, hi = boot.interval(draws[n])
+                cell += " " + fmt_interval(lo, hi, signed=True)
+                verdicts.append(verdict(lo, hi, -FRONT_TOLERANCE))
+            cells.append(cell)
+        if draws is None:
+            ok = all(f is None or ap - f >= -FRONT_TOLERANCE for f in front.values())
+            word = "yes" if ok else "no"
+        else:
+            word = joint_verdict(verdicts) if verdicts else "-"
         out.append(f"| {short(r['param'])} | {float(r['bytes_per_frame']):.0f} | {ap:.3f} | " + " | ".join(cells)
-                   + f" | {'yes' if ok else 'no'} |")  # fmt: skip
+                   + f" | {word} |")  # fmt: skip
     return out
+
+
+INTERVAL_NOTE = (
+    "95 % paired bootstrap intervals over the test episodes ({n} resamples of the episodes, within each "
+    "weather where every weather has >= 2; the same draws for every method; the dataset-level AP "
+    "recomputed from the pooled frames of each draw)"
+)
+
+
+def frames_path(out: Path, policy: str, param: str) -> Path:
+    """Where a point's pooled frames (its bootstrap input) are kept."""
+    digest = hashlib.sha1(param.encode()).hexdigest()[:16]
+    return out / "frames" / f"{policy}__{digest}.npz"
+
+
+class RowSamples:
+    """``samples(row)``: a results row's bootstrap samples (:class:`PairedBootstrap`) from its frames
+    file (``path_of(row)``), or None where the row has none (rows of a run before the frames were kept)."""
+
+    def __init__(self, path_of: Callable, boot: PairedBootstrap):
+        self.path_of, self.boot, self._cache = path_of, boot, {}
+
+    def __call__(self, row: dict) -> dict | None:
+        path = self.path_of(row)
+        if path not in self._cache:
+            self._cache[path] = self.boot.samples(EpisodeFrames.load(path)) if path.exists() else None
+        return self._cache[path]
+
+    def ci(self, row: dict, name: str) -> str:
+        got = self(row)
+        return "-" if got is None else fmt_interval(*self.boot.interval(got[name]))
 
 
 def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
@@ -236,9 +325,14 @@ def short(param: str) -> str:
     )
 
 
-def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") -> str:
+def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou", samples: RowSamples | None = None) -> str:
+    """tables.md; with `samples`, each headline AP's 95 % interval and the front margins' intervals."""
     names_ap = metric_names(metric)
     head_ap = HEADLINE_METRICS[metric]
+    head_name = head_ap.upper().replace("MAP", "mAP")
+
+    def ci(r: dict) -> str:
+        return samples.ci(r, head_ap) if samples is not None else "-"
 
     def pick(name: str, param: str | None = None):
         cand = [r for r in rows if r["policy"] == name and (param is None or r["param"] == param)]
@@ -251,13 +345,15 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
         "",
     ]
     out += ["## Method comparison (AP as fractions; Comm = log2 bytes per receiver per frame)", ""]
+    if samples is not None:
+        out += [f"Intervals: {INTERVAL_NOTE.format(n=samples.boot.n_draws)}.", ""]
     on_air = bool(rows) and "air_bytes_per_frame" in rows[0]  # a shared channel: what went on the air too
     out += [
         "| Method | param | "
         + " | ".join(n.upper().replace("MAP", "mAP") for n in names_ap)
-        + " | bytes/frame | Comm (log2) |"
+        + f" | {head_name} 95 % CI | bytes/frame | Comm (log2) |"
         + (" air bytes/frame (all senders) |" if on_air else ""),
-        "|---|---|" + "---|" * (len(names_ap) + 2 + on_air),
+        "|---|---|" + "---|" * (len(names_ap) + 3 + on_air),
     ]
     order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "channel_where2comm", "hydracollab_rule"]
     order += ["upper_bound", "oracle"]
@@ -274,19 +370,15 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
             bytes_comm = f"{float(r['bytes_per_frame']):.0f} | {float(r['comm_log2']):.2f}"
             if on_air:
                 bytes_comm += f" | {float(r['air_bytes_per_frame']):.0f}"
-            out.append(f"| {label} | {short(r['param'])} | {aps} | {bytes_comm} |")
+            out.append(f"| {label} | {short(r['param'])} | {aps} | {ci(r)} | {bytes_comm} |")
     out += [
         "",
         "## Gate-type ablation (lambda = 0.3; cells by Where2comm's rule, or by the adaptive masks where stated:",
         "the adaptive-mask rows compare like with like with the rule and the learned gate)",
         "",
     ]
-    head = (
-        f"| Gate | {head_ap.upper().replace('MAP', 'mAP')} | Comm (log2) | "
-        + " | ".join(f"sel {t}" for t in feature_types)
-        + " |"
-    )
-    out += [head, "|" + "---|" * (3 + len(feature_types))]
+    head = f"| Gate | {head_name} | 95 % CI | Comm (log2) | " + " | ".join(f"sel {t}" for t in feature_types) + " |"
+    out += [head, "|" + "---|" * (4 + len(feature_types))]
     gate_rows = [(f"fixed: {gate_label(r['param'])}", r) for r in rows if r["policy"] == "fixed_gate"]
     gate_rows += [(gate_label(r["param"]), r) for r in rows if r["policy"] == "random_gate"]
     rule = pick("hydracollab_rule", "threshold=0.3")
@@ -298,8 +390,8 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou") ->
                 gate_rows.append((f"{name} {short(r['param'])}" + (" (privileged)" if privileged(name) else ""), r))
     for label, r in gate_rows:
         sel = " | ".join(f"{float(r[f'sel_{t}']):.2f}" for t in feature_types)
-        out.append(f"| {label} | {float(r[head_ap]):.3f} | {float(r['comm_log2']):.2f} | {sel} |")
-    out += front_table(rows, head_ap)
+        out.append(f"| {label} | {float(r[head_ap]):.3f} | {ci(r)} | {float(r['comm_log2']):.2f} | {sel} |")
+    out += front_table(rows, head_ap, samples, samples.boot if samples is not None else None)
     return "\n".join(out) + "\n"
 
 
@@ -325,9 +417,10 @@ def sweep_overrides(task: dict) -> dict:
     return merge_overrides(over, task["set"])
 
 
-def evaluate_point(task: dict) -> dict:
+def evaluate_point(task: dict) -> tuple[dict, EpisodeFrames]:
     """One sweep point (``task``: scenario, split, episodes, max_cycles, bank_episodes,
-    feature_types, policy, params) -> its results.csv row (numbers formatted as written)."""
+    feature_types, policy, params) -> its results.csv row (numbers formatted as written) and its
+    pooled frames (the bootstrap's input)."""
     key = env_key(task)
     if key not in _ENVS:
         _ENVS[key] = hc.parallel_env(task["scenario"], **sweep_overrides(task))
@@ -344,7 +437,23 @@ def evaluate_point(task: dict) -> dict:
     row.update({f"sel_{t}": r.selection[t] for t in task["feature_types"]})
     if r.air_bytes_per_frame is not None:  # a shared channel
         row["air_bytes_per_frame"] = r.air_bytes_per_frame
-    return {k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()}
+    return {k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()}, r.episode_frames
+
+
+def add_bootstrap_argument(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "--bootstrap",
+        type=int,
+        default=N_DRAWS,
+        metavar="N",
+        help=f"resamples of the paired bootstrap over test episodes (default {N_DRAWS}; a fixed seed)",
+    )
+
+
+def bootstrap_of(ap: argparse.ArgumentParser, n: int) -> PairedBootstrap:
+    if n < 1:
+        ap.error(f"--bootstrap: expected a count >= 1, got {n}")
+    return PairedBootstrap(n_draws=n)
 
 
 def main() -> None:
@@ -381,9 +490,11 @@ def main() -> None:
     )
     ap.add_argument("--pose-noise-m", type=float, default=0.0, help="std of each sender's x, y pose error, m")
     ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
+    add_bootstrap_argument(ap)
     add_set_argument(ap)
     args = ap.parse_args()
     args.overrides = set_overrides(ap, args.set, args.scenario)  # checked before any work
+    args.boot = bootstrap_of(ap, args.bootstrap)
     args.only = chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
     out = Path(args.out)
     effects = link_effects(args)
@@ -456,7 +567,12 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     base.update(episodes=n_eps, feature_types=ft)
     todo = [{**base, "policy": n, "params": p} for n, p in points if (n, param_key(p)) not in done]
 
-    keep = row_writer(rows, lambda r: order.get((r["policy"], r["param"]), len(order)), csv_path, cols)
+    write_row = row_writer(rows, lambda r: order.get((r["policy"], r["param"]), len(order)), csv_path, cols)
+
+    def keep(task: dict, result: tuple) -> None:
+        row, frames = result
+        frames.save(frames_path(out, row["policy"], row["param"]))  # before its row: a row always has its frames
+        write_row(task, row)
 
     if args.ray is None:  # serial: this process's env serves every point
         _ENVS[env_key(base)] = env
@@ -468,7 +584,8 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
         f" x {len(env.possible_agents)} agents" + describe(channel) + "".join(f", {s}" for s in args.set),
         env.config.headline_metric,
     )
-    atomic_write_text(out / "tables.md", tables(rows, ft, meta, metric))
+    samples = RowSamples(lambda r: frames_path(out, r["policy"], r["param"]), args.boot)
+    atomic_write_text(out / "tables.md", tables(rows, ft, meta, metric, samples))
     print((out / "tables.md").read_text())
     print(f"wrote {csv_path}, {out / 'pareto.png'}, {out / 'tables.md'}")
     return rows

@@ -252,10 +252,17 @@ class APAccumulator:
             sub.n_frames += 1
         return sub
 
+    def pooled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every frame's predictions in the order added: scores (N,), tp (N, T), predictions per
+        frame (G,), ground-truth boxes per frame (G,)."""
+        scores = np.concatenate(self._scores).astype(np.float64) if self._scores else np.zeros(0)
+        tp = np.concatenate(self._tp) if self._tp else np.zeros((0, len(self.thresholds)), dtype=bool)
+        sizes = np.array([len(s) for s in self._scores], dtype=np.int64)
+        return scores, tp.astype(bool), sizes, np.array(self._frame_gt, dtype=np.int64)
+
     def ap(self) -> dict[float, float]:
         """{threshold: AP}; NaN where no ground truth was seen."""
-        scores = np.concatenate(self._scores) if self._scores else np.zeros(0)
-        tp = np.concatenate(self._tp) if self._tp else np.zeros((0, len(self.thresholds)), dtype=bool)
+        scores, tp, _, _ = self.pooled()
         return {thr: voc_ap(scores, tp[:, k], self.n_gt) for k, thr in enumerate(self.thresholds)}
 
 

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -287,3 +288,53 @@ def test_a_learned_gate_is_read_against_each_rules_pareto_front_in_log_bytes():
     assert fb == {"where2comm": None, "hydracollab_rule": None, "fixed_gate": None}  # no rule point that cheap
     lines = front_table(rows, "ap@0.7")
     assert any("checkpoint=a" in line and "+0.050" in line and line.endswith("| yes |") for line in lines)
+
+
+def test_a_front_margins_interval_and_verdict_follow_each_draws_points():
+    """Every row's AP shifts by the same amount in each draw: the margins' intervals are their point
+    values, and the verdict reads them against the front tolerance."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from pareto import front_table
+
+    from hydracollab_env.bootstrap import PairedBootstrap
+
+    def row(policy, b, ap, param="-"):
+        return {"policy": policy, "param": param, "bytes_per_frame": str(b), "ap@0.7": str(ap)}
+
+    rows = [row("where2comm", 1000, 0.4), row("where2comm", 100_000, 0.6), row("hydracollab_rule", 5000, 0.5)]
+    rows += [row("fixed_gate", 1000, 0.3), row("fixed_gate", 100_000, 0.7)]
+    rows += [row("csa_gate", 10_000, 0.55, "checkpoint=a"), row("csa_gate", 10_000, 0.48, "checkpoint=b")]
+    boot = PairedBootstrap(n_draws=50)
+    shift = np.random.default_rng(0).normal(0, 0.05, size=50)
+
+    def samples(r):
+        n = boot.n_draws
+        return {"ap@0.7": float(r["ap@0.7"]) + shift, "bytes_per_frame": np.full(n, float(r["bytes_per_frame"]))}
+
+    lines = front_table(rows, "ap@0.7", samples, boot)
+    a = next(line for line in lines if "checkpoint=a" in line)
+    b = next(line for line in lines if "checkpoint=b" in line)
+    assert "+0.050 [+0.050, +0.050]" in a and a.endswith("| holds |")
+    assert "-0.020 [-0.020, -0.020]" in b and b.endswith("| fails |")  # 0.02 below the rule: past the tolerance
+    assert any(line.startswith("Intervals: 95 % paired bootstrap") for line in lines)
+
+
+def test_pareto_keeps_each_points_frames_and_prints_intervals(tmp_path):
+    from hydracollab_env.bootstrap import EpisodeFrames
+
+    out = tmp_path / "p"
+    run("scripts/pareto.py", "--quick", "--out", str(out), "--policies", "no_comm,where2comm", *TINY,
+        "--bootstrap", "20")  # fmt: skip
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    frames = sorted((out / "frames").glob("*.npz"))
+    assert len(frames) == len(rows)
+    for f in frames:
+        ef = EpisodeFrames.load(f)
+        assert ef.n_episodes == 1 and len(ef.frame_episode) > 0
+    text = (out / "tables.md").read_text()
+    assert "AP@0.7 95 % CI" in text and "20 resamples" in text
+    bad = subprocess.run(
+        [sys.executable, "scripts/pareto.py", "--bootstrap", "0", "--out", str(tmp_path / "x")],
+        cwd=ROOT, capture_output=True, text=True,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "--bootstrap" in bad.stderr

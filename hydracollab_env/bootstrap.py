@@ -1,0 +1,251 @@
+"""Paired bootstrap over test episodes: an interval for every AP, bytes and difference.
+
+Methods are compared on the same replayed episodes, so their differences are paired: one
+draw resamples the episodes with replacement (within each weather where the preset draws
+it), every method's dataset-level AP is recomputed from the pooled frames of that draw, and
+the statistic (an AP, a difference, a margin over a front) is read per draw. The interval is
+the 2.5th to 97.5th percentile of the draws (Efron & Tibshirani, *An Introduction to the
+Bootstrap*, 1993, ch. 13: the percentile interval).
+
+A draw is counts (E,) over the E episodes; an episode drawn twice counts its frames twice,
+so a draw's AP is the AP of the concatenated frames (held equal to that reference,
+:func:`resampled_ap_reference`, where no two different predictions share a score).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from .atomic import atomic_write
+from .reward.metrics import metric_names, thresholds_of, voc_ap
+
+N_DRAWS = 1000  # resamples, unless --bootstrap N says otherwise
+SEED = 0  # the draws' seed: the same episodes draw the same resamples in every script
+LEVEL = 0.95  # the interval's coverage
+
+
+@dataclass(frozen=True)
+class EpisodeFrames:
+    """What the bootstrap needs of one evaluation: its pooled receiver-frames and their episodes.
+
+    N predictions over F receiver-frames of E episodes, K AP thresholds."""
+
+    scores: np.ndarray  # (N,) float64: every prediction's score, frames in the order pooled
+    tp: np.ndarray  # (N, K) bool: matched at each threshold
+    pred_episode: np.ndarray  # (N,) int64: the episode (0..E-1) of each prediction
+    frame_episode: np.ndarray  # (F,) int64: the episode of each receiver-frame
+    frame_gt: np.ndarray  # (F,) int64: ground-truth boxes per receiver-frame
+    frame_bytes: np.ndarray  # (F,) float64: delivered bytes per receiver-frame
+    strata: tuple  # (E,) str: each episode's stratum (its weather)
+    metric: str = "iou"  # "iou" | "distance": the thresholds are ``thresholds_of(metric)``
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.strata)
+
+    def validate(self) -> None:
+        n, k, f, e = len(self.scores), len(thresholds_of(self.metric)), len(self.frame_episode), len(self.strata)
+        for name, arr, shape in (
+            ("tp", self.tp, (n, k)),
+            ("pred_episode", self.pred_episode, (n,)),
+            ("frame_gt", self.frame_gt, (f,)),
+            ("frame_bytes", self.frame_bytes, (f,)),
+        ):
+            if arr.shape != shape:
+                raise ValueError(f"EpisodeFrames.{name}: expected shape {shape}, got {arr.shape}")
+        for name, arr in (("pred_episode", self.pred_episode), ("frame_episode", self.frame_episode)):
+            if len(arr) and (arr.min() < 0 or arr.max() >= e):
+                raise ValueError(f"EpisodeFrames.{name}: expected episodes in [0, {e}), got {arr.min()}..{arr.max()}")
+
+    def save(self, path: Path) -> None:
+        """Written atomically (npz)."""
+        with atomic_write(Path(path), suffix=".npz") as tmp:
+            with open(tmp, "wb") as f:
+                np.savez_compressed(
+                    f, scores=self.scores, tp=self.tp, pred_episode=self.pred_episode,
+                    frame_episode=self.frame_episode, frame_gt=self.frame_gt, frame_bytes=self.frame_bytes,
+                    strata=np.array(self.strata, dtype=str), metric=np.array(self.metric),
+                )  # fmt: skip
+
+    @classmethod
+    def load(cls, path: Path) -> EpisodeFrames:
+        with np.load(Path(path), allow_pickle=False) as z:
+            out = cls(
+                scores=z["scores"].astype(np.float64), tp=z["tp"].astype(bool),
+                pred_episode=z["pred_episode"].astype(np.int64), frame_episode=z["frame_episode"].astype(np.int64),
+                frame_gt=z["frame_gt"].astype(np.int64), frame_bytes=z["frame_bytes"].astype(np.float64),
+                strata=tuple(str(s) for s in z["strata"]), metric=str(z["metric"]),
+            )  # fmt: skip
+        out.validate()
+        return out
+
+    def aps(self, counts: np.ndarray) -> np.ndarray:
+        """(B, K) dataset-level AP per draw (counts (B, E)); NaN where a draw holds no ground truth."""
+        counts = np.asarray(counts, dtype=np.float64).reshape(-1, self.n_episodes)
+        order = np.argsort(-self.scores, kind="stable")  # voc_ap's order of the pooled predictions
+        gt_per_episode = np.bincount(self.frame_episode, weights=self.frame_gt, minlength=self.n_episodes)
+        return _weighted_aps(self.tp[order], self.pred_episode[order], counts, counts @ gt_per_episode)
+
+    def named(self, counts: np.ndarray) -> dict:
+        """{AP column name (``metric_names``): (B,) per draw}, the distance mAP the mean of its thresholds."""
+        ap = self.aps(counts)
+        names = metric_names(self.metric)
+        out = {n: ap[:, k] for k, n in enumerate(names[: ap.shape[1]])}
+        if self.metric == "distance":
+            out["map"] = ap.mean(axis=1)
+        return out
+
+    def bytes_per_frame(self, counts: np.ndarray) -> np.ndarray:
+        """(B,) mean delivered bytes per receiver-frame per draw."""
+        counts = np.asarray(counts, dtype=np.float64).reshape(-1, self.n_episodes)
+        w = counts[:, self.frame_episode]  # (B, F)
+        return (w @ self.frame_bytes) / np.maximum(w.sum(axis=1), 1e-12)
+
+
+@numba.njit(cache=True)
+def _weighted_aps(tp: np.ndarray, episode: np.ndarray, counts: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
+    """VOC all-points AP (as :func:`~hydracollab_env.reward.metrics.voc_ap`) of predictions in falling
+    score order (tp (N, K), episode (N,)) weighted by each draw's episode counts (B, E), against n_gt (B,)."""
+    n, k_thr = tp.shape
+    n_draws = counts.shape[0]
+    out = np.empty((n_draws, k_thr))
+    rec = np.empty(n)
+    prec = np.empty(n)
+    for b in range(n_draws):
+        for k in range(k_thr):
+            if n_gt[b] <= 0:
+                out[b, k] = np.nan
+                continue
+            ctp = 0.0
+            cfp = 0.0
+            for i in range(n):
+                w = counts[b, episode[i]]
+                if tp[i, k]:
+                    ctp += w
+                else:
+                    cfp += w
+                rec[i] = ctp / n_gt[b]
+                prec[i] = ctp / max(ctp + cfp, 1e-12)
+            area = 0.0
+            envelope = 0.0
+            for i in range(n - 1, -1, -1):
+                envelope = max(envelope, prec[i])
+                before = rec[i - 1] if i > 0 else 0.0
+                area += (rec[i] - before) * envelope
+            out[b, k] = area
+    return out
+
+
+def resampled_ap_reference(frames: EpisodeFrames, counts: np.ndarray) -> np.ndarray:
+    """Plain reference of one draw (counts (E,)): the episodes' predictions concatenated as often as
+    drawn, scored with ``voc_ap`` -> (K,)."""
+    scores, tp, n_gt = [], [], 0
+    for e, c in enumerate(np.asarray(counts, dtype=int)):
+        mine = frames.pred_episode == e
+        for _ in range(c):
+            scores.append(frames.scores[mine])
+            tp.append(frames.tp[mine])
+            n_gt += int(frames.frame_gt[frames.frame_episode == e].sum())
+    s = np.concatenate(scores) if scores else np.zeros(0)
+    t = np.concatenate(tp) if tp else np.zeros((0, frames.tp.shape[1]), dtype=bool)
+    return np.array([voc_ap(s, t[:, k], n_gt) for k in range(t.shape[1])])
+
+
+def draws(strata: tuple, n_draws: int = N_DRAWS, seed: int = SEED) -> np.ndarray:
+    """(n_draws, E) episode counts: each draw resamples the E episodes with replacement, within each
+    stratum (its size kept) where every stratum holds >= 2 episodes, else over all of them (a stratum of
+    one episode has no spread to resample). The same strata and seed give the same draws."""
+    if n_draws < 1:
+        raise ValueError(f"bootstrap draws: expected n >= 1, got {n_draws}")
+    strata = tuple(strata)
+    n = len(strata)
+    groups = [np.array([e for e, s in enumerate(strata) if s == name]) for name in sorted(set(strata))]
+    if any(len(g) < 2 for g in groups):
+        groups = [np.arange(n)]
+    rng = np.random.default_rng(seed)
+    counts = np.zeros((n_draws, n), dtype=np.int64)
+    rows = np.arange(n_draws)[:, None]
+    for g in groups:
+        picked = g[rng.integers(0, len(g), size=(n_draws, len(g)))]
+        np.add.at(counts, (np.broadcast_to(rows, picked.shape), picked), 1)
+    return counts
+
+
+def stratified(strata: tuple) -> bool:
+    """Whether :func:`draws` resamples within strata (every stratum >= 2 episodes, more than one stratum)."""
+    names = set(strata)
+    return len(names) > 1 and all(list(strata).count(s) >= 2 for s in names)
+
+
+def interval(samples: np.ndarray, level: float = LEVEL) -> tuple[float, float]:
+    """The percentile interval of the draws (NaN draws left out; (nan, nan) if none is left)."""
+    x = np.asarray(samples, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return (float("nan"), float("nan"))
+    lo, hi = np.percentile(x, [50 * (1 - level), 50 * (1 + level)])
+    return (float(lo), float(hi))
+
+
+def verdict(lo: float, hi: float, threshold: float = 0.0) -> str:
+    """A claim "statistic > threshold" on its interval [lo, hi]: "holds" (all of it above), "fails"
+    (all of it below) or "tie" (it spans the threshold, or is undefined)."""
+    if lo > threshold:
+        return "holds"
+    if hi < threshold:
+        return "fails"
+    return "tie"
+
+
+def joint_verdict(verdicts: list) -> str:
+    """Every part of a claim: "holds" if all hold, "fails" if any fails, else "tie"."""
+    if any(v == "fails" for v in verdicts):
+        return "fails"
+    return "holds" if verdicts and all(v == "holds" for v in verdicts) else "tie"
+
+
+class PairedBootstrap:
+    """The draws shared by every method evaluated on the same episodes, and each method's samples.
+
+    ``samples(frames)`` -> {AP column name or "bytes_per_frame": (n_draws,)}, the draws those of
+    ``frames.strata``: methods on the same episodes get the same draws (paired)."""
+
+    def __init__(self, n_draws: int = N_DRAWS, seed: int = SEED, level: float = LEVEL):
+        if not (isinstance(n_draws, int) and n_draws >= 1):
+            raise ValueError(f"PairedBootstrap.n_draws: expected an int >= 1, got {n_draws!r}")
+        if not 0 < level < 1:
+            raise ValueError(f"PairedBootstrap.level: expected in (0, 1), got {level!r}")
+        self.n_draws, self.seed, self.level = n_draws, seed, level
+        self._draws: dict = {}
+
+    def counts(self, strata: tuple) -> np.ndarray:
+        key = tuple(strata)
+        if key not in self._draws:
+            self._draws[key] = draws(key, self.n_draws, self.seed)
+        return self._draws[key]
+
+    def samples(self, frames: EpisodeFrames) -> dict:
+        c = self.counts(frames.strata)
+        return {**frames.named(c), "bytes_per_frame": frames.bytes_per_frame(c)}
+
+    def interval(self, samples: np.ndarray) -> tuple[float, float]:
+        return interval(samples, self.level)
+
+    def per_draw(self, fn: Callable, *samples: np.ndarray) -> np.ndarray:
+        """``fn(*values)`` of each draw's values of `samples` (each (n_draws,)) -> (n_draws,); for a
+        statistic numpy cannot broadcast (a front read at a draw's bytes)."""
+        cols = [np.asarray(s) for s in samples]
+        return np.array([fn(*(c[b] for c in cols)) for b in range(self.n_draws)], dtype=np.float64)
+
+
+def fmt_interval(lo: float, hi: float, signed: bool = False, digits: int = 3) -> str:
+    """``[lo, hi]`` (``-`` if undefined), with signs for a difference."""
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return "-"
+    f = f"{{:{'+' if signed else ''}.{digits}f}}"
+    return "[" + f.format(lo) + ", " + f.format(hi) + "]"
