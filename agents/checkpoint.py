@@ -153,6 +153,8 @@ def gate_config(blob: dict, path) -> GateConfig:
     for k, v in raw.items():
         if k == "options" and v in OPTION_SETS or k == "link" and isinstance(v, bool):
             continue
+        if k == "sensor_info" and isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= SIZE_BOUNDS.get(k, 64):
+            continue
         if k in ("options", "link"):
             raise CheckpointError(f"checkpoint {path}: gate_config {k} = {v!r}, expected one of {OPTION_SETS} / a bool")
         if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= SIZE_BOUNDS.get(k, 64):

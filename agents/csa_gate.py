@@ -37,11 +37,12 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from hydracollab_env.decision.layout import MAX_AGE_FRAMES
+from hydracollab_env.decision.layout import MAX_AGE_FRAMES, sensor_info_shape
 from hydracollab_env.decision.options import OPTION_SETS, n_options
 
 NEG = -1e9
@@ -59,6 +60,7 @@ class GateConfig:
     top_k: int = 1  # choices per live peer at inference
     options: str = "types"  # "types": the paper's T + 1 | "modes": 2 T + 2 (type x collaboration mode)
     link: bool = False  # the decision network also reads the link (:func:`link_features`)
+    sensor_info: int = 0  # features per peer of its sensor report (the ``sensor_info`` observation, S x 3); 0: none
 
     SIZES = ("n_types", "n_peers", "height", "width", "channels", "heads", "hidden", "top_k")
 
@@ -75,6 +77,8 @@ class GateConfig:
             raise ValueError(f"gate config options: expected one of {OPTION_SETS}, got {self.options!r}")
         if not isinstance(self.link, bool):
             raise ValueError(f"gate config link: expected a bool, got {self.link!r}")
+        if not (isinstance(self.sensor_info, int) and not isinstance(self.sensor_info, bool) and self.sensor_info >= 0):
+            raise ValueError(f"gate config sensor_info: expected an int >= 0, got {self.sensor_info!r}")
         if self.options == "modes" and self.top_k != 1:
             raise ValueError(f"gate config top_k: a modes gate picks one option per peer, got top_k = {self.top_k}")
         if (self.n_types * self.channels) % self.heads:
@@ -90,11 +94,12 @@ class GateConfig:
 
     @classmethod
     def for_env(cls, env, **fields) -> "GateConfig":
-        """The gate shape of a HydraCollab env (its types, peer slots, grid and preset top-k)."""
+        """The gate shape of a HydraCollab env (its types, peer slots, grid and preset top-k; its peers'
+        sensor reports where the env observes them: ``comm.sensor_info``)."""
         env = env.unwrapped
-        return cls(
-            len(env.config.feature_types), env.n_peers, *env.grid_shape, **{"top_k": env.config.gate_top_k, **fields}
-        )
+        info = int(np.prod(sensor_info_shape(env.config)[1:])) if env.config.comm.sensor_info else 0
+        fields = {"top_k": env.config.gate_top_k, "sensor_info": info, **fields}
+        return cls(len(env.config.feature_types), env.n_peers, *env.grid_shape, **fields)
 
 
 class SumPool2d(nn.Module):
@@ -124,18 +129,34 @@ class CSAGate(nn.Module):
             nn.ReLU(),
             SumPool2d(),
             nn.Flatten(),
-            *([] if cfg.link else [nn.Linear(cfg.hidden, cfg.n_options)]),
+            *([] if self.extra_features else [nn.Linear(cfg.hidden, cfg.n_options)]),
         )
-        if cfg.link:  # the pooled maps' features beside each peer's link features
-            self.head = nn.Linear(cfg.hidden + LINK_FEATURES, cfg.n_options)
+        if self.extra_features:  # the pooled maps' features beside each peer's link features and sensor report
+            self.head = nn.Linear(cfg.hidden + self.extra_features, cfg.n_options)
 
-    def _decide(self, first: torch.Tensor, b: int, p: int, link: torch.Tensor | None) -> torch.Tensor:
-        """The decision network from its first feature map (B P, hidden, h', w') -> logits (B, P, O)."""
+    @property
+    def extra_features(self) -> int:
+        """Per-peer features beside the pooled maps: the link's (3) and the sensor report's."""
+        return LINK_FEATURES * self.cfg.link + self.cfg.sensor_info
+
+    def _decide(self, first: torch.Tensor, b: int, p: int, extra: tuple) -> torch.Tensor:
+        """The decision network from its first feature map (B P, hidden, h', w') -> logits (B, P, O);
+        `extra`: the link features (B, P, 3) for a ``link`` gate, then the sensor reports (B, P, S, 3)
+        for a ``sensor_info`` gate."""
         x = self.decision(first)
-        if self.cfg.link:
-            if link is None:
-                raise ValueError("a link gate needs its link features (B, P, 3): agents.csa_gate.link_features")
-            x = self.head(torch.cat([x, link.float().reshape(b * p, LINK_FEATURES)], dim=-1))
+        if self.extra_features:
+            want = int(self.cfg.link) + int(self.cfg.sensor_info > 0)
+            if len(extra) != want or any(e is None for e in extra):
+                raise ValueError(
+                    f"this gate reads {want} per-peer inputs after the maps (link {self.cfg.link}: its link features, "
+                    f"agents.csa_gate.link_features (B, P, 3); sensor_info {self.cfg.sensor_info}: that many features "
+                    f"a peer, the sensor_info observation (B, P, S, 3)), got {len(extra)}"
+                )
+            parts = [e.float().reshape(b * p, -1) for e in extra]
+            if sum(x.shape[1] for x in parts) != self.extra_features:
+                raise ValueError(f"per-peer inputs: expected {self.extra_features} features a peer, got "
+                                 f"{[x.shape[1] for x in parts]}")  # fmt: skip
+            x = self.head(torch.cat([x, *parts], dim=-1))
         return x.reshape(b, p, self.cfg.n_options)
 
     def forward(
@@ -144,13 +165,14 @@ class CSAGate(nn.Module):
         peers: torch.Tensor,
         peer_mask: torch.Tensor,
         available: torch.Tensor,
-        link: torch.Tensor | None = None,
+        *extra: torch.Tensor,
     ) -> torch.Tensor:
-        """Logits (B, P, O); the fast form of :meth:`forward_reference` (same parameters). `link` (B, P, 3):
-        :func:`link_features`, for a gate with ``link``."""
+        """Logits (B, P, O); the fast form of :meth:`forward_reference` (same parameters). `extra`: the
+        link features (B, P, 3) (:func:`link_features`) for a gate with ``link``, then the peers' sensor
+        reports (B, P, S, 3) for a gate with ``sensor_info``."""
         b, p, t, h, w = peers.shape
         if h % 4 or w % 4:  # the folded upsample needs exact x4 scaling
-            return self.forward_reference(own, peers, peer_mask, available, link)
+            return self.forward_reference(own, peers, peer_mask, available, *extra)
         w1 = torch.cat([e[0].weight for e in self.encoders])  # (T*C, 1, 4, 4): type k -> channels k*C..
         b1 = torch.cat([e[0].bias for e in self.encoders])
         w2 = torch.cat([e[2].weight for e in self.encoders])  # (T*C, C, 3, 3)
@@ -169,7 +191,7 @@ class CSAGate(nn.Module):
         e = F.conv2d(replicate_pad1(ego), kernel, self.decide_ego.bias)  # (B, hidden, h', w')
         q = self.decide_peer(peers.float().reshape(b * p, t, h, w))
         first = (q.reshape(b, p, *q.shape[1:]) + e.unsqueeze(1)).reshape(b * p, *q.shape[1:])
-        return mask_logits(self._decide(first, b, p, link), peer_mask, available, t, self.cfg.options)
+        return mask_logits(self._decide(first, b, p, extra), peer_mask, available, t, self.cfg.options)
 
     def _ego_attention(self, enc: torch.Tensor, live: torch.Tensor) -> torch.Tensor:
         """nn.MultiheadAttention of the ego's token over all agents' tokens, at every location,
@@ -199,7 +221,7 @@ class CSAGate(nn.Module):
         peers: torch.Tensor,
         peer_mask: torch.Tensor,
         available: torch.Tensor,
-        link: torch.Tensor | None = None,
+        *extra: torch.Tensor,
     ) -> torch.Tensor:
         """The paper's structure written out: per-type encoders, attention over token sequences,
         bilinear upsample to map resolution, then the decision network."""
@@ -221,7 +243,7 @@ class CSAGate(nn.Module):
         e = self.decide_ego(ego)  # (B, hidden, h', w')
         q = self.decide_peer(peers.float().reshape(b * p, t, h, w))  # (B*P, hidden, h', w')
         first = (q.reshape(b, p, *q.shape[1:]) + e.unsqueeze(1)).reshape(b * p, *q.shape[1:])
-        return mask_logits(self._decide(first, b, p, link), peer_mask, available, t, self.cfg.options)
+        return mask_logits(self._decide(first, b, p, extra), peer_mask, available, t, self.cfg.options)
 
 
 #: the link features a gate with ``link`` reads per peer slot, and the observation keys they come from
@@ -313,4 +335,5 @@ def example_inputs(c: GateConfig, batch: int) -> tuple:
             mask, torch.full((batch, 1), 0.5), torch.full((batch, 1), 0.5), torch.full((batch, c.n_peers), 0.01)
         ),
     )
-    return (own, peers, mask, available) + (link if c.link else ())
+    info = (torch.rand(batch, c.n_peers, c.sensor_info // 3, 3, generator=g),) if c.sensor_info else ()
+    return (own, peers, mask, available) + (link if c.link else ()) + info

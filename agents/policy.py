@@ -27,23 +27,31 @@ from agents.checkpoint import CheckpointError, default_gate, is_lambda, load, sh
 from agents.csa_gate import LINK_KEYS, CSAGate, link_features, top_k_choice
 from baselines.fixed_gate import check_cells, gate_regions
 from baselines.protocol import action, available_types, own_maps, peer_maps, peer_mask, shape_of
+from hydracollab_env.decision.layout import sensor_info as layout_sensor_info
 from hydracollab_env.decision.options import slot_actions
 
 GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkpoint must share with its env
 
 
-def batch_observations(observations: dict, agents: list, link: bool = False) -> tuple:
+def batch_observations(observations: dict, agents: list, link: bool = False, sensor_info: bool = False) -> tuple:
     """Env observation dicts of `agents` -> the gate's tensors (own, peers, peer_mask, available[, link
-    features]: :func:`agents.csa_gate.link_features` for a gate with ``link``)."""
+    features][, sensor reports]: :func:`agents.csa_gate.link_features` for a gate with ``link``, the
+    ``sensor_info`` observation (N, P, S, 3) for a gate with ``sensor_info``)."""
     own = torch.from_numpy(np.stack([own_maps(observations[a]) for a in agents]))
     peers = torch.from_numpy(np.stack([peer_maps(observations[a]) for a in agents]))
     mask = torch.from_numpy(np.stack([peer_mask(observations[a]) for a in agents]).astype(np.float32))
     avail = torch.from_numpy(np.stack([observations[a]["available"] for a in agents]).astype(np.float32))
-    if not link:
-        return own, peers, mask, avail
-    stacked = {k: torch.from_numpy(np.stack([observations[a][k] for a in agents])) for k in LINK_KEYS
-               if k in observations[agents[0]]}  # fmt: skip
-    return own, peers, mask, avail, link_features(mask, **stacked)
+    out = (own, peers, mask, avail)
+    if link:
+        stacked = {k: torch.from_numpy(np.stack([observations[a][k] for a in agents])) for k in LINK_KEYS
+                   if k in observations[agents[0]]}  # fmt: skip
+        out += (link_features(mask, **stacked),)
+    if sensor_info:
+        reports = [layout_sensor_info(observations[a]) for a in agents]
+        if any(r is None for r in reports):
+            raise ValueError("this gate reads its peers' sensor reports: the env needs comm.sensor_info = true")
+        out += (torch.from_numpy(np.stack(reports)),)
+    return out
 
 
 def env_action(
@@ -117,7 +125,8 @@ class CSAGatePolicy:
     def choices(self, observations: dict) -> dict:
         agents = list(observations)
         with torch.no_grad():
-            logits = self.model(*batch_observations(observations, agents, self.model.cfg.link))
+            cfg = self.model.cfg
+            logits = self.model(*batch_observations(observations, agents, cfg.link, bool(cfg.sensor_info)))
             if self.stochastic:
                 probs = torch.softmax(logits, dim=-1)
                 idx = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=self.gen).reshape(

@@ -84,6 +84,17 @@ class EpisodeFrames:
         out.validate()
         return out
 
+    def first(self, n: int) -> EpisodeFrames:
+        """The frames of the first `n` episodes only (e.g. a smaller test split's)."""
+        if not 1 <= n <= self.n_episodes:
+            raise ValueError(f"EpisodeFrames.first: expected 1 <= n <= {self.n_episodes}, got {n}")
+        p, f = self.pred_episode < n, self.frame_episode < n
+        return EpisodeFrames(
+            scores=self.scores[p], tp=self.tp[p], pred_episode=self.pred_episode[p],
+            frame_episode=self.frame_episode[f], frame_gt=self.frame_gt[f], frame_bytes=self.frame_bytes[f],
+            strata=self.strata[:n], metric=self.metric,
+        )  # fmt: skip
+
     def aps(self, counts: np.ndarray) -> np.ndarray:
         """(B, K) dataset-level AP per draw (counts (B, E)); NaN where a draw holds no ground truth."""
         counts = np.asarray(counts, dtype=np.float64).reshape(-1, self.n_episodes)

@@ -470,8 +470,12 @@ class CommConfig:
     budget_bytes: float | None = None  # per receiver per frame; None = unlimited
     range_m: float = 150.0  # peers farther than this are not in comm range
     fusion: str = "sum"  # "sum" accumulates evidence; "max" is F-Cooper's max-out
+    # each peer's pre-round message also carries its own sensors' self-report (sensing/self_report.py:
+    # ETSI TS 103 324's Sensor Information Container); off: the paper's observation
+    sensor_info: bool = False
 
     def validate(self) -> None:
+        _check(isinstance(self.sensor_info, bool), "comm.sensor_info", f"expected a bool, got {self.sensor_info!r}")
         for t, d in self.feature_channels.items():
             _check(_is_int(d) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
         _check(_is_int(self.box_dim) and self.box_dim >= 1, "comm.box_dim", f"expected int >= 1, got {self.box_dim!r}")

@@ -12,7 +12,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("hydracollab_env", "agents", "baselines", "scripts")
-SCRIPT_MODULES = ("pareto", "train", "evaluate", "bench", "paper_tables", "cli", "task_runner", "fuzz")
+SCRIPT_MODULES = (
+    "pareto",
+    "train",
+    "evaluate",
+    "bench",
+    "paper_tables",
+    "cli",
+    "task_runner",
+    "fuzz",
+    "headroom_study",
+)
 
 
 def declared_layers() -> list[list[str]]:

@@ -26,8 +26,10 @@ OBS = ("own", "peers", "peer_mask", "available")
 
 
 def link_keys(gate: CSAGate, observation_keys) -> tuple:
-    """The link observation keys a gate reads from an env with `observation_keys` (none without ``link``)."""
-    return tuple(k for k in LINK_KEYS if gate.cfg.link and k in observation_keys)
+    """The observation keys a gate reads beside its maps from an env with `observation_keys`: the link's
+    (none without ``link``), then ``sensor_info`` for a gate with ``sensor_info``."""
+    link = tuple(k for k in LINK_KEYS if gate.cfg.link and k in observation_keys)
+    return link + (("sensor_info",) if gate.cfg.sensor_info else ())
 
 
 def obs_keys(group: str = "agents", link: tuple = ()) -> list:
@@ -37,7 +39,8 @@ def obs_keys(group: str = "agents", link: tuple = ()) -> list:
 
 class GateLogits(nn.Module):
     """CSAGate over leading dims (..., A): logits (..., A, P, O); after the maps, mask and types it
-    takes the observation tensors of `link` (:func:`link_keys`) for the gate's link features."""
+    takes the observation tensors of `link` (:func:`link_keys`): the gate's link features and its
+    peers' sensor reports."""
 
     def __init__(self, gate: CSAGate, link: tuple = ()):
         super().__init__()
@@ -49,9 +52,12 @@ class GateLogits(nn.Module):
         def flat(x: torch.Tensor) -> torch.Tensor:
             return x.reshape(-1, *x.shape[len(lead) :])
 
+        named = dict(zip(self.link, link_obs))
         extra = ()
         if self.gate.cfg.link:
-            extra = (link_features(flat(peer_mask), **{k: flat(v) for k, v in zip(self.link, link_obs)}),)
+            extra = (link_features(flat(peer_mask), **{k: flat(named[k]) for k in LINK_KEYS if k in named}),)
+        if self.gate.cfg.sensor_info:
+            extra += (flat(named["sensor_info"]),)
         out = self.gate(flat(own), flat(peers), flat(peer_mask.float()), flat(available.float()), *extra)
         return out.reshape(*lead, *out.shape[1:])
 

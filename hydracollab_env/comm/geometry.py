@@ -3,7 +3,8 @@ cells of each receiver's grid), and the pre-round exchange of confidence maps it
 
 Agent j is receiver i's peer in slot p (``peer_slots``); it is live when within
 ``comm.range_m``; the pre-round exchange sends each live peer's T_j maps over the cells
-where the two grids overlap (``premap`` bytes, float32 each).
+where the two grids overlap (``premap`` bytes, float32 each), and with ``comm.sensor_info`` each live
+peer's sensor report (``sensing/self_report.py``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 
 from ..config import Config
 from ..sensing.perception import FramePerception
+from ..sensing.self_report import report_bytes
 
 BYTES_PER_FLOAT = 32 // 8
 
@@ -88,6 +90,7 @@ def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> C
     )
     n_cells = (window[..., 1] - window[..., 0]) * (window[..., 3] - window[..., 2])
     premap = (n_cells * perc.type_available[slot_arr].sum(axis=-1) * BYTES_PER_FLOAT).sum(axis=1).astype(np.float64)
+    premap = premap + live.sum(axis=1) * report_bytes(config)  # each live peer's sensor report, if sent
     geo = CommGeometry(slots, live, inside, premap, window, shift, perc.type_confidence)
     return geo.with_maps() if maps else geo
 

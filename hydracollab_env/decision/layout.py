@@ -17,13 +17,17 @@ Observation of one agent (``gymnasium.spaces.Dict``), with any leading dims in a
 - ``age``       Box[0, 1] (P,) float32, only with ``channel.latency_frames > 0``: the age of the
   message each peer's features and boxes will arrive in this frame, in frames / :data:`MAX_AGE_FRAMES`
   (the messages' capture frames: ``min(latency_frames, frames into the episode)``; 0 for an empty slot)
+- ``sensor_info`` Box[0, 1] (P, S, 3) float32, only with ``comm.sensor_info``: each live peer's
+  report of its S sensors (``sensing/self_report.py``: returns, reach, degradation flag, estimated
+  from its own detections this frame; zeros for an empty slot or a sensor it lacks)
 
 Action of one agent: ``request`` MultiBinary (P T,) peer-major (index ``p T + t``), ``regions``
 MultiDiscrete (P, H, W) in {0 nothing, 1 late, 2 intermediate}.
 
 Policies, the mask rules and the credit read observations through the accessors
 (:func:`own_maps`, :func:`peer_maps`, :func:`peer_mask`, :func:`available_types`,
-:func:`budget`, :func:`channel_load`, :func:`message_age`); the envs build them with :func:`write_observations`.
+:func:`budget`, :func:`channel_load`, :func:`message_age`, :func:`sensor_info`); the envs build them
+with :func:`write_observations`.
 """
 
 from __future__ import annotations
@@ -36,8 +40,9 @@ from gymnasium import spaces
 from ..comm.geometry import CommGeometry, feature_bytes, peer_slots
 from ..config import Config
 from ..sensing.perception import FramePerception
+from ..sensing.self_report import REPORT_FIELDS, report_sensors
 
-KEYS = ("own", "peers", "peer_mask", "available", "budget")  # and "channel" on a shared channel, "age" with latency
+KEYS = ("own", "peers", "peer_mask", "available", "budget")  # + "channel" (shared), "age" (latency), "sensor_info"
 MAX_AGE_FRAMES = 100  # the ``age`` observation's scale: channel.latency_frames' largest value
 
 
@@ -48,7 +53,17 @@ def dims(config: Config) -> tuple[int, int, int, int]:
 
 def observation_keys(config: Config) -> tuple:
     """The observation keys of `config`, in order."""
-    return KEYS + (("channel",) if config.channel.mode == "shared" else ()) + (("age",) if _aged(config) else ())
+    return (
+        KEYS
+        + (("channel",) if config.channel.mode == "shared" else ())
+        + (("age",) if _aged(config) else ())
+        + (("sensor_info",) if config.comm.sensor_info else ())
+    )
+
+
+def sensor_info_shape(config: Config) -> tuple:
+    """(P, S, 3): the ``sensor_info`` observation's shape."""
+    return (dims(config)[0], len(report_sensors(config)), len(REPORT_FIELDS))
 
 
 def _aged(config: Config) -> bool:
@@ -67,6 +82,11 @@ def observation_space(config: Config) -> spaces.Dict:
             "budget": spaces.Box(0.0, 1.0, (1,), np.float32),
             **({"channel": spaces.Box(0.0, 1.0, (1,), np.float32)} if config.channel.mode == "shared" else {}),
             **({"age": spaces.Box(0.0, 1.0, (p,), np.float32)} if _aged(config) else {}),
+            **(
+                {"sensor_info": spaces.Box(0.0, 1.0, sensor_info_shape(config), np.float32)}
+                if config.comm.sensor_info
+                else {}
+            ),
         }
     )
 
@@ -117,16 +137,25 @@ def empty_observations(config: Config, lead: tuple, peers: np.ndarray | None = N
         obs["channel"] = np.empty(lead + (1,), dtype=np.float32)
     if _aged(config):
         obs["age"] = np.empty(lead + (p,), dtype=np.float32)
+    if config.comm.sensor_info:
+        obs["sensor_info"] = np.empty(lead + sensor_info_shape(config), dtype=np.float32)
     return obs
 
 
 def write_observations(
-    obs: dict, row: int, perc: FramePerception, geo: CommGeometry, load: float, age_frames: int = 0
+    obs: dict,
+    row: int,
+    perc: FramePerception,
+    geo: CommGeometry,
+    load: float,
+    age_frames: int = 0,
+    reports: np.ndarray | None = None,
 ) -> None:
     """Fill scene `row` of batched observations `obs` ((B, A, ...) arrays) from its frame's perception
-    and comm geometry, its previous channel load and the age (frames) of the messages arriving this
-    frame (peer maps and budget excepted: the frame source writes the peer maps into their buffer,
-    the budget is constant)."""
+    and comm geometry, its previous channel load, the age (frames) of the messages arriving this
+    frame and the agents' sensor reports (A, S, 3) (``sensing.self_report.sensor_reports``; with
+    ``sensor_info``) (peer maps and budget excepted: the frame source writes the peer maps into
+    their buffer, the budget is constant)."""
     obs["own"][row] = perc.type_confidence
     obs["peer_mask"][row] = geo.live
     obs["available"][row] = perc.type_available[slot_rows(len(geo.live))].reshape(len(geo.live), -1)
@@ -134,6 +163,9 @@ def write_observations(
         obs["channel"][row] = load
     if "age" in obs:
         obs["age"][row] = geo.live * np.float32(age_frames / MAX_AGE_FRAMES)
+    if "sensor_info" in obs:
+        slots = slot_rows(len(geo.live))[:, 1:]  # (A, P) the agent in each slot
+        obs["sensor_info"][row] = reports[slots] * geo.live[..., None, None]
 
 
 def receiver_view(perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
@@ -191,6 +223,11 @@ def budget(obs: dict) -> np.ndarray:
 def channel_load(obs: dict) -> np.ndarray:
     """(...,) float64: the previous frame's channel load (shared channel only; KeyError otherwise)."""
     return np.asarray(obs["channel"], dtype=np.float64)[..., 0]
+
+
+def sensor_info(obs: dict) -> np.ndarray | None:
+    """(..., P, S, 3) float32: each peer's sensor report (returns, reach, flag), or None without ``sensor_info``."""
+    return None if "sensor_info" not in obs else np.asarray(obs["sensor_info"], dtype=np.float32)
 
 
 def message_age(obs: dict) -> np.ndarray:

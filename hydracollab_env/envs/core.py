@@ -44,6 +44,7 @@ from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
 from ..sensing.bev import Splats
 from ..sensing.perception import FramePerception
+from ..sensing.self_report import sensor_reports
 from ..world.scene import Frame
 from .frames import ReplayStore, check_episode, frame_source
 
@@ -297,7 +298,9 @@ class VectorEnv:
         """Fill the listed sub-envs' rows of `obs` from their current states (peer maps and budget excepted)."""
         for b in envs:
             age = min(int(self.steps[b]), self.config.channel.latency_frames)  # frame 0's messages at first
-            layout.write_observations(obs, b, self.states[b].perception, self.states[b].geometry, self.loads[b], age)
+            perc = self.states[b].perception
+            reports = sensor_reports(perc, self.config) if self.config.comm.sensor_info else None
+            layout.write_observations(obs, b, perc, self.states[b].geometry, self.loads[b], age, reports)
 
 
 def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:

@@ -209,6 +209,8 @@ def test_train_help_lists_every_argument():
         GateConfig(3, 2, 30, 60),
         GateConfig(3, 4, 32, 64, options="modes", link=True),
         GateConfig(3, 2, 30, 60, options="modes", link=True),
+        GateConfig(3, 4, 32, 64, sensor_info=6),
+        GateConfig(3, 2, 32, 64, options="modes", link=True, sensor_info=6),
     ],
 )
 def test_fast_forward_equals_the_paper_structured_reference_values_and_gradients(cfg):
@@ -406,3 +408,30 @@ def test_a_modes_link_gate_round_trips_its_checkpoint_and_acts_through_the_optio
     # the paper's gates (format 2) still load, as "types" gates without link inputs
     shipped, _ = ckpt.load("checkpoints/v2xr/gamma_1.pt")
     assert shipped.cfg.options == "types" and not shipped.cfg.link
+
+
+def test_a_sensor_info_gate_reads_its_peers_reports_trains_on_them_and_round_trips(tmp_path):
+    """comm.sensor_info: the env's gate shape carries the report's width, the report moves the logits,
+    a gate that reads it refuses an env without it, and a tiny training run on it ships a loadable gate."""
+    env = hc.parallel_env("v2xr", **SMALL, comm={"sensor_info": True})
+    cfg = GateConfig.for_env(env)
+    assert cfg.sensor_info == 6 and GateConfig.for_env(hc.parallel_env("v2xr", **SMALL)).sensor_info == 0
+    torch.manual_seed(0)
+    gate = CSAGate(cfg)
+    own, peers, mask, avail, info = example_inputs(cfg, 2)
+    assert not torch.allclose(gate(own, peers, mask, avail, info), gate(own, peers, mask, avail, 1 - info))
+    with pytest.raises(ValueError, match="per-peer inputs"):
+        gate(own, peers, mask, avail)
+    obs, _ = env.reset(seed=0)
+    policy = CSAGatePolicy(model=gate)
+    assert set(policy.act(obs)) == set(obs)
+    plain, _ = hc.parallel_env("v2xr", **SMALL).reset(seed=0)
+    with pytest.raises(ValueError, match="comm.sensor_info"):
+        policy.act(plain)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "scripts/train.py", "--total-frames", "10", "--frames-per-batch", "10", "--num-envs", "2",
+           "--max-cycles", "5", "--bank-episodes", "2", "--eval-episodes", "1", "--final-episodes", "1",
+           "--out", str(out), "--set", "comm.sensor_info=true"]  # fmt: skip
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True, timeout=600)
+    model, _ = ckpt.load(out / "gamma_1" / "gate.pt")
+    assert model.cfg.sensor_info == 6

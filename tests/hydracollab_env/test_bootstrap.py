@@ -194,3 +194,14 @@ def test_an_evaluations_frames_give_its_ap_and_bytes(small_overrides):
         assert abs(named[name][0] - v) < 1e-12
     assert abs(f.bytes_per_frame(np.ones((1, 3)))[0] - r.bytes_per_frame) < 1e-6
     assert len(f.strata) == 3 and set(f.strata) <= set(WEATHERS)
+
+
+def test_the_first_episodes_are_the_frames_of_those_episodes_alone():
+    f = synthetic(np.random.default_rng(9), 6, strata=("clear", "fog") * 3)
+    g = f.first(4)
+    assert g.n_episodes == 4 and g.strata == f.strata[:4]
+    counts = np.array([[1, 2, 0, 1, 0, 0]])
+    np.testing.assert_allclose(g.aps(counts[:, :4]), f.aps(counts), atol=1e-12)
+    np.testing.assert_allclose(g.bytes_per_frame(counts[:, :4]), f.bytes_per_frame(counts), atol=1e-9)
+    with pytest.raises(ValueError, match="first"):
+        f.first(7)

@@ -25,6 +25,7 @@ def run(*args, timeout=600):
         "scripts/bench.py",
         "scripts/evaluate.py",
         "scripts/fuzz.py",
+        "scripts/headroom_study.py",
         "scripts/link_table.py",
         "scripts/pareto.py",
         "scripts/paper_tables.py",
@@ -338,3 +339,26 @@ def test_pareto_keeps_each_points_frames_and_prints_intervals(tmp_path):
         cwd=ROOT, capture_output=True, text=True,
     )  # fmt: skip
     assert bad.returncode == 2 and "--bootstrap" in bad.stderr
+
+
+def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_path):
+    from agents import checkpoint as ckpt
+
+    out = tmp_path / "h"
+    args = ["scripts/headroom_study.py", "--quick", "--out", str(out), "--bootstrap", "20", "--ship", str(tmp_path)]
+    run(*args)
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    names = [r["name"] for r in rows]
+    assert {"fixed lidar", "fixed radar", "fixed lidar+radar", "type_oracle", "imitation full",
+            "imitation privileged"} <= set(names)  # fmt: skip
+    assert {r["name"] for r in rows if r["privileged"] == "True"} == {"type_oracle", "imitation privileged"}
+    oracle = next(r for r in rows if r["name"] == "type_oracle")
+    assert abs(float(oracle["recovered"]) - 1.0) < 1e-9 and float(oracle["margin"]) >= 0  # it is the headroom
+    for r in rows:
+        assert 0 <= float(r["headline"]) <= 1 and float(r["ci_lo"]) <= float(r["headline"]) + 1e-9
+    assert (out / "headroom.png").stat().st_size > 10_000 and "Headroom study" in (out / "study.md").read_text()
+    first = (out / "results.csv").read_text()
+    run(*args)  # resumes: the students and every row are reused
+    assert (out / "results.csv").read_text() == first
+    model, meta = ckpt.load(tmp_path / "imitation.pt")
+    assert meta["credit"] == "imitation" and meta["teacher"] == "type_oracle" and model.cfg.sensor_info == 0
