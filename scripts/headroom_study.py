@@ -59,14 +59,18 @@ BEFORE = 8  # the test episodes of the preset's split before this study: the wid
 
 
 def test_overrides(args) -> dict:
+    """The test split of --test-episodes episodes; its peers' sensor reports observed (comm.sensor_info: it
+    changes no outcome, only adds the report to the observation and the pre-round bytes) for the students
+    and gates that read them."""
     over = {"scene": {"mode": "replay", "split": "test", "bank_episodes": {"train": 32, "test": args.test_episodes}}}
+    over["comm"] = {"sensor_info": True}
     if args.max_cycles:
         over["episode"] = {"max_cycles": args.max_cycles}
     return merge_overrides(over, args.overrides)
 
 
 def train_overrides(args) -> dict:
-    over = {"scene": {"mode": "replay", "split": "train"}}
+    over = {"scene": {"mode": "replay", "split": "train"}, "comm": {"sensor_info": True}}
     if args.max_cycles:
         over["episode"] = {"max_cycles": args.max_cycles}
     if args.bank_episodes:
@@ -104,7 +108,7 @@ def train_students(args, out: Path, env) -> dict:
     models, todo = {}, []
     for inputs in args.inputs:
         torch.manual_seed(args.seed)
-        model = imitation.student(CSAGate(cfg), inputs)
+        model = imitation.student(cfg, inputs, cfg.sensor_info)
         path = folder / f"{inputs}.pt"
         if path.exists():
             model.load_state_dict(torch.load(path, weights_only=True)["state_dict"])

@@ -14,6 +14,7 @@ labels (N, P) int64 in [0, O), -1 where the slot has no choice (dead, or no type
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,13 +23,15 @@ from torch import nn
 from torch.nn import functional as F
 from tqdm.auto import tqdm
 
-from agents.csa_gate import NEG, CSAGate, top_k_choice
+from agents.csa_gate import NEG, CSAGate, GateConfig, top_k_choice
 from agents.policy import CSAGatePolicy, batch_observations
 from agents.training.modules import choosable
 from hydracollab_env.config import WEATHERS
 from hydracollab_env.sensing.sensors import lidar_conditions
 
-INPUT_SETS = ("full", "no_peer_maps", "no_own_maps", "privileged")  # "privileged": + true conditions
+INPUT_SETS = ("full", "no_peer_maps", "no_own_maps", "sensor_info", "privileged")
+# full: the paper's observation; sensor_info: + the peers' self-reports (comm.sensor_info, deployable);
+# privileged: + the true conditions (a probe)
 N_CONDITIONS = len(WEATHERS) + 4  # weather one-hot, the peer's and the receiver's lidar range and noise factors
 
 
@@ -71,6 +74,7 @@ class Dataset:
     available: torch.Tensor  # (N, (P + 1) T) float32
     labels: torch.Tensor  # (N, P) int64, -1: no choice
     conditions: torch.Tensor  # (N, P, C) float32
+    reports: torch.Tensor | None = None  # (N, P, S, 3) float32: the peers' sensor reports, where observed
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -81,7 +85,7 @@ def collect(env, teacher, episodes: list, progress: bool = True) -> Dataset:
     env's split; every receiver-frame becomes a sample labelled with its choice per slot."""
     from baselines.protocol import peer_mask
 
-    cols: dict = {k: [] for k in ("own", "peers", "peer_mask", "available", "labels", "conditions")}
+    cols: dict = {k: [] for k in ("own", "peers", "peer_mask", "available", "labels", "conditions", "reports")}
     bar = tqdm(total=len(episodes) * env.config.episode.max_cycles, desc="teacher labels", disable=not progress)
     for k, ep in enumerate(episodes):
         teacher.reset(seed=k)
@@ -100,6 +104,8 @@ def collect(env, teacher, episodes: list, progress: bool = True) -> Dataset:
             cols["peers"].append(peers.half())
             cols["peer_mask"].append(mask)
             cols["available"].append(avail)
+            if "sensor_info" in obs[names[0]]:
+                cols["reports"].append(torch.from_numpy(np.stack([obs[a]["sensor_info"] for a in names])))
             obs, *_ = env.step(actions)
             bar.update()
     bar.close()
@@ -110,6 +116,7 @@ def collect(env, teacher, episodes: list, progress: bool = True) -> Dataset:
         available=torch.cat(cols["available"]),
         labels=torch.from_numpy(np.stack(cols["labels"])),
         conditions=torch.from_numpy(np.stack(cols["conditions"])),
+        reports=torch.cat(cols["reports"]) if cols["reports"] else None,
     )
 
 
@@ -133,27 +140,40 @@ class InputDrop(nn.Module):
         super().__init__()
         if inputs not in INPUT_SETS or inputs == "privileged":
             raise ValueError(f"InputDrop inputs: expected one of {INPUT_SETS[:-1]}, got {inputs!r}")
+        if (inputs == "sensor_info") != bool(gate.cfg.sensor_info):
+            raise ValueError(f"InputDrop {inputs}: the gate reads sensor reports exactly for that input set")
         self.gate, self.cfg, self.inputs = gate, gate.cfg, inputs
 
-    def forward(self, own, peers, peer_mask, available):
+    def forward(self, own, peers, peer_mask, available, *extra):
         if self.inputs == "no_own_maps":
             own = torch.zeros_like(own)
         if self.inputs == "no_peer_maps":
             peers = torch.zeros_like(peers)
-        return self.gate(own, peers, peer_mask, available)
+        return self.gate(own, peers, peer_mask, available, *extra)
 
 
-def student(gate: CSAGate, inputs: str) -> nn.Module:
-    """The network an input set trains: the gate, the gate with inputs zeroed, or the probe."""
+def student(cfg: GateConfig, inputs: str, sensor_info: int = 0) -> nn.Module:
+    """A fresh network for an input set: the gate (reading `sensor_info` report features a peer for
+    "sensor_info"), the gate with inputs zeroed, or the probe."""
+    gate = CSAGate(dataclasses.replace(cfg, sensor_info=sensor_info if inputs == "sensor_info" else 0))
     return ConditionProbe(gate) if inputs == "privileged" else InputDrop(gate, inputs)
+
+
+def inputs_of(model: nn.Module, data: Dataset, idx: torch.Tensor) -> list:
+    """The model's inputs for samples `idx`: the maps, mask and types, then the reports or the conditions."""
+    args = [data.own[idx].float(), data.peers[idx].float(), data.peer_mask[idx], data.available[idx]]
+    if model.cfg.sensor_info:
+        if data.reports is None:
+            raise ValueError("a sensor_info student needs the peers' reports: label with comm.sensor_info on")
+        args.append(data.reports[idx])
+    if isinstance(model, ConditionProbe):
+        args.append(data.conditions[idx])
+    return args
 
 
 def imitation_loss(model: nn.Module, data: Dataset, idx: torch.Tensor) -> torch.Tensor:
     """Cross-entropy of the model's logits against the labels of samples `idx`, over the slots with a choice."""
-    args = [data.own[idx].float(), data.peers[idx].float(), data.peer_mask[idx], data.available[idx]]
-    if isinstance(model, ConditionProbe):
-        args.append(data.conditions[idx])
-    logits = model(*args)
+    logits = model(*inputs_of(model, data, idx))
     labels = data.labels[idx]
     has = choosable(data.peer_mask[idx], data.available[idx], model.cfg.n_types) & (labels >= 0)
     if not has.any():
@@ -190,10 +210,7 @@ def accuracy(model: nn.Module, data: Dataset) -> float:
     with torch.no_grad():
         for s in range(0, len(data), 256):
             idx = torch.arange(s, min(s + 256, len(data)))
-            args = [data.own[idx].float(), data.peers[idx].float(), data.peer_mask[idx], data.available[idx]]
-            if isinstance(model, ConditionProbe):
-                args.append(data.conditions[idx])
-            pick = model(*args).argmax(-1)
+            pick = model(*inputs_of(model, data, idx)).argmax(-1)
             labels = data.labels[idx]
             has = choosable(data.peer_mask[idx], data.available[idx], model.cfg.n_types) & (labels >= 0)
             hits += int((pick[has] == labels[has]).sum())

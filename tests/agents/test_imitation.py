@@ -68,9 +68,9 @@ def test_a_student_learns_what_its_inputs_hold_and_not_what_they_lack():
     cfg, data = synthetic_data()
     _, held_out = synthetic_data(400, seed=1)
     torch.manual_seed(0)
-    full = imitation.student(CSAGate(cfg), "full")
+    full = imitation.student(cfg, "full")
     imitation.train(full, data, epochs=25, lr=1e-2, minibatch=32, progress=False)
-    blind = imitation.student(CSAGate(cfg), "no_peer_maps")
+    blind = imitation.student(cfg, "no_peer_maps")
     imitation.train(blind, data, epochs=25, lr=1e-2, minibatch=32, progress=False)
     assert imitation.accuracy(full, held_out) > 0.9
     assert 0.4 < imitation.accuracy(blind, held_out) < 0.6  # the peer maps were all it could have read
@@ -91,3 +91,20 @@ def test_input_drop_ignores_the_dropped_maps_and_the_probe_keeps_dead_slots_mask
     assert (out[:, 1, :-1] <= NEG / 2).all()  # a dead peer can only get "nothing"
     with pytest.raises(ValueError, match="InputDrop inputs"):
         imitation.InputDrop(CSAGate(cfg), "privileged")
+
+
+def test_a_sensor_info_student_reads_the_reports_and_the_others_do_not():
+    cfg, data = synthetic_data(16)
+    data.reports = torch.rand(16, 2, 2, 3)
+    reading = imitation.student(cfg, "sensor_info", sensor_info=6).eval()
+    plain = imitation.student(cfg, "full", sensor_info=6).eval()
+    assert reading.cfg.sensor_info == 6 and plain.cfg.sensor_info == 0
+    idx = torch.arange(16)
+    with torch.no_grad():
+        before = reading(*imitation.inputs_of(reading, data, idx))
+        data.reports = 1 - data.reports
+        assert not torch.allclose(before, reading(*imitation.inputs_of(reading, data, idx)))
+    assert len(imitation.inputs_of(plain, data, idx)) == 4
+    data.reports = None
+    with pytest.raises(ValueError, match="comm.sensor_info"):
+        imitation.inputs_of(reading, data, idx)
