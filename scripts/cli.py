@@ -34,3 +34,44 @@ def set_overrides(ap: argparse.ArgumentParser, items: list, scenarios, base: dic
     except ConfigError as exc:
         ap.error(str(exc))
     return over
+
+
+def count(minimum: int = 1):
+    """An argparse type: an integer >= `minimum` (a count of frames, episodes, steps), else a usage
+    error (exit 2) naming the value and the range."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        return value
+
+    parse.__name__ = "count"  # argparse names the type in its messages
+    return parse
+
+
+def finite_at_least(minimum: float = 0.0):
+    """An argparse type: a finite number >= `minimum` (a weight, a probability's numerator), else a usage error."""
+    import math
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a finite number >= {minimum:g}, got {text!r}") from None
+        if not math.isfinite(value) or value < minimum:
+            raise argparse.ArgumentTypeError(f"expected a finite number >= {minimum:g}, got {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def run_name(prefix: str, value: float) -> str:
+    """A run folder's name for one value (``gamma_1``, ``gamma_0.1234567``): ``:g`` where it names the value
+    exactly, else the value's shortest round-tripping repr, so two different values never share a folder."""
+    short = f"{value:g}"
+    return f"{prefix}_{short if float(short) == value else repr(float(value))}"

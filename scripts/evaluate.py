@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from cli import add_set_argument, set_overrides
+from cli import add_set_argument, count, set_overrides
 
 import baselines
 import hydracollab_env as hc
@@ -31,7 +31,7 @@ def main() -> None:
     ap.add_argument("--param", action="append", default=[], metavar="K=V", help="policy parameter (repeatable)")
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
-    ap.add_argument("--episodes", type=int, default=None, help="episodes to evaluate (default: the whole split)")
+    ap.add_argument("--episodes", type=count(1), default=None, help="episodes to evaluate (default: the whole split)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     add_set_argument(ap)
     args = ap.parse_args()

@@ -34,7 +34,7 @@ import time
 import warnings
 
 import numpy as np
-from cli import add_set_argument, set_overrides
+from cli import add_set_argument, count, set_overrides
 from tqdm.auto import tqdm
 
 import hydracollab_env as hc
@@ -310,7 +310,7 @@ def record(problems: list, key: tuple, counts: dict, found: list, frames: int, b
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=13_000, help="env steps in all")
+    ap.add_argument("--steps", type=count(1), default=13_000, help="env steps in all")
     ap.add_argument("--seed", type=int, default=0, help="seed of the episode draws and the actions")
     ap.add_argument("--presets", default="v2xr,v2x_radar,uav", help="comma-separated presets")
     ap.add_argument("--json", action="store_true", help="print the counts as JSON")

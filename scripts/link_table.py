@@ -30,7 +30,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from cli import add_set_argument, set_overrides  # noqa: E402
+from cli import add_set_argument, count, set_overrides  # noqa: E402
 from pareto import read_rows  # noqa: E402
 from task_runner import RAY_HELP, row_writer, run_tasks  # noqa: E402
 
@@ -153,7 +153,7 @@ def plot(rows: list, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
-    ap.add_argument("--episodes", type=int, default=None, help="test episodes (default: the whole split)")
+    ap.add_argument("--episodes", type=count(1), default=None, help="test episodes (default: the whole split)")
     ap.add_argument("--out", default="docs/link_v2xr/compensation", help="output folder")
     ap.add_argument("--policies", default=None, help="comma-separated subset of the policies (default: all)")
     ap.add_argument("--ray", default=None, help=RAY_HELP)

@@ -42,7 +42,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, set_overrides
+from cli import add_set_argument, count, set_overrides
 from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
@@ -463,7 +463,7 @@ def main() -> None:
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
     ap.add_argument("--quick", action="store_true", help="3 episodes, coarse sweeps (< 5 min on 2 cores)")
     ap.add_argument(
-        "--episodes", type=int, default=None, help="episodes to evaluate (default: 3 with --quick, else the split)"
+        "--episodes", type=count(1), default=None, help="episodes to evaluate (default: 3 with --quick, else the split)"
     )
     ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's)")
     ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")

@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import SET_HELP, set_overrides
+from cli import SET_HELP, count, finite_at_least, run_name, set_overrides
 from task_runner import RAY_HELP, run_tasks
 from tqdm.auto import tqdm
 
@@ -76,12 +76,16 @@ class Args:
     scenario: str = field(default="v2xr", metadata={"help": "scenario preset"})
     gamma: list = field(
         default_factory=lambda: [1.0],
-        metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": float},
+        metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": finite_at_least(0.0)},
     )
     seed: int = field(default=0, metadata={"help": "seed of torch, the collector's episode draw and the env"})
-    total_frames: int = field(default=16_000, metadata={"help": "env frames (steps) per run (~9.5 min on 2 cores)"})
-    frames_per_batch: int = field(default=100, metadata={"help": "env frames collected per PPO iteration (all envs)"})
-    num_envs: int = field(default=4, metadata={"help": "scenes stepped together by the batched env"})
+    total_frames: int = field(
+        default=16_000, metadata={"help": "env frames (steps) per run (~9.5 min on 2 cores)", "type": count(1)}
+    )
+    frames_per_batch: int = field(
+        default=100, metadata={"help": "env frames collected per PPO iteration (all envs)", "type": count(1)}
+    )
+    num_envs: int = field(default=4, metadata={"help": "scenes stepped together by the batched env", "type": count(1)})
     threads: int = field(default=2, metadata={"help": "torch intra-op threads (measured: scripts/bench.py)"})
     epochs: int = field(
         default=1, metadata={"help": "epochs per iteration over its batch (1: measured as good as 2 in equal time)"}
@@ -138,8 +142,10 @@ class Args:
             "choices": ["preset", *WEATHERS, "mixed"],
         },
     )
-    eval_every: int = field(default=25, metadata={"help": "iterations between test-split evaluations"})
-    eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation"})
+    eval_every: int = field(
+        default=25, metadata={"help": "iterations between test-split evaluations", "type": count(1)}
+    )
+    eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation", "type": count(1)})
     final_episodes: int = field(default=0, metadata={"help": "test episodes of the final evaluation (0: the split)"})
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
     ship: str = field(default="", metadata={"help": "also write the final gate here (e.g. agents/checkpoints/v2xr)"})
@@ -179,6 +185,8 @@ def parse_args(argv=None) -> Args:
             kw["type"] = f.metadata.get("type", type(default))
         ap.add_argument(f"--{f.name.replace('_', '-')}", default=default, **kw)
     args = Args(**vars(ap.parse_args(argv)))
+    if len(set(args.gamma)) < len(args.gamma):
+        ap.error(f"--gamma: each value once (one run folder each), got {args.gamma}")
     set_overrides(ap, args.set, args.scenario)  # a bad --set stops here, before any work
     return args
 
@@ -274,7 +282,7 @@ def build_learner(args: Args, split: str, gamma: float) -> Learner:
 
 
 def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
-    run = Path(args.out) / f"gamma_{gamma:g}"
+    run = Path(args.out) / run_name("gamma", gamma)
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(args.seed)
     learner = build_learner(args, "train", gamma)
@@ -412,7 +420,7 @@ def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_en
     path = run / "gate.pt"
     ckpt.save(path, gate, meta)
     if args.ship:
-        ckpt.save(Path(args.ship) / f"gamma_{meta['gamma']:g}.pt", gate, meta)
+        ckpt.save(Path(args.ship) / f"{run_name('gamma', meta['gamma'])}.pt", gate, meta)
     print(json.dumps({"gate": str(path), **final, "train_frames": frames, "train_wall_s": round(wall, 1)}))
     return path
 

@@ -362,3 +362,36 @@ def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_pa
     assert (out / "results.csv").read_text() == first
     model, meta = ckpt.load(tmp_path / "imitation.pt")
     assert meta["credit"] == "imitation" and meta["teacher"] == "type_oracle" and model.cfg.sensor_info == 0
+
+
+@pytest.mark.parametrize(
+    ("args", "flag"),
+    [
+        (["scripts/train.py", "--total-frames", "-5"], "--total-frames"),
+        (["scripts/train.py", "--num-envs", "0"], "--num-envs"),
+        (["scripts/train.py", "--eval-every", "0"], "--eval-every"),
+        (["scripts/train.py", "--gamma", "nan"], "--gamma"),
+        (["scripts/train.py", "--gamma", "1", "1"], "--gamma"),
+        (["scripts/pareto.py", "--episodes", "-1"], "--episodes"),
+        (["scripts/evaluate.py", "--episodes", "0"], "--episodes"),
+        (["scripts/fuzz.py", "--steps", "-5"], "--steps"),
+        (["scripts/link_table.py", "--episodes", "0"], "--episodes"),
+    ],
+)
+def test_regression_a_bad_count_is_a_usage_error_naming_the_flag_before_any_work(args, flag, tmp_path):
+    """Issue 35 items 2 and 10: counts below their range and non-finite or repeated gammas stop at the
+    command line (exit 2), naming the flag, instead of running a NaN row or an untrained gate."""
+    has_out = any(s in args[0] for s in ("train", "pareto", "link_table"))
+    cmd = [sys.executable, *args] + (["--out", str(tmp_path / "o")] if has_out else [])
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and flag in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_regression_two_gammas_that_print_alike_get_two_run_folders():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from cli import run_name
+
+    assert run_name("gamma", 1.0) == "gamma_1" and run_name("gamma", 0.25) == "gamma_0.25"  # the shipped names
+    a, b = run_name("gamma", 0.1234567), run_name("gamma", 0.1234568)
+    assert a != b and float(a.split("_", 1)[1]) == 0.1234567 and float(b.split("_", 1)[1]) == 0.1234568
