@@ -270,7 +270,8 @@ def flatten_action(action: dict) -> np.ndarray:
 
 
 def unflatten_action(flat: np.ndarray, config: Config) -> dict:
-    """A flat action (..., P T + P H W) -> the Dict action: request (..., P T) int8, regions (..., P, H, W) int64."""
+    """A flat action (..., P T + P H W) -> the Dict action: request (..., P T), regions (..., P, H, W), views of
+    `flat` in its own dtype (no cast: the env's action parser checks the values, then casts)."""
     p, t, h, w = dims(config)
     flat = np.asarray(flat)
     if flat.shape[-1:] != (p * t + p * h * w,):
@@ -278,7 +279,4 @@ def unflatten_action(flat: np.ndarray, config: Config) -> dict:
             f"flat action: expected a last dim of {p * t + p * h * w} (P T + P H W), got shape {flat.shape}"
         )
     lead = flat.shape[:-1]
-    return {
-        "request": flat[..., : p * t].astype(np.int8),
-        "regions": flat[..., p * t :].reshape(*lead, p, h, w).astype(np.int64),
-    }
+    return {"request": flat[..., : p * t], "regions": flat[..., p * t :].reshape(*lead, p, h, w)}

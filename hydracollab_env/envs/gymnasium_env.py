@@ -27,6 +27,7 @@ by its registry name.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from types import SimpleNamespace
 
 import gymnasium
@@ -34,6 +35,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from ..decision import layout
+from ..decision.actions import ActionError
 from ..reward.scoring import info_keys, one_info
 from .core import VectorEnv
 
@@ -78,15 +80,38 @@ class _EgoScenes:
         self.draw(range(self.core.num_envs))
         return self.view(self.obs), self.ego_infos(infos)
 
+    def checked(self, action) -> tuple[np.ndarray, np.ndarray]:
+        """The egos' actions (leading dim B; Dict, or flat with ``flat``) through the parser ``parallel_env``
+        uses (:class:`~hydracollab_env.decision.actions.ActionParser`): keys, shapes, integer dtype and ranges
+        checked before any cast -> request (B, P, T) bool, regions (B, P, H, W) int8; else an ActionError."""
+        if self.flat:
+            if np.asarray(action).dtype.kind not in "biu":
+                raise ActionError(
+                    f"flat action: expected an integer or bool array, got dtype {np.asarray(action).dtype}"
+                )
+            action = layout.unflatten_action(action, self.core.config)
+        if not isinstance(action, Mapping) or set(action) != {"request", "regions"}:
+            got = sorted(action) if isinstance(action, Mapping) else type(action).__name__
+            raise ActionError(f"action: expected a dict with exactly the keys ['regions', 'request'], got {got}")
+        ego = {}
+        for k, v in action.items():
+            try:
+                a = np.asarray(v)
+            except (ValueError, TypeError) as exc:
+                raise ActionError(f"action[{k!r}]: not convertible to an integer array ({exc})") from None
+            ego[k] = a[:, None] if a.ndim else a  # (B, 1 ego, ...); a scalar fails the parser's shape check
+        request, regions = self.core._actions.parse_batch(ego, self.core.num_envs, ["ego"])
+        return request[:, 0], regions[:, 0]
+
     def step(self, action) -> tuple:
         """The ego's action per scene (batched: leading dim B) -> the core's step, ego rows out."""
-        act = layout.unflatten_action(action, self.core.config) if self.flat else action
+        ego_request, ego_regions = self.checked(action)  # before anything is cast or any state changes
         joint = self.others_actions(self.obs)
         rows = np.arange(self.core.num_envs)
         request = np.array(joint["request"], dtype=np.int8)
         regions = np.array(joint["regions"], dtype=np.int64)
-        request[rows, self.ego] = np.asarray(act["request"]).reshape(request[rows, self.ego].shape)
-        regions[rows, self.ego] = np.asarray(act["regions"]).reshape(regions[rows, self.ego].shape)
+        request[rows, self.ego] = ego_request.reshape(request[rows, self.ego].shape)
+        regions[rows, self.ego] = ego_regions
         obs, rewards, terms, truncs, infos = self.core.step({"request": request, "regions": regions})
         scored = (rewards[rows, self.ego], terms[rows, self.ego], truncs[rows, self.ego])
         ego_infos = self.ego_infos(infos)  # of the egos that acted
@@ -211,7 +236,14 @@ class EgoEnv(gymnasium.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        batched = action[None] if self.scenes.flat else {k: np.asarray(v)[None] for k, v in action.items()}
+        if not self.scenes.flat and not isinstance(action, Mapping):
+            raise ActionError(f"action: expected a dict with keys ['regions', 'request'], got {type(action).__name__}")
+        try:
+            batched = (
+                np.asarray(action)[None] if self.scenes.flat else {k: np.asarray(v)[None] for k, v in action.items()}
+            )
+        except (ValueError, TypeError) as exc:
+            raise ActionError(f"action: not convertible to integer arrays ({exc})") from None
         (obs, rewards, terms, truncs), infos, _ = self.scenes.step(batched)
         self._done = bool(truncs[0] or terms[0])
         return self._one(obs), float(rewards[0]), bool(terms[0]), bool(truncs[0]), one_info(infos, (0,))

@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import hydracollab_env as hc
 from hydracollab_env.decision import layout
+from hydracollab_env.decision.actions import ActionError
 
 ROOT = Path(__file__).resolve().parents[3]
 TINY = {**SMALL, "episode": {"max_cycles": 5}}
@@ -172,3 +173,49 @@ def test_with_the_team_reward_the_ego_gets_the_scenes_team_reward():
     cfg = core.config.reward
     assert info["reward_bytes"] == pytest.approx(-cfg.gamma * total / cfg.byte_scale)
     assert r == pytest.approx(info["reward_ap"] + info["reward_baseline"] + info["reward_bytes"])
+
+
+def bad_actions(cfg, flat: bool) -> list:
+    """(label, action) of issue 35 item 3's cases, each one cell off a valid all-zero action."""
+    p, t, h, w = layout.dims(cfg)
+    req, reg = np.zeros(p * t, dtype=np.int64), np.zeros((p, h, w), dtype=np.int64)
+    if flat:
+        base = np.concatenate([req, reg.reshape(-1)])
+        out = []
+        for label, value, dtype in (("256", 256, np.int64), ("-255", -255, np.int64), ("2.9", 2.9, np.float64)):
+            a = base.astype(dtype)
+            a[0] = value
+            out.append((label, a))
+        return out
+    return [
+        ("request 256", {"request": np.where(np.arange(p * t) == 0, 256, req), "regions": reg}),
+        ("request -255", {"request": np.where(np.arange(p * t) == 0, -255, req), "regions": reg}),
+        ("request 0.7", {"request": np.where(np.arange(p * t) == 0, 0.7, req), "regions": reg}),
+        ("regions 1.9", {"request": req, "regions": np.where(reg == 0, 1.9, 0.0)}),
+        ("request (4, 3)", {"request": req.reshape(p, t), "regions": reg}),
+        ("an extra key", {"request": req, "regions": reg, "extra": np.zeros(3, dtype=np.int64)}),
+        ("not a dict", [req, reg]),
+    ]
+
+
+@pytest.mark.parametrize("flat", [False, True])
+def test_regression_the_ego_envs_check_an_action_before_any_cast_and_change_no_state(flat):
+    """Issue 35 item 3: a flat request of 256 was cast to 0, -255 to 1, 2.9 to 2; a Dict request of 0.7 to 0,
+    regions of 1.9 to 1, a (4, 3) request reshaped and an extra key ignored. Each is an ActionError now,
+    as in parallel_env, and the env's next valid step is the step it would have been."""
+    env = gymnasium.make("hydracollab/V2XR-v0", flat=flat, **TINY).unwrapped
+    ref = gymnasium.make("hydracollab/V2XR-v0", flat=flat, **TINY).unwrapped
+    env.reset(seed=3)
+    ref.reset(seed=3)
+    cfg = hc.make_config("v2xr")
+    p, t, h, w = layout.dims(cfg)
+    good = {"request": np.ones(p * t, dtype=np.int8), "regions": np.full((p, h, w), 2, dtype=np.int64)}
+    good = layout.flatten_action(good) if flat else good
+    for label, bad in bad_actions(cfg, flat):
+        try:
+            env.step(bad)
+        except ActionError:
+            continue
+        pytest.fail(f"{label}: accepted")
+    got, want = env.step(good), ref.step(good)
+    assert got[1] == want[1] and got[4]["bytes"] == want[4]["bytes"]
