@@ -173,6 +173,18 @@ def overrides_of(mode: str, budget, link: dict, base: dict | None = None) -> dic
     return merge_overrides(base or {}, over)
 
 
+def grid_point(n: int, n_cells: int, n_links: int, n_kinds: int) -> tuple[int, int, int]:
+    """Episode n's (cell, link, kind) indices: the cell turns fastest, then the link, so the first
+    n_cells x n_links episodes hold every (cell, link) pair once; the kind turns with each episode and
+    is shifted by one per pass over the pairs, so the n_cells x n_links x n_kinds episodes of a whole
+    grid hold every triple exactly once (the old ``n % len`` of each reached a third of the pairs:
+    36 cells and 15 links share a factor of 3)."""
+    pairs = n_cells * n_links
+    c, li = n % n_cells, (n // n_cells) % n_links
+    k = (n + n // pairs) % n_kinds
+    return c, li, k
+
+
 def run(
     steps: int, seed: int, presets: tuple, progress: bool = True, batched: float = 0.1, base: dict | None = None
 ) -> dict:
@@ -196,9 +208,10 @@ def run(
     for n in itertools.count():
         if counts["steps"] >= single_steps:
             break
-        preset, mode, budget = cells[n % len(cells)]
-        kind = kinds[n % len(kinds)]  # 11 kinds, 36 cells, 13 links: coprime, so every triple comes
-        link_name, link = LINKS[n % len(LINKS)]
+        c, li, k = grid_point(n, len(cells), len(LINKS), len(kinds))
+        preset, mode, budget = cells[c]
+        kind = kinds[k]
+        link_name, link = LINKS[li]
         key = (preset, mode, budget, link_name)
         if key not in envs:
             if len(envs) >= ENV_CACHE:

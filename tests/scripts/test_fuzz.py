@@ -59,3 +59,21 @@ def test_the_channel_invariants_flag_a_doctored_scene(fuzz):
     mc = hc.make_config("v2xr", channel={"mode": "shared", "rate_mbps": 0.1}, comm={"budget_bytes": 110.0})
     assert any("over the budget" in v for v in fuzz.scene_violations(mc, ok))  # 100 received + 25 lost > 110
     assert any("multicast air bytes" in v for v in fuzz.scene_violations(mc, [dict(i, air_bytes=200.0) for i in ok]))
+
+
+def test_regression_the_fuzz_grid_reaches_every_cell_link_and_kind():
+    """Issue 35 item 9: 36 cells and 15 links share a factor of 3, so `n % len` of each ran 180 of the 540
+    (cell, link) pairs. The grid order reaches every pair in one pass and every triple in a whole grid."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import itertools
+
+    from fuzz import BUDGETS, INVALID_KINDS, LINKS, VALID_KINDS, grid_point
+
+    n_cells, n_links, n_kinds = 3 * 2 * len(BUDGETS), len(LINKS), len(VALID_KINDS) + len(INVALID_KINDS)
+    pairs = {grid_point(n, n_cells, n_links, n_kinds)[:2] for n in range(n_cells * n_links)}
+    assert pairs == set(itertools.product(range(n_cells), range(n_links)))
+    whole = n_cells * n_links * n_kinds
+    triples = [grid_point(n, n_cells, n_links, n_kinds) for n in range(whole)]
+    assert len(set(triples)) == whole  # each exactly once
+    kinds_first_pass = {grid_point(n, n_cells, n_links, n_kinds)[2] for n in range(n_cells * n_links)}
+    assert kinds_first_pass == set(range(n_kinds))  # the kinds mix from the start
