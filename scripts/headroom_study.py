@@ -53,7 +53,7 @@ from hydracollab_env.sensing.sensors import lidar_conditions
 COLUMNS = [
     "name", "kind", "privileged", "train_frames", "headline", "ci_lo", "ci_hi", "bytes_per_frame", "nothing",
     "margin", "margin_lo", "margin_hi", "recovered", "recovered_lo", "recovered_hi", "margin_lo_8", "margin_hi_8",
-    "accuracy",
+    "accuracy", "accuracy_test",
 ]  # fmt: skip
 BEFORE = 8  # the test episodes of the preset's split before this study: the widths' "before"
 
@@ -134,6 +134,25 @@ def train_students(args, out: Path, env) -> dict:
     return models
 
 
+def held_out_accuracy(args, out: Path, env, students: dict) -> dict:
+    """Each student's share of the test split's slots where its top option is the oracle's (the labels
+    drawn on the test episodes, as on the train ones), the majority option's share beside it: how much
+    of the oracle's choice each input set predicts. Cached in --out/test_accuracy.json."""
+    path = out / "test_accuracy.json"
+    got = json.loads(path.read_text()) if path.exists() else {}
+    todo = [k for k in students if k not in got]
+    if todo:
+        teacher = baselines.make_for(env, "type_oracle", gamma=args.gamma, threshold=args.threshold)
+        data = imitation.collect(env, teacher, list(range(min(args.test_episodes, env.n_episodes))))
+        labels = data.labels[data.labels >= 0].numpy()
+        shares = np.bincount(labels, minlength=next(iter(students.values())).cfg.n_options) / max(len(labels), 1)
+        got.update({"majority": float(shares.max()), "shares": shares.tolist(), "slots": int(len(labels))})
+        for k in todo:
+            got[k] = imitation.accuracy(students[k], data)
+        atomic_write_text(path, json.dumps(got, indent=1))
+    return got
+
+
 def student_info(out: Path, inputs: str) -> dict:
     path = out / "students" / f"{inputs}.pt"
     return torch.load(path, weights_only=True) if path.exists() else {}
@@ -169,49 +188,60 @@ def analyse(rows: list, frames: dict, boot: PairedBootstrap, head: str) -> list:
     return out
 
 
-def figure(rows: list, path: Path, title: str) -> None:
+def figure(rows: list, path: Path, title: str, majority: float | None = None) -> None:
+    """headroom.png: (a) how much of the oracle's choice each input set predicts (test label accuracy, the
+    majority option's share drawn); (b) each policy's AP margin over the best fixed gate with its paired
+    95 % interval (privileged ones hollow); (c) the RL gate's margin against its training frames."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
-    bars = [r for r in rows if r["kind"] in ("imitation", "rl")]
-    bars.sort(key=lambda r: (r["kind"] != "imitation", r["privileged"] == "True", r["train_frames"]))
-    ys = [100 * float(r["recovered"]) for r in bars]
-    err = [[100 * (float(r["recovered"]) - float(r["recovered_lo"])) for r in bars],
-           [100 * (float(r["recovered_hi"]) - float(r["recovered"])) for r in bars]]  # fmt: skip
-    colours = ["#bbbbbb" if r["privileged"] == "True" else "#1f77b4" if r["kind"] == "imitation" else "#ff7f0e"
-               for r in bars]  # fmt: skip
-    a.bar(range(len(bars)), ys, yerr=err, color=colours, capsize=3,
-          hatch=None, edgecolor=["k" if r["privileged"] == "True" else "none" for r in bars])  # fmt: skip
-    a.set_xticks(range(len(bars)), [r["name"].replace("imitation ", "imit. ") + (" (privileged)" if r["privileged"] ==
-                                    "True" else "") for r in bars], rotation=30, ha="right", fontsize=7)  # fmt: skip
-    a.axhline(0, color="k", lw=0.8)
-    a.axhline(100, color="k", ls=":", lw=0.8)
-    a.set_ylabel("share of type_oracle's headroom over the best fixed gate (%)")
-    a.set_title("headroom recovered (95 % paired CI)", fontsize=9)
-    a.grid(alpha=0.3, axis="y")
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(16, 4.8), dpi=110, gridspec_kw={"width_ratios": [1, 1.6, 1.1]})
+    imit = [r for r in rows if r["kind"] == "imitation" and r.get("accuracy_test") not in (None, "")]
+    if imit:
+        names = [r["name"].replace("imitation ", "") for r in imit]
+        acc = [float(r["accuracy_test"]) for r in imit]
+        colours = ["#bbbbbb" if r["privileged"] == "True" else "#1f77b4" for r in imit]
+        a.bar(range(len(imit)), acc, color=colours)
+        a.set_xticks(range(len(imit)), [n + (" (privileged)" if r["privileged"] == "True" else "")
+                                        for n, r in zip(names, imit)], rotation=30, ha="right", fontsize=7)  # fmt: skip
+        if majority is not None:
+            a.axhline(majority, color="k", ls="--", lw=1, label=f"the oracle's most frequent option ({majority:.3f})")
+            a.legend(fontsize=7, loc="lower right")
+        a.set_ylim(0, max(acc + [majority or 0]) * 1.25)
+        a.set_ylabel("share of test slots: student's top option = the oracle's")
+        a.set_title("(a) the oracle's choice, predicted from each input set", fontsize=9)
+        a.grid(alpha=0.3, axis="y")
+    shown = [r for r in rows if r["kind"] in ("imitation", "rl", "oracle")]
+    for k, r in enumerate(shown):
+        m, lo, hi = float(r["margin"]), float(r["margin_lo"]), float(r["margin_hi"])
+        apart = r["privileged"] == "True"
+        colour = {"imitation": "#1f77b4", "rl": "#ff7f0e", "oracle": "#555555"}[r["kind"]]
+        b.errorbar([k], [m], yerr=[[m - lo], [hi - m]], fmt="s" if apart else "o", color=colour,
+                   mfc="none" if apart else colour, capsize=3)  # fmt: skip
+    b.set_xticks(range(len(shown)), [r["name"].replace("imitation ", "imit. ") + (" (priv.)" if r["privileged"] ==
+                                     "True" else "") for r in shown], rotation=35, ha="right", fontsize=7)  # fmt: skip
+    b.axhline(0, color="k", lw=0.8)
+    b.set_ylabel("AP@0.7 minus the best fixed gate's (same cells)")
+    b.set_title("(b) margin over the best fixed gate (95 % paired CI)", fontsize=9)
+    b.grid(alpha=0.3, axis="y")
     curve = sorted((r for r in rows if r["kind"] == "rl" and int(r["train_frames"]) > 0),
                    key=lambda r: int(r["train_frames"]))  # fmt: skip
     if curve:
         xs = [int(r["train_frames"]) for r in curve]
-        m = [float(r["margin"]) for r in curve]
-        b.fill_between(xs, [float(r["margin_lo"]) for r in curve], [float(r["margin_hi"]) for r in curve], alpha=0.25)
-        b.plot(xs, m, "o-", label="RL gate (option credit) - best fixed gate")
-        imit = next((r for r in rows if r["name"] == "imitation full"), None)
-        if imit is not None:
-            b.axhline(float(imit["margin"]), color="#1f77b4", ls="--", lw=1, label="imitation (full observation)")
+        c.fill_between(xs, [float(r["margin_lo"]) for r in curve], [float(r["margin_hi"]) for r in curve], alpha=0.25)
+        c.plot(xs, [float(r["margin"]) for r in curve], "o-", color="#ff7f0e", label="RL gate (option credit)")
         oracle = next((r for r in rows if r["kind"] == "oracle"), None)
         if oracle is not None:
-            b.axhline(float(oracle["margin"]), color="#999999", ls=":", lw=1, label="type_oracle (privileged)")
-        b.axhline(0, color="k", lw=0.8)
-        b.set_xscale("log")
-        b.set_xlabel("training frames")
-        b.set_ylabel("AP margin over the best fixed gate")
-        b.set_title("learning curve (95 % paired CI)", fontsize=9)
-        b.legend(fontsize=7)
-        b.grid(alpha=0.3)
+            c.axhline(float(oracle["margin"]), color="#555555", ls=":", lw=1, label="type_oracle (privileged)")
+        c.axhline(0, color="k", lw=0.8)
+        c.set_xscale("log")
+        c.set_xlabel("training frames")
+        c.set_ylabel("AP@0.7 margin over the best fixed gate")
+        c.set_title("(c) learning curve (95 % paired CI)", fontsize=9)
+        c.legend(fontsize=7)
+        c.grid(alpha=0.3)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     with atomic_write(path, suffix=".png") as tmp:
@@ -261,8 +291,8 @@ def report(rows: list, meta: dict, boot: PairedBootstrap, head: str, out: Path, 
         "recovered: the margin as a share of type_oracle's.",
         "",
         f"| policy | {head.upper()} [95 % CI] | bytes/frame | nothing | margin [95 % CI] | margin CI over the "
-        f"first {BEFORE} episodes | headroom recovered [95 % CI] | label accuracy (train) |",
-        "|---|---|---|---|---|---|---|---|",
+        f"first {BEFORE} episodes | headroom recovered [95 % CI] | label accuracy (train) | label accuracy (test) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         tag = " (privileged)" if r["privileged"] == "True" else ""
@@ -271,12 +301,21 @@ def report(rows: list, meta: dict, boot: PairedBootstrap, head: str, out: Path, 
             ci = fmt_interval(100 * float(r["recovered_lo"]), 100 * float(r["recovered_hi"]), True, 0)
             rec = f"{100 * float(r['recovered']):+.0f} % {ci}"
         acc = f"{float(r['accuracy']):.3f}" if r.get("accuracy") not in (None, "") else "-"
+        acc += " | " + (f"{float(r['accuracy_test']):.3f}" if r.get("accuracy_test") not in (None, "") else "-")
         lines.append(
             f"| {r['name']}{tag} | {float(r['headline']):.4f} {fmt_interval(float(r['ci_lo']), float(r['ci_hi']))} | "
             f"{float(r['bytes_per_frame']):.0f} | {float(r['nothing']):.2f} | {float(r['margin']):+.4f} "
             f"{fmt_interval(float(r['margin_lo']), float(r['margin_hi']), True, 4)} | "
             f"{fmt_interval(float(r['margin_lo_8']), float(r['margin_hi_8']), True, 4)} | {rec} | {acc} |"
         )
+    if "test_labels" in meta:
+        t = meta["test_labels"]
+        lines += [
+            "",
+            f"Label accuracy: the share of the slots with a choice where the student's top option is the oracle's "
+            f"({t['slots']} test slots); the oracle's most frequent option alone scores {t['majority']:.3f} "
+            f"(its option shares on the test split: {', '.join(f'{x:.3f}' for x in t['shares'])}, nothing last).",
+        ]
     widths = [(r["name"], float(r["margin_hi_8"]) - float(r["margin_lo_8"]), float(r["margin_hi"]) -
                float(r["margin_lo"])) for r in rows if r is not best]  # fmt: skip
     lines += ["", f"Interval widths of the margins: {BEFORE} episodes -> {meta['test_episodes']}:", ""]
@@ -361,13 +400,18 @@ def main() -> None:
             "accuracy": f"{info['train_accuracy']:.4f}" if info else "",
         })  # fmt: skip
         atomic_write_csv(csv_path, rows, COLUMNS)
+    accuracy = held_out_accuracy(args, out, env, students)
+    for r in rows:
+        if r["kind"] == "imitation":
+            r["accuracy_test"] = f"{accuracy[r['name'].split(' ', 1)[1]]:.4f}"
+    meta["test_labels"] = {k: accuracy[k] for k in ("majority", "shares", "slots")}
     frames = {r["name"]: EpisodeFrames.load(out / "frames" / f"{r['name'].replace(' ', '_').replace('/', '_')}.npz")
               for r in rows}  # fmt: skip
     rows = analyse(rows, frames, boot, head)
     fmt = [{k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
     atomic_write_csv(csv_path, fmt, COLUMNS)
     title = f"{args.scenario}: what type_oracle knows that a gate can see ({n_test} test episodes)"
-    figure(fmt, out / "headroom.png", title)
+    figure(fmt, out / "headroom.png", title, meta["test_labels"]["majority"])
     rates = flag_rates(env, n_test)
     atomic_write_text(out / "study.md", report(fmt, meta, boot, head, out, rates))
     print((out / "study.md").read_text())
