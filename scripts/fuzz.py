@@ -174,15 +174,14 @@ def overrides_of(mode: str, budget, link: dict, base: dict | None = None) -> dic
 
 
 def grid_point(n: int, n_cells: int, n_links: int, n_kinds: int) -> tuple[int, int, int]:
-    """Episode n's (cell, link, kind) indices: the cell turns fastest, then the link, so the first
-    n_cells x n_links episodes hold every (cell, link) pair once; the kind turns with each episode and
-    is shifted by one per pass over the pairs, so the n_cells x n_links x n_kinds episodes of a whole
-    grid hold every triple exactly once (the old ``n % len`` of each reached a third of the pairs:
-    36 cells and 15 links share a factor of 3)."""
+    """Episode n's (cell, link, kind) indices. Cell, link and kind all turn with every episode (a short run
+    meets every link and kind), and the link is shifted by one each pass over the cells, so the first
+    n_cells x n_links episodes hold every (cell, link) pair once; the kind is shifted by one each pass
+    over the pairs, so a whole grid (n_cells x n_links x n_kinds episodes) holds every triple exactly once
+    (the old ``n % len`` of each reached a third of the pairs: 36 cells and 15 links share a factor of 3)."""
     pairs = n_cells * n_links
-    c, li = n % n_cells, (n // n_cells) % n_links
-    k = (n + n // pairs) % n_kinds
-    return c, li, k
+    c, q = n % n_cells, (n // n_cells) % n_links
+    return c, (c + q) % n_links, (n % pairs + n // pairs) % n_kinds
 
 
 def run(

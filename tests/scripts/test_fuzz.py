@@ -77,3 +77,4 @@ def test_regression_the_fuzz_grid_reaches_every_cell_link_and_kind():
     assert len(set(triples)) == whole  # each exactly once
     kinds_first_pass = {grid_point(n, n_cells, n_links, n_kinds)[2] for n in range(n_cells * n_links)}
     assert kinds_first_pass == set(range(n_kinds))  # the kinds mix from the start
+    assert {grid_point(n, n_cells, n_links, n_kinds)[1] for n in range(n_links)} == set(range(n_links))  # and links
