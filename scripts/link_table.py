@@ -150,6 +150,9 @@ def plot(rows: list, path: Path) -> None:
     plt.close(fig)
 
 
+SWEPT_KEYS = ("channel.latency_frames", "channel.pose_noise_m", "channel.pose_noise_deg")  # and every fusion.* key
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
@@ -160,11 +163,22 @@ def main() -> None:
     add_set_argument(ap)
     args = ap.parse_args()
     base = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": "test"}})
+    args.overrides_keys = [item.split("=", 1)[0].strip() for item in args.set]
     names = [n for n, _ in POLICIES]
     only = names if args.policies is None else args.policies.split(",")
     if set(only) - set(names):
         ap.error(f"--policies: {sorted(set(only) - set(names))} not among {names}")
+    swept = sorted(k for k in args.overrides_keys if k in SWEPT_KEYS or k.startswith("fusion."))
+    if swept:
+        ap.error(f"--set {', '.join(swept)}: link_table sweeps these itself (its grid of latency, pose noise "
+                 "and compensation); set them in pareto.py's --latency-frames / --pose-noise-m instead")  # fmt: skip
     out = Path(args.out)
+    run = {"scenario": args.scenario, "episodes": args.episodes, "set": args.set, "policies": POLICIES}
+    meta_path = out / "run.json"
+    if meta_path.exists() and json.loads(meta_path.read_text()) != json.loads(json.dumps(run)):
+        raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(meta_path, json.dumps(run, indent=1))  # before any row: a rerun compares it
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
     done = {key(r) for r in rows}
@@ -196,8 +210,6 @@ def main() -> None:
     episodes = "whole test split" if args.episodes is None else f"{args.episodes} test episodes"
     atomic_write_text(out / "tables.md", tables(rows, f"{args.scenario}, {episodes}"))
     plot(rows, out / "link.png")
-    run = {"scenario": args.scenario, "episodes": args.episodes, "set": args.set, "policies": POLICIES}
-    atomic_write_text(out / "run.json", json.dumps(run, indent=1))
     print(f"wrote {csv_path}, {out / 'tables.md'}, {out / 'link.png'}")
 
 

@@ -395,3 +395,18 @@ def test_regression_two_gammas_that_print_alike_get_two_run_folders():
     assert run_name("gamma", 1.0) == "gamma_1" and run_name("gamma", 0.25) == "gamma_0.25"  # the shipped names
     a, b = run_name("gamma", 0.1234567), run_name("gamma", 0.1234568)
     assert a != b and float(a.split("_", 1)[1]) == 0.1234567 and float(b.split("_", 1)[1]) == 0.1234568
+
+
+def test_regression_link_table_refuses_another_runs_folder_and_a_set_of_what_it_sweeps(tmp_path):
+    """Issue 35 items 1 and 4: a rerun with other arguments kept the old run's rows (run.json was written,
+    never read); a --set of a swept key was silently overridden by the grid. Both stop before any work."""
+    out = tmp_path / "lt"
+    out.mkdir()
+    (out / "run.json").write_text(json.dumps({"scenario": "v2xr", "episodes": 1, "set": [], "policies": []}))
+    cmd = [sys.executable, "scripts/link_table.py", "--episodes", "2", "--out", str(out), "--set", "scene.weather=fog"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "holds results of another run" in res.stderr
+    assert not (out / "results.csv").exists()
+    cmd = [sys.executable, "scripts/link_table.py", "--out", str(tmp_path / "o"), "--set", "channel.pose_noise_m=0.3"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "channel.pose_noise_m" in res.stderr and not (tmp_path / "o").exists()
