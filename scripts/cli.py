@@ -75,3 +75,13 @@ def run_name(prefix: str, value: float) -> str:
     exactly, else the value's shortest round-tripping repr, so two different values never share a folder."""
     short = f"{value:g}"
     return f"{prefix}_{short if float(short) == value else repr(float(value))}"
+
+
+def refuse_owned(ap: argparse.ArgumentParser, items: list, owned: dict) -> None:
+    """A usage error (exit 2) for a ``--set`` item whose key a flag of the script owns (`owned`: key ->
+    flag): the flag names the run's folder and labels, so a --set of the same key would run one thing
+    and report another."""
+    for item in items:
+        key = item.split("=", 1)[0].strip()
+        if key in owned:
+            ap.error(f"--set {key}: this script sets it with {owned[key]}; use that flag")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from cli import add_set_argument, count, set_overrides
+from cli import add_set_argument, count, refuse_owned, set_overrides
 
 import baselines
 import hydracollab_env as hc
@@ -35,6 +35,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     add_set_argument(ap)
     args = ap.parse_args()
+    refuse_owned(ap, args.set, {"scene.split": "--split", "scene.mode": "--split (a replayed split)"})
     over = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": args.split}})
     try:  # before any work: a mistyped name is an error naming the closest registered ones
         args.policy = baselines.resolve(args.policy)

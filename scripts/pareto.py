@@ -42,7 +42,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, set_overrides
+from cli import add_set_argument, count, refuse_owned, set_overrides
 from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
@@ -493,6 +493,7 @@ def main() -> None:
     add_bootstrap_argument(ap)
     add_set_argument(ap)
     args = ap.parse_args()
+    refuse_owned(ap, args.set, PARETO_FLAGS)  # a flag names the run's folders and labels
     args.overrides = set_overrides(ap, args.set, args.scenario)  # checked before any work
     args.boot = bootstrap_of(ap, args.bootstrap)
     args.only = chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
@@ -506,6 +507,14 @@ def main() -> None:
     rates = args.rate_mbps or list(RATES_MBPS)
     by_rate = {r: run_sweep(args, out / f"rate_{r:g}", {"mode": "shared", "rate_mbps": r, **effects}) for r in rates}
     rate_summary(by_rate, out, args.scenario)
+
+
+PARETO_FLAGS = {  # --set keys that a flag of pareto.py owns
+    "scene.split": "--split", "scene.mode": "--split (a replayed split)", "channel.mode": "--channel",
+    "channel.rate_mbps": "--rate-mbps", "channel.loss": "--loss", "channel.latency_frames": "--latency-frames",
+    "channel.pose_noise_m": "--pose-noise-m", "channel.pose_noise_deg": "--pose-noise-deg",
+    "episode.max_cycles": "--max-cycles", "scene.bank_episodes": "--bank-episodes",
+}  # fmt: skip
 
 
 def link_effects(args) -> dict:

@@ -410,3 +410,21 @@ def test_regression_link_table_refuses_another_runs_folder_and_a_set_of_what_it_
     cmd = [sys.executable, "scripts/link_table.py", "--out", str(tmp_path / "o"), "--set", "channel.pose_noise_m=0.3"]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "channel.pose_noise_m" in res.stderr and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "key"),
+    [
+        (["scripts/pareto.py", "--channel", "shared", "--rate-mbps", "6", "--set", "channel.rate_mbps=3"],
+         "channel.rate_mbps"),
+        (["scripts/pareto.py", "--set", "channel.mode=shared"], "channel.mode"),
+        (["scripts/pareto.py", "--set", "scene.split=train"], "scene.split"),
+        (["scripts/evaluate.py", "--policy", "no_comm", "--set", "scene.split=train"], "scene.split"),
+    ],
+)  # fmt: skip
+def test_regression_a_set_of_what_a_flag_owns_is_refused_naming_the_flag(args, key, tmp_path):
+    """Issue 35 item 5: --set channel.rate_mbps=3 ran at 3 Mbps into rate_6/, --set scene.split=train reported
+    "test": the flag names the folder and the labels, so the same key in --set is a usage error."""
+    res = subprocess.run([sys.executable, *args] + (["--out", str(tmp_path / "o")] if "pareto" in args[0] else []),
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 2 and key in res.stderr and "use that flag" in res.stderr
