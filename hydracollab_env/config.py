@@ -48,6 +48,7 @@ SENSING_ONLY_SCENE_FIELDS = (
 
 
 MAX_FRAME_BYTES = 1e12  # bytes one receiver could get in a frame, far above any preset's (reward range checks)
+MAX_REWARD = 1e30  # the most a frame's byte price may reach: float32 (the torchrl env's rewards) ends at 3.4e38
 
 
 class ConfigError(ValueError):
@@ -631,12 +632,14 @@ class RewardConfig:
             f"expected finite > 0, got {self.byte_scale!r}",
         )
         per_byte = self.gamma / self.byte_scale  # the reward's price of one byte
+        # the torchrl env's rewards are float32 (max 3.4e38): a frame's price must stay far inside it,
+        # team rewards (x agents) included
         _check(
-            bool(np.isfinite(per_byte)) and per_byte * MAX_FRAME_BYTES < 1e300,
+            bool(np.isfinite(per_byte)) and per_byte * MAX_FRAME_BYTES < MAX_REWARD,
             "reward.gamma",
-            f"gamma / byte_scale = {self.gamma!r} / {self.byte_scale!r} prices a frame's bytes beyond a finite "
+            f"gamma / byte_scale = {self.gamma!r} / {self.byte_scale!r} prices a frame's bytes beyond a float32 "
             f"reward (up to {MAX_FRAME_BYTES:.0e} bytes a frame); expected gamma / byte_scale < "
-            f"{1e300 / MAX_FRAME_BYTES:.0e}",
+            f"{MAX_REWARD / MAX_FRAME_BYTES:.0e}",
         )
         _check(_is_finite(self.iou) and 0 < self.iou < 1, "reward.iou", f"expected (0, 1), got {self.iou!r}")
         _check(

@@ -1,5 +1,6 @@
 import pytest
 
+import hydracollab_env as hc
 from hydracollab_env import ConfigError, make_config
 
 
@@ -113,6 +114,23 @@ def test_a_byte_price_that_overflows_the_reward_is_refused():
     with pytest.raises(ConfigError, match="reward.gamma"):
         make_config("v2xr", reward={"gamma": 1e308, "byte_scale": 1e-300})
     make_config("v2xr", reward={"gamma": 64.0, "byte_scale": 1.0})  # a steep, finite price is fine
+    # issue 35 item 7: gamma = 1e40 passed, and the torchrl env's float32 reward was -inf
+    with pytest.raises(ConfigError, match="float32"):
+        make_config("v2xr", reward={"gamma": 1e40})
+
+
+def test_the_largest_accepted_byte_price_keeps_a_float32_reward_finite(small_overrides):
+    import numpy as np
+
+    from hydracollab_env.config import MAX_FRAME_BYTES, MAX_REWARD
+
+    gamma = 0.99 * MAX_REWARD / MAX_FRAME_BYTES * 1e6  # just inside the bound at byte_scale 1e6
+    cfg = make_config("v2xr", reward={"gamma": gamma})
+    worst = -cfg.reward.gamma * MAX_FRAME_BYTES / cfg.reward.byte_scale * len(cfg.agents.names)  # a team's total
+    assert np.isfinite(np.float32(worst))
+    env = hc.torchrl_env("v2xr", num_envs=1, **small_overrides, reward={"gamma": gamma})
+    td = env.rand_step(env.reset())
+    assert bool(td["next", "agents", "reward"].isfinite().all())
 
 
 def test_numpy_scalars_are_numbers_and_a_huge_int_is_a_named_error():
