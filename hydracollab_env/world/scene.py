@@ -434,8 +434,12 @@ class SceneBank:
                     k: z[k]
                     for k in ("seeds", "boxes", "heights", "is_truck", "n_vehicles", "agent_pose", "agent_vehicle")
                 }
-        except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError, zlib.error) as exc:
+        except (
+            OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError, zlib.error, RecursionError
+        ) as exc:  # fmt: skip
             raise BankError(f"scene bank {path} is truncated or unreadable ({exc.__class__.__name__}: {exc})") from exc
+        if not isinstance(meta, dict):
+            raise BankError(f"scene bank {path}: its meta is a {type(meta).__name__}, expected a JSON object")
         if meta != want:
             diff = {k: (meta.get(k), v) for k, v in want.items() if meta.get(k) != v}
             raise BankError(f"scene bank {path} does not match this configuration: (found, expected) {diff}")

@@ -68,6 +68,25 @@ def test_truncated_bank_is_refused_then_rebuilt(cfg):
     SceneBank.load(path, cfg, "test")  # the rebuilt file is whole again
 
 
+@pytest.mark.parametrize("meta", ["[1, 2]", '"a string"', "[" * 100_000 + "]" * 100_000, "null"])
+def test_regression_a_bank_whose_meta_is_no_json_object_is_refused_then_rebuilt(cfg, meta):
+    """Issue 35 item 17: a meta that is a JSON list, a string or deeply nested raised AttributeError or
+    RecursionError instead of being rebuilt."""
+    SceneBank.get(cfg, "test", progress=False)
+    path = SceneBank.path_for(cfg, "test")
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["meta"] = np.array(meta)
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+    with pytest.raises(BankError):
+        SceneBank.load(path, cfg, "test")
+    with pytest.warns(UserWarning, match="rebuilding"):
+        bank = SceneBank.get(cfg, "test", progress=False)
+    assert len(bank) == 2
+    SceneBank.load(path, cfg, "test")
+
+
 def test_bank_made_with_another_configuration_is_refused(cfg, tmp_path):
     SceneBank.get(cfg, "test", progress=False)
     path = SceneBank.path_for(cfg, "test")
