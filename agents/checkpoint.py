@@ -123,7 +123,10 @@ def load_blob(checkpoint: str | Path) -> dict:
     try:
         with resources.as_file(ref) as file:
             blob = torch.load(file, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, pickle.UnpicklingError) as exc:
+    except (
+        RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, pickle.UnpicklingError, IndexError, KeyError,
+        TypeError, AttributeError,
+    ) as exc:  # a file that is no checkpoint (e.g. text) fails inside the unpickler with any of these  # fmt: skip
         raise CheckpointError(f"checkpoint {path}: truncated or unreadable ({exc.__class__.__name__}: {exc})") from exc
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path}: not a {FORMAT} file")

@@ -104,6 +104,11 @@ def test_missing_truncated_mismatched_and_malicious_checkpoints_are_refused(save
     torch.save({"format": "hydracollab-csa-gate", "version": 1, "x": Evil()}, evil)
     with pytest.raises(ckpt.CheckpointError, match="unreadable"):
         ckpt.load(evil)
+    # issue 35 item 21: a text file as a checkpoint raised a raw IndexError from the unpickler
+    text = tmp_path / "passwd.pt"
+    text.write_text("root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1:daemon:/usr/sbin:/usr/sbin/nologin\n")
+    with pytest.raises(ckpt.CheckpointError, match="unreadable"):
+        ckpt.load(text)
 
 
 def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(tmp_path):
