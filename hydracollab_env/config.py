@@ -253,6 +253,8 @@ class AgentsConfig:
         for kind in AGENT_KINDS:
             if kind in self.mount_height_m:
                 _check_number(self.mount_height_m[kind], f"agents.mount_height_m.{kind}", 0.0, lo_open=True)
+        for kind in self.mount_height_m:
+            _check(kind in AGENT_KINDS, f"agents.mount_height_m.{kind}", f"unknown agent kind, expected {AGENT_KINDS}")
 
 
 @dataclass
@@ -364,6 +366,7 @@ class SensorsConfig:
                 v = getattr(sec, f.name)
                 if f.name in ("weather_range_factor", "weather_noise_factor"):
                     for w, x in v.items():
+                        _check(w in WEATHERS, f"sensors.{name}.{f.name}.{w}", f"unknown weather, expected {WEATHERS}")
                         _check_number(x, f"sensors.{name}.{f.name}.{w}", 0.0, lo_open=True)
                 elif f.type in (float, "float", int, "int"):
                     _check_number(v, f"sensors.{name}.{f.name}", 0.0)
@@ -478,6 +481,11 @@ class CommConfig:
     def validate(self) -> None:
         _check(isinstance(self.sensor_info, bool), "comm.sensor_info", f"expected a bool, got {self.sensor_info!r}")
         for t, d in self.feature_channels.items():
+            _check(
+                isinstance(t, str) and all(s in SENSOR_KINDS for s in t.split("+")),
+                f"comm.feature_channels.{t}",
+                f"unknown feature type: expected sensors of {SENSOR_KINDS} joined by '+'",
+            )
             _check(_is_int(d) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
         _check(_is_int(self.box_dim) and self.box_dim >= 1, "comm.box_dim", f"expected int >= 1, got {self.box_dim!r}")
         _check(

@@ -172,3 +172,19 @@ def test_set_items_parse_into_nested_overrides_that_the_config_checks():
             parse_overrides([bad])
     with pytest.raises(ConfigError, match="scene.wether"):
         make_config("v2xr", **parse_overrides(["scene.wether=fog"]))
+
+
+@pytest.mark.parametrize(
+    ("over", "key"),
+    [
+        ({"comm": {"feature_channels": {"lidar_radar": 128}}}, "comm.feature_channels.lidar_radar"),
+        ({"sensors": {"lidar": {"weather_range_factor": {"bogus": 1.0}}}}, "sensors.lidar.weather_range_factor.bogus"),
+        ({"sensors": {"camera": {"weather_noise_factor": {"haze": 1.0}}}}, "sensors.camera.weather_noise_factor.haze"),
+        ({"agents": {"mount_height_m": {"bogus": 1.0}}}, "agents.mount_height_m.bogus"),
+    ],
+)
+def test_regression_a_mistyped_key_inside_a_dict_field_is_named(over, key):
+    """Issue 35 item 6: keys inside dict-valued fields were taken unchecked (a typo silently did nothing)."""
+    with pytest.raises(ConfigError, match=key.replace("+", "\\\\+")):
+        make_config("v2xr", **over)
+    make_config("uav")  # the presets' own keys (cameras, drone mounts) still pass
