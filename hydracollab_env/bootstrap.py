@@ -14,7 +14,6 @@ so a draw's AP is the AP of the concatenated frames (held equal to that referenc
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -176,7 +175,7 @@ def draws(strata: tuple, n_draws: int = N_DRAWS, seed: int = SEED) -> np.ndarray
     strata = tuple(strata)
     n = len(strata)
     groups = [np.array([e for e, s in enumerate(strata) if s == name]) for name in sorted(set(strata))]
-    if any(len(g) < 2 for g in groups):
+    if not stratified(strata):
         groups = [np.arange(n)]
     rng = np.random.default_rng(seed)
     counts = np.zeros((n_draws, n), dtype=np.int64)
@@ -246,12 +245,6 @@ class PairedBootstrap:
 
     def interval(self, samples: np.ndarray) -> tuple[float, float]:
         return interval(samples, self.level)
-
-    def per_draw(self, fn: Callable, *samples: np.ndarray) -> np.ndarray:
-        """``fn(*values)`` of each draw's values of `samples` (each (n_draws,)) -> (n_draws,); for a
-        statistic numpy cannot broadcast (a front read at a draw's bytes)."""
-        cols = [np.asarray(s) for s in samples]
-        return np.array([fn(*(c[b] for c in cols)) for b in range(self.n_draws)], dtype=np.float64)
 
 
 def fmt_interval(lo: float, hi: float, signed: bool = False, digits: int = 3) -> str:

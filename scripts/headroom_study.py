@@ -153,6 +153,11 @@ def held_out_accuracy(args, out: Path, env, students: dict) -> dict:
     return got
 
 
+def frames_path(out: Path, name: str) -> Path:
+    """Where a policy's pooled frames (its bootstrap input) are kept."""
+    return out / "frames" / f"{name.replace(' ', '_').replace('/', '_')}.npz"
+
+
 def student_info(out: Path, inputs: str) -> dict:
     path = out / "students" / f"{inputs}.pt"
     return torch.load(path, weights_only=True) if path.exists() else {}
@@ -391,7 +396,7 @@ def main() -> None:
     todo = [p for p in policies(env, args, students) if p[0] not in done]
     for name, kind, privileged, frames_n, make in tqdm(todo, desc="test policies"):
         r = evaluate(env, make(), n_test, progress=True, desc=name)
-        r.episode_frames.save(out / "frames" / f"{name.replace(' ', '_').replace('/', '_')}.npz")
+        r.episode_frames.save(frames_path(out, name))
         info = student_info(out, name.split(" ", 1)[1]) if kind == "imitation" else {}
         rows.append({
             "name": name, "kind": kind, "privileged": str(privileged), "train_frames": frames_n,
@@ -405,8 +410,7 @@ def main() -> None:
         if r["kind"] == "imitation":
             r["accuracy_test"] = f"{accuracy[r['name'].split(' ', 1)[1]]:.4f}"
     meta["test_labels"] = {k: accuracy[k] for k in ("majority", "shares", "slots")}
-    frames = {r["name"]: EpisodeFrames.load(out / "frames" / f"{r['name'].replace(' ', '_').replace('/', '_')}.npz")
-              for r in rows}  # fmt: skip
+    frames = {r["name"]: EpisodeFrames.load(frames_path(out, r["name"])) for r in rows}
     rows = analyse(rows, frames, boot, head)
     fmt = [{k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
     atomic_write_csv(csv_path, fmt, COLUMNS)

@@ -183,13 +183,12 @@ def front_margins(rows: list, head_ap: str) -> list:
 def margin_draws(rows: list, gate: dict, head_ap: str, samples: Callable, boot: PairedBootstrap) -> dict | None:
     """The gate row's margin over each rule's front, per bootstrap draw: {policy: (n_draws,) or None};
     None when a row lacks its frames. Each draw rebuilds every front from its own points' APs and bytes."""
-    used = [r for r in rows if r["policy"] in RULE_FRONTS] + [gate]
-    got = {id(r): samples(r) for r in used}
+    rivals = [r for r in rows if r["policy"] in RULE_FRONTS]
+    got = {id(r): samples(r) for r in rivals + [gate]}
     if any(v is None for v in got.values()):
         return None
     mine = got[id(gate)]
     out: dict = {n: np.full(boot.n_draws, np.nan) for n in RULE_FRONTS}
-    rivals = [r for r in rows if r["policy"] in RULE_FRONTS]
     for b in range(boot.n_draws):
         fronts = rule_fronts(
             rivals,

@@ -69,15 +69,7 @@ def imports_of(name: str, path: Path, known: dict) -> set[str]:
         else:
             continue
         for t in targets:
-            if t in (
-                "pareto",
-                "train",
-                "evaluate",
-                "bench",
-                "paper_tables",
-                "cli",
-                "task_runner",
-            ):  # scripts import one another
+            if t in SCRIPT_MODULES:  # scripts import one another
                 t = f"scripts.{t}"
             if t in known and t != name:
                 found.add(t)

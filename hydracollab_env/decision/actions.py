@@ -73,7 +73,7 @@ class ActionParser:
         lead = (n_envs, len(agents))
         out = []
         for key, shape, high in (("request", self.req_shape, 1), ("regions", self.reg_shape, 2)):
-            a = _as_array(actions[key], f"actions[{key!r}]", lead + shape)
+            a = action_array(actions[key], f"actions[{key!r}]", lead + shape)
             if a.shape != lead + shape:
                 raise ActionError(f"actions[{key!r}]: expected shape {lead + shape} (envs, agents, ...), got {a.shape}")
             if a.dtype.kind not in "biu":
@@ -90,7 +90,7 @@ class ActionParser:
         return request, out[1].astype(np.int8, copy=False)
 
 
-def _as_array(value, where: str, shape: tuple) -> np.ndarray:
+def action_array(value, where: str, shape: tuple) -> np.ndarray:
     """`value` as a numpy array in native byte order (the range checks read its bits); a torch tensor
     that requires grad or a ragged list is an ActionError."""
     try:
@@ -102,7 +102,7 @@ def _as_array(value, where: str, shape: tuple) -> np.ndarray:
 
 def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
     """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""
-    a = _as_array(value, f"action[{agent!r}][{key!r}]", shape)
+    a = action_array(value, f"action[{agent!r}][{key!r}]", shape)
     if a.shape != shape:
         raise ActionError(f"action[{agent!r}][{key!r}]: expected shape {shape}, got {a.shape}; space {space[key]}")
     kind = a.dtype.kind

@@ -35,7 +35,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from ..decision import layout
-from ..decision.actions import ActionError
+from ..decision.actions import ActionError, action_array
 from ..reward.scoring import info_keys, one_info
 from .core import VectorEnv
 
@@ -84,22 +84,18 @@ class _EgoScenes:
         """The egos' actions (leading dim B; Dict, or flat with ``flat``) through the parser ``parallel_env``
         uses (:class:`~hydracollab_env.decision.actions.ActionParser`): keys, shapes, integer dtype and ranges
         checked before any cast -> request (B, P, T) bool, regions (B, P, H, W) int8; else an ActionError."""
-        if self.flat:
-            if np.asarray(action).dtype.kind not in "biu":
-                raise ActionError(
-                    f"flat action: expected an integer or bool array, got dtype {np.asarray(action).dtype}"
-                )
-            action = layout.unflatten_action(action, self.core.config)
+        if self.flat:  # views in the action's own dtype: the parser refuses a float one
+            action = layout.unflatten_action(
+                action_array(action, "flat action", (self.core.num_envs, *self.action_space.shape)), self.core.config
+            )
         if not isinstance(action, Mapping) or set(action) != {"request", "regions"}:
             got = sorted(action) if isinstance(action, Mapping) else type(action).__name__
             raise ActionError(f"action: expected a dict with exactly the keys ['regions', 'request'], got {got}")
-        ego = {}
-        for k, v in action.items():
-            try:
-                a = np.asarray(v)
-            except (ValueError, TypeError) as exc:
-                raise ActionError(f"action[{k!r}]: not convertible to an integer array ({exc})") from None
-            ego[k] = a[:, None] if a.ndim else a  # (B, 1 ego, ...); a scalar fails the parser's shape check
+        shape = {k: (self.core.num_envs, *sp.shape) for k, sp in self.core.single_action_space.spaces.items()}
+        ego = {k: action_array(v, f"action[{k!r}]", shape.get(k, ())) for k, v in action.items()}
+        ego = {
+            k: a[:, None] if a.ndim else a for k, a in ego.items()
+        }  # (B, 1 ego, ...); a scalar fails the shape check
         request, regions = self.core._actions.parse_batch(ego, self.core.num_envs, ["ego"])
         return request[:, 0], regions[:, 0]
 
@@ -236,14 +232,13 @@ class EgoEnv(gymnasium.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        if not self.scenes.flat and not isinstance(action, Mapping):
+        if self.scenes.flat:
+            batched = action_array(action, "flat action", self.action_space.shape)[None]
+        elif isinstance(action, Mapping):
+            shape = {k: sp.shape for k, sp in self.scenes.core.single_action_space.spaces.items()}
+            batched = {k: action_array(v, f"action[{k!r}]", shape.get(k, ()))[None] for k, v in action.items()}
+        else:
             raise ActionError(f"action: expected a dict with keys ['regions', 'request'], got {type(action).__name__}")
-        try:
-            batched = (
-                np.asarray(action)[None] if self.scenes.flat else {k: np.asarray(v)[None] for k, v in action.items()}
-            )
-        except (ValueError, TypeError) as exc:
-            raise ActionError(f"action: not convertible to integer arrays ({exc})") from None
         (obs, rewards, terms, truncs), infos, _ = self.scenes.step(batched)
         self._done = bool(truncs[0] or terms[0])
         return self._one(obs), float(rewards[0]), bool(terms[0]), bool(truncs[0]), one_info(infos, (0,))
