@@ -28,7 +28,7 @@ from agents.csa_gate import LINK_KEYS, CSAGate, link_features, top_k_choice
 from baselines.fixed_gate import check_cells, gate_regions
 from baselines.protocol import action, available_types, own_maps, peer_maps, peer_mask, shape_of
 from hydracollab_env.decision.layout import sensor_info as layout_sensor_info
-from hydracollab_env.decision.options import slot_actions
+from hydracollab_env.decision.options import option_map, slot_actions
 
 GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkpoint must share with its env
 
@@ -136,6 +136,19 @@ class CSAGatePolicy:
             else:
                 pick = top_k_choice(logits, self.model.cfg.top_k)
         return {a: pick[k].numpy() for k, a in enumerate(agents)}
+
+    def act_options(self, observations: dict, option_set: str = "types") -> dict:
+        """agent -> (P,) int64: the gate's choice per peer slot as an option of `option_set` (an env's
+        ``actions="options"`` with that ``reward.option_set``); a top-k > 1 gate picks several types
+        per slot, which no single option is (ValueError). Its cells are then the env's (the adaptive
+        masks at ``reward.option_threshold``), not the policy's ``threshold`` / ``cells``."""
+        cfg = self.model.cfg
+        if cfg.top_k != 1:
+            raise ValueError(
+                f"csa_gate act_options: a top-{cfg.top_k} gate picks several types per slot; needs top_k 1"
+            )
+        to = option_map(cfg.options, option_set, cfg.n_types)
+        return {a: to[c.argmax(axis=-1)] for a, c in self.choices(observations).items()}
 
     def act(self, observations: dict) -> dict:
         choices = self.choices(observations)

@@ -28,6 +28,7 @@ from baselines.protocol import action, available_types, peer_mask
 from hydracollab_env.comm.exchange import exchange, make_round
 from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.decision.masks import adaptive_regions
+from hydracollab_env.decision.options import option_map
 from hydracollab_env.reward.credit import value
 from hydracollab_env.reward.metrics import DISTANCE_THRESHOLDS, frame_ap
 from hydracollab_env.reward.scoring import in_roi
@@ -108,6 +109,17 @@ class TypeOracle:
     def action_for(self, obs: dict, request: np.ndarray) -> dict:
         """The env action of `request` (P, T) bool with the adaptive masks."""
         return action(request, adaptive_regions(obs, request, self.threshold), peer_mask(obs))
+
+    def act_options(self, observations: dict[str, dict], option_set: str = "types") -> dict:
+        """agent -> (P,) int64: the search's choice per peer slot (at most one type each) as an option of
+        `option_set` (an env's ``actions="options"``); a slot that asks nothing gets "nothing"."""
+        out = {}
+        for i, agent in enumerate(self.env.possible_agents):
+            if agent in observations:
+                req = self.choose(i, observations[agent])  # (P, T) bool
+                types = np.where(req.any(axis=1), req.argmax(axis=1), req.shape[1])  # T: nothing
+                out[agent] = option_map("types", option_set, req.shape[1])[types]
+        return out
 
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:
         out = {}

@@ -56,18 +56,29 @@ def register_gymnasium_ids() -> None:
 register_gymnasium_ids()
 
 
-def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
-    """A native torchrl env of `num_envs` scenes (``envs.torchrl_env.HydraCollabTorchEnv``; imports torch)."""
+def torchrl_env(
+    scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, actions: str = "cells", **overrides
+):
+    """A native torchrl env of `num_envs` scenes (``envs.torchrl_env.HydraCollabTorchEnv``; imports torch);
+    ``actions="options"``: one option per peer slot instead of every cell's code."""
     from .envs.torchrl_env import torchrl_env as make
 
-    return make(scenario, num_envs, seed=seed, **overrides)
+    return make(scenario, num_envs, seed=seed, actions=actions, **overrides)
 
 
 def parallel_env(
-    scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, **overrides
+    scenario: str = "v2xr",
+    render_mode: str | None = None,
+    max_cycles: int | None = None,
+    actions: str = "cells",
+    flat: bool | str = False,
+    **overrides,
 ) -> HydraCollabEnv:
-    """The ParallelEnv of a scenario preset with nested per-section overrides."""
-    return HydraCollabEnv(scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides)
+    """The ParallelEnv of a scenario preset with nested per-section overrides; ``actions="options"``
+    (one option per peer slot), ``flat=True`` (Box observation, flat action) or ``flat="action"``."""
+    return HydraCollabEnv(
+        scenario, render_mode=render_mode, max_cycles=max_cycles, actions=actions, flat=flat, **overrides
+    )
 
 
 def env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, **overrides):

@@ -1,9 +1,10 @@
 """Parsing of the agents' actions: every action is checked before any state changes.
 
 An action of agent i is a dict ``{"request": (P * T,) in {0, 1}, "regions": (P, H, W)
-in {0, 1, 2}}`` (see the env's docstring); integer or bool arrays (or nested lists),
-nothing else. A bad one raises :class:`ActionError` naming the agent, the key, the
-expected shape or range and the space.
+in {0, 1, 2}}`` (see the env's docstring), or with an env's ``actions="options"`` one option per
+peer slot, (P,) in [0, O) (:mod:`options`); integer or bool arrays (or nested lists), nothing
+else. A bad one raises :class:`ActionError` naming the agent, the key, the expected shape or
+range and the space.
 """
 
 from __future__ import annotations
@@ -42,14 +43,7 @@ class ActionParser:
 
     def parse(self, actions, agents: list) -> tuple[np.ndarray, np.ndarray]:
         """Actions of every live agent -> request (A, P, T) bool, regions (A, P, H, W) int8."""
-        if not isinstance(actions, Mapping):
-            raise ActionError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
-        missing = [a for a in agents if a not in actions]
-        unknown = [a for a in actions if a not in agents]
-        if unknown:
-            raise ActionError(f"actions: unknown agent(s) {unknown}; live agents are {agents}")
-        if missing:
-            raise ActionError(f"actions: missing action for agent(s) {missing}; every live agent acts every step")
+        _check_agents(actions, agents)
         requests = np.empty((len(agents),) + self.req_shape, dtype=np.int8)
         regions = np.empty((len(agents),) + self.reg_shape, dtype=np.int8)
         for k, agent in enumerate(agents):
@@ -60,9 +54,28 @@ class ActionParser:
                 raise ActionError(
                     f"action[{agent!r}]: expected a dict with keys ['regions', 'request'], got {got}; space {space}"
                 )
-            requests[k] = _int_array(agent, "request", act["request"], self.req_shape, 1, space)
-            regions[k] = _int_array(agent, "regions", act["regions"], self.reg_shape, 2, space)
+            requests[k] = _int_array(
+                f"action[{agent!r}]['request']", act["request"], self.req_shape, 1, space["request"]
+            )
+            regions[k] = _int_array(
+                f"action[{agent!r}]['regions']", act["regions"], self.reg_shape, 2, space["regions"]
+            )
         return requests.reshape(len(agents), self.n_peers, self.n_types).astype(bool), regions
+
+    def parse_options(self, actions, agents: list, n_options: int, space) -> np.ndarray:
+        """Compact actions (``actions="options"``) of every live agent, agent -> (P,) option indices in
+        [0, n_options) -> (A, P) int64."""
+        _check_agents(actions, agents)
+        out = np.empty((len(agents), self.n_peers), dtype=np.int64)
+        for k, agent in enumerate(agents):
+            out[k] = _int_array(f"action[{agent!r}]", actions[agent], (self.n_peers,), n_options - 1, space)
+        return out
+
+    def parse_options_batch(self, actions, n_envs: int, agents: list, n_options: int) -> np.ndarray:
+        """Batched compact actions (B, A, P) in [0, n_options) -> (B, A, P) int64; an error names the
+        first bad env and agent."""
+        a = _batch_array(actions, "actions", (n_envs, len(agents), self.n_peers), n_options - 1, agents)
+        return a.astype(np.int64, copy=False)
 
     def parse_batch(self, actions, n_envs: int, agents: list) -> tuple[np.ndarray, np.ndarray]:
         """Batched actions ``{"request": (B, A, P * T), "regions": (B, A, P, H, W)}`` -> request
@@ -73,19 +86,7 @@ class ActionParser:
         lead = (n_envs, len(agents))
         out = []
         for key, shape, high in (("request", self.req_shape, 1), ("regions", self.reg_shape, 2)):
-            a = action_array(actions[key], f"actions[{key!r}]", lead + shape)
-            if a.shape != lead + shape:
-                raise ActionError(f"actions[{key!r}]: expected shape {lead + shape} (envs, agents, ...), got {a.shape}")
-            if a.dtype.kind not in "biu":
-                raise ActionError(f"actions[{key!r}]: expected an integer or bool array, got dtype {a.dtype}")
-            if a.dtype.kind != "b" and a.size and a.view(f"u{a.dtype.itemsize}").max() > high:
-                b, k = np.argwhere((a < 0) | (a > high))[0][:2]
-                bad = a[b, k]
-                raise ActionError(
-                    f"actions[{key!r}] of env {b}, agent {agents[k]!r}: values must lie in [0, {high}], "
-                    f"got range [{bad.min()}, {bad.max()}]"
-                )
-            out.append(a)
+            out.append(_batch_array(actions[key], f"actions[{key!r}]", lead + shape, high, agents))
         request = out[0].reshape(lead + (self.n_peers, self.n_types)).astype(bool)
         return request, out[1].astype(np.int8, copy=False)
 
@@ -100,21 +101,53 @@ def action_array(value, where: str, shape: tuple) -> np.ndarray:
     return a if a.dtype.isnative else a.astype(a.dtype.newbyteorder("="))
 
 
-def _int_array(agent: str, key: str, value, shape: tuple, high: int, space) -> np.ndarray:
-    """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming the agent and key."""
-    a = action_array(value, f"action[{agent!r}][{key!r}]", shape)
+def _check_agents(actions, agents: list) -> None:
+    """`actions` is a dict with exactly one entry per live agent, or an ActionError."""
+    if not isinstance(actions, Mapping):
+        raise ActionError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
+    missing = [a for a in agents if a not in actions]
+    unknown = [a for a in actions if a not in agents]
+    if unknown:
+        raise ActionError(f"actions: unknown agent(s) {unknown}; live agents are {agents}")
+    if missing:
+        raise ActionError(f"actions: missing action for agent(s) {missing}; every live agent acts every step")
+
+
+def _out_of_range(a: np.ndarray, high: int) -> bool:
+    """Any value of the integer or bool array `a` outside [0, high]; one pass: seen as unsigned, a
+    negative value is larger than any allowed one."""
+    return a.dtype.kind != "b" and a.size > 0 and a.view(f"u{a.dtype.itemsize}").max() > high
+
+
+def _batch_array(value, where: str, shape: tuple, high: int, agents: list) -> np.ndarray:
+    """Batched `value` (envs, agents, ...) as an integer array of `shape` in [0, high], or an ActionError
+    naming the first bad env and agent."""
+    a = action_array(value, where, shape)
     if a.shape != shape:
-        raise ActionError(f"action[{agent!r}][{key!r}]: expected shape {shape}, got {a.shape}; space {space[key]}")
+        raise ActionError(f"{where}: expected shape {shape} (envs, agents, ...), got {a.shape}")
+    if a.dtype.kind not in "biu":
+        raise ActionError(f"{where}: expected an integer or bool array, got dtype {a.dtype}")
+    if _out_of_range(a, high):
+        b, k = np.argwhere((a < 0) | (a > high))[0][:2]
+        bad = a[b, k]
+        raise ActionError(
+            f"{where} of env {b}, agent {agents[k]!r}: values must lie in [0, {high}], "
+            f"got range [{bad.min()}, {bad.max()}]"
+        )
+    return a
+
+
+def _int_array(where: str, value, shape: tuple, high: int, space) -> np.ndarray:
+    """`value` as an integer array of `shape` with values in [0, high], or an ActionError naming `where`
+    (the agent and key) and the `space`."""
+    a = action_array(value, where, shape)
+    if a.shape != shape:
+        raise ActionError(f"{where}: expected shape {shape}, got {a.shape}; space {space}")
     kind = a.dtype.kind
     if kind == "f" and np.isnan(a).any():
-        raise ActionError(f"action[{agent!r}][{key!r}]: contains NaN; expected integers in [0, {high}]")
+        raise ActionError(f"{where}: contains NaN; expected integers in [0, {high}]")
     if kind not in "biu":
-        raise ActionError(
-            f"action[{agent!r}][{key!r}]: expected an integer or bool array, got dtype {a.dtype}; space {space[key]}"
-        )
-    # one pass: seen as unsigned, a negative value is larger than any allowed one
-    if kind != "b" and a.size and a.view(f"u{a.dtype.itemsize}").max() > high:
-        raise ActionError(
-            f"action[{agent!r}][{key!r}]: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]"
-        )
+        raise ActionError(f"{where}: expected an integer or bool array, got dtype {a.dtype}; space {space}")
+    if _out_of_range(a, high):
+        raise ActionError(f"{where}: values must lie in [0, {high}], got range [{a.min()}, {a.max()}]")
     return a

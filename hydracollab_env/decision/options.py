@@ -12,18 +12,22 @@ Two option sets (``reward.option_set``; a gate's ``GateConfig.options``):
   cell, no features), then nothing. 2 T + 2 options.
 
 "Nothing" is always the last option. :func:`slot_actions` turns options into an action; the
-credit's counterfactuals (``reward/credit.py``) and the gate's policy (``agents/policy.py``)
-both call it.
+credit's counterfactuals (``reward/credit.py``), the gate's policy (``agents/policy.py``) and the
+envs' compact action (``actions="options"``: :func:`option_action_space`, one option per peer slot,
+the set and lambda of ``reward.option_set`` / ``reward.option_threshold``) all call it.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from gymnasium import spaces
 
-from .layout import available_types, peer_maps, peer_mask, shape_of
+from ..config import Config
+from .layout import available_types, dims, peer_maps, peer_mask, shape_of
 from .masks import INTERMEDIATE, LATE, NOTHING, adaptive_regions, where2comm_mask
 
 OPTION_SETS = ("types", "modes")
+ACTION_MODES = ("cells", "options")  # an env's action: every cell's code (the paper's), or one option per slot
 
 
 def n_options(option_set: str, n_types: int) -> int:
@@ -44,6 +48,30 @@ def check_option_set(option_set: str) -> str:
     if option_set not in OPTION_SETS:
         raise ValueError(f"option set: expected one of {OPTION_SETS}, got {option_set!r}")
     return option_set
+
+
+def option_map(from_set: str, to_set: str, n_types: int) -> np.ndarray:
+    """(n_options(from_set),) int64: each option of `from_set` as its index in `to_set` (same name);
+    an option `to_set` lacks (dense or late into ``"types"``) is a ValueError."""
+    names = [f"t{k}" for k in range(n_types)]
+    src, dst = option_names(from_set, names), option_names(to_set, names)
+    missing = [n for n in src if n not in dst]
+    if missing:
+        raise ValueError(f"options {missing} of the {from_set!r} set have no counterpart in the {to_set!r} set")
+    return np.array([dst.index(n) for n in src], dtype=np.int64)
+
+
+def check_action_mode(actions: str) -> str:
+    if actions not in ACTION_MODES:
+        raise ValueError(f"actions: expected one of {ACTION_MODES}, got {actions!r}")
+    return actions
+
+
+def option_action_space(config: Config) -> spaces.MultiDiscrete:
+    """One agent's compact action: MultiDiscrete (P,) of ``n_options(reward.option_set, T)`` each, the
+    option of every peer slot (order: :func:`option_names`; "nothing" last)."""
+    p, t, _, _ = dims(config)
+    return spaces.MultiDiscrete(np.full(p, n_options(config.reward.option_set, t), dtype=np.int64))
 
 
 def slot_actions(obs: dict, option: np.ndarray, option_set: str, threshold: float) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,11 @@ the PettingZoo env; ``observation_space`` / ``action_space`` the batch's):
 
 - observations: ``own`` (B, A, T, H, W), ``peers`` (B, A, P, T, H, W), ``peer_mask``
   (B, A, P), ``available`` (B, A, (P + 1) T), ``budget`` (B, A, 1);
-- actions: ``request`` (B, A, P T) in {0, 1}, ``regions`` (B, A, P, H, W) in {0, 1, 2};
+- actions: ``request`` (B, A, P T) in {0, 1}, ``regions`` (B, A, P, H, W) in {0, 1, 2}; with
+  ``actions="options"`` one array (B, A, P) of option indices in [0, O), one option per peer slot
+  (:func:`~hydracollab_env.decision.options.option_action_space`: ``reward.option_set``, the
+  adaptive masks at ``reward.option_threshold``), turned into the cells by
+  :func:`~hydracollab_env.decision.options.slot_actions` on the observation the agents acted on;
 - rewards, terminations, truncations (B, A); ``infos[key]`` (B, A) for every key of
   ``scoring.INFO_KEYS``, (B, A, P) for ``scoring.PEER_KEYS`` with ``reward.peer_credit``.
 
@@ -39,6 +43,7 @@ from ..comm.link import SenderMemory, completed, frame_link, in_flight, merge_li
 from ..config import Config, checked_config, make_config
 from ..decision import layout
 from ..decision.actions import ActionParser
+from ..decision.options import check_action_mode, option_action_space, slot_actions
 from ..reward.credit import credit, credit_rows
 from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
@@ -75,6 +80,7 @@ class VectorEnv:
         num_envs: int = 4,
         config: Config | None = None,
         autoreset: bool = True,
+        actions: str = "cells",
         **overrides,
     ):
         if int(num_envs) < 1:
@@ -90,7 +96,11 @@ class VectorEnv:
         self.n_peers, self.n_types, h, w = layout.dims(config)
         self.grid_shape = (h, w)
         self.single_observation_space = layout.observation_space(config)
-        self.single_action_space = layout.action_space(config)
+        self.actions = check_action_mode(actions)
+        cells = self.actions == "cells"
+        self.single_action_space = layout.action_space(config) if cells else option_action_space(config)
+        self.n_options = None if cells else int(self.single_action_space.nvec[0])
+        self.obs: dict | None = None  # the observations the agents act on next (B, A, ...)
         lead = (self.num_envs, self.n_agents)
         self.observation_space = batched(self.single_observation_space, lead)
         self.action_space = batched(self.single_action_space, lead)
@@ -181,7 +191,11 @@ class VectorEnv:
             raise RuntimeError(
                 f"vector_env step(): sub-env(s) {list(ended)} ended their episode; reset_envs them first"
             )
-        request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
+        if self.actions == "options":
+            option = self._actions.parse_options_batch(actions, self.num_envs, self.possible_agents, self.n_options)
+            request, regions = self.option_cells(option)
+        else:
+            request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
         obs, scores, done = self.step_parsed(request, regions)
         infos = dict(scores.infos)
         infos["_final"] = done.copy()
@@ -230,11 +244,19 @@ class VectorEnv:
             self.states[b] = source.advance()
         return self.observations(peers), scores, done
 
+    def option_cells(self, option: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Checked options (B, A, P) int -> (request (B, A, P, T) bool, regions (B, A, P, H, W) int64) of
+        the current observations (``slot_actions``: the config's option set and lambda)."""
+        r = self.config.reward
+        return slot_actions(self.obs, option, r.option_set, r.option_threshold)
+
     def reset_rows(self, envs: list, obs: dict) -> None:
         """Start the next episode of the listed sub-envs (drawn from their own generators) and write
-        their rows of `obs` ((B, A, ...) arrays, peer maps included) in place; other rows stay."""
+        their rows of `obs` ((B, A, ...) arrays, peer maps included) in place; other rows stay; `obs`
+        is then the observations the agents act on."""
         self.reset_envs(envs, peers=obs["peers"])
         self._write_rows(obs, envs)
+        self.obs = obs
 
     def snapshot(self) -> dict:
         """Where every sub-env stands (episode, frame, steps, generator state): JSON-able, for
@@ -292,6 +314,7 @@ class VectorEnv:
         holds their peer maps (``reset_envs`` / ``step`` write them there)."""
         obs = layout.empty_observations(self.config, (self.num_envs, self.n_agents), peers)
         self._write_rows(obs, range(self.num_envs))
+        self.obs = obs
         return obs
 
     def _write_rows(self, obs: dict, envs) -> None:
@@ -351,6 +374,7 @@ def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGe
     return perc, geo
 
 
-def vector_env(scenario: str = "v2xr", num_envs: int = 4, **overrides) -> VectorEnv:
-    """`num_envs` scenes of a preset with nested per-section overrides, stepped together."""
-    return VectorEnv(scenario, num_envs, **overrides)
+def vector_env(scenario: str = "v2xr", num_envs: int = 4, actions: str = "cells", **overrides) -> VectorEnv:
+    """`num_envs` scenes of a preset with nested per-section overrides, stepped together; `actions`:
+    ``"cells"`` (every cell's code) or ``"options"`` (one option per peer slot)."""
+    return VectorEnv(scenario, num_envs, actions=actions, **overrides)

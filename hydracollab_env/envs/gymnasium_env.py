@@ -16,6 +16,9 @@ by its registry name.
 - Spaces: the ego's (``decision/layout.py``), or with ``flat=True`` a Box observation and a
   MultiDiscrete action (:func:`~hydracollab_env.decision.layout.flat_observation_space`,
   :func:`~hydracollab_env.decision.layout.flat_action_space`: request bits, then region codes).
+  ``actions="options"``: the ego's action is one option per peer slot, MultiDiscrete (P,)
+  (:func:`~hydracollab_env.decision.options.option_action_space`; its cells by ``slot_actions`` at
+  ``reward.option_set`` / ``reward.option_threshold``), whatever ``flat`` says of the observation.
 - Reward: the ego's (with ``reward.team`` the scene's team reward); ``info``: the ego's info keys
   (floats; (P,) / (P, T + 1) arrays for the credit keys) and ``ego`` (its agent index).
 - Termination never happens; truncation after ``episode.max_cycles`` steps. The vector env
@@ -36,6 +39,7 @@ from gymnasium.vector import AutoresetMode
 
 from ..decision import layout
 from ..decision.actions import ActionError, action_array
+from ..decision.options import check_action_mode, option_action_space, slot_actions
 from ..reward.scoring import info_keys, one_info
 from .core import VectorEnv
 
@@ -43,7 +47,7 @@ from .core import VectorEnv
 class _EgoScenes:
     """The ego of each of B scenes, the others' policy, and the step that combines their actions."""
 
-    def __init__(self, core: VectorEnv, others, ego: str | None, flat: bool):
+    def __init__(self, core: VectorEnv, others, ego: str | None, flat: bool, actions: str = "cells"):
         if callable(others) and not (hasattr(others, "act_batch") or hasattr(others, "act")):
             others = others(core)  # a factory of the policy, given the core (its config and shapes)
         if not (hasattr(others, "act_batch") or hasattr(others, "act")):
@@ -54,6 +58,7 @@ class _EgoScenes:
         if ego is not None and ego not in names:
             raise ValueError(f"ego: expected None or one of {names}, got {ego!r}")
         self.core, self.others, self.flat = core, others, bool(flat)
+        self.options = check_action_mode(actions) == "options"
         self.fixed = None if ego is None else names.index(ego)
         self.ego = np.zeros(core.num_envs, dtype=np.int64)
         self.rngs = [np.random.default_rng() for _ in range(core.num_envs)]
@@ -62,7 +67,10 @@ class _EgoScenes:
         self.keys = info_keys(core.config)
         cfg = core.config
         self.observation_space = layout.flat_observation_space(cfg) if flat else layout.observation_space(cfg)
-        self.action_space = layout.flat_action_space(cfg) if flat else layout.action_space(cfg)
+        if self.options:
+            self.action_space = option_action_space(cfg)
+        else:
+            self.action_space = layout.flat_action_space(cfg) if flat else layout.action_space(cfg)
 
     def draw(self, envs) -> None:
         """Each listed scene's ego for its new episode."""
@@ -83,7 +91,19 @@ class _EgoScenes:
     def checked(self, action) -> tuple[np.ndarray, np.ndarray]:
         """The egos' actions (leading dim B; Dict, or flat with ``flat``) through the parser ``parallel_env``
         uses (:class:`~hydracollab_env.decision.actions.ActionParser`): keys, shapes, integer dtype and ranges
-        checked before any cast -> request (B, P, T) bool, regions (B, P, H, W) int8; else an ActionError."""
+        checked before any cast -> request (B, P, T) bool, regions (B, P, H, W) int8; else an ActionError.
+        Options (B, P) become their cells on the egos' observations."""
+        if self.options:
+            b, p = self.core.num_envs, self.core.n_peers
+            option = action_array(action, "action", (b, p))
+            option = option[:, None] if option.ndim == 2 else option  # (B, 1 ego, P); else the shape check fails
+            n_o = int(self.action_space.nvec[0])
+            option = self.core._actions.parse_options_batch(option, b, ["ego"], n_o)[:, 0]
+            r = self.core.config.reward
+            rows = np.arange(b)
+            return slot_actions(
+                {k: v[rows, self.ego] for k, v in self.obs.items()}, option, r.option_set, r.option_threshold
+            )
         if self.flat:  # views in the action's own dtype: the parser refuses a float one
             action = layout.unflatten_action(
                 action_array(action, "flat action", (self.core.num_envs, *self.action_space.shape)), self.core.config
@@ -157,12 +177,13 @@ class EgoVectorEnv(gymnasium.vector.VectorEnv):
         ego: str | None = None,
         flat: bool = False,
         max_episode_steps: int | None = None,
+        actions: str = "cells",
         **overrides,
     ):
         if max_episode_steps is not None:  # make_vec passes the spec's; the config's episode length rules
             overrides["episode"] = {**overrides.get("episode", {}), "max_cycles": int(max_episode_steps)}
         self.core = VectorEnv(scenario, num_envs, autoreset=True, **overrides)
-        self.scenes = _EgoScenes(self.core, others, ego, flat)
+        self.scenes = _EgoScenes(self.core, others, ego, flat, actions)
         self.num_envs = self.core.num_envs
         self.single_observation_space = self.scenes.observation_space
         self.single_action_space = self.scenes.action_space
@@ -207,12 +228,13 @@ class EgoEnv(gymnasium.Env):
         ego: str | None = None,
         flat: bool = False,
         render_mode: str | None = None,
+        actions: str = "cells",
         **overrides,
     ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}: expected None or 'rgb_array'")
         self.core = VectorEnv(scenario, 1, autoreset=False, **overrides)
-        self.scenes = _EgoScenes(self.core, others, ego, flat)
+        self.scenes = _EgoScenes(self.core, others, ego, flat, actions)
         self.observation_space = self.scenes.observation_space
         self.action_space = self.scenes.action_space
         self.render_mode = render_mode
@@ -232,8 +254,8 @@ class EgoEnv(gymnasium.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        if self.scenes.flat:
-            batched = action_array(action, "flat action", self.action_space.shape)[None]
+        if self.scenes.options or self.scenes.flat:
+            batched = action_array(action, "action", self.action_space.shape)[None]
         elif isinstance(action, Mapping):
             shape = {k: sp.shape for k, sp in self.scenes.core.single_action_space.spaces.items()}
             batched = {k: action_array(v, f"action[{k!r}]", shape.get(k, ()))[None] for k, v in action.items()}

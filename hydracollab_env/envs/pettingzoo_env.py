@@ -26,6 +26,15 @@ action ``Dict`` (what the agent asks its peers to send it for the frame it obser
   - ``request``   MultiBinary (P * T,): peer-major, index ``p * T + t``
   - ``regions``   MultiDiscrete (P, H, W) in {0 nothing, 1 late (peer's boxes), 2 intermediate}
 
+``actions="options"``: the compact action instead, MultiDiscrete (P,) with one option per peer
+slot (:mod:`~hydracollab_env.decision.options`: with ``reward.option_set = "types"`` a type on
+the adaptive masks at ``reward.option_threshold``, or nothing; ``"modes"`` also dense Where2comm
+cells and late boxes only), turned into the request and cells above by ``slot_actions``.
+``flat=True``: a Box observation and a MultiDiscrete action
+(:func:`~hydracollab_env.decision.layout.flat_observation_space`, ``flat_action_space``);
+``flat="action"``: the Dict observation with the flat action (SB3's ``MultiInputPolicy``). The
+options action is flat already.
+
 Grids are world-axis aligned (x along the highway); cell (r, c) of agent i's grid is
 world ``x = (ix0 + c + 0.5) * cell``, ``y = (iy0 + r + 0.5) * cell`` metres.
 
@@ -85,12 +94,13 @@ from __future__ import annotations
 import copy
 from collections.abc import Mapping
 
+import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..config import Config, checked_config, make_config
 from ..decision import layout
-from ..decision.actions import ActionError, ActionParser
+from ..decision.actions import ActionError, ActionParser, action_array
 from ..reward.frame_state import FrameState
 from ..reward.scoring import INFO_KEYS, one_info, zero_infos
 from ..world.scene import Frame
@@ -109,8 +119,12 @@ class HydraCollabEnv(ParallelEnv):
         render_mode: str | None = None,
         max_cycles: int | None = None,
         config: Config | None = None,
+        actions: str = "cells",
+        flat: bool | str = False,
         **overrides,
     ):
+        if flat not in (False, True, "action"):
+            raise ValueError(f"flat: expected False, True or 'action', got {flat!r}")
         if config is None:
             if max_cycles is not None:
                 overrides = dict(overrides)
@@ -122,23 +136,30 @@ class HydraCollabEnv(ParallelEnv):
             config = checked_config(config)
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}")
-        self.core = VectorEnv(config=config, num_envs=1, autoreset=False)  # the one implementation, B = 1
+        self.core = VectorEnv(config=config, num_envs=1, autoreset=False, actions=actions)  # the one implementation
         self.config = config
+        self.actions, self.flat = self.core.actions, flat
         self.render_mode = render_mode
         self.possible_agents = list(self.core.possible_agents)
         self.agents: list[str] = []
         self.n_peers, self.n_types = self.core.n_peers, self.core.n_types
         self.grid_shape = self.core.grid_shape
         self.max_frame_bytes = layout.max_frame_bytes(config)
-        self._obs_spaces = {a: copy.deepcopy(self.core.single_observation_space) for a in self.possible_agents}
-        self._act_spaces = {a: copy.deepcopy(self.core.single_action_space) for a in self.possible_agents}
-        self._actions = ActionParser(self.n_peers, self.n_types, self.grid_shape, self._act_spaces)
+        obs_space = layout.flat_observation_space(config) if flat is True else self.core.single_observation_space
+        flat_cells = flat and self.actions == "cells"
+        act_space = layout.flat_action_space(config) if flat_cells else self.core.single_action_space
+        self._obs_spaces = {a: copy.deepcopy(obs_space) for a in self.possible_agents}
+        self._act_spaces = {a: copy.deepcopy(act_space) for a in self.possible_agents}
+        cell_spaces = (
+            {a: self.core.single_action_space for a in self.possible_agents} if flat_cells else self._act_spaces
+        )
+        self._actions = ActionParser(self.n_peers, self.n_types, self.grid_shape, cell_spaces)
 
     # -- spaces -------------------------------------------------------------
-    def observation_space(self, agent: str) -> spaces.Dict:
+    def observation_space(self, agent: str) -> spaces.Space:
         return self._obs_spaces[agent]
 
-    def action_space(self, agent: str) -> spaces.Dict:
+    def action_space(self, agent: str) -> spaces.Space:
         return self._act_spaces[agent]
 
     # -- state --------------------------------------------------------------
@@ -195,7 +216,7 @@ class HydraCollabEnv(ParallelEnv):
     def step(self, actions: dict):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        request, regions = self._actions.parse(actions, self.agents)
+        request, regions = self._parse(actions)
         obs, scores, done = self.core.step_parsed(request[None], regions[None])
         rewards = {a: float(scores.rewards[0, i]) for i, a in enumerate(self.agents)}
         infos = {a: one_info(scores.infos, (0, i)) for i, a in enumerate(self.agents)}
@@ -216,6 +237,33 @@ class HydraCollabEnv(ParallelEnv):
         pass
 
     # -- internals ----------------------------------------------------------
+    def _parse(self, actions) -> tuple[np.ndarray, np.ndarray]:
+        """Every live agent's action (this env's action space), checked before any state changes ->
+        request (A, P, T) bool, regions (A, P, H, W) int."""
+        if self.actions == "options":
+            option = self._actions.parse_options(
+                actions, self.agents, self.core.n_options, self._act_spaces[self.agents[0]]
+            )
+            request, regions = self.core.option_cells(option[None])
+            return request[0], regions[0]
+        if self.flat:
+            shape = self._act_spaces[self.agents[0]].shape
+            if isinstance(actions, Mapping):  # keys and shapes first; the parser checks values and dtypes
+                bad = [a for a in actions if a in self.agents and np.shape(actions[a]) != shape]
+                if bad:
+                    got = np.shape(actions[bad[0]])
+                    raise ActionError(f"action[{bad[0]!r}]: expected a flat action of shape {shape}, got {got}")
+                actions = {
+                    a: layout.unflatten_action(action_array(v, f"action[{a!r}]", shape), self.config)
+                    if a in self.agents else v
+                    for a, v in actions.items()
+                }  # fmt: skip
+        return self._actions.parse(actions, self.agents)
+
     def _split(self, obs: dict) -> dict:
-        """The core's (1, A, ...) observation arrays as one dict per agent (views: fresh every frame)."""
+        """The core's (1, A, ...) observation arrays as one dict per agent (views: fresh every frame);
+        flat (N,) per agent with ``flat=True``."""
+        if self.flat is True:
+            flat = layout.flatten_observation(obs, self.config)[0]
+            return {a: flat[i] for i, a in enumerate(self.possible_agents)}
         return {a: {k: v[0, i] for k, v in obs.items()} for i, a in enumerate(self.possible_agents)}

@@ -11,7 +11,10 @@ actor and critic modules run on both:
 - ``("agents", "info", k)`` (B, A) float32 for every ``scoring.INFO_KEYS``, and (B, A, P) /
   (B, A, P, T + 1) for ``scoring.PEER_KEYS`` / ``OPTION_KEYS`` with ``reward.peer_credit`` /
   ``reward.option_credit``;
-- ``("agents", "action", "request" | "regions")`` (B, A, P T) int8, (B, A, P, H, W) int64;
+- ``("agents", "action", "request" | "regions")`` (B, A, P T) int8, (B, A, P, H, W) int64; with
+  ``actions="options"`` one tensor ``("agents", "action")`` (B, A, P) int64, one option per peer
+  slot (a ``Categorical`` spec of O options: torchrl's multi-agent recipes, a categorical
+  policy per slot, run on it with no key surgery);
 - ``("agents", "reward")`` (B, A, 1); ``done`` / ``terminated`` / ``truncated`` at the
   top (B, 1) and per agent (B, A, 1).
 
@@ -40,8 +43,10 @@ G = "agents"
 class HydraCollabTorchEnv(EnvBase):
     """B scenes of one config as a torchrl env (see the module docstring)."""
 
-    def __init__(self, scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides):
-        self.core = VectorEnv(scenario, num_envs, autoreset=False, **overrides)
+    def __init__(
+        self, scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, actions: str = "cells", **overrides
+    ):
+        self.core = VectorEnv(scenario, num_envs, autoreset=False, actions=actions, **overrides)
         b = self.core.num_envs
         super().__init__(batch_size=torch.Size([b]), device="cpu")
         self._seed = seed
@@ -111,7 +116,10 @@ class HydraCollabTorchEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._restored = None
         act = tensordict.get((G, "action"))
-        actions = {"request": act.get("request").numpy(), "regions": act.get("regions").numpy()}
+        if self.core.actions == "options":
+            actions = act.numpy()
+        else:
+            actions = {"request": act.get("request").numpy(), "regions": act.get("regions").numpy()}
         obs, rewards, _, truncations, infos = self.core.step(actions)
         self._obs = obs
         return self._tensordict(obs, infos, truncations[:, 0], reward=rewards)
@@ -156,6 +164,9 @@ def spec_of(space: spaces.Space, lead: tuple):
     raise TypeError(f"torchrl_env: no spec for the space {space}")
 
 
-def torchrl_env(scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, **overrides) -> HydraCollabTorchEnv:
-    """A torchrl env of `num_envs` scenes of a preset (nested per-section overrides)."""
-    return HydraCollabTorchEnv(scenario, num_envs, seed=seed, **overrides)
+def torchrl_env(
+    scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, actions: str = "cells", **overrides
+) -> HydraCollabTorchEnv:
+    """A torchrl env of `num_envs` scenes of a preset (nested per-section overrides); `actions`:
+    ``"cells"`` or ``"options"`` (one option per peer slot)."""
+    return HydraCollabTorchEnv(scenario, num_envs, seed=seed, actions=actions, **overrides)
