@@ -186,6 +186,15 @@ def draws(strata: tuple, n_draws: int = N_DRAWS, seed: int = SEED) -> np.ndarray
     return counts
 
 
+def resampled_means(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(n_draws,) the mean of per-episode `values` (E,) in each draw of `counts` (n_draws, E) (:func:`draws`):
+    an episode drawn twice counts twice. For per-episode statistics (an episode's mean reward)."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != counts.shape[1:]:
+        raise ValueError(f"resampled_means: {values.shape[0] if values.ndim else 0} values, draws of {counts.shape[1]}")
+    return counts @ values / counts.sum(axis=1)
+
+
 def stratified(strata: tuple) -> bool:
     """Whether :func:`draws` resamples within strata (every stratum >= 2 episodes, more than one stratum)."""
     names = set(strata)

@@ -15,6 +15,7 @@ from hydracollab_env.bootstrap import (
     interval,
     joint_verdict,
     resampled_ap_reference,
+    resampled_means,
     stratified,
     verdict,
 )
@@ -205,3 +206,20 @@ def test_the_first_episodes_are_the_frames_of_those_episodes_alone():
     np.testing.assert_allclose(g.bytes_per_frame(counts[:, :4]), f.bytes_per_frame(counts), atol=1e-9)
     with pytest.raises(ValueError, match="first"):
         f.first(7)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 12))
+def test_a_draws_mean_is_the_mean_of_the_drawn_episodes_listed_out(seed, n_episodes):
+    """resampled_means against a loop: each draw's mean is the plain mean of its episodes, each repeated
+    as often as it was drawn."""
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=n_episodes)
+    counts = draws(("clear",) * n_episodes, n_draws=20, seed=seed)
+    got = resampled_means(values, counts)
+    for d in range(len(counts)):
+        listed = np.repeat(values, counts[d])
+        assert got[d] == pytest.approx(listed.mean(), abs=1e-12)
+    assert np.allclose(resampled_means(values, np.ones((1, n_episodes), dtype=np.int64)), values.mean())
+    with pytest.raises(ValueError, match="resampled_means"):
+        resampled_means(values[:-1] if n_episodes > 1 else np.zeros(2), counts)

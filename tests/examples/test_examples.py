@@ -1,0 +1,60 @@
+"""Every script in examples/ runs as written (tiny step counts) and prints what it says it prints."""
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run(script: str, *args: str) -> str:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / script), "--quick", *args],
+        capture_output=True, text=True, timeout=600, cwd=ROOT, env=env,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out.stdout
+
+
+@pytest.mark.slow
+def test_sb3_ppo_ego_trains_and_compares_on_paired_episodes():
+    out = run("sb3_ppo_ego.py", "--steps", "64", "--episodes", "1")
+    rows = dict(re.findall(r"^(PPO \(options\)|random options|Where2comm)\s+(-?\d\.\d{4})", out, re.M))
+    assert set(rows) == {"PPO (options)", "random options", "Where2comm"}
+    assert all(-1.0 <= float(v) <= 1.0 for v in rows.values())
+    assert re.search(r"random options.*\[[+-]\d\.\d{4}, [+-]\d\.\d{4}\]", out)
+
+
+@pytest.mark.slow
+def test_supersuit_shared_policy_runs_one_policy_for_every_agent():
+    out = run("supersuit_shared_policy.py", "--steps", "64")
+    m = re.search(r"(\d+) agents, one shared policy: mean reward (-?\d\.\d{4})", out)
+    assert m and int(m.group(1)) == 5 and 0.0 <= float(m.group(2)) <= 1.0
+
+
+@pytest.mark.slow
+def test_torchrl_mappo_trains_one_iteration_as_written():
+    out = run("torchrl_mappo.py", "--iterations", "1", "--frames-per-batch", "20", "--num-envs", "2")
+    m = re.search(r"iteration 0: mean reward (-?\d\.\d{4}), 20 frames", out)
+    assert m, out
+
+
+@pytest.mark.slow
+def test_custom_policy_is_registered_and_compared_with_where2comm():
+    out = run("custom_policy.py", "--episodes", "1")
+    assert re.search(r"^ask_lidar\s+0\.\d{4}", out, re.M) and re.search(r"^where2comm\s+0\.\d{4}", out, re.M)
+    assert "ask_lidar - where2comm, AP@0.7" in out
+
+
+def test_every_example_has_a_test_here_and_a_help():
+    examples = sorted(p.name for p in (ROOT / "examples").glob("*.py"))
+    source = Path(__file__).read_text()
+    assert examples and all(f'"{name}"' in source for name in examples)
+    for name in examples:
+        text = (ROOT / "examples" / name).read_text()
+        assert "argparse" in text and '"""' in text.split("\n")[0], name
