@@ -56,10 +56,11 @@ class PooledMaps(BaseFeaturesExtractor):
         return torch.cat(parts, dim=1)
 
 
-def make_model(env, seed: int = 0, n_steps: int = 2048) -> PPO:
-    """SB3's PPO with its defaults (a rollout of `n_steps`), the maps pooled (``PooledMaps``)."""
+def make_model(env, seed: int = 0, n_steps: int = 2048, lr: float = 3e-4) -> PPO:
+    """SB3's PPO with its defaults but a rollout of `n_steps` and learning rate `lr`, the maps pooled
+    (``PooledMaps``)."""
     kwargs = {"features_extractor_class": PooledMaps}
-    return PPO("MultiInputPolicy", env, n_steps=n_steps, policy_kwargs=kwargs, seed=seed, verbose=0)
+    return PPO("MultiInputPolicy", env, n_steps=n_steps, learning_rate=lr, policy_kwargs=kwargs, seed=seed, verbose=0)
 
 
 def mean_rewards(act, actions: str, episodes: int, egos: list, tiny: tuple = ()) -> np.ndarray:
@@ -83,6 +84,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20_000, help="PPO env steps")
     ap.add_argument("--episodes", type=int, default=8, help="test episodes of the comparison (the v2xr split has 8)")
     ap.add_argument("--seed", type=int, default=0, help="PPO's seed and the training env's")
+    ap.add_argument("--n-steps", type=int, default=2048, help="PPO's rollout length (SB3's default 2048)")
+    ap.add_argument("--lr", type=float, default=3e-4, help="PPO's learning rate (SB3's default 3e-4)")
     ap.add_argument("--quick", action="store_true", help="tiny scene banks (2 episodes of 6 frames): a smoke run")
     args = ap.parse_args()
     tiny = TINY if args.quick else ()
@@ -91,7 +94,7 @@ def main() -> None:
         GID, actions="options", **replay_overrides("train", *tiny)
     )  # the train split, the ego drawn per episode
     env.reset(seed=args.seed)
-    model = make_model(env, args.seed, n_steps=min(2048, max(64, args.steps)))
+    model = make_model(env, args.seed, n_steps=min(args.n_steps, max(64, args.steps)), lr=args.lr)
     model.learn(total_timesteps=args.steps, progress_bar=False)
 
     egos = list(env.unwrapped.core.possible_agents)

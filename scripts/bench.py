@@ -31,7 +31,12 @@ channel per scene; ``link_effects_steps_per_s``: independent links with packet l
 two frames of latency and 0.2 m / 0.2 deg pose noise (``hydracollab_env/comm/link.py``).
 ``gymnasium_make_vec_steps_per_s`` / ``gymnasium_sync_vec_steps_per_s``: the Gymnasium single-ego
 view, 8 scenes, through ``gymnasium.make_vec`` (the batched core) and through Gymnasium's
-``SyncVectorEnv`` of 8 ``gymnasium.make`` copies.
+``SyncVectorEnv`` of 8 ``gymnasium.make`` copies. ``gymnasium_options_steps_per_s``: one
+``gymnasium.make(id, actions="options")`` ego env with random options (the others Where2comm);
+``sb3_ppo_options_steps_per_s``: Stable-Baselines3's PPO learning on it as ``examples/sb3_ppo_ego.py``
+does (its defaults, the maps pooled 4 x 4; rollout plus update, env steps/s), and
+``sb3_ppo_flatten_steps_per_s`` with SB3's default extractor (all 61,440 map cells into the MLP);
+both need ``pip install -e ".[rl]"`` (NaN without it).
 
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
@@ -44,6 +49,7 @@ import json
 import os
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 from cli import add_set_argument, set_overrides
@@ -112,6 +118,7 @@ def live_vs_road(scenario: str, seconds: float, seed: int) -> dict:
     }
 
 
+ROOT = Path(__file__).resolve().parents[1]
 COLD = {"scene": {"mode": "replay", "split": "test", "replay_cache_frames": 0}}
 SET_ITEMS: list = []  # the --set items, laid over every measured env's overrides (main fills it)
 
@@ -205,6 +212,59 @@ def gymnasium_vec_steps_per_s(scenario: str, num_envs: int, seconds: float, seed
         busy += time.perf_counter() - t0
         frames, k = frames + num_envs, k + 1
     return frames / busy
+
+
+def gymnasium_options_steps_per_s(scenario: str, seconds: float, seed: int) -> float:
+    """Steps/s of one ``gymnasium.make(id, actions="options")`` ego env (replay cold, random options)."""
+    import gymnasium
+
+    gid = next(g for g, s in hc.GYMNASIUM_IDS.items() if s == scenario)
+    env = gymnasium.make(gid, actions="options", **with_set(COLD))
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    busy, frames = 0.0, 0
+    while busy < seconds:
+        a = env.action_space.sample()
+        t0 = time.perf_counter()
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+        busy += time.perf_counter() - t0
+        frames += 1
+    return frames / busy
+
+
+def sb3_ppo_steps_per_s(scenario: str, seconds: float, seed: int, pooled: bool) -> float:
+    """Env steps/s of SB3's PPO learning (rollouts of 256 steps plus its update, its defaults otherwise)
+    on the options ego env: ``examples/sb3_ppo_ego.py``'s model (`pooled`) or SB3's default extractor;
+    the first rollout and update (warm-up) are not counted. NaN without stable-baselines3."""
+    try:
+        import gymnasium
+        import torch
+        from stable_baselines3 import PPO
+    except ImportError:
+        return float("nan")
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sb3_ppo_ego", ROOT / "examples" / "sb3_ppo_ego.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    gid = next(g for g, s in hc.GYMNASIUM_IDS.items() if s == scenario)
+    env = gymnasium.make(gid, actions="options", **with_set(COLD))
+    n_steps = 256
+    if pooled:
+        model = example.make_model(env, seed, n_steps=n_steps)
+    else:
+        model = PPO("MultiInputPolicy", env, n_steps=n_steps, seed=seed, verbose=0)
+    model.learn(n_steps)  # warm-up
+    busy, steps = 0.0, 0
+    while busy < seconds:
+        t0 = time.perf_counter()
+        model.learn(n_steps, reset_num_timesteps=False)
+        busy += time.perf_counter() - t0
+        steps += n_steps
+    return steps / busy
 
 
 def pettingzoo_wrapper_steps_per_s(scenario: str, seconds: float, seed: int) -> float:
@@ -311,6 +371,9 @@ def main() -> None:
         gymnasium_make_vec_steps_per_s=gymnasium_vec_steps_per_s(args.scenario, 8, args.seconds, args.seed, False),
         gymnasium_sync_vec_steps_per_s=gymnasium_vec_steps_per_s(args.scenario, 8, args.seconds, args.seed, True),
         train_frames_per_s=train_frames_per_s(args.scenario, args.seconds, args.seed),
+        gymnasium_options_steps_per_s=gymnasium_options_steps_per_s(args.scenario, args.seconds, args.seed),
+        sb3_ppo_options_steps_per_s=sb3_ppo_steps_per_s(args.scenario, args.seconds, args.seed, pooled=True),
+        sb3_ppo_flatten_steps_per_s=sb3_ppo_steps_per_s(args.scenario, args.seconds, args.seed, pooled=False),
     )
     if args.json:
         print(json.dumps(res))
@@ -334,6 +397,9 @@ def main() -> None:
         ("gymnasium.make_vec, B = 8, one ego a scene", "gymnasium_make_vec_steps_per_s"),
         ("SyncVectorEnv of 8 gymnasium.make", "gymnasium_sync_vec_steps_per_s"),
         ("train.py learner (collect + PPO update)", "train_frames_per_s"),
+        ("gymnasium.make, actions=options, random", "gymnasium_options_steps_per_s"),
+        ("SB3 PPO on it, maps pooled (example)", "sb3_ppo_options_steps_per_s"),
+        ("SB3 PPO on it, SB3's default extractor", "sb3_ppo_flatten_steps_per_s"),
     )
     for name, key in rows:
         print(f"{name:<42}{res[key]:>10.1f}{1000 / res[key]:>10.2f}")

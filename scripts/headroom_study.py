@@ -89,9 +89,13 @@ def policies(env, args, students: dict) -> list:
     out.append(("type_oracle", "oracle", True, 0,
                 lambda: baselines.make_for(env, "type_oracle", gamma=args.gamma, threshold=lam)))  # fmt: skip
     for path in args.rl:
-        meta = ckpt.load(path)[1]
+        gate, meta = ckpt.load(path)
         name = f"RL {Path(path).stem} ({meta.get('train_frames', 0)} frames)"
-        out.append((name, "rl", False, int(meta.get("train_frames", 0)),
+        # the learning curve: the paper's gate (types, the observation alone) at the oracle's gamma; any other
+        # gate (another gamma, the modes, sensor reports, link features) is a point of panel (b) only
+        paper = gate.cfg.options == "types" and not gate.cfg.sensor_info and not gate.cfg.link
+        kind = "rl" if paper and float(meta.get("gamma", -1)) == args.gamma else "rl_variant"
+        out.append((name, kind, False, int(meta.get("train_frames", 0)),
                     lambda p=path: baselines.make_for(env, "csa_gate", checkpoint=p, threshold=lam)))  # fmt: skip
     for inputs, model in students.items():
         privileged = inputs == "privileged"
@@ -218,11 +222,11 @@ def figure(rows: list, path: Path, title: str, majority: float | None = None) ->
         a.set_ylabel("share of test slots: student's top option = the oracle's")
         a.set_title("(a) the oracle's choice, predicted from each input set", fontsize=9)
         a.grid(alpha=0.3, axis="y")
-    shown = [r for r in rows if r["kind"] in ("imitation", "rl", "oracle")]
+    shown = [r for r in rows if r["kind"] in ("imitation", "rl", "rl_variant", "oracle")]
     for k, r in enumerate(shown):
         m, lo, hi = float(r["margin"]), float(r["margin_lo"]), float(r["margin_hi"])
         apart = r["privileged"] == "True"
-        colour = {"imitation": "#1f77b4", "rl": "#ff7f0e", "oracle": "#555555"}[r["kind"]]
+        colour = {"imitation": "#1f77b4", "rl": "#ff7f0e", "rl_variant": "#d62728", "oracle": "#555555"}[r["kind"]]
         b.errorbar([k], [m], yerr=[[m - lo], [hi - m]], fmt="s" if apart else "o", color=colour,
                    mfc="none" if apart else colour, capsize=3)  # fmt: skip
     b.set_xticks(range(len(shown)), [r["name"].replace("imitation ", "imit. ") + (" (priv.)" if r["privileged"] ==
