@@ -8,7 +8,9 @@ The ego's observation is the paper's (confidence maps, peer mask, types, budget)
 ``MultiDiscrete([T + 1] * P)``: per peer a feature type on the adaptive masks, or nothing. The other
 agents act by Where2comm (the Gymnasium ids' default). SB3's ``MultiInputPolicy`` takes the Dict
 observation; ``PooledMaps`` average-pools the maps 4 x 4 before its MLP (SB3's default extractor
-flattens 61,440 map cells into the first layer, and its update then costs more than the env).
+flattens 61,440 map cells into the first layer, and its update then costs more than the env), and
+the rollouts are 256 steps at a learning rate of 1e-3 (SB3's 2048 and 3e-4 learn nothing in 20,000
+steps here).
 
 Every method plays every test episode once per ego (same seeds: same frames, same egos), so the
 differences are paired; the interval resamples the episodes (``hydracollab_env.bootstrap``).
@@ -56,9 +58,10 @@ class PooledMaps(BaseFeaturesExtractor):
         return torch.cat(parts, dim=1)
 
 
-def make_model(env, seed: int = 0, n_steps: int = 2048, lr: float = 3e-4) -> PPO:
+def make_model(env, seed: int = 0, n_steps: int = 256, lr: float = 1e-3) -> PPO:
     """SB3's PPO with its defaults but a rollout of `n_steps` and learning rate `lr`, the maps pooled
-    (``PooledMaps``)."""
+    (``PooledMaps``). With SB3's own 2048 and 3e-4, 20,000 steps are ten updates and PPO ends where
+    random options are (docs/rl_libraries.md); 256 and 1e-3 give 78 updates."""
     kwargs = {"features_extractor_class": PooledMaps}
     return PPO("MultiInputPolicy", env, n_steps=n_steps, learning_rate=lr, policy_kwargs=kwargs, seed=seed, verbose=0)
 
@@ -84,8 +87,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20_000, help="PPO env steps")
     ap.add_argument("--episodes", type=int, default=8, help="test episodes of the comparison (the v2xr split has 8)")
     ap.add_argument("--seed", type=int, default=0, help="PPO's seed and the training env's")
-    ap.add_argument("--n-steps", type=int, default=2048, help="PPO's rollout length (SB3's default 2048)")
-    ap.add_argument("--lr", type=float, default=3e-4, help="PPO's learning rate (SB3's default 3e-4)")
+    ap.add_argument("--n-steps", type=int, default=256, help="PPO's rollout length (SB3's default: 2048)")
+    ap.add_argument("--lr", type=float, default=1e-3, help="PPO's learning rate (SB3's default: 3e-4)")
     ap.add_argument("--quick", action="store_true", help="tiny scene banks (2 episodes of 6 frames): a smoke run")
     args = ap.parse_args()
     tiny = TINY if args.quick else ()
