@@ -192,9 +192,11 @@ def _calls_and_names(path: Path):
 
 
 def test_each_layout_piece_formula_and_byte_width_is_written_once():
-    """One space declaration and observation builder (decision/layout.py), one value formula
-    (reward/credit.py), one byte width (comm/geometry.py)."""
+    """One space declaration and observation builder (decision/layout.py; the compact action's space in
+    decision/options.py, which owns the option count), one value formula (reward/credit.py), one byte
+    width (comm/geometry.py)."""
     layout, core = "hydracollab_env/decision/layout.py", "hydracollab_env/envs/core.py"
+    options = "hydracollab_env/decision/options.py"
     found = {"space": set(), "obs_store": set(), "width": set(), "value": set()}
     for path in module_names().values():
         rel = str(path.relative_to(ROOT))
@@ -207,8 +209,9 @@ def test_each_layout_piece_formula_and_byte_width_is_written_once():
                 found["width"].add(rel)
             elif kind == "per_byte_scale":
                 found["value"].add(rel)
-    assert {rel for rel, _ in found["space"]} <= {layout, core}
+    assert {rel for rel, _ in found["space"]} <= {layout, core, options}
     assert {func for rel, func in found["space"] if rel == core} == {"batched"}  # batching the layout's spaces
+    assert {func for rel, func in found["space"] if rel == options} == {"option_action_space"}
     assert found["obs_store"] == {layout}
     assert "hydracollab_env/comm/geometry.py" in found["width"]
     assert found["width"] <= {"hydracollab_env/comm/geometry.py", "hydracollab_env/config.py"}

@@ -68,8 +68,9 @@ def check_action_mode(actions: str) -> str:
 
 
 def option_action_space(config: Config) -> spaces.MultiDiscrete:
-    """One agent's compact action: MultiDiscrete (P,) of ``n_options(reward.option_set, T)`` each, the
-    option of every peer slot (order: :func:`option_names`; "nothing" last)."""
+    """One agent's compact action (an env's ``actions="options"``): MultiDiscrete (P,) of
+    ``n_options(reward.option_set, T)`` each, the option of every peer slot (order: :func:`option_names`;
+    "nothing" last). The one space not declared in ``layout.py``: the option count is this module's."""
     p, t, _, _ = dims(config)
     return spaces.MultiDiscrete(np.full(p, n_options(config.reward.option_set, t), dtype=np.int64))
 
