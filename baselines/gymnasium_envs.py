@@ -16,6 +16,7 @@ it, as the registry does.
 from __future__ import annotations
 
 from baselines import make_for, policy_class
+from hydracollab_env import GYMNASIUM_IDS
 from hydracollab_env.envs.gymnasium_env import EgoEnv, EgoVectorEnv
 
 DEFAULT_OTHERS = "where2comm"
@@ -33,10 +34,22 @@ def others_factory(name: str, params: dict | None):
     return build
 
 
+def check_id_scenario(scenario: str, id_scenario: str | None) -> None:
+    """A ``scenario=`` given to ``gymnasium.make`` must be the id's own (it would silently replace it)."""
+    if id_scenario is not None and scenario != id_scenario:
+        ids = {s: g for g, s in GYMNASIUM_IDS.items()}
+        raise ValueError(f"scenario {scenario!r}: this id is the {id_scenario!r} preset's; use {ids.get(scenario)!r}")
+
+
 def ego_env(
-    scenario: str = "v2xr", others: str = DEFAULT_OTHERS, others_params: dict | None = None, **kwargs
+    scenario: str = "v2xr",
+    others: str = DEFAULT_OTHERS,
+    others_params: dict | None = None,
+    id_scenario: str | None = None,
+    **kwargs,
 ) -> EgoEnv:
     """``gymnasium.make``'s entry point: one scene, one ego (see :class:`EgoEnv`)."""
+    check_id_scenario(scenario, id_scenario)
     return EgoEnv(scenario, others=others_factory(others, others_params), **kwargs)
 
 
@@ -45,7 +58,9 @@ def ego_vector_env(
     scenario: str = "v2xr",
     others: str = DEFAULT_OTHERS,
     others_params: dict | None = None,
+    id_scenario: str | None = None,
     **kwargs,
 ) -> EgoVectorEnv:
     """``gymnasium.make_vec``'s entry point: `num_envs` scenes of the batched core (see :class:`EgoVectorEnv`)."""
+    check_id_scenario(scenario, id_scenario)
     return EgoVectorEnv(num_envs, scenario, others=others_factory(others, others_params), **kwargs)

@@ -49,7 +49,7 @@ def register_gymnasium_ids() -> None:
                 id=gid,
                 entry_point="baselines.gymnasium_envs:ego_env",
                 vector_entry_point="baselines.gymnasium_envs:ego_vector_env",
-                kwargs={"scenario": scenario},
+                kwargs={"scenario": scenario, "id_scenario": scenario},  # a scenario= overriding the id's is refused
             )
 
 

@@ -51,7 +51,7 @@ from ..sensing.bev import Splats
 from ..sensing.perception import FramePerception
 from ..sensing.self_report import sensor_reports
 from ..world.scene import Frame
-from .frames import ReplayStore, check_episode, frame_source
+from .frames import ReplayStore, check_count, check_episode, check_seed, frame_source
 
 
 def batched(space: spaces.Space, lead: tuple) -> spaces.Space:
@@ -83,8 +83,7 @@ class VectorEnv:
         actions: str = "cells",
         **overrides,
     ):
-        if int(num_envs) < 1:
-            raise ValueError(f"vector_env num_envs: expected >= 1, got {num_envs}")
+        num_envs = check_count(num_envs, "vector_env num_envs")
         if config is not None and overrides:
             raise ValueError("vector_env: pass either config= or overrides, not both")
         config = make_config(scenario, **overrides) if config is None else checked_config(config)
@@ -147,12 +146,15 @@ class VectorEnv:
         return self.observations(peers), zeros
 
     def scene_seeds(self, seed) -> list | None:
-        """A reset's seed per scene: ``seed + b`` for an int, the list as given, or None."""
-        if seed is not None and np.ndim(seed) == 0:
-            seed = [int(seed) + b for b in range(self.num_envs)]
-        if seed is not None and len(seed) != self.num_envs:
-            raise ValueError(f"vector_env reset seed: expected an int or {self.num_envs} seeds, got {seed}")
-        return seed
+        """A reset's seed per scene: ``seed + b`` for an int, the list as given (None: that scene is not
+        reseeded), or None; anything else (a float, a string, a negative seed) is a ValueError."""
+        if seed is None:
+            return None
+        if np.ndim(seed) == 0:
+            return [check_seed(seed, "vector_env reset seed") + b for b in range(self.num_envs)]
+        if isinstance(seed, (str, bytes)) or len(seed) != self.num_envs:
+            raise ValueError(f"vector_env reset seed: expected an int or {self.num_envs} seeds, got {seed!r}")
+        return [check_seed(s, f"vector_env reset seed[{b}]") for b, s in enumerate(seed)]
 
     def scene_episodes(self, episodes) -> list | None:
         """A reset's ``options['episode']`` per scene: one index for all, the list as given, or None."""

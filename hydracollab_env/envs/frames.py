@@ -43,6 +43,23 @@ def check_episode(episode, n_episodes: int) -> int | None:
     return int(episode)
 
 
+def check_seed(seed, where: str = "reset seed") -> int | None:
+    """`seed` as a non-negative int (not a bool, float or string) or None; else a ValueError naming
+    `where`. Nothing is coerced."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or int(seed) < 0:
+        raise ValueError(f"{where}: expected a non-negative integer or None, got {seed!r}")
+    return int(seed)
+
+
+def check_count(n, where: str) -> int:
+    """`n` as an int >= 1 (not a bool, float or string); else a ValueError naming `where`."""
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or int(n) < 1:
+        raise ValueError(f"{where}: expected an integer >= 1, got {n!r}")
+    return int(n)
+
+
 class ReplayStore:
     """The split's scene bank and its stored perception (loaded on first use) and the memo of frame
     states, shared by every source replaying it (the sub-envs of a vector env): one of each in memory."""

@@ -57,6 +57,8 @@ class _EgoScenes:
         names = core.possible_agents
         if ego is not None and ego not in names:
             raise ValueError(f"ego: expected None or one of {names}, got {ego!r}")
+        if flat not in (False, True) or isinstance(flat, (str, bytes)):
+            raise ValueError(f"flat: expected False or True, got {flat!r}")
         self.core, self.others, self.flat = core, others, bool(flat)
         self.options = check_action_mode(actions) == "options"
         self.fixed = None if ego is None else names.index(ego)
@@ -81,9 +83,9 @@ class _EgoScenes:
         """Every scene's next episode (`seed` / `episode`: as the core's reset takes them, or None) ->
         (ego obs, ego infos)."""
         seeds, episodes = self.core.scene_seeds(seed), self.core.scene_episodes(episode)
-        if seeds is not None:
-            self.rngs = [np.random.default_rng([int(s), 1]) for s in seeds]  # apart from the core's stream
-            self.others.reset(seed=int(seeds[0]))
+        if seeds is not None:  # a scene's seed None: its ego generator carries on
+            self.rngs = [r if s is None else np.random.default_rng([int(s), 1]) for r, s in zip(self.rngs, seeds)]
+            self.others.reset(seed=None if seeds[0] is None else int(seeds[0]))  # apart from the core's stream
         self.obs, infos = self.core.reset(seed=seeds, options=None if episodes is None else {"episode": episodes})
         self.draw(range(self.core.num_envs))
         return self.view(self.obs), self.ego_infos(infos)

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import hydracollab_env as hc
 from hydracollab_env.decision.actions import ActionError
@@ -146,3 +148,26 @@ def test_a_snapshot_with_messages_in_flight_is_refused_not_silently_inexact(smal
     plain.reset(seed=0)
     with pytest.raises(ValueError, match="latency_frames = 2"):
         venv.restore(plain.snapshot())
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    bad=st.one_of(
+        st.floats(allow_nan=True), st.text(max_size=3), st.booleans(), st.integers(max_value=-1),
+        st.lists(st.integers(0, 9), min_size=3, max_size=3), st.lists(st.floats(0.5, 2.0), min_size=2, max_size=2),
+    )
+)  # fmt: skip
+def test_regression_a_bad_seed_or_count_is_refused_by_name_and_reseeds_nothing(small_overrides, bad):
+    """Issue 35 item 22: a float, string, bool or negative seed (or a list of them, or of the wrong length)
+    and a non-integer num_envs were coerced or failed inside numpy; each is a ValueError naming it, and
+    the env's next seeded episode is the one it would have been."""
+    over = {**small_overrides, "episode": {"max_cycles": 3}}
+    env, ref = hc.vector_env("v2xr", num_envs=2, **over), hc.vector_env("v2xr", num_envs=2, **over)
+    env.reset(seed=4)
+    ref.reset(seed=4)
+    with pytest.raises(ValueError, match="vector_env reset seed"):
+        env.reset(seed=bad)
+    with pytest.raises(ValueError, match="num_envs"):
+        hc.vector_env("v2xr", num_envs=bad if not isinstance(bad, int) or isinstance(bad, bool) else 0, **over)
+    a = {"request": np.zeros((2, 5, 12), dtype=np.int8), "regions": np.zeros((2, 5, 4, 32, 128), dtype=np.int8)}
+    assert np.array_equal(env.step(a)[1], ref.step(a)[1])

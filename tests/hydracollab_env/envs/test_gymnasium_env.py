@@ -219,3 +219,17 @@ def test_regression_the_ego_envs_check_an_action_before_any_cast_and_change_no_s
         pytest.fail(f"{label}: accepted")
     got, want = env.step(good), ref.step(good)
     assert got[1] == want[1] and got[4]["bytes"] == want[4]["bytes"]
+
+
+def test_regression_a_non_bool_flat_a_foreign_scenario_and_none_seeds():
+    """Issue 35 item 22: flat='no' was taken as True, scenario='uav' under the V2XR id silently built
+    the uav preset, and make_vec's reset(seed=[None, None]) raised a raw TypeError."""
+    with pytest.raises(ValueError, match="flat"):
+        gymnasium.make("hydracollab/V2XR-v0", flat="no", **TINY)
+    with pytest.raises(ValueError, match="UAV-v0"):
+        gymnasium.make("hydracollab/V2XR-v0", scenario="uav", **TINY)
+    vec = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=2, **TINY)
+    obs, _ = vec.reset(seed=[3, None])
+    ref = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=2, **TINY)
+    want, _ = ref.reset(seed=[3, 4])
+    assert np.array_equal(obs["own"][0], want["own"][0])  # the seeded scene is the seeded scene
