@@ -498,12 +498,17 @@ def main() -> None:
     args.only = chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
     out = Path(args.out)
     effects = link_effects(args)
+    if args.channel == "independent" and args.rate_mbps:
+        ap.error("--rate-mbps: only with --channel shared")
+    rates = args.rate_mbps or list(RATES_MBPS)
+    channels = (
+        [effects] if args.channel == "independent" else [{"mode": "shared", "rate_mbps": r, **effects} for r in rates]
+    )
+    for channel in channels:  # the flags' settings merged with --set, checked before any work
+        set_overrides(ap, args.set, args.scenario, base={"channel": channel} if channel else None)
     if args.channel == "independent":
-        if args.rate_mbps:
-            raise SystemExit("--rate-mbps: only with --channel shared")
         run_sweep(args, out, effects or None)
         return
-    rates = args.rate_mbps or list(RATES_MBPS)
     by_rate = {r: run_sweep(args, out / f"rate_{r:g}", {"mode": "shared", "rate_mbps": r, **effects}) for r in rates}
     rate_summary(by_rate, out, args.scenario)
 

@@ -91,7 +91,13 @@ class Args:
         default=1, metadata={"help": "epochs per iteration over its batch (1: measured as good as 2 in equal time)"}
     )
     minibatch: int = field(default=50, metadata={"help": "frames per minibatch (x agents samples)"})
-    lr: float = field(default=0.0, metadata={"help": "Adam learning rate (0: 3e-3 with --credit options, else 1e-3)"})
+    lr: float = field(
+        default=0.0,
+        metadata={
+            "help": "Adam learning rate (0: 3e-3 with --credit options, else 1e-3)",
+            "type": finite_at_least(0.0),
+        },
+    )
     clip: float = field(default=0.2, metadata={"help": "PPO clip epsilon"})
     entropy: float = field(default=0.01, metadata={"help": "entropy bonus coefficient"})
     discount: float = field(default=0.0, metadata={"help": "RL discount (frames are independent: 0)"})
@@ -188,6 +194,9 @@ def parse_args(argv=None) -> Args:
     if len(set(args.gamma)) < len(args.gamma):
         ap.error(f"--gamma: each value once (one run folder each), got {args.gamma}")
     set_overrides(ap, args.set, args.scenario)  # a bad --set stops here, before any work
+    for gamma in args.gamma:  # and the flags' own settings, merged with --set, as each run will build them
+        for split in ("train", "test"):
+            set_overrides(ap, [], args.scenario, base=env_overrides(args, split, gamma))
     return args
 
 

@@ -376,11 +376,22 @@ def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_pa
         (["scripts/evaluate.py", "--episodes", "0"], "--episodes"),
         (["scripts/fuzz.py", "--steps", "-5"], "--steps"),
         (["scripts/link_table.py", "--episodes", "0"], "--episodes"),
+        (["scripts/train.py", "--lr", "-1"], "--lr"),
+        (["scripts/train.py", "--channel", "shared", "--rate-mbps", "0"], "channel.rate_mbps"),
+        (["scripts/train.py", "--threshold", "2"], "reward.option_threshold"),
+        (["scripts/train.py", "--set", "channel.loss=0.1"], "channel.loss"),
+        (["scripts/pareto.py", "--loss", "2"], "channel.loss"),
+        (["scripts/pareto.py", "--loss", "nan"], "channel.loss"),
+        (["scripts/pareto.py", "--latency-frames", "500"], "channel.latency_frames"),
+        (["scripts/pareto.py", "--channel", "shared", "--rate-mbps", "0"], "channel.rate_mbps"),
+        (["scripts/pareto.py", "--rate-mbps", "3"], "--rate-mbps"),
     ],
 )
 def test_regression_a_bad_count_is_a_usage_error_naming_the_flag_before_any_work(args, flag, tmp_path):
-    """Issue 35 items 2 and 10: counts below their range and non-finite or repeated gammas stop at the
-    command line (exit 2), naming the flag, instead of running a NaN row or an untrained gate."""
+    """Issue 35 items 2, 10, 13 and 14: counts below their range, non-finite or repeated gammas, a flag's
+    value out of its config range and a --set that the script's own settings make invalid stop at the
+    command line (exit 2), naming the flag or key, instead of running a NaN row, an untrained gate or
+    crashing minutes later."""
     has_out = any(s in args[0] for s in ("train", "pareto", "link_table"))
     cmd = [sys.executable, *args] + (["--out", str(tmp_path / "o")] if has_out else [])
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
