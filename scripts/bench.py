@@ -137,6 +137,13 @@ def rss_mb() -> float:
 
 SHARED = {"mode": "shared", "rate_mbps": 6.0}
 LINK = {"loss": 0.5, "latency_frames": 2, "pose_noise_m": 0.2, "pose_noise_deg": 0.2}
+BATCHED_CASES = {  # the vector env's measures beyond the plain one: result key -> its config overrides
+    "peer_credit_steps_per_s": {"reward": {"peer_credit": True}},
+    "option_credit_steps_per_s": {"reward": {"option_credit": True}},
+    "channel_option_credit_steps_per_s": {"channel": {**SHARED, "rate_mbps": 3.0}, "reward": {"option_credit": True}},
+    "shared_channel_steps_per_s": {"channel": SHARED},
+    "link_effects_steps_per_s": {"channel": LINK},
+}
 
 
 def batched_actions(shape_request: tuple, shape_regions: tuple, rng) -> tuple:
@@ -323,6 +330,8 @@ def main() -> None:
     add_set_argument(ap)
     args = ap.parse_args()
     set_overrides(ap, args.set, args.scenario)  # a bad item stops here, before any measurement
+    for over in [COLD, *({**COLD, **o} for o in BATCHED_CASES.values())]:  # and merged with each measure's own
+        set_overrides(ap, args.set, args.scenario, base=over)
     SET_ITEMS.extend(args.set)
     replay_env = hc.parallel_env(args.scenario, **with_set({"scene": {"mode": "replay", "split": "test"}}))
     rng = np.random.default_rng(args.seed)
@@ -343,29 +352,10 @@ def main() -> None:
     del replay_env, cold_env  # the memo's frames out of the way of the live measurement
     res.update(live_vs_road(args.scenario, args.seconds, args.seed))
     batched, rss = batched_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed)
+    res.update(batched_envs=args.batched_envs, batched_steps_per_s=batched, batched_rss_mb=rss)
+    for key, over in BATCHED_CASES.items():
+        res[key] = batched_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed, over)[0]
     res.update(
-        batched_envs=args.batched_envs,
-        batched_steps_per_s=batched,
-        batched_rss_mb=rss,
-        peer_credit_steps_per_s=batched_steps_per_s(
-            args.scenario, args.batched_envs, args.seconds, args.seed, {"reward": {"peer_credit": True}}
-        )[0],
-        option_credit_steps_per_s=batched_steps_per_s(
-            args.scenario, args.batched_envs, args.seconds, args.seed, {"reward": {"option_credit": True}}
-        )[0],
-        channel_option_credit_steps_per_s=batched_steps_per_s(
-            args.scenario,
-            args.batched_envs,
-            args.seconds,
-            args.seed,
-            {"channel": {**SHARED, "rate_mbps": 3.0}, "reward": {"option_credit": True}},
-        )[0],
-        shared_channel_steps_per_s=batched_steps_per_s(
-            args.scenario, args.batched_envs, args.seconds, args.seed, {"channel": SHARED}
-        )[0],
-        link_effects_steps_per_s=batched_steps_per_s(
-            args.scenario, args.batched_envs, args.seconds, args.seed, {"channel": LINK}
-        )[0],
         torchrl_steps_per_s=torchrl_steps_per_s(args.scenario, args.batched_envs, args.seconds, args.seed),
         pettingzoo_wrapper_steps_per_s=pettingzoo_wrapper_steps_per_s(args.scenario, args.seconds, args.seed),
         gymnasium_make_vec_steps_per_s=gymnasium_vec_steps_per_s(args.scenario, 8, args.seconds, args.seed, False),

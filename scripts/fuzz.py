@@ -333,6 +333,8 @@ def main(argv=None) -> int:
         ap.error(f"--batched: expected a share in [0, 1], got {args.batched}")
     presets = tuple(args.presets.split(","))
     base = set_overrides(ap, args.set, presets)  # under every grid cell's own settings
+    for preset, mode, budget, (_, link) in itertools.product(presets, ("replay", "live"), BUDGETS, LINKS):
+        set_overrides(ap, [], preset, base=overrides_of(mode, budget, link, base))  # each cell, before any work
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # highway-env / gymnasium chatter

@@ -80,6 +80,8 @@ def test_bench_json_reports_the_three_rates():
         assert res[k] > 0
     assert 0 < res["option_credit_steps_per_s"] and 0 < res["peer_credit_steps_per_s"]
     assert 0 < res["channel_option_credit_steps_per_s"]
+    assert 0 < res["gymnasium_options_steps_per_s"]
+    assert 0 < res["sb3_ppo_options_steps_per_s"] and 0 < res["sb3_ppo_flatten_steps_per_s"]  # the rl extra in CI
     assert res["batched_envs"] == 3 and 0 < res["batched_rss_mb"] < 64_000
     assert 0 < res["perception_store_mb"] < 100  # the test split's stored perception, beside its bank
 
@@ -385,6 +387,8 @@ def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_pa
         (["scripts/pareto.py", "--latency-frames", "500"], "channel.latency_frames"),
         (["scripts/pareto.py", "--channel", "shared", "--rate-mbps", "0"], "channel.rate_mbps"),
         (["scripts/pareto.py", "--rate-mbps", "3"], "--rate-mbps"),
+        (["scripts/fuzz.py", "--steps", "10", "--set", "channel.loss=0.1"], "channel.loss"),
+        (["scripts/bench.py", "--seconds", "0.1", "--set", "reward.peer_credit=true"], "channel.mode"),
     ],
 )
 def test_regression_a_bad_count_is_a_usage_error_naming_the_flag_before_any_work(args, flag, tmp_path):
