@@ -312,6 +312,9 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
         rng_state = blob["torch_rng"]
         if "env" in blob:  # the collector's scenes continue where they stood
             learner.env.restore(json.loads(blob["env"]))
+        else:  # channel.latency_frames > 0: messages in flight cannot be carried (VectorEnv.snapshot)
+            learner.env.set_seed(int(np.random.SeedSequence([args.seed, it]).generate_state(1)[0]))
+            print(f"resuming under latency: the scenes start anew at iteration {it}, drawn from (seed, iteration)")
         rows = [
             r
             for r in (list(csv.DictReader(metrics_path.open())) if metrics_path.exists() else [])
@@ -395,8 +398,8 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
                 "frames": frames,
                 "wall_s": wall,
                 "torch_rng": torch.get_rng_state(),
-                "env": json.dumps(learner.env.snapshot()),
                 "args": json.dumps(learned_args(args, gamma)),
+                **({} if cfg.channel.latency_frames else {"env": json.dumps(learner.env.snapshot())}),
             },
         )
         bar.update(n)

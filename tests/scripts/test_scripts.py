@@ -443,3 +443,19 @@ def test_regression_a_set_of_what_a_flag_owns_is_refused_naming_the_flag(args, k
     res = subprocess.run([sys.executable, *args] + (["--out", str(tmp_path / "o")] if "pareto" in args[0] else []),
                          cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
     assert res.returncode == 2 and key in res.stderr and "use that flag" in res.stderr
+
+
+@pytest.mark.slow
+def test_regression_a_gate_trains_and_resumes_under_latency(tmp_path):
+    """Issue 35 item 12: with channel.latency_frames > 0 train.py died after its first iteration, saving
+    state.pt (VectorEnv.snapshot refuses: messages in flight cannot be carried). It saves the rest now,
+    and a resume starts the scenes anew from (seed, iteration), saying so; no row is lost or doubled."""
+    tiny = ["--bank-episodes", "2", "--max-cycles", "6", "--eval-every", "1", "--eval-episodes", "1",
+            "--final-episodes", "1", "--threads", "1", "--out", str(tmp_path),
+            "--set", "channel.latency_frames=1"]  # fmt: skip
+    run("scripts/train.py", "--total-frames", "200", *tiny)
+    res = run("scripts/train.py", "--total-frames", "400", "--resume", *tiny)
+    assert "resuming under latency" in res.stdout + res.stderr
+    rows = list(csv.DictReader((tmp_path / "gamma_1" / "metrics.csv").open()))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
+    assert (tmp_path / "gamma_1" / "gate.pt").exists()
