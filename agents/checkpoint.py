@@ -78,14 +78,26 @@ def save(path: str | Path, model: CSAGate, meta: dict, extra: dict | None = None
 
 
 def sidecar(checkpoint: str | Path) -> dict | None:
-    """The sidecar ``<name>.json`` of a checkpoint file or shipped gate, or None where there is none
-    (or it is not a JSON object)."""
+    """The sidecar ``<name>.json`` of a checkpoint file (next to the file a link points to) or of a
+    shipped gate, or None where there is none (or it is not a JSON object). A file never takes a
+    shipped gate's sidecar: ``./checkpoints/v2xr/gamma_1.pt`` is the user's own."""
+    path = Path(checkpoint)
     try:
-        ref = resolve(Path(checkpoint).with_suffix(".json"))
+        if path.is_file():
+            ref = path.resolve().with_suffix(".json")
+            if not ref.is_file():
+                return None
+        else:
+            ref = resolve(path.with_suffix(".json"))
         data = json.loads(ref.read_text())
     except (CheckpointError, OSError, ValueError, RecursionError):
         return None
     return data if isinstance(data, dict) else None
+
+
+def is_digest(value) -> bool:
+    """A sha256 hex digest (64 lowercase hex characters)."""
+    return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value)
 
 
 def shipped_gates(scenario: str) -> list[str]:
@@ -209,11 +221,17 @@ def load(path: str | Path, expect: dict | None = None) -> tuple[CSAGate, dict]:
             raise CheckpointError(f"checkpoint {path}: weight {k} holds NaN or inf")
     digest = weights_digest(state)
     side = sidecar(path)
-    for where, stored in (
-        ("the file", blob.get("weights_sha256")),
-        ("its sidecar", (side or {}).get("weights_sha256")),
-    ):
-        if stored is not None and stored != digest:
+    recorded = [("the file", blob["weights_sha256"])] if "weights_sha256" in blob else []
+    if blob.get("version", 0) >= 3 and not recorded:  # version 3 always records it: a deleted hash is an alteration
+        raise CheckpointError(f"checkpoint {path}: no weights_sha256 in a version-{blob['version']} file (altered)")
+    if side is not None and "weights_sha256" in side:
+        recorded.append(("its sidecar", side["weights_sha256"]))
+    for where, stored in recorded:
+        if not is_digest(stored):
+            raise CheckpointError(
+                f"checkpoint {path}: the content hash in {where} is {str(stored)[:20]!r}, not a sha256"
+            )
+        if stored != digest:
             raise CheckpointError(
                 f"checkpoint {path}: weights differ from the content hash in {where} (corrupted or altered: "
                 f"sha256 {digest[:12]}..., recorded {str(stored)[:12]}...)"

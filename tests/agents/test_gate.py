@@ -347,7 +347,8 @@ def test_regression_flipped_bytes_in_a_checkpoint_are_caught_by_the_sidecars_con
     side = json.loads(path.with_suffix(".json").read_text())
     assert side["weights_sha256"] == ckpt.weights_digest(gate.state_dict())
     blob = torch.load(path, weights_only=True)
-    blob.pop("weights_sha256")  # a file without its own hash: the sidecar's still holds
+    blob.pop("weights_sha256")  # a file without its own hash (version 2 has none): the sidecar's still holds
+    blob["version"] = 2
     blob["state_dict"]["attention.in_proj_bias"][:3] += 0.5
     out = tmp_path / "flipped.pt"
     torch.save(blob, out)
@@ -355,7 +356,36 @@ def test_regression_flipped_bytes_in_a_checkpoint_are_caught_by_the_sidecars_con
     with pytest.raises(ckpt.CheckpointError, match="content hash in its sidecar"):
         ckpt.load(out)
     out.with_suffix(".json").unlink()
-    ckpt.load(out)  # no hash anywhere: nothing to check against (hand-made files still load)
+    ckpt.load(out)  # a version-2 file (the paper's gates) has no hash of its own: nothing to check against
+    blob["version"] = 3
+    torch.save(blob, out)
+    with pytest.raises(ckpt.CheckpointError, match="no weights_sha256"):
+        ckpt.load(out)  # version 3 always records its hash: deleting it is an alteration (issue 35 item 8)
+
+
+def test_regression_a_checkpoints_hash_cannot_be_skipped_and_its_sidecar_is_its_own(tmp_path, saved, monkeypatch):
+    """Issue 35 item 8: a null or non-JSON sidecar hash skipped the check; a link's sidecar was looked up
+    next to the link, not its target; and a user's ./checkpoints/v2xr/gamma_1.pt without a sidecar was
+    checked against the shipped gamma_1.json and refused."""
+    gate, path = saved
+    side = path.with_suffix(".json")
+    record = json.loads(side.read_text())
+    for bad in (None, "abc", 12):
+        side.write_text(json.dumps({**record, "weights_sha256": bad}))
+        with pytest.raises(ckpt.CheckpointError, match="not a sha256"):
+            ckpt.load(path)
+    side.write_text(json.dumps(record))
+    elsewhere = tmp_path / "links"
+    elsewhere.mkdir()
+    (elsewhere / "g.pt").symlink_to(path)
+    assert ckpt.sidecar(elsewhere / "g.pt") == record  # the target's sidecar
+    mine = tmp_path / "checkpoints" / "v2xr" / "gamma_1.pt"
+    mine.parent.mkdir(parents=True)
+    ckpt.save(mine, gate, {"command": "mine", "seed": 3, "scenario": "v2xr"})
+    mine.with_suffix(".json").unlink()
+    monkeypatch.chdir(tmp_path)
+    model, meta = ckpt.load("checkpoints/v2xr/gamma_1.pt")  # the user's file, not the shipped gate
+    assert meta["command"] == "mine" and ckpt.sidecar("checkpoints/v2xr/gamma_1.pt") is None
 
 
 def test_a_csa_gate_threshold_that_is_no_lambda_is_refused_by_name(saved):
