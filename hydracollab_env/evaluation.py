@@ -153,9 +153,9 @@ def evaluate(
         weathers.append(env.unwrapped.config.scene.weather_of(env.unwrapped.state.frame.episode_seed))
         while env.agents:
             actions = policy.act(obs)
-            for a, act in actions.items():
+            checked, _ = env.unwrapped.check_actions(actions)  # a malformed action: the env's ActionError
+            for a, req in zip(env.agents, checked):
                 live = peer_mask(obs[a])
-                req = np.asarray(act["request"]).reshape(-1, n_types).astype(bool)
                 picked += req[live].sum(axis=0)
                 slots += int(live.sum())
                 context += decision_context(env, env.possible_agents.index(a), req, live)

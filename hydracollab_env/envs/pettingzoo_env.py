@@ -213,10 +213,15 @@ class HydraCollabEnv(ParallelEnv):
         infos = {a: one_info(zeros, (0, i)) for i, a in enumerate(self.agents)}
         return self._split(obs), infos
 
-    def step(self, actions: dict):
+    def check_actions(self, actions) -> tuple[np.ndarray, np.ndarray]:
+        """The live agents' actions checked as :meth:`step` checks them (an ActionError naming the agent
+        and key; nothing changes) -> request (A, P, T) bool, regions (A, P, H, W) int, in agent order."""
         if not self.agents:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        request, regions = self._parse(actions)
+        return self._parse(actions)
+
+    def step(self, actions: dict):
+        request, regions = self.check_actions(actions)
         obs, scores, done = self.core.step_parsed(request[None], regions[None])
         rewards = {a: float(scores.rewards[0, i]) for i, a in enumerate(self.agents)}
         infos = {a: one_info(scores.infos, (0, i)) for i, a in enumerate(self.agents)}

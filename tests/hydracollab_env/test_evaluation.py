@@ -1,6 +1,8 @@
 """evaluate: pooled AP over receivers, and per agent the same AP as evaluating that agent alone."""
 
 import numpy as np
+import pytest
+from conftest import SMALL
 
 import baselines
 import hydracollab_env as hc
@@ -45,3 +47,40 @@ def test_selection_by_context_counts_every_live_slot_decision_once(small_overrid
     rates = rnd.selection  # the overall rates are the decisions' shares
     for t, share in rates.items():
         assert abs(share - rnd.decisions["option"].count(t) / len(rnd.decisions["option"])) < 1e-12
+
+
+class _Malformed:
+    """A policy whose action for the last agent is broken in one of several ways."""
+
+    def __init__(self, how: str):
+        self.how = how
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, observations):
+        out = {}
+        for agent, obs in observations.items():
+            p, t, h, w = obs["peers"].shape
+            out[agent] = {"request": np.zeros(p * t, np.int8), "regions": np.zeros((p, h, w), np.int64)}
+        last = list(observations)[-1]
+        if self.how == "no request":
+            del out[last]["request"]
+        elif self.how == "short request":
+            out[last]["request"] = out[last]["request"][:-1]
+        elif self.how == "request (P, T + 1)":
+            out[last]["request"] = np.zeros((p, t + 1), np.int8)
+        elif self.how == "not a dict":
+            out[last] = [1, 2]
+        return out
+
+
+@pytest.mark.parametrize("how", ["no request", "short request", "request (P, T + 1)", "not a dict"])
+def test_regression_a_policys_malformed_action_is_the_envs_action_error_naming_the_agent(how):
+    """Issue 35 item 19: evaluate's bookkeeping read the request before the env checked it, so a malformed
+    action was a raw KeyError / ValueError / IndexError; it is the env's ActionError naming the agent."""
+    from hydracollab_env.decision.actions import ActionError
+
+    env = hc.parallel_env("v2xr", **SMALL)
+    with pytest.raises(ActionError, match=env.possible_agents[-1]):
+        evaluate(env, _Malformed(how), 1)
