@@ -44,7 +44,7 @@ from agents.csa_gate import CSAGate, GateConfig
 from agents.policy import CSAGatePolicy
 from agents.training import imitation
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
-from hydracollab_env.bootstrap import EpisodeFrames, PairedBootstrap, fmt_interval
+from hydracollab_env.bootstrap import EpisodeFrames, PairedBootstrap, fmt_interval, verdict
 from hydracollab_env.config import SENSOR_KINDS, merge_overrides
 from hydracollab_env.evaluation import evaluate
 from hydracollab_env.sensing.self_report import DEGRADED_FACTOR, FLAG_REACH, report_sensors, sensor_reports
@@ -287,7 +287,43 @@ def flag_rates(env, episodes: int) -> dict:
     }
 
 
-def report(rows: list, meta: dict, boot: PairedBootstrap, head: str, out: Path, rates: dict | None = None) -> str:
+def versus_fixed(rows: list, frames: dict, boot: PairedBootstrap, head: str) -> list:
+    """Markdown lines: every RL gate minus every fixed gate (`head`, the same cells and lambda), the paired
+    95 % interval, its verdict (holds: above 0) and whether the gate sends no more bytes a frame."""
+    fixed = [r for r in rows if r["kind"] == "fixed"]
+    gates = [r for r in rows if r["kind"] in ("rl", "rl_variant")]
+    if not fixed or not gates:
+        return []
+    s = {r["name"]: boot.samples(frames[r["name"]])[head] for r in fixed + gates}
+    cols = " | ".join(f"minus {f['name']} ({float(f['bytes_per_frame']) / 1e3:.1f} kB)" for f in fixed)
+    lines = [
+        "",
+        f"Every RL gate against every fixed gate ({head.upper()} difference [95 % paired CI], verdict on > 0; "
+        '"<= bytes": the gate sends no more bytes a frame than that fixed gate):',
+        "",
+        f"| gate | bytes/frame | {cols} |",
+        "|---|---|" + "---|" * len(fixed),
+    ]
+    for g in gates:
+        cells = []
+        for f in fixed:
+            lo, hi = boot.interval(s[g["name"]] - s[f["name"]])
+            fewer = ", <= bytes" if float(g["bytes_per_frame"]) <= float(f["bytes_per_frame"]) else ""
+            d = float(g["headline"]) - float(f["headline"])
+            cells.append(f"{d:+.4f} {fmt_interval(lo, hi, True, 4)} {verdict(lo, hi)}{fewer}")
+        lines.append(f"| {g['name']} | {float(g['bytes_per_frame']):.0f} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def report(
+    rows: list,
+    meta: dict,
+    boot: PairedBootstrap,
+    head: str,
+    out: Path,
+    rates: dict | None = None,
+    versus: list | None = None,
+) -> str:
     fixed = [r for r in rows if r["kind"] == "fixed"]
     best = max(fixed, key=lambda r: float(r["headline"]))
     lines = [
@@ -327,6 +363,7 @@ def report(rows: list, meta: dict, boot: PairedBootstrap, head: str, out: Path, 
         ]
     widths = [(r["name"], float(r["margin_hi_8"]) - float(r["margin_lo_8"]), float(r["margin_hi"]) -
                float(r["margin_lo"])) for r in rows if r is not best]  # fmt: skip
+    lines += versus or []
     lines += ["", f"Interval widths of the margins: {BEFORE} episodes -> {meta['test_episodes']}:", ""]
     lines += [f"- {n}: {w8:.4f} -> {w:.4f}" for n, w8, w in widths]
     if rates:
@@ -421,7 +458,8 @@ def main() -> None:
     title = f"{args.scenario}: what type_oracle knows that a gate can see ({n_test} test episodes)"
     figure(fmt, out / "headroom.png", title, meta["test_labels"]["majority"])
     rates = flag_rates(env, n_test)
-    atomic_write_text(out / "study.md", report(fmt, meta, boot, head, out, rates))
+    versus = versus_fixed(fmt, frames, boot, head)
+    atomic_write_text(out / "study.md", report(fmt, meta, boot, head, out, rates, versus))
     print((out / "study.md").read_text())
     if args.ship and "full" in students:
         ship(

@@ -359,6 +359,9 @@ def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_pa
     for r in rows:
         assert 0 <= float(r["headline"]) <= 1 and float(r["ci_lo"]) <= float(r["headline"]) + 1e-9
     assert (out / "headroom.png").stat().st_size > 10_000 and "Headroom study" in (out / "study.md").read_text()
+    study = (out / "study.md").read_text()
+    versus = study.split("Every RL gate against every fixed gate")[1].split("\n\n")[1].splitlines()[2:]
+    assert versus and all(sum(line.count(v) for v in (" holds", " fails", " tie")) == 3 for line in versus)
     first = (out / "results.csv").read_text()
     run(*args)  # resumes: the students and every row are reused
     assert (out / "results.csv").read_text() == first
