@@ -102,12 +102,7 @@ def main() -> None:
 
     egos = list(env.unwrapped.core.possible_agents)
     rng = np.random.default_rng(args.seed)
-    rule = {}
-
-    def where2comm(env, obs):
-        if "policy" not in rule:
-            rule["policy"] = make_for(env.unwrapped.core, "where2comm")
-        return rule["policy"].act_one(obs)
+    rule = make_for(env.unwrapped.core, "where2comm")  # the registry's Where2comm, lambda 0.3, for the ego
 
     results = {
         "PPO (options)": mean_rewards(
@@ -116,7 +111,7 @@ def main() -> None:
         "random options": mean_rewards(
             lambda e, o: rng.integers(0, e.action_space.nvec), "options", args.episodes, egos, tiny
         ),
-        "Where2comm": mean_rewards(where2comm, "cells", args.episodes, egos, tiny),
+        "Where2comm": mean_rewards(lambda e, o: rule.act_one(o), "cells", args.episodes, egos, tiny),
     }
     counts = draws(("all",) * args.episodes)  # the same resamples of the episodes for every difference
     print(f"{'ego policy':<16}{'mean reward':>12}   difference from PPO [95 % CI]")
