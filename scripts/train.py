@@ -243,26 +243,41 @@ def learned_args(args: Args, gamma: float) -> dict:
 def check_resume(blob: dict, args: Args, gamma: float, state_path: Path) -> tuple[int, int, float]:
     """The saved run's (iteration, frames, wall s), after checking that the current arguments would learn
     what it learned (a SystemExit names the argument and both values) and that its counters are sane."""
-    saved = json.loads(blob.get("args", "null") or "null")
-    if saved is not None:
-        now = learned_args(args, gamma)
-        defaults = learned_args(Args(), gamma)  # a field the saved run predates had its default
-        for k in sorted(set(saved) | set(now)):
-            if saved.get(k, defaults.get(k)) != now.get(k):
-                flag = "--" + k.replace("_", "-")
-                raise SystemExit(
-                    f"train.py --resume {state_path}: the run was trained with {flag} {saved.get(k)!r}, now "
-                    f"{now.get(k)!r}: resuming would change what it learns (use another --out, or the same {flag})"
-                )
+    try:
+        saved = json.loads(blob.get("args", "null") or "null")
+    except (TypeError, ValueError, RecursionError):
+        saved = None
+    if not isinstance(saved, dict):
+        raise SystemExit(
+            f"train.py --resume {state_path}: no record of the arguments the run was trained with, so a resume could "
+            "not tell whether it learns the same thing (use another --out)"
+        )
+    now = learned_args(args, gamma)
+    defaults = learned_args(Args(), gamma)  # a field the saved run predates had its default
+    for k in sorted(set(saved) | set(now)):
+        if saved.get(k, defaults.get(k)) != now.get(k):
+            flag = "--" + k.replace("_", "-")
+            raise SystemExit(
+                f"train.py --resume {state_path}: the run was trained with {flag} {saved.get(k)!r}, now "
+                f"{now.get(k)!r}: resuming would change what it learns (use another --out, or the same {flag})"
+            )
     it, frames, wall = blob.get("iteration"), blob.get("frames"), blob.get("wall_s")
     ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (it, frames))
     if not (ints and isinstance(wall, (int, float)) and np.isfinite(wall) and wall >= 0):
         raise SystemExit(f"train.py --resume {state_path}: counters {it!r}, {frames!r}, {wall!r} are not numbers")
-    if not (it >= 0 and 0 <= frames <= it * args.frames_per_batch):
+    if not (it >= 0 and it <= frames <= it * args.frames_per_batch):
         raise SystemExit(
             f"train.py --resume {state_path}: iteration {it} and frames {frames} are impossible (expected iteration "
-            f">= 0 and 0 <= frames <= iteration x --frames-per-batch {args.frames_per_batch})"
+            f">= 0 and iteration <= frames <= iteration x --frames-per-batch {args.frames_per_batch})"
         )
+    for part in ("state_dict", "critic"):
+        bad = [
+            k for k, v in (blob.get(part) or {}).items() if isinstance(v, torch.Tensor) and not torch.isfinite(v).all()
+        ]
+        if bad:
+            raise SystemExit(
+                f"train.py --resume {state_path}: {part} weight {bad[0]} holds NaN or inf (use another --out)"
+            )
     return it, frames, float(wall)
 
 

@@ -157,10 +157,18 @@ def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(
     assert other.returncode != 0 and "--channel 'independent', now 'shared'" in other.stderr
     state = out / "gamma_1" / "state.pt"
     blob = torch.load(state, weights_only=True)
-    for it, frames in ((-5, 10**12), (3, 10**12)):
+    for it, frames in ((-5, 10**12), (3, 10**12), (10**9, 0)):  # issue 35 item 20: 10^9 iterations of 0 frames
         torch.save({**blob, "iteration": it, "frames": frames}, state)
         bad = subprocess.run(base[:3] + ["40"] + base[4:] + ["--resume"], cwd=ROOT, capture_output=True, text=True)
         assert bad.returncode != 0 and "impossible" in bad.stderr, bad.stderr[-500:]
+    # issue 35 item 20: a state without the arguments it was trained with, or with NaN weights, is refused
+    weights = {k: v.clone() for k, v in blob["state_dict"].items()}
+    next(iter(weights.values()))[0] = float("nan")
+    for broken, says in (({k: v for k, v in blob.items() if k != "args"}, "no record of the arguments"),
+                         ({**blob, "state_dict": weights}, "NaN or inf")):  # fmt: skip
+        torch.save(broken, state)
+        bad = subprocess.run(base[:3] + ["40"] + base[4:] + ["--resume"], cwd=ROOT, capture_output=True, text=True)
+        assert bad.returncode != 0 and says in bad.stderr, bad.stderr[-500:]
     assert ckpt.load(shipped)[1]["train_frames"] == 30  # the refused runs shipped nothing
 
 
