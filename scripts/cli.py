@@ -10,6 +10,11 @@ so a mistyped key or a bad value stops the script with the config's error naming
 from __future__ import annotations
 
 import argparse
+import csv
+import io
+import os
+import stat
+from pathlib import Path
 
 from hydracollab_env.config import ConfigError, make_config, merge_overrides, parse_overrides
 
@@ -17,6 +22,33 @@ SET_HELP = (
     "set any config value, repeatable: section.key=value (JSON values, e.g. scene.weather=fog, "
     "channel.mode=shared, channel.rate_mbps=6, comm.budget_bytes=null); checked before any work"
 )
+
+
+MAX_OWN_FILE = 256 * 2**20  # bytes: a script's own run.json / results.csv / metrics.csv is far smaller
+
+
+def read_own(path: str | Path) -> str | None:
+    """The text of a file the script itself wrote in its --out folder (run.json, results.csv, metrics.csv),
+    or None where there is none. Anything else there (a FIFO, a device or a link to one, a folder, a file
+    over MAX_OWN_FILE) stops the script naming it, before it could block or fill the memory."""
+    path = Path(path)
+    try:
+        st = os.stat(path)  # follows links: a link to /dev/zero is a character device
+    except FileNotFoundError:
+        return None
+    if not stat.S_ISREG(st.st_mode):
+        raise SystemExit(f"{path}: not a regular file (a FIFO, device or folder); remove it or use another --out")
+    if st.st_size > MAX_OWN_FILE:
+        raise SystemExit(
+            f"{path}: {st.st_size} bytes, more than this script ever writes; remove it or use another --out"
+        )
+    return path.read_text()
+
+
+def read_rows(path: str | Path) -> list:
+    """The rows of a CSV the script wrote (:func:`read_own`: a FIFO or device there stops it), [] if none."""
+    text = read_own(path)
+    return [] if text is None else list(csv.DictReader(io.StringIO(text, newline="")))
 
 
 def add_set_argument(ap: argparse.ArgumentParser) -> None:

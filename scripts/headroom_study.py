@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import add_set_argument, set_overrides
-from pareto import add_bootstrap_argument, bootstrap_of, read_rows
+from cli import add_set_argument, read_own, read_rows, set_overrides
+from pareto import add_bootstrap_argument, bootstrap_of
 
 import baselines
 import hydracollab_env as hc
@@ -421,7 +421,7 @@ def main() -> None:
                                           "gamma", "seed", "max_cycles", "bank_episodes")}  # fmt: skip
     meta["set"] = args.set
     meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
+    if meta_path.exists() and json.loads(read_own(meta_path)) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
     atomic_write_text(meta_path, json.dumps(meta, indent=1))
 

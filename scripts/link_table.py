@@ -30,8 +30,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from cli import add_set_argument, count, set_overrides  # noqa: E402
-from pareto import read_rows  # noqa: E402
+from cli import add_set_argument, count, read_own, read_rows, set_overrides  # noqa: E402
 from task_runner import RAY_HELP, row_writer, run_tasks  # noqa: E402
 
 import baselines  # noqa: E402
@@ -175,7 +174,7 @@ def main() -> None:
     out = Path(args.out)
     run = {"scenario": args.scenario, "episodes": args.episodes, "set": args.set, "policies": POLICIES}
     meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(meta_path.read_text()) != json.loads(json.dumps(run)):
+    if meta_path.exists() and json.loads(read_own(meta_path)) != json.loads(json.dumps(run)):
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(meta_path, json.dumps(run, indent=1))  # before any row: a rerun compares it

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, set_overrides
+from cli import add_set_argument, read_own, read_rows, set_overrides
 from pareto import (
     INTERVAL_NOTE,
     LABELS,
@@ -56,7 +56,6 @@ from pareto import (
     bootstrap_of,
     gate_label,
     param_key,
-    read_rows,
     short,
 )
 from task_runner import RAY_HELP, row_writer, run_tasks
@@ -1059,7 +1058,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     meta = {"quick": bool(args.quick), "episodes": args.episodes or ("2" if args.quick else "all"), "base": base}
     meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
+    if meta_path.exists() and json.loads(read_own(meta_path)) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
     atomic_write_text(meta_path, json.dumps(meta, indent=1))
     envs = Envs(base)

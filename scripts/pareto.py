@@ -34,7 +34,6 @@ effects (``hydracollab_env/link.py``) to either medium.
 from __future__ import annotations
 
 import argparse
-import csv
 import hashlib
 import inspect
 import json
@@ -42,7 +41,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, refuse_owned, set_overrides
+from cli import add_set_argument, count, read_own, read_rows, refuse_owned, set_overrides
 from task_runner import RAY_HELP, row_writer, run_tasks
 
 import baselines
@@ -86,13 +85,6 @@ def columns(feature_types: tuple, metric: str = "iou") -> list:
         + ["bytes_per_frame", "comm_log2", "frames"]
         + [f"sel_{t}" for t in feature_types]
     )
-
-
-def read_rows(path: Path) -> list:
-    if not path.exists():
-        return []
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr", shared: bool = False) -> list:
@@ -566,7 +558,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     if args.set:
         meta["set"] = args.set
     meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
+    if meta_path.exists() and json.loads(read_own(meta_path)) != meta:
         raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
     atomic_write_text(meta_path, json.dumps(meta, indent=1))
     cols = columns(ft, metric) + (["air_bytes_per_frame"] if shared else [])

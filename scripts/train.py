@@ -41,7 +41,6 @@ collection and the PPO update apart (frames per second of each), ``time/sps`` bo
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import os
@@ -53,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import SET_HELP, count, finite_at_least, run_name, set_overrides
+from cli import SET_HELP, count, finite_at_least, read_rows, run_name, set_overrides
 from task_runner import RAY_HELP, run_tasks
 from tqdm.auto import tqdm
 
@@ -330,11 +329,7 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
         else:  # channel.latency_frames > 0: messages in flight cannot be carried (VectorEnv.snapshot)
             learner.env.set_seed(int(np.random.SeedSequence([args.seed, it]).generate_state(1)[0]))
             print(f"resuming under latency: the scenes start anew at iteration {it}, drawn from (seed, iteration)")
-        rows = [
-            r
-            for r in (list(csv.DictReader(metrics_path.open())) if metrics_path.exists() else [])
-            if int(r["iteration"]) <= it
-        ]
+        rows = [r for r in read_rows(metrics_path) if int(r["iteration"]) <= it]
         print(f"resuming gamma={gamma:g} at iteration {it}, {frames} frames")
     test_env = hc.parallel_env(args.scenario, **env_overrides(args, "test", gamma))
     meta = {

@@ -462,3 +462,40 @@ def test_regression_a_gate_trains_and_resumes_under_latency(tmp_path):
     rows = list(csv.DictReader((tmp_path / "gamma_1" / "metrics.csv").open()))
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
     assert (tmp_path / "gamma_1" / "gate.pt").exists()
+
+
+@pytest.mark.parametrize(
+    ("script", "own"),
+    [("scripts/pareto.py", "run.json"), ("scripts/pareto.py", "results.csv"), ("scripts/link_table.py", "results.csv")],
+)
+@pytest.mark.parametrize("kind", ["fifo", "link to /dev/zero"])
+def test_regression_a_fifo_or_device_in_place_of_a_scripts_own_file_stops_it_naming_the_file(
+    script, own, kind, tmp_path
+):
+    """Issue 35 item 11: a FIFO (or a link to /dev/zero) as pareto's run.json / results.csv or link_table's
+    results.csv blocked the script or filled the memory; each is refused, naming the file, in seconds."""
+    out = tmp_path / "o"
+    out.mkdir()
+    target = out / own
+    if kind == "fifo":
+        os.mkfifo(target)
+    else:
+        target.symlink_to("/dev/zero")
+    args = ["--quick"] if "pareto" in script else ["--episodes", "1"]
+    res = subprocess.run([sys.executable, script, *args, "--out", str(out)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)  # fmt: skip
+    assert res.returncode != 0 and "not a regular file" in res.stderr and own in res.stderr, res.stderr[-800:]
+
+
+def test_regression_train_resume_refuses_a_fifo_as_its_metrics(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from cli import read_own, read_rows
+
+    fifo = tmp_path / "metrics.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(SystemExit, match="not a regular file"):
+        read_rows(fifo)
+    assert read_own(tmp_path / "missing.csv") is None
+    big = tmp_path / "big.csv"
+    big.write_text("iteration\n1\n")
+    assert read_rows(big) == [{"iteration": "1"}]
