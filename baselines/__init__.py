@@ -100,6 +100,30 @@ def _import(module: str):
     return importlib.import_module(module)
 
 
+def _load(name: str, entry: str) -> type:
+    """The policy class of entry point ``"module:Class"`` (or ``"module:Class.attr"``, as entry points allow),
+    checked to be a policy (a class with ``reset`` and ``act``); any failure, an import that raises
+    included, is an :class:`UnknownPolicyError` naming `name`."""
+    module, _, attrs = entry.partition(":")
+    try:
+        obj = _import(module)
+    except Exception as exc:  # a user's module may raise anything on import
+        raise UnknownPolicyError(
+            f"policy {name!r}: cannot import module {module!r} ({type(exc).__name__}: {exc})"
+        ) from None
+    for part in attrs.split("."):
+        if not hasattr(obj, part):
+            raise UnknownPolicyError(f"policy {name!r}: {getattr(obj, '__name__', module)!r} has no {part!r}")
+        obj = getattr(obj, part)
+    if not isinstance(obj, type):
+        raise UnknownPolicyError(f"policy {name!r}: {attrs!r} is not a class")
+    if not (callable(getattr(obj, "reset", None)) and callable(getattr(obj, "act", None))):
+        raise UnknownPolicyError(
+            f"policy {name!r}: {attrs!r} is not a policy (it needs reset(seed) and act(observations))"
+        )
+    return obj
+
+
 def resolve(name: str) -> str:
     """The registry name of `name`: a registered name or plug-in as it is, or a ``"module:Class"``
     (imported now, from the current folder or the path) registered under itself. Anything else is
@@ -107,16 +131,11 @@ def resolve(name: str) -> str:
     if name in available():
         return name
     if isinstance(name, str) and name.count(":") == 1 and all(name.split(":")):
-        module, attr = name.split(":")
-        try:
-            cls = getattr(_import(module), attr)
-        except ImportError as exc:
-            raise UnknownPolicyError(f"policy {name!r}: cannot import module {module!r} ({exc})") from None
-        except AttributeError:
-            raise UnknownPolicyError(f"policy {name!r}: module {module!r} has no {attr!r}") from None
-        if not isinstance(cls, type):
-            raise UnknownPolicyError(f"policy {name!r}: {attr!r} is not a class")
+        cls = _load(name, name)  # nothing is registered unless it loads
         register(name, name)
+        _LOADED[name] = cls
+        if "name" not in vars(cls):
+            cls.name = name
         return name
     close = difflib.get_close_matches(str(name), available(), n=3, cutoff=0.6)
     hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
@@ -130,8 +149,11 @@ def policy_class(name: str) -> type:
     name = resolve(name)
     if name in _LOADED:
         return _LOADED[name]
-    module, attr = ENTRY_POINTS[name].split(":")
-    cls = getattr(_import(module), attr)
+    try:
+        cls = _load(name, ENTRY_POINTS[name])
+    except UnknownPolicyError:
+        ENTRY_POINTS.pop(name, None)  # a plug-in that cannot load leaves the registry
+        raise
     if "name" not in vars(cls):
         cls.name = name
     _LOADED[name] = cls

@@ -37,6 +37,7 @@ import argparse
 import hashlib
 import inspect
 import json
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -94,7 +95,11 @@ def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = 
     for name in baselines.available():
         if only and name not in only:
             continue
-        cls = baselines.policy_class(name)
+        try:
+            cls = baselines.policy_class(name)
+        except baselines.UnknownPolicyError as exc:  # an installed plug-in that cannot load: the rest still run
+            warnings.warn(f"policy {name!r} left out of the sweep: {exc}", stacklevel=2)
+            continue
         if getattr(cls, "shared_channel_only", False) and not shared:
             continue
         if not hasattr(cls, "pareto_points"):  # a user's policy without a sweep of its own: one point

@@ -160,3 +160,43 @@ def test_the_readmes_own_policy_example_runs_as_written(tmp_path):
     table = (tmp_path / "out/mine/tables.md").read_text()
     assert grep[:2] == ["grep", "AskLidar"] and "| mypol:AskLidar | - |" in table
     assert (tmp_path / "out/mine/pareto.png").stat().st_size > 10_000
+
+
+def test_regression_bad_policy_names_are_unknown_policy_errors_and_leave_no_trace(tmp_path, monkeypatch):
+    """Issue 35 item 18: a module that raises on import, a relative '.mypol:X', a class that is no policy
+    (argparse:Namespace, pathlib:Path) gave tracebacks or failed later on reset, failed names stayed in
+    available(), a broken plug-in broke the default sweep, and 'mod:Cls.attr' entry points failed."""
+    (tmp_path / "raises_on_import.py").write_text("raise RuntimeError('boom')\n")
+    (tmp_path / "nested_policy.py").write_text(
+        "from baselines.no_comm import NoComm\nclass Holder:\n    Inner = NoComm\n"
+    )  # fmt: skip
+    monkeypatch.chdir(tmp_path)
+    before = baselines.available()
+    for name, says in (
+        ("raises_on_import:X", "RuntimeError: boom"),
+        (".mypol:X", "cannot import"),
+        ("argparse:Namespace", "not a policy"),
+        ("pathlib:Path", "not a policy"),
+        ("math:pi", "not a class"),
+    ):
+        with pytest.raises(baselines.UnknownPolicyError, match=says):
+            baselines.policy_class(name)
+    assert baselines.available() == before
+    baselines.register("test_nested", "nested_policy:Holder.Inner")  # an entry point value the spec allows
+    baselines.register("test_broken_plugin", "raises_on_import:X")
+    try:
+        assert baselines.policy_class("test_nested") is baselines.policy_class("no_comm")
+        with pytest.raises(baselines.UnknownPolicyError, match="boom"):
+            baselines.policy_class("test_broken_plugin")
+        assert "test_broken_plugin" not in baselines.available()
+        baselines.register("test_broken_plugin", "raises_on_import:X")
+        sys.path.insert(0, str(ROOT / "scripts"))
+        from pareto import sweep
+
+        with pytest.warns(UserWarning, match="test_broken_plugin"):
+            points = sweep(("lidar", "radar", "lidar+radar"), True, None)
+        assert {"no_comm", "where2comm"} <= {n for n, _ in points}
+    finally:
+        for name in ("test_nested", "test_broken_plugin"):
+            baselines.ENTRY_POINTS.pop(name, None)
+            baselines._LOADED.pop(name, None)
