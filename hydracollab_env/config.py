@@ -824,6 +824,12 @@ def _apply(obj: Any, overrides: dict, path: str) -> None:
             merged = dict(current)
             merged.update(value)
             setattr(obj, key, merged)
+        elif isinstance(current, dict) and not isinstance(value, dict):
+            raise ConfigError(f"config {where}: expected a dict, got {value!r}")
+        elif isinstance(current, (tuple, list)) and not isinstance(value, (tuple, list)):
+            raise ConfigError(f"config {where}: expected a list, got {value!r}")
+        elif value is None and current is not None and "None" not in str(names[key].type):
+            raise ConfigError(f"config {where}: expected {type(current).__name__}, got null (the key is not optional)")
         else:
             if isinstance(value, (np.integer, np.floating, np.bool_)):
                 value = value.item()  # a numpy scalar counts as the Python number it holds
@@ -857,6 +863,8 @@ def parse_overrides(items: list[str]) -> dict:
             value = json.loads(raw)
         except ValueError:
             value = raw
+        except RecursionError:
+            raise ConfigError(f"--set {key}=...: the value is nested too deep") from None
         node = out
         for part in parts[:-1]:
             node = node.setdefault(part, {})
@@ -886,4 +894,21 @@ def make_config(scenario: str = "v2xr", /, **overrides: Any) -> Config:
         )
     cfg = _preset(scenario)
     _apply(cfg, overrides, "")
-    return cfg.validate()
+    try:
+        return cfg.validate()
+    except ConfigError:
+        raise
+    except (TypeError, ValueError, AttributeError, KeyError, IndexError, RecursionError) as exc:
+        # a value of the right kind but the wrong shape inside (a list too short, a dict of numbers)
+        raise ConfigError(
+            f"config: the overrides {sorted(_keys(overrides))} do not fit the config ({type(exc).__name__}: {exc})"
+        ) from None
+
+
+def _keys(overrides: dict, path: str = "") -> list:
+    """The dotted keys of nested overrides."""
+    out = []
+    for k, v in overrides.items():
+        where = f"{path}.{k}" if path else str(k)
+        out += _keys(v, where) if isinstance(v, dict) and v else [where]
+    return out

@@ -1,3 +1,5 @@
+import re
+
 import pytest
 
 import hydracollab_env as hc
@@ -188,3 +190,25 @@ def test_regression_a_mistyped_key_inside_a_dict_field_is_named(over, key):
     with pytest.raises(ConfigError, match=key.replace("+", "\\\\+")):
         make_config("v2xr", **over)
     make_config("uav")  # the presets' own keys (cameras, drone mounts) still pass
+
+
+@pytest.mark.parametrize(
+    ("item", "says"),
+    [
+        ("type_sensors.lidar=5", "type_sensors.lidar"),
+        ("agents.suites.cav=5", "agents.suites.cav"),
+        ("sensors.radar.clutter_score=[0.3]", "sensors.radar.clutter_score"),
+        ("comm.feature_channels=5", "comm.feature_channels: expected a dict"),
+        ("agents.mount_height_m=5", "agents.mount_height_m: expected a dict"),
+        ("sensors.lidar.range_m=null", "not optional"),
+        ("reward.gamma=" + "[" * 3000 + "]" * 3000, "nested too deep"),
+    ],
+)
+def test_regression_a_set_of_the_wrong_shape_is_a_config_error_naming_its_key(item, says):
+    """Issue 35 item 15: these --set items crashed inside validation (TypeError, ValueError, AttributeError,
+    RecursionError); each is a ConfigError naming the key."""
+    from hydracollab_env.config import parse_overrides
+
+    with pytest.raises(ConfigError, match=re.escape(says)):
+        hc.make_config("v2xr", **parse_overrides([item]))
+    assert hc.make_config("v2xr", comm={"budget_bytes": None}).comm.budget_bytes is None  # optional keys take null
