@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import hashlib
 import json
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,6 +54,12 @@ MAX_REWARD = 1e30  # the most a frame's byte price may reach: float32 (the torch
 
 class ConfigError(ValueError):
     """A configuration key is unknown or its value is impossible."""
+
+
+MAX_SEED_START = 2**31 - 10**7  # the scene seeds count up from a split's start
+MAX_RATE_PER_FRAME = 1000.0  # false positives / clutter returns per sensor per frame (Poisson mean)
+MAX_GRID_CELLS = 1024  # BEV cells along an axis
+MAX_SPACING_M = 10_000.0  # the drones' cross formation
 
 
 def _check(cond: bool, key: str, msg: str) -> None:
@@ -161,6 +168,23 @@ class SceneConfig:
             f"expected one of {WEATHERS + ('mixed',)}, got {self.weather!r}",
         )
         _check(self.train_seed_start >= 0 and self.test_seed_start >= 0, "scene.train_seed_start", "seeds must be >= 0")
+        for k in ("train_seed_start", "test_seed_start"):  # highway-env and numpy seeds are 32-bit
+            _check(
+                getattr(self, k) <= MAX_SEED_START,
+                f"scene.{k}",
+                f"expected <= {MAX_SEED_START}, got {getattr(self, k)!r}",
+            )
+        if self.cache_dir is not None:
+            _check(
+                isinstance(self.cache_dir, str) and 0 < len(self.cache_dir) <= 1024,
+                "scene.cache_dir",
+                f"expected a folder path of 1..1024 characters, got {str(self.cache_dir)[:40]!r}...",
+            )
+            _check(
+                not os.path.exists(self.cache_dir) or os.path.isdir(self.cache_dir),
+                "scene.cache_dir",
+                f"{self.cache_dir!r} exists and is not a folder",
+            )
         _check(
             abs(self.test_seed_start - self.train_seed_start) >= 100_000,
             "scene.test_seed_start",
@@ -246,7 +270,7 @@ class AgentsConfig:
             if n:
                 _check(kind in self.suites, f"agents.suites.{kind}", "missing suite")
                 _check(self.mount_height_m.get(kind, 0) > 0, f"agents.mount_height_m.{kind}", "must be > 0")
-        _check(self.uav_spacing_m > 0, "agents.uav_spacing_m", "must be > 0")
+        _check_number(self.uav_spacing_m, "agents.uav_spacing_m", 0.0, MAX_SPACING_M, lo_open=True)
         _check_pair(self.rsu_offset_m, "agents.rsu_offset_m")
         _check_pair(self.rsu_grid_offset_m, "agents.rsu_grid_offset_m")
         _check_number(self.cav_grid_ahead_m, "agents.cav_grid_ahead_m")
@@ -368,6 +392,8 @@ class SensorsConfig:
                     for w, x in v.items():
                         _check(w in WEATHERS, f"sensors.{name}.{f.name}.{w}", f"unknown weather, expected {WEATHERS}")
                         _check_number(x, f"sensors.{name}.{f.name}.{w}", 0.0, lo_open=True)
+                elif f.name.endswith("_rate"):  # a Poisson count per frame: each one is drawn and splatted
+                    _check_number(v, f"sensors.{name}.{f.name}", 0.0, MAX_RATE_PER_FRAME)
                 elif f.type in (float, "float", int, "int"):
                     _check_number(v, f"sensors.{name}.{f.name}", 0.0)
         _check_number(self.car_height_m, "sensors.car_height_m", 0.0, lo_open=True)
@@ -447,6 +473,11 @@ class BevConfig:
 
     def validate(self) -> None:
         _check(self.cell_m > 0, "bev.cell_m", "must be > 0")
+        _check(
+            2 * max(self.x_range_m, self.y_range_m) / self.cell_m <= MAX_GRID_CELLS,
+            "bev.cell_m",
+            f"{self.cell_m!r} m cells give more than {MAX_GRID_CELLS} cells along an axis (every agent's maps)",
+        )
         for k in ("x_range_m", "y_range_m"):
             n = 2 * getattr(self, k) / self.cell_m
             _check(abs(n - round(n)) < 1e-6 and n >= 4, f"bev.{k}", "2*range must be a multiple (>= 4) of cell_m")

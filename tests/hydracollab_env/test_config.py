@@ -212,3 +212,25 @@ def test_regression_a_set_of_the_wrong_shape_is_a_config_error_naming_its_key(it
     with pytest.raises(ConfigError, match=re.escape(says)):
         hc.make_config("v2xr", **parse_overrides([item]))
     assert hc.make_config("v2xr", comm={"budget_bytes": None}).comm.budget_bytes is None  # optional keys take null
+
+
+@pytest.mark.parametrize(
+    ("item", "key"),
+    [
+        ("bev.cell_m=0.001", "bev.cell_m"),
+        ("sensors.lidar.false_positive_rate=1e12", "sensors.lidar.false_positive_rate"),
+        ("sensors.radar.guardrail_clutter_rate=1e9", "sensors.radar.guardrail_clutter_rate"),
+        ("agents.uav_spacing_m=1e300", "agents.uav_spacing_m"),
+        ("scene.train_seed_start=1e30", "scene.train_seed_start"),
+        ('scene.cache_dir="' + "a" * 5000 + '"', "scene.cache_dir"),
+        ('scene.cache_dir="/dev/null"', "scene.cache_dir"),
+    ],
+)
+def test_regression_values_that_crashed_later_are_refused_by_the_config(item, key):
+    """Issue 35 item 16: the config took these and the env crashed or exhausted memory later (a 0.001 m
+    grid is 7.3 GiB of maps, 10^12 false positives a frame, a 10^300 m formation, a 10^30 seed, a
+    5,000-character or /dev/null cache folder); each is a ConfigError naming the key."""
+    from hydracollab_env.config import parse_overrides
+
+    with pytest.raises(ConfigError, match=re.escape(key)):
+        hc.make_config("v2xr", **parse_overrides([item]))
