@@ -74,12 +74,12 @@ def distance_band(d: float) -> str:
     return f"<{lo:g} m" if d < lo else f"{lo:g}-{hi:g} m" if d < hi else f">={hi:g} m"
 
 
-def decision_context(env, agent: int, request: np.ndarray, live: np.ndarray) -> list:
-    """One row per live slot of receiver `agent` (index) this frame: (weather, receiver kind, peer
-    kind, distance band, option), option = the requested types (request (P, T) bool) joined by "+"
-    or "nothing"; kinds are the agent names' prefixes (cav, rsu, uav)."""
+def decision_context(env, state, agent: int, request: np.ndarray, live: np.ndarray) -> list:
+    """One row per live slot of receiver `agent` (index) in the frame of `state` (the env's FrameState
+    it acted on): (weather, receiver kind, peer kind, distance band, option), option = the requested
+    types (request (P, T) bool) joined by "+" or "nothing"; kinds are the agent names' prefixes."""
     u = env.unwrapped
-    state, types = u.state, u.config.feature_types
+    types = u.config.feature_types
     weather = u.config.scene.weather_of(state.frame.episode_seed)
     pose = state.frame.agent_pose
     rows = []
@@ -152,14 +152,14 @@ def evaluate(
         obs, _ = env.reset(seed=k, options={"episode": ep})
         weathers.append(env.unwrapped.config.scene.weather_of(env.unwrapped.state.frame.episode_seed))
         while env.agents:
-            actions = policy.act(obs)
-            checked, _ = env.unwrapped.check_actions(actions)  # a malformed action: the env's ActionError
-            for a, req in zip(env.agents, checked):
-                live = peer_mask(obs[a])
+            acted, acting, state = obs, list(env.agents), env.unwrapped.state
+            # a malformed action is the env's ActionError, before anything is booked
+            obs, rew, _, _, info = env.step(policy.act(obs))
+            for a, req in zip(acting, env.unwrapped.last_request):  # the requests as the env checked them
+                live = peer_mask(acted[a])
                 picked += req[live].sum(axis=0)
                 slots += int(live.sum())
-                context += decision_context(env, env.possible_agents.index(a), req, live)
-            obs, rew, _, _, info = env.step(actions)
+                context += decision_context(env, state, env.possible_agents.index(a), req, live)
             if info and "air_bytes" in next(iter(info.values())):
                 air.append(sum(i["air_bytes"] for i in info.values()))
             for a in info if receivers is None else [a for a in info if a in receivers]:

@@ -167,13 +167,14 @@ def student_info(out: Path, inputs: str) -> dict:
     return torch.load(path, weights_only=True) if path.exists() else {}
 
 
-def analyse(rows: list, frames: dict, boot: PairedBootstrap, head: str) -> list:
+def analyse(rows: list, frames: dict, samples: dict, boot: PairedBootstrap, head: str) -> list:
     """Rows with each policy's interval, its margin over the best fixed gate and the share of the
-    oracle's headroom it recovers (both paired, per draw), and the margin's interval over 8 episodes."""
+    oracle's headroom it recovers (both paired, per draw; `samples`: each policy's ``boot.samples``), and
+    the margin's interval over 8 episodes."""
     fixed = [r for r in rows if r["kind"] == "fixed"]
     best = max(fixed, key=lambda r: float(r["headline"]))
     oracle = next((r for r in rows if r["kind"] == "oracle"), None)
-    s = {n: boot.samples(f) for n, f in frames.items()}
+    s = samples
     n_eps = frames[best["name"]].n_episodes
     before = min(BEFORE, n_eps)
     s8 = {n: boot.samples(f.first(before)) for n, f in frames.items()}
@@ -287,14 +288,14 @@ def flag_rates(env, episodes: int) -> dict:
     }
 
 
-def versus_fixed(rows: list, frames: dict, boot: PairedBootstrap, head: str) -> list:
+def versus_fixed(rows: list, samples: dict, boot: PairedBootstrap, head: str) -> list:
     """Markdown lines: every RL gate minus every fixed gate (`head`, the same cells and lambda), the paired
     95 % interval, its verdict (holds: above 0) and whether the gate sends no more bytes a frame."""
     fixed = [r for r in rows if r["kind"] == "fixed"]
     gates = [r for r in rows if r["kind"] in ("rl", "rl_variant")]
     if not fixed or not gates:
         return []
-    s = {r["name"]: boot.samples(frames[r["name"]])[head] for r in fixed + gates}
+    s = {r["name"]: samples[r["name"]][head] for r in fixed + gates}
     cols = " | ".join(f"minus {f['name']} ({float(f['bytes_per_frame']) / 1e3:.1f} kB)" for f in fixed)
     lines = [
         "",
@@ -452,13 +453,14 @@ def main() -> None:
             r["accuracy_test"] = f"{accuracy[r['name'].split(' ', 1)[1]]:.4f}"
     meta["test_labels"] = {k: accuracy[k] for k in ("majority", "shares", "slots")}
     frames = {r["name"]: EpisodeFrames.load(frames_path(out, r["name"])) for r in rows}
-    rows = analyse(rows, frames, boot, head)
+    samples = {n: boot.samples(f) for n, f in frames.items()}  # the draws every table reads
+    rows = analyse(rows, frames, samples, boot, head)
     fmt = [{k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
     atomic_write_csv(csv_path, fmt, COLUMNS)
     title = f"{args.scenario}: what type_oracle knows that a gate can see ({n_test} test episodes)"
     figure(fmt, out / "headroom.png", title, meta["test_labels"]["majority"])
     rates = flag_rates(env, n_test)
-    versus = versus_fixed(fmt, frames, boot, head)
+    versus = versus_fixed(fmt, samples, boot, head)
     atomic_write_text(out / "study.md", report(fmt, meta, boot, head, out, rates, versus))
     print((out / "study.md").read_text())
     if args.ship and "full" in students:

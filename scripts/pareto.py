@@ -498,15 +498,13 @@ def main() -> None:
     if args.channel == "independent" and args.rate_mbps:
         ap.error("--rate-mbps: only with --channel shared")
     rates = args.rate_mbps or list(RATES_MBPS)
-    channels = (
-        [effects] if args.channel == "independent" else [{"mode": "shared", "rate_mbps": r, **effects} for r in rates]
-    )
-    for channel in channels:  # the flags' settings merged with --set, checked before any work
-        set_overrides(ap, args.set, args.scenario, base={"channel": channel} if channel else None)
+    shared = {r: {"mode": "shared", "rate_mbps": r, **effects} for r in rates}
+    for channel in [effects] if args.channel == "independent" else shared.values():  # the flags' settings
+        set_overrides(ap, args.set, args.scenario, base={"channel": channel} if channel else None)  # and --set
     if args.channel == "independent":
         run_sweep(args, out, effects or None)
         return
-    by_rate = {r: run_sweep(args, out / f"rate_{r:g}", {"mode": "shared", "rate_mbps": r, **effects}) for r in rates}
+    by_rate = {r: run_sweep(args, out / f"rate_{r:g}", channel) for r, channel in shared.items()}
     rate_summary(by_rate, out, args.scenario)
 
 

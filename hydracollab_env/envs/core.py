@@ -246,11 +246,12 @@ class VectorEnv:
             self.states[b] = source.advance()
         return self.observations(peers), scores, done
 
-    def option_cells(self, option: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Checked options (B, A, P) int -> (request (B, A, P, T) bool, regions (B, A, P, H, W) int64) of
-        the current observations (``slot_actions``: the config's option set and lambda)."""
+    def option_cells(self, option: np.ndarray, obs: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Checked options (..., P) int -> (request (..., P, T) bool, regions (..., P, H, W) int64) on `obs`
+        (leading dims ``...``; default the current observations, (B, A, ...)) by ``slot_actions`` with the
+        config's option set and lambda."""
         r = self.config.reward
-        return slot_actions(self.obs, option, r.option_set, r.option_threshold)
+        return slot_actions(self.obs if obs is None else obs, option, r.option_set, r.option_threshold)
 
     def reset_rows(self, envs: list, obs: dict) -> None:
         """Start the next episode of the listed sub-envs (drawn from their own generators) and write

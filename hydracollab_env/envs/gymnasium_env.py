@@ -39,7 +39,7 @@ from gymnasium.vector import AutoresetMode
 
 from ..decision import layout
 from ..decision.actions import ActionError, action_array
-from ..decision.options import check_action_mode, option_action_space, slot_actions
+from ..decision.options import check_action_mode, option_action_space
 from ..reward.scoring import info_keys, one_info
 from .core import VectorEnv
 
@@ -101,11 +101,8 @@ class _EgoScenes:
             option = option[:, None] if option.ndim == 2 else option  # (B, 1 ego, P); else the shape check fails
             n_o = int(self.action_space.nvec[0])
             option = self.core._actions.parse_options_batch(option, b, ["ego"], n_o)[:, 0]
-            r = self.core.config.reward
             rows = np.arange(b)
-            return slot_actions(
-                {k: v[rows, self.ego] for k, v in self.obs.items()}, option, r.option_set, r.option_threshold
-            )
+            return self.core.option_cells(option, {k: v[rows, self.ego] for k, v in self.obs.items()})
         if self.flat:  # views in the action's own dtype: the parser refuses a float one
             action = layout.unflatten_action(
                 action_array(action, "flat action", (self.core.num_envs, *self.action_space.shape)), self.core.config

@@ -142,6 +142,7 @@ class HydraCollabEnv(ParallelEnv):
         self.render_mode = render_mode
         self.possible_agents = list(self.core.possible_agents)
         self.agents: list[str] = []
+        self.last_request: np.ndarray | None = None  # the last step's checked requests (A, P, T) bool
         self.n_peers, self.n_types = self.core.n_peers, self.core.n_types
         self.grid_shape = self.core.grid_shape
         self.max_frame_bytes = layout.max_frame_bytes(config)
@@ -213,15 +214,11 @@ class HydraCollabEnv(ParallelEnv):
         infos = {a: one_info(zeros, (0, i)) for i, a in enumerate(self.agents)}
         return self._split(obs), infos
 
-    def check_actions(self, actions) -> tuple[np.ndarray, np.ndarray]:
-        """The live agents' actions checked as :meth:`step` checks them (an ActionError naming the agent
-        and key; nothing changes) -> request (A, P, T) bool, regions (A, P, H, W) int, in agent order."""
+    def step(self, actions: dict):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        return self._parse(actions)
-
-    def step(self, actions: dict):
-        request, regions = self.check_actions(actions)
+        request, regions = self._parse(actions)
+        self.last_request = request  # (A, P, T) bool as checked, in agent order: what evaluate() books
         obs, scores, done = self.core.step_parsed(request[None], regions[None])
         rewards = {a: float(scores.rewards[0, i]) for i, a in enumerate(self.agents)}
         infos = {a: one_info(scores.infos, (0, i)) for i, a in enumerate(self.agents)}
