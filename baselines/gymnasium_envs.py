@@ -1,10 +1,10 @@
 """The Gymnasium entry points of the registered ids: the other agents' policy by its registry name.
 
     import gymnasium, hydracollab_env
-    env = gymnasium.make("hydracollab/V2XR-v0")                      # others: Where2comm at lambda 0.3
-    env = gymnasium.make("hydracollab/V2XR-v0", ego="cav_0", others="fixed_gate",
+    env = gymnasium.make("hydracollab/V2XR-v1")                      # others: Where2comm at lambda 0.3
+    env = gymnasium.make("hydracollab/V2XR-v1", ego="cav_0", others="fixed_gate",
                          others_params={"type": "lidar"}, flat=True, comm={"budget_bytes": 2e5})
-    venv = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=8)    # the batched core, not 8 copies
+    venv = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=8)    # the batched core, not 8 copies
 
 Every keyword but ``others`` / ``others_params`` goes to
 :class:`~hydracollab_env.envs.gymnasium_env.EgoEnv` (``ego``, ``flat``, ``render_mode``) or, as

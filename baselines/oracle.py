@@ -50,7 +50,7 @@ class Oracle:
 
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:
         env = self.env
-        state, cfg = env.state, env.config
+        state, cfg = env.frame_state, env.config
         perc, geo = state.perception, state.geometry
         det = perc.detections
         type_sensors = [[SENSOR_KINDS.index(s) for s in cfg.type_sensors[t]] for t in cfg.feature_types]

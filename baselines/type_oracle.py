@@ -66,7 +66,7 @@ class TypeOracle:
 
     def objective(self, agent: int, obs: dict, request: np.ndarray) -> tuple[float, float]:
         """(objective, bytes) of receiver `agent` asking `request` (P, T) bool with the adaptive masks."""
-        env, state = self.env, self.env.state
+        env, state = self.env, self.env.frame_state
         regions = adaptive_regions(obs, request, self.threshold)
         cfg = env.config
         x = exchange(make_round(state.perception, state.geometry, cfg, receivers=[agent]), request[None], regions[None])

@@ -26,12 +26,12 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-import hydracollab_env  # noqa: F401  (registers hydracollab/V2XR-v0)
+import hydracollab_env  # noqa: F401  (registers hydracollab/V2XR-v1)
 from baselines import make_for
 from hydracollab_env.bootstrap import draws, interval, resampled_means
 from hydracollab_env.evaluation import replay_overrides
 
-GID = "hydracollab/V2XR-v0"
+GID = "hydracollab/V2XR-v1"
 MAPS = ("own", "peers")  # the observation's confidence maps (..., H, W)
 TINY = (6, 2)  # --quick: episodes of 6 frames, banks of 2 episodes (replay_overrides)
 

@@ -20,6 +20,7 @@ Layers, bottom up, in data-flow order (a module imports only its own layer or a 
 
 from __future__ import annotations
 
+from importlib import metadata as _metadata
 from pathlib import Path
 
 from pettingzoo.utils import parallel_to_aec, wrappers
@@ -32,7 +33,14 @@ from .config import Config, ConfigError, make_config  # noqa: E402
 from .envs.core import VectorEnv, vector_env  # noqa: E402
 from .envs.pettingzoo_env import ActionError, HydraCollabEnv  # noqa: E402
 
-GYMNASIUM_IDS = {"hydracollab/V2XR-v0": "v2xr", "hydracollab/V2XRadar-v0": "v2x_radar", "hydracollab/UAV-v0": "uav"}
+try:
+    __version__ = _metadata.version("hydracollab")
+except _metadata.PackageNotFoundError:  # a source tree on sys.path, never installed
+    __version__ = "0+unknown"
+
+# The -v1 ids and ``hydracollab_v1`` since 0.2.0 (fidelity II moved every result); Gymnasium refuses a
+# -v0 id with a DeprecatedEnv naming the -v1 one.
+GYMNASIUM_IDS = {"hydracollab/V2XR-v1": "v2xr", "hydracollab/V2XRadar-v1": "v2x_radar", "hydracollab/UAV-v1": "uav"}
 
 
 def register_gymnasium_ids() -> None:
@@ -89,6 +97,7 @@ def env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int 
 
 __all__ = [
     "GYMNASIUM_IDS",
+    "__version__",
     "ActionError",
     "Config",
     "ConfigError",

@@ -150,9 +150,9 @@ def evaluate(
     for k, ep in enumerate(eps):
         policy.reset(seed=k)
         obs, _ = env.reset(seed=k, options={"episode": ep})
-        weathers.append(env.unwrapped.config.scene.weather_of(env.unwrapped.state.frame.episode_seed))
+        weathers.append(env.unwrapped.config.scene.weather_of(env.unwrapped.frame_state.frame.episode_seed))
         while env.agents:
-            acted, acting, state = obs, list(env.agents), env.unwrapped.state
+            acted, acting, state = obs, list(env.agents), env.unwrapped.frame_state
             # a malformed action is the env's ActionError, before anything is booked
             obs, rew, _, _, info = env.step(policy.act(obs))
             for a, req in zip(acting, env.unwrapped.last_request):  # the requests as the env checked them

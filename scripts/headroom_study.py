@@ -274,7 +274,7 @@ def flag_rates(env, episodes: int) -> dict:
     for ep in range(episodes):
         env.reset(seed=ep, options={"episode": ep})
         while env.agents:
-            st = u.state
+            st = u.frame_state
             has = st.perception.has_sensor[:, SENSOR_KINDS.index("lidar")]
             flags += list(sensor_reports(st.perception, u.config)[has, k, 2] > 0.5)
             truth += list(lidar_conditions(st.frame, u.config, len(u.possible_agents))[0][has] <= DEGRADED_FACTOR)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
-"""Latency and pose noise, uncompensated vs compensated, side by side (issue 25).
+"""Latency and pose noise, uncompensated vs compensated, side by side.
 
-    python scripts/link_table.py                       # the whole v2xr test split -> docs/link_v2xr/compensation
+    python scripts/link_table.py                # the whole v2xr test split -> docs/results/link_v2xr/compensation
     python scripts/link_table.py --episodes 2 --out out/link_quick
     python scripts/link_table.py --set scene.weather=fog
 
@@ -156,7 +156,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--episodes", type=count(1), default=None, help="test episodes (default: the whole split)")
-    ap.add_argument("--out", default="docs/link_v2xr/compensation", help="output folder")
+    ap.add_argument("--out", default="docs/results/link_v2xr/compensation", help="output folder")
     ap.add_argument("--policies", default=None, help="comma-separated subset of the policies (default: all)")
     ap.add_argument("--ray", default=None, help=RAY_HELP)
     add_set_argument(ap)

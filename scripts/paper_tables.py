@@ -308,10 +308,10 @@ def option_gains(envs: Envs, preset: str, calibration: str, episodes: int) -> di
     gains: dict = {}
     for k in range(min(episodes, env.n_episodes)):
         obs, _ = env.reset(seed=k, options={"episode": k})
-        weather = u.config.scene.weather_of(u.state.frame.episode_seed)
+        weather = u.config.scene.weather_of(u.frame_state.frame.episode_seed)
         while env.agents:
             live = {a: peer_mask(obs[a]) for a in env.agents}
-            state = u.state
+            state = u.frame_state
             pose = state.frame.agent_pose
             obs, _, _, _, info = env.step(policy.act(obs))
             for i, a in enumerate(u.possible_agents):
@@ -931,7 +931,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
         for t in types
     }
     u = env.unwrapped
-    slots = u.state.geometry.slots[agent]
+    slots = u.frame_state.geometry.slots[agent]
     names = env.possible_agents
     live = peer_mask(gate["obs"])
     choices = [
@@ -942,7 +942,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
     peer = int(np.nonzero(live)[0][0]) if live.any() else 0
     n_t = len(types)
     fig, axes = plt.subplots(3, max(n_t, len(fixed) + 1), figsize=(4 * max(n_t, len(fixed) + 1), 7.5), dpi=100)
-    ext = u.state.perception.grids[agent].extent
+    ext = u.frame_state.perception.grids[agent].extent
     for k, t in enumerate(types):
         for row, maps, who in (
             (0, gate["obs"]["own"][k], names[agent]),
@@ -964,7 +964,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
         ax.set_title(f"{label}: AP@0.7 {r['ap']:.2f}, {r['bytes'] / 1e3:.1f} kB", fontsize=8)
     for k in range(len(panels), axes.shape[1]):
         axes[2, k].axis("off")
-    weather = u.config.scene.weather_of(u.state.frame.episode_seed)
+    weather = u.config.scene.weather_of(u.frame_state.frame.episode_seed)
     fig.suptitle(
         f"{preset} test episode {episode}, frame {frame} ({weather}); {names[agent]} asks "
         + "; ".join(choices)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
 ROOT = Path(__file__).resolve().parents[1]
 SKIP = shutil.ignore_patterns(".git", ".venv", ".ci-venv", "__pycache__", "*.egg-info", "build", "dist", "out", "runs")
 
@@ -31,7 +32,7 @@ GYM = """
 import sys
 import gymnasium
 from gymnasium.utils.env_checker import check_env
-env = gymnasium.make("hydracollab_env:hydracollab/V2XR-v0")  # imports the package, then makes: one call
+env = gymnasium.make("hydracollab_env:hydracollab/V2XR-v1")  # imports the package, then makes: one call
 import hydracollab_env as hc
 assert hc.__file__.startswith(sys.argv[1]), hc.__file__
 check_env(env.unwrapped, skip_render_check=True)
@@ -60,4 +61,4 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     demo = subprocess.run([sys.executable, "-m", "baselines.demo", "--out", "demo.png"], **run).stdout
     assert "AP@0.7" in demo and (empty / "demo.png").stat().st_size > 10_000
     gym = subprocess.run([sys.executable, "-c", GYM, str(target)], **run).stdout
-    assert gym.split() == ["checked", "V2XR-v0", "V2XRadar-v0", "UAV-v0"], gym
+    assert gym.split() == ["checked", "V2XR-v1", "V2XRadar-v1", "UAV-v1"], gym

@@ -50,7 +50,7 @@ def slot_conditions(env, agent: int) -> np.ndarray:
     """(P, C) PRIVILEGED: receiver `agent`'s episode weather (one-hot over WEATHERS), each slot's peer's
     lidar range and noise factors and its own (``sensing.sensors.lidar_conditions``), this frame."""
     u = env.unwrapped
-    state, cfg = u.state, u.config
+    state, cfg = u.frame_state, u.config
     frame = state.frame
     n_a = len(u.possible_agents)
     reach, noise = lidar_conditions(frame, cfg, n_a)

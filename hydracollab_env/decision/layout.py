@@ -3,23 +3,10 @@
 P = peer slots (agents - 1), T = feature types (``config.feature_types`` order), H x W = the
 BEV grid; slot p of agent i is ``peer_slots(A)[i][p]`` (every other agent, in order).
 
-Observation of one agent (``gymnasium.spaces.Dict``), with any leading dims in a batch:
-
-- ``own``       Box[0, 1] (T, H, W) float32: own confidence maps (zeros for a type the agent lacks)
-- ``peers``     Box[0, 1] (P, T, H, W) float32: each peer's maps in the agent's grid (zeros outside
-  the peer's grid or for a peer out of comm range)
-- ``peer_mask`` MultiBinary (P,): slot holds a peer in comm range
-- ``available`` MultiBinary ((P + 1) T,): which types each agent has, own row first (flat:
-  torchrl cannot convert a multi-dimensional MultiBinary)
-- ``budget``    Box[0, 1] (1,) float32: byte budget / most bytes a frame can cost (1 = unlimited)
-- ``channel``   Box[0, 1] (1,) float32, only with ``channel.mode = "shared"``: the previous
-  frame's channel load (air bytes / capacity; 0 after a reset)
-- ``age``       Box[0, 1] (P,) float32, only with ``channel.latency_frames > 0``: the age of the
-  message each peer's features and boxes will arrive in this frame, in frames / :data:`MAX_AGE_FRAMES`
-  (the messages' capture frames: ``min(latency_frames, frames into the episode)``; 0 for an empty slot)
-- ``sensor_info`` Box[0, 1] (P, S, 3) float32, only with ``comm.sensor_info``: each live peer's
-  report of its S sensors (``sensing/self_report.py``: returns, reach, degradation flag, estimated
-  from its own detections this frame; zeros for an empty slot or a sensor it lacks)
+Observation of one agent (``gymnasium.spaces.Dict``), with any leading dims in a batch: the keys
+of :func:`observation_keys`, each described in :data:`OBSERVATION_DOCS` (the spec page,
+``docs/spec.md``, is generated from it by ``scripts/spec_page.py``; its spaces are
+:func:`observation_space`'s).
 
 Action of one agent: ``request`` MultiBinary (P T,) peer-major (index ``p T + t``), ``regions``
 MultiDiscrete (P, H, W) in {0 nothing, 1 late, 2 intermediate}.
@@ -44,6 +31,38 @@ from ..sensing.self_report import REPORT_FIELDS, report_sensors
 
 KEYS = ("own", "peers", "peer_mask", "available", "budget")  # + "channel" (shared), "age" (latency), "sensor_info"
 MAX_AGE_FRAMES = 100  # the ``age`` observation's scale: channel.latency_frames' largest value
+
+#: key -> (when it is present, what it holds): the one description of each observation key
+OBSERVATION_DOCS = {
+    "own": ("always", "own confidence maps, (T, H, W) in [0, 1] (zeros for a type the agent lacks)"),
+    "peers": (
+        "always",
+        "each peer slot's maps in the agent's grid, (P, T, H, W) in [0, 1] (zeros outside the peer's "
+        "grid or for a peer out of comm range)",
+    ),
+    "peer_mask": ("always", "1 where the slot holds a peer in comm range, (P,)"),
+    "available": (
+        "always",
+        "which types each agent has, own row first, flat ((P + 1) T,) (torchrl cannot convert a "
+        "multi-dimensional MultiBinary)",
+    ),
+    "budget": ("always", "byte budget / most bytes a frame can cost, (1,) (1 = unlimited)"),
+    "channel": (
+        'channel.mode = "shared"',
+        "the previous frame's channel load, air bytes / capacity, (1,) (0 after a reset)",
+    ),
+    "age": (
+        "channel.latency_frames > 0",
+        "age of the message each peer's features and boxes arrive in this frame, (P,), in frames / "
+        f"{MAX_AGE_FRAMES} (min(latency_frames, frames into the episode); 0 for an empty slot)",
+    ),
+    "sensor_info": (
+        "comm.sensor_info",
+        "each live peer's report of its S sensors, (P, S, 3): returns / 32, reach over the nominal range, "
+        "degradation flag, estimated from its own detections this frame (sensing/self_report.py; zeros "
+        "for an empty slot or a sensor it lacks)",
+    ),
+}
 
 
 def dims(config: Config) -> tuple[int, int, int, int]:
@@ -100,6 +119,21 @@ def action_space(config: Config) -> spaces.Dict:
             "regions": spaces.MultiDiscrete(np.full((p, h, w), 3, dtype=np.int64)),
         }
     )
+
+
+def state_space(config: Config) -> spaces.Box:
+    """PettingZoo's global-state space: every agent's own maps stacked, Box[0, 1] (A * T, H, W) float32
+    (PettingZoo asks for at most 3 dimensions)."""
+    p, t, h, w = dims(config)
+    return spaces.Box(0.0, 1.0, ((p + 1) * t, h, w), np.float32)
+
+
+def global_state(obs: dict) -> np.ndarray:
+    """(B, A * T, H, W) float32 global states of batched observations (B, A, ...) (:func:`state_space`;
+    row ``a * T + t``), a copy."""
+    own = obs["own"]
+    b, a, t, h, w = own.shape
+    return np.array(own, dtype=np.float32).reshape(b, a * t, h, w)
 
 
 def max_frame_bytes(config: Config) -> float:

@@ -1,8 +1,8 @@
 """Gymnasium views of the batched core: in each scene one learner-controlled agent, the ego.
 
 :class:`EgoVectorEnv` (``gymnasium.make_vec(id, num_envs=B)``) runs B scenes of the core at once;
-:class:`EgoEnv` (``gymnasium.make(id)``) is its B = 1 case. The ids (``hydracollab/V2XR-v0``,
-``hydracollab/V2XRadar-v0``, ``hydracollab/UAV-v0``) are registered when ``hydracollab_env`` is
+:class:`EgoEnv` (``gymnasium.make(id)``) is its B = 1 case. The ids (``hydracollab/V2XR-v1``,
+``hydracollab/V2XRadar-v1``, ``hydracollab/UAV-v1``) are registered when ``hydracollab_env`` is
 imported; their entry points (``baselines/gymnasium_envs.py``) resolve the other agents' policy
 by its registry name.
 

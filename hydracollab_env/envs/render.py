@@ -1,21 +1,20 @@
-"""Headless rendering of one frame (matplotlib Agg): road layout and buildings, ground truth, every
-agent's fused detections, and agent 0's confidence maps and received cells."""
+"""Rendering of one frame: road layout and buildings, ground truth, every agent's fused detections,
+and agent 0's confidence maps and received cells. ``render_frame`` draws off-screen (matplotlib's Agg
+canvas, whatever the backend); ``show_frame`` puts an image in a pyplot window (``render_mode="human"``)."""
 
 from __future__ import annotations
 
 import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon, Rectangle
 
-matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Polygon, Rectangle  # noqa: E402
+from ..world.boxes import box_corners
+from ..world.scene import road_layout
 
-from ..world.boxes import box_corners  # noqa: E402
-from ..world.scene import road_layout  # noqa: E402
-
-AGENT_COLOURS = plt.get_cmap("tab10").colors
+AGENT_COLOURS = matplotlib.colormaps["tab10"].colors
+NON_INTERACTIVE = ("agg", "cairo", "pdf", "pgf", "ps", "svg", "template")  # backends with no window
 
 
 def draw_boxes(ax, boxes: np.ndarray, **kw) -> None:
@@ -24,27 +23,34 @@ def draw_boxes(ax, boxes: np.ndarray, **kw) -> None:
         ax.add_patch(Polygon(corners, closed=True, **kw))
 
 
+def draw_road(ax, cfg, view: tuple[float, float, float, float]) -> None:
+    """The drivable areas (light grey), lane marks and buildings of `cfg`'s road inside `view`
+    (x0, x1, y0, y1, world metres) on a matplotlib axes."""
+    x0, x1, y0, y1 = view
+    layout = road_layout(cfg)
+    for ax0, ax1, ay0, ay1 in layout.areas:
+        lx0, lx1, ly0, ly1 = max(ax0, x0), min(ax1, x1), max(ay0, y0), min(ay1, y1)
+        if lx0 < lx1 and ly0 < ly1:
+            ax.add_patch(Rectangle((lx0, ly0), lx1 - lx0, ly1 - ly0, color="0.85", zorder=0))
+    if cfg.scene.road == "highway":
+        for k in range(1, cfg.scene.lanes_count):
+            ax.plot([x0, x1], [4 * k - 2] * 2, color="white", lw=1, ls="--", zorder=1)
+    draw_boxes(ax, layout.buildings, fill=True, fc="0.35", ec="0.2", lw=0.5, zorder=1)
+
+
 def render_frame(env, agent: int = 0) -> np.ndarray:
     """H x W x 3 uint8 image of the env's current state (after reset or a step)."""
-    perc = env.state.perception
+    perc = env.frame_state.perception
     frame = perc.frame
     cfg = env.config
     fig = Figure(figsize=(12, 6.4), dpi=80)
     FigureCanvasAgg(fig)
     ax_road = fig.add_axes((0.04, 0.42, 0.94, 0.52))
-    layout = road_layout(cfg)
     extents = perc.extents  # (A, 4) x0, x1, y0, y1
     xs = np.concatenate([frame.boxes[:, 0], frame.agent_pose[:, 0], extents[:, 0], extents[:, 1]])
     ys = np.concatenate([frame.boxes[:, 1], frame.agent_pose[:, 1], extents[:, 2], extents[:, 3]])
     x0, x1, y0, y1 = xs.min() - 10, xs.max() + 10, ys.min() - 6, ys.max() + 6
-    for ax0, ax1, ay0, ay1 in layout.areas:
-        lx0, lx1, ly0, ly1 = max(ax0, x0), min(ax1, x1), max(ay0, y0), min(ay1, y1)
-        if lx0 < lx1 and ly0 < ly1:
-            ax_road.add_patch(Rectangle((lx0, ly0), lx1 - lx0, ly1 - ly0, color="0.85", zorder=0))
-    if cfg.scene.road == "highway":
-        for k in range(1, cfg.scene.lanes_count):
-            ax_road.plot([x0, x1], [4 * k - 2] * 2, color="white", lw=1, ls="--", zorder=1)
-    draw_boxes(ax_road, layout.buildings, fill=True, fc="0.35", ec="0.2", lw=0.5, zorder=1)
+    draw_road(ax_road, cfg, (x0, x1, y0, y1))
     draw_boxes(ax_road, frame.boxes, fill=True, fc="0.55", ec="0.3", lw=0.5, zorder=2)
     for a, name in enumerate(env.possible_agents):
         col = AGENT_COLOURS[a % len(AGENT_COLOURS)]
@@ -94,3 +100,30 @@ def render_frame(env, agent: int = 0) -> np.ndarray:
     fig.canvas.draw()
     img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
     return img
+
+
+def show_frame(image: np.ndarray, window: dict, fps: float) -> None:
+    """Show an H x W x 3 image in a pyplot window kept in `window` (the env's); on a backend with no
+    window (headless: Agg) the image is drawn and nothing is shown."""
+    import matplotlib.pyplot as plt
+
+    if "artist" not in window:
+        fig = plt.figure("hydracollab", figsize=(image.shape[1] / 80, image.shape[0] / 80), dpi=80)
+        ax = fig.add_axes((0, 0, 1, 1))
+        ax.set_axis_off()
+        window["fig"], window["artist"] = fig, ax.imshow(image)
+    else:
+        window["artist"].set_data(image)
+    if matplotlib.get_backend().lower() not in NON_INTERACTIVE:
+        plt.pause(1.0 / fps)
+    else:
+        window["fig"].canvas.draw()
+
+
+def close_window(window: dict) -> None:
+    """Close the pyplot window of :func:`show_frame`, if one was opened."""
+    if "fig" in window:
+        import matplotlib.pyplot as plt
+
+        plt.close(window.pop("fig"))
+        window.clear()

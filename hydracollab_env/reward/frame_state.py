@@ -1,4 +1,4 @@
-"""A frame's action-independent state (the env's public, read-only ``env.state``): what scoring reads."""
+"""A frame's action-independent state (the env's public, read-only ``env.frame_state``): what scoring reads."""
 
 from __future__ import annotations
 

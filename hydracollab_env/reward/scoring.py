@@ -15,9 +15,10 @@ the exchange re-run without p's request and cells, see :func:`credit.leave_one_o
 slot that sent nothing). With ``reward.team`` (cooperative) every agent of a scene gets the
 scene's mean of ``reward_ap`` and ``reward_baseline`` and ``reward_bytes = -gamma * total /
 byte_scale``, total = the scene's air bytes on a shared channel, else the bytes all its
-receivers got (each sent once: unicast). With ``reward.option_credit``, two (P, T + 1) arrays
-(:data:`OPTION_KEYS`) give every option of every slot with a choice (a type with its adaptive-mask
-cells at ``reward.option_threshold``, or T: nothing), the other slots as the action had them
+receivers got (each sent once: unicast). With ``reward.option_credit``, two (P, O) arrays
+(:data:`OPTION_KEYS`) give every option of every slot (``reward.option_set``: "types", O = T + 1, a
+type with its adaptive-mask cells at ``reward.option_threshold`` or T: nothing; "modes", O = 2T + 2,
+also dense Where2comm cells and late boxes only), the other slots as the action had them
 (:func:`credit.option_outcomes`): ``option_gain`` (the frame AP with the option minus with
 nothing from that slot) and ``option_bytes`` (what the slot would send). Both are privileged
 training signals (they read the ground truth, like the reward). The reward itself is unchanged.
@@ -58,11 +59,47 @@ OPTION_AIR_KEYS = ("option_air",)  # (P, O): each option's added air bytes, opti
 CHANNEL_KEYS = ("air_bytes", "channel_load")  # floats per agent, with channel.mode = "shared"
 LOSS_KEYS = ("bytes_lost",)  # float per agent: sent to it but lost on the way, with channel.loss > 0
 
+#: key -> what it holds, per agent (reset included, zeros there): the one description of each info key
+INFO_DOCS = {
+    "ap": "per-frame AP at reward.iou (metric 'distance': mean AP at 0.5 / 1 / 2 / 4 m centre distance)",
+    "ap_local": "the same AP of the agent's own sensors alone, no communication",
+    "bytes": "bytes delivered to the agent this frame, both stages (intermediate + late)",
+    "bytes_inter": "delivered intermediate-feature bytes: cells x D_l channels x 4 bytes per requested type",
+    "bytes_late": "delivered late-box bytes: boxes x D_b values x 4 bytes",
+    "bytes_requested": "bytes the action asked for, before the budget and the channel's cut",
+    "bytes_premap": "the request round's confidence-map exchange (reported apart, never charged)",
+    "comm_log2": "the paper's Comm (log2): log2(bytes), 0 for no communication",
+    "n_gt": "ground-truth boxes the agent is scored on (every vehicle centred in its grid but its own)",
+    "n_det": "the agent's fused detections centred in its grid",
+    "reward_ap": "= ap (reward.team: the scene's mean)",
+    "reward_baseline": "-ap_local with reward.baseline = 'local', else 0 (reward.team: the scene's mean)",
+    "reward_bytes": "-gamma bytes / byte_scale (reward.team: the scene's air bytes, or all bytes received)",
+    "frame": "the index of the frame acted on",
+    "air_bytes": "what the agent put on the air as a sender this frame",
+    "channel_load": "the frame's air bytes / the channel's capacity",
+    "bytes_lost": "bytes sent to the agent but lost on the way (bytes counts what arrived)",
+    "peer_gain": "leave-one-out gain of each peer slot: frame AP with everything minus without slot p",
+    "peer_bytes": "bytes received from each peer slot, both stages (they sum to bytes)",
+    "option_gain": "every option of every slot: frame AP with the option minus with nothing from that slot",
+    "option_bytes": "what the slot would send with each option",
+    "option_air": "each option's added air bytes (what no other receiver gets from that sender anyway)",
+}
+#: key -> (when it is present, its per-agent shape)
+INFO_WHEN = {
+    **{k: ("always", "()") for k in INFO_KEYS},
+    **{k: ('channel.mode = "shared"', "()") for k in CHANNEL_KEYS},
+    **{k: ("channel.loss > 0", "()") for k in LOSS_KEYS},
+    **{k: ("reward.peer_credit", "(P,)") for k in PEER_KEYS},
+    **{k: ("reward.option_credit", "(P, O)") for k in OPTION_KEYS},
+    **{k: ('reward.option_credit and channel.mode = "shared"', "(P, O)") for k in OPTION_AIR_KEYS},
+}
+
 
 def info_keys(config: Config) -> tuple:
     """The info keys of `config`'s env: :data:`INFO_KEYS` (floats), :data:`CHANNEL_KEYS` on a shared
     channel, :data:`LOSS_KEYS` with packet loss, then :data:`PEER_KEYS` ((P,) arrays) with
-    ``reward.peer_credit`` and :data:`OPTION_KEYS` ((P, T + 1)) with ``reward.option_credit``."""
+    ``reward.peer_credit`` and :data:`OPTION_KEYS` ((P, O), O options of ``reward.option_set``:
+    T + 1 for "types", 2T + 2 for "modes") with ``reward.option_credit``; described in :data:`INFO_DOCS`."""
     r = config.reward
     shared = CHANNEL_KEYS if config.channel.mode == "shared" else ()
     lost = LOSS_KEYS if config.channel.loss > 0 else ()
@@ -71,7 +108,7 @@ def info_keys(config: Config) -> tuple:
 
 
 def info_shape(config: Config, key: str, n_peers: int) -> tuple:
-    """The per-agent shape of info `key`: () for :data:`INFO_KEYS`, (P,) or (P, T + 1)."""
+    """The per-agent shape of info `key`: () for :data:`INFO_KEYS`, (P,) or (P, O)."""
     if key in PEER_KEYS:
         return (n_peers,)
     if key in OPTION_KEYS + OPTION_AIR_KEYS:

@@ -111,6 +111,7 @@ def test_missing_truncated_mismatched_and_malicious_checkpoints_are_refused(save
         ckpt.load(text)
 
 
+@pytest.mark.slow
 def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(tmp_path):
     out = tmp_path / "run"
     base = [
@@ -172,6 +173,7 @@ def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(
     assert ckpt.load(shipped)[1]["train_frames"] == 30  # the refused runs shipped nothing
 
 
+@pytest.mark.slow
 def test_regression_a_killed_and_resumed_training_run_is_the_run_it_resumes(tmp_path):
     import csv
     import signal
@@ -205,6 +207,7 @@ def test_regression_a_killed_and_resumed_training_run_is_the_run_it_resumes(tmp_
     assert not [p.name for p in (killed / "gamma_1").iterdir() if ".tmp" in p.name]
 
 
+@pytest.mark.slow
 def test_train_help_lists_every_argument():
     out = subprocess.run(
         [sys.executable, "scripts/train.py", "--help"], cwd=ROOT, check=True, capture_output=True, text=True
@@ -453,6 +456,7 @@ def test_a_modes_link_gate_round_trips_its_checkpoint_and_acts_through_the_optio
     assert shipped.cfg.options == "types" and not shipped.cfg.link
 
 
+@pytest.mark.slow
 def test_a_sensor_info_gate_reads_its_peers_reports_trains_on_them_and_round_trips(tmp_path):
     """comm.sensor_info: the env's gate shape carries the report's width, the report moves the logits,
     a gate that reads it refuses an env without it, and a tiny training run on it ships a loadable gate."""

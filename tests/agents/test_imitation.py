@@ -63,6 +63,7 @@ def synthetic_data(n: int = 192, seed: int = 0) -> tuple:
     return cfg, data
 
 
+@pytest.mark.slow
 def test_a_student_learns_what_its_inputs_hold_and_not_what_they_lack():
     """Accuracy on held-out samples: the full student generalises, the one without peer maps is at chance."""
     cfg, data = synthetic_data()

@@ -7,6 +7,8 @@ import baselines
 import hydracollab_env as hc
 from hydracollab_env.evaluation import evaluate
 
+pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+
 
 @pytest.fixture(scope="module")
 def res():

@@ -12,6 +12,8 @@ from hydracollab_env.sensing.perception import mount_heights
 from hydracollab_env.sensing.sensors import visibility
 from hydracollab_env.world.scene import road_layout
 
+pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+
 EPISODES = 3
 
 
@@ -53,7 +55,7 @@ def test_v2x_radar_roadside_unit_sees_cross_traffic_the_vehicle_cannot(v2x):
         obs, _ = env.reset(seed=ep, options={"episode": ep})
         while env.agents:
             f = env.frame
-            x0, x1, y0, y1 = env.state.perception.grids[0].extent
+            x0, x1, y0, y1 = env.frame_state.perception.grids[0].extent
             inside = (f.boxes[:, 0] >= x0) & (f.boxes[:, 0] < x1) & (f.boxes[:, 1] >= y0) & (f.boxes[:, 1] < y1)
             inside[f.agent_vehicle[0]] = False
             vis = visibility(f, heights, cfg.sensors.occlusion_samples, layout).visible

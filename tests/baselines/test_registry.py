@@ -85,6 +85,7 @@ def script(cwd, *args):
     return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_a_mistyped_policy_is_an_error_naming_the_closest_before_any_work(tmp_path):
     with pytest.raises(baselines.UnknownPolicyError, match="did you mean 'where2comm'"):
         baselines.resolve("where2com")
@@ -144,9 +145,9 @@ def test_an_installed_plugin_is_found_by_its_entry_point_without_a_register_call
 
 
 @pytest.mark.slow
-def test_the_readmes_own_policy_example_runs_as_written(tmp_path):
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Your own policy") : text.index("## Use")]
+def test_the_docs_own_policy_example_runs_as_written(tmp_path):
+    text = (ROOT / "docs" / "policies.md").read_text()
+    section = text[text.index("## Your own policy") :]
     code = section[section.index("```python") + len("```python") : section.index("```", section.index("```python") + 9)]
     (tmp_path / "mypol.py").write_text(code)
     block = section[section.index("```bash") + len("```bash") : section.rindex("```")]

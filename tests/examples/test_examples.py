@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

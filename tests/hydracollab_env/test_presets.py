@@ -38,7 +38,7 @@ def test_intersection_agents_have_world_aligned_square_grids_on_one_lattice():
     env.reset(seed=0)
     cfg = env.config
     assert env.grid_shape == (128, 128)
-    for g in env.state.perception.grids:
+    for g in env.frame_state.perception.grids:
         x0, _, y0, _ = g.extent
         assert (x0 / cfg.bev.cell_m) == pytest.approx(round(x0 / cfg.bev.cell_m)) and (
             y0 / cfg.bev.cell_m

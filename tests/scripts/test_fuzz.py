@@ -9,6 +9,8 @@ import pytest
 
 import hydracollab_env as hc
 
+pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+
 ROOT = Path(__file__).resolve().parents[2]
 SWEEP = ["--max-cycles", "3", "--bank-episodes", "2", "--episodes", "1"]
 SWEEP += ["--policies", "no_comm,late_only,fixed_gate,where2comm,hydracollab_rule"]

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["--max-cycles", "4", "--bank-episodes", "2", "--episodes", "1"]
 
@@ -29,6 +31,7 @@ def run(*args, timeout=600):
         "scripts/link_table.py",
         "scripts/pareto.py",
         "scripts/paper_tables.py",
+        "scripts/replay.py",
         "scripts/train.py",
     ],
 )
@@ -499,3 +502,48 @@ def test_regression_train_resume_refuses_a_fifo_as_its_metrics(tmp_path):
     big = tmp_path / "big.csv"
     big.write_text("iteration\n1\n")
     assert read_rows(big) == [{"iteration": "1"}]
+
+
+def test_replay_draws_a_frame_of_every_registered_policy():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import replay
+
+    import baselines
+    import hydracollab_env as hc
+
+    env = hc.parallel_env("v2xr", scene={"split": "test", "bank_episodes": {"train": 2, "test": 2}})
+    for name in baselines.available():
+        steps = replay.record(env, baselines.make_for(env, name), episode=1, ego=1, frames=2)
+        assert len(steps) == 2 and [s["frame"].index for s in steps] == [0, 1], name
+        assert all(s["request"].shape == (env.n_peers, env.n_types) for s in steps), name
+        (image,) = replay.render(env, {name: steps[:1]}, ego=1, dpi=40)
+        assert image.shape == (int(replay.PANEL_IN[1] * 40), int(replay.PANEL_IN[0] * 40), 3), name
+        assert image.std() > 10, name  # something is drawn
+
+
+def test_replay_writes_a_gif_of_two_policies_side_by_side(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "ep.gif"
+    bank = ["--set", 'scene.bank_episodes={"train": 2, "test": 2}']
+    args = ["--policy", "hydracollab_rule", "--compare", "where2comm", "--frames", "3", "--dpi", "50"]
+    done = run("scripts/replay.py", *args, *bank, "--out", str(out))
+    assert "wrote" in done.stdout and "where2comm" in done.stdout
+    with Image.open(out) as gif:
+        assert gif.n_frames == 3 and gif.size == (2 * 6.4 * 50, 4.8 * 50)
+    bad = subprocess.run(
+        [sys.executable, "scripts/replay.py", "--policy", "where2com", "--out", str(tmp_path / "x.gif")],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "where2comm" in bad.stderr and not (tmp_path / "x.gif").exists()
+
+
+@pytest.mark.slow
+def test_a_fresh_pareto_quick_reproduces_the_committed_quick_results_byte_for_byte(tmp_path):
+    """docs/results/pareto_v2xr_quick is what `pareto.py --quick` writes on a fresh clone (the plot's
+    bytes depend on the matplotlib build, so only the tables and rows are compared)."""
+    out = tmp_path / "quick"
+    run("scripts/pareto.py", "--quick", "--out", str(out), timeout=1800)
+    committed = ROOT / "docs" / "results" / "pareto_v2xr_quick"
+    for name in ("tables.md", "results.csv", "run.json"):
+        assert (out / name).read_bytes() == (committed / name).read_bytes(), f"{name}: regenerate it"

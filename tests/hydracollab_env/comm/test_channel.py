@@ -20,7 +20,7 @@ def states():
     for preset in PRESETS:
         env = hc.parallel_env(preset, **SMALL)
         env.reset(seed=0, options={"episode": 1})
-        out[preset] = env.unwrapped.state
+        out[preset] = env.unwrapped.frame_state
     return out
 
 

@@ -43,7 +43,7 @@ def state():
     env.reset(seed=0, options={"episode": 1})
     for _ in range(3):
         env.step({a: env.action_space(a).sample() for a in env.agents})
-    return env.unwrapped.state
+    return env.unwrapped.frame_state
 
 
 def random_action(state, config, rng):

@@ -66,7 +66,7 @@ def test_the_budget_observation_is_the_budget_over_the_most_bytes_a_frame_can_co
 def test_the_credit_sees_what_the_policy_sees(env):
     """receiver_view (what the option credit's masks read) equals the env's observations."""
     obs, _ = env.reset(seed=3, options={"episode": 1})
-    state = env.state
+    state = env.frame_state
     view = layout.receiver_view(state.perception, state.geometry, list(range(len(env.possible_agents))))
     for i, a in enumerate(env.possible_agents):
         for k in ("own", "peers", "peer_mask", "available"):

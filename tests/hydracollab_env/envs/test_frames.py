@@ -13,14 +13,14 @@ from hydracollab_env.reward.scoring import ground_truths
 
 def test_env_state_is_a_read_only_view_of_the_current_frame(small_overrides):
     env = hc.parallel_env("v2xr", **small_overrides)
-    assert env.state is None and env.frame is None
+    assert env.frame_state is None and env.frame is None
     obs, _ = env.reset(seed=0, options={"episode": 1})
-    s = env.state
+    s = env.frame_state
     assert isinstance(s, FrameState) and s.episode == 1 and s.frame.index == 0 and s.frame is env.frame
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.ap_local = np.zeros(5)
     with pytest.raises(AttributeError):
-        env.state = s
+        env.frame_state = s
     with pytest.raises(ValueError, match="read-only"):
         s.ground_truth[0][:] = 0.0
     with pytest.raises(ValueError, match="read-only"):
@@ -34,7 +34,7 @@ def test_env_state_is_a_read_only_view_of_the_current_frame(small_overrides):
         a: {"request": np.zeros(p * env.n_types, np.int8), "regions": np.zeros((p, h, w), np.int64)} for a in env.agents
     }
     env.step(silent)
-    assert env.state.frame.index == 1 and all(
+    assert env.frame_state.frame.index == 1 and all(
         env.last_gt[a] is s.ground_truth[i] for i, a in enumerate(env.possible_agents)
     )
 

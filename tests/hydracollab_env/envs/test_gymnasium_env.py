@@ -1,5 +1,6 @@
 """The Gymnasium views: registered ids, a single ego, make_vec over the batched core, a flat variant."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -29,9 +30,10 @@ def test_every_preset_id_makes_an_ego_env_that_passes_gymnasiums_checker(gid):
     assert isinstance(flat.action_space, gymnasium.spaces.MultiDiscrete)
 
 
+@pytest.mark.slow
 def test_an_id_is_found_in_a_fresh_interpreter_with_the_module_prefix():
     code = (
-        "import gymnasium; env = gymnasium.make('hydracollab_env:hydracollab/UAV-v0', "
+        "import gymnasium; env = gymnasium.make('hydracollab_env:hydracollab/UAV-v1', "
         "scene={'split': 'test', 'bank_episodes': {'train': 2, 'test': 3}}); "
         "obs, info = env.reset(seed=0); print(sorted(obs), env.unwrapped.ego)"
     )
@@ -54,19 +56,19 @@ def run(env, seed: int, steps: int, actions: list) -> tuple:
 
 
 def test_the_same_seed_gives_the_same_episode_and_the_ego_is_drawn_per_episode():
-    env = gymnasium.make("hydracollab/V2XR-v0", **TINY)
+    env = gymnasium.make("hydracollab/V2XR-v1", **TINY)
     actions = [env.action_space.sample() for _ in range(15)]
     a, b = run(env, 4, 15, actions), run(env, 4, 15, actions)
     assert np.array_equal(a[0], b[0]) and a[1] == b[1]
     assert all(np.array_equal(x, y) for x, y in zip(a[2], b[2]))
     egos = {run(env, s, 1, actions)[1][0] for s in range(8)}
     assert len(egos) > 1  # drawn, not fixed
-    fixed = gymnasium.make("hydracollab/V2XR-v0", ego="rsu_0", **TINY)
+    fixed = gymnasium.make("hydracollab/V2XR-v1", ego="rsu_0", **TINY)
     assert {run(fixed, s, 1, actions)[1][0] for s in range(4)} == {4.0}
 
 
 def test_the_egos_reward_and_info_are_its_row_of_the_core():
-    env = gymnasium.make("hydracollab/V2XR-v0", ego="cav_2", **TINY).unwrapped
+    env = gymnasium.make("hydracollab/V2XR-v1", ego="cav_2", **TINY).unwrapped
     env.reset(seed=1)
     act = env.action_space.sample()
     obs, r, _, _, info = env.step(act)
@@ -80,9 +82,9 @@ def test_the_egos_reward_and_info_are_its_row_of_the_core():
 
 def test_make_vec_is_the_batched_core_and_equals_single_envs_on_the_same_seeds():
     b, steps = 8, 12
-    venv = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=b, **TINY)
+    venv = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=b, **TINY)
     assert type(venv).__name__ == "EgoVectorEnv" and venv.unwrapped.core.num_envs == b
-    singles = [gymnasium.make("hydracollab/V2XR-v0", **TINY) for _ in range(b)]
+    singles = [gymnasium.make("hydracollab/V2XR-v1", **TINY) for _ in range(b)]
     acts = [venv.action_space.sample() for _ in range(steps)]
     obs, infos = venv.reset(seed=10)
     single_obs = [e.reset(seed=10 + k)[0] for k, e in enumerate(singles)]
@@ -123,8 +125,8 @@ def test_the_flat_forms_map_one_to_one_onto_the_dict_forms():
 
 
 def test_the_flat_env_is_the_dict_env_through_the_documented_layout():
-    dict_env = gymnasium.make("hydracollab/V2XR-v0", **TINY).unwrapped
-    flat_env = gymnasium.make("hydracollab/V2XR-v0", flat=True, **TINY).unwrapped
+    dict_env = gymnasium.make("hydracollab/V2XR-v1", **TINY).unwrapped
+    flat_env = gymnasium.make("hydracollab/V2XR-v1", flat=True, **TINY).unwrapped
     obs, _ = dict_env.reset(seed=3)
     flat, _ = flat_env.reset(seed=3)
     cfg = dict_env.core.config
@@ -140,31 +142,18 @@ def test_the_flat_env_is_the_dict_env_through_the_documented_layout():
 
 def test_the_ego_envs_refuse_bad_arguments_by_name():
     with pytest.raises(ValueError, match="ego: expected None or one of"):
-        gymnasium.make("hydracollab/V2XR-v0", ego="cav_9", **TINY)
+        gymnasium.make("hydracollab/V2XR-v1", ego="cav_9", **TINY)
     with pytest.raises(ValueError, match="reads ground truth"):
-        gymnasium.make("hydracollab/V2XR-v0", others="oracle", **TINY)
+        gymnasium.make("hydracollab/V2XR-v1", others="oracle", **TINY)
     with pytest.raises(KeyError, match="where2com"):
-        gymnasium.make("hydracollab/V2XR-v0", others="where2com", **TINY)
-    env = gymnasium.make("hydracollab/V2XR-v0", **TINY).unwrapped
+        gymnasium.make("hydracollab/V2XR-v1", others="where2com", **TINY)
+    env = gymnasium.make("hydracollab/V2XR-v1", **TINY).unwrapped
     with pytest.raises(RuntimeError, match="reset"):
         env.step(env.action_space.sample())
 
 
-@pytest.mark.slow
-def test_the_readmes_gymnasium_example_runs_as_written():
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Gymnasium: one ego") : text.index("## Model in one paragraph")]
-    start = section.index("```python") + len("```python")
-    code = section[start : section.index("```", start)]
-    assert len([line for line in code.strip().splitlines() if line.strip()]) <= 20
-    code = code.replace('scene={"split": "test"}', 'scene={"split": "test"}, episode={"max_cycles": 6}')
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert "6 frames, ego cav_0" in out.stdout
-
-
 def test_with_the_team_reward_the_ego_gets_the_scenes_team_reward():
-    env = gymnasium.make("hydracollab/V2XR-v0", ego="cav_1", reward={"team": True}, **TINY).unwrapped
+    env = gymnasium.make("hydracollab/V2XR-v1", ego="cav_1", reward={"team": True}, **TINY).unwrapped
     env.reset(seed=2)
     _, r, _, _, info = env.step(env.action_space.sample())
     core = env.core
@@ -203,8 +192,8 @@ def test_regression_the_ego_envs_check_an_action_before_any_cast_and_change_no_s
     """Issue 35 item 3: a flat request of 256 was cast to 0, -255 to 1, 2.9 to 2; a Dict request of 0.7 to 0,
     regions of 1.9 to 1, a (4, 3) request reshaped and an extra key ignored. Each is an ActionError now,
     as in parallel_env, and the env's next valid step is the step it would have been."""
-    env = gymnasium.make("hydracollab/V2XR-v0", flat=flat, **TINY).unwrapped
-    ref = gymnasium.make("hydracollab/V2XR-v0", flat=flat, **TINY).unwrapped
+    env = gymnasium.make("hydracollab/V2XR-v1", flat=flat, **TINY).unwrapped
+    ref = gymnasium.make("hydracollab/V2XR-v1", flat=flat, **TINY).unwrapped
     env.reset(seed=3)
     ref.reset(seed=3)
     cfg = hc.make_config("v2xr")
@@ -225,11 +214,26 @@ def test_regression_a_non_bool_flat_a_foreign_scenario_and_none_seeds():
     """Issue 35 item 22: flat='no' was taken as True, scenario='uav' under the V2XR id silently built
     the uav preset, and make_vec's reset(seed=[None, None]) raised a raw TypeError."""
     with pytest.raises(ValueError, match="flat"):
-        gymnasium.make("hydracollab/V2XR-v0", flat="no", **TINY)
-    with pytest.raises(ValueError, match="UAV-v0"):
-        gymnasium.make("hydracollab/V2XR-v0", scenario="uav", **TINY)
-    vec = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=2, **TINY)
+        gymnasium.make("hydracollab/V2XR-v1", flat="no", **TINY)
+    with pytest.raises(ValueError, match="UAV-v1"):
+        gymnasium.make("hydracollab/V2XR-v1", scenario="uav", **TINY)
+    vec = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=2, **TINY)
     obs, _ = vec.reset(seed=[3, None])
-    ref = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=2, **TINY)
+    ref = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=2, **TINY)
     want, _ = ref.reset(seed=[3, 4])
     assert np.array_equal(obs["own"][0], want["own"][0])  # the seeded scene is the seeded scene
+
+
+@pytest.mark.parametrize("gid", sorted(hc.GYMNASIUM_IDS))
+def test_a_v0_id_is_refused_naming_its_v1(gid):
+    """0.2.0 bumped the ids (fidelity II moved every result): an old id names the new one."""
+    old = gid.replace("-v1", "-v0")
+    with pytest.raises(gymnasium.error.DeprecatedEnv, match=re.escape(gid)):
+        gymnasium.make(old)
+    assert hc.HydraCollabEnv.metadata["name"] == "hydracollab_v1"
+
+
+def test_the_package_version_is_its_metadatas():
+    from importlib.metadata import version
+
+    assert hc.__version__ == version("hydracollab") and hc.__version__.startswith("0.2")

@@ -97,9 +97,9 @@ def test_the_torchrl_env_has_one_action_tensor_and_is_the_vector_env():
 def test_the_gymnasium_ego_acts_by_options_and_passes_the_checker():
     from gymnasium.utils.env_checker import check_env
 
-    env = gymnasium.make("hydracollab/V2XR-v0", actions="options", **TINY)
+    env = gymnasium.make("hydracollab/V2XR-v1", actions="options", **TINY)
     check_env(env.unwrapped, skip_render_check=True)
-    ref = gymnasium.make("hydracollab/V2XR-v0", **TINY).unwrapped
+    ref = gymnasium.make("hydracollab/V2XR-v1", **TINY).unwrapped
     env = env.unwrapped
     obs, _ = env.reset(seed=4)
     ref_obs, _ = ref.reset(seed=4)
@@ -110,7 +110,7 @@ def test_the_gymnasium_ego_acts_by_options_and_passes_the_checker():
         want = ref.step(cells_of(ref_obs, choice, ref.core.config))
         ref_obs = want[0]
         assert got[1] == want[1] and got[4]["bytes"] == want[4]["bytes"]
-    vec = gymnasium.make_vec("hydracollab/V2XR-v0", num_envs=2, actions="options", **TINY)
+    vec = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=2, actions="options", **TINY)
     vec.reset(seed=0)
     _, rewards, *_ = vec.step(vec.action_space.sample())
     assert rewards.shape == (2,)

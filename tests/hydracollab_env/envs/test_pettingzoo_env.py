@@ -1,7 +1,9 @@
+import warnings
+
 import numpy as np
 import pytest
 from conftest import SMALL
-from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test, state_test
 
 import hydracollab_env as hc
 from hydracollab_env.config import PRESETS
@@ -56,12 +58,53 @@ def test_pettingzoo_max_cycles_test_on_the_module():
 
 
 @preset
+def test_pettingzoo_state_test_passes_without_a_warning(scenario):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # PettingZoo's state checks warn on a bad shape, class or zeros
+        state_test(hc.env(scenario, **SMALL), make(scenario), num_cycles=5)
+
+
+def test_state_is_every_agents_own_maps_in_agent_order_and_a_copy():
+    env = make("v2xr")
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.state()
+    obs, _ = env.reset(seed=3)
+    state = env.state()
+    t = env.n_types
+    assert state.shape == env.state_space.shape == (len(env.possible_agents) * t, *env.grid_shape)
+    assert state.dtype == np.float32 and env.state_space.contains(state)
+    for i, a in enumerate(env.possible_agents):
+        assert np.array_equal(state[i * t : (i + 1) * t], obs[a]["own"])
+    state[:] = 0.5  # a copy: the env's observation is untouched
+    assert not np.array_equal(env.state(), state)
+    obs, *_ = env.step(random_actions(env, np.random.default_rng(0)))
+    assert np.array_equal(env.state()[:t], obs[env.possible_agents[0]]["own"])
+
+
+def test_render_mode_must_be_one_the_metadata_lists_and_human_draws_a_window():
+    assert make("v2xr").metadata["render_modes"] == ["human", "rgb_array"]
+    with pytest.raises(ValueError, match="ansi.*human"):
+        make("v2xr", render_mode="ansi")
+    env = make("v2xr", render_mode="human")
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # headless (Agg): drawn, not shown, and no "cannot show" warning
+        assert env.render() is None
+        assert env.render() is None
+    image = env._window["artist"].get_array()
+    assert image.ndim == 3 and image.shape[2] == 3 and image.std() > 0
+    env.close()
+    assert env._window == {}
+
+
+@preset
 def test_pettingzoo_aec_api_and_render(scenario):
     api_test(hc.env(scenario, **SMALL), num_cycles=10)
     render_test(lambda render_mode=None: hc.env(scenario, render_mode=render_mode, **SMALL))
 
 
 @preset
+@pytest.mark.slow
 def test_torchrl_wrapper_passes_check_env_specs_and_rolls_out(scenario):
     from torchrl.envs import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs

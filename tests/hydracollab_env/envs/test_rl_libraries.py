@@ -34,11 +34,11 @@ def test_sb3_accepts_the_options_action_and_its_checker_passes():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_checker import check_env
 
-    env = gymnasium.make("hydracollab/V2XR-v0", actions="options", **TINY)
+    env = gymnasium.make("hydracollab/V2XR-v1", actions="options", **TINY)
     check_env(env.unwrapped, warn=False)
     model = PPO("MultiInputPolicy", env, n_steps=8, batch_size=8, n_epochs=1, seed=0)
     model.learn(8)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action)
     with pytest.raises(AssertionError, match="action space"):
-        PPO("MultiInputPolicy", gymnasium.make("hydracollab/V2XR-v0", **TINY))  # the Dict action: SB3 refuses it
+        PPO("MultiInputPolicy", gymnasium.make("hydracollab/V2XR-v1", **TINY))  # the Dict action: SB3 refuses it

@@ -17,7 +17,7 @@ def counterfactual(rnd, req, reg, rows_req, rows_reg, rec, beside=True):
 def frame_round(rate_mbps: float, seed: int = 0):
     env = hc.parallel_env("v2xr", channel={"mode": "shared", "rate_mbps": rate_mbps}, **SMALL)
     env.reset(seed=seed, options={"episode": 1})
-    state = env.unwrapped.state
+    state = env.unwrapped.frame_state
     cfg = env.unwrapped.config
     return make_round(state.perception, state.geometry, cfg, scene_size=len(state.perception.grids)), state
 
@@ -123,7 +123,7 @@ def test_modes_option_gains_equal_one_full_exchange_per_option():
     over = {**SMALL, "reward": {"option_credit": True, "option_set": "modes"}}
     env = hc.parallel_env("v2xr", **over)
     env.reset(seed=2, options={"episode": 0})
-    state, cfg = env.unwrapped.state, env.unwrapped.config
+    state, cfg = env.unwrapped.frame_state, env.unwrapped.config
     rnd = make_round(state.perception, state.geometry, cfg, scene_size=len(state.perception.grids))
     rng = np.random.default_rng(4)
     req, reg = random_action(rnd, rng)
@@ -162,7 +162,7 @@ def test_every_option_row_equals_a_full_exchange_with_that_option_bit_for_bit(op
     over = {**SMALL, "reward": {"option_credit": True, "option_set": option_set}, "comm": {"budget_bytes": budget}}
     env = hc.parallel_env("v2xr", **over)
     env.reset(seed=1, options={"episode": 2})
-    state, cfg = env.unwrapped.state, env.unwrapped.config
+    state, cfg = env.unwrapped.frame_state, env.unwrapped.config
     rnd = make_round(state.perception, state.geometry, cfg, scene_size=len(state.perception.grids))
     req, reg = random_action(rnd, np.random.default_rng(6))
     plan = credit_rows(rnd, req, reg)

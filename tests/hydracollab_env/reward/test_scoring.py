@@ -86,7 +86,7 @@ def test_batched_leave_one_out_equals_one_full_exchange_per_left_out_peer(budget
     cfg = env.config
     checked = 0
     for _ in range(3):
-        state = env.state
+        state = env.frame_state
         actions = random_actions(env, rng)
         n_p, n_t = env.n_peers, env.n_types
         req = np.stack([actions[a]["request"].reshape(n_p, n_t) for a in env.agents]).astype(bool)
@@ -134,7 +134,7 @@ def test_option_gains_equal_one_full_exchange_per_option_and_the_chosen_one_is_t
     rng = np.random.default_rng(1)
     cfg, n_p, n_t = env.config, env.n_peers, env.n_types
     for _ in range(2):
-        state = env.state
+        state = env.frame_state
         choice = rng.integers(0, n_t + 1, (len(env.agents), n_p))  # n_t: nothing
         actions, req, reg = {}, [], []
         for i, a in enumerate(env.agents):

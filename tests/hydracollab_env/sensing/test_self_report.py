@@ -25,7 +25,7 @@ def test_reports_are_the_senders_own_detections_reach_and_count(small_overrides)
     _, env = envs(small_overrides)
     obs, _ = env.reset(seed=0)
     u = env.unwrapped
-    perc, cfg = u.state.perception, u.config
+    perc, cfg = u.frame_state.perception, u.config
     rep = sensor_reports(perc, cfg)
     assert rep.shape == (len(u.possible_agents), 2, 3) and rep.dtype == np.float32
     for a in range(len(u.possible_agents)):
@@ -39,7 +39,7 @@ def test_reports_are_the_senders_own_detections_reach_and_count(small_overrides)
             assert abs(rep[a, k, 0] - min(1.0, len(d) / RETURNS_SCALE)) < 1e-6
             assert abs(rep[a, k, 1] - reach) < 1e-6 and rep[a, k, 2] == float(reach < FLAG_REACH)
     # each slot holds its peer's report, zeros for a peer out of range
-    slots = u.state.geometry.slots
+    slots = u.frame_state.geometry.slots
     for i, a in enumerate(u.possible_agents):
         live = obs[a]["peer_mask"].astype(bool)
         for p, j in enumerate(slots[i]):
@@ -74,6 +74,6 @@ def test_a_soiled_lidar_reports_a_shorter_reach(small_overrides):
         for ep in range(env.n_episodes):
             env.reset(seed=0, options={"episode": ep})
             u = env.unwrapped
-            vals.append(sensor_reports(u.state.perception, u.config)[:, 0, 1])
+            vals.append(sensor_reports(u.frame_state.perception, u.config)[:, 0, 1])
         reach[name] = float(np.mean(vals))
     assert reach["soiled"] < 0.75 * reach["healthy"]

@@ -181,6 +181,7 @@ def test_regression_a_cache_that_refuses_the_write_keeps_the_bank_in_memory_with
     assert again is first and built == [1] and not SceneBank.path_for(cfg, "test").exists()
 
 
+@pytest.mark.slow
 def test_regression_a_non_writable_numba_cache_does_not_break_the_import(tmp_path):
     import shutil
     import subprocess
