@@ -60,6 +60,8 @@ MAX_SEED_START = 2**31 - 10**7  # the scene seeds count up from a split's start
 MAX_RATE_PER_FRAME = 1000.0  # false positives / clutter returns per sensor per frame (Poisson mean)
 MAX_GRID_CELLS = 1024  # BEV cells along an axis
 MAX_SPACING_M = 10_000.0  # the drones' cross formation
+MAX_AGENTS = 256  # agents of a kind: every receiver observes A - 1 peers' maps, A x (A - 1) a frame
+MAX_BANK_EPISODES = 1000  # a split's bank is simulated once, ~2 s an episode here: 1,000 is half an hour
 
 
 def _check(cond: bool, key: str, msg: str) -> None:
@@ -197,9 +199,9 @@ class SceneConfig:
         _check(
             isinstance(self.bank_episodes, dict)
             and set(self.bank_episodes) == {"train", "test"}
-            and all(_is_int(v) and v >= 1 for v in self.bank_episodes.values()),
+            and all(_is_int(v) and 1 <= v <= MAX_BANK_EPISODES for v in self.bank_episodes.values()),
             "scene.bank_episodes",
-            f"expected {{'train': n>=1, 'test': n>=1}}, got {self.bank_episodes!r}",
+            f"expected {{'train': n, 'test': n}} with 1 <= n <= {MAX_BANK_EPISODES}, got {self.bank_episodes!r}",
         )
 
     def weather_of(self, episode_seed: int) -> str:
@@ -249,7 +251,7 @@ class AgentsConfig:
 
     def validate(self) -> None:
         for kind, n in self.counts.items():
-            _check(isinstance(n, int) and n >= 0, f"agents.n_{kind}", f"expected int >= 0, got {n!r}")
+            _check(_is_int(n) and 0 <= n <= MAX_AGENTS, f"agents.n_{kind}", f"expected int 0..{MAX_AGENTS}, got {n!r}")
         _check(sum(self.counts.values()) >= 2, "agents.n_cav", "need at least 2 agents to collaborate")
         _check(self.n_uav <= 5, "agents.n_uav", f"the cross formation holds at most 5 drones, got {self.n_uav}")
         for kind, suite in self.suites.items():

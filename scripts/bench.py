@@ -52,7 +52,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, set_overrides
+from cli import add_set_argument, count, finite_at_least, seed_value, set_overrides
 
 import hydracollab_env as hc
 from hydracollab_env.config import merge_overrides, parse_overrides
@@ -302,9 +302,9 @@ def train_frames_per_s(scenario: str, seconds: float, seed: int) -> float:
     """Frames/s of train.py's learner (its defaults; the test split's bank, already built): collection
     plus PPO update, no evaluation; the first iteration (warm-up) is not counted."""
     import torch
-    from train import build_learner, parse_args
+    from train import build_learner, check_args
 
-    args = parse_args(["--scenario", scenario, "--seed", str(seed)] + [f"--set={s}" for s in SET_ITEMS])
+    args = check_args(["--scenario", scenario, "--seed", str(seed)] + [f"--set={s}" for s in SET_ITEMS])
     torch.set_num_threads(max(1, min(args.threads, os.cpu_count() or 1)))
     torch.manual_seed(seed)
     learner = build_learner(args, "test", args.gamma[0])
@@ -320,18 +320,29 @@ def train_frames_per_s(scenario: str, seconds: float, seed: int) -> float:
     return frames / busy
 
 
-def main() -> None:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item (merged with each measure's own settings) checked
+    before any measurement (exit 2 naming it)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=10.0, help="time per measurement (s)")
+    ap.add_argument("--seconds", type=finite_at_least(0.01), default=10.0, help="time per measurement (s)")
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the episodes and the random actions")
+    ap.add_argument("--seed", type=seed_value, default=0, help="seed of the episodes and the random actions")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    ap.add_argument("--batched-envs", type=int, default=16, help="sub-envs B of the batched measures")
+    ap.add_argument("--batched-envs", type=count(1), default=16, help="sub-envs B of the batched measures")
     add_set_argument(ap)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
+    if args.seconds > 3600:  # a measure is a rate: an hour each is already 12 hours of bench
+        ap.error(f"--seconds {args.seconds:g}: expected 0.01..3600")
+    if args.batched_envs > 256:  # B scenes' maps are ~1 MB a scene-frame on v2xr: 256 is a few GB
+        ap.error(f"--batched-envs {args.batched_envs}: expected 1..256")
     set_overrides(ap, args.set, args.scenario)  # a bad item stops here, before any measurement
     for over in [COLD, *({**COLD, **o} for o in BATCHED_CASES.values())]:  # and merged with each measure's own
         set_overrides(ap, args.set, args.scenario, base=over)
+    return args
+
+
+def main(argv: list | None = None) -> None:
+    args = check_args(argv)
     SET_ITEMS.extend(args.set)
     replay_env = hc.parallel_env(args.scenario, **with_set({"scene": {"mode": "replay", "split": "test"}}))
     rng = np.random.default_rng(args.seed)

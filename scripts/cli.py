@@ -85,6 +85,20 @@ def count(minimum: int = 1):
     return parse
 
 
+MAX_SEED = 2**32 - 1  # numpy's and torch's seeds; a run adds its iteration / episode to it
+
+
+def seed_value(text: str) -> int:
+    """An argparse type for ``--seed``: an integer 0..MAX_SEED, else a usage error naming the value."""
+    value = count(0)(text)
+    if value > MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected an integer 0..{MAX_SEED}, got {value}")
+    return value
+
+
+seed_value.__name__ = "seed"
+
+
 def finite_at_least(minimum: float = 0.0):
     """An argparse type: a finite number >= `minimum` (a weight, a probability's numerator), else a usage error."""
     import math

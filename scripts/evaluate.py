@@ -23,7 +23,9 @@ import hydracollab_env as hc
 from hydracollab_env.evaluation import evaluate
 
 
-def main() -> None:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item checked before any work (exit 2 naming it);
+    ``args.overrides``: the env's merged overrides."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
         "--policy", required=True, help=f"one of {baselines.available()}, or module:Class of your own policy"
@@ -34,15 +36,24 @@ def main() -> None:
     ap.add_argument("--episodes", type=count(1), default=None, help="episodes to evaluate (default: the whole split)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     add_set_argument(ap)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     refuse_owned(ap, args.set, {"scene.split": "--split", "scene.mode": "--split (a replayed split)"})
-    over = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": args.split}})
+    args.overrides = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": args.split}})
     try:  # before any work: a mistyped name is an error naming the closest registered ones
         args.policy = baselines.resolve(args.policy)
     except baselines.UnknownPolicyError as exc:
         ap.error(str(exc))
-    env = hc.parallel_env(args.scenario, **over)
-    params = baselines.parse_params(args.param)
+    try:
+        args.params = baselines.parse_params(args.param)
+    except ValueError as exc:
+        ap.error(str(exc))
+    return args
+
+
+def main(argv: list | None = None) -> None:
+    args = check_args(argv)
+    env = hc.parallel_env(args.scenario, **args.overrides)
+    params = args.params
     policy = baselines.make_for(env, args.policy, **params)
     n = env.n_episodes if args.episodes is None else min(args.episodes, env.n_episodes)
     r = evaluate(env, policy, n, progress=not args.json, desc=args.policy)

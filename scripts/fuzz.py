@@ -34,11 +34,11 @@ import time
 import warnings
 
 import numpy as np
-from cli import add_set_argument, count, set_overrides
+from cli import add_set_argument, count, seed_value, set_overrides
 from tqdm.auto import tqdm
 
 import hydracollab_env as hc
-from hydracollab_env.config import merge_overrides
+from hydracollab_env.config import PRESETS, merge_overrides
 
 VALID_KINDS = ("nothing", "everything", "random", "all_late", "all_inter", "bool_arrays", "nested_lists")
 INVALID_KINDS = ("out_of_range", "wrong_shape", "float_values", "missing_key")
@@ -320,10 +320,12 @@ def record(problems: list, key: tuple, counts: dict, found: list, frames: int, b
     bar.update(frames)
 
 
-def main(argv=None) -> int:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item checked, merged with every grid cell's settings,
+    before any work (exit 2 naming it); ``args.presets_list`` and ``args.base`` added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=count(1), default=13_000, help="env steps in all")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the episode draws and the actions")
+    ap.add_argument("--seed", type=seed_value, default=0, help="seed of the episode draws and the actions")
     ap.add_argument("--presets", default="v2xr,v2x_radar,uav", help="comma-separated presets")
     ap.add_argument("--json", action="store_true", help="print the counts as JSON")
     ap.add_argument("--batched", type=float, default=0.1, help="share of the steps in the vector and torchrl envs")
@@ -332,9 +334,19 @@ def main(argv=None) -> int:
     if not 0 <= args.batched <= 1:
         ap.error(f"--batched: expected a share in [0, 1], got {args.batched}")
     presets = tuple(args.presets.split(","))
+    unknown = sorted(set(presets) - set(PRESETS))
+    if unknown or not presets:
+        ap.error(f"--presets: unknown {unknown}; expected some of {PRESETS}")
     base = set_overrides(ap, args.set, presets)  # under every grid cell's own settings
     for preset, mode, budget, (_, link) in itertools.product(presets, ("replay", "live"), BUDGETS, LINKS):
         set_overrides(ap, [], preset, base=overrides_of(mode, budget, link, base))  # each cell, before any work
+    args.presets_list, args.base = presets, base
+    return args
+
+
+def main(argv: list | None = None) -> int:
+    args = check_args(argv)
+    presets, base = args.presets_list, args.base
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # highway-env / gymnasium chatter

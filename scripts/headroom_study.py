@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import add_set_argument, read_own, read_rows, set_overrides
+from cli import add_set_argument, count, finite_at_least, read_own, read_rows, seed_value, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 
 import baselines
@@ -379,17 +379,21 @@ def report(
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item checked, merged as the train and test envs build
+    their configs, before any work (exit 2 naming it); ``args.overrides`` and ``args.boot`` added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/headroom", help="output folder (results.csv, study.md, headroom.png)")
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--quick", action="store_true", help="a tiny run: 2 + 2 episodes of 4 frames, 1 epoch (tests)")
-    ap.add_argument("--train-episodes", type=int, default=32, help="train-split episodes the oracle labels")
-    ap.add_argument("--test-episodes", type=int, default=32, help="test-split episodes (the test bank's size)")
-    ap.add_argument("--epochs", type=int, default=8, help="imitation epochs")
-    ap.add_argument("--threshold", type=float, default=0.3, help="lambda of the adaptive masks (every policy)")
-    ap.add_argument("--gamma", type=float, default=1.0, help="the oracle's bandwidth weight")
-    ap.add_argument("--seed", type=int, default=0, help="the students' initialisation and shuffling")
+    ap.add_argument("--train-episodes", type=count(1), default=32, help="train-split episodes the oracle labels")
+    ap.add_argument("--test-episodes", type=count(1), default=32, help="test-split episodes (the test bank's size)")
+    ap.add_argument("--epochs", type=count(1), default=8, help="imitation epochs")
+    ap.add_argument(
+        "--threshold", type=finite_at_least(0.0), default=0.3, help="lambda of the adaptive masks (every policy)"
+    )
+    ap.add_argument("--gamma", type=finite_at_least(0.0), default=1.0, help="the oracle's bandwidth weight")
+    ap.add_argument("--seed", type=seed_value, default=0, help="the students' initialisation and shuffling")
     ap.add_argument(
         "--inputs", default=",".join(imitation.INPUT_SETS), help=f"comma-separated input sets of {imitation.INPUT_SETS}"
     )
@@ -397,11 +401,13 @@ def main() -> None:
     ap.add_argument(
         "--ship", default=None, help="also write the full-observation student as a checkpoint here (imitation.pt)"
     )
-    ap.add_argument("--max-cycles", type=int, default=0, help="frames per episode (0: the preset's; tiny runs)")
-    ap.add_argument("--bank-episodes", type=int, default=0, help="train bank episodes (0: the preset's; tiny runs)")
+    ap.add_argument("--max-cycles", type=count(0), default=0, help="frames per episode (0: the preset's; tiny runs)")
+    ap.add_argument(
+        "--bank-episodes", type=count(0), default=0, help="train bank episodes (0: the preset's; tiny runs)"
+    )
     add_bootstrap_argument(ap)
     add_set_argument(ap)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.quick:
         args.train_episodes, args.test_episodes, args.epochs = 2, 2, 1
         args.max_cycles, args.bank_episodes = args.max_cycles or 4, args.bank_episodes or 2
@@ -412,10 +418,20 @@ def main() -> None:
     bad = sorted(set(args.inputs) - set(imitation.INPUT_SETS))
     if bad:
         ap.error(f"--inputs: unknown {bad}; expected some of {imitation.INPUT_SETS}")
+    if args.threshold > 1:
+        ap.error(f"--threshold {args.threshold:g}: expected a lambda in [0, 1]")
     args.overrides = set_overrides(ap, args.set, args.scenario)
-    boot = bootstrap_of(ap, args.bootstrap)
+    for over in (test_overrides(args), train_overrides(args)):  # as the study's envs build them
+        set_overrides(ap, [], args.scenario, base=over)
+    args.boot = bootstrap_of(ap, args.bootstrap)
     if args.rl is None:
         args.rl = [ckpt.default_gate(args.scenario)]
+    return args
+
+
+def main(argv: list | None = None) -> None:
+    args = check_args(argv)
+    boot = args.boot
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {k: getattr(args, k) for k in ("scenario", "train_episodes", "test_episodes", "epochs", "threshold",

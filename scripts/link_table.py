@@ -31,7 +31,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from cli import add_set_argument, count, read_own, read_rows, set_overrides  # noqa: E402
-from task_runner import RAY_HELP, row_writer, run_tasks  # noqa: E402
+from task_runner import RAY_HELP, ray_address, row_writer, run_tasks  # noqa: E402
 
 import baselines  # noqa: E402
 import hydracollab_env as hc  # noqa: E402
@@ -152,15 +152,17 @@ def plot(rows: list, path: Path) -> None:
 SWEPT_KEYS = ("channel.latency_frames", "channel.pose_noise_m", "channel.pose_noise_deg")  # and every fusion.* key
 
 
-def main() -> None:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item checked, merged with every setting of the grid,
+    before any work (exit 2 naming it); ``args.base`` and ``args.only`` added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--episodes", type=count(1), default=None, help="test episodes (default: the whole split)")
     ap.add_argument("--out", default="docs/results/link_v2xr/compensation", help="output folder")
     ap.add_argument("--policies", default=None, help="comma-separated subset of the policies (default: all)")
-    ap.add_argument("--ray", default=None, help=RAY_HELP)
+    ap.add_argument("--ray", default=None, type=ray_address, help=RAY_HELP)
     add_set_argument(ap)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     base = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": "test"}})
     args.overrides_keys = [item.split("=", 1)[0].strip() for item in args.set]
     names = [n for n, _ in POLICIES]
@@ -171,6 +173,21 @@ def main() -> None:
     if swept:
         ap.error(f"--set {', '.join(swept)}: link_table sweeps these itself (its grid of latency, pose noise "
                  "and compensation); set them in pareto.py's --latency-frames / --pose-noise-m instead")  # fmt: skip
+    for _, lat, pose, comp in cells():  # every setting of the grid, merged as the run builds it
+        link = {"latency_frames": lat, "pose_noise_m": pose, "pose_noise_deg": pose}
+        set_overrides(ap, [], args.scenario, base=setting_overrides(base, link, comp))
+    args.base, args.only = base, only
+    return args
+
+
+def setting_overrides(base: dict, link: dict, compensation: str) -> dict:
+    """One grid setting's config overrides: its link effects and compensation laid over `base`."""
+    return merge_overrides(base, {"channel": link, "fusion": COMPENSATIONS.get(compensation, {})})
+
+
+def main(argv: list | None = None) -> None:
+    args = check_args(argv)
+    base, only = args.base, args.only
     out = Path(args.out)
     run = {"scenario": args.scenario, "episodes": args.episodes, "set": args.set, "policies": POLICIES}
     meta_path = out / "run.json"
@@ -184,8 +201,7 @@ def main() -> None:
     tasks, order = [], {}
     for label, lat, pose, comp in cells():
         link = {"latency_frames": lat, "pose_noise_m": pose, "pose_noise_deg": pose}
-        fusion = COMPENSATIONS.get(comp, {})
-        over = merge_overrides(base, {"channel": link, "fusion": fusion})
+        over = setting_overrides(base, link, comp)
         for name, params in POLICIES:
             if name not in only:
                 continue

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, read_own, read_rows, set_overrides
+from cli import add_set_argument, count, read_own, read_rows, set_overrides
 from pareto import (
     INTERVAL_NOTE,
     LABELS,
@@ -58,7 +58,7 @@ from pareto import (
     param_key,
     short,
 )
-from task_runner import RAY_HELP, row_writer, run_tasks
+from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
 import hydracollab_env as hc
@@ -228,11 +228,16 @@ class Envs:
     def get(self, preset: str, overrides: dict):
         key = (preset, json.dumps(overrides, sort_keys=True))
         if key not in self._envs:
-            over = {k: dict(v) for k, v in self.base.items()}
-            for sec, vals in overrides.items():
-                over[sec] = {**over.get(sec, {}), **vals}
-            self._envs[key] = hc.parallel_env(preset, **over)
+            self._envs[key] = hc.parallel_env(preset, **job_overrides(self.base, overrides))
         return self._envs[key]
+
+
+def job_overrides(base: dict, overrides: dict) -> dict:
+    """A job's config overrides: its own `overrides` laid section by section over the run's `base`."""
+    over = {k: dict(v) for k, v in base.items()}
+    for sec, vals in overrides.items():
+        over[sec] = {**over.get(sec, {}), **vals}
+    return over
 
 
 _ENVS: dict = {}  # this process's Envs, by base overrides (a Ray worker keeps its own)
@@ -1028,7 +1033,9 @@ def report(
     return "\n".join(out) + "\n"
 
 
-def main() -> None:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item checked, merged with every job's own settings,
+    before any work (exit 2 naming it); ``args.boot``, ``args.presets_list``, ``args.base`` added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/paper", help="output folder (rows.csv, tables.md, lambda_<preset>.png)")
     ap.add_argument(
@@ -1036,23 +1043,37 @@ def main() -> None:
     )
     ap.add_argument("--presets", default=",".join(PRESETS), help=f"comma-separated subset of {PRESETS}")
     ap.add_argument(
-        "--episodes", type=int, default=None, help="test episodes per point (default: 2 with --quick, else the split)"
+        "--episodes",
+        type=count(1),
+        default=None,
+        help="test episodes per point (default: 2 with --quick, else the split)",
     )
     ap.add_argument(
-        "--max-cycles", type=int, default=None, help="frames per episode (default: the preset's; tiny runs)"
+        "--max-cycles", type=count(1), default=None, help="frames per episode (default: the preset's; tiny runs)"
     )
-    ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the test bank (tiny runs)")
-    ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the jobs on Ray: {RAY_HELP}")
+    ap.add_argument("--bank-episodes", type=count(1), default=None, help="episodes in the test bank (tiny runs)")
+    ap.add_argument(
+        "--ray", default=None, type=ray_address, metavar="local|auto|ADDRESS", help=f"run the jobs on Ray: {RAY_HELP}"
+    )
     add_bootstrap_argument(ap)
     add_set_argument(ap)
-    args = ap.parse_args()
-    boot = bootstrap_of(ap, args.bootstrap)
+    args = ap.parse_args(argv)
+    args.boot = bootstrap_of(ap, args.bootstrap)
     presets = [p for p in args.presets.split(",") if p]
     unknown = sorted(set(presets) - set(PRESETS))
-    if unknown:
-        raise SystemExit(f"--presets: unknown {unknown}; expected some of {PRESETS}")
+    if unknown or not presets:
+        ap.error(f"--presets: unknown {unknown or args.presets!r}; expected some of {PRESETS}")
     # --set lies under every job's own settings (a table's weather or lidar condition wins)
     base = set_overrides(ap, args.set, presets, replay_overrides("test", args.max_cycles, args.bank_episodes))
+    for job in {(j.preset, json.dumps(j.overrides, sort_keys=True)): j for j in jobs_of(presets, args.quick)}.values():
+        set_overrides(ap, [], job.preset, base=job_overrides(base, job.overrides))  # as Envs.get builds it
+    args.presets_list, args.base = presets, base
+    return args
+
+
+def main(argv: list | None = None) -> None:
+    args = check_args(argv)
+    boot, presets, base = args.boot, args.presets_list, args.base
     episodes = args.episodes or (2 if args.quick else 10**6)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 from cli import add_set_argument, count, read_own, read_rows, refuse_owned, set_overrides
-from task_runner import RAY_HELP, row_writer, run_tasks
+from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
 import hydracollab_env as hc
@@ -452,7 +452,10 @@ def bootstrap_of(ap: argparse.ArgumentParser, n: int) -> PairedBootstrap:
     return PairedBootstrap(n_draws=n)
 
 
-def main() -> None:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item checked, merged as each sweep builds its config,
+    before any work (exit 2 naming it); ``args.overrides``, ``args.boot``, ``args.only``,
+    ``args.channels`` (None: independent links; else rate -> channel overrides) added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/pareto", help="output folder (results.csv, pareto.png, tables.md)")
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
@@ -461,12 +464,14 @@ def main() -> None:
     ap.add_argument(
         "--episodes", type=count(1), default=None, help="episodes to evaluate (default: 3 with --quick, else the split)"
     )
-    ap.add_argument("--max-cycles", type=int, default=None, help="frames per episode (default: the preset's)")
-    ap.add_argument("--bank-episodes", type=int, default=None, help="episodes in the split's bank (tiny runs)")
+    ap.add_argument("--max-cycles", type=count(1), default=None, help="frames per episode (default: the preset's)")
+    ap.add_argument("--bank-episodes", type=count(1), default=None, help="episodes in the split's bank (tiny runs)")
     ap.add_argument(
         "--policies", default=None, help="comma-separated policies: registered names, plug-ins or module:Class"
     )
-    ap.add_argument("--ray", default=None, metavar="local|auto|ADDRESS", help=f"run the points on Ray: {RAY_HELP}")
+    ap.add_argument(
+        "--ray", default=None, type=ray_address, metavar="local|auto|ADDRESS", help=f"run the points on Ray: {RAY_HELP}"
+    )
     ap.add_argument(
         "--channel",
         default="independent",
@@ -488,23 +493,31 @@ def main() -> None:
     ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
     add_bootstrap_argument(ap)
     add_set_argument(ap)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     refuse_owned(ap, args.set, PARETO_FLAGS)  # a flag names the run's folders and labels
     args.overrides = set_overrides(ap, args.set, args.scenario)  # checked before any work
     args.boot = bootstrap_of(ap, args.bootstrap)
     args.only = chosen_policies(args.policies)  # a mistyped or unknown name stops here, before any work
-    out = Path(args.out)
     effects = link_effects(args)
     if args.channel == "independent" and args.rate_mbps:
         ap.error("--rate-mbps: only with --channel shared")
     rates = args.rate_mbps or list(RATES_MBPS)
-    shared = {r: {"mode": "shared", "rate_mbps": r, **effects} for r in rates}
-    for channel in [effects] if args.channel == "independent" else shared.values():  # the flags' settings
-        set_overrides(ap, args.set, args.scenario, base={"channel": channel} if channel else None)  # and --set
-    if args.channel == "independent":
-        run_sweep(args, out, effects or None)
+    args.channels = (
+        None if args.channel == "independent" else {r: {"mode": "shared", "rate_mbps": r, **effects} for r in rates}
+    )
+    for channel in [effects] if args.channels is None else args.channels.values():  # as each sweep builds it
+        task = {"split": args.split, "max_cycles": args.max_cycles, "bank_episodes": args.bank_episodes}
+        set_overrides(ap, args.set, args.scenario, base=sweep_overrides({**task, "channel": channel, "set": {}}))
+    return args
+
+
+def main(argv: list | None = None) -> None:
+    args = check_args(argv)
+    out = Path(args.out)
+    if args.channels is None:
+        run_sweep(args, out, link_effects(args) or None)
         return
-    by_rate = {r: run_sweep(args, out / f"rate_{r:g}", channel) for r, channel in shared.items()}
+    by_rate = {r: run_sweep(args, out / f"rate_{r:g}", channel) for r, channel in args.channels.items()}
     rate_summary(by_rate, out, args.scenario)
 
 

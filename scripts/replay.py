@@ -27,7 +27,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
-from cli import add_set_argument, count, refuse_owned, set_overrides  # noqa: E402
+from cli import add_set_argument, count, finite_at_least, refuse_owned, set_overrides  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
@@ -36,6 +36,7 @@ from tqdm.auto import tqdm  # noqa: E402
 import baselines  # noqa: E402
 import hydracollab_env as hc  # noqa: E402
 from hydracollab_env.atomic import atomic_write  # noqa: E402
+from hydracollab_env.config import make_config  # noqa: E402
 from hydracollab_env.envs.render import AGENT_COLOURS, draw_boxes, draw_road  # noqa: E402
 
 TYPE_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf")
@@ -153,7 +154,9 @@ def label(policy: str, params: dict) -> str:
     return policy + "".join(f" {k}={v}" for k, v in params.items())
 
 
-def main() -> None:
+def check_args(argv: list | None = None) -> argparse.Namespace:
+    """The command line, every flag and --set item checked before any work (exit 2 naming it);
+    ``args.overrides``, ``args.policies`` [(name, params)] and ``args.ego_index`` added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", required=True, help=f"one of {baselines.available()}, or module:Class")
     ap.add_argument("--param", action="append", default=[], metavar="K=V", help="--policy's parameter (repeatable)")
@@ -163,30 +166,40 @@ def main() -> None:
     ap.add_argument("--episode", type=count(0), default=0, help="test-split episode to replay")
     ap.add_argument("--ego", default=None, help="the receiver to watch (default: the first agent)")
     ap.add_argument("--frames", type=count(1), default=None, help="only the first N frames (default: the episode)")
-    ap.add_argument("--fps", type=float, default=4.0, help="GIF frames per second")
-    ap.add_argument("--dpi", type=count(20), default=80, help="resolution of the frames")
+    ap.add_argument("--fps", type=finite_at_least(0.1), default=4.0, help="GIF frames per second (0.1..50)")
+    ap.add_argument("--dpi", type=count(20), default=80, help="resolution of the frames (20..300)")
     ap.add_argument("--out", default="out/replay/episode.gif", help="the GIF to write")
     add_set_argument(ap)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if not Path(args.out).suffix.lower() == ".gif":
         ap.error(f"--out {args.out}: expected a .gif path")
-    if not 0.1 <= args.fps <= 50:
+    if args.fps > 50:
         ap.error(f"--fps {args.fps}: expected 0.1..50")
+    if args.dpi > 300:  # a frame of 1920 x 1440 px a policy at 300 dpi; more only fills the memory
+        ap.error(f"--dpi {args.dpi}: expected 20..300")
     refuse_owned(ap, args.set, {"scene.split": "(the test split)", "scene.mode": "(a replayed split)"})
-    over = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": "test"}})
-    policies = [(args.policy, baselines.parse_params(args.param))]
-    if args.compare:
-        policies.append((args.compare, baselines.parse_params(args.compare_param)))
-    try:  # before any work: a mistyped name names the closest registered ones
-        policies = [(baselines.resolve(p), params) for p, params in policies]
-    except baselines.UnknownPolicyError as exc:
+    args.overrides = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": "test"}})
+    try:
+        pols = [(args.policy, baselines.parse_params(args.param))]
+        if args.compare:
+            pols.append((args.compare, baselines.parse_params(args.compare_param)))
+        args.policies = [(baselines.resolve(p), params) for p, params in pols]  # a mistyped name: the closest
+    except (ValueError, baselines.UnknownPolicyError) as exc:
         ap.error(str(exc))
-    env = hc.parallel_env(args.scenario, **over)
-    if args.episode >= env.n_episodes:
-        ap.error(f"--episode {args.episode}: the test split has {env.n_episodes} episodes (0..{env.n_episodes - 1})")
-    if args.ego is not None and args.ego not in env.possible_agents:
-        ap.error(f"--ego {args.ego!r}: expected one of {env.possible_agents}")
-    ego = 0 if args.ego is None else env.possible_agents.index(args.ego)
+    cfg = make_config(args.scenario, **args.overrides)
+    n = cfg.scene.bank_episodes["test"]
+    if args.episode >= n:
+        ap.error(f"--episode {args.episode}: the test split has {n} episodes (0..{n - 1})")
+    if args.ego is not None and args.ego not in cfg.agents.names:
+        ap.error(f"--ego {args.ego!r}: expected one of {list(cfg.agents.names)}")
+    args.ego_index = 0 if args.ego is None else list(cfg.agents.names).index(args.ego)
+    return args
+
+
+def main(argv: list | None = None) -> None:
+    args = check_args(argv)
+    env = hc.parallel_env(args.scenario, **args.overrides)
+    ego, policies = args.ego_index, args.policies
     runs = {}
     for name, params in tqdm(policies, desc="policies"):
         steps = record(env, baselines.make_for(env, name, **params), args.episode, ego, args.frames)

@@ -22,6 +22,7 @@ Ray is the optional extra ``ray`` (``pip install -e ".[ray]"``); nothing imports
 
 from __future__ import annotations
 
+import argparse
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -32,7 +33,22 @@ from hydracollab_env.atomic import atomic_write_csv
 
 RETRIES = 3  # re-runs of a task whose call raised or whose worker died
 ROOT = Path(__file__).resolve().parents[1]
-RAY_HELP = "local (an in-process Ray with this machine's cores), auto (the running cluster) or a cluster ADDRESS"
+RAY_HELP = "local (an in-process Ray with this machine's cores), auto (the running cluster) or a cluster HOST:PORT or ray://HOST:PORT"
+
+
+def ray_address(text: str) -> str:
+    """An argparse type for ``--ray``: ``local``, ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` (a port
+    in 1..65535), or "" (not on Ray), else a usage error (exit 2) naming the value and the forms."""
+    if text == "":
+        return text
+    body = text[len("ray://") :] if text.startswith("ray://") else text
+    host, sep, port = body.rpartition(":")
+    if text in ("local", "auto") or (sep and host and port.isdigit() and 1 <= int(port) <= 65535):
+        return text
+    raise argparse.ArgumentTypeError(f"expected local, auto, HOST:PORT or ray://HOST:PORT, got {text!r}")
+
+
+ray_address.__name__ = "address"  # argparse names the type in its messages
 
 
 def import_ray():
@@ -54,21 +70,26 @@ def start_ray(address: str):
         env_vars["HYDRACOLLAB_CACHE"] = os.environ["HYDRACOLLAB_CACHE"]
     env_vars["MPLBACKEND"] = "Agg"
     kwargs = {"runtime_env": {"env_vars": env_vars}, "include_dashboard": False, "log_to_driver": False}
-    if address == "local":
-        ray.init(num_cpus=os.cpu_count() or 1, **kwargs)
-    else:
+    if address != "local":
         check_reachable(address)
-        ray.init(address=address, **kwargs)
+    try:
+        if address == "local":
+            ray.init(num_cpus=os.cpu_count() or 1, **kwargs)
+        else:
+            ray.init(address=address, **kwargs)
+    except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ... by version
+        raise SystemExit(f"--ray {address}: Ray could not start or join ({exc.__class__.__name__}: {exc})") from None
     return ray
 
 
 def check_reachable(address: str, timeout_s: float = 5.0) -> None:
-    """A SystemExit naming `address` when it is HOST:PORT and nothing answers there within `timeout_s`
-    (Ray's own connect retries for minutes); ``auto`` and ``ray://`` addresses are left to Ray."""
+    """A SystemExit naming `address` when it is [ray://]HOST:PORT and nothing answers there within
+    `timeout_s` (Ray's own connect retries for minutes); ``auto`` is left to Ray."""
     import socket
 
-    host, sep, port = address.rpartition(":")
-    if address == "auto" or address.startswith("ray://") or not sep or not port.isdigit():
+    body = address[len("ray://") :] if address.startswith("ray://") else address
+    host, sep, port = body.rpartition(":")
+    if address == "auto" or not sep or not port.isdigit():
         return
     try:
         with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):

@@ -52,8 +52,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import SET_HELP, count, finite_at_least, read_rows, run_name, set_overrides
-from task_runner import RAY_HELP, run_tasks
+from cli import SET_HELP, count, finite_at_least, read_rows, run_name, seed_value, set_overrides
+from task_runner import RAY_HELP, ray_address, run_tasks
 from tqdm.auto import tqdm
 
 import hydracollab_env as hc
@@ -77,7 +77,9 @@ class Args:
         default_factory=lambda: [1.0],
         metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": finite_at_least(0.0)},
     )
-    seed: int = field(default=0, metadata={"help": "seed of torch, the collector's episode draw and the env"})
+    seed: int = field(
+        default=0, metadata={"help": "seed of torch, the collector's episode draw and the env", "type": seed_value}
+    )
     total_frames: int = field(
         default=16_000, metadata={"help": "env frames (steps) per run (~9.5 min on 2 cores)", "type": count(1)}
     )
@@ -85,11 +87,13 @@ class Args:
         default=100, metadata={"help": "env frames collected per PPO iteration (all envs)", "type": count(1)}
     )
     num_envs: int = field(default=4, metadata={"help": "scenes stepped together by the batched env", "type": count(1)})
-    threads: int = field(default=2, metadata={"help": "torch intra-op threads (measured: scripts/bench.py)"})
+    threads: int = field(
+        default=2, metadata={"help": "torch intra-op threads (measured: scripts/bench.py)", "type": count(1)}
+    )
     epochs: int = field(
         default=1, metadata={"help": "epochs per iteration over its batch (1: measured as good as 2 in equal time)"}
     )
-    minibatch: int = field(default=50, metadata={"help": "frames per minibatch (x agents samples)"})
+    minibatch: int = field(default=50, metadata={"help": "frames per minibatch (x agents samples)", "type": count(1)})
     lr: float = field(
         default=0.0,
         metadata={
@@ -97,10 +101,12 @@ class Args:
             "type": finite_at_least(0.0),
         },
     )
-    clip: float = field(default=0.2, metadata={"help": "PPO clip epsilon"})
-    entropy: float = field(default=0.01, metadata={"help": "entropy bonus coefficient"})
-    discount: float = field(default=0.0, metadata={"help": "RL discount (frames are independent: 0)"})
-    lmbda: float = field(default=0.95, metadata={"help": "GAE lambda"})
+    clip: float = field(default=0.2, metadata={"help": "PPO clip epsilon (0..1)", "type": finite_at_least(0.0)})
+    entropy: float = field(default=0.01, metadata={"help": "entropy bonus coefficient", "type": finite_at_least(0.0)})
+    discount: float = field(
+        default=0.0, metadata={"help": "RL discount (0..1; frames are independent: 0)", "type": finite_at_least(0.0)}
+    )
+    lmbda: float = field(default=0.95, metadata={"help": "GAE lambda (0..1)", "type": finite_at_least(0.0)})
     critic: str = field(
         default="mappo", metadata={"help": "mappo (critic sees all agents) or ippo", "choices": ["mappo", "ippo"]}
     )
@@ -151,22 +157,33 @@ class Args:
         default=25, metadata={"help": "iterations between test-split evaluations", "type": count(1)}
     )
     eval_episodes: int = field(default=3, metadata={"help": "test episodes per evaluation", "type": count(1)})
-    final_episodes: int = field(default=0, metadata={"help": "test episodes of the final evaluation (0: the split)"})
+    final_episodes: int = field(
+        default=0, metadata={"help": "test episodes of the final evaluation (0: the split)", "type": count(0)}
+    )
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
     ship: str = field(default="", metadata={"help": "also write the final gate here (e.g. agents/checkpoints/v2xr)"})
     resume: bool = field(default=False, metadata={"help": "continue the runs found in --out"})
-    bank_episodes: int = field(default=0, metadata={"help": "episodes per split bank (0: the preset's); tiny runs"})
-    max_cycles: int = field(default=0, metadata={"help": "frames per episode (0: the preset's); tiny runs"})
+    bank_episodes: int = field(
+        default=0, metadata={"help": "episodes per split bank (0: the preset's); tiny runs", "type": count(0)}
+    )
+    max_cycles: int = field(
+        default=0, metadata={"help": "frames per episode (0: the preset's); tiny runs", "type": count(0)}
+    )
     memo_frames: int = field(
         default=-1,
         metadata={
             "help": "replayed frames whose perception is memoised (-1: the whole train bank, ~0.5 MB a frame "
-            "on v2xr, ~0.9 GB; 0: off): collection after the first pass runs warm"
+            "on v2xr, ~0.9 GB; 0: off): collection after the first pass runs warm",
+            "type": count(-1),
         },
     )
     ray: str = field(
         default="",
-        metadata={"help": f"train the gammas as Ray tasks, one each: {RAY_HELP}", "metavar": "local|auto|ADDRESS"},
+        metadata={
+            "help": f"train the gammas as Ray tasks, one each: {RAY_HELP}",
+            "metavar": "local|auto|ADDRESS",
+            "type": ray_address,
+        },
     )
     set: list = field(
         default_factory=list,
@@ -175,7 +192,7 @@ class Args:
     )  # fmt: skip
 
 
-def parse_args(argv=None) -> Args:
+def check_args(argv=None) -> Args:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(Args):
         kw = {"help": f.metadata["help"]}
@@ -190,6 +207,11 @@ def parse_args(argv=None) -> Args:
             kw["type"] = f.metadata.get("type", type(default))
         ap.add_argument(f"--{f.name.replace('_', '-')}", default=default, **kw)
     args = Args(**vars(ap.parse_args(argv)))
+    for name in ("clip", "discount", "lmbda"):
+        if getattr(args, name) > 1:
+            ap.error(f"--{name} {getattr(args, name):g}: expected 0..1")
+    if args.threads > 256:  # torch's intra-op pool; more threads than any machine's cores only contend
+        ap.error(f"--threads {args.threads}: expected 1..256")
     if len(set(args.gamma)) < len(args.gamma):
         ap.error(f"--gamma: each value once (one run folder each), got {args.gamma}")
     set_overrides(ap, args.set, args.scenario)  # a bad --set stops here, before any work
@@ -457,7 +479,7 @@ def train_task(task: dict) -> str:
 
 
 def main(argv=None) -> None:
-    args = parse_args(argv)
+    args = check_args(argv)
     command = "python scripts/train.py " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     tasks = [{"args": args, "gamma": float(g), "command": command} for g in args.gamma]
     run_tasks(

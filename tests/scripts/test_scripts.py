@@ -32,6 +32,7 @@ def run(*args, timeout=600):
         "scripts/pareto.py",
         "scripts/paper_tables.py",
         "scripts/replay.py",
+        "scripts/spec_page.py",
         "scripts/train.py",
     ],
 )
@@ -214,7 +215,22 @@ def test_an_unreachable_ray_address_is_a_quick_named_error():
     with pytest.raises(SystemExit, match="--ray 127.0.0.1:1: no Ray cluster answers there"):
         check_reachable("127.0.0.1:1", timeout_s=2.0)
     assert time.perf_counter() - t0 < 10
+    with pytest.raises(SystemExit, match="--ray ray://127.0.0.1:1: no Ray cluster answers there"):
+        check_reachable("ray://127.0.0.1:1", timeout_s=2.0)
     check_reachable("auto")  # left to Ray
+
+
+@pytest.mark.parametrize("script", ["scripts/pareto.py", "scripts/train.py", "scripts/paper_tables.py"])
+@pytest.mark.parametrize("address", ["localhost", "ray://127.0.0.1", "host:99999", ":6379", "local:"])
+def test_regression_a_malformed_ray_address_is_a_usage_error_naming_the_forms(script, address, tmp_path):
+    """Issue 35 item 22: --ray localhost and ray://127.0.0.1:1 gave raw errors from Ray."""
+    done = subprocess.run(
+        [sys.executable, script, "--ray", address, "--out", str(tmp_path / "o")],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr[-1500:]
+    assert "expected local, auto, HOST:PORT or ray://HOST:PORT" in done.stderr and repr(address) in done.stderr
+    assert not (tmp_path / "o").exists()
 
 
 def test_regression_every_table_v_gate_type_and_conditions_job_runs_at_the_gates_lambda():
