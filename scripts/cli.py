@@ -27,10 +27,11 @@ SET_HELP = (
 MAX_OWN_FILE = 256 * 2**20  # bytes: a script's own run.json / results.csv / metrics.csv is far smaller
 
 
-def read_own(path: str | Path) -> str | None:
-    """The text of a file the script itself wrote in its --out folder (run.json, results.csv, metrics.csv),
-    or None where there is none. Anything else there (a FIFO, a device or a link to one, a folder, a file
-    over MAX_OWN_FILE) stops the script naming it, before it could block or fill the memory."""
+def read_own(path: str | Path, binary: bool = False) -> str | bytes | None:
+    """The text (``binary``: the bytes) of a file the script itself wrote in its --out folder (run.json,
+    results.csv, metrics.csv, a student's .pt), or None where there is none. Anything else there (a
+    FIFO, a device or a link to one, a folder, a file over MAX_OWN_FILE) stops the script naming it,
+    before it could block or fill the memory."""
     path = Path(path)
     try:
         st = os.stat(path)  # follows links: a link to /dev/zero is a character device
@@ -42,7 +43,7 @@ def read_own(path: str | Path) -> str | None:
         raise SystemExit(
             f"{path}: {st.st_size} bytes, more than this script ever writes; remove it or use another --out"
         )
-    return path.read_text()
+    return path.read_bytes() if binary else path.read_text()
 
 
 def read_rows(path: str | Path) -> list:

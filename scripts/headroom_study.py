@@ -29,6 +29,7 @@ over the first 8 test episodes, the preset's split before this study.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 from pathlib import Path
 
@@ -115,7 +116,7 @@ def train_students(args, out: Path, env) -> dict:
         model = imitation.student(cfg, inputs, cfg.sensor_info)
         path = folder / f"{inputs}.pt"
         if path.exists():
-            model.load_state_dict(torch.load(path, weights_only=True)["state_dict"])
+            model.load_state_dict(torch.load(io.BytesIO(read_own(path, binary=True)), weights_only=True)["state_dict"])
             model.eval()
         else:
             todo.append((inputs, model, path))
@@ -143,7 +144,8 @@ def held_out_accuracy(args, out: Path, env, students: dict) -> dict:
     drawn on the test episodes, as on the train ones), the majority option's share beside it: how much
     of the oracle's choice each input set predicts. Cached in --out/test_accuracy.json."""
     path = out / "test_accuracy.json"
-    got = json.loads(path.read_text()) if path.exists() else {}
+    text = read_own(path)
+    got = {} if text is None else json.loads(text)
     todo = [k for k in students if k not in got]
     if todo:
         teacher = baselines.make_for(env, "type_oracle", gamma=args.gamma, threshold=args.threshold)
@@ -164,7 +166,8 @@ def frames_path(out: Path, name: str) -> Path:
 
 def student_info(out: Path, inputs: str) -> dict:
     path = out / "students" / f"{inputs}.pt"
-    return torch.load(path, weights_only=True) if path.exists() else {}
+    blob = read_own(path, binary=True)
+    return {} if blob is None else torch.load(io.BytesIO(blob), weights_only=True)
 
 
 def analyse(rows: list, frames: dict, samples: dict, boot: PairedBootstrap, head: str) -> list:

@@ -513,6 +513,8 @@ def test_regression_train_resume_refuses_a_fifo_as_its_metrics(tmp_path):
     fifo = tmp_path / "metrics.csv"
     os.mkfifo(fifo)
     with pytest.raises(SystemExit, match="not a regular file"):
+        read_own(fifo, binary=True)  # a headroom student's .pt is read through the same gate
+    with pytest.raises(SystemExit, match="not a regular file"):
         read_rows(fifo)
     assert read_own(tmp_path / "missing.csv") is None
     big = tmp_path / "big.csv"
