@@ -163,7 +163,12 @@ class SceneConfig:
         _check(self.vehicles_density > 0, "scene.vehicles_density", "must be > 0")
         _check(0.0 <= self.truck_fraction <= 1.0, "scene.truck_fraction", "expected [0, 1]")
         _check(self.truck_length_m > 0 and self.truck_width_m > 0, "scene.truck_length_m", "sizes must be > 0")
-        _check(0 < self.frame_dt_s <= 1.0, "scene.frame_dt_s", "expected (0, 1] s")
+        hz = 1.0 / self.frame_dt_s if _is_finite(self.frame_dt_s) and self.frame_dt_s > 0 else 0.0
+        _check(  # highway-env steps at an integer frequency and a frame is one step: 1..100 Hz
+            1 <= hz <= 100 and abs(hz - round(hz)) < 1e-9 * hz,
+            "scene.frame_dt_s",
+            f"expected 1 / n s for an integer n in 1..100 (0.1 = 10 Hz), got {self.frame_dt_s!r}",
+        )
         _check(
             self.weather in WEATHERS + ("mixed",),
             "scene.weather",

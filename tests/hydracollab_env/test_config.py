@@ -234,3 +234,21 @@ def test_regression_values_that_crashed_later_are_refused_by_the_config(item, ke
 
     with pytest.raises(ConfigError, match=re.escape(key)):
         hc.make_config("v2xr", **parse_overrides([item]))
+
+
+@pytest.mark.parametrize("dt", [8.650638230858957e-23, 0.3, 0.0, -0.1, 1.5, 0.001])
+def test_regression_a_frame_length_highway_env_cannot_step_is_refused(dt):
+    """scene.frame_dt_s = 8.7e-23 passed the config (0 < dt <= 1) and highway-env failed ('Maximum allowed
+    dimension exceeded'); 0.3 s ran at round(1 / 0.3) = 3 Hz while the sensors moved the drones by 0.3 s."""
+    with pytest.raises(ConfigError, match="scene.frame_dt_s"):
+        make_config("v2xr", scene={"frame_dt_s": dt})
+    assert make_config("v2xr", scene={"frame_dt_s": 0.05}).scene.frame_dt_s == 0.05
+
+
+def test_regression_agent_counts_are_bounded():
+    """agents.n_cav = 1e308 passed as an integer and building the agents' names exhausted the memory."""
+    for n in (10**12, 257):
+        with pytest.raises(ConfigError, match="agents.n_cav"):
+            make_config("v2xr", agents={"n_cav": n})
+    with pytest.raises(ConfigError, match="scene.bank_episodes"):
+        make_config("v2xr", scene={"bank_episodes": {"train": 5000, "test": 8}})
