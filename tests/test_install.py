@@ -11,7 +11,9 @@ import pytest
 
 pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
 ROOT = Path(__file__).resolve().parents[1]
-SKIP = shutil.ignore_patterns(".git", ".venv", ".ci-venv", "__pycache__", "*.egg-info", "build", "dist", "out", "runs")
+SKIP = shutil.ignore_patterns(
+    ".git", ".venv", ".ci-venv", ".ci-bm-venv", "site", "__pycache__", "*.egg-info", "build", "dist", "out", "runs"
+)
 
 ACT = """
 import sys

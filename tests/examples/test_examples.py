@@ -13,10 +13,10 @@ pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): scrip
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def run(script: str, *args: str) -> str:
+def run(script: str, *args: str, python: str = sys.executable) -> str:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     out = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / script), "--quick", *args],
+        [python, str(ROOT / "examples" / script), "--quick", *args],
         capture_output=True, text=True, timeout=600, cwd=ROOT, env=env,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
@@ -60,3 +60,28 @@ def test_every_example_has_a_test_here_and_a_help():
     for name in examples:
         text = (ROOT / "examples" / name).read_text()
         assert "argparse" in text and '"""' in text.split("\n")[0], name
+
+
+BENCHMARL_PYTHON = os.environ.get("HYDRACOLLAB_BENCHMARL_PYTHON")  # a venv with BenchMARL (.ci/run makes one)
+
+
+@pytest.mark.skipif(not BENCHMARL_PYTHON, reason="needs HYDRACOLLAB_BENCHMARL_PYTHON: BenchMARL pins torchrl<0.12")
+def test_benchmarl_mappo_trains_on_the_task_as_written():
+    out = run("benchmarl_mappo.py", python=BENCHMARL_PYTHON)
+    m = re.search(r"(\d+) frames in (\d+) iterations, last mean return (-?\d+\.\d+)", out)
+    assert m and int(m.group(1)) == 80 and int(m.group(2)) == 2 and float(m.group(3)) > 0, out[-2000:]
+
+
+@pytest.mark.skipif(not BENCHMARL_PYTHON, reason="needs HYDRACOLLAB_BENCHMARL_PYTHON: BenchMARL pins torchrl<0.12")
+def test_benchmarls_joint_action_is_each_slots_option_in_base_o():
+    code = (
+        "import sys, torch; sys.path.insert(0, 'examples'); from benchmarl_mappo import JointOptions\n"
+        "t = JointOptions(4, 4); k = torch.arange(256)\n"
+        "opts = t._inv_apply_transform(k)\n"
+        "assert opts.shape == (256, 4) and int(opts.min()) == 0 and int(opts.max()) == 3\n"
+        "assert torch.equal((opts * torch.tensor([1, 4, 16, 64])).sum(-1), k)  # a bijection\n"
+        "assert opts[4 * 3 + 16 * 2].tolist() == [0, 3, 2, 0]\n"
+        "print('ok')"
+    )
+    out = subprocess.run([BENCHMARL_PYTHON, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and "ok" in out.stdout, out.stderr[-2000:]
