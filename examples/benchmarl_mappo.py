@@ -7,7 +7,7 @@ BenchMARL 1.5.2 pins ``torchrl<0.12``, so it cannot share a venv with this packa
 run it in its own (``.ci/run`` does the same):
 
     python -m venv .bm && . .bm/bin/activate
-    pip install torch==2.13.0 && pip install benchmarl==1.5.2 highway-env pettingzoo "numba>=0.68,<0.69"
+    pip install torch==2.13.0 && pip install torch==2.13.0 benchmarl==1.5.2 highway-env pettingzoo "numba>=0.68,<0.69"
     pip install --no-deps -e .        # this package over BenchMARL's torchrl 0.11.1
 
 BenchMARL's discrete algorithms take one categorical action per agent; the env's compact action is
