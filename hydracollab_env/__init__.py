@@ -15,7 +15,8 @@ Layers, bottom up, in data-flow order (a module imports only its own layer or a 
 4. decision: the observation and action layout, action parsing, the paper's mask rules
 5. reward: metrics, a frame's action-independent state, scoring, reward credit
 6. envs: the batched core, its frame sources, the PettingZoo and torchrl views, render
-7. evaluation, bootstrap: a policy run over a split, paired intervals over its episodes; the entry points
+7. evaluation, bootstrap, hydracollab_v1, hydracollab_v0: a policy run over a split, paired intervals over its
+   episodes; the versioned entry point (v0: an error naming v1); the entry points
 """
 
 from __future__ import annotations

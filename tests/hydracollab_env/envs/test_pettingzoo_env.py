@@ -316,3 +316,11 @@ def test_big_endian_actions_are_read_by_value_in_both_envs():
     big["regions"][1, 2, 0, 0, 0] = 2 << 56
     with pytest.raises(ActionError, match="env 1, agent 'cav_2'"):
         venv.step(big)
+
+
+def test_the_versioned_module_is_v1_and_v0_names_it():
+    from hydracollab_env import hydracollab_v1
+
+    assert hydracollab_v1.parallel_env("v2xr", **SMALL).metadata["name"] == "hydracollab_v1"
+    with pytest.raises(ImportError, match="hydracollab_v1"):
+        from hydracollab_env import hydracollab_v0  # noqa: F401
