@@ -3,7 +3,7 @@
 A policy sees observations only (the env's observation dicts, see
 ``hydracollab_env.envs.pettingzoo_env``); a privileged policy says so in its name and docs and sets
 ``privileged = True`` (it then gets ``env=`` and is drawn apart, off the deployable front).
-The README's "Your own policy" documents the protocol in full: ``reset``, ``act``, the
+docs/policies.md ("Your own policy") documents the protocol in full: ``reset``, ``act``, the
 optional batched ``act_batch`` and ``pareto_points``, the observation keys and the action
 layout.
 """

@@ -4,7 +4,7 @@ name, evaluated beside Where2comm on the same test episodes with a paired interv
     python examples/custom_policy.py                  # the v2xr test split (8 episodes)
     python examples/custom_policy.py --quick --episodes 1     # a smoke run
 
-The observation and action are the env's (``hydracollab_env/decision/layout.py``; the README's
+The observation and action are the env's (``hydracollab_env/decision/layout.py``; docs/policies.md,
 "Your own policy"); ``baselines.protocol`` has the helpers the shipped rules use. Registered, the
 policy is a name every script takes: ``python scripts/pareto.py --policies where2comm,ask_lidar``
 (from a shell where this module is importable: ``PYTHONPATH=examples``).

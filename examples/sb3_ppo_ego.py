@@ -1,7 +1,7 @@
 """Stable-Baselines3 PPO on one ego of the v2xr scene, with the compact action (one option per peer
 slot), then the trained policy, random options and Where2comm as the ego on the same test episodes.
 
-    python examples/sb3_ppo_ego.py                            # 20,000 steps (see the README for the time)
+    python examples/sb3_ppo_ego.py                            # 20,000 steps (docs/rl_libraries.md gives the time)
     python examples/sb3_ppo_ego.py --quick --steps 64 --episodes 1   # a smoke run
 
 The ego's observation is the paper's (confidence maps, peer mask, types, budget); its action is
