@@ -69,7 +69,7 @@ def _check(cond: bool, key: str, msg: str) -> None:
         raise ConfigError(f"config {key}: {msg}")
 
 
-def _is_int(v) -> bool:
+def is_int(v) -> bool:
     """An integer that is not a bool."""
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
@@ -204,7 +204,7 @@ class SceneConfig:
         _check(
             isinstance(self.bank_episodes, dict)
             and set(self.bank_episodes) == {"train", "test"}
-            and all(_is_int(v) and 1 <= v <= MAX_BANK_EPISODES for v in self.bank_episodes.values()),
+            and all(is_int(v) and 1 <= v <= MAX_BANK_EPISODES for v in self.bank_episodes.values()),
             "scene.bank_episodes",
             f"expected {{'train': n, 'test': n}} with 1 <= n <= {MAX_BANK_EPISODES}, got {self.bank_episodes!r}",
         )
@@ -256,7 +256,7 @@ class AgentsConfig:
 
     def validate(self) -> None:
         for kind, n in self.counts.items():
-            _check(_is_int(n) and 0 <= n <= MAX_AGENTS, f"agents.n_{kind}", f"expected int 0..{MAX_AGENTS}, got {n!r}")
+            _check(is_int(n) and 0 <= n <= MAX_AGENTS, f"agents.n_{kind}", f"expected int 0..{MAX_AGENTS}, got {n!r}")
         _check(sum(self.counts.values()) >= 2, "agents.n_cav", "need at least 2 agents to collaborate")
         _check(self.n_uav <= 5, "agents.n_uav", f"the cross formation holds at most 5 drones, got {self.n_uav}")
         for kind, suite in self.suites.items():
@@ -524,8 +524,8 @@ class CommConfig:
                 f"comm.feature_channels.{t}",
                 f"unknown feature type: expected sensors of {SENSOR_KINDS} joined by '+'",
             )
-            _check(_is_int(d) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
-        _check(_is_int(self.box_dim) and self.box_dim >= 1, "comm.box_dim", f"expected int >= 1, got {self.box_dim!r}")
+            _check(is_int(d) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
+        _check(is_int(self.box_dim) and self.box_dim >= 1, "comm.box_dim", f"expected int >= 1, got {self.box_dim!r}")
         _check(
             self.budget_bytes is None or (_is_finite(self.budget_bytes) and self.budget_bytes >= 0),
             "comm.budget_bytes",
@@ -606,12 +606,12 @@ class ChannelConfig:
         _check_number(self.loss_ref_m, "channel.loss_ref_m", 0.0, 10_000.0, lo_open=True)
         _check_number(self.loss_exponent, "channel.loss_exponent", 1.5, 4.0)
         _check(
-            _is_int(self.cells_per_packet) and 1 <= self.cells_per_packet <= 4096,
+            is_int(self.cells_per_packet) and 1 <= self.cells_per_packet <= 4096,
             "channel.cells_per_packet",
             f"expected an integer in [1, 4096], got {self.cells_per_packet!r}",
         )
         _check(
-            _is_int(self.latency_frames) and 0 <= self.latency_frames <= 100,
+            is_int(self.latency_frames) and 0 <= self.latency_frames <= 100,
             "channel.latency_frames",
             f"expected an integer in [0, 100], got {self.latency_frames!r}",
         )
@@ -710,7 +710,7 @@ class EpisodeConfig:
 
     def validate(self) -> None:
         _check(
-            _is_int(self.max_cycles) and 1 <= self.max_cycles <= 10_000,
+            is_int(self.max_cycles) and 1 <= self.max_cycles <= 10_000,
             "episode.max_cycles",
             "expected 1..10000",
         )
@@ -766,7 +766,7 @@ class Config:
             f"no agent carries the sensors of any feature type {self.feature_types}",
         )
         _check(
-            _is_int(self.scene.vehicles_count) and self.scene.vehicles_count + 1 >= self.agents.n_cav,
+            is_int(self.scene.vehicles_count) and self.scene.vehicles_count + 1 >= self.agents.n_cav,
             "scene.vehicles_count",
             f"{self.scene.vehicles_count!r} traffic vehicles (plus highway-env's own) cannot carry "
             f"agents.n_cav = {self.agents.n_cav} connected vehicles: expected at least {self.agents.n_cav - 1}",

@@ -17,7 +17,7 @@ from collections import OrderedDict
 import numpy as np
 
 from ..comm.geometry import comm_geometry
-from ..config import Config
+from ..config import Config, is_int
 from ..reward.frame_state import FrameState
 from ..reward.scoring import frame_aps, ground_truths, in_rois
 from ..sensing.perception import FramePerception, perceive
@@ -36,7 +36,7 @@ def check_episode(episode, n_episodes: int) -> int | None:
     ValueError naming ``options['episode']``. Nothing is coerced."""
     if episode is None:
         return None
-    if isinstance(episode, (bool, np.bool_)) or not isinstance(episode, (int, np.integer)):
+    if not is_int(episode):
         raise ValueError(f"reset options['episode']: expected an integer 0..{n_episodes - 1} or None, got {episode!r}")
     if not 0 <= int(episode) < n_episodes:
         raise ValueError(f"reset options['episode']: expected 0..{n_episodes - 1}, got {episode}")
@@ -48,14 +48,14 @@ def check_seed(seed, where: str = "reset seed") -> int | None:
     `where`. Nothing is coerced."""
     if seed is None:
         return None
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or int(seed) < 0:
+    if not is_int(seed) or int(seed) < 0:
         raise ValueError(f"{where}: expected a non-negative integer or None, got {seed!r}")
     return int(seed)
 
 
 def check_count(n, where: str) -> int:
     """`n` as an int >= 1 (not a bool, float or string); else a ValueError naming `where`."""
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or int(n) < 1:
+    if not is_int(n) or int(n) < 1:
         raise ValueError(f"{where}: expected an integer >= 1, got {n!r}")
     return int(n)
 
