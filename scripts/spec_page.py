@@ -102,7 +102,8 @@ def page() -> str:
     lines += table(["preset", "A", "P", "T: types", "grid H x W", "frames", "O", "headline metric"], rows)
     lines += ["", "## Observation", "", "A `Dict`; the space of each key on each preset:", ""]
     rows = []
-    for key in (k for k in layout.OBSERVATION_DOCS if k in observation_keys(presets[0])):
+    present = observation_keys(presets[0])  # the documented configs built once, not once a key
+    for key in (k for k in layout.OBSERVATION_DOCS if k in present):
         when, what = layout.OBSERVATION_DOCS[key]
         rows.append([f"`{key}`", when, *(space_text(full[p][key]) for p in presets), what])
     lines += table(["key", "present when", *presets, "meaning"], rows)
@@ -155,7 +156,8 @@ def page() -> str:
         "Per agent (reset included, zeros there); floats unless a shape is given:",
         "",
     ]
-    keys = [k for k in scoring.INFO_DOCS if k in info_keys(presets[0])]
+    present = info_keys(presets[0])
+    keys = [k for k in scoring.INFO_DOCS if k in present]
     lines += table(
         ["key", "present when", "shape", "meaning"],
         [[f"`{k}`", *scoring.INFO_WHEN[k], scoring.INFO_DOCS[k]] for k in keys],
