@@ -41,7 +41,12 @@ except _metadata.PackageNotFoundError:  # a source tree on sys.path, never insta
 
 # The -v1 ids and ``hydracollab_v1`` since 0.2.0 (fidelity II moved every result); Gymnasium refuses a
 # -v0 id with a DeprecatedEnv naming the -v1 one.
-GYMNASIUM_IDS = {"hydracollab/V2XR-v1": "v2xr", "hydracollab/V2XRadar-v1": "v2x_radar", "hydracollab/UAV-v1": "uav"}
+GYMNASIUM_IDS = {
+    "hydracollab/V2XR-v1": "v2xr",
+    "hydracollab/V2XRadar-v1": "v2x_radar",
+    "hydracollab/UAV-v1": "uav",
+    "hydracollab/V2XRDense-v1": "v2xr_dense",
+}
 
 
 def register_gymnasium_ids() -> None:

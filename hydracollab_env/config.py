@@ -61,6 +61,7 @@ MAX_RATE_PER_FRAME = 1000.0  # false positives / clutter returns per sensor per 
 MAX_GRID_CELLS = 1024  # BEV cells along an axis
 MAX_SPACING_M = 10_000.0  # the drones' cross formation
 MAX_AGENTS = 256  # agents of a kind: every receiver observes A - 1 peers' maps, A x (A - 1) a frame
+MAX_PEER_SLOTS = 32  # comm.max_peers: the most slots a gate checkpoint holds (agents/checkpoint.py)
 MAX_BANK_EPISODES = 1000  # a split's bank is simulated once, ~2 s an episode here: 1,000 is half an hour
 
 
@@ -515,9 +516,17 @@ class CommConfig:
     # each peer's pre-round message also carries its own sensors' self-report (sensing/self_report.py:
     # ETSI TS 103 324's Sensor Information Container); off: the paper's observation
     sensor_info: bool = False
+    # K peer slots per receiver, filled each frame with its K nearest agents within range_m (nearest
+    # first; a slot with no such agent is empty); None: every other agent has a slot (P = A - 1)
+    max_peers: int | None = None
 
     def validate(self) -> None:
         _check(isinstance(self.sensor_info, bool), "comm.sensor_info", f"expected a bool, got {self.sensor_info!r}")
+        _check(
+            self.max_peers is None or (is_int(self.max_peers) and 1 <= self.max_peers <= MAX_PEER_SLOTS),
+            "comm.max_peers",
+            f"expected None or an int 1..{MAX_PEER_SLOTS}, got {self.max_peers!r}",
+        )
         for t, d in self.feature_channels.items():
             _check(
                 isinstance(t, str) and all(s in SENSOR_KINDS for s in t.split("+")),
@@ -811,6 +820,26 @@ def _preset(scenario: str) -> Config:
         scene = SceneConfig(weather="mixed")
         bev = BevConfig(calibration_weather=dict(scene.weather_shares))  # trained on the mixed train split
         return Config(scenario="v2xr", gate_top_k=1, **LIDAR_RADAR, scene=scene, bev=bev)
+    if scenario == "v2xr_dense":  # crowded V2X-R highway: 16 CAVs + 2 RSUs, 6 peer slots, one shared channel
+        # Traffic: 60 vehicles at highway-env's spacing factor 3.0 on 4 lanes measure 37 vehicles / km / lane
+        # over the middle 80 % of the scene (v2xr: 25); the Highway Capacity Manual (6th ed., 2016, exhibit
+        # 12-15) puts a basic freeway segment above 28 pc / km / lane (45 pc / mi / ln) in LOS F, congested.
+        # 16 of the 60 connected (27 % penetration) spanning ~100 m; WHALES (Chen et al., 2024), a V2X
+        # dataset built for communication studies, averages 8.4 agents a scene, so K = 6 slots keep each
+        # receiver's nearest ~6 of its ~7 usual peers.
+        # Channel: one 802.11p / ITS-G5 channel of 10 MHz at 6 Mbps (QPSK 1/2), the default rate of ETSI
+        # EN 302 663 and the lowest of IEEE 802.11-2016 clause 17's 10 MHz rates (6-27 Mbps), shared by all.
+        scene = SceneConfig(weather="mixed", vehicles_count=60, vehicles_density=3.0)
+        return Config(
+            scenario="v2xr_dense",
+            gate_top_k=1,
+            **LIDAR_RADAR,
+            scene=scene,
+            bev=BevConfig(calibration_weather=dict(scene.weather_shares)),
+            agents=AgentsConfig(n_cav=16, n_rsu=2),
+            comm=CommConfig(max_peers=6),
+            channel=ChannelConfig(mode="shared", rate_mbps=6.0),
+        )
     if scenario == "v2x_radar":  # V2X-Radar analog: one CAV approaching an intersection, one RSU at the corner
         return Config(
             scenario="v2x_radar",
@@ -836,7 +865,8 @@ def _preset(scenario: str) -> Config:
     raise ConfigError(f"config scenario: unknown scenario {scenario!r}, expected one of {PRESETS}")
 
 
-PRESETS = ("v2xr", "v2x_radar", "uav")
+PAPER_PRESETS = ("v2xr", "v2x_radar", "uav")  # the paper's three datasets' analogs (its tables)
+PRESETS = PAPER_PRESETS + ("v2xr_dense",)
 
 
 def checked_config(config) -> "Config":

@@ -38,8 +38,17 @@ does (its defaults, the maps pooled 4 x 4; rollout plus update, env steps/s), an
 ``sb3_ppo_flatten_steps_per_s`` with SB3's default extractor (all 61,440 map cells into the MLP);
 both need ``pip install -e ".[rl]"`` (NaN without it).
 
+``--agent-sweep`` measures only how the cost grows with the crowd: ms per agent-frame of the
+vector env (B = 4 scenes, replay cold, random actions; plain and with ``reward.option_credit``)
+at 5, 8, 16 and 32 agents (2 roadside units, the rest connected vehicles) with ``comm.max_peers``
+= 6 slots, on ``--scenario`` (default there: ``v2xr_dense``, one shared 6 Mbps channel), each
+on a 2-episode test bank of its own (its road steps paid once, when the bank is built, untimed);
+the resident memory of the process while the 32-agent env runs; and each count's cost over the
+5-agent one, in the same run.
+
     python scripts/bench.py --seconds 10
     python scripts/bench.py --seconds 5 --json
+    python scripts/bench.py --agent-sweep --seconds 10
 """
 
 from __future__ import annotations
@@ -155,7 +164,7 @@ def batched_steps_per_s(
 ) -> tuple[float, float]:
     """(frames/s summed over the sub-envs, RSS MB) of the vector env, replay cold, random actions
     (`overrides`: config sections, e.g. a reward credit's counterfactual passes or a channel)."""
-    venv = hc.vector_env(scenario, num_envs, **with_set({**COLD, **(overrides or {})}))
+    venv = hc.vector_env(scenario, num_envs, **with_set(merge_overrides(COLD, overrides or {})))
     venv.reset(seed=seed, options={"episode": [b % venv.n_episodes for b in range(num_envs)]})
     rng = np.random.default_rng(seed)
     shapes = venv.action_space["request"].shape, venv.action_space["regions"].shape
@@ -169,6 +178,49 @@ def batched_steps_per_s(
         busy += time.perf_counter() - t0
         frames += num_envs
     return frames / busy, rss_mb()
+
+
+SWEEP_AGENTS = (5, 8, 16, 32)
+SWEEP_ENVS = 4
+
+
+def sweep_overrides(n_agents: int) -> dict:
+    """The agent sweep's config at `n_agents` (2 RSUs, the rest CAVs, 6 slots, a 2-episode test bank)."""
+    return {
+        "agents": {"n_cav": n_agents - 2, "n_rsu": 2},
+        "comm": {"max_peers": 6},
+        "scene": {"bank_episodes": {"train": 1, "test": 2}},
+    }
+
+
+def agent_sweep(scenario: str, seconds: float, seed: int) -> dict:
+    """ms per agent-frame at each of :data:`SWEEP_AGENTS` (plain and with option credit), the RSS (MB)
+    while the largest runs, and each count's cost over the smallest's."""
+    res: dict = {"scenario": scenario, "batched_envs": SWEEP_ENVS, "max_peers": 6, "agents": list(SWEEP_AGENTS)}
+    for credit, over in (("cold", {}), ("option_credit", {"reward": {"option_credit": True}})):
+        ms = []
+        for n in SWEEP_AGENTS:
+            frames_s, rss = batched_steps_per_s(scenario, SWEEP_ENVS, seconds, seed, {**sweep_overrides(n), **over})
+            ms.append(1000.0 / (frames_s * n))
+            if n == SWEEP_AGENTS[-1]:
+                res[f"{credit}_rss_mb_at_{n}"] = rss
+        res[f"{credit}_ms_per_agent_frame"] = ms
+        res[f"{credit}_ratio_to_{SWEEP_AGENTS[0]}"] = [m / ms[0] for m in ms]
+    return res
+
+
+def print_sweep(res: dict) -> None:
+    """The agent sweep as a table."""
+    print(f"agent sweep on {res['scenario']}: B = {res['batched_envs']}, K = {res['max_peers']}, replay cold")
+    print(f"{'agents':>8}{'ms/agent-frame':>16}{'x 5 agents':>12}{'+ option credit':>17}{'x 5 agents':>12}")
+    for k, n in enumerate(res["agents"]):
+        print(
+            f"{n:>8}{res['cold_ms_per_agent_frame'][k]:>16.2f}{res['cold_ratio_to_5'][k]:>12.2f}"
+            f"{res['option_credit_ms_per_agent_frame'][k]:>17.2f}{res['option_credit_ratio_to_5'][k]:>12.2f}"
+        )
+    n = res["agents"][-1]
+    rss, rss_credit = res[f"cold_rss_mb_at_{n}"], res[f"option_credit_rss_mb_at_{n}"]
+    print(f"RSS at {n} agents: {rss:.0f} MB, with option credit {rss_credit:.0f} MB")
 
 
 def torchrl_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int) -> float:
@@ -325,7 +377,8 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     before any measurement (exit 2 naming it)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=finite_at_least(0.01), default=10.0, help="time per measurement (s)")
-    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--scenario", default=None, help="scenario preset (default: v2xr; v2xr_dense with --agent-sweep)")
+    ap.add_argument("--agent-sweep", action="store_true", help="only the cost per agent-frame at 5 to 32 agents")
     ap.add_argument("--seed", type=seed_value, default=0, help="seed of the episodes and the random actions")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     ap.add_argument("--batched-envs", type=count(1), default=16, help="sub-envs B of the batched measures")
@@ -335,8 +388,14 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
         ap.error(f"--seconds {args.seconds:g}: expected 0.01..3600")
     if args.batched_envs > 256:  # B scenes' maps are ~1 MB a scene-frame on v2xr: 256 is a few GB
         ap.error(f"--batched-envs {args.batched_envs}: expected 1..256")
+    if args.scenario is None:
+        args.scenario = "v2xr_dense" if args.agent_sweep else "v2xr"
     set_overrides(ap, args.set, args.scenario)  # a bad item stops here, before any measurement
-    for over in [COLD, *({**COLD, **o} for o in BATCHED_CASES.values())]:  # and merged with each measure's own
+    cases = [COLD, *({**COLD, **o} for o in BATCHED_CASES.values())]
+    if args.agent_sweep:
+        credit = {"reward": {"option_credit": True}}
+        cases = [merge_overrides(COLD, {**sweep_overrides(n), **c}) for n in SWEEP_AGENTS for c in ({}, credit)]
+    for over in cases:  # and merged with each measure's own
         set_overrides(ap, args.set, args.scenario, base=over)
     return args
 
@@ -344,6 +403,10 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
 def main(argv: list | None = None) -> None:
     args = check_args(argv)
     SET_ITEMS.extend(args.set)
+    if args.agent_sweep:
+        res = agent_sweep(args.scenario, args.seconds, args.seed)
+        print(json.dumps(res)) if args.json else print_sweep(res)
+        return
     replay_env = hc.parallel_env(args.scenario, **with_set({"scene": {"mode": "replay", "split": "test"}}))
     rng = np.random.default_rng(args.seed)
     for k in range(replay_env.n_episodes):  # builds / loads the bank and fills the memo, untimed

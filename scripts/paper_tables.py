@@ -66,7 +66,7 @@ from baselines.hydracollab_rule import preset_params
 from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
 from hydracollab_env.atomic import atomic_write, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, joint_verdict, verdict
-from hydracollab_env.config import PRESETS, WEATHERS, make_config
+from hydracollab_env.config import PAPER_PRESETS, WEATHERS, make_config
 from hydracollab_env.decision.layout import peer_mask
 from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
 from hydracollab_env.reward.metrics import metric_names
@@ -1041,7 +1041,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--quick", action="store_true", help="2 episodes per point, coarse lambda sweep (< 10 min on 2 cores)"
     )
-    ap.add_argument("--presets", default=",".join(PRESETS), help=f"comma-separated subset of {PRESETS}")
+    ap.add_argument("--presets", default=",".join(PAPER_PRESETS), help=f"comma-separated subset of {PAPER_PRESETS}")
     ap.add_argument(
         "--episodes",
         type=count(1),
@@ -1060,9 +1060,9 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     args.boot = bootstrap_of(ap, args.bootstrap)
     presets = [p for p in args.presets.split(",") if p]
-    unknown = sorted(set(presets) - set(PRESETS))
+    unknown = sorted(set(presets) - set(PAPER_PRESETS))
     if unknown or not presets:
-        ap.error(f"--presets: unknown {unknown or args.presets!r}; expected some of {PRESETS}")
+        ap.error(f"--presets: unknown {unknown or args.presets!r}; expected some of {PAPER_PRESETS}")
     # --set lies under every job's own settings (a table's weather or lidar condition wins)
     base = set_overrides(ap, args.set, presets, replay_overrides("test", args.max_cycles, args.bank_episodes))
     for job in {(j.preset, json.dumps(j.overrides, sort_keys=True)): j for j in jobs_of(presets, args.quick)}.values():

@@ -30,8 +30,15 @@ PAGE = ROOT / "docs" / "spec.md"
 
 #: the configs whose keys the page documents: every optional observation and info key is on in one
 FEATURES = {
-    "independent": {"channel": {"latency_frames": 1, "loss": 0.1}, "comm": {"sensor_info": True}},
-    "peer credit": {"reward": {"peer_credit": True}},
+    "independent": {
+        "channel": {"mode": "independent", "latency_frames": 1, "loss": 0.1},
+        "comm": {"sensor_info": True},
+    },
+    "peer credit, K slots": {
+        "channel": {"mode": "independent"},
+        "reward": {"peer_credit": True},
+        "comm": {"max_peers": 6},
+    },
     "shared, option credit": {"channel": {"mode": "shared"}, "reward": {"option_credit": True}},
 }
 
@@ -84,8 +91,10 @@ def page() -> str:
         "(`decision/layout.py`'s `OBSERVATION_DOCS`, `decision/options.py`, `reward/scoring.py`'s "
         "`INFO_DOCS`) and the presets; a test checks that this page is what the code gives.",
         "",
-        "Per agent and frame. A = agents, P = A − 1 peer slots (every other agent, in `possible_agents` "
-        "order), T = feature types (in `config.feature_types` order), H x W = the BEV grid (world-axis "
+        "Per agent and frame. A = agents, P = peer slots: A − 1 (every other agent, in `possible_agents` "
+        "order) or, with `comm.max_peers = K`, K (the agent's K nearest in comm range this frame, nearest "
+        "first; `peer_identity` says who; an empty slot is never live), T = feature types (in "
+        "`config.feature_types` order), H x W = the BEV grid (world-axis "
         "aligned, x along the road), S = sensors, O = options of `reward.option_set`.",
         "",
         "## Presets",

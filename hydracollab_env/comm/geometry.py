@@ -1,8 +1,10 @@
 """Who hears whom in one frame, and where their grids overlap: the comm geometry (world frame,
 cells of each receiver's grid), and the pre-round exchange of confidence maps it allows.
 
-Agent j is receiver i's peer in slot p (``peer_slots``); it is live when within
-``comm.range_m``; the pre-round exchange sends each live peer's T_j maps over the cells
+Agent j is receiver i's peer in slot p (``peer_slots``: every other agent, in order; with
+``comm.max_peers = K``, ``nearest_slots``: its K nearest agents within range, nearest first, an
+empty slot holding the receiver itself); it is live when within ``comm.range_m`` (an empty slot
+never is); the pre-round exchange sends each live peer's T_j maps over the cells
 where the two grids overlap (``premap`` bytes, float32 each), and with ``comm.sensor_info`` each live
 peer's sensor report (``sensing/self_report.py``).
 """
@@ -37,9 +39,42 @@ def peer_slots(n_agents: int) -> list[list[int]]:
     return [[j for j in range(n_agents) if j != i] for i in range(n_agents)]
 
 
+def nearest_slots(pose: np.ndarray, range_m: float, k: int) -> np.ndarray:
+    """(A, K) int: receiver i's K nearest other agents within `range_m` of its pose (A, >= 2) (world
+    frame, m), nearest first (ties: lower index first); a slot with no such agent holds i (empty)."""
+    n_a = len(pose)
+    d = np.hypot(pose[:, None, 0] - pose[None, :, 0], pose[:, None, 1] - pose[None, :, 1])
+    d[np.arange(n_a), np.arange(n_a)] = np.inf
+    order = np.argsort(d, axis=1, kind="stable")[:, :k]  # (A, min(K, A))
+    near = np.take_along_axis(d, order, axis=1) <= range_m
+    slots = np.repeat(np.arange(n_a)[:, None], k, axis=1)
+    slots[:, : order.shape[1]] = np.where(near, order, np.arange(n_a)[:, None])
+    return slots
+
+
+def nearest_slots_reference(pose: np.ndarray, range_m: float, k: int) -> np.ndarray:
+    """Plain-loop reference of :func:`nearest_slots`."""
+    n_a = len(pose)
+    out = np.zeros((n_a, k), dtype=np.int64)
+    for i in range(n_a):
+        dist = [(float(np.hypot(*(pose[j, :2] - pose[i, :2]))), j) for j in range(n_a) if j != i]
+        near = sorted(x for x in dist if x[0] <= range_m)[:k]
+        out[i] = [j for _, j in near] + [i] * (k - len(near))
+    return out
+
+
+def slot_agents(config: Config, pose: np.ndarray) -> list[list[int]]:
+    """slots[i][p] for `config` and the frame's agent poses (A, >= 2): :func:`peer_slots`, or
+    :func:`nearest_slots` with ``comm.max_peers``."""
+    k = config.comm.max_peers
+    if k is None:
+        return peer_slots(len(pose))
+    return nearest_slots(np.asarray(pose, dtype=np.float64), float(config.comm.range_m), int(k)).tolist()
+
+
 @dataclass
 class CommGeometry:
-    """How the agents' grids and ranges relate in one frame (A agents, P = A - 1 slots)."""
+    """How the agents' grids and ranges relate in one frame (A agents, P slots each)."""
 
     slots: list  # slots[i][p] = agent index of receiver i's slot p
     live: np.ndarray  # (A, P) bool: peer within comm range
@@ -56,7 +91,7 @@ class CommGeometry:
         `out`: an (A, P, T, H, W) float32 buffer to fill instead (it is zeroed first)."""
         n_a, n_t, h, w = self.own_maps.shape
         if out is None:
-            out = np.empty((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+            out = np.empty((n_a, len(self.slots[0]), n_t, h, w), dtype=np.float32)
         slot_agent = np.array(self.slots, dtype=np.int64).reshape(n_a, -1)
         _dense_maps(
             np.ascontiguousarray(self.own_maps, dtype=np.float32), self.live, self.window, self.shift, slot_agent, out
@@ -66,7 +101,7 @@ class CommGeometry:
     def dense_peer_maps_reference(self) -> np.ndarray:
         """Plain-loop reference of :meth:`dense_peer_maps`: a slice copy per live slot."""
         n_a, n_t, h, w = self.own_maps.shape
-        out = np.zeros((n_a, n_a - 1, n_t, h, w), dtype=np.float32)
+        out = np.zeros((n_a, len(self.slots[0]), n_t, h, w), dtype=np.float32)
         for i, p in zip(*np.nonzero(self.live)):
             r0, r1, c0, c1 = self.window[i, p]
             dr, dc = self.shift[i, p]
@@ -82,7 +117,7 @@ def comm_geometry(perc: FramePerception, config: Config, maps: bool = True) -> C
     """The frame's grid and range relations; with `maps`, the dense peer maps too (see with_maps)."""
     grids = perc.grids
     h, w = grids[0].height, grids[0].width
-    slots = peer_slots(len(grids))
+    slots = slot_agents(config, perc.frame.agent_pose)
     slot_arr = np.array(slots, dtype=np.int64).reshape(len(grids), -1)  # (A, P)
     origin = np.array([[g.iy0, g.ix0] for g in grids], dtype=np.int64)
     live, inside, window, shift = _slot_windows(
@@ -109,7 +144,7 @@ def _slot_windows(pose, origin, slot_agent, range_m, h, w):
             j = slot_agent[i, p]
             dr, dc = origin[j, 0] - origin[i, 0], origin[j, 1] - origin[i, 1]  # slot grid offset in cells
             shift[i, p, 0], shift[i, p, 1] = dr, dc
-            live[i, p] = np.hypot(pose[i, 0] - pose[j, 0], pose[i, 1] - pose[j, 1]) <= range_m
+            live[i, p] = j != i and np.hypot(pose[i, 0] - pose[j, 0], pose[i, 1] - pose[j, 1]) <= range_m
             if not live[i, p]:
                 continue
             r0, r1 = min(max(dr, 0), h), min(max(dr + h, 0), h)

@@ -1,7 +1,9 @@
 """The one owner of the observation and action layout: the spaces, the builders, the accessors.
 
-P = peer slots (agents - 1), T = feature types (``config.feature_types`` order), H x W = the
-BEV grid; slot p of agent i is ``peer_slots(A)[i][p]`` (every other agent, in order).
+P = peer slots (agents - 1, or ``comm.max_peers``), T = feature types (``config.feature_types``
+order), H x W = the BEV grid; slot p of agent i is the frame's ``CommGeometry.slots[i][p]``
+(``comm/geometry.py``: every other agent in order, or its K nearest within range; an empty slot
+holds the receiver itself and is never live).
 
 Observation of one agent (``gymnasium.spaces.Dict``), with any leading dims in a batch: the keys
 of :func:`observation_keys`, each described in :data:`OBSERVATION_DOCS` (the spec page,
@@ -19,17 +21,15 @@ with :func:`write_observations`.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from gymnasium import spaces
 
-from ..comm.geometry import CommGeometry, feature_bytes, peer_slots
-from ..config import Config
+from ..comm.geometry import CommGeometry, feature_bytes
+from ..config import AGENT_KINDS, Config
 from ..sensing.perception import FramePerception
 from ..sensing.self_report import REPORT_FIELDS, report_sensors
 
-KEYS = ("own", "peers", "peer_mask", "available", "budget")  # + "channel" (shared), "age" (latency), "sensor_info"
+KEYS = ("own", "peers", "peer_mask", "available", "budget")  # + "channel", "age", "sensor_info", "peer_identity"
 MAX_AGE_FRAMES = 100  # the ``age`` observation's scale: channel.latency_frames' largest value
 
 #: key -> (when it is present, what it holds): the one description of each observation key
@@ -62,12 +62,19 @@ OBSERVATION_DOCS = {
         "degradation flag, estimated from its own detections this frame (sensing/self_report.py; zeros "
         "for an empty slot or a sensor it lacks)",
     ),
+    "peer_identity": (
+        "comm.max_peers",
+        "who sits in each slot this frame, (P, 2 + kinds): (agent index + 1) / A, distance / comm.range_m, "
+        f"then one-hot kind {AGENT_KINDS} (zeros for an empty slot)",
+    ),
 }
 
 
 def dims(config: Config) -> tuple[int, int, int, int]:
     """(P, T, H, W) of `config`'s observations."""
-    return len(config.agents.names) - 1, len(config.feature_types), config.bev.height, config.bev.width
+    k = config.comm.max_peers
+    p = len(config.agents.names) - 1 if k is None else int(k)
+    return p, len(config.feature_types), config.bev.height, config.bev.width
 
 
 def observation_keys(config: Config) -> tuple:
@@ -77,7 +84,13 @@ def observation_keys(config: Config) -> tuple:
         + (("channel",) if config.channel.mode == "shared" else ())
         + (("age",) if _aged(config) else ())
         + (("sensor_info",) if config.comm.sensor_info else ())
+        + (("peer_identity",) if config.comm.max_peers is not None else ())
     )
+
+
+def peer_identity_shape(config: Config) -> tuple:
+    """(P, 2 + kinds): the ``peer_identity`` observation's shape."""
+    return (dims(config)[0], 2 + len(AGENT_KINDS))
 
 
 def sensor_info_shape(config: Config) -> tuple:
@@ -106,6 +119,11 @@ def observation_space(config: Config) -> spaces.Dict:
                 if config.comm.sensor_info
                 else {}
             ),
+            **(
+                {"peer_identity": spaces.Box(0.0, 1.0, peer_identity_shape(config), np.float32)}
+                if config.comm.max_peers is not None
+                else {}
+            ),
         }
     )
 
@@ -124,8 +142,8 @@ def action_space(config: Config) -> spaces.Dict:
 def state_space(config: Config) -> spaces.Box:
     """PettingZoo's global-state space: every agent's own maps stacked, Box[0, 1] (A * T, H, W) float32
     (PettingZoo asks for at most 3 dimensions)."""
-    p, t, h, w = dims(config)
-    return spaces.Box(0.0, 1.0, ((p + 1) * t, h, w), np.float32)
+    _, t, h, w = dims(config)
+    return spaces.Box(0.0, 1.0, (len(config.agents.names) * t, h, w), np.float32)
 
 
 def global_state(obs: dict) -> np.ndarray:
@@ -148,12 +166,29 @@ def budget_value(config: Config) -> np.ndarray:
     return np.array([1.0 if b is None else min(1.0, b / max_frame_bytes(config))], dtype=np.float32)
 
 
-@functools.lru_cache(maxsize=8)
-def slot_rows(n_agents: int) -> np.ndarray:
-    """(A, P + 1) agent index of each agent's own row, then its peer slots (the ``available`` order); read-only."""
-    rows = np.array([[i] + s for i, s in enumerate(peer_slots(n_agents))], dtype=np.int64).reshape(n_agents, -1)
-    rows.flags.writeable = False
-    return rows
+def slot_rows(geo: CommGeometry) -> np.ndarray:
+    """(A, P + 1) agent index of each agent's own row, then its peer slots (the ``available`` order)."""
+    n_a = len(geo.live)
+    return np.concatenate([np.arange(n_a)[:, None], np.array(geo.slots, dtype=np.int64).reshape(n_a, -1)], axis=1)
+
+
+def filled_slots(geo: CommGeometry) -> np.ndarray:
+    """(A, P) bool: the slot holds another agent (False: an empty slot of ``comm.max_peers``)."""
+    rows = slot_rows(geo)
+    return rows[:, 1:] != rows[:, :1]
+
+
+def peer_identity(geo: CommGeometry, pose: np.ndarray, config: Config) -> np.ndarray:
+    """(A, P, 2 + kinds) float32: the ``peer_identity`` observation from the frame's agent poses (A, >= 2)."""
+    rows = slot_rows(geo)
+    n_a, slots = len(rows), rows[:, 1:]
+    kinds = np.array([AGENT_KINDS.index(n.split("_")[0]) for n in config.agents.names], dtype=np.int64)
+    dist = np.hypot(*(pose[slots, :2] - pose[:, None, :2]).transpose(2, 0, 1))
+    out = np.zeros(slots.shape + (2 + len(AGENT_KINDS),), dtype=np.float32)
+    out[..., 0] = (slots + 1) / n_a
+    out[..., 1] = np.minimum(dist / config.comm.range_m, 1.0)
+    out[..., 2:] = np.eye(len(AGENT_KINDS), dtype=np.float32)[kinds[slots]]
+    return out * filled_slots(geo)[..., None]
 
 
 def empty_observations(config: Config, lead: tuple, peers: np.ndarray | None = None) -> dict:
@@ -173,6 +208,8 @@ def empty_observations(config: Config, lead: tuple, peers: np.ndarray | None = N
         obs["age"] = np.empty(lead + (p,), dtype=np.float32)
     if config.comm.sensor_info:
         obs["sensor_info"] = np.empty(lead + sensor_info_shape(config), dtype=np.float32)
+    if config.comm.max_peers is not None:
+        obs["peer_identity"] = np.empty(lead + peer_identity_shape(config), dtype=np.float32)
     return obs
 
 
@@ -184,22 +221,27 @@ def write_observations(
     load: float,
     age_frames: int = 0,
     reports: np.ndarray | None = None,
+    config: Config | None = None,
 ) -> None:
     """Fill scene `row` of batched observations `obs` ((B, A, ...) arrays) from its frame's perception
     and comm geometry, its previous channel load, the age (frames) of the messages arriving this
     frame and the agents' sensor reports (A, S, 3) (``sensing.self_report.sensor_reports``; with
-    ``sensor_info``) (peer maps and budget excepted: the frame source writes the peer maps into
-    their buffer, the budget is constant)."""
+    ``sensor_info``), and `config` (with ``peer_identity``) (peer maps and budget excepted: the frame
+    source writes the peer maps into their buffer, the budget is constant)."""
+    rows = slot_rows(geo)
     obs["own"][row] = perc.type_confidence
     obs["peer_mask"][row] = geo.live
-    obs["available"][row] = perc.type_available[slot_rows(len(geo.live))].reshape(len(geo.live), -1)
+    available = perc.type_available[rows]  # (A, P + 1, T)
+    available[:, 1:] &= filled_slots(geo)[..., None]
+    obs["available"][row] = available.reshape(len(rows), -1)
     if "channel" in obs:
         obs["channel"][row] = load
     if "age" in obs:
         obs["age"][row] = geo.live * np.float32(age_frames / MAX_AGE_FRAMES)
     if "sensor_info" in obs:
-        slots = slot_rows(len(geo.live))[:, 1:]  # (A, P) the agent in each slot
-        obs["sensor_info"][row] = reports[slots] * geo.live[..., None, None]
+        obs["sensor_info"][row] = reports[rows[:, 1:]] * geo.live[..., None, None]
+    if "peer_identity" in obs:
+        obs["peer_identity"][row] = peer_identity(geo, perc.frame.agent_pose, config)
 
 
 def receiver_view(perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:
@@ -207,6 +249,7 @@ def receiver_view(perc: FramePerception, geo: CommGeometry, receivers: list) -> 
     listed receivers of a frame; needs the dense peer maps (``geo.peer_conf``)."""
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)
     avail = perc.type_available[np.concatenate([np.array(receivers)[:, None], slots], axis=1)]  # (R, P + 1, T)
+    avail[:, 1:] &= (slots != np.array(receivers)[:, None])[..., None]  # an empty slot carries nothing
     return {
         "own": perc.type_confidence[receivers],
         "peers": geo.peer_conf[receivers],

@@ -326,7 +326,7 @@ class VectorEnv:
             age = min(int(self.steps[b]), self.config.channel.latency_frames)  # frame 0's messages at first
             perc = self.states[b].perception
             reports = sensor_reports(perc, self.config) if self.config.comm.sensor_info else None
-            layout.write_observations(obs, b, perc, self.states[b].geometry, self.loads[b], age, reports)
+            layout.write_observations(obs, b, perc, self.states[b].geometry, self.loads[b], age, reports, self.config)
 
 
 def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:

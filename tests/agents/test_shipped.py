@@ -7,6 +7,7 @@ import baselines
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
 from hydracollab_env.config import PRESETS
+from hydracollab_env.decision import layout
 from hydracollab_env.evaluation import evaluate
 
 SHIPPED = ckpt.shipped_gates("v2xr")
@@ -20,7 +21,7 @@ def test_every_preset_ships_a_gate_that_loads_and_records_how_it_was_made(preset
     cfg = hc.make_config(preset)
     dims = {
         "n_types": len(cfg.feature_types),
-        "n_peers": len(cfg.agents.names) - 1,
+        "n_peers": layout.dims(cfg)[0],
         "height": cfg.bev.height,
         "width": cfg.bev.width,
         "top_k": cfg.gate_top_k,

@@ -8,6 +8,7 @@ from conftest import SMALL
 import hydracollab_env as hc
 from hydracollab_env.decision import layout
 from hydracollab_env.decision.masks import adaptive_regions
+from hydracollab_env.reward.scoring import info_shape
 
 
 @pytest.fixture(scope="module")
@@ -74,3 +75,16 @@ def test_the_credit_sees_what_the_policy_sees(env):
     request = np.ones((len(env.possible_agents), env.n_peers, env.n_types), dtype=bool)
     one = {k: np.stack([obs[a][k] for a in env.possible_agents]) for k in view}
     assert np.array_equal(adaptive_regions(view, request, 0.3), adaptive_regions(one, request, 0.3))
+
+
+def test_with_max_peers_the_observation_action_and_credit_sizes_depend_on_k_not_on_the_scene():
+    shapes = set()
+    for n_cav in (4, 12, 31):
+        cfg = hc.make_config("v2xr", agents={"n_cav": n_cav}, comm={"max_peers": 6}, reward={"option_credit": True})
+        obs = {k: sp.shape for k, sp in layout.observation_space(cfg).spaces.items()}
+        act = {k: sp.shape for k, sp in layout.action_space(cfg).spaces.items()}
+        credit = {k: info_shape(cfg, k, layout.dims(cfg)[0]) for k in ("option_gain", "option_bytes")}
+        shapes.add(repr((obs, act, credit)))
+        assert obs["peers"][0] == 6 and obs["peer_identity"] == (6, 5) and act["request"] == (18,)
+        assert layout.state_space(cfg).shape == ((n_cav + 1) * 3, 32, 128)  # the global state is every agent's
+    assert len(shapes) == 1

@@ -44,6 +44,8 @@ LINK = {"loss": 0.6, "latency_frames": 2, "pose_noise_m": 0.3, "pose_noise_deg":
         ("replay", {}, LINK, {"compensation": "none"}),
         ("replay", {}, LINK, {"age_weight": 0.07}),  # velocity compensation (the default) and age weights
         ("replay", {}, {**LINK, "mode": "shared", "rate_mbps": 1.0}, {"age_weight": 0.07}),
+        ("replay", {"max_peers": 2, "range_m": 60.0}, {}, {}),  # K nearest in range, empty slots
+        ("replay", {"max_peers": 6}, {**LINK, "mode": "shared", "rate_mbps": 3.0}, {}),  # K > A - 1: padded
     ],
 )
 def test_b_scenes_give_exactly_what_b_single_envs_give_across_auto_resets(mode, comm, channel, fusion, small_overrides):

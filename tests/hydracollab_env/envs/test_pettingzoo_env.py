@@ -9,6 +9,7 @@ import hydracollab_env as hc
 from hydracollab_env.config import PRESETS
 from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.envs.pettingzoo_env import INFO_KEYS, ActionError
+from hydracollab_env.reward.scoring import info_keys
 
 #: every check below runs on every preset
 preset = pytest.mark.parametrize("scenario", PRESETS)
@@ -136,8 +137,13 @@ def test_replay_gives_the_same_observations_as_live(scenario):
         assert_same(live, replay)
 
 
-#: (agents, feature types, grid rows, grid cols) of each preset
-SHAPES = {"v2xr": (5, 3, 32, 128), "v2x_radar": (2, 3, 128, 128), "uav": (5, 5, 64, 64)}
+#: (agents, peer slots, feature types, grid rows, grid cols) of each preset
+SHAPES = {
+    "v2xr": (5, 4, 3, 32, 128),
+    "v2x_radar": (2, 1, 3, 128, 128),
+    "uav": (5, 4, 5, 64, 64),
+    "v2xr_dense": (18, 6, 3, 32, 128),
+}
 
 
 @preset
@@ -149,9 +155,9 @@ def test_spaces_are_cached_and_observations_belong_to_them(scenario):
     obs, _ = env.reset(seed=0)
     for agent, o in obs.items():
         assert env.observation_space(agent).contains(o)
-    n, t, h, w = SHAPES[scenario]
+    n, p, t, h, w = SHAPES[scenario]
     assert len(env.possible_agents) == n
-    assert obs[a]["peers"].shape == (n - 1, t, h, w) and obs[a]["available"].shape == (n * t,)
+    assert obs[a]["peers"].shape == (p, t, h, w) and obs[a]["available"].shape == ((p + 1) * t,)
     assert env.unwrapped.config.scenario == scenario
 
 
@@ -163,7 +169,7 @@ def test_info_keys_present_at_reset_as_zeros_and_numeric_every_step(scenario):
         assert set(INFO_KEYS) <= set(info[a]) and all(v == 0.0 for v in info[a].values())
     _, _, _, _, info = env.step(random_actions(env, np.random.default_rng(0)))
     for inf in info.values():
-        assert set(inf) == set(INFO_KEYS)
+        assert set(inf) == set(info_keys(env.unwrapped.config)) >= set(INFO_KEYS)
         assert all(isinstance(v, float) for v in inf.values())
 
 
@@ -208,7 +214,7 @@ BAD = [
     (lambda a, n: _with(a, n[-1], regions=a[n[-1]]["regions"] + 3), r"{-1}.*regions.*\[0, 2\]"),
     (lambda a, n: _with(a, n[1], request=a[n[1]]["request"] - 2), r"{1}.*request.*\[0, 1\]"),
     (lambda a, n: {k: v for k, v in a.items() if k != n[-1]}, r"missing.*{-1}"),
-    (lambda a, n: {**a, "cav_9": a[n[0]]}, r"unknown agent.*cav_9"),
+    (lambda a, n: {**a, "cav_99": a[n[0]]}, r"unknown agent.*cav_99"),
     (lambda a, n: {**a, n[0]: {"request": a[n[0]]["request"]}}, r"{0}.*keys"),
     (lambda a, n: [1, 2], r"expected a dict"),
 ]
