@@ -149,7 +149,9 @@ RULE_FRONTS = {  # the rules' fronts a learned gate answers to: policy -> label
     "where2comm": "Where2comm's lambda sweep",
     "hydracollab_rule": "the rule's lambda sweep",
     "fixed_gate": "fixed gates (either cells)",
+    "channel_where2comm": "channel-aware Where2comm's sweep",  # shared channel only
 }
+AT_FRONTS = ("csa_gate", "type_oracle")  # the points set against the fronts: learned gates, the privileged oracle
 FRONT_TOLERANCE = 0.005  # "on" a front: within this much AP of it
 
 
@@ -166,12 +168,13 @@ def rule_fronts(rows: list, head_ap: str, ap_key: Callable | None = None, bytes_
 
 
 def front_margins(rows: list, head_ap: str) -> list:
-    """Each learned gate point (csa_gate rows) against each rule's Pareto front at its bytes (:func:`ap_at_bytes`
-    of the rule's non-dominated points): [(row, {policy: front AP or None where every rule point costs more})]."""
+    """Each learned gate point (csa_gate rows) and each privileged type_oracle point (:data:`AT_FRONTS`)
+    against each rule's Pareto front at its bytes (:func:`ap_at_bytes` of the rule's non-dominated
+    points): [(row, {policy: front AP or None where every rule point costs more})]."""
     fronts = rule_fronts(rows, head_ap)
     out = []
     for r in rows:
-        if r["policy"] == "csa_gate":
+        if r["policy"] in AT_FRONTS:
             b = float(r["bytes_per_frame"])
             out.append((r, {n: ap_at_bytes(pts, b) if pts else None for n, pts in fronts.items()}))
     return out
@@ -208,19 +211,22 @@ def front_table(rows: list, head_ap: str, samples: Callable | None = None, boot:
         return []
     name = head_ap.upper().replace("MAP", "mAP")
     title = (
-        f"## Learned gates against the rules' fronts ({name} minus the front's at the gate's bytes; "
+        f"## Learned gates (and the privileged type oracle) against the rules' fronts ({name} minus the "
+        "front's at the gate's bytes; "
         f"fronts joined linearly in AP over log-bytes; on a front: within {FRONT_TOLERANCE})"
     )
     out = ["", title, ""]
     if samples is not None and boot is not None:
         out += [f"Intervals: {INTERVAL_NOTE.format(n=boot.n_draws)}", ""]
-    out += ["| gate | bytes/frame | " + name + " | " + " | ".join(RULE_FRONTS.values()) + " | on or above all |"]
-    out += ["|---|---|---|" + "---|" * (len(RULE_FRONTS) + 1)]
+    shown = [n for n in RULE_FRONTS if any(r["policy"] == n for r in rows)]  # the fronts this run has
+    out += ["| gate | bytes/frame | " + name + " | " + " | ".join(RULE_FRONTS[n] for n in shown) + " | on or above all |"]
+    out += ["|---|---|---|" + "---|" * (len(shown) + 1)]
     for r, front in margins:
         ap = float(r[head_ap])
         draws = margin_draws(rows, r, head_ap, samples, boot) if samples is not None and boot is not None else None
         cells, verdicts = [], []
-        for n, f in front.items():
+        for n in shown:
+            f = front[n]
             if f is None:
                 cells.append("-")
                 continue
@@ -235,7 +241,9 @@ def front_table(rows: list, head_ap: str, samples: Callable | None = None, boot:
             word = "yes" if ok else "no"
         else:
             word = joint_verdict(verdicts) if verdicts else "-"
-        out.append(f"| {short(r['param'])} | {float(r['bytes_per_frame']):.0f} | {ap:.3f} | " + " | ".join(cells)
+        label = short(r["param"]) if r["policy"] == "csa_gate" else f"{r['policy']} {short(r['param'])}"
+        label += " (privileged)" if privileged(r["policy"]) else ""
+        out.append(f"| {label} | {float(r['bytes_per_frame']):.0f} | {ap:.3f} | " + " | ".join(cells)
                    + f" | {word} |")  # fmt: skip
     return out
 

@@ -49,17 +49,27 @@ def schedule(conf: np.ndarray, cost: np.ndarray, sender: np.ndarray, capacity: f
     return keep
 
 
+DENSE_SPAN, DENSE_FLOOR = 16, 1 << 20  # row_ids numbers keys without a sort below 16 x rows + 1 M possible keys
+
+
 def row_ids(key: np.ndarray) -> tuple[int, np.ndarray]:
     """(number of distinct rows, each row's id (K,)) of `key` (K, C), ids in the rows' lexicographic
     order, as ``np.unique(key, axis=0, return_inverse=True)`` gives them: each column is ranked on
     its own (integers: offset from their least) and the ranks flattened into one int64 key (a 1-d
-    sort instead of a row sort)."""
+    sort instead of a row sort; no sort at all when the keys span at most :data:`DENSE_SPAN` per row:
+    a marker per possible key, numbered by a running sum, as the crowded channel's cells are)."""
     key = np.asarray(key)
     if np.issubdtype(key.dtype, np.integer) and len(key):
         lo = key.min(axis=0)
         span = key.max(axis=0) - lo + 1
-        if np.prod(span.astype(np.float64)) < 2.0**62:
+        size = np.prod(span.astype(np.float64))
+        if size < 2.0**62:
             flat = np.ravel_multi_index(tuple((key - lo).T), tuple(int(x) for x in span))
+            if size <= DENSE_SPAN * len(key) + DENSE_FLOOR:  # < 2**31: the running sum in int32 (half the memory)
+                mark = np.zeros(int(size), dtype=bool)
+                mark[flat] = True
+                rank = np.cumsum(mark, dtype=np.int32)
+                return int(rank[-1]), rank[flat].astype(np.int64) - 1
             uniq, item = np.unique(flat, return_inverse=True)
             return len(uniq), item.ravel()
     ids, n = np.zeros(len(key), dtype=np.int64), 1

@@ -54,7 +54,8 @@ def test_air_bytes_never_exceed_the_capacity_whatever_the_actions(states, preset
         assert received >= x.air_bytes.sum() - 1e-6  # every item on the air reaches someone
     else:
         assert received == pytest.approx(x.air_bytes.sum())
-    free = exchange(make_round(state.perception, state.geometry, make_config(preset)), req, reg)  # independent: no cut
+    indep = make_config(preset, channel={"mode": "independent"})
+    free = exchange(make_round(state.perception, state.geometry, indep), req, reg)  # independent: no cut
     # stage 1 is only ever cut; stage 2's boxes come from the senders' outputs O_j, which the cut changes
     # (a sender with fewer features may split one box into two), so late bytes may go either way
     assert all(d.bytes_inter <= f.bytes_inter + 1e-6 for d, f in zip(x.deliveries, free.deliveries))
@@ -184,7 +185,9 @@ def test_row_ids_number_rows_as_numpys_row_unique_does():
     wide = np.c_[rng.integers(0, 5, 400), rng.normal(size=(400, 6)) * 100]  # the late boxes' keys: 7 float columns
     wide = wide[rng.integers(0, 400, 800)]  # with repeats
     ints = (rng.integers(-3, 4, (500, 4)), np.zeros((3, 1), dtype=np.int64), rng.integers(0, 2**40, (300, 3)))
-    for key in (*ints, rng.normal(size=(50, 7)).round(1), wide):
+    # the dense path (a marker per possible key, no sort) and the sorted one, on the same kind of keys
+    cells = (rng.integers(0, 40, (5000, 4)), rng.integers(0, 400, (5000, 4)), rng.integers(0, 7, (1, 3)))
+    for key in (*ints, *cells, rng.normal(size=(50, 7)).round(1), wide):
         uniq, inv = np.unique(key, axis=0, return_inverse=True)
         n, ids = row_ids(key)
         assert n == len(uniq) and np.array_equal(ids, inv.ravel())
