@@ -219,7 +219,8 @@ def front_table(rows: list, head_ap: str, samples: Callable | None = None, boot:
     if samples is not None and boot is not None:
         out += [f"Intervals: {INTERVAL_NOTE.format(n=boot.n_draws)}", ""]
     shown = [n for n in RULE_FRONTS if any(r["policy"] == n for r in rows)]  # the fronts this run has
-    out += ["| gate | bytes/frame | " + name + " | " + " | ".join(RULE_FRONTS[n] for n in shown) + " | on or above all |"]
+    heads = " | ".join(RULE_FRONTS[n] for n in shown)
+    out += ["| gate | bytes/frame | " + name + " | " + heads + " | on or above all |"]
     out += ["|---|---|---|" + "---|" * (len(shown) + 1)]
     for r, front in margins:
         ap = float(r[head_ap])
