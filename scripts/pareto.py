@@ -249,6 +249,34 @@ def front_table(rows: list, head_ap: str, samples: Callable | None = None, boot:
     return out
 
 
+def best_rule_table(
+    rows: list, head_ap: str, samples: Callable | None = None, boot: PairedBootstrap | None = None
+) -> list:
+    """Markdown lines: each :data:`AT_FRONTS` point's AP minus the best deployable rule point's (the
+    highest headline AP of any policy neither learned nor privileged, whatever its bytes, with the
+    paired 95 % interval of the difference and a verdict on "above it" where both rows have frames;
+    upper_bound, which asks for everything and reads nothing privileged, counts as a rule)."""
+    rules = [r for r in rows if r["policy"] not in AT_FRONTS and not privileged(r["policy"])]
+    gates = [r for r in rows if r["policy"] in AT_FRONTS]
+    if not rules or not gates:
+        return []
+    best = max(rules, key=lambda r: float(r[head_ap]))
+    name = head_ap.upper().replace("MAP", "mAP")
+    rule = f"{best['policy']} {short(best['param'])}".replace(" -", "")
+    out = ["", f"## Against the best deployable rule point ({rule}: {name} {float(best[head_ap]):.3f})", ""]
+    out += [f"| gate | {name} | minus the best rule | 95 % interval | above it |", "|---|---|---|---|---|"]
+    for r in gates:
+        diff = float(r[head_ap]) - float(best[head_ap])
+        mine, theirs = (samples(r), samples(best)) if samples is not None and boot is not None else (None, None)
+        ci, word = "-", "-"
+        if mine is not None and theirs is not None:
+            lo, hi = boot.interval(mine[head_ap] - theirs[head_ap])
+            ci, word = fmt_interval(lo, hi, signed=True), verdict(lo, hi)
+        label = f"{r['policy']} {short(r['param'])}" + (" (privileged)" if privileged(r["policy"]) else "")
+        out.append(f"| {label} | {float(r[head_ap]):.3f} | {diff:+.3f} | {ci} | {word} |")
+    return out
+
+
 INTERVAL_NOTE = (
     "95 % paired bootstrap intervals over the test episodes ({n} resamples of the episodes, within each "
     "weather where every weather has >= 2; the same draws for every method; the dataset-level AP "
@@ -397,6 +425,7 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou", sa
         sel = " | ".join(f"{float(r[f'sel_{t}']):.2f}" for t in feature_types)
         out.append(f"| {label} | {float(r[head_ap]):.3f} | {ci(r)} | {float(r['comm_log2']):.2f} | {sel} |")
     out += front_table(rows, head_ap, samples, samples.boot if samples is not None else None)
+    out += best_rule_table(rows, head_ap, samples, samples.boot if samples is not None else None)
     return "\n".join(out) + "\n"
 
 

@@ -90,6 +90,16 @@ def test_bench_json_reports_the_three_rates():
     assert 0 < res["perception_store_mb"] < 100  # the test split's stored perception, beside its bank
 
 
+def test_bench_agent_sweep_reports_the_cost_per_agent_frame_at_every_crowd_size():
+    res = json.loads(run("scripts/bench.py", "--agent-sweep", "--seconds", "0.2", "--json").stdout)
+    assert res["scenario"] == "v2xr_dense" and res["agents"] == [5, 8, 16, 32] and res["max_peers"] == 6
+    for key in ("cold", "option_credit"):
+        ms, ratio = res[f"{key}_ms_per_agent_frame"], res[f"{key}_ratio_to_5"]
+        assert len(ms) == 4 and all(m > 0 for m in ms)
+        assert ratio[0] == 1.0 and np.allclose(ratio, np.array(ms) / ms[0])
+        assert 0 < res[f"{key}_rss_mb_at_32"] < 64_000
+
+
 def test_paper_tables_writes_every_table_resumes_and_refuses_another_run(tmp_path):
     out = tmp_path / "t"
     args = [
@@ -307,7 +317,7 @@ def test_a_learned_gate_is_read_against_each_rules_pareto_front_in_log_bytes():
     assert abs(fa["where2comm"] - 0.5) < 1e-12  # half way in log-bytes
     assert fa["hydracollab_rule"] == 0.5  # the best the rule reaches within the gate's bytes
     assert abs(fa["fixed_gate"] - 0.5) < 1e-12  # the dominated (2000, 0.1) point is off the front
-    assert fb == {"where2comm": None, "hydracollab_rule": None, "fixed_gate": None}  # no rule point that cheap
+    assert fb == {"where2comm": None, "hydracollab_rule": None, "fixed_gate": None, "channel_where2comm": None}
     lines = front_table(rows, "ap@0.7")
     assert any("checkpoint=a" in line and "+0.050" in line and line.endswith("| yes |") for line in lines)
 
@@ -339,6 +349,39 @@ def test_a_front_margins_interval_and_verdict_follow_each_draws_points():
     assert "+0.050 [+0.050, +0.050]" in a and a.endswith("| holds |")
     assert "-0.020 [-0.020, -0.020]" in b and b.endswith("| fails |")  # 0.02 below the rule: past the tolerance
     assert any(line.startswith("Intervals: 95 % paired bootstrap") for line in lines)
+
+
+def test_the_privileged_oracle_and_the_gates_are_read_against_the_best_deployable_rule_point():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from pareto import best_rule_table, front_table
+
+    from hydracollab_env.bootstrap import PairedBootstrap
+
+    def row(policy, b, ap, param="-"):
+        return {"policy": policy, "param": param, "bytes_per_frame": str(b), "ap@0.7": str(ap)}
+
+    rows = [row("where2comm", 1000, 0.4), row("fixed_gate", 100_000, 0.7, "type=lidar"), row("late_only", 50, 0.5)]
+    rows += [row("oracle", 10**6, 0.9, "iou=0.9"), row("type_oracle", 9000, 0.76, "gamma=1.0")]  # privileged: not rules
+    rows += [row("csa_gate", 10_000, 0.65, "checkpoint=a")]
+    boot = PairedBootstrap(n_draws=40)
+    noise = {r["policy"]: np.random.default_rng(k).normal(0, 0.01, 40) for k, r in enumerate(rows)}
+
+    def samples(r):
+        return {
+            "ap@0.7": float(r["ap@0.7"]) + noise[r["policy"]],
+            "bytes_per_frame": np.full(40, float(r["bytes_per_frame"])),
+        }
+
+    lines = best_rule_table(rows, "ap@0.7", samples, boot)
+    assert "fixed_gate type=lidar: AP@0.7 0.700" in lines[1]  # the best rule, whatever its bytes; never an oracle
+    oracle = next(line for line in lines if line.startswith("| type_oracle"))
+    gate = next(line for line in lines if line.startswith("| csa_gate"))
+    assert "(privileged)" in oracle and "+0.060" in oracle and oracle.endswith("| holds |")
+    assert "-0.050" in gate and gate.endswith("| fails |")
+    d = noise["type_oracle"] - noise["fixed_gate"]
+    assert f"[{0.06 + np.quantile(d, 0.025):+.3f}," in oracle  # the paired draws' difference, not two intervals
+    assert best_rule_table(rows, "ap@0.7")[-1].endswith("| - |")  # without frames: no interval, no verdict
+    assert any(line.startswith("| type_oracle gamma=1.0 (privileged)") for line in front_table(rows, "ap@0.7"))
 
 
 def test_pareto_keeps_each_points_frames_and_prints_intervals(tmp_path):
