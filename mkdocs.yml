@@ -47,6 +47,7 @@ nav:
   - Model and presets: model.md
   - Policies: policies.md
   - Channel and links: channel.md
+  - Crowded roads: crowded.md
   - Training a gate: training.md
   - RL libraries: rl_libraries.md
   - Experiments: experiments.md
