@@ -38,6 +38,11 @@ def test_dict_fields_merge_instead_of_replacing():
         ({"agents": {"suites": {"cav": ["sonar"], "rsu": ["lidar"]}}}, "agents.suites.cav"),
         ({"episode": {"max_cycles": 2.5}}, "episode.max_cycles"),
         ({"comm": {"range_m": "far"}}, "comm.range_m"),
+        ({"comm": {"max_peers": 0}}, "comm.max_peers"),
+        ({"comm": {"max_peers": 33}}, "comm.max_peers"),
+        ({"comm": {"max_peers": 2.5}}, "comm.max_peers"),
+        ({"comm": {"max_peers": "6"}}, "comm.max_peers"),
+        ({"comm": {"max_peers": True}}, "comm.max_peers"),
     ],
 )
 def test_bad_config_names_the_key(overrides, key):
