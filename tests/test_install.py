@@ -54,7 +54,8 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     )
     wheel = next(dist.glob("hydracollab-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
-    assert {"agents/checkpoints/v2xr/gamma_1.pt", "agents/checkpoints/uav/gamma_1.json"} <= set(names)
+    shipped = {"agents/checkpoints/v2xr/gamma_1.pt", "agents/checkpoints/uav/gamma_1.json"}
+    assert shipped | {"agents/checkpoints/v2xr_dense/gamma_1.pt"} <= set(names)
     subprocess.run(pip + ["install", "--no-deps", "--target", str(target), str(wheel)], check=True, timeout=600)
     env = dict(os.environ, PYTHONPATH=str(target), MPLBACKEND="Agg")
     run = dict(cwd=empty, env=env, check=True, capture_output=True, text=True, timeout=600)
@@ -63,4 +64,4 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     demo = subprocess.run([sys.executable, "-m", "baselines.demo", "--out", "demo.png"], **run).stdout
     assert "AP@0.7" in demo and (empty / "demo.png").stat().st_size > 10_000
     gym = subprocess.run([sys.executable, "-c", GYM, str(target)], **run).stdout
-    assert gym.split() == ["checked", "V2XR-v1", "V2XRadar-v1", "UAV-v1"], gym
+    assert gym.split() == ["checked", "V2XR-v1", "V2XRadar-v1", "UAV-v1", "V2XRDense-v1"], gym
