@@ -249,7 +249,7 @@ def receiver_view(perc: FramePerception, geo: CommGeometry, receivers: list) -> 
     listed receivers of a frame; needs the dense peer maps (``geo.peer_conf``)."""
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)
     avail = perc.type_available[np.concatenate([np.array(receivers)[:, None], slots], axis=1)]  # (R, P + 1, T)
-    avail[:, 1:] &= (slots != np.array(receivers)[:, None])[..., None]  # an empty slot carries nothing
+    avail[:, 1:] &= filled_slots(geo)[receivers][..., None]  # an empty slot carries nothing
     return {
         "own": perc.type_confidence[receivers],
         "peers": geo.peer_conf[receivers],
