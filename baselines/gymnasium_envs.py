@@ -16,7 +16,7 @@ it, as the registry does.
 from __future__ import annotations
 
 from baselines import make_for, policy_class
-from hydracollab_env import GYMNASIUM_IDS
+from hydracollab_env import GYMNASIUM_IDS, id_version
 from hydracollab_env.envs.gymnasium_env import EgoEnv, EgoVectorEnv
 
 DEFAULT_OTHERS = "where2comm"
@@ -34,10 +34,11 @@ def others_factory(name: str, params: dict | None):
     return build
 
 
-def check_id_scenario(scenario: str, id_scenario: str | None) -> None:
-    """A ``scenario=`` given to ``gymnasium.make`` must be the id's own (it would silently replace it)."""
+def check_id_scenario(scenario: str, id_scenario: str | None, version: int = 1) -> None:
+    """A ``scenario=`` given to ``gymnasium.make`` must be the id's own (it would silently replace it);
+    the error names the id of that scenario in the same world version."""
     if id_scenario is not None and scenario != id_scenario:
-        ids = {s: g for g, s in GYMNASIUM_IDS.items()}
+        ids = {s: g for g, s in GYMNASIUM_IDS.items() if id_version(g) == version}
         raise ValueError(f"scenario {scenario!r}: this id is the {id_scenario!r} preset's; use {ids.get(scenario)!r}")
 
 
@@ -49,7 +50,7 @@ def ego_env(
     **kwargs,
 ) -> EgoEnv:
     """``gymnasium.make``'s entry point: one scene, one ego (see :class:`EgoEnv`)."""
-    check_id_scenario(scenario, id_scenario)
+    check_id_scenario(scenario, id_scenario, kwargs.get("version", 1))
     return EgoEnv(scenario, others=others_factory(others, others_params), **kwargs)
 
 
@@ -62,5 +63,5 @@ def ego_vector_env(
     **kwargs,
 ) -> EgoVectorEnv:
     """``gymnasium.make_vec``'s entry point: `num_envs` scenes of the batched core (see :class:`EgoVectorEnv`)."""
-    check_id_scenario(scenario, id_scenario)
+    check_id_scenario(scenario, id_scenario, kwargs.get("version", 1))
     return EgoVectorEnv(num_envs, scenario, others=others_factory(others, others_params), **kwargs)

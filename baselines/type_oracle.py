@@ -11,7 +11,8 @@ through the env's own two-stage exchange and scoring with the adaptive masks
 (``hydracollab_env.decision.masks.adaptive_regions`` at lambda = ``threshold``, the cells of
 the rule and the learned gate), reading the env's current frame and ground truth;
 the other receivers request nothing in the counterfactual, so the peers' late boxes
-are their own detections.
+are their own detections. With link effects on (pose error, latency, loss) the candidates go
+through the frame's own link (``comm.link.frame_link``), as the env's exchange does.
 
 Search: every uniform choice (each type from every peer that has it; nothing), then
 one greedy pass over the peer slots in order, each slot taking its best option given
@@ -26,6 +27,7 @@ import numpy as np
 
 from baselines.protocol import action, available_types, peer_mask
 from hydracollab_env.comm.exchange import exchange, make_round
+from hydracollab_env.comm.link import frame_link
 from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.decision.masks import adaptive_regions
 from hydracollab_env.decision.options import option_map
@@ -56,6 +58,16 @@ class TypeOracle:
         self.gamma = self.env.config.reward.gamma if gamma is None else float(gamma)
         if self.gamma < 0:
             raise ValueError(f"type_oracle gamma: must be >= 0, got {gamma}")
+        self._link: tuple = (None, None)  # (frame key, its link): one link a frame, read by every candidate
+
+    def frame_link(self):
+        """The env's link of its current frame (None with every link effect off), computed once a frame."""
+        env, state = self.env, self.env.frame_state
+        key = (int(state.frame.episode_seed), int(state.frame.index))
+        if self._link[0] != key:
+            core = env.core
+            self._link = (key, frame_link(state.perception, env.config, core.inflight[0], core.memory[0])[0])
+        return self._link[1]
 
     def reset(self, seed: int | None = None) -> None:
         pass
@@ -69,7 +81,8 @@ class TypeOracle:
         env, state = self.env, self.env.frame_state
         regions = adaptive_regions(obs, request, self.threshold)
         cfg = env.config
-        x = exchange(make_round(state.perception, state.geometry, cfg, receivers=[agent]), request[None], regions[None])
+        rnd = make_round(state.perception, state.geometry, cfg, receivers=[agent], link=self.frame_link())
+        x = exchange(rnd, request[None], regions[None])
         boxes = in_roi(x.fused[agent], state.perception, agent)
         thresholds = self.iou if cfg.metric == "iou" else DISTANCE_THRESHOLDS  # the headline: mAP on uav
         ap = frame_ap(boxes, state.ground_truth[agent], thresholds, cfg.metric)

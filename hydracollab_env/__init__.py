@@ -15,8 +15,8 @@ Layers, bottom up, in data-flow order (a module imports only its own layer or a 
 4. decision: the observation and action layout, action parsing, the paper's mask rules
 5. reward: metrics, a frame's action-independent state, scoring, reward credit
 6. envs: the batched core, its frame sources, the PettingZoo and torchrl views, render
-7. evaluation, bootstrap, hydracollab_v1, hydracollab_v0: a policy run over a split, paired intervals over its
-   episodes; the versioned entry point (v0: an error naming v1); the entry points
+7. evaluation, bootstrap, hydracollab_v2, hydracollab_v1, hydracollab_v0: a policy run over a split, paired
+   intervals over its episodes; the versioned entry points (v0: an error naming v1); the entry points
 """
 
 from __future__ import annotations
@@ -39,14 +39,16 @@ try:
 except _metadata.PackageNotFoundError:  # a source tree on sys.path, never installed
     __version__ = "0+unknown"
 
-# The -v1 ids and ``hydracollab_v1`` since 0.2.0 (fidelity II moved every result); Gymnasium refuses a
-# -v0 id with a DeprecatedEnv naming the -v1 one.
-GYMNASIUM_IDS = {
-    "hydracollab/V2XR-v1": "v2xr",
-    "hydracollab/V2XRadar-v1": "v2x_radar",
-    "hydracollab/UAV-v1": "uav",
-    "hydracollab/V2XRDense-v1": "v2xr_dense",
-}
+# The -v1 ids and ``hydracollab_v1`` since 0.2.0 (fidelity II moved every result): 0.2.0's world, byte for
+# byte; the -v2 ids and ``hydracollab_v2``: the persistent-error world of fidelity III (config.WORLD_VERSIONS).
+# Gymnasium refuses a -v0 id with a DeprecatedEnv naming the -v1 one.
+_ID_NAMES = {"v2xr": "V2XR", "v2x_radar": "V2XRadar", "uav": "UAV", "v2xr_dense": "V2XRDense"}
+GYMNASIUM_IDS = {f"hydracollab/{name}-v{v}": scenario for v in (1, 2) for scenario, name in _ID_NAMES.items()}
+
+
+def id_version(gid: str) -> int:
+    """The world version of a Gymnasium id (its ``-vN`` suffix)."""
+    return int(gid.rsplit("-v", 1)[1])
 
 
 def register_gymnasium_ids() -> None:
@@ -63,7 +65,8 @@ def register_gymnasium_ids() -> None:
                 id=gid,
                 entry_point="baselines.gymnasium_envs:ego_env",
                 vector_entry_point="baselines.gymnasium_envs:ego_vector_env",
-                kwargs={"scenario": scenario, "id_scenario": scenario},  # a scenario= overriding the id's is refused
+                # a scenario= overriding the id's is refused; the id's version builds its world
+                kwargs={"scenario": scenario, "id_scenario": scenario, "version": id_version(gid)},
             )
 
 

@@ -316,6 +316,15 @@ class LidarConfig:
     degraded_prob: float = 0.1
     degraded_range_factor: float = 0.5
     degraded_noise_factor: float = 2.0
+    # window blockage (fidelity III; sensing/persistence.py): per episode each agent's lidar window is
+    # blocked over one azimuth sector with this probability (mud, a wet or snow-covered patch of the
+    # cover: Bijelic et al., IV 2018; Heinzler et al., IV 2019 and RA-L 2020, where such a patch
+    # removes the returns behind it and shows in the point density); inside it a return survives with
+    # blockage_transmission. The sources measure the effect, not its prevalence: the prevalence is the
+    # cover's degraded_prob (0.1), studied over [0, 0.3]. 0: off (v1)
+    blockage_prob: float = 0.0
+    blockage_width_deg: float = 90.0  # the blocked sector's width, [30, 180] degrees, centred at a uniform azimuth
+    blockage_transmission: float = 0.05  # share of returns that get through the blocked sector, [0, 0.5]
 
 
 @dataclass
@@ -341,6 +350,11 @@ class RadarConfig:
     # ITSC 2020: ghost targets mirrored behind reflective surfaces), so ghosts depend on where an
     # agent is and what it sees
     wall_ghost_prob: float = 0.3
+    # radome blockage (snow, ice or mud on the radome blinds a radar sector: the blockage detection
+    # automotive radars carry for it); as sensors.lidar.blockage_*, 0: off (v1)
+    blockage_prob: float = 0.0
+    blockage_width_deg: float = 90.0
+    blockage_transmission: float = 0.05
 
 
 @dataclass
@@ -383,6 +397,16 @@ class SensorsConfig:
     car_height_m: float = 1.5
     truck_height_m: float = 3.5
     occlusion_samples: int = 16  # rays per target when measuring its visible fraction
+    # fidelity III (sensing/persistence.py). AR(1) correlation from one frame to the next of each
+    # (agent, sensor, target) detection's centre offset (in units of its sigma): the same object seen
+    # from nearly the same viewpoint a frame later has nearly the same error. Derivation (10 Hz): on a
+    # highway the bearing from a sensor to a target 20-60 m away turns by under 1 degree a frame, so
+    # the points that land on it, and the box fitted to them, change little; a correlation time of
+    # ~1 s gives rho = exp(-0.1 / 0.95) = 0.9. Studied over [0, 0.95]; 0: every frame fresh (v1)
+    offset_correlation: float = 0.0
+    # which independent draw of the per-frame noise (detections, misses, clutter, offsets' innovations,
+    # pose jitter) the frames get; the scene, weather, covers, blockages and pose drift stay. 0: v1's
+    noise_draw: int = 0
 
     def validate(self) -> None:
         for name in ("lidar", "radar"):
@@ -418,6 +442,16 @@ class SensorsConfig:
         _check(0 < li.degraded_range_factor <= 1, "sensors.lidar.degraded_range_factor", "expected (0, 1]")
         _check(li.degraded_noise_factor >= 1, "sensors.lidar.degraded_noise_factor", "expected >= 1")
         _check(0 <= ra.wall_ghost_prob <= 1, "sensors.radar.wall_ghost_prob", "expected [0, 1]")
+        for name, s in (("lidar", li), ("radar", ra)):
+            _check_number(s.blockage_prob, f"sensors.{name}.blockage_prob", 0.0, 1.0)
+            _check_number(s.blockage_width_deg, f"sensors.{name}.blockage_width_deg", 0.0, 360.0, lo_open=True)
+            _check_number(s.blockage_transmission, f"sensors.{name}.blockage_transmission", 0.0, 1.0)
+        _check_number(self.offset_correlation, "sensors.offset_correlation", 0.0, 0.99)
+        _check(
+            is_int(self.noise_draw) and 0 <= self.noise_draw < 2**31,
+            "sensors.noise_draw",
+            f"expected an integer in [0, 2**31), got {self.noise_draw!r}",
+        )
         cam = self.camera
         for w in WEATHERS:
             for name, s in (("lidar", self.lidar), ("camera", cam)):
@@ -516,12 +550,21 @@ class CommConfig:
     # each peer's pre-round message also carries its own sensors' self-report (sensing/self_report.py:
     # ETSI TS 103 324's Sensor Information Container); off: the paper's observation
     sensor_info: bool = False
+    # with sensor_info, the report also counts each sensor's returns in this many equal azimuth sectors
+    # around the sender's heading (a blocked window shows as a sector without returns where its
+    # neighbours have them: fidelity III); 0: the three numbers only (v1)
+    sensor_sectors: int = 0
     # K peer slots per receiver, filled each frame with its K nearest agents within range_m (nearest
     # first; a slot with no such agent is empty); None: every other agent has a slot (P = A - 1)
     max_peers: int | None = None
 
     def validate(self) -> None:
         _check(isinstance(self.sensor_info, bool), "comm.sensor_info", f"expected a bool, got {self.sensor_info!r}")
+        _check(
+            is_int(self.sensor_sectors) and 0 <= self.sensor_sectors <= 36,
+            "comm.sensor_sectors",
+            f"expected an integer in [0, 36], got {self.sensor_sectors!r}",
+        )
         _check(
             self.max_peers is None or (is_int(self.max_peers) and 1 <= self.max_peers <= MAX_PEER_SLOTS),
             "comm.max_peers",
@@ -585,11 +628,29 @@ class ChannelConfig:
     latency_frames: int = 0
     pose_noise_m: float = 0.0  # std of each sender's x and y error, m
     pose_noise_deg: float = 0.0  # std of its yaw error, degrees
+    # fidelity III: the slowly varying part of a sender's pose error (comm/link.py). A constant bias per
+    # (episode, sender), and a first-order Gauss-Markov drift (stationary std, correlation time tau):
+    # GNSS / V2X localisation error is a slowly varying process with correlation times of tens to
+    # hundreds of seconds (Brown & Hwang, Introduction to Random Signals and Applied Kalman Filtering,
+    # 4th ed., 2012, ch. 9's Gauss-Markov GPS error models), so a sender's map is offset consistently;
+    # its size is the localisation error CoAlign (Lu et al., ICRA 2023) and V2X-ViT (Xu et al., ECCV
+    # 2022) evaluate, 0.2 m / 0.2 deg (studied over [0, 0.6]). 0: off (v1); pose_noise_* is the jitter on top
+    pose_bias_m: float = 0.0  # std of each sender's constant x and y offset, m
+    pose_bias_deg: float = 0.0  # std of its constant yaw offset, degrees
+    pose_drift_m: float = 0.0  # stationary std of the Gauss-Markov x and y drift, m
+    pose_drift_deg: float = 0.0  # stationary std of its yaw drift, degrees
+    pose_drift_tau_s: float = 60.0  # its correlation time, s ([10, 300])
+
+    @property
+    def pose_error_on(self) -> bool:
+        """Any part of the senders' pose error on (jitter, bias or drift)."""
+        parts = (self.pose_noise_m, self.pose_noise_deg, self.pose_bias_m, self.pose_bias_deg)
+        return any(x > 0 for x in parts + (self.pose_drift_m, self.pose_drift_deg))
 
     @property
     def impaired(self) -> bool:
-        """Any link effect on (loss, latency or pose noise)."""
-        return self.loss > 0 or self.latency_frames > 0 or self.pose_noise_m > 0 or self.pose_noise_deg > 0
+        """Any link effect on (loss, latency or pose error)."""
+        return self.loss > 0 or self.latency_frames > 0 or self.pose_error_on
 
     @property
     def capacity_bytes(self) -> float:
@@ -626,6 +687,11 @@ class ChannelConfig:
         )
         _check_number(self.pose_noise_m, "channel.pose_noise_m", 0.0, 100.0)
         _check_number(self.pose_noise_deg, "channel.pose_noise_deg", 0.0, 180.0)
+        for key in ("pose_bias_m", "pose_drift_m"):
+            _check_number(getattr(self, key), f"channel.{key}", 0.0, 100.0)
+        for key in ("pose_bias_deg", "pose_drift_deg"):
+            _check_number(getattr(self, key), f"channel.{key}", 0.0, 180.0)
+        _check_number(self.pose_drift_tau_s, "channel.pose_drift_tau_s", 0.0, 1e6, lo_open=True)
 
 
 @dataclass
@@ -734,6 +800,7 @@ class Config:
     metric: str = (
         "iou"  # "iou": rotated-BEV-IoU AP (0.3 / 0.5 / 0.7); "distance": centre-distance mAP (0.5 / 1 / 2 / 4 m)
     )
+    version: int = 1  # the world's version (WORLD_VERSIONS): the -vN Gymnasium ids and hydracollab_vN
     scene: SceneConfig = field(default_factory=SceneConfig)
     agents: AgentsConfig = field(default_factory=AgentsConfig)
     sensors: SensorsConfig = field(default_factory=SensorsConfig)
@@ -747,6 +814,11 @@ class Config:
     SECTIONS = ("scene", "agents", "sensors", "bev", "comm", "channel", "fusion", "reward", "episode")
 
     def validate(self) -> "Config":
+        _check(
+            is_int(self.version) and self.version in WORLD_VERSIONS,
+            "version",
+            f"expected one of {sorted(WORLD_VERSIONS)}, got {self.version!r}",
+        )
         for name in self.SECTIONS:
             getattr(self, name).validate()
         for t in self.feature_types:
@@ -865,6 +937,31 @@ def _preset(scenario: str) -> Config:
     raise ConfigError(f"config scenario: unknown scenario {scenario!r}, expected one of {PRESETS}")
 
 
+#: Each world version's overrides, laid over a preset before the caller's (``make_config(..., version=N)``).
+#: v1: 0.2.0's world, every sensor error drawn fresh each frame. v2 (fidelity III): the errors that
+#: persist at their sourced values (the comments at each knob give the source and the studied range):
+#: senders' pose drift (Gauss-Markov, 0.2 m / 0.2 deg, tau 60 s), AR(1) detection offsets (rho 0.9),
+#: blocked lidar windows and radomes (prevalence 0.1, 90 degrees), and the peers' sensor reports with
+#: their return counts in 8 azimuth sectors, where a blocked sector shows.
+WORLD_VERSIONS: dict = {
+    1: {},
+    2: {
+        "channel": {"pose_drift_m": 0.2, "pose_drift_deg": 0.2, "pose_drift_tau_s": 60.0},
+        "sensors": {"offset_correlation": 0.9, "lidar": {"blockage_prob": 0.1}, "radar": {"blockage_prob": 0.1}},
+        "comm": {"sensor_info": True, "sensor_sectors": 8},
+    },
+}
+LATEST_VERSION = max(WORLD_VERSIONS)
+#: what each world version changed (the spec page's version history)
+WORLD_VERSION_NOTES: dict = {
+    1: "0.2.0's world (fidelity II: the paper's masks, a deployed detector's fusion); every sensor error is "
+    "drawn fresh each frame.",
+    2: "fidelity III: errors that persist and show. A sender's pose drifts (Gauss-Markov), a detection's "
+    "centre offset correlates from frame to frame (AR(1)), a lidar window or radome may be blocked over a "
+    "sector for the episode, and each peer's pre-round report carries its sensors' return counts in 8 azimuth "
+    "sectors. `type_oracle` scores its candidates through the frame's link.",
+}
+
 PAPER_PRESETS = ("v2xr", "v2x_radar", "uav")  # the paper's three datasets' analogs (its tables)
 PRESETS = PAPER_PRESETS + ("v2xr_dense",)
 
@@ -954,13 +1051,18 @@ def merge_overrides(base: dict, extra: dict) -> dict:
 
 
 def make_config(scenario: str = "v2xr", /, **overrides: Any) -> Config:
-    """A validated preset with nested per-section overrides."""
+    """A validated preset with nested per-section overrides; ``version=N`` lays the world version's
+    overrides (:data:`WORLD_VERSIONS`) over the preset first (default 1: 0.2.0's world)."""
     if "scenario" in overrides:
         raise ConfigError(
             f"config scenario: the preset is the first argument ({scenario!r}); it is not an override "
             f"(got scenario={overrides['scenario']!r}: call make_config({overrides['scenario']!r}, ...))"
         )
     cfg = _preset(scenario)
+    version = overrides.get("version", 1)
+    if not (is_int(version) and version in WORLD_VERSIONS):
+        raise ConfigError(f"config version: expected one of {sorted(WORLD_VERSIONS)}, got {version!r}")
+    _apply(cfg, WORLD_VERSIONS[version], "")
     _apply(cfg, overrides, "")
     try:
         return cfg.validate()

@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 from gymnasium import spaces
 
+from hydracollab_env import GYMNASIUM_IDS, id_version
 from hydracollab_env.atomic import atomic_write
-from hydracollab_env.config import PRESETS, make_config
+from hydracollab_env.config import PRESETS, WORLD_VERSION_NOTES, WORLD_VERSIONS, make_config
 from hydracollab_env.decision import layout
 from hydracollab_env.decision.options import OPTION_SETS, n_options, option_action_space, option_names
 from hydracollab_env.reward import scoring
@@ -171,7 +172,24 @@ def page() -> str:
         ["key", "present when", "shape", "meaning"],
         [[f"`{k}`", *scoring.INFO_WHEN[k], scoring.INFO_DOCS[k]] for k in keys],
     )
+    lines += ["", "## Versions", "", "Each world version is the presets with its overrides laid over them "
+              "(`config.WORLD_VERSIONS`; `make_config(preset, version=N)`); every older version keeps its own "
+              "numbers byte for byte.", ""]  # fmt: skip
+    rows = []
+    for v, over in WORLD_VERSIONS.items():
+        ids = ", ".join(f"`{g}`" for g in GYMNASIUM_IDS if id_version(g) == v)
+        knobs = ", ".join(f"`{k}` = {val}" for k, val in dotted(over)) or "(the presets as they are)"
+        rows.append([v, f"`hydracollab_v{v}`", ids, knobs, WORLD_VERSION_NOTES[v]])
+    lines += table(["version", "module", "Gymnasium ids", "overrides", "what changed"], rows)
     return "\n".join(lines) + "\n"
+
+
+def dotted(over: dict, path: str = "") -> list:
+    """(dotted key, value) of nested overrides, in order."""
+    out = []
+    for k, v in over.items():
+        out += dotted(v, f"{path}{k}.") if isinstance(v, dict) else [(f"{path}{k}", v)]
+    return out
 
 
 def main() -> None:

@@ -64,4 +64,5 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     demo = subprocess.run([sys.executable, "-m", "baselines.demo", "--out", "demo.png"], **run).stdout
     assert "AP@0.7" in demo and (empty / "demo.png").stat().st_size > 10_000
     gym = subprocess.run([sys.executable, "-c", GYM, str(target)], **run).stdout
-    assert gym.split() == ["checked", "V2XR-v1", "V2XRadar-v1", "UAV-v1", "V2XRDense-v1"], gym
+    ids = [f"{n}-v{v}" for v in (1, 2) for n in ("V2XR", "V2XRadar", "UAV", "V2XRDense")]
+    assert gym.split() == ["checked", *ids], gym

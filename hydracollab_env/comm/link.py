@@ -4,8 +4,13 @@ All three are off by default (``channel.loss``, ``channel.latency_frames``, ``ch
 / ``pose_noise_deg`` = 0) and then the exchange takes its exact path, untouched; they apply on
 independent links and on the shared channel alike (config :class:`~config.ChannelConfig`).
 
-- **Pose error.** Each sender's pose estimate per frame is off by (dx, dy, dyaw), Gaussian
-  (:func:`pose_errors`, seeded by the frame). A receiver places the sender's message with it:
+- **Pose error.** Each sender's pose estimate per frame is off by (dx, dy, dyaw)
+  (:func:`pose_errors`): a constant bias per (episode, sender) (``pose_bias_*``), plus a
+  first-order Gauss-Markov drift (``pose_drift_*``: an AR(1) series over the episode's frames
+  with rho = exp(-scene.frame_dt_s / tau), started from its stationary law; ``sensing/persistence.py``),
+  plus a per-frame Gaussian jitter (``pose_noise_*``, seeded by the frame and
+  ``sensors.noise_draw``). Bias and drift are the slowly varying part a receiver could learn a
+  sender by; they stay on another noise draw. A receiver places the sender's message with it:
   its detections, hence its feature entries, are re-splatted moved by the error about the
   sender's position (:func:`outgoing`), and its late boxes O_j are moved alike (:func:`sent_boxes`).
   The confidence maps of the request round (the observation) stay the sender's true ones.
@@ -43,11 +48,14 @@ import numpy as np
 from ..config import SENSOR_KINDS, Config
 from ..sensing.bev import Splats, splat
 from ..sensing.perception import FramePerception, geometry_weights, mount_heights
+from ..sensing.persistence import ar1_series
 from ..sensing.sensors import Detections
 from ..world.scene import Frame
 from .delivery import ItemTable
 
-POSE_SEED_TAG = 0x905E  # seeds each frame's pose errors with (episode seed, frame)
+POSE_SEED_TAG = 0x905E  # seeds each frame's pose jitter with (episode seed, frame)
+POSE_BIAS_TAG = 0x0B1A  # seeds each episode's pose biases with (episode seed)
+POSE_DRIFT_TAG = 0x0D21  # seeds the innovations of each episode's pose drift with (episode seed, frame)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
@@ -90,14 +98,28 @@ class SenderMemory:
     outputs: list  # A x (K, 6) its outputs O_j then
 
 
+def _scale(m: float, deg: float) -> np.ndarray:
+    return np.array([m, m, np.radians(deg)])
+
+
 def pose_errors(frame: Frame, config: Config) -> np.ndarray:
-    """(A, 3) each sender's pose error [dx, dy (m), dyaw (rad)] in `frame` (zeros when off)."""
+    """(A, 3) each sender's pose error [dx, dy (m), dyaw (rad)] in `frame`: bias + drift + jitter
+    (each zero when off; all off: zeros)."""
     ch = config.channel
     n_a = len(frame.agent_pose)
-    if ch.pose_noise_m == 0 and ch.pose_noise_deg == 0:
-        return np.zeros((n_a, 3))
-    rng = np.random.default_rng([POSE_SEED_TAG, frame.episode_seed, frame.index])
-    return rng.standard_normal((n_a, 3)) * np.array([ch.pose_noise_m, ch.pose_noise_m, np.radians(ch.pose_noise_deg)])
+    out = np.zeros((n_a, 3))
+    if ch.pose_noise_m or ch.pose_noise_deg:
+        draw = config.sensors.noise_draw
+        rng = np.random.default_rng([POSE_SEED_TAG, frame.episode_seed, frame.index] + ([draw] if draw else []))
+        out = rng.standard_normal((n_a, 3)) * _scale(ch.pose_noise_m, ch.pose_noise_deg)
+    if ch.pose_bias_m or ch.pose_bias_deg:
+        bias = np.random.default_rng([POSE_BIAS_TAG, frame.episode_seed]).standard_normal((n_a, 3))
+        out = out + bias * _scale(ch.pose_bias_m, ch.pose_bias_deg)
+    if ch.pose_drift_m or ch.pose_drift_deg:
+        rho = float(np.exp(-config.scene.frame_dt_s / ch.pose_drift_tau_s))
+        drift = ar1_series((POSE_DRIFT_TAG, int(frame.episode_seed)), (n_a, 3), rho, int(frame.index))
+        out = out + drift * _scale(ch.pose_drift_m, ch.pose_drift_deg)
+    return out
 
 
 def move(boxes: np.ndarray, error: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -202,7 +224,7 @@ def outgoing(perc: FramePerception, config: Config, memory: SenderMemory | None 
     each sender estimates its detections' motion from `memory` (its previous frame; None at an
     episode's start: no motion known) per sensor (:func:`estimate_motion`)."""
     ch = config.channel
-    if ch.latency_frames == 0 and ch.pose_noise_m == 0 and ch.pose_noise_deg == 0:
+    if ch.latency_frames == 0 and not ch.pose_error_on:
         return None
     frame = perc.frame
     error, origin = pose_errors(frame, config), frame.agent_pose[:, :2].copy()

@@ -27,7 +27,7 @@ from gymnasium import spaces
 from ..comm.geometry import CommGeometry, feature_bytes
 from ..config import AGENT_KINDS, Config
 from ..sensing.perception import FramePerception
-from ..sensing.self_report import REPORT_FIELDS, report_sensors
+from ..sensing.self_report import report_fields, report_sensors
 
 KEYS = ("own", "peers", "peer_mask", "available", "budget")  # + "channel", "age", "sensor_info", "peer_identity"
 MAX_AGE_FRAMES = 100  # the ``age`` observation's scale: channel.latency_frames' largest value
@@ -58,8 +58,9 @@ OBSERVATION_DOCS = {
     ),
     "sensor_info": (
         "comm.sensor_info",
-        "each live peer's report of its S sensors, (P, S, 3): returns / 32, reach over the nominal range, "
-        "degradation flag, estimated from its own detections this frame (sensing/self_report.py; zeros "
+        "each live peer's report of its S sensors, (P, S, 3 + n): returns / 32, reach over the nominal range, "
+        "degradation flag, then with comm.sensor_sectors = n its returns in each of n azimuth sectors around "
+        "its heading over 32 / n, estimated from its own detections this frame (sensing/self_report.py; zeros "
         "for an empty slot or a sensor it lacks)",
     ),
     "peer_identity": (
@@ -94,8 +95,8 @@ def peer_identity_shape(config: Config) -> tuple:
 
 
 def sensor_info_shape(config: Config) -> tuple:
-    """(P, S, 3): the ``sensor_info`` observation's shape."""
-    return (dims(config)[0], len(report_sensors(config)), len(REPORT_FIELDS))
+    """(P, S, F): the ``sensor_info`` observation's shape (F: ``self_report.report_fields``)."""
+    return (dims(config)[0], len(report_sensors(config)), len(report_fields(config)))
 
 
 def _aged(config: Config) -> bool:

@@ -133,6 +133,7 @@ class HydraCollabEnv(ParallelEnv):
             config = checked_config(config)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}")
+        self.metadata = {**type(self).metadata, "name": f"hydracollab_v{config.version}"}  # the world's version
         self.core = VectorEnv(config=config, num_envs=1, autoreset=False, actions=actions)  # the one implementation
         self.config = config
         self.actions, self.flat = self.core.actions, flat

@@ -14,8 +14,11 @@ ignores it.
 
 Detections are ``(K, 6)`` float64 ``[x, y, length, width, yaw, score]`` in the
 world frame. All noise of a frame comes from one generator seeded by (episode
-seed, frame index), drawn in a fixed order, so live and replayed frames give
-identical detections.
+seed, frame index) (and ``sensors.noise_draw`` when it is not 0: an independent
+draw of the same frames), drawn in a fixed order, so live and replayed frames give
+identical detections. The errors that persist (fidelity III: AR(1) centre offsets,
+blocked window sectors; :mod:`persistence`) have generators of their own, and are
+off at their knobs' zeros.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import numpy as np
 from ..config import CAMERAS, SENSOR_KINDS, Config
 from ..world.boxes import corners_into
 from ..world.scene import Frame, RoadLayout, road_layout
+from .persistence import OFFSET_SEED_TAG, SURVIVAL_SEED_TAG, ar1_series, blocked_sectors, outside_blockage
 
 
 @dataclass(frozen=True)
@@ -173,9 +177,27 @@ def visibility_reference(
     return out
 
 
-def frame_rng(frame: Frame) -> np.random.Generator:
-    """The frame's sensor-noise generator: a function of (episode seed, frame index) only."""
-    return np.random.default_rng([frame.episode_seed, frame.index, 0x5E5])
+def frame_rng(frame: Frame, draw: int = 0) -> np.random.Generator:
+    """The frame's sensor-noise generator: a function of (episode seed, frame index) and the
+    noise draw (``sensors.noise_draw``; 0: v1's generator) only."""
+    key = [frame.episode_seed, frame.index, 0x5E5] + ([draw] if draw else [])
+    return np.random.default_rng(key)
+
+
+def draw_key(frame: Frame, tag: int, draw: int, *rest: int) -> list:
+    """A seed of a frame's own draws of one kind (`tag`) under noise draw `draw`."""
+    return [int(frame.episode_seed), int(frame.index), tag, int(draw), *map(int, rest)]
+
+
+def centre_offsets(frame: Frame, config: Config, sensor: int, n_agents: int) -> np.ndarray | None:
+    """(A, N, 2) standard normal centre offsets of `sensor`'s detections of each (agent, target) in
+    `frame`: AR(1) across the episode's frames with ``sensors.offset_correlation`` (the targets
+    keep their index within an episode), or None when off (each frame's own draws, v1)."""
+    rho = config.sensors.offset_correlation
+    if rho == 0:
+        return None
+    key = (int(frame.episode_seed), OFFSET_SEED_TAG, int(config.sensors.noise_draw), int(sensor))
+    return ar1_series(key, (n_agents, len(frame.boxes), 2), rho, int(frame.index))
 
 
 def _clutter_boxes(rng: np.random.Generator, xy: np.ndarray, score_range: tuple) -> np.ndarray:
@@ -382,14 +404,18 @@ def _detect(
     size_sigma: np.ndarray,
     yaw_sigma: np.ndarray,
     score: np.ndarray,
+    offsets: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Noisy copies of the GT boxes an agent detects. p_det (A, N); sigma_xy: either one
     isotropic sigma (A, N) or ((A, N), (A, N, 2), (A, N), (A, N, 2)) = two sigmas with their
-    ground directions; size / yaw sigmas one or (A,); score (A, N) before noise -> detections
-    (K, 6), agent (K,), target (K,)."""
+    ground directions; size / yaw sigmas one or (A,); score (A, N) before noise; `offsets`
+    (A, N, 2) standard normal centre offsets replacing the frame's own draws (persistent ones:
+    :func:`centre_offsets`) -> detections (K, 6), agent (K,), target (K,)."""
     n_a, n = p_det.shape
     u = rng.random((n_a, n))
     z = rng.normal(size=(n_a, n, 6))
+    if offsets is not None:
+        z[..., :2] = offsets
     if len(sigma_xy) == 1:
         along = np.broadcast_to(np.array([1.0, 0.0]), (n_a, n, 2))
         sigma_xy = (sigma_xy[0], along, sigma_xy[0], along[..., ::-1])
@@ -441,7 +467,7 @@ def sense(
 ) -> Detections:
     """Detections of every agent's sensors. has_sensor (A, S) bool over SENSOR_KINDS;
     mount_heights (A,) m (needed by cameras). Sensors nobody carries draw nothing."""
-    rng = frame_rng(frame)
+    rng = frame_rng(frame, config.sensors.noise_draw)
     n_a, n = vis.distance.shape
     weather = config.scene.weather_of(frame.episode_seed)
     layout = road_layout(config)
@@ -542,9 +568,40 @@ def _ranging_detections(
         half_fov,
     )
     p_det, sigma, score = _ranging_terms(*args, *noise, p.score_max)
+    s_idx = SENSOR_KINDS.index(name)
     det, det_agent, det_target = _detect(
-        rng, frame, p_det, (sigma,), p.size_noise_m * noise_factor, p.yaw_noise_rad * noise_factor, score
+        rng,
+        frame,
+        p_det,
+        (sigma,),
+        p.size_noise_m * noise_factor,
+        p.yaw_noise_rad * noise_factor,
+        score,
+        centre_offsets(frame, config, s_idx, n_a),
     )
+    parts = _false_returns(rng, frame, vis, carried, lidar, weather, layout, p, reach, (det, det_agent, det_target))
+    return _through_window(frame, config, s_idx, p, parts) if p.blockage_prob > 0 else parts
+
+
+def _through_window(frame: Frame, config: Config, s_idx: int, p, parts: list) -> list:
+    """The returns of `parts` [(boxes (K, 6), agent (K,)), ...] that get through each agent's blocked
+    window sector (``blockage_*`` of sensor config `p`; :mod:`persistence`)."""
+    sectors = blocked_sectors(frame.episode_seed, s_idx, len(frame.agent_pose), p.blockage_prob, p.blockage_width_deg)
+    rng = np.random.default_rng(draw_key(frame, SURVIVAL_SEED_TAG, config.sensors.noise_draw, s_idx))
+    out = []
+    for boxes, src in parts:
+        keep = outside_blockage(rng, frame.agent_pose, boxes[:, :2], src, sectors, p.blockage_transmission)
+        out.append((boxes[keep], src[keep]))
+    return out
+
+
+def _false_returns(
+    rng, frame: Frame, vis: Visibility, carried, lidar: bool, weather: str, layout: RoadLayout, p, reach, detected
+) -> list:
+    """A lidar's or radar's parts [(boxes (K, 6), agent (K,)), ...]: its `detected` (boxes, agent,
+    target) first, then its false returns, drawn after them in v1's order."""
+    n_a = len(carried)
+    det, det_agent, det_target = detected
     parts = [(det, det_agent)]
     counts = rng.poisson(p.false_positive_rate if lidar else p.guardrail_clutter_rate, n_a) * carried
     if lidar:  # spurious returns anywhere on the road ...
@@ -667,7 +724,14 @@ def _camera_detections(
     right_n = np.broadcast_to(right[:, None, :], ray.shape)
     score = p.score_max * (0.35 + 0.65 * vis_term) * (1.0 - 0.6 * np.clip(r, 0, 1) ** 2)
     det, det_agent, _ = _detect(
-        rng, frame, p_det, (depth_sigma, ray, lateral_sigma, right_n), p.size_noise_m * nf, p.yaw_noise_rad * nf, score
+        rng,
+        frame,
+        p_det,
+        (depth_sigma, ray, lateral_sigma, right_n),
+        p.size_noise_m * nf,
+        p.yaw_noise_rad * nf,
+        score,
+        centre_offsets(frame, config, SENSOR_KINDS.index(name), len(carried)),
     )
     counts = rng.poisson(p.false_positive_rate, len(carried)) * carried
     ground_reach = np.full(len(carried), reach)

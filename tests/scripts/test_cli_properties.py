@@ -37,6 +37,7 @@ SCRIPTS = {
     "paper_tables": ["--quick", "--presets", "v2xr"],
     "train": [],
     "replay": ["--policy", "no_comm"],
+    "transfer_study": ["--quick"],
 }
 OUT_FLAG = {"bench": None, "evaluate": None, "fuzz": None, "train": "--out", "replay": "--out"}
 

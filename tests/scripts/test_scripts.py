@@ -34,6 +34,7 @@ def run(*args, timeout=600):
         "scripts/replay.py",
         "scripts/spec_page.py",
         "scripts/train.py",
+        "scripts/transfer_study.py",
     ],
 )
 def test_every_script_has_help(script):
@@ -608,3 +609,25 @@ def test_a_fresh_pareto_quick_reproduces_the_committed_quick_results_byte_for_by
     committed = ROOT / "docs" / "results" / "pareto_v2xr_quick"
     for name in ("tables.md", "results.csv", "run.json"):
         assert (out / name).read_bytes() == (committed / name).read_bytes(), f"{name}: regenerate it"
+
+
+def test_transfer_study_quick_runs_resumes_and_marks_every_oracle_row(tmp_path):
+    out = tmp_path / "t"
+    run("scripts/transfer_study.py", "--quick", "--out", str(out), "--bootstrap", "200")
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert [(r["setting"], r["policy"]) for r in rows][:7] == [
+        ("v1", p)
+        for p in ("fixed lidar", "fixed radar", "fixed lidar+radar", "oracle B", "oracle A->B", "stale oracle",
+                  "context oracle")
+    ]  # fmt: skip
+    assert {r["setting"] for r in rows} == {"v1", "all"}
+    for r in rows:
+        assert 0.0 <= float(r["headline"]) <= 1.0 and float(r["ci_lo"]) <= float(r["ci_hi"])
+    best = max(float(r["headline"]) for r in rows if r["setting"] == "v1" and r["policy"].startswith("fixed"))
+    for r in (r for r in rows if r["setting"] == "v1"):
+        assert float(r["margin"]) == pytest.approx(float(r["headline"]) - best, abs=1e-12)
+    assert (out / "transfer.png").stat().st_size > 0 and "PRIVILEGED" in (out / "transfer.md").read_text()
+    before = (out / "results.csv").read_bytes()
+    again = run("scripts/transfer_study.py", "--quick", "--out", str(out), "--bootstrap", "200")
+    assert (out / "results.csv").read_bytes() == before  # resumed: nothing rerun, nothing duplicated
+    assert "oracle A" not in again.stderr

@@ -217,6 +217,8 @@ def test_regression_a_non_bool_flat_a_foreign_scenario_and_none_seeds():
         gymnasium.make("hydracollab/V2XR-v1", flat="no", **TINY)
     with pytest.raises(ValueError, match="UAV-v1"):
         gymnasium.make("hydracollab/V2XR-v1", scenario="uav", **TINY)
+    with pytest.raises(ValueError, match="UAV-v2"):  # the same world version's id
+        gymnasium.make("hydracollab/V2XR-v2", scenario="uav", **TINY)
     vec = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=2, **TINY)
     obs, _ = vec.reset(seed=[3, None])
     ref = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=2, **TINY)
@@ -224,10 +226,11 @@ def test_regression_a_non_bool_flat_a_foreign_scenario_and_none_seeds():
     assert np.array_equal(obs["own"][0], want["own"][0])  # the seeded scene is the seeded scene
 
 
-@pytest.mark.parametrize("gid", sorted(hc.GYMNASIUM_IDS))
-def test_a_v0_id_is_refused_naming_its_v1(gid):
-    """0.2.0 bumped the ids (fidelity II moved every result): an old id names the new one."""
-    old = gid.replace("-v1", "-v0")
+@pytest.mark.parametrize("gid", sorted(g for g in hc.GYMNASIUM_IDS if g.endswith("-v2")))
+def test_a_v0_id_is_refused_naming_the_latest(gid):
+    """0.2.0 bumped the ids (fidelity II moved every result), fidelity III added -v2: an old id names the
+    latest one; the class's own name is v1's (an env built with version=2 names itself hydracollab_v2)."""
+    old = gid.replace("-v2", "-v0")
     with pytest.raises(gymnasium.error.DeprecatedEnv, match=re.escape(gid)):
         gymnasium.make(old)
     assert hc.HydraCollabEnv.metadata["name"] == "hydracollab_v1"

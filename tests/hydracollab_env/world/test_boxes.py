@@ -29,10 +29,26 @@ def test_vectorised_iou_agrees_with_loop_and_shapely(a, b):
     a, b = np.array(a), np.array(b)
     fast = rotated_iou(a, b)
     assert np.allclose(fast, rotated_iou_reference(a, b), atol=1e-9)
+    assert np.allclose(fast, shapely_iou(a, b), atol=1e-7)
+
+
+def shapely_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(Na, Nb) IoU by shapely, the intersection by inclusion-exclusion over the union: shapely 2.2.0's
+    ``intersection`` returns an empty polygon for a box nested in another along a shared edge line
+    (test_a_nested_box_is_its_area_ratio), its ``union`` is right there."""
     pa = [Polygon(c) for c in box_corners(a)]
     pb = [Polygon(c) for c in box_corners(b)]
-    shp = np.array([[p.intersection(q).area / p.union(q).area for q in pb] for p in pa])
-    assert np.allclose(fast, shp, atol=1e-7)
+    return np.array([[(p.area + q.area - p.union(q).area) / p.union(q).area for q in pb] for p in pa])
+
+
+def test_a_nested_box_is_its_area_ratio():
+    # the case where shapely 2.2.0's intersection is empty: a inside b, same centre and yaw, same width
+    a = np.array([[0.0, 2.125, 1.3896724254864976, 1.0, 0.5]])
+    b = np.array([[0.0, 2.125, 1.875, 1.0, 0.5]])
+    want = 1.3896724254864976 / 1.875
+    assert rotated_iou(a, b)[0, 0] == pytest.approx(want, abs=1e-12)
+    assert rotated_iou_reference(a, b)[0, 0] == pytest.approx(want, abs=1e-12)
+    assert shapely_iou(a, b)[0, 0] == pytest.approx(want, abs=1e-9)
 
 
 @settings(max_examples=100, deadline=None)
