@@ -6,8 +6,10 @@ maximising the receiver's counterfactual frame objective
     AP@``iou`` of its fused boxes in its region of interest - ``gamma`` * bytes / ``reward.byte_scale``
 
 (on the distance-matched preset, ``uav``, the mean AP at 0.5 / 1 / 2 / 4 m instead)
-(``gamma`` defaults to the env's ``reward.gamma``). Each candidate request is run
-through the env's own two-stage exchange and scoring with the adaptive masks
+(``gamma`` defaults to the env's ``reward.gamma``). With ``ap_value="dataset"`` (default: the env's
+``reward.ap_value``) the AP term is the frame's value to the dataset AP at ``iou`` instead
+(``reward/dataset_value.py``, against the train split's reference pool): what the tables score.
+Each candidate request is run through the env's own two-stage exchange and scoring with the adaptive masks
 (``hydracollab_env.decision.masks.adaptive_regions`` at lambda = ``threshold``, the cells of
 the rule and the learned gate), reading the env's current frame and ground truth;
 the other receivers request nothing in the counterfactual, so the peers' late boxes
@@ -23,6 +25,8 @@ the joint optimum over all (T + 1)^P combinations.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from baselines.protocol import action, available_types, peer_mask
@@ -31,7 +35,9 @@ from hydracollab_env.comm.link import frame_link
 from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.decision.masks import adaptive_regions
 from hydracollab_env.decision.options import option_map
+from hydracollab_env.envs.dataset_pool import dataset_table
 from hydracollab_env.reward.credit import value
+from hydracollab_env.reward.dataset_value import frame_values
 from hydracollab_env.reward.metrics import DISTANCE_THRESHOLDS, frame_ap
 from hydracollab_env.reward.scoring import in_roi
 
@@ -50,6 +56,7 @@ class TypeOracle:
         gamma: float | None = None,
         feature_types: tuple = V2X_TYPES,
         seed: int | None = None,
+        ap_value: str | None = None,
     ):
         if env is None:
             raise ValueError("type_oracle: needs env= (it scores requests on the ground truth; it is privileged)")
@@ -58,6 +65,13 @@ class TypeOracle:
         self.gamma = self.env.config.reward.gamma if gamma is None else float(gamma)
         if self.gamma < 0:
             raise ValueError(f"type_oracle gamma: must be >= 0, got {gamma}")
+        self.ap_value = self.env.config.reward.ap_value if ap_value is None else ap_value
+        if self.ap_value not in ("frame", "dataset"):
+            raise ValueError(f"type_oracle ap_value: expected 'frame' or 'dataset', got {ap_value!r}")
+        self.table = None
+        if self.ap_value == "dataset":  # the reference pool at the oracle's own threshold (the uav: the mAP's)
+            cfg = self.env.config
+            self.table = dataset_table(dataclasses.replace(cfg, reward=dataclasses.replace(cfg.reward, iou=self.iou)))
         self._link: tuple = (None, None)  # (frame key, its link): one link a frame, read by every candidate
 
     def frame_link(self):
@@ -85,7 +99,10 @@ class TypeOracle:
         x = exchange(rnd, request[None], regions[None])
         boxes = in_roi(x.fused[agent], state.perception, agent)
         thresholds = self.iou if cfg.metric == "iou" else DISTANCE_THRESHOLDS  # the headline: mAP on uav
-        ap = frame_ap(boxes, state.ground_truth[agent], thresholds, cfg.metric)
+        if self.table is not None:
+            ap = float(frame_values([boxes], [state.ground_truth[agent]], self.table)[0])
+        else:
+            ap = frame_ap(boxes, state.ground_truth[agent], thresholds, cfg.metric)
         d = x.deliveries[0]
         return value(ap, d.bytes, self.gamma, cfg.reward.byte_scale), d.bytes
 

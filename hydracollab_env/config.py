@@ -744,9 +744,18 @@ class RewardConfig:
     option_threshold: float = 0.3  # lambda of the adaptive-mask cells of the options' counterfactuals
     option_set: str = "types"  # the options judged (decision/options.py): "types" (T + 1) | "modes" (2 T + 2)
     team: bool = False  # cooperative: every agent gets the scene's mean AP minus gamma * its total (air) bytes
+    # what the AP term (and the peer and option credit) scores a frame by: "frame", its per-frame AP (v1);
+    # "dataset", its first-order contribution to the dataset-level AP of the train split's reference pool
+    # (reward/dataset_value.py, envs/dataset_pool.py): the AP the tables score, in per-frame units
+    ap_value: str = "frame"
 
     def validate(self) -> None:
         _check(_is_finite(self.gamma) and self.gamma >= 0, "reward.gamma", f"expected finite >= 0, got {self.gamma!r}")
+        _check(
+            self.ap_value in ("frame", "dataset"),
+            "reward.ap_value",
+            f"expected 'frame' or 'dataset', got {self.ap_value!r}",
+        )
         _check(
             _is_finite(self.byte_scale) and self.byte_scale > 0,
             "reward.byte_scale",

@@ -32,12 +32,13 @@ resumes from it), frames/ (each row's pooled frames), transfer.md and transfer.p
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, read_rows, set_overrides
+from cli import add_set_argument, count, read_own, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from tqdm.auto import tqdm
 
@@ -158,7 +159,10 @@ def evaluate_setting(args, setting: str, out: Path) -> tuple:
         )
     tables = {}
     for label, env in (("A", env_a), ("B", env_b)):
-        recorder = Recording(env, baselines.make_for(env, "type_oracle", gamma=args.gamma, threshold=args.threshold))
+        oracle = baselines.make_for(
+            env, "type_oracle", gamma=args.gamma, threshold=args.threshold, ap_value=args.ap_value
+        )
+        recorder = Recording(env, oracle)
         if label == "B":
             run(env, recorder, "oracle B")
         else:
@@ -181,6 +185,12 @@ def main(argv: list | None = None) -> None:
     args = check_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    run = {k: getattr(args, k) for k in ("scenario", "episodes", "max_cycles", "threshold", "gamma", "ap_value")}
+    run["overrides"] = args.overrides
+    text = read_own(out / "run.json")
+    if text is not None and json.loads(text) != run:
+        raise SystemExit(f"{out}: holds another run's results ({text.strip()}); choose another --out")
+    atomic_write_text(out / "run.json", json.dumps(run, indent=1, sort_keys=True) + "\n")
     boot = args.boot
     types = hc.make_config(args.scenario).feature_types
     policies = [f"fixed {t}" for t in types] + ["oracle B", *DERIVED]
@@ -219,8 +229,9 @@ def report(rows: list, out: Path, args) -> None:
         f"`{args.command}`",
         "",
         f"{args.scenario}, {args.episodes} test episodes, adaptive masks at lambda {args.threshold}, the oracle's "
-        f"gamma {args.gamma}. Every policy acts on draw B; margins are over the setting's best fixed gate, with "
-        "paired 95 % intervals over episodes (stratified by weather). PRIVILEGED: every oracle row.",
+        f"gamma {args.gamma}, maximising the {'per-frame AP' if args.ap_value == 'frame' else 'dataset value'}"
+        f" (`--ap-value {args.ap_value}`). Every policy acts on draw B; margins are over the setting's best fixed "
+        "gate, with paired 95 % intervals over episodes (stratified by weather). PRIVILEGED: every oracle row.",
         "",
         "| setting | policy | AP@0.7 [95 %] | kB / frame | minus best fixed [95 %] | verdict |",
         "|---|---|---|---|---|---|",
@@ -281,6 +292,12 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--max-cycles", type=count(0), default=0, help="frames per episode (0: the preset's)")
     ap.add_argument("--threshold", type=float, default=0.3, help="lambda of the adaptive masks")
     ap.add_argument("--gamma", type=float, default=1.0, help="the oracle's bandwidth weight")
+    ap.add_argument(
+        "--ap-value",
+        default="frame",
+        choices=["frame", "dataset"],
+        help="what the oracle maximises: per-frame AP, or the frame's value to the dataset AP (reward.ap_value)",
+    )
     ap.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS), help="settings to run")
     ap.add_argument("--quick", action="store_true", help="a tiny run: 2 episodes of 6 frames, settings v1 and all")
     add_bootstrap_argument(ap)

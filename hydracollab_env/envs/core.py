@@ -51,6 +51,7 @@ from ..sensing.bev import Splats
 from ..sensing.perception import FramePerception
 from ..sensing.self_report import sensor_reports
 from ..world.scene import Frame
+from .dataset_pool import dataset_table
 from .frames import ReplayStore, check_count, check_episode, check_seed, frame_source
 
 
@@ -112,6 +113,7 @@ class VectorEnv:
         self.loads = np.zeros(self.num_envs)  # each sub-env's previous channel load (shared mode)
         self.inflight = [in_flight(config) for _ in range(self.num_envs)]  # messages in flight (link.py)
         self.memory: list = [None] * self.num_envs  # each scene's senders' previous frame (link.SenderMemory)
+        self._dataset_table = None  # see dataset_table
         self.last_detections: list = []  # B x A x (K, 6) fused boxes in each agent's grid, of the last step
         self.last_gt: list = []  # B x A x (M, 5) the ground truth they were scored on
         self.last_deliveries: list = []  # B x A x Delivery of the last step
@@ -131,6 +133,16 @@ class VectorEnv:
             dict(zip(names, self.last_gt[b])),
             dict(zip(names, self.last_deliveries[b])),
         )
+
+    @property
+    def dataset_table(self):
+        """The reference pool's :class:`~hydracollab_env.reward.dataset_value.MarginalTable` with
+        ``reward.ap_value = "dataset"`` (built on first use, :mod:`dataset_pool`), else None."""
+        if self.config.reward.ap_value != "dataset":
+            return None
+        if self._dataset_table is None:
+            self._dataset_table = dataset_table(self.config)
+        return self._dataset_table
 
     @property
     def n_episodes(self) -> int:
@@ -233,7 +245,7 @@ class VectorEnv:
         fused = [x.fused[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         deliveries = [x.deliveries[b * n_a : (b + 1) * n_a] for b in range(self.num_envs)]
         channel = None if x.air_bytes is None else (x.air_bytes, x.channel_load)
-        scores = score_batch(self.states, fused, deliveries, cfg, without, options, channel)
+        scores = score_batch(self.states, fused, deliveries, cfg, without, options, channel, self.dataset_table)
         if channel is not None:
             self.loads = np.minimum(1.0, x.channel_load)
         self.last_detections, self.last_gt = scores.detections, [list(s.ground_truth) for s in self.states]

@@ -35,6 +35,7 @@ from ..decision.options import n_options
 from ..sensing.perception import FramePerception
 from ..world.scene import Frame
 from .credit import LeaveOneOut, OptionOutcomes, byte_cost
+from .dataset_value import MarginalTable, frame_values
 from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
 
 INFO_KEYS = (
@@ -71,16 +72,17 @@ INFO_DOCS = {
     "comm_log2": "the paper's Comm (log2): log2(bytes), 0 for no communication",
     "n_gt": "ground-truth boxes the agent is scored on (every vehicle centred in its grid but its own)",
     "n_det": "the agent's fused detections centred in its grid",
-    "reward_ap": "= ap (reward.team: the scene's mean)",
+    "reward_ap": "= ap; with reward.ap_value = 'dataset' the frame's value to the dataset AP (reward/dataset_value.py) "
+    "(reward.team: the scene's mean)",
     "reward_baseline": "-ap_local with reward.baseline = 'local', else 0 (reward.team: the scene's mean)",
     "reward_bytes": "-gamma bytes / byte_scale (reward.team: the scene's air bytes, or all bytes received)",
     "frame": "the index of the frame acted on",
     "air_bytes": "what the agent put on the air as a sender this frame",
     "channel_load": "the frame's air bytes / the channel's capacity",
     "bytes_lost": "bytes sent to the agent but lost on the way (bytes counts what arrived)",
-    "peer_gain": "leave-one-out gain of each peer slot: frame AP with everything minus without slot p",
+    "peer_gain": "leave-one-out gain of each peer slot: reward_ap's score with everything minus without slot p",
     "peer_bytes": "bytes received from each peer slot, both stages (they sum to bytes)",
-    "option_gain": "every option of every slot: frame AP with the option minus with nothing from that slot",
+    "option_gain": "every option of every slot: reward_ap's score with the option minus with nothing from that slot",
     "option_bytes": "what the slot would send with each option",
     "option_air": "each option's added air bytes (what no other receiver gets from that sender anyway)",
 }
@@ -186,12 +188,15 @@ def score_batch(
     without: LeaveOneOut | None = None,
     options: OptionOutcomes | None = None,
     channel: tuple | None = None,
+    table: MarginalTable | None = None,
 ) -> BatchScores:
     """Rewards, infos and scored detections of B scenes at once (one AP pass over all B x A frames):
     states B x FrameState, fused B x A x (K, 6) boxes (world frame), deliveries B x A x Delivery;
     `without`: the exchange's leave-one-out counterfactuals, receivers numbered b A + a (needed
     with ``reward.peer_credit``); `options`: its option outcomes, numbered alike (``reward.option_credit``);
-    `channel`: (air bytes (B A,) per sender, load (B,) per scene) on a shared channel."""
+    `channel`: (air bytes (B A,) per sender, load (B,) per scene) on a shared channel; `table`: the
+    reference pool of ``reward.ap_value = "dataset"`` (then the AP term, the baseline and the credit
+    score each frame by its dataset value, ``info["ap"]`` stays the per-frame AP)."""
     boxes = [in_rois(f, s.perception) for s, f in zip(states, fused)]
     gts = [g for s in states for g in s.ground_truth]
     n_b, n_a = len(states), len(states[0].ground_truth)
@@ -209,9 +214,18 @@ def score_batch(
             raise ValueError("score_batch: reward.option_credit needs the exchange's option outcomes")
         flat += in_extents(options.fused, extents[options.receiver])
         flat_gts += [gts[r] for r in options.receiver]
-    aps = frame_aps(flat, flat_gts, config)
-    ap = aps[: n_b * n_a].reshape(n_b, n_a)
+    dataset = config.reward.ap_value == "dataset"
+    if dataset and table is None:
+        raise ValueError('score_batch: reward.ap_value = "dataset" needs the reference pool\'s table')
+    aps = frame_values(flat, flat_gts, table) if dataset else frame_aps(flat, flat_gts, config)
+    ap = frame_aps(flat[: n_b * n_a], flat_gts[: n_b * n_a], config) if dataset else aps[: n_b * n_a]
+    ap = ap.reshape(n_b, n_a)
+    credited = aps[: n_b * n_a].reshape(n_b, n_a)  # what the reward's AP term scores
     ap_local = np.stack([s.ap_local for s in states]).astype(np.float64)
+    local = ap_local
+    if dataset and config.reward.baseline == "local":
+        own = [b for s in states for b in in_rois(s.perception.local_boxes, s.perception)]
+        local = frame_values(own, gts, table).reshape(n_b, n_a)
     d = [dv for env in deliveries for dv in env]
 
     def per_agent(values) -> np.ndarray:
@@ -219,8 +233,8 @@ def score_batch(
 
     bytes_ = per_agent(x.bytes for x in d)
     terms = {
-        "reward_ap": ap,
-        "reward_baseline": -ap_local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
+        "reward_ap": credited,
+        "reward_baseline": -local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
         "reward_bytes": -byte_cost(bytes_, config.reward.gamma, config.reward.byte_scale),
     }
     if config.reward.team:  # cooperative: every agent of a scene gets the scene's terms
@@ -254,7 +268,7 @@ def score_batch(
     if config.reward.peer_credit:
         n_p = len(d[0].peer_bytes)
         gain = np.zeros((n_b * n_a, n_p))
-        gain[without.receiver, without.slot] = ap.ravel()[without.receiver] - aps[n_b * n_a : n_b * n_a + n_loo]
+        gain[without.receiver, without.slot] = credited.ravel()[without.receiver] - aps[n_b * n_a : n_b * n_a + n_loo]
         infos["peer_gain"] = gain.reshape(n_b, n_a, n_p)
         infos["peer_bytes"] = np.stack([x.peer_bytes for x in d]).reshape(n_b, n_a, n_p)
     if config.reward.option_credit:

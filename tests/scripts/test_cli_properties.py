@@ -38,6 +38,7 @@ SCRIPTS = {
     "train": [],
     "replay": ["--policy", "no_comm"],
     "transfer_study": ["--quick"],
+    "credit_study": ["--quick"],
 }
 OUT_FLAG = {"bench": None, "evaluate": None, "fuzz": None, "train": "--out", "replay": "--out"}
 

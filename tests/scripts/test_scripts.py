@@ -35,6 +35,7 @@ def run(*args, timeout=600):
         "scripts/spec_page.py",
         "scripts/train.py",
         "scripts/transfer_study.py",
+        "scripts/credit_study.py",
     ],
 )
 def test_every_script_has_help(script):
@@ -631,3 +632,19 @@ def test_transfer_study_quick_runs_resumes_and_marks_every_oracle_row(tmp_path):
     again = run("scripts/transfer_study.py", "--quick", "--out", str(out), "--bootstrap", "200")
     assert (out / "results.csv").read_bytes() == before  # resumed: nothing rerun, nothing duplicated
     assert "oracle A" not in again.stderr
+
+
+def test_credit_study_quick_gives_every_policy_its_three_scores_and_both_agreements(tmp_path):
+    out = tmp_path / "c"
+    run("scripts/credit_study.py", "--quick", "--out", str(out), "--bootstrap", "200")
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert len(rows) == 14 and len({r["policy"] for r in rows}) == 14
+    for r in rows:
+        for k in ("dataset_ap", "frame_ap"):
+            assert 0.0 <= float(r[k]) <= 1.0 and float(r[k + "_lo"]) <= float(r[k]) + 1e-9
+    agreement = {r["score"]: r for r in csv.DictReader((out / "agreement.csv").open())}
+    assert set(agreement) == {"per-frame AP", "dataset value"}
+    for a in agreement.values():
+        assert -1.0 <= float(a["spearman_lo"]) <= float(a["spearman_hi"]) <= 1.0
+    text = (out / "credit.md").read_text()
+    assert "Pairs the per-frame AP orders the other way round" in text and (out / "credit.png").stat().st_size > 0
