@@ -141,7 +141,7 @@ class CSAGate(nn.Module):
 
     def _decide(self, first: torch.Tensor, b: int, p: int, extra: tuple) -> torch.Tensor:
         """The decision network from its first feature map (B P, hidden, h', w') -> logits (B, P, O);
-        `extra`: the link features (B, P, 3) for a ``link`` gate, then the sensor reports (B, P, S, 3)
+        `extra`: the link features (B, P, 3) for a ``link`` gate, then the sensor reports (B, P, S, F)
         for a ``sensor_info`` gate."""
         x = self.decision(first)
         if self.extra_features:
@@ -150,7 +150,7 @@ class CSAGate(nn.Module):
                 raise ValueError(
                     f"this gate reads {want} per-peer inputs after the maps (link {self.cfg.link}: its link features, "
                     f"agents.csa_gate.link_features (B, P, 3); sensor_info {self.cfg.sensor_info}: that many features "
-                    f"a peer, the sensor_info observation (B, P, S, 3)), got {len(extra)}"
+                    f"a peer, the sensor_info observation (B, P, S, F)), got {len(extra)}"
                 )
             parts = [e.float().reshape(b * p, -1) for e in extra]
             if sum(x.shape[1] for x in parts) != self.extra_features:
@@ -169,7 +169,7 @@ class CSAGate(nn.Module):
     ) -> torch.Tensor:
         """Logits (B, P, O); the fast form of :meth:`forward_reference` (same parameters). `extra`: the
         link features (B, P, 3) (:func:`link_features`) for a gate with ``link``, then the peers' sensor
-        reports (B, P, S, 3) for a gate with ``sensor_info``."""
+        reports (B, P, S, F) for a gate with ``sensor_info``."""
         b, p, t, h, w = peers.shape
         if h % 4 or w % 4:  # the folded upsample needs exact x4 scaling
             return self.forward_reference(own, peers, peer_mask, available, *extra)
@@ -335,5 +335,5 @@ def example_inputs(c: GateConfig, batch: int) -> tuple:
             mask, torch.full((batch, 1), 0.5), torch.full((batch, 1), 0.5), torch.full((batch, c.n_peers), 0.01)
         ),
     )
-    info = (torch.rand(batch, c.n_peers, c.sensor_info // 3, 3, generator=g),) if c.sensor_info else ()
+    info = (torch.rand(batch, c.n_peers, c.sensor_info, generator=g),) if c.sensor_info else ()  # (S F) a peer
     return (own, peers, mask, available) + (link if c.link else ()) + info

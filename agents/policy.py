@@ -36,7 +36,7 @@ GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkp
 def batch_observations(observations: dict, agents: list, link: bool = False, sensor_info: bool = False) -> tuple:
     """Env observation dicts of `agents` -> the gate's tensors (own, peers, peer_mask, available[, link
     features][, sensor reports]: :func:`agents.csa_gate.link_features` for a gate with ``link``, the
-    ``sensor_info`` observation (N, P, S, 3) for a gate with ``sensor_info``)."""
+    ``sensor_info`` observation (N, P, S, F) for a gate with ``sensor_info``)."""
     own = torch.from_numpy(np.stack([own_maps(observations[a]) for a in agents]))
     peers = torch.from_numpy(np.stack([peer_maps(observations[a]) for a in agents]))
     mask = torch.from_numpy(np.stack([peer_mask(observations[a]) for a in agents]).astype(np.float32))

@@ -1026,12 +1026,13 @@ def parse_overrides(items: list[str]) -> dict:
     ``["scene.weather=fog", "channel.rate_mbps=6"]`` -> ``{"scene": {"weather": "fog"},
     "channel": {"rate_mbps": 6}}``. A value is read as JSON (numbers, ``true`` / ``false``, ``null``,
     lists, quoted strings), else taken as the bare string; the config then checks it by key. A later
-    item for the same key wins. An item without ``=`` or a dotted key is a ConfigError naming it."""
+    item for the same key wins; ``version=N`` sets the world version (:data:`WORLD_VERSIONS`). An item
+    without ``=`` or a dotted key (but ``version``) is a ConfigError naming it."""
     out: dict = {}
     for item in items:
         key, sep, raw = str(item).partition("=")
         parts = key.strip().split(".")
-        if not sep or len(parts) < 2 or not all(parts):
+        if not sep or (len(parts) < 2 and parts != ["version"]) or not all(parts):
             raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. scene.weather=fog")
         try:
             value = json.loads(raw)

@@ -74,7 +74,7 @@ class Dataset:
     available: torch.Tensor  # (N, (P + 1) T) float32
     labels: torch.Tensor  # (N, P) int64, -1: no choice
     conditions: torch.Tensor  # (N, P, C) float32
-    reports: torch.Tensor | None = None  # (N, P, S, 3) float32: the peers' sensor reports, where observed
+    reports: torch.Tensor | None = None  # (N, P, S, F) float32: the peers' sensor reports, where observed
 
     def __len__(self) -> int:
         return len(self.labels)

@@ -71,3 +71,16 @@ def test_v2_changes_what_the_sensors_report_and_v1_keeps_the_defaults_numbers():
     assert np.array_equal(base, one)
     assert not np.array_equal(base, two)
     assert obs2["cav_0"]["sensor_info"].shape == (4, 2, 11)
+
+
+def test_the_command_line_sets_the_version_and_a_v2_gate_reads_the_sector_reports():
+    from agents.csa_gate import CSAGate, GateConfig, flops_per_frame
+    from hydracollab_env.config import parse_overrides
+
+    assert parse_overrides(["version=2", "scene.weather=fog"]) == {"version": 2, "scene": {"weather": "fog"}}
+    with pytest.raises(ConfigError, match="section.key=value"):
+        parse_overrides(["gate_top_k=2"])  # only the version is a top-level key on the command line
+    env = hydracollab_v2.parallel_env("v2xr", **SMALL)
+    cfg = GateConfig.for_env(env)
+    assert cfg.sensor_info == 2 * 11  # lidar and radar, 3 numbers and 8 sectors each
+    assert flops_per_frame(CSAGate(cfg), len(env.possible_agents)) > 0
