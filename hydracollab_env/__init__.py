@@ -104,6 +104,30 @@ def env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int 
     return wrappers.OrderEnforcingWrapper(aec)
 
 
+def versioned_entry_points(version: int) -> tuple:
+    """``(parallel_env, env)`` of world `version` (the ``hydracollab_vN`` modules): the two entry points
+    above with ``version=N``; another version passed to them is a ValueError."""
+
+    def fixed(kwargs: dict) -> dict:
+        if kwargs.get("version", version) != version:
+            raise ValueError(
+                f"hydracollab_v{version}: version={kwargs['version']!r} is another world; use hydracollab_env"
+            )
+        return {**kwargs, "version": version}
+
+    def versioned_parallel_env(scenario: str = "v2xr", **kwargs) -> HydraCollabEnv:
+        return parallel_env(scenario, **fixed(kwargs))
+
+    def versioned_env(scenario: str = "v2xr", **kwargs):
+        return env(scenario, **fixed(kwargs))
+
+    versioned_parallel_env.__doc__ = (
+        f"The v{version} ParallelEnv (``hydracollab_env.parallel_env`` with ``version={version}``)."
+    )
+    versioned_env.__doc__ = f"The v{version} AEC env (``hydracollab_env.env`` with ``version={version}``)."
+    return versioned_parallel_env, versioned_env
+
+
 __all__ = [
     "GYMNASIUM_IDS",
     "__version__",
@@ -118,4 +142,5 @@ __all__ = [
     "register_gymnasium_ids",
     "torchrl_env",
     "vector_env",
+    "versioned_entry_points",
 ]

@@ -554,12 +554,16 @@ class CommConfig:
     # around the sender's heading (a blocked window shows as a sector without returns where its
     # neighbours have them: fidelity III); 0: the three numbers only (v1)
     sensor_sectors: int = 0
+    # each agent also observes where its own sensors see the ground (sensing/free_space.py: seen / unknown
+    # per cell and sensor; occlusion, reach, field of view and a blocked sector leave it unknown)
+    free_space: bool = False
     # K peer slots per receiver, filled each frame with its K nearest agents within range_m (nearest
     # first; a slot with no such agent is empty); None: every other agent has a slot (P = A - 1)
     max_peers: int | None = None
 
     def validate(self) -> None:
         _check(isinstance(self.sensor_info, bool), "comm.sensor_info", f"expected a bool, got {self.sensor_info!r}")
+        _check(isinstance(self.free_space, bool), "comm.free_space", f"expected a bool, got {self.free_space!r}")
         _check(
             is_int(self.sensor_sectors) and 0 <= self.sensor_sectors <= 36,
             "comm.sensor_sectors",
@@ -951,13 +955,13 @@ def _preset(scenario: str) -> Config:
 #: persist at their sourced values (the comments at each knob give the source and the studied range):
 #: senders' pose drift (Gauss-Markov, 0.2 m / 0.2 deg, tau 60 s), AR(1) detection offsets (rho 0.9),
 #: blocked lidar windows and radomes (prevalence 0.1, 90 degrees), and the peers' sensor reports with
-#: their return counts in 8 azimuth sectors, where a blocked sector shows.
+#: their return counts in 8 azimuth sectors, where a blocked sector shows, and each agent's own free-space map.
 WORLD_VERSIONS: dict = {
     1: {},
     2: {
         "channel": {"pose_drift_m": 0.2, "pose_drift_deg": 0.2, "pose_drift_tau_s": 60.0},
         "sensors": {"offset_correlation": 0.9, "lidar": {"blockage_prob": 0.1}, "radar": {"blockage_prob": 0.1}},
-        "comm": {"sensor_info": True, "sensor_sectors": 8},
+        "comm": {"sensor_info": True, "sensor_sectors": 8, "free_space": True},
     },
 }
 LATEST_VERSION = max(WORLD_VERSIONS)
@@ -968,7 +972,8 @@ WORLD_VERSION_NOTES: dict = {
     2: "fidelity III: errors that persist and show. A sender's pose drifts (Gauss-Markov), a detection's "
     "centre offset correlates from frame to frame (AR(1)), a lidar window or radome may be blocked over a "
     "sector for the episode, and each peer's pre-round report carries its sensors' return counts in 8 azimuth "
-    "sectors. `type_oracle` scores its candidates through the frame's link.",
+    "sectors; each agent observes where its own sensors see the ground (`free_space`). `type_oracle` scores its "
+    "candidates through the frame's link.",
 }
 
 PAPER_PRESETS = ("v2xr", "v2x_radar", "uav")  # the paper's three datasets' analogs (its tables)

@@ -30,7 +30,7 @@ from pareto import add_bootstrap_argument, bootstrap_of
 
 import baselines
 import hydracollab_env as hc
-from hydracollab_env.atomic import atomic_write_csv, atomic_write_text
+from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import fmt_interval
 from hydracollab_env.config import V2X_TYPES, merge_overrides
 from hydracollab_env.envs.dataset_pool import dataset_table
@@ -221,10 +221,9 @@ def figure(rows: list, path: Path, head: str) -> None:
         ax.set_ylabel(title)
         ax.set_title(f"{title} against the dataset AP")
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_write(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    tmp.replace(path)
 
 
 def check_args(argv: list | None = None) -> argparse.Namespace:

@@ -33,7 +33,7 @@ PAGE = ROOT / "docs" / "spec.md"
 FEATURES = {
     "independent": {
         "channel": {"mode": "independent", "latency_frames": 1, "loss": 0.1},
-        "comm": {"sensor_info": True},
+        "comm": {"sensor_info": True, "free_space": True},
     },
     "peer credit, K slots": {
         "channel": {"mode": "independent"},

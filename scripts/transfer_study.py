@@ -45,7 +45,7 @@ from tqdm.auto import tqdm
 import baselines
 import hydracollab_env as hc
 from baselines.protocol import action, peer_mask
-from hydracollab_env.atomic import atomic_write_csv, atomic_write_text
+from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, verdict
 from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
 from hydracollab_env.decision.masks import adaptive_regions
@@ -278,10 +278,9 @@ def figure(rows: list, path: Path) -> None:
     ax.set_title("Oracle headroom on draw B (privileged), 95 % paired intervals")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_write(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    tmp.replace(path)
 
 
 def check_args(argv: list | None = None) -> argparse.Namespace:

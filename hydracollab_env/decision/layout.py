@@ -29,7 +29,7 @@ from ..config import AGENT_KINDS, Config
 from ..sensing.perception import FramePerception
 from ..sensing.self_report import report_fields, report_sensors
 
-KEYS = ("own", "peers", "peer_mask", "available", "budget")  # + "channel", "age", "sensor_info", "peer_identity"
+KEYS = ("own", "peers", "peer_mask", "available", "budget")  # + channel, age, sensor_info, peer_identity, free_space
 MAX_AGE_FRAMES = 100  # the ``age`` observation's scale: channel.latency_frames' largest value
 
 #: key -> (when it is present, what it holds): the one description of each observation key
@@ -68,6 +68,12 @@ OBSERVATION_DOCS = {
         "who sits in each slot this frame, (P, 2 + kinds): (agent index + 1) / A, distance / comm.range_m, "
         f"then one-hot kind {AGENT_KINDS} (zeros for an empty slot)",
     ),
+    "free_space": (
+        "comm.free_space",
+        "where each of the agent's own S sensors sees the ground of its grid, (S, H, W): 1 seen (free or "
+        "occupied), 0 unknown (beyond its reach, outside its field of view, behind a vehicle or in a blocked "
+        "window sector; sensing/free_space.py)",
+    ),
 }
 
 
@@ -86,7 +92,14 @@ def observation_keys(config: Config) -> tuple:
         + (("age",) if _aged(config) else ())
         + (("sensor_info",) if config.comm.sensor_info else ())
         + (("peer_identity",) if config.comm.max_peers is not None else ())
+        + (("free_space",) if config.comm.free_space else ())
     )
+
+
+def free_space_shape(config: Config) -> tuple:
+    """(S, H, W): the ``free_space`` observation's shape."""
+    _, _, h, w = dims(config)
+    return (len(report_sensors(config)), h, w)
 
 
 def peer_identity_shape(config: Config) -> tuple:
@@ -123,6 +136,11 @@ def observation_space(config: Config) -> spaces.Dict:
             **(
                 {"peer_identity": spaces.Box(0.0, 1.0, peer_identity_shape(config), np.float32)}
                 if config.comm.max_peers is not None
+                else {}
+            ),
+            **(
+                {"free_space": spaces.Box(0.0, 1.0, free_space_shape(config), np.float32)}
+                if config.comm.free_space
                 else {}
             ),
         }
@@ -211,6 +229,8 @@ def empty_observations(config: Config, lead: tuple, peers: np.ndarray | None = N
         obs["sensor_info"] = np.empty(lead + sensor_info_shape(config), dtype=np.float32)
     if config.comm.max_peers is not None:
         obs["peer_identity"] = np.empty(lead + peer_identity_shape(config), dtype=np.float32)
+    if config.comm.free_space:
+        obs["free_space"] = np.empty(lead + free_space_shape(config), dtype=np.float32)
     return obs
 
 
@@ -223,11 +243,13 @@ def write_observations(
     age_frames: int = 0,
     reports: np.ndarray | None = None,
     config: Config | None = None,
+    seen: np.ndarray | None = None,
 ) -> None:
     """Fill scene `row` of batched observations `obs` ((B, A, ...) arrays) from its frame's perception
     and comm geometry, its previous channel load, the age (frames) of the messages arriving this
     frame and the agents' sensor reports (A, S, 3) (``sensing.self_report.sensor_reports``; with
-    ``sensor_info``), and `config` (with ``peer_identity``) (peer maps and budget excepted: the frame
+    ``sensor_info``), `config` (with ``peer_identity``) and the agents' free-space maps (A, S, H, W)
+    (``sensing.free_space.seen_maps``; with ``free_space``) (peer maps and budget excepted: the frame
     source writes the peer maps into their buffer, the budget is constant)."""
     rows = slot_rows(geo)
     obs["own"][row] = perc.type_confidence
@@ -243,6 +265,8 @@ def write_observations(
         obs["sensor_info"][row] = reports[rows[:, 1:]] * geo.live[..., None, None]
     if "peer_identity" in obs:
         obs["peer_identity"][row] = peer_identity(geo, perc.frame.agent_pose, config)
+    if "free_space" in obs:
+        obs["free_space"][row] = seen
 
 
 def receiver_view(perc: FramePerception, geo: CommGeometry, receivers: list) -> dict:

@@ -48,6 +48,7 @@ from ..reward.credit import credit, credit_rows
 from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
 from ..sensing.bev import Splats
+from ..sensing.free_space import seen_maps
 from ..sensing.perception import FramePerception
 from ..sensing.self_report import sensor_reports
 from ..world.scene import Frame
@@ -338,7 +339,9 @@ class VectorEnv:
             age = min(int(self.steps[b]), self.config.channel.latency_frames)  # frame 0's messages at first
             perc = self.states[b].perception
             reports = sensor_reports(perc, self.config) if self.config.comm.sensor_info else None
-            layout.write_observations(obs, b, perc, self.states[b].geometry, self.loads[b], age, reports, self.config)
+            seen = seen_maps(perc, self.config) if self.config.comm.free_space else None
+            geo = self.states[b].geometry
+            layout.write_observations(obs, b, perc, geo, self.loads[b], age, reports, self.config, seen)
 
 
 def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:

@@ -18,7 +18,7 @@ def test_v1_is_the_default_config_and_v2_lays_its_sourced_knobs_over_the_preset(
     assert v2.channel.pose_drift_m == 0.2 and v2.channel.pose_drift_tau_s == 60.0
     assert v2.sensors.offset_correlation == 0.9
     assert v2.sensors.lidar.blockage_prob == 0.1 and v2.sensors.radar.blockage_prob == 0.1
-    assert v2.comm.sensor_info and v2.comm.sensor_sectors == 8
+    assert v2.comm.sensor_info and v2.comm.sensor_sectors == 8 and v2.comm.free_space
     assert sensor_info_shape(v2) == (4, 2, 11)
     # the preset's own fields stay, and a caller's override wins over the version's
     assert make_config("v2xr_dense", version=2).comm.max_peers == 6
@@ -71,6 +71,7 @@ def test_v2_changes_what_the_sensors_report_and_v1_keeps_the_defaults_numbers():
     assert np.array_equal(base, one)
     assert not np.array_equal(base, two)
     assert obs2["cav_0"]["sensor_info"].shape == (4, 2, 11)
+    assert obs2["cav_0"]["free_space"].shape == (2, 32, 128)
 
 
 def test_the_command_line_sets_the_version_and_a_v2_gate_reads_the_sector_reports():
