@@ -116,11 +116,18 @@ class CSAGatePolicy:
         self.gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
 
     @classmethod
-    def pareto_points(cls, feature_types: tuple, quick: bool, scenario: str = "v2xr", shared: bool = False) -> list:
-        """One point per gate shipped for the scenario (``checkpoints/<scenario>/*.pt``); a gate trained
-        on a shared channel (its metadata's ``channel``) only in a `shared` sweep."""
-        names = shipped_gates(scenario)
-        return [{"checkpoint": n} for n in names if shared or load(n)[1].get("channel", "independent") != "shared"]
+    def pareto_points(
+        cls, feature_types: tuple, quick: bool, scenario: str = "v2xr", shared: bool = False, version: int = 1
+    ) -> list:
+        """One point per gate shipped for the scenario (``checkpoints/<scenario>/*.pt``) and trained in world
+        `version` (its metadata's ``version``, 1 when absent); a gate trained on a shared channel (its
+        metadata's ``channel``) only in a `shared` sweep."""
+        metas = {n: load(n)[1] for n in shipped_gates(scenario)}
+        return [
+            {"checkpoint": n}
+            for n, m in metas.items()
+            if m.get("version", 1) == version and (shared or m.get("channel", "independent") != "shared")
+        ]
 
     def choices(self, observations: dict) -> dict:
         agents = list(observations)

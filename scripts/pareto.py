@@ -88,9 +88,12 @@ def columns(feature_types: tuple, metric: str = "iou") -> list:
     )
 
 
-def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr", shared: bool = False) -> list:
+def sweep(
+    feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr", shared: bool = False, version: int = 1
+) -> list:
     """Every (policy, params) point; a policy made for the shared channel (``shared_channel_only``)
-    only on one."""
+    only on one; a policy whose points depend on the world version (the learned gates: those trained on
+    it) is asked for `version`'s."""
     points = []
     for name in baselines.available():
         if only and name not in only:
@@ -105,7 +108,10 @@ def sweep(feature_types: tuple, quick: bool, only: list | None, scenario: str = 
         if not hasattr(cls, "pareto_points"):  # a user's policy without a sweep of its own: one point
             points.append((name, {}))
             continue
-        extra = {"shared": shared} if "shared" in inspect.signature(cls.pareto_points).parameters else {}
+        params_of = inspect.signature(cls.pareto_points).parameters
+        extra = {"shared": shared} if "shared" in params_of else {}
+        if "version" in params_of:
+            extra["version"] = version
         for params in cls.pareto_points(feature_types, quick, scenario=scenario, **extra):
             points.append((name, params))
     return points
@@ -618,7 +624,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     cols = columns(ft, metric) + (["air_bytes_per_frame"] if shared else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
-    points = sweep(ft, args.quick, args.only, args.scenario, shared=shared)
+    points = sweep(ft, args.quick, args.only, args.scenario, shared=shared, version=env.config.version)
     if not points:
         raise SystemExit(f"--policies {args.policies}: no point to evaluate on this medium (shared: {shared})")
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}

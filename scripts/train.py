@@ -359,6 +359,7 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
         "seed": args.seed,
         "gamma": gamma,
         "scenario": args.scenario,
+        "version": test_env.unwrapped.config.version,
         "threshold": args.threshold,
         "weather": test_env.unwrapped.config.scene.weather,
         "critic": args.critic,
