@@ -955,13 +955,15 @@ def _preset(scenario: str) -> Config:
 #: persist at their sourced values (the comments at each knob give the source and the studied range):
 #: senders' pose drift (Gauss-Markov, 0.2 m / 0.2 deg, tau 60 s), AR(1) detection offsets (rho 0.9),
 #: blocked lidar windows and radomes (prevalence 0.1, 90 degrees), and the peers' sensor reports with
-#: their return counts in 8 azimuth sectors, where a blocked sector shows, and each agent's own free-space map.
+#: their return counts in 8 azimuth sectors, where a blocked sector shows, and each agent's own free-space map;
+#: the reward and its credit score each frame by its value to the dataset AP (reward.ap_value = "dataset").
 WORLD_VERSIONS: dict = {
     1: {},
     2: {
         "channel": {"pose_drift_m": 0.2, "pose_drift_deg": 0.2, "pose_drift_tau_s": 60.0},
         "sensors": {"offset_correlation": 0.9, "lidar": {"blockage_prob": 0.1}, "radar": {"blockage_prob": 0.1}},
         "comm": {"sensor_info": True, "sensor_sectors": 8, "free_space": True},
+        "reward": {"ap_value": "dataset"},
     },
 }
 LATEST_VERSION = max(WORLD_VERSIONS)
@@ -972,8 +974,9 @@ WORLD_VERSION_NOTES: dict = {
     2: "fidelity III: errors that persist and show. A sender's pose drifts (Gauss-Markov), a detection's "
     "centre offset correlates from frame to frame (AR(1)), a lidar window or radome may be blocked over a "
     "sector for the episode, and each peer's pre-round report carries its sensors' return counts in 8 azimuth "
-    "sectors; each agent observes where its own sensors see the ground (`free_space`). `type_oracle` scores its "
-    "candidates through the frame's link.",
+    "sectors; each agent observes where its own sensors see the ground (`free_space`). The reward, the option and "
+    "peer credit and `type_oracle` score a frame by its value to the dataset AP (`reward.ap_value`); `type_oracle` "
+    "scores its candidates through the frame's link.",
 }
 
 PAPER_PRESETS = ("v2xr", "v2x_radar", "uav")  # the paper's three datasets' analogs (its tables)

@@ -76,7 +76,7 @@ def build_pool(config: Config, progress: bool = True) -> tuple:
         for f in range(ep.n_frames - 1):  # the frames an episode acts on
             frame = ep.frame(f)
             perc = store.perception(k, frame, cfg)
-            geo = comm_geometry(perc, cfg, maps=False)
+            geo = comm_geometry(perc, cfg)  # dense peer maps: a shared channel's scheduler reads their confidence
             state = FrameState(k, frame, perc, geo, tuple(ground_truths(frame, perc)), np.zeros(len(perc.grids)))
             request, regions = reference_request(state, n_t)
             link, _ = frame_link(perc, cfg, in_flight(cfg), None)

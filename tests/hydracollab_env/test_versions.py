@@ -19,6 +19,7 @@ def test_v1_is_the_default_config_and_v2_lays_its_sourced_knobs_over_the_preset(
     assert v2.sensors.offset_correlation == 0.9
     assert v2.sensors.lidar.blockage_prob == 0.1 and v2.sensors.radar.blockage_prob == 0.1
     assert v2.comm.sensor_info and v2.comm.sensor_sectors == 8 and v2.comm.free_space
+    assert v2.reward.ap_value == "dataset" and make_config("v2xr").reward.ap_value == "frame"
     assert sensor_info_shape(v2) == (4, 2, 11)
     # the preset's own fields stay, and a caller's override wins over the version's
     assert make_config("v2xr_dense", version=2).comm.max_peers == 6
