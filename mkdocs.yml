@@ -48,6 +48,7 @@ nav:
   - Policies: policies.md
   - Channel and links: channel.md
   - Crowded roads: crowded.md
+  - Errors that persist (v2): persistent_errors.md
   - Training a gate: training.md
   - RL libraries: rl_libraries.md
   - Experiments: experiments.md

@@ -152,6 +152,8 @@ BATCHED_CASES = {  # the vector env's measures beyond the plain one: result key 
     "channel_option_credit_steps_per_s": {"channel": {**SHARED, "rate_mbps": 3.0}, "reward": {"option_credit": True}},
     "shared_channel_steps_per_s": {"channel": SHARED},
     "link_effects_steps_per_s": {"channel": LINK},
+    "v2_steps_per_s": {"version": 2},  # world version 2: pose drift (the link path), free space, the dataset value
+    "v2_option_credit_steps_per_s": {"version": 2, "reward": {"option_credit": True}},
 }
 
 
@@ -456,6 +458,8 @@ def main(argv: list | None = None) -> None:
         (f"vector env + option credit, 3 Mbps, B = {res['batched_envs']}", "channel_option_credit_steps_per_s"),
         (f"vector env, shared 6 Mbps, B = {res['batched_envs']}", "shared_channel_steps_per_s"),
         (f"vector env + link effects, B = {res['batched_envs']}", "link_effects_steps_per_s"),
+        (f"vector env, world v2, B = {res['batched_envs']}", "v2_steps_per_s"),
+        (f"vector env, world v2 + option credit, B = {res['batched_envs']}", "v2_option_credit_steps_per_s"),
         (f"torchrl_env, B = {res['batched_envs']}, replay (cold)", "torchrl_steps_per_s"),
         ("PettingZooWrapper, one env, replay (cold)", "pettingzoo_wrapper_steps_per_s"),
         ("gymnasium.make_vec, B = 8, one ego a scene", "gymnasium_make_vec_steps_per_s"),
@@ -474,7 +478,10 @@ def main(argv: list | None = None) -> None:
         f"{res['train_frames_per_s'] / cold:.2f}x; batched RSS {res['batched_rss_mb']:.0f} MB; peer credit costs "
         f"{res['batched_steps_per_s'] / res['peer_credit_steps_per_s']:.2f}x a batched step; a shared channel "
         f"{res['batched_steps_per_s'] / res['shared_channel_steps_per_s']:.2f}x, link effects "
-        f"{res['batched_steps_per_s'] / res['link_effects_steps_per_s']:.2f}x; make_vec / SyncVectorEnv: "
+        f"{res['batched_steps_per_s'] / res['link_effects_steps_per_s']:.2f}x, world v2 "
+        f"{res['batched_steps_per_s'] / res['v2_steps_per_s']:.2f}x (its option credit "
+        f"{res['option_credit_steps_per_s'] / res['v2_option_credit_steps_per_s']:.2f}x v1's); "
+        "make_vec / SyncVectorEnv: "
         f"{res['gymnasium_make_vec_steps_per_s'] / res['gymnasium_sync_vec_steps_per_s']:.2f}x"
     )
     print(

@@ -101,9 +101,22 @@ def test_a_gate_trained_on_the_shared_channel_joins_only_shared_sweeps():
 
     plain = [p["checkpoint"] for p in CSAGatePolicy.pareto_points((), True, "v2xr")]
     shared = [p["checkpoint"] for p in CSAGatePolicy.pareto_points((), True, "v2xr", shared=True)]
-    team = [n for n in SHIPPED if ckpt.load(n)[1].get("channel") == "shared"]
-    assert team and not set(team) & set(plain) and set(shared) == set(SHIPPED)
+    v1 = [n for n in SHIPPED if ckpt.load(n)[1].get("version", 1) == 1]
+    team = [n for n in v1 if ckpt.load(n)[1].get("channel") == "shared"]
+    assert team and not set(team) & set(plain) and set(shared) == set(v1)
     for name in team:
         meta = ckpt.load(name)[1]
         assert meta["team"] is True and "--team" in meta["command"]
         assert f"--rate-mbps {meta['rate_mbps']:g}" in meta["command"]
+
+
+def test_a_gate_trained_in_world_version_2_joins_only_v2_sweeps():
+    from agents.policy import CSAGatePolicy
+
+    v2 = [n for n in SHIPPED if ckpt.load(n)[1].get("version", 1) == 2]
+    assert v2, "no shipped v2 gate"
+    swept = {p["checkpoint"] for p in CSAGatePolicy.pareto_points((), True, "v2xr", version=2)}
+    assert swept == set(v2) and not swept & {p["checkpoint"] for p in CSAGatePolicy.pareto_points((), True, "v2xr")}
+    for name in v2:
+        gate, meta = ckpt.load(name)
+        assert "version=2" in meta["command"] and gate.cfg.sensor_info == 22  # 2 sensors x (3 + 8 sectors)

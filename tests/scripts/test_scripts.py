@@ -86,6 +86,7 @@ def test_bench_json_reports_the_three_rates():
         assert res[k] > 0
     assert 0 < res["option_credit_steps_per_s"] and 0 < res["peer_credit_steps_per_s"]
     assert 0 < res["channel_option_credit_steps_per_s"]
+    assert 0 < res["v2_steps_per_s"] and 0 < res["v2_option_credit_steps_per_s"]  # world version 2
     assert 0 < res["gymnasium_options_steps_per_s"]
     assert 0 < res["sb3_ppo_options_steps_per_s"] and 0 < res["sb3_ppo_flatten_steps_per_s"]  # the rl extra in CI
     assert res["batched_envs"] == 3 and 0 < res["batched_rss_mb"] < 64_000
