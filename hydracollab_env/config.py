@@ -350,6 +350,9 @@ class RadarConfig:
     # ITSC 2020: ghost targets mirrored behind reflective surfaces), so ghosts depend on where an
     # agent is and what it sees
     wall_ghost_prob: float = 0.3
+    # ghosts persist while their geometry does (sensing/persistence.py): whether a detected vehicle casts a
+    # truck or wall ghost, and where, is drawn once per (episode, agent, vehicle[, wall]); off: every frame (v1)
+    persistent_ghosts: bool = False
     # radome blockage (snow, ice or mud on the radome blinds a radar sector: the blockage detection
     # automotive radars carry for it); as sensors.lidar.blockage_*, 0: off (v1)
     blockage_prob: float = 0.0
@@ -442,6 +445,11 @@ class SensorsConfig:
         _check(0 < li.degraded_range_factor <= 1, "sensors.lidar.degraded_range_factor", "expected (0, 1]")
         _check(li.degraded_noise_factor >= 1, "sensors.lidar.degraded_noise_factor", "expected >= 1")
         _check(0 <= ra.wall_ghost_prob <= 1, "sensors.radar.wall_ghost_prob", "expected [0, 1]")
+        _check(
+            isinstance(ra.persistent_ghosts, bool),
+            "sensors.radar.persistent_ghosts",
+            f"expected a bool, got {ra.persistent_ghosts!r}",
+        )
         for name, s in (("lidar", li), ("radar", ra)):
             _check_number(s.blockage_prob, f"sensors.{name}.blockage_prob", 0.0, 1.0)
             _check_number(s.blockage_width_deg, f"sensors.{name}.blockage_width_deg", 0.0, 360.0, lo_open=True)

@@ -21,7 +21,9 @@ bytes, the share of "nothing", its margin over the best fixed gate and the share
 headroom it recovers, each with its interval; rewritten atomically per row; rerunning resumes),
 frames/ (each policy's pooled frames: the bootstrap's input), students/ (each student's weights,
 losses and label accuracy), study.md and headroom.png (headroom recovered by input set; the RL
-gates' margin over fixed lidar+radar against their training frames). Intervals: the paired
+gates' margin over fixed lidar+radar against their training frames). How much of the oracle's
+headroom transfers to an independent noise draw of the same frames (the part a policy could learn):
+``scripts/transfer_study.py``. Intervals: the paired
 bootstrap of ``hydracollab_env/bootstrap.py`` (``--bootstrap N`` resamples); widths are also given
 over the first 8 test episodes, the preset's split before this study.
 """

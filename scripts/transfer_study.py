@@ -59,7 +59,9 @@ SETTINGS = {
     "offsets": {"sensors": {"offset_correlation": 0.9}},
     "blockage": {"sensors": {"lidar": {"blockage_prob": 0.1}, "radar": {"blockage_prob": 0.1}}},
     "blockage_0.3": {"sensors": {"lidar": {"blockage_prob": 0.3}, "radar": {"blockage_prob": 0.3}}},
+    "ghosts": {"sensors": {"radar": {"persistent_ghosts": True}}},  # not in world version 2's defaults
 }
+#: world version 2's mechanisms together (its defaults)
 SETTINGS["all"] = merge_overrides(merge_overrides(SETTINGS["pose_drift"], SETTINGS["offsets"]), SETTINGS["blockage"])
 DERIVED = ("oracle A->B", "stale oracle", "context oracle")
 

@@ -15,6 +15,11 @@ at its knob's zero (v1: every error i.i.d. per frame):
   heading) with probability ``blockage_prob``; inside it a return survives with
   ``blockage_transmission``: a target there stays missed, frame after frame, and the sector's
   return counts show it (``comm.sensor_sectors``, :mod:`self_report`).
+- **Radar ghosts that persist** (:func:`ghost_draws`, ``sensors.radar.persistent_ghosts``): a
+  multipath ghost exists because of geometry (a reflecting wall, a truck's body), so whether a
+  detected vehicle casts one, and where behind a truck it lies, is drawn once per (episode, agent,
+  vehicle[, wall]): the ghost is there frame after frame while the geometry holds, and gone when
+  the vehicle is not detected or the specular point leaves the wall.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ import numpy as np
 BLOCKAGE_SEED_TAG = 0xB10C  # seeds the episode's blocked sectors with (episode seed, sensor)
 SURVIVAL_SEED_TAG = 0x5A7E  # seeds a frame's survival draws inside blocked sectors
 OFFSET_SEED_TAG = 0x0FF5  # seeds the innovations of the detections' AR(1) centre offsets
+GHOST_SEED_TAG = 0x6057  # seeds the episode's persistent radar ghosts with (episode seed)
+MAX_TRUCK_GHOSTS = 8  # ghosts one detected truck casts at most (persistent ghosts; Poisson means are ~1.5)
 MAX_CACHED_SERIES = 512  # episodes x sensors whose series stay in memory
 
 _series: OrderedDict = OrderedDict()  # key -> list of per-frame arrays, frames 0.. computed so far
@@ -76,6 +83,24 @@ def blocked_sectors(episode_seed: int, sensor: int, n_agents: int, prob: float, 
     blocked = u[:, 0] < prob
     out[:, 0] = (2.0 * u[:, 1] - 1.0) * np.pi
     out[:, 1] = np.where(blocked, np.radians(width_deg) / 2, 0.0)
+    return out
+
+
+@functools.lru_cache(maxsize=256)
+def ghost_draws(episode_seed: int, n_agents: int, n_targets: int, n_walls: int, truck_rate: float) -> tuple:
+    """The episode's persistent ghost draws (read only): wall uniforms (A, N, W) (a ghost of target t
+    behind wall w for agent a where < ``wall_ghost_prob``), truck ghost counts (A, N) ~ Poisson(truck_rate)
+    (at most :data:`MAX_TRUCK_GHOSTS`), and each truck ghost's extra range (A, N, G) U(3, 8) m and bearing
+    offset (A, N, G) N(0, 0.05) rad."""
+    rng = np.random.default_rng([episode_seed, GHOST_SEED_TAG])
+    out = (
+        rng.random((n_agents, n_targets, n_walls)),
+        np.minimum(rng.poisson(truck_rate, (n_agents, n_targets)), MAX_TRUCK_GHOSTS),
+        rng.uniform(3.0, 8.0, (n_agents, n_targets, MAX_TRUCK_GHOSTS)),
+        rng.normal(0.0, 0.05, (n_agents, n_targets, MAX_TRUCK_GHOSTS)),
+    )
+    for x in out:
+        x.flags.writeable = False
     return out
 
 

@@ -32,7 +32,14 @@ import numpy as np
 from ..config import CAMERAS, SENSOR_KINDS, Config
 from ..world.boxes import corners_into
 from ..world.scene import Frame, RoadLayout, road_layout
-from .persistence import OFFSET_SEED_TAG, SURVIVAL_SEED_TAG, ar1_series, blocked_sectors, outside_blockage
+from .persistence import (
+    OFFSET_SEED_TAG,
+    SURVIVAL_SEED_TAG,
+    ar1_series,
+    blocked_sectors,
+    ghost_draws,
+    outside_blockage,
+)
 
 
 @dataclass(frozen=True)
@@ -622,16 +629,26 @@ def _false_returns(
     # ... ghosts beyond each detected large vehicle, along the line of sight ...
     truck = frame.is_truck[det_target]
     ga, gi = det_agent[truck], det_target[truck]
-    n_ghost = rng.poisson(p.truck_clutter_rate, len(ga))
-    ga, gi = np.repeat(ga, n_ghost), np.repeat(gi, n_ghost)
-    dist = vis.distance[ga, gi] + rng.uniform(3.0, 8.0, len(ga))
-    bearing = vis.bearing[ga, gi] + rng.normal(0, 0.05, len(ga))
+    kept = None
+    if p.persistent_ghosts:  # drawn once per (episode, agent, vehicle[, wall]): sensing/persistence.py
+        kept = ghost_draws(int(frame.episode_seed), n_a, len(frame.boxes), len(layout.walls), p.truck_clutter_rate)
+        n_ghost = kept[1][ga, gi]
+        ga, gi = np.repeat(ga, n_ghost), np.repeat(gi, n_ghost)
+        k = np.arange(len(ga)) - np.repeat(np.cumsum(n_ghost) - n_ghost, n_ghost)  # each truck's ghost 0, 1, ..
+        dist = vis.distance[ga, gi] + kept[2][ga, gi, k]
+        bearing = vis.bearing[ga, gi] + kept[3][ga, gi, k]
+    else:
+        n_ghost = rng.poisson(p.truck_clutter_rate, len(ga))
+        ga, gi = np.repeat(ga, n_ghost), np.repeat(gi, n_ghost)
+        dist = vis.distance[ga, gi] + rng.uniform(3.0, 8.0, len(ga))
+        bearing = vis.bearing[ga, gi] + rng.normal(0, 0.05, len(ga))
     pose = frame.agent_pose[ga]
     xy = np.stack([pose[:, 0] + dist * np.cos(bearing), pose[:, 1] + dist * np.sin(bearing)], axis=1)
     parts.append((_clutter_boxes(rng, xy, p.clutter_score), ga))
     # ... and mirror images of detected vehicles behind walls
+    u = None if kept is None else kept[0][det_agent, det_target]
     xy, src = wall_ghosts(
-        rng, layout.walls, frame.agent_pose[det_agent, :2], det[:, :2], det_agent, reach, p.wall_ghost_prob
+        rng, layout.walls, frame.agent_pose[det_agent, :2], det[:, :2], det_agent, reach, p.wall_ghost_prob, u
     )
     parts.append((_clutter_boxes(rng, xy, p.clutter_score), src))
     return parts
@@ -645,12 +662,14 @@ def wall_ghosts(
     agent: np.ndarray,
     reach: np.ndarray,
     prob: float,
+    u: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Multipath ghosts: each detection k (target_xy (K, 2), seen from sensor_xy (K, 2) by agent (K,))
     is mirrored across each wall (W, 5) [x0, y0, x1, y1, outward] with probability `prob`, where
     sensor and target are on the wall's open side, the specular point lies on the wall and the
-    ghost within the agent's reach (A,) -> ghost xy (G, 2), agent (G,). One uniform per (k, wall)."""
-    u = rng.random((len(target_xy), len(walls)))
+    ghost within the agent's reach (A,) -> ghost xy (G, 2), agent (G,). One uniform per (k, wall):
+    drawn from `rng`, or `u` (K, W) where given (persistent ghosts)."""
+    u = rng.random((len(target_xy), len(walls))) if u is None else np.ascontiguousarray(u, dtype=np.float64)
     if not len(walls) or not len(target_xy):
         return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
     return _mirror_ghosts(

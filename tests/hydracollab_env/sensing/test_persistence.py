@@ -212,3 +212,35 @@ def test_pose_drift_persists_with_its_correlation_time_and_bias_is_constant():
     assert lag(1) == pytest.approx(np.exp(-dt / tau), abs=0.03)
     assert lag(10) == pytest.approx(np.exp(-10 * dt / tau), abs=0.08)
     assert x.std() == pytest.approx(0.2, rel=0.1)
+
+
+def _ghost_counts(persistent: bool) -> list:
+    """Per frame where the truck is detected: (truck ghosts, wall ghosts, truck ghosts' ranges) of one radar
+    at (-150, 6) seeing a truck at (-130, 2) beside v2xr's noise barrier at y = -3 (x in [-200, -50])."""
+    radar = {"persistent_ghosts": persistent, "guardrail_clutter_rate": 0.0, "wall_ghost_prob": 0.5}
+    cfg = make_config("v2xr", sensors={"radar": radar}, agents={"n_cav": 2, "n_rsu": 0})
+    has = np.zeros((2, len(SENSOR_KINDS)), dtype=bool)
+    has[0, 1] = True  # agent 0's radar only
+    out = []
+    for k in range(16):
+        boxes = [[-150, 6, 4.6, 1.9, 0], [-130, 2, 12.0, 2.5, 0], [400, 6, 4.6, 1.9, 0]]
+        f = synthetic_frame(boxes, [[-150, 6, 0], [400, 6, 0]], [0, 2], heights=[1.5, 3.5, 1.5],
+                            trucks=[False, True, False], seed=22, index=k)  # fmt: skip
+        det = sense(f, visibility(f, np.array([1.9, 1.9]), 16), has, cfg)
+        xy = det.boxes[:, :2] - [-150, 6]
+        d, b = np.hypot(*xy.T), np.arctan2(xy[:, 1], xy[:, 0])
+        truck_bearing = np.arctan2(-4, 20)
+        seen_truck = ((d > 15) & (d < 25) & (np.abs(b - truck_bearing) < 0.1)).any()
+        behind = (d > 22.5) & (np.abs(b - truck_bearing) < 0.2)
+        if seen_truck:
+            out.append((int(behind.sum()), int((det.boxes[:, 1] < -4).sum()), tuple(np.round(np.sort(d[behind]), 1))))
+    return out
+
+
+def test_persistent_ghosts_keep_their_count_and_place_while_the_geometry_holds():
+    kept, fresh = _ghost_counts(True), _ghost_counts(False)
+    assert len(kept) >= 8 and len(fresh) >= 8  # the truck is detected in most frames
+    assert len({(t, w) for t, w, _ in kept}) == 1 and len({r for *_, r in kept}) == 1
+    assert kept[0][0] >= 1 and kept[0][1] >= 1  # episode 22: a truck ghost and a wall ghost, every frame
+    assert len({(t, w) for t, w, _ in fresh}) > 1  # drawn anew every frame
+    assert make_config("v2xr").sensors.radar.persistent_ghosts is False
