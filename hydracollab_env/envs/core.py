@@ -48,9 +48,7 @@ from ..reward.credit import credit, credit_rows
 from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
 from ..sensing.bev import Splats
-from ..sensing.free_space import seen_maps
 from ..sensing.perception import FramePerception
-from ..sensing.self_report import sensor_reports
 from ..world.scene import Frame
 from .dataset_pool import dataset_table
 from .frames import ReplayStore, check_count, check_episode, check_seed, frame_source
@@ -338,10 +336,10 @@ class VectorEnv:
         for b in envs:
             age = min(int(self.steps[b]), self.config.channel.latency_frames)  # frame 0's messages at first
             perc = self.states[b].perception
-            reports = sensor_reports(perc, self.config) if self.config.comm.sensor_info else None
-            seen = seen_maps(perc, self.config) if self.config.comm.free_space else None
-            geo = self.states[b].geometry
-            layout.write_observations(obs, b, perc, geo, self.loads[b], age, reports, self.config, seen)
+            state = self.states[b]  # its reports and free space: computed once a frame, memoised with it
+            layout.write_observations(
+                obs, b, perc, state.geometry, self.loads[b], age, state.reports, self.config, state.free_space
+            )
 
 
 def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGeometry]:

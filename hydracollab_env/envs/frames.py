@@ -20,8 +20,10 @@ from ..comm.geometry import comm_geometry
 from ..config import Config, is_int
 from ..reward.frame_state import FrameState
 from ..reward.scoring import frame_aps, ground_truths, in_rois
+from ..sensing.free_space import seen_maps
 from ..sensing.perception import FramePerception, perceive
 from ..sensing.perception_store import PerceptionStore
+from ..sensing.self_report import sensor_reports
 from ..world.scene import Episode, Frame, LiveScene, SceneBank
 
 
@@ -115,9 +117,11 @@ class FrameSource:
         geo = comm_geometry(perc, self.config, maps=False)
         gt = tuple(ground_truths(frame, perc))
         ap_local = frame_aps(in_rois(perc.local_boxes, perc), list(gt), self.config)
-        for a in gt + (ap_local,):
+        reports = sensor_reports(perc, self.config) if self.config.comm.sensor_info else None
+        seen = seen_maps(perc, self.config) if self.config.comm.free_space else None
+        for a in gt + (ap_local,) + tuple(x for x in (reports, seen) if x is not None):
             a.flags.writeable = False
-        return FrameState(episode, frame, perc, geo, gt, ap_local)
+        return FrameState(episode, frame, perc, geo, gt, ap_local, reports, seen)
 
     def _fresh(self, state: FrameState) -> FrameState:
         """`state` with freshly built peer maps (into ``maps_out`` when set): observations never alias the memo."""

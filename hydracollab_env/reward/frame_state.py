@@ -25,3 +25,5 @@ class FrameState:
     geometry: CommGeometry  # comm range, grid overlaps, peers' maps in each receiver's grid
     ground_truth: tuple  # A x (M_a, 5) boxes each agent is scored on (see scoring.ground_truths)
     ap_local: np.ndarray  # (A,) per-frame AP of each agent's own boxes (the reward's baseline)
+    reports: np.ndarray | None = None  # (A, S, F) the agents' sensor reports (comm.sensor_info; read only)
+    free_space: np.ndarray | None = None  # (A, S, H, W) their free-space maps (comm.free_space; read only)

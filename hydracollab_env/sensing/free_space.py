@@ -78,6 +78,7 @@ def _seen_kernel(pose, origin, cell, h, w, reach, half_fov, sectors, dist, beari
     n_a, n = dist.shape
     out = np.zeros((n_a, h, w), dtype=np.float32)
     for a in range(n_a):
+        near = np.argsort(dist[a])  # occluders nearest first: a cell's test stops at the first one beyond it
         for r in range(h):
             for c in range(w):
                 dx = origin[a, 0] + (c + 0.5) * cell - pose[a, 0]
@@ -93,8 +94,11 @@ def _seen_kernel(pose, origin, cell, h, w, reach, half_fov, sectors, dist, beari
                 if abs(off) < sectors[a, 1]:
                     continue
                 hidden = False
-                for o in range(n):
-                    if o == own[a] or not dist[a, o] < d:
+                for q in range(n):
+                    o = near[q]
+                    if not dist[a, o] < d:
+                        break
+                    if o == own[a]:
                         continue
                     if not mount[a] - mount[a] * dist[a, o] / max(d, 1e-9) < heights[o]:
                         continue  # the ray to the ground point passes over it
