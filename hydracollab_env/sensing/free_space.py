@@ -72,13 +72,45 @@ def seen_maps(perc: FramePerception, config: Config) -> np.ndarray:
     return out
 
 
+N_BEARING_BINS = 720  # the occluder index's bins over the full circle (0.5 degree each)
+
+
 @numba.njit(cache=True)
 def _seen_kernel(pose, origin, cell, h, w, reach, half_fov, sectors, dist, bearing, lo, hi, heights, mount, own):
-    """(A, H, W) of :func:`seen_maps` for one sensor: occluders (A, N) from ``sensors._angular_extent``."""
+    """(A, H, W) of :func:`seen_maps` for one sensor: occluders (A, N) from ``sensors._angular_extent``.
+    Each agent's occluders within its reach are indexed by the bearing bins their angular extent
+    overlaps (nearest first within a bin), so a cell tests only those of its own bin."""
     n_a, n = dist.shape
+    nb = N_BEARING_BINS
+    width = 2 * np.pi / nb
     out = np.zeros((n_a, h, w), dtype=np.float32)
+    start = np.zeros(nb + 1, dtype=np.int64)
+    members = np.empty(nb * (n + 1), dtype=np.int64)
     for a in range(n_a):
-        near = np.argsort(dist[a])  # occluders nearest first: a cell's test stops at the first one beyond it
+        counts = np.zeros(nb, dtype=np.int64)
+        order = np.argsort(dist[a])
+        first = np.empty(n, dtype=np.int64)
+        span = np.empty(n, dtype=np.int64)
+        for o in range(n):  # the bins [first, first + span) (mod nb) each occluder's extent overlaps
+            a0 = bearing[a, o] + lo[a, o] + np.pi
+            k0 = int(np.floor(a0 / width))
+            k1 = int(np.floor((bearing[a, o] + hi[a, o] + np.pi) / width))
+            first[o], span[o] = k0 % nb, min(k1 - k0 + 1, nb)
+            if o != own[a] and dist[a, o] <= reach[a]:
+                for k in range(span[o]):
+                    counts[(first[o] + k) % nb] += 1
+        start[0] = 0
+        for k in range(nb):
+            start[k + 1] = start[k] + counts[k]
+        fill = start[:nb].copy()
+        for q in range(n):  # nearest first, so each bin's list is sorted by distance
+            o = order[q]
+            if o == own[a] or dist[a, o] > reach[a]:
+                continue
+            for k in range(span[o]):
+                kk = (first[o] + k) % nb
+                members[fill[kk]] = o
+                fill[kk] += 1
         for r in range(h):
             for c in range(w):
                 dx = origin[a, 0] + (c + 0.5) * cell - pose[a, 0]
@@ -93,13 +125,12 @@ def _seen_kernel(pose, origin, cell, h, w, reach, half_fov, sectors, dist, beari
                 off = (rel - sectors[a, 0] + np.pi) % (2 * np.pi) - np.pi
                 if abs(off) < sectors[a, 1]:
                     continue
+                kb = min(int(np.floor((b + np.pi) / width)), nb - 1)
                 hidden = False
-                for q in range(n):
-                    o = near[q]
+                for m in range(start[kb], start[kb + 1]):
+                    o = members[m]
                     if not dist[a, o] < d:
                         break
-                    if o == own[a]:
-                        continue
                     if not mount[a] - mount[a] * dist[a, o] / max(d, 1e-9) < heights[o]:
                         continue  # the ray to the ground point passes over it
                     gap = (b - bearing[a, o] + np.pi) % (2 * np.pi) - np.pi

@@ -8,6 +8,8 @@ from hydracollab_env import make_config
 from hydracollab_env.sensing.free_space import seen_maps, seen_maps_reference
 from hydracollab_env.sensing.perception import perceive
 from hydracollab_env.sensing.persistence import blocked_sectors
+from hydracollab_env.sensing.sensors import _angular_extent, _with_buildings
+from hydracollab_env.world.scene import road_layout
 
 
 def two_cavs(**sensors):
@@ -88,3 +90,26 @@ def test_the_kernel_matches_its_plain_loop_on_a_replayed_v2_frame():
     obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
     assert obs["cav_0"]["free_space"].shape == (2, 32, 128)
     assert np.array_equal(obs["cav_0"]["free_space"], seen_maps(u.frame_state.perception, cfg)[0])
+
+
+def test_the_kernel_matches_its_plain_loop_among_buildings():
+    # v2x_radar's corner buildings: occluders whose extents span many bearing bins of the kernel's index
+    env = hc.parallel_env("v2x_radar", version=2, **SMALL)
+    env.reset(seed=0, options={"episode": 1})
+    u = env.unwrapped
+    perc, cfg = u.frame_state.perception, u.config
+    seen = seen_maps(perc, cfg)
+    boxes, _ = _with_buildings(perc.frame, road_layout(cfg))
+    for a in range(len(perc.grids)):
+        dist, bearing, lo, hi = (x[0] for x in _angular_extent(boxes, perc.frame.agent_pose[a : a + 1]))
+        g, (x0, y0) = perc.grids[a], perc.frame.agent_pose[a, :2]
+        for k, s in enumerate(("lidar", "radar")):
+            for r, c in np.argwhere(seen[a, k] != seen_maps_reference(perc, cfg, a, s)):
+                # grid-aligned facades put some cells exactly on an occluder's edge ray or exactly at its
+                # centre's distance: there the two float paths may break the tie differently, nowhere else
+                dx, dy = (g.ix0 + c + 0.5) * g.cell - x0, (g.iy0 + r + 0.5) * g.cell - y0
+                gap = (np.arctan2(dy, dx) - bearing + np.pi) % (2 * np.pi) - np.pi
+                edge = np.minimum(np.abs(gap - lo), np.abs(gap - hi)) < 1e-9
+                at_distance = (np.abs(dist - np.hypot(dx, dy)) < 1e-9) & (gap >= lo - 1e-9) & (gap <= hi + 1e-9)
+                assert (edge | at_distance).any(), (a, s, r, c)
+    assert 0 < seen.mean() < 1  # the buildings hide part of the grid
