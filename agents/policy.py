@@ -97,6 +97,13 @@ class CSAGatePolicy:
                     f"checkpoint {checkpoint}: made for scenario {made_for!r}, this env is {scenario!r} "
                     "(make_for(env, 'csa_gate') passes the env's scenario)"
                 )
+            reads, given = model.cfg.sensor_info, (env_spec or {}).get("sensor_info")
+            if reads and given is not None and reads != given:
+                raise CheckpointError(
+                    f"checkpoint {checkpoint}: reads {reads} sensor-report features a peer, this env's observation "
+                    f"gives {given} (comm.sensor_info, comm.sensor_sectors); it was trained in world version "
+                    f"{self.meta.get('version', 1)}: build the env with version={self.meta.get('version', 1)}"
+                )
         else:
             self.meta = {}
         self.model = model.eval()

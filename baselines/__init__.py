@@ -22,7 +22,10 @@ import sys
 import warnings
 from importlib import metadata
 
+import numpy as np
+
 from baselines.protocol import Policy
+from hydracollab_env.decision.layout import sensor_info_shape
 
 PLUGIN_GROUP = "hydracollab.policies"  # entry-point group of installed policy plug-ins
 
@@ -186,6 +189,8 @@ def make_for(env, name: str, **params) -> Policy:
         env = env.unwrapped
         h, w = env.grid_shape
         spec = {"n_types": env.n_types, "n_peers": env.n_peers, "height": h, "width": w, "top_k": config.gate_top_k}
+        # the sensor-report features a peer the observation gives (0 without comm.sensor_info)
+        spec["sensor_info"] = int(np.prod(sensor_info_shape(config)[1:])) if config.comm.sensor_info else 0
         params.setdefault("env_spec", spec)
     if "config" in accepts:  # the env's published settings (channel rate, byte widths): no ground truth
         params.setdefault("config", config)

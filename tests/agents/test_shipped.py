@@ -120,3 +120,14 @@ def test_a_gate_trained_in_world_version_2_joins_only_v2_sweeps():
     for name in v2:
         gate, meta = ckpt.load(name)
         assert "version=2" in meta["command"] and gate.cfg.sensor_info == 22  # 2 sensors x (3 + 8 sectors)
+
+
+def test_a_v2_gate_in_a_v1_env_is_refused_naming_the_version(small_overrides):
+    v1 = hc.parallel_env("v2xr", **small_overrides)
+    with pytest.raises(ckpt.CheckpointError, match="version=2"):
+        baselines.make_for(v1, "csa_gate", checkpoint="checkpoints/v2xr/v2_gamma_1.pt")
+    v2 = hc.parallel_env("v2xr", version=2, **small_overrides)
+    obs, _ = v2.reset(seed=0, options={"episode": 0})
+    acts = baselines.make_for(v2, "csa_gate", checkpoint="checkpoints/v2xr/v2_gamma_1.pt").act(obs)
+    assert set(acts) == set(v2.agents)
+    baselines.make_for(v2, "csa_gate")  # a v1 gate (reading no reports) still runs in a v2 env
