@@ -82,6 +82,7 @@ from hydracollab_env.decision.masks import (  # noqa: E402
     LATE,
     NOTHING,
     adaptive_masks,
+    gaussian_smooth,
     regions_from_masks,
     smooth_regions,
     smooth_regions_reference,
@@ -143,8 +144,14 @@ def test_every_cell_the_unsmoothed_equations_mark_keeps_its_code(seed, lam, dens
     assert np.array_equal(smoothed[raw != NOTHING], raw[raw != NOTHING])
     inter, late = adaptive_masks(ego, peer, lam, smooth=True)
     assert not (inter & late).any()
-    want = smooth_regions_reference(*adaptive_masks(ego, peer, lam, smooth=False))
-    assert np.array_equal(inter, want[0]) and np.array_equal(late, want[1])  # the loop twin agrees
+    raw_masks = adaptive_masks(ego, peer, lam, smooth=False)
+    want = smooth_regions_reference(*raw_masks)
+    # the loop twin agrees, but where a filled cell's two shares tie exactly: the compiled row and column
+    # passes and the loop sum in other orders, so the rounding decides "intermediate on a tie" there
+    # (found by Hypothesis: seed 10692798, lambda 0.375, density 0.375)
+    s_inter, s_late = gaussian_smooth(raw_masks[0]), gaussian_smooth(raw_masks[1])
+    differ = (inter != want[0]) | (late != want[1])
+    assert (np.abs(s_inter - s_late)[differ] < 1e-9).all()
 
 
 def test_smooth_regions_equals_its_plain_loop_on_batched_masks():
