@@ -974,7 +974,6 @@ WORLD_VERSIONS: dict = {
         "reward": {"ap_value": "dataset"},
     },
 }
-LATEST_VERSION = max(WORLD_VERSIONS)
 #: what each world version changed (the spec page's version history)
 WORLD_VERSION_NOTES: dict = {
     1: "0.2.0's world (fidelity II: the paper's masks, a deployed detector's fusion); every sensor error is "
@@ -1085,10 +1084,8 @@ def make_config(scenario: str = "v2xr", /, **overrides: Any) -> Config:
             f"(got scenario={overrides['scenario']!r}: call make_config({overrides['scenario']!r}, ...))"
         )
     cfg = _preset(scenario)
-    version = overrides.get("version", 1)
-    if not (is_int(version) and version in WORLD_VERSIONS):
-        raise ConfigError(f"config version: expected one of {sorted(WORLD_VERSIONS)}, got {version!r}")
-    _apply(cfg, WORLD_VERSIONS[version], "")
+    version = overrides.get("version", 1)  # an unknown one is refused by the overrides or validate() below
+    _apply(cfg, WORLD_VERSIONS.get(version, {}) if is_int(version) else {}, "")
     _apply(cfg, overrides, "")
     try:
         return cfg.validate()

@@ -32,6 +32,7 @@ resumes from it), frames/ (each row's pooled frames), transfer.md and transfer.p
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 from collections import Counter
@@ -47,17 +48,18 @@ import hydracollab_env as hc
 from baselines.protocol import action, peer_mask
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, verdict
-from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
+from hydracollab_env.config import HEADLINE_METRICS, WORLD_VERSIONS, merge_overrides
 from hydracollab_env.decision.masks import adaptive_regions
 from hydracollab_env.evaluation import evaluate
 
 COLUMNS = ["setting", "policy", "headline", "ci_lo", "ci_hi", "bytes_per_frame", "margin", "margin_lo", "margin_hi"]
-#: the mechanisms one at a time at their sourced values (config.py's comments), and all together
+V2 = copy.deepcopy(WORLD_VERSIONS[2])  # the sourced values (config.py's comments) of world version 2's mechanisms
+#: the mechanisms one at a time at their sourced values, and all together
 SETTINGS = {
     "v1": {},
-    "pose_drift": {"channel": {"pose_drift_m": 0.2, "pose_drift_deg": 0.2, "pose_drift_tau_s": 60.0}},
-    "offsets": {"sensors": {"offset_correlation": 0.9}},
-    "blockage": {"sensors": {"lidar": {"blockage_prob": 0.1}, "radar": {"blockage_prob": 0.1}}},
+    "pose_drift": {"channel": V2["channel"]},
+    "offsets": {"sensors": {"offset_correlation": V2["sensors"]["offset_correlation"]}},
+    "blockage": {"sensors": {s: V2["sensors"][s] for s in ("lidar", "radar")}},
     "blockage_0.3": {"sensors": {"lidar": {"blockage_prob": 0.3}, "radar": {"blockage_prob": 0.3}}},
     "ghosts": {"sensors": {"radar": {"persistent_ghosts": True}}},  # not in world version 2's defaults
 }

@@ -38,12 +38,17 @@ def train_config(config: Config) -> Config:
     return dataclasses.replace(config, scene=dataclasses.replace(config.scene, mode="replay", split="train"))
 
 
+def pool_thresholds(config: Config) -> tuple:
+    """The reward's threshold(s) as a tuple: the pool's true-positive columns."""
+    return tuple(np.atleast_1d(reward_thresholds(config)).tolist())
+
+
 def pool_key(config: Config) -> str:
     """Hash of what the pool reads: the configuration but how frames are served and the reward's
     weights (its thresholds stay; the episode length stays: it sizes the bank), and the sensing code."""
     d = config.to_dict()
     d["scene"] = {k: v for k, v in d["scene"].items() if k not in SERVING_SCENE_FIELDS}
-    d["reward"] = {"thresholds": list(np.atleast_1d(reward_thresholds(config)).tolist())}
+    d["reward"] = {"thresholds": list(pool_thresholds(config))}
     d["code"] = code_key()
     d["format"] = POOL_FORMAT_VERSION
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -67,7 +72,7 @@ def build_pool(config: Config, progress: bool = True) -> tuple:
     cfg = train_config(config)
     bank = SceneBank.get(cfg, "train", progress=progress)
     store = PerceptionStore.get(cfg, "train", bank, progress=progress)
-    thresholds = tuple(np.atleast_1d(reward_thresholds(cfg)).tolist())
+    thresholds = pool_thresholds(cfg)
     acc = APAccumulator(thresholds, cfg.metric)
     n_t = len(cfg.feature_types)
     total = sum(ep.n_frames - 1 for ep in bank.episodes)
@@ -92,7 +97,7 @@ def build_pool(config: Config, progress: bool = True) -> tuple:
 def dataset_table(config: Config, progress: bool = True) -> MarginalTable:
     """The :class:`MarginalTable` of `config`'s reference pool (loaded, or built and saved)."""
     key = pool_key(config)
-    thresholds = tuple(np.atleast_1d(reward_thresholds(config)).tolist())
+    thresholds = pool_thresholds(config)
     if key in _TABLES:
         return _TABLES[key]
     path = SceneBank.path_for(train_config(config), "train")

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import _match_all, match_batch
+from .metrics import match_batch
 
 
 @dataclass(frozen=True)
@@ -91,11 +91,12 @@ def box_values(scores: np.ndarray, tp: np.ndarray, table: MarginalTable) -> np.n
 def frame_values(preds: list, gts: list, table: MarginalTable) -> np.ndarray:
     """(G,) each frame's value to the pool's dataset AP: the sum of its boxes' :func:`box_values`
     (boxes (K, 6) [.., score] matched to their ground truth (M, >=5) as the AP matches them)."""
-    preds, bounds, _, tp = _match_all(preds, gts, table.thresholds, table.metric)
-    if bounds[-1] == 0:
+    matched = match_batch(preds, gts, table.thresholds, table.metric)
+    sizes = [len(s) for s, _ in matched]
+    if not sum(sizes):
         return np.zeros(len(preds))
-    scores = np.concatenate([p[:, 5] for p in preds])
-    frame = np.repeat(np.arange(len(preds)), np.diff(bounds))
+    scores, tp = np.concatenate([s for s, _ in matched]), np.concatenate([t for _, t in matched])
+    frame = np.repeat(np.arange(len(preds)), sizes)
     return np.bincount(frame, weights=box_values(scores, tp, table), minlength=len(preds))
 
 

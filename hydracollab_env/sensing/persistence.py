@@ -6,7 +6,7 @@ at its knob's zero (v1: every error i.i.d. per frame):
 - **First-order autoregression** (:func:`ar1_series`): ``z_0 = e_0``, ``z_k = rho z_(k-1) +
   sqrt(1 - rho^2) e_k`` with e i.i.d. N(0, 1): stationary N(0, 1) at every frame, lag-1
   correlation rho. A detection's centre offset (``sensors.offset_correlation``) and a sender's
-  Gauss-Markov pose drift (``channel.pose_drift_*``, rho = exp(-frame_s / tau): the discrete
+  Gauss-Markov pose drift (``channel.pose_drift_*``, rho = exp(-scene.frame_dt_s / tau): the discrete
   first-order Gauss-Markov process; :mod:`comm.link`) are such series. Innovations come from a
   generator seeded by the series' key and the frame, so any frame is computed from the episode's
   start and the same key gives the same series, live, replayed or batched.
