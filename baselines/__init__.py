@@ -43,6 +43,7 @@ ENTRY_POINTS: dict[str, str] = {
     "csa_gate": "agents.policy:CSAGatePolicy",
     "fixed_gate": "baselines.fixed_gate:FixedGate",
     "hydracollab_rule": "baselines.hydracollab_rule:HydraCollabRule",
+    "joint_oracle": "baselines.joint_oracle:JointOracle",
     "late_only": "baselines.late_only:LateOnly",
     "no_comm": "baselines.no_comm:NoComm",
     "oracle": "baselines.oracle:Oracle",
@@ -51,6 +52,7 @@ ENTRY_POINTS: dict[str, str] = {
     "upper_bound": "baselines.upper_bound:UpperBound",
     "when2com": "baselines.when2com:When2com",
     "where2comm": "baselines.where2comm:Where2comm",
+    "where2comm_late": "baselines.where2comm_late:Where2commLate",
     "who2com": "baselines.who2com:Who2com",
 }
 _LOADED: dict[str, type] = {}

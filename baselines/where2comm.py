@@ -6,6 +6,8 @@ has one feature per agent, so the peer's sensors go uniformly: its fused type (t
 available type built from the most sensors; every available type where no type
 fuses them, e.g. one camera per type). With ``request=True`` a cell is also asked
 for only where the ego's own confidence is low (Where2comm's request map 1 - c_i).
+With ``late=True`` every other cell of a live slot asks for the peer's late boxes
+(:mod:`baselines.where2comm_late`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import numpy as np
 
 from baselines.protocol import (
     INTERMEDIATE,
+    LATE,
+    NOTHING,
     RulePolicy,
     action,
     available_types,
@@ -43,12 +47,14 @@ class Where2comm(RulePolicy):
         threshold: float = 0.3,
         smooth: bool = True,
         request: bool = False,
+        late: bool = False,
         feature_types: tuple = V2X_TYPES,
         seed: int | None = None,
     ):
         if not 0.0 <= threshold <= 1.0:
-            raise ValueError(f"where2comm threshold: expected [0, 1], got {threshold}")
+            raise ValueError(f"{self.name} threshold: expected [0, 1], got {threshold}")
         self.threshold, self.smooth, self.request = float(threshold), bool(smooth), bool(request)
+        self.late = bool(late)
         self.feature_types = tuple(feature_types)
 
     @classmethod
@@ -61,4 +67,4 @@ class Where2comm(RulePolicy):
         peer_conf = requested_confidence(obs, req)  # (P, H, W)
         ego = own_maps(obs).max(axis=-3)[..., None, :, :] if self.request else None
         mask = where2comm_mask(peer_conf, self.threshold, self.smooth, ego)
-        return action(req, np.where(mask, INTERMEDIATE, 0), peer_mask(obs))
+        return action(req, np.where(mask, INTERMEDIATE, LATE if self.late else NOTHING), peer_mask(obs))

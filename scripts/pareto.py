@@ -56,6 +56,7 @@ from hydracollab_env.reward.metrics import metric_names
 LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
 DEFAULT_POINT = {
     "where2comm": "threshold=0.3",
+    "where2comm_late": "threshold=0.5",
     "channel_where2comm": "threshold=0.3",
     "hydracollab_rule": "threshold=0.3",
     "oracle": "iou=0.7",
@@ -153,6 +154,7 @@ def ap_at_bytes(points: list, budget: float) -> float | None:
 
 RULE_FRONTS = {  # the rules' fronts a learned gate answers to: policy -> label
     "where2comm": "Where2comm's lambda sweep",
+    "where2comm_late": "Where2comm + late boxes' lambda sweep",
     "hydracollab_rule": "the rule's lambda sweep",
     "fixed_gate": "fixed gates (either cells)",
     "channel_where2comm": "channel-aware Where2comm's sweep",  # shared channel only
@@ -394,7 +396,8 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou", sa
         + (" air bytes/frame (all senders) |" if on_air else ""),
         "|---|---|" + "---|" * (len(names_ap) + 3 + on_air),
     ]
-    order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "channel_where2comm", "hydracollab_rule"]
+    order = ["no_comm", "late_only", "who2com", "when2com", "where2comm", "where2comm_late", "channel_where2comm"]
+    order += ["hydracollab_rule"]
     order += ["upper_bound", "oracle"]
     names = order + sorted({r["policy"] for r in rows} - set(order) - {"fixed_gate", "random_gate"})
     for name in names:
