@@ -36,6 +36,7 @@ def run(*args, timeout=600):
         "scripts/train.py",
         "scripts/transfer_study.py",
         "scripts/credit_study.py",
+        "scripts/joint_ceiling.py",
     ],
 )
 def test_every_script_has_help(script):
@@ -308,6 +309,7 @@ def test_link_table_runs_every_setting_resumes_and_keeps_exact_links_uncompensat
 
 def test_a_learned_gate_is_read_against_each_rules_pareto_front_in_log_bytes():
     sys.path.insert(0, str(ROOT / "scripts"))
+    import pareto
     from pareto import front_margins, front_table
 
     def row(policy, b, ap, param="-"):
@@ -320,7 +322,7 @@ def test_a_learned_gate_is_read_against_each_rules_pareto_front_in_log_bytes():
     assert abs(fa["where2comm"] - 0.5) < 1e-12  # half way in log-bytes
     assert fa["hydracollab_rule"] == 0.5  # the best the rule reaches within the gate's bytes
     assert abs(fa["fixed_gate"] - 0.5) < 1e-12  # the dominated (2000, 0.1) point is off the front
-    assert fb == {"where2comm": None, "hydracollab_rule": None, "fixed_gate": None, "channel_where2comm": None}
+    assert fb == dict.fromkeys(pareto.RULE_FRONTS) and "where2comm_late" in fb  # no front reaches 500 bytes
     lines = front_table(rows, "ap@0.7")
     assert any("checkpoint=a" in line and "+0.050" in line and line.endswith("| yes |") for line in lines)
 
@@ -649,3 +651,25 @@ def test_credit_study_quick_gives_every_policy_its_three_scores_and_both_agreeme
         assert -1.0 <= float(a["spearman_lo"]) <= float(a["spearman_hi"]) <= 1.0
     text = (out / "credit.md").read_text()
     assert "Pairs the per-frame AP orders the other way round" in text and (out / "credit.png").stat().st_size > 0
+
+
+def test_joint_ceiling_quick_rows_margins_and_a_resume_that_reruns_nothing(tmp_path):
+    from baselines.joint_oracle import CANDIDATES
+
+    out = tmp_path / "j"
+    args = ("--quick", "--rate-mbps", "3", "--bootstrap", "200", "--out", str(out))
+    run("scripts/joint_ceiling.py", *args)
+    rows = list(csv.DictReader((out / "rate_3" / "results.csv").open()))
+    assert len(rows) == len(CANDIDATES) + 2 and [r["policy"] for r in rows[-2:]] == ["joint B", "joint A->B"]
+    rules = rows[: len(CANDIDATES)]
+    best = max(float(r["headline"]) for r in rules)
+    for r in rows:
+        assert 0.0 <= float(r["headline"]) <= 1.0 and float(r["ci_lo"]) <= float(r["ci_hi"])
+        assert float(r["margin"]) == pytest.approx(float(r["headline"]) - best, abs=1e-12)
+        assert float(r["air_bytes_per_frame"]) <= 3e6 * 0.1 / 8 + 1e-6  # within the channel's capacity
+    shares = [float(r["share"]) for r in csv.DictReader((out / "rate_3" / "choices.csv").open())]
+    assert len(shares) == len(CANDIDATES) and sum(shares) == pytest.approx(1.0)
+    assert "(privileged)" in (out / "ceiling.md").read_text()
+    before = (out / "rate_3" / "results.csv").read_bytes()
+    again = run("scripts/joint_ceiling.py", *args)
+    assert (out / "rate_3" / "results.csv").read_bytes() == before and "joint A" not in again.stderr
