@@ -43,7 +43,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from hydracollab_env.decision.layout import MAX_AGE_FRAMES, sensor_info_shape
-from hydracollab_env.decision.options import OPTION_SETS, n_options
+from hydracollab_env.decision.options import OPTION_SETS, n_options, option_needs
 
 NEG = -1e9
 
@@ -58,7 +58,7 @@ class GateConfig:
     heads: int = 2  # attention heads (must divide T * channels)
     hidden: int = 16  # decision-network channels
     top_k: int = 1  # choices per live peer at inference
-    options: str = "types"  # "types": the paper's T + 1 | "modes": 2 T + 2 (type x collaboration mode)
+    options: str = "types"  # "types": the paper's T + 1 | "modes": 2 T + 2 (type x mode) | "span": every rule
     link: bool = False  # the decision network also reads the link (:func:`link_features`)
     sensor_info: int = 0  # features per peer of its sensor report (the ``sensor_info`` observation, S x 3); 0: none
 
@@ -79,8 +79,10 @@ class GateConfig:
             raise ValueError(f"gate config link: expected a bool, got {self.link!r}")
         if not (isinstance(self.sensor_info, int) and not isinstance(self.sensor_info, bool) and self.sensor_info >= 0):
             raise ValueError(f"gate config sensor_info: expected an int >= 0, got {self.sensor_info!r}")
-        if self.options == "modes" and self.top_k != 1:
-            raise ValueError(f"gate config top_k: a modes gate picks one option per peer, got top_k = {self.top_k}")
+        if self.options != "types" and self.top_k != 1:
+            raise ValueError(
+                f"gate config top_k: a {self.options} gate picks one option per peer, got top_k = {self.top_k}"
+            )
         if (self.n_types * self.channels) % self.heads:
             raise ValueError(
                 f"gate config heads: {self.heads} must divide n_types * channels = {self.n_types * self.channels}"
@@ -290,13 +292,13 @@ def mask_logits(
     logits: torch.Tensor, peer_mask: torch.Tensor, available: torch.Tensor, n_types: int, options: str = "types"
 ) -> torch.Tensor:
     """Forbid options of types a peer lacks (and late boxes from an empty slot) and everything but
-    "nothing" for dead peers."""
+    "nothing" for dead peers (:func:`decision.options.option_needs`)."""
     b, p, _ = logits.shape
     live = peer_mask.bool().unsqueeze(-1)
-    peer_av = available.reshape(b, p + 1, n_types)[:, 1:].bool() & live  # (B, P, T)
-    nothing = torch.ones(b, p, 1, dtype=torch.bool, device=logits.device)
-    parts = [peer_av] if options == "types" else [peer_av, peer_av, live]
-    allowed = torch.cat(parts + [nothing], dim=-1)
+    peer_av = available.reshape(b, p + 1, n_types)[:, 1:].bool()  # (B, P, T)
+    needs, needs_live = (torch.as_tensor(x, device=logits.device) for x in option_needs(options, n_types))
+    lacking = (needs & ~peer_av.unsqueeze(-2)).any(dim=-1)  # (B, P, O): the peer lacks a type the option asks
+    allowed = ~lacking & (live | ~needs_live)
     return logits.masked_fill(~allowed, NEG)
 
 

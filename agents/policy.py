@@ -60,11 +60,12 @@ def env_action(
     """Env actions from gate choices (..., P, O) bool ("nothing" last) for one agent's observation or
     a batch of them (leading dims ``...``, no loop over samples). A "types" gate's chosen types get
     the cells of the adaptive masks (the method's) or, for the ablation, of Where2comm's rule; a
-    "modes" gate's one option per peer is its own request and cells (:func:`decision.options.slot_actions`)."""
+    "modes" or "span" gate's one option per peer is its own request and cells
+    (:func:`decision.options.slot_actions`)."""
     n_t = shape_of(obs)[1]
     live = peer_mask(obs)
-    if options == "modes":
-        req, regions = slot_actions(obs, np.asarray(choice, dtype=bool).argmax(axis=-1), "modes", threshold)
+    if options != "types":
+        req, regions = slot_actions(obs, np.asarray(choice, dtype=bool).argmax(axis=-1), options, threshold)
         return action(req, regions, live)
     req = np.asarray(choice, dtype=bool)[..., :n_t] & available_types(obs)[1] & live[..., None]
     return action(req, gate_regions(obs, req, threshold, cells), live)
@@ -155,13 +156,14 @@ class CSAGatePolicy:
         """agent -> (P,) int64: the gate's choice per peer slot as an option of `option_set` (an env's
         ``actions="options"`` with that ``reward.option_set``); a top-k > 1 gate picks several types
         per slot, which no single option is (ValueError). Its cells are then the env's (the adaptive
-        masks at ``reward.option_threshold``), not the policy's ``threshold`` / ``cells``."""
+        masks at ``reward.option_threshold``), not the policy's ``threshold`` / ``cells``; into the
+        ``"span"`` set, the span option of its type at the policy's ``threshold``."""
         cfg = self.model.cfg
         if cfg.top_k != 1:
             raise ValueError(
                 f"csa_gate act_options: a top-{cfg.top_k} gate picks several types per slot; needs top_k 1"
             )
-        to = option_map(cfg.options, option_set, cfg.n_types)
+        to = option_map(cfg.options, option_set, cfg.n_types, self.threshold)
         return {a: to[c.argmax(axis=-1)] for a, c in self.choices(observations).items()}
 
     def act(self, observations: dict) -> dict:

@@ -148,7 +148,7 @@ class TypeOracle:
             if agent in observations:
                 req = self.choose(i, observations[agent])  # (P, T) bool
                 types = np.where(req.any(axis=1), req.argmax(axis=1), req.shape[1])  # T: nothing
-                out[agent] = option_map("types", option_set, req.shape[1])[types]
+                out[agent] = option_map("types", option_set, req.shape[1], self.threshold)[types]
         return out
 
     def act(self, observations: dict[str, dict]) -> dict[str, dict]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 from baselines.where2comm import Where2comm
 from hydracollab_env.config import V2X_TYPES
 
-LAMBDAS_LATE_QUICK = (0.3, 0.5, 0.6, 0.7)
+LAMBDAS_LATE_QUICK = (0.3, 0.5, 0.55, 0.6, 0.7)  # 0.55: the best point at 6 Mbps on v2xr_dense
 LAMBDAS_LATE_FULL = (0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8)
 
 

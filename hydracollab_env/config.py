@@ -754,7 +754,7 @@ class RewardConfig:
     peer_credit: bool = False  # info gains peer_gain / peer_bytes (P,): leave-one-out AP gain per peer
     option_credit: bool = False  # info gains option_gain / option_bytes (P, O): every option's counterfactual
     option_threshold: float = 0.3  # lambda of the adaptive-mask cells of the options' counterfactuals
-    option_set: str = "types"  # the options judged (decision/options.py): "types" (T + 1) | "modes" (2 T + 2)
+    option_set: str = "types"  # the options judged (decision/options.py): "types" (T + 1) | "modes" (2 T + 2) | "span"
     team: bool = False  # cooperative: every agent gets the scene's mean AP minus gamma * its total (air) bytes
     # what the AP term (and the peer and option credit) scores a frame by: "frame", its per-frame AP (v1);
     # "dataset", its first-order contribution to the dataset-level AP of the train split's reference pool
@@ -789,9 +789,9 @@ class RewardConfig:
         )
         _check(isinstance(self.peer_credit, bool), "reward.peer_credit", f"expected a bool, got {self.peer_credit!r}")
         _check(
-            self.option_set in ("types", "modes"),
+            self.option_set in ("types", "modes", "span"),
             "reward.option_set",
-            f"expected 'types' or 'modes', got {self.option_set!r}",
+            f"expected 'types', 'modes' or 'span', got {self.option_set!r}",
         )
         _check(
             isinstance(self.option_credit, bool), "reward.option_credit", f"expected a bool, got {self.option_credit!r}"

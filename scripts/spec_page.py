@@ -144,7 +144,10 @@ def page() -> str:
     for s in OPTION_SETS:
         for p in presets:
             cfg = make_config(p, reward={"option_set": s})
-            names = ", ".join(f"{i} {n}" for i, n in enumerate(option_names(s, cfg.feature_types)))
+            every = [f"{i} {n}" for i, n in enumerate(option_names(s, cfg.feature_types))]
+            if len(every) > 20:  # the span set: its pattern (decision/options.py), not every name
+                every = every[:3] + [f"... ({len(every)} in all; `option_names`)"] + every[-3:]
+            names = ", ".join(every)
             rows.append([f"`{s}`", p, space_text(option_action_space(cfg)), names])
     lines += table(["option set", "preset", "space", "options"], rows)
     lines += [

@@ -64,7 +64,7 @@ from agents.training.learner import Learner
 from agents.training.learner import build_learner as make_learner
 from hydracollab_env.atomic import atomic_write_csv
 from hydracollab_env.config import WEATHERS, merge_overrides, parse_overrides
-from hydracollab_env.decision.options import option_names
+from hydracollab_env.decision.options import OPTION_SETS, option_names
 from hydracollab_env.evaluation import evaluate, replay_overrides
 
 G = "agents"
@@ -137,9 +137,10 @@ class Args:
         default="types",
         metadata={
             "help": "the gate's options per peer (hydracollab_env/decision/options.py): the paper's types on the "
-            "adaptive masks, or modes (a type on the adaptive masks or on Where2comm's dense cells, late boxes "
-            "only, nothing); modes with --credit options",
-            "choices": ["types", "modes"],
+            "adaptive masks, modes (a type on the adaptive masks or on Where2comm's dense cells, late boxes "
+            "only, nothing) or span (every rule's per-slot action; 408 options on T = 3, one credit row "
+            "each: ~24x the types credit's cost); modes and span with --credit options",
+            "choices": list(OPTION_SETS),
         },
     )
     link: bool = field(

@@ -17,10 +17,12 @@ from agents.csa_gate import (
     example_inputs,
     flops_per_frame,
     link_features,
+    mask_logits,
     parameter_count,
     top_k_choice,
 )
 from agents.policy import CSAGatePolicy
+from hydracollab_env.decision.options import OPTION_SETS, option_names
 from hydracollab_env.evaluation import evaluate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -429,6 +431,48 @@ def test_a_modes_gate_allows_each_option_only_where_it_can_be_served_and_reads_t
     )  # age 2 frames: 0.2
     with pytest.raises(ValueError, match="top_k"):
         GateConfig(3, 4, 32, 64, options="modes", top_k=2).validate()
+
+
+@pytest.mark.parametrize("option_set", OPTION_SETS)
+def test_mask_logits_allows_an_option_iff_its_slot_is_live_and_carries_every_type_it_asks(option_set):
+    types = ("t0", "t1", "t2")
+    names = option_names(option_set, types)
+    g = torch.Generator().manual_seed(3)
+    b, p = 4, 3
+    live = torch.rand(b, p, generator=g) > 0.3
+    avail = torch.rand(b, p + 1, 3, generator=g) > 0.4
+    out = mask_logits(torch.zeros(b, p, len(names)), live.float(), avail.reshape(b, -1).float(), 3, option_set)
+    for i in range(b):
+        for j in range(p):
+            for o, name in enumerate(names):  # the reference: the types named in the option's name
+                asks = [] if name in ("late", "nothing") else name.split(":")[-1].split("&")
+                carried = all(bool(avail[i, j + 1, types.index(t)]) for t in asks)
+                ok = name == "nothing" or (bool(live[i, j]) and carried)
+                assert (out[i, j, o] > -1e8).item() == ok, (option_set, name, i, j)
+
+
+def test_a_span_gate_acts_through_the_span_options_and_round_trips(tmp_path):
+    from hydracollab_env.decision.options import slot_actions
+
+    env = hc.parallel_env("v2xr", **SMALL, reward={"option_set": "span"})
+    obs, _ = env.reset(seed=0)
+    torch.manual_seed(1)
+    gate = CSAGate(GateConfig.for_env(env, options="span"))
+    assert gate.cfg.n_options == 408
+    with pytest.raises(ValueError, match="top_k"):
+        GateConfig(3, 4, 32, 64, options="span", top_k=2).validate()
+    path = tmp_path / "s.pt"
+    ckpt.save(path, gate, {"command": "test", "seed": 1, "scenario": "v2xr"})
+    policy = baselines.make_for(env, "csa_gate", checkpoint=str(path))
+    acts, choices = policy.act(obs), policy.choices(obs)
+    for a in env.agents:
+        assert choices[a].sum(-1).tolist() == [1] * choices[a].shape[0]
+        req, reg = slot_actions(obs[a], choices[a].argmax(-1), "span", policy.threshold)
+        live = obs[a]["peer_mask"].astype(bool)
+        assert np.array_equal(acts[a]["request"], (req & live[:, None]).reshape(-1).astype(np.int8))
+        assert np.array_equal(acts[a]["regions"], reg * live[:, None, None])
+    _, rew, *_ = env.step(acts)
+    assert all(np.isfinite(r) for r in rew.values())
 
 
 def test_a_modes_link_gate_round_trips_its_checkpoint_and_acts_through_the_options(tmp_path):

@@ -98,3 +98,96 @@ def test_the_age_observation_is_the_age_of_the_message_that_arrives():
         assert core.states[0].frame.index - link.message.capture[0] == min(t, 2)
         obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
     assert "age" not in hc.parallel_env("v2xr", **SMALL).reset(seed=0)[0][a0]
+
+
+def effective(request: np.ndarray, regions: np.ndarray) -> bytes:
+    """One slot's action as it acts: its request matters only where it has feature cells."""
+    req = np.asarray(request, dtype=bool) & bool((regions == INTERMEDIATE).any())
+    return req.tobytes() + np.asarray(regions, dtype=np.int8).tobytes()
+
+
+def span_keys(obs: dict, subsets: set, n_types: int) -> list:
+    """Per slot, the effective actions of every "span" option whose request is one of `subsets`."""
+    from hydracollab_env.decision.options import span_table
+
+    table = span_table(n_types)[0]
+    opts = [o for o in range(len(table)) if tuple(table[o]) in subsets or not table[o].any()]
+    keys = [set() for _ in obs["peer_mask"]]
+    for o in opts:
+        req, reg = slot_actions(obs, np.full(len(keys), o), "span", 0.3)
+        for p in range(len(keys)):
+            keys[p].add(effective(req[p], reg[p]))
+    return keys
+
+
+def test_the_span_set_names_and_counts_every_cell_rule_at_every_lambda():
+    from hydracollab_env.decision.options import SPAN_LAMBDAS
+
+    types = ("lidar", "radar", "lidar+radar")
+    names = option_names("span", types)
+    assert n_options("span", 3) == len(names) == 7 * (3 * len(SPAN_LAMBDAS) + 1) + 2
+    assert len(set(names)) == len(names) and names[-2:] == ["late", "nothing"]
+    assert {
+        "adaptive@0.3:lidar",
+        "dense@0.55:lidar+radar",
+        "dense+late@0.6:lidar+radar",
+        "whole:lidar&radar&lidar+radar",
+    } <= set(names)
+
+
+@pytest.mark.parametrize("scenario", ["v2xr", "v2x_radar", "uav", "v2xr_dense"])
+def test_every_rules_per_slot_action_in_pareto_s_sweep_is_a_span_option_on_real_frames(scenario):
+    """Every deployable rule point of pareto.py's (full) sweep, on a real frame (a shared channel on
+    the crowded road, after two frames of load), slot by slot: its action is one of the set's."""
+    import sys
+    from pathlib import Path
+
+    import baselines
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "scripts"))
+    from pareto import sweep
+
+    over = dict(SMALL, channel={"mode": "shared", "rate_mbps": 6.0}) if scenario == "v2xr_dense" else SMALL
+    env = hc.parallel_env(scenario, **over)
+    ft, t = tuple(env.config.feature_types), env.n_types
+    points = [
+        (n, p) for n, p in sweep(ft, False, None, scenario, shared=scenario == "v2xr_dense")
+        if not getattr(baselines.policy_class(n), "privileged", False) and n != "csa_gate"
+    ]  # fmt: skip
+    assert {"where2comm", "where2comm_late", "hydracollab_rule", "late_only"} <= {n for n, _ in points}
+    policies = [(n, p, make_for(env, n, **p)) for n, p in points]
+    obs, _ = env.reset(seed=0, options={"episode": 1})
+    for _ in range(2):  # the stateful rules (channel_where2comm) see a load
+        for _, _, pol in policies:
+            pol.act(obs)
+        obs, *_ = env.step(make_for(env, "where2comm").act(obs))
+    acts = {(n, str(p)): pol.act(obs) for n, p, pol in policies}
+    outside = make_for(env, "where2comm", threshold=0.3, smooth=False).act(obs)  # not a rule of the sweep
+    missed = 0
+    for a in env.agents[:4]:
+        live = obs[a]["peer_mask"].astype(bool)
+        rows = {(k, p): (act[a]["request"].reshape(-1, t)[p].astype(bool), act[a]["regions"][p])
+                for k, act in acts.items() for p in np.nonzero(live)[0]}  # fmt: skip
+        keys = span_keys(obs[a], {tuple(r) for r, _ in rows.values()}, t)
+        for (k, p), (r, reg) in rows.items():
+            assert effective(r, reg) in keys[p], (scenario, a, k, p)
+        for p in np.nonzero(live)[0]:
+            r, reg = outside[a]["request"].reshape(-1, t)[p].astype(bool), outside[a]["regions"][p]
+            missed += effective(r, reg) not in span_keys(obs[a], {tuple(r)}, t)[p]
+    assert missed > 0  # the check can fail: unsmoothed cells are no option
+
+
+def test_types_and_modes_options_map_into_span_at_their_lambda_and_nothing_maps_out_of_it():
+    from hydracollab_env.decision.options import option_map
+
+    types = ("lidar", "radar", "lidar+radar")
+    span = option_names("span", types)
+    to = option_map("modes", "span", 3, 0.55)
+    assert [span[k] for k in to] == [
+        "adaptive@0.55:lidar", "adaptive@0.55:radar", "adaptive@0.55:lidar+radar", "dense@0.55:lidar",
+        "dense@0.55:radar", "dense@0.55:lidar+radar", "late", "nothing",
+    ]  # fmt: skip
+    with pytest.raises(ValueError, match="lambdas"):
+        option_map("types", "span", 3, 0.33)
+    with pytest.raises(ValueError, match="no counterpart"):
+        option_map("span", "modes", 3)

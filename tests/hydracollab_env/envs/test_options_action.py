@@ -29,7 +29,7 @@ def cells_of(obs: dict, option: np.ndarray, cfg) -> dict:
 
 
 def test_the_options_space_is_one_option_per_peer_slot():
-    for option_set in ("types", "modes"):
+    for option_set in ("types", "modes", "span"):
         cfg = hc.make_config("v2xr", reward={"option_set": option_set})
         space = option_action_space(cfg)
         p, t, _, _ = layout.dims(cfg)
@@ -42,7 +42,7 @@ def test_the_options_space_is_one_option_per_peer_slot():
         hc.parallel_env("v2xr", flat="obs", **TINY)
 
 
-@pytest.mark.parametrize("option_set", ["types", "modes"])
+@pytest.mark.parametrize("option_set", ["types", "modes", "span"])
 def test_the_options_env_is_the_cells_env_stepped_with_slot_actions(option_set):
     env = hc.parallel_env("v2xr", actions="options", **overrides(option_set))
     ref = hc.parallel_env("v2xr", **overrides(option_set))
@@ -59,6 +59,22 @@ def test_the_options_env_is_the_cells_env_stepped_with_slot_actions(option_set):
             assert got[1][a] == want[1][a]
             assert all(np.array_equal(got[4][a][k], want[4][a][k]) for k in want[4][a])
             assert all(np.array_equal(obs[a][k], ref_obs[a][k]) for k in ref_obs[a])
+
+
+def test_a_span_option_is_the_rule_it_names_in_the_env():
+    """``dense+late@0.55:lidar+radar`` in every slot steps as where2comm_late at lambda' 0.55 does."""
+    from baselines import make_for
+    from hydracollab_env.decision.options import option_names
+
+    env = hc.parallel_env("v2xr", actions="options", **overrides("span"))
+    ref = hc.parallel_env("v2xr", **overrides("span"))
+    o = option_names("span", env.config.feature_types).index("dense+late@0.55:lidar+radar")
+    _, ref_obs = env.reset(seed=1), ref.reset(seed=1)[0]
+    rule = make_for(ref, "where2comm_late", threshold=0.55)
+    got = env.step({a: np.full(env.n_peers, o) for a in env.agents})
+    want = ref.step(rule.act(ref_obs))
+    for a in env.possible_agents:
+        assert got[1][a] == want[1][a] and got[4][a]["bytes_late"] == want[4][a]["bytes_late"] > 0
 
 
 def test_the_vector_env_takes_options_as_one_batched_array():

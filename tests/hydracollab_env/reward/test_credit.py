@@ -111,16 +111,17 @@ def test_the_ranked_cut_equals_one_scheduling_pass_over_copies_of_the_others_req
     assert kept.tolist() == [True, True, False] and left.tolist() == [0.0]
 
 
-def test_modes_option_gains_equal_one_full_exchange_per_option():
+@pytest.mark.parametrize("option_set", ["modes", "span"])
+def test_modes_and_span_option_gains_equal_one_full_exchange_per_option(option_set):
     """option_gain[i, p, o] = AP_i(slot p switched to option o: decision.options.slot_actions) - AP_i(slot p
-    silent), each from a whole exchange, for every option of the "modes" set (2 T + 2), independent links
-    (a shared channel's stage 1 is held exact above)."""
+    silent), each from a whole exchange, for every option of the "modes" set (2 T + 2) and the "span" set
+    (every rule's per-slot action), independent links (a shared channel's stage 1 is held exact above)."""
     from hydracollab_env.decision.layout import receiver_view
     from hydracollab_env.decision.options import n_options, slot_actions
     from hydracollab_env.reward.credit import credit_rows, option_outcomes
     from hydracollab_env.reward.scoring import frame_aps, in_rois
 
-    over = {**SMALL, "reward": {"option_credit": True, "option_set": "modes"}}
+    over = {**SMALL, "reward": {"option_credit": True, "option_set": option_set}}
     env = hc.parallel_env("v2xr", **over)
     env.reset(seed=2, options={"episode": 0})
     state, cfg = env.unwrapped.frame_state, env.unwrapped.config
@@ -129,7 +130,7 @@ def test_modes_option_gains_equal_one_full_exchange_per_option():
     req, reg = random_action(rnd, rng)
     plan = credit_rows(rnd, req, reg)
     out = option_outcomes(rnd, plan, exchange(rnd, req, reg, plan.rows))
-    n_o = n_options("modes", len(cfg.feature_types))
+    n_o = n_options(option_set, len(cfg.feature_types))
     assert set(out.option) == set(range(n_o))
     obs = receiver_view(rnd.sent, rnd.geo, rnd.receivers)
     gts = list(state.ground_truth)
@@ -142,7 +143,7 @@ def test_modes_option_gains_equal_one_full_exchange_per_option():
         i, p, o = out.receiver[n], out.slot[n], out.option[n]
         r2, g2 = req.copy(), reg.copy()
         one = {k: v[i] for k, v in obs.items()}
-        r_o, g_o = slot_actions(one, np.full(len(g2[i]), o), "modes", cfg.reward.option_threshold)
+        r_o, g_o = slot_actions(one, np.full(len(g2[i]), o), option_set, cfg.reward.option_threshold)
         r2[i, p], g2[i, p] = r_o[p], g_o[p]
         full = exchange(rnd, r2, g2)
         assert ap(out.fused[n], i) == pytest.approx(ap(full.fused[i], i), abs=1e-12)
