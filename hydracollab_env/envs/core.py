@@ -154,7 +154,8 @@ class VectorEnv:
         peers = self._peer_buffer()
         self.reset_envs(envs, self.scene_seeds(seed), self.scene_episodes((options or {}).get("episode")), peers)
         zeros = zero_infos(self.config, (self.num_envs, self.n_agents), self.n_peers)
-        return self.observations(peers), zeros
+        self.observations(peers)
+        return self.handout(), zeros
 
     def scene_seeds(self, seed) -> list | None:
         """A reset's seed per scene: ``seed + b`` for an int, the list as given (None: that scene is not
@@ -209,22 +210,28 @@ class VectorEnv:
             request, regions = self.option_cells(option)
         else:
             request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
-        obs, scores, done = self.step_parsed(request, regions)
+        scores, done = self._advance(request, regions)
         infos = dict(scores.infos)
         infos["_final"] = done.copy()
         if done.any() and self.autoreset:
             ended = list(np.nonzero(done)[0])
-            final = {k: np.zeros_like(v) for k, v in obs.items()}
-            for k in obs:
-                final[k][ended] = obs[k][ended]
+            final = {k: np.zeros_like(v) for k, v in self.obs.items()}
+            for k in final:
+                final[k][ended] = self.obs[k][ended]
             infos["final_observation"] = final
-            self.reset_rows(ended, obs)
+            self._reset_rows(ended)
         truncations = np.repeat(done[:, None], self.n_agents, axis=1)
-        return obs, scores.rewards, np.zeros_like(truncations), truncations, infos
+        return self.handout(), scores.rewards, np.zeros_like(truncations), truncations, infos
 
     def step_parsed(self, request: np.ndarray, regions: np.ndarray) -> tuple[dict, BatchScores, np.ndarray]:
         """The step order of every scene from checked actions: request (B, A, P, T) bool, regions
-        (B, A, P, H, W) int -> (the next frame's observations, the scores, done (B,)); no auto-reset."""
+        (B, A, P, H, W) int -> (the next frame's observations (a copy: :meth:`handout`), the scores,
+        done (B,)); no auto-reset."""
+        scores, done = self._advance(request, regions)
+        return self.handout(), scores, done
+
+    def _advance(self, request: np.ndarray, regions: np.ndarray) -> tuple[BatchScores, np.ndarray]:
+        """:meth:`step_parsed`'s work: exchange, score, advance; the next observations go to ``self.obs``."""
         cfg = self.config
         with_maps = cfg.comm.budget_bytes is not None or cfg.reward.option_credit or cfg.channel.mode == "shared"
         perc, geo = merge_scenes(self.states, with_maps=with_maps)  # one pass over B x A
@@ -255,7 +262,8 @@ class VectorEnv:
         for b, source in enumerate(self.sources):
             source.maps_out = peers[b]
             self.states[b] = source.advance()
-        return self.observations(peers), scores, done
+        self.observations(peers)
+        return scores, done
 
     def option_cells(self, option: np.ndarray, obs: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Checked options (..., P) int -> (request (..., P, T) bool, regions (..., P, H, W) int64) on `obs`
@@ -264,13 +272,22 @@ class VectorEnv:
         r = self.config.reward
         return slot_actions(self.obs if obs is None else obs, option, r.option_set, r.option_threshold)
 
-    def reset_rows(self, envs: list, obs: dict) -> None:
-        """Start the next episode of the listed sub-envs (drawn from their own generators) and write
-        their rows of `obs` ((B, A, ...) arrays, peer maps included) in place; other rows stay; `obs`
-        is then the observations the agents act on."""
-        self.reset_envs(envs, peers=obs["peers"])
-        self._write_rows(obs, envs)
-        self.obs = obs
+    def reset_rows(self, envs: list) -> dict:
+        """Start the next episode of the listed sub-envs (drawn from their own generators); the other
+        rows stay -> the observations the agents act on (a copy: :meth:`handout`)."""
+        self._reset_rows(envs)
+        return self.handout()
+
+    def handout(self) -> dict:
+        """A copy of the current observations (B, A, ...), what every front end hands out: the env keeps
+        ``self.obs`` (and the peer maps its frame states read) to itself, so no write into anything it
+        returned changes a later step."""
+        return {k: v.copy() for k, v in self.obs.items()}
+
+    def _reset_rows(self, envs: list) -> None:
+        """The listed sub-envs' next episodes, their rows of ``self.obs`` (peer maps included) rewritten in place."""
+        self.reset_envs(envs, peers=self.obs["peers"])
+        self._write_rows(self.obs, envs)
 
     def snapshot(self) -> dict:
         """Where every sub-env stands (episode, frame, steps, generator state): JSON-able, for
@@ -304,7 +321,8 @@ class VectorEnv:
             self.states[b] = source.resume(snap["episodes"][b], snap["frames"][b])
             self.steps[b] = snap["steps"][b]
             self.loads[b] = snap.get("loads", [0.0] * self.num_envs)[b]
-        return self.observations(peers)
+        self.observations(peers)
+        return self.handout()
 
     def close(self) -> None:
         pass
@@ -324,8 +342,9 @@ class VectorEnv:
         return np.empty((self.num_envs, self.n_agents, p, t, h, w), dtype=np.float32)
 
     def observations(self, peers: np.ndarray) -> dict:
-        """Fresh (B, A, ...) observation arrays of the current states; `peers` (B, A, P, T, H, W) already
-        holds their peer maps (``reset_envs`` / ``step`` write them there)."""
+        """Fresh (B, A, ...) observation arrays of the current states, kept as ``self.obs`` (the env's own:
+        hand out :meth:`handout`); `peers` (B, A, P, T, H, W) already holds their peer maps
+        (``reset_envs`` / ``step`` write them there)."""
         obs = layout.empty_observations(self.config, (self.num_envs, self.n_agents), peers)
         self._write_rows(obs, range(self.num_envs))
         self.obs = obs

@@ -1,8 +1,8 @@
 """A native torchrl env over the batched core: ``hydracollab_env.torchrl_env(scenario, num_envs=B, **overrides)``.
 
 An ``EnvBase`` with ``batch_size=[B]`` whose tensors come straight from
-:class:`~core.VectorEnv` (``torch.from_numpy`` of its fresh per-step arrays: no
-per-agent spec indexing, no copies). The keys are the layout of torchrl's
+:class:`~core.VectorEnv` (``torch.from_numpy`` of the copies it hands out every step: no
+per-agent spec indexing, and no write into a returned TensorDict reaches the env). The keys are the layout of torchrl's
 ``PettingZooWrapper(group_map=ALL_IN_ONE_GROUP)`` on the PettingZoo env, so the same
 actor and critic modules run on both:
 
@@ -105,10 +105,8 @@ class HydraCollabTorchEnv(EnvBase):
         elif self._obs is None or mask is None or mask.all():
             seed, self._seed = self._seed, None
             self._obs, _ = self.core.reset(seed=seed)
-        else:
-            # fresh arrays (the previous ones went out as tensors), the kept rows as they were
-            self._obs = {k: v.copy() for k, v in self._obs.items()}
-            self.core.reset_rows(list(np.nonzero(mask)[0]), self._obs)
+        else:  # the kept rows as the env last gave them (its own copy, not the tensors that went out)
+            self._obs = self.core.reset_rows(list(np.nonzero(mask)[0]))
         zeros = zero_infos(self.core.config, (self.core.num_envs, self.core.n_agents), self.core.n_peers)
         done = np.zeros(self.core.num_envs, dtype=bool)
         return self._tensordict(self._obs, zeros, done, reward=None)
