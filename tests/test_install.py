@@ -37,7 +37,7 @@ from gymnasium.utils.env_checker import check_env
 env = gymnasium.make("hydracollab_env:hydracollab/V2XR-v1")  # imports the package, then makes: one call
 import hydracollab_env as hc
 assert hc.__file__.startswith(sys.argv[1]), hc.__file__
-check_env(env.unwrapped, skip_render_check=True)
+check_env(env.unwrapped)
 print("checked", *[g.split("/")[1] for g in hc.GYMNASIUM_IDS if gymnasium.spec(g)])
 """
 

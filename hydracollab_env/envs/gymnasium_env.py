@@ -276,7 +276,7 @@ class EgoEnv(gymnasium.Env):
         det, gt, deliveries = self.core.last_by_agent(0)
         names = self.core.possible_agents
         return SimpleNamespace(
-            state=self.core.states[0], config=self.core.config, possible_agents=names,
+            frame_state=self.core.states[0], config=self.core.config, possible_agents=names,
             grid_shape=self.core.grid_shape, last_detections=det, last_gt=gt, last_deliveries=deliveries,
         )  # fmt: skip
 

@@ -23,9 +23,14 @@ TINY = {**SMALL, "episode": {"max_cycles": 5}}
 def test_every_preset_id_makes_an_ego_env_that_passes_gymnasiums_checker(gid):
     env = gymnasium.make(gid, **TINY)
     assert env.unwrapped.core.config.scenario == hc.GYMNASIUM_IDS[gid]
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)
     flat = gymnasium.make(gid, flat=True, **TINY)
-    check_env(flat.unwrapped, skip_render_check=True)
+    check_env(flat.unwrapped)
+    drawn = gymnasium.make(gid, render_mode="rgb_array", **TINY)
+    check_env(drawn.unwrapped)  # its render check too (hardening IV, 11: it raised on every id)
+    drawn.reset(seed=0)
+    image = drawn.render()
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3 and image.std() > 0
     assert isinstance(flat.observation_space, gymnasium.spaces.Box)
     assert isinstance(flat.action_space, gymnasium.spaces.MultiDiscrete)
 

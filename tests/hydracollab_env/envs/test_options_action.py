@@ -114,7 +114,7 @@ def test_the_gymnasium_ego_acts_by_options_and_passes_the_checker():
     from gymnasium.utils.env_checker import check_env
 
     env = gymnasium.make("hydracollab/V2XR-v1", actions="options", **TINY)
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)
     ref = gymnasium.make("hydracollab/V2XR-v1", **TINY).unwrapped
     env = env.unwrapped
     obs, _ = env.reset(seed=4)
