@@ -24,7 +24,7 @@ from __future__ import annotations
 from importlib import metadata as _metadata
 from pathlib import Path
 
-from pettingzoo.utils import parallel_to_aec, wrappers
+from pettingzoo.utils import wrappers
 
 from .numba_cache import configure as _configure_numba_cache
 
@@ -32,7 +32,7 @@ _configure_numba_cache(Path(__file__).parent)  # before any compiled kernel is d
 
 from .config import Config, ConfigError, make_config  # noqa: E402
 from .envs.core import VectorEnv, vector_env  # noqa: E402
-from .envs.pettingzoo_env import ActionError, HydraCollabEnv  # noqa: E402
+from .envs.pettingzoo_env import ActionError, HydraCollabAEC, HydraCollabEnv  # noqa: E402
 
 try:
     __version__ = _metadata.version("hydracollab")
@@ -99,8 +99,9 @@ def parallel_env(
 
 
 def env(scenario: str = "v2xr", render_mode: str | None = None, max_cycles: int | None = None, **overrides):
-    """The same environment through PettingZoo's AEC API (``parallel_to_aec``)."""
-    aec = parallel_to_aec(parallel_env(scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides))
+    """The same environment through PettingZoo's AEC API (``parallel_to_aec``; each agent's action is
+    checked when it is given: :class:`~hydracollab_env.envs.pettingzoo_env.HydraCollabAEC`)."""
+    aec = HydraCollabAEC(parallel_env(scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides))
     return wrappers.OrderEnforcingWrapper(aec)
 
 

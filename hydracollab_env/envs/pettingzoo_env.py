@@ -89,6 +89,7 @@ from collections.abc import Mapping
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from ..config import Config, checked_config, make_config
 from ..decision import layout
@@ -258,6 +259,16 @@ class HydraCollabEnv(ParallelEnv):
             close_window(self._window)
 
     # -- internals ----------------------------------------------------------
+    def check_action(self, agent: str, action) -> None:
+        """One live agent's action checked as :meth:`step` checks it (an ActionError naming the agent);
+        nothing changes. The AEC env checks each action when it is given."""
+        if agent not in self.agents:
+            raise ActionError(f"action of {agent!r}: not a live agent; live agents are {self.agents}")
+        if self.actions == "options":
+            self._actions.parse_options({agent: action}, [agent], self.core.n_options, self._act_spaces[agent])
+        else:
+            self._parse_cells({agent: action}, [agent])
+
     def _parse(self, actions) -> tuple[np.ndarray, np.ndarray]:
         """Every live agent's action (this env's action space), checked before any state changes ->
         request (A, P, T) bool, regions (A, P, H, W) int."""
@@ -267,19 +278,23 @@ class HydraCollabEnv(ParallelEnv):
             )
             request, regions = self.core.option_cells(option[None])
             return request[0], regions[0]
+        return self._parse_cells(actions, self.agents)
+
+    def _parse_cells(self, actions, agents: list) -> tuple[np.ndarray, np.ndarray]:
+        """`agents`' cells actions (flat ones unflattened first) -> request (A, P, T) bool, regions (A, P, H, W)."""
         if self.flat:
-            shape = self._act_spaces[self.agents[0]].shape
+            shape = self._act_spaces[agents[0]].shape
             if isinstance(actions, Mapping):  # keys and shapes first; the parser checks values and dtypes
-                bad = [a for a in actions if a in self.agents and np.shape(actions[a]) != shape]
+                bad = [a for a in actions if a in agents and np.shape(actions[a]) != shape]
                 if bad:
                     got = np.shape(actions[bad[0]])
                     raise ActionError(f"action[{bad[0]!r}]: expected a flat action of shape {shape}, got {got}")
                 actions = {
                     a: layout.unflatten_action(action_array(v, f"action[{a!r}]", shape), self.config)
-                    if a in self.agents else v
+                    if a in agents else v
                     for a, v in actions.items()
                 }  # fmt: skip
-        return self._actions.parse(actions, self.agents)
+        return self._actions.parse(actions, agents)
 
     def _split(self, obs: dict) -> dict:
         """The core's (1, A, ...) observation arrays as one dict per agent (views: fresh every frame);
@@ -288,3 +303,15 @@ class HydraCollabEnv(ParallelEnv):
             flat = layout.flatten_observation(obs, self.config)[0]
             return {a: flat[i] for i, a in enumerate(self.possible_agents)}
         return {a: {k: v[0, i] for k, v in obs.items()} for i, a in enumerate(self.possible_agents)}
+
+
+class HydraCollabAEC(parallel_to_aec_wrapper):
+    """PettingZoo's ``parallel_to_aec`` of :class:`HydraCollabEnv` that checks each agent's action when
+    it is given (an ActionError naming that agent; nothing is buffered, the env stays usable), not
+    only when the cycle's last agent acts."""
+
+    def step(self, action) -> None:
+        agent = self.agent_selection
+        if not (self.terminations.get(agent, False) or self.truncations.get(agent, False)):
+            self.env.check_action(agent, action)
+        super().step(action)

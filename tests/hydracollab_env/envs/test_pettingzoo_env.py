@@ -330,3 +330,35 @@ def test_the_versioned_module_is_v1_and_v0_names_it():
     assert hydracollab_v1.parallel_env("v2xr", **SMALL).metadata["name"] == "hydracollab_v1"
     with pytest.raises(ImportError, match="hydracollab_v1"):
         from hydracollab_env import hydracollab_v0  # noqa: F401
+
+
+@pytest.mark.parametrize("actions", ["options", "cells"])
+def test_the_aec_env_refuses_a_bad_action_when_it_is_given_names_the_agent_and_stays_usable(actions):
+    """Hardening IV, 10: cav_0's bad action was buffered and raised at the cycle's last agent, then on
+    every step until reset()."""
+    env, ref = hc.env("v2xr", actions=actions, **SMALL), hc.env("v2xr", actions=actions, **SMALL)
+    env.reset(seed=3)
+    ref.reset(seed=3)
+    p = env.unwrapped.n_peers
+    good = np.zeros(p, dtype=np.int64) if actions == "options" else env.action_space("cav_0").sample()
+    bad = np.array([9] + [0] * (p - 1)) if actions == "options" else {"request": good["request"]}
+    first = env.agent_selection
+    with pytest.raises(ActionError, match=first):
+        env.step(bad)
+    assert env.agent_selection == first  # nothing buffered, the same agent still to act
+    for e in (env, ref):
+        for _ in range(len(e.agents)):
+            e.step(good)
+    assert env.rewards == ref.rewards
+    for a in env.agents:
+        assert all(np.array_equal(env.observe(a)[k], ref.observe(a)[k]) for k in ref.observe(a))
+    last = env.agents[-1]
+    for _ in range(len(env.agents) - 1):
+        env.step(good)
+    assert env.agent_selection == last
+    with pytest.raises(ActionError, match=last):  # the cycle's last agent too, before the parallel step
+        env.step(bad)
+    env.step(good)
+    for _ in range(len(ref.agents)):
+        ref.step(good)
+    assert env.rewards == ref.rewards
