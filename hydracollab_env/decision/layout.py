@@ -356,6 +356,15 @@ def flatten_observation(obs: dict, config: Config) -> np.ndarray:
     return np.concatenate(parts, axis=-1)
 
 
+def check_flat(flat, allowed: tuple = (False, True, "action")):
+    """`flat` when it is exactly one of `allowed` (the bools themselves: 1, 1.0 or ``np.True_`` are not
+    True), else a ValueError naming what was given."""
+    ok = any(flat is v if isinstance(v, bool) else (isinstance(flat, str) and flat == v) for v in allowed)
+    if not ok:
+        raise ValueError(f"flat: expected one of {allowed}, got {flat!r} ({type(flat).__name__})")
+    return flat
+
+
 def flat_action_space(config: Config) -> spaces.MultiDiscrete:
     """MultiDiscrete (P T + P H W,): ``request`` (P T entries in {0, 1}, peer-major) then ``regions``
     (P H W entries in {0, 1, 2}, C order over (slot, row, col))."""

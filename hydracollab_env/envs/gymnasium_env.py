@@ -47,7 +47,7 @@ from .core import VectorEnv
 class _EgoScenes:
     """The ego of each of B scenes, the others' policy, and the step that combines their actions."""
 
-    def __init__(self, core: VectorEnv, others, ego: str | None, flat: bool, actions: str = "cells"):
+    def __init__(self, core: VectorEnv, others, ego: str | None, flat: bool, actions: str = "cells", single=False):
         if callable(others) and not (hasattr(others, "act_batch") or hasattr(others, "act")):
             others = others(core)  # a factory of the policy, given the core (its config and shapes)
         if not (hasattr(others, "act_batch") or hasattr(others, "act")):
@@ -57,9 +57,9 @@ class _EgoScenes:
         names = core.possible_agents
         if ego is not None and ego not in names:
             raise ValueError(f"ego: expected None or one of {names}, got {ego!r}")
-        if flat not in (False, True) or isinstance(flat, (str, bytes)):
-            raise ValueError(f"flat: expected False or True, got {flat!r}")
+        layout.check_flat(flat, (False, True))
         self.core, self.others, self.flat = core, others, bool(flat)
+        self.single = int(single)  # 1: one scene (EgoEnv) whose errors name the unbatched shapes
         self.options = check_action_mode(actions) == "options"
         self.fixed = None if ego is None else names.index(ego)
         self.ego = np.zeros(core.num_envs, dtype=np.int64)
@@ -98,15 +98,23 @@ class _EgoScenes:
         if self.options:
             b, p = self.core.num_envs, self.core.n_peers
             option = action_array(action, "action", (b, p))
-            option = option[:, None] if option.ndim == 2 else option  # (B, 1 ego, P); else the shape check fails
+            if option.shape != (b, p):  # exactly: a (B, 1, P) action is not a (B, P) one
+                raise ActionError(
+                    f"action: expected options of shape {(b, p)[self.single :]}, got {option.shape[self.single :]}"
+                )
+            option = option[:, None]  # (B, 1 ego, P)
             n_o = int(self.action_space.nvec[0])
             option = self.core._actions.parse_options_batch(option, b, ["ego"], n_o)[:, 0]
             rows = np.arange(b)
             return self.core.option_cells(option, {k: v[rows, self.ego] for k, v in self.obs.items()})
         if self.flat:  # views in the action's own dtype: the parser refuses a float one
-            action = layout.unflatten_action(
-                action_array(action, "flat action", (self.core.num_envs, *self.action_space.shape)), self.core.config
-            )
+            shape = (self.core.num_envs, *self.action_space.shape)
+            flat = action_array(action, "flat action", shape)
+            if flat.shape != shape:
+                raise ActionError(
+                    f"flat action: expected shape {shape[self.single :]}, got {flat.shape[self.single :]}"
+                )
+            action = layout.unflatten_action(flat, self.core.config)
         if not isinstance(action, Mapping) or set(action) != {"request", "regions"}:
             got = sorted(action) if isinstance(action, Mapping) else type(action).__name__
             raise ActionError(f"action: expected a dict with exactly the keys ['regions', 'request'], got {got}")
@@ -233,7 +241,7 @@ class EgoEnv(gymnasium.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}: expected None or 'rgb_array'")
         self.core = VectorEnv(scenario, 1, autoreset=False, **overrides)
-        self.scenes = _EgoScenes(self.core, others, ego, flat, actions)
+        self.scenes = _EgoScenes(self.core, others, ego, flat, actions, single=True)
         self.observation_space = self.scenes.observation_space
         self.action_space = self.scenes.action_space
         self.render_mode = render_mode

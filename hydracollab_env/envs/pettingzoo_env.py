@@ -121,8 +121,7 @@ class HydraCollabEnv(ParallelEnv):
         flat: bool | str = False,
         **overrides,
     ):
-        if flat not in (False, True, "action"):
-            raise ValueError(f"flat: expected False, True or 'action', got {flat!r}")
+        layout.check_flat(flat)
         if config is None:
             if max_cycles is not None:
                 overrides = dict(overrides)

@@ -34,6 +34,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from ..decision.actions import action_array
 from ..reward.scoring import info_keys, info_shape, zero_infos
 from .core import VectorEnv
 
@@ -114,10 +115,13 @@ class HydraCollabTorchEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._restored = None
         act = tensordict.get((G, "action"))
-        if self.core.actions == "options":
-            actions = act.numpy()
+        core = self.core
+        lead = (core.num_envs, core.n_agents)
+        if core.actions == "options":  # the core's parser checks shapes, dtypes and ranges
+            actions = action_array(act, "actions", lead + (core.n_peers,))
         else:
-            actions = {"request": act.get("request").numpy(), "regions": act.get("regions").numpy()}
+            shape = {k: lead + sp.shape for k, sp in core.single_action_space.spaces.items()}
+            actions = {k: action_array(act.get(k), f"actions[{k!r}]", shape[k]) for k in ("request", "regions")}
         obs, rewards, _, truncations, infos = self.core.step(actions)
         self._obs = obs
         return self._tensordict(obs, infos, truncations[:, 0], reward=rewards)

@@ -245,3 +245,34 @@ def test_the_package_version_is_its_metadatas():
     from importlib.metadata import version
 
     assert hc.__version__ == version("hydracollab") and hc.__version__.startswith("0.2")
+
+
+def test_a_batched_action_is_refused_where_an_unbatched_one_is_expected_and_changes_nothing():
+    """Hardening IV, 12: the single env took a (1, P) action for its (P,) space, make_vec a (B, 1, P) one."""
+    env, ref = (gymnasium.make("hydracollab/V2XR-v1", actions="options", **TINY) for _ in range(2))
+    env.reset(seed=4)
+    ref.reset(seed=4)
+    p = env.action_space.shape[0]
+    with pytest.raises(ActionError, match=r"expected options of shape \(4,\), got \(1, 4\)"):
+        env.step(np.zeros((1, p), dtype=np.int64))
+    got, want = env.step(np.zeros(p, dtype=np.int64)), ref.step(np.zeros(p, dtype=np.int64))
+    assert got[1] == want[1] and all(np.array_equal(got[0][k], want[0][k]) for k in want[0])
+    flat = gymnasium.make("hydracollab/V2XR-v1", flat=True, **TINY)
+    flat.reset(seed=0)
+    with pytest.raises(ActionError, match="flat action: expected shape"):
+        flat.step(np.zeros((1,) + flat.action_space.shape, dtype=np.int64))
+    venv = gymnasium.make_vec("hydracollab/V2XR-v1", num_envs=2, actions="options", **TINY)
+    venv.reset(seed=0)
+    with pytest.raises(ActionError, match=r"expected options of shape \(2, 4\), got \(2, 1, 4\)"):
+        venv.step(np.zeros((2, 1, p), dtype=np.int64))
+    venv.step(np.zeros((2, p), dtype=np.int64))
+
+
+@pytest.mark.parametrize("flat", [1, 1.0, np.True_, 0, "obs", None])
+def test_flat_is_true_false_or_action_and_nothing_that_only_compares_equal(flat):
+    """Hardening IV, 12: ``flat=1``, ``1.0`` and ``np.True_`` behaved like ``flat="action"`` in the
+    PettingZoo env and like True in Gymnasium."""
+    with pytest.raises(ValueError, match="flat: expected one of"):
+        hc.parallel_env("v2xr", flat=flat, **TINY)
+    with pytest.raises(ValueError, match="flat: expected one of"):
+        gymnasium.make("hydracollab/V2XR-v1", flat=flat, **TINY)

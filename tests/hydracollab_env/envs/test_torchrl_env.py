@@ -29,3 +29,19 @@ def test_torchrl_env_passes_check_env_specs_and_its_rollout_is_the_vector_envs(s
         assert torch.allclose(td["next", "agents", "reward"][:, t, :, 0], torch.from_numpy(rew).float())
         assert torch.equal(td["next", "agents", "info", "bytes"][:, t], torch.from_numpy(info["bytes"]).float())
         assert torch.equal(td["next", "agents", "truncated"][:, t, :, 0], torch.from_numpy(trunc))
+
+
+def test_an_action_tensor_that_requires_grad_is_an_action_error_and_changes_nothing(small_overrides):
+    """Hardening IV, 12: it was a raw RuntimeError (``Tensor.numpy()`` on a tensor that requires grad)."""
+    env = hc.torchrl_env("v2xr", num_envs=2, seed=3, actions="options", **small_overrides)
+    ref = hc.torchrl_env("v2xr", num_envs=2, seed=3, actions="options", **small_overrides)
+    td, want = env.reset(), ref.reset()
+    zero = env.full_action_spec[("agents", "action")].zero()
+    td[("agents", "action")] = zero.float().requires_grad_(True)
+    with pytest.raises(hc.ActionError, match="requires grad"):
+        env.step(td)
+    td[("agents", "action")] = zero
+    want[("agents", "action")] = zero.clone()
+    got, ref_out = env.step(td)["next"], ref.step(want)["next"]
+    assert torch.equal(got["agents", "reward"], ref_out["agents", "reward"])
+    assert torch.equal(got["agents", "observation", "peers"], ref_out["agents", "observation", "peers"])
