@@ -14,6 +14,7 @@ so a draw's AP is the AP of the concatenated frames (held equal to that referenc
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +25,11 @@ from .atomic import atomic_write
 from .reward.metrics import metric_names, thresholds_of, voc_ap
 
 N_DRAWS = 1000  # resamples, unless --bootstrap N says otherwise
+#: the most resamples a script takes (--bootstrap): 1000 give a 95 % interval's ends to within ~0.1 of the
+#: draws' spread; a draw holds (E,) counts and each method's (K,) APs, so 100,000 draws of 32 episodes
+#: stay within ~30 MB a method
+MAX_DRAWS = 100_000
+MIN_EPISODES = 2  # fewer episodes than this have no spread to resample: no interval, no firm verdict
 SEED = 0  # the draws' seed: the same episodes draw the same resamples in every script
 LEVEL = 0.95  # the interval's coverage
 
@@ -48,7 +54,11 @@ class EpisodeFrames:
         return len(self.strata)
 
     def validate(self) -> None:
+        """Shapes, episode indices, finite scores and bytes, ground-truth counts >= 0, and no episode with
+        more true positives at a threshold than it has ground truth; else a ValueError naming the field."""
         n, k, f, e = len(self.scores), len(thresholds_of(self.metric)), len(self.frame_episode), len(self.strata)
+        if e < 1 or f < 1:
+            raise ValueError(f"EpisodeFrames: expected >= 1 episode and >= 1 frame, got {e} episodes, {f} frames")
         for name, arr, shape in (
             ("tp", self.tp, (n, k)),
             ("pred_episode", self.pred_episode, (n,)),
@@ -60,6 +70,22 @@ class EpisodeFrames:
         for name, arr in (("pred_episode", self.pred_episode), ("frame_episode", self.frame_episode)):
             if len(arr) and (arr.min() < 0 or arr.max() >= e):
                 raise ValueError(f"EpisodeFrames.{name}: expected episodes in [0, {e}), got {arr.min()}..{arr.max()}")
+        for name, arr in (("scores", self.scores), ("frame_bytes", self.frame_bytes)):
+            if not np.isfinite(arr).all():
+                raise ValueError(
+                    f"EpisodeFrames.{name}: expected finite values, got {int((~np.isfinite(arr)).sum())} not"
+                )
+        if (self.frame_bytes < 0).any() or (self.frame_gt < 0).any():
+            raise ValueError("EpisodeFrames.frame_bytes / frame_gt: expected values >= 0, got a negative one")
+        gt = np.bincount(self.frame_episode, weights=self.frame_gt, minlength=e)
+        tp = np.stack([np.bincount(self.pred_episode, weights=self.tp[:, j], minlength=e) for j in range(k)], axis=1)
+        over = np.nonzero((tp > gt[:, None]).any(axis=1))[0]
+        if len(over):
+            ep = int(over[0])
+            raise ValueError(
+                f"EpisodeFrames.tp: episode {ep} has {int(tp[ep].max())} true positives at a threshold, "
+                f"more than its {int(gt[ep])} ground-truth boxes"
+            )
 
     def save(self, path: Path) -> None:
         """Written atomically (npz)."""
@@ -170,8 +196,7 @@ def draws(strata: tuple, n_draws: int = N_DRAWS, seed: int = SEED) -> np.ndarray
     """(n_draws, E) episode counts: each draw resamples the E episodes with replacement, within each
     stratum (its size kept) where every stratum holds >= 2 episodes, else over all of them (a stratum of
     one episode has no spread to resample). The same strata and seed give the same draws."""
-    if n_draws < 1:
-        raise ValueError(f"bootstrap draws: expected n >= 1, got {n_draws}")
+    check_draws(n_draws)
     strata = tuple(strata)
     n = len(strata)
     groups = [np.array([e for e, s in enumerate(strata) if s == name]) for name in sorted(set(strata))]
@@ -184,6 +209,22 @@ def draws(strata: tuple, n_draws: int = N_DRAWS, seed: int = SEED) -> np.ndarray
         picked = g[rng.integers(0, len(g), size=(n_draws, len(g)))]
         np.add.at(counts, (np.broadcast_to(rows, picked.shape), picked), 1)
     return counts
+
+
+def check_draws(n_draws) -> int:
+    """`n_draws` if it is an int in [1, :data:`MAX_DRAWS`] (not a bool), else a ValueError."""
+    if isinstance(n_draws, (bool, np.bool_)) or not isinstance(n_draws, (int, np.integer)):
+        raise ValueError(f"bootstrap n_draws: expected an int, got {n_draws!r} ({type(n_draws).__name__})")
+    if not 1 <= n_draws <= MAX_DRAWS:
+        raise ValueError(f"bootstrap n_draws: expected 1 <= n <= {MAX_DRAWS} (MAX_DRAWS), got {n_draws}")
+    return int(n_draws)
+
+
+def check_level(level) -> float:
+    """`level` if it is a coverage in (0, 1), else a ValueError."""
+    if isinstance(level, (bool, np.bool_)) or not isinstance(level, (int, float, np.floating)) or not 0 < level < 1:
+        raise ValueError(f"bootstrap level: expected a coverage in (0, 1), got {level!r}")
+    return float(level)
 
 
 def resampled_means(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -203,6 +244,7 @@ def stratified(strata: tuple) -> bool:
 
 def interval(samples: np.ndarray, level: float = LEVEL) -> tuple[float, float]:
     """The percentile interval of the draws (NaN draws left out; (nan, nan) if none is left)."""
+    check_level(level)
     x = np.asarray(samples, dtype=np.float64)
     x = x[np.isfinite(x)]
     if not len(x):
@@ -213,7 +255,12 @@ def interval(samples: np.ndarray, level: float = LEVEL) -> tuple[float, float]:
 
 def verdict(lo: float, hi: float, threshold: float = 0.0) -> str:
     """A claim "statistic > threshold" on its interval [lo, hi]: "holds" (all of it above), "fails"
-    (all of it below) or "tie" (it spans the threshold, or is undefined)."""
+    (all of it below) or "tie" (it spans the threshold, or is undefined: an end NaN). An inverted
+    interval (lo > hi) is a ValueError."""
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return "tie"
+    if lo > hi:
+        raise ValueError(f"verdict: an inverted interval [{lo}, {hi}]")
     if lo > threshold:
         return "holds"
     if hi < threshold:
@@ -232,27 +279,44 @@ class PairedBootstrap:
     """The draws shared by every method evaluated on the same episodes, and each method's samples.
 
     ``samples(frames)`` -> {AP column name or "bytes_per_frame": (n_draws,)}, the draws those of
-    ``frames.strata``: methods on the same episodes get the same draws (paired)."""
+    ``frames.strata``: methods on the same episodes get the same draws (paired). Fewer than
+    :data:`MIN_EPISODES` episodes have no spread to resample: their samples are NaN, and once the
+    bootstrap has been asked for such draws every :meth:`interval` is (nan, nan) (printed "-", the
+    verdict "tie"), with a warning."""
 
     def __init__(self, n_draws: int = N_DRAWS, seed: int = SEED, level: float = LEVEL):
-        if not (isinstance(n_draws, int) and n_draws >= 1):
-            raise ValueError(f"PairedBootstrap.n_draws: expected an int >= 1, got {n_draws!r}")
-        if not 0 < level < 1:
-            raise ValueError(f"PairedBootstrap.level: expected in (0, 1), got {level!r}")
-        self.n_draws, self.seed, self.level = n_draws, seed, level
+        try:
+            check_draws(n_draws)
+            check_level(level)
+        except ValueError as exc:
+            raise ValueError(f"PairedBootstrap: {exc}") from None
+        self.n_draws, self.seed, self.level = int(n_draws), seed, float(level)
         self._draws: dict = {}
+        self.too_few = False  # some draws were of fewer than MIN_EPISODES episodes
 
     def counts(self, strata: tuple) -> np.ndarray:
         key = tuple(strata)
+        if len(key) < MIN_EPISODES and not self.too_few:
+            self.too_few = True
+            warnings.warn(
+                f"paired bootstrap over {len(key)} episode(s): no spread to resample, so no interval "
+                f"and no verdict (at least {MIN_EPISODES} episodes are needed)",
+                stacklevel=2,
+            )
         if key not in self._draws:
             self._draws[key] = draws(key, self.n_draws, self.seed)
         return self._draws[key]
 
     def samples(self, frames: EpisodeFrames) -> dict:
         c = self.counts(frames.strata)
-        return {**frames.named(c), "bytes_per_frame": frames.bytes_per_frame(c)}
+        out = {**frames.named(c), "bytes_per_frame": frames.bytes_per_frame(c)}
+        if frames.n_episodes < MIN_EPISODES:
+            out = {k: np.full_like(v, np.nan, dtype=np.float64) for k, v in out.items()}
+        return out
 
     def interval(self, samples: np.ndarray) -> tuple[float, float]:
+        if self.too_few:
+            return (float("nan"), float("nan"))
         return interval(samples, self.level)
 
 

@@ -48,7 +48,15 @@ from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 import baselines
 import hydracollab_env as hc
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
-from hydracollab_env.bootstrap import N_DRAWS, EpisodeFrames, PairedBootstrap, fmt_interval, joint_verdict, verdict
+from hydracollab_env.bootstrap import (
+    MAX_DRAWS,
+    N_DRAWS,
+    EpisodeFrames,
+    PairedBootstrap,
+    fmt_interval,
+    joint_verdict,
+    verdict,
+)
 from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.reward.metrics import metric_names
@@ -489,13 +497,14 @@ def add_bootstrap_argument(ap: argparse.ArgumentParser) -> None:
         type=int,
         default=N_DRAWS,
         metavar="N",
-        help=f"resamples of the paired bootstrap over test episodes (default {N_DRAWS}; a fixed seed)",
+        help=f"resamples of the paired bootstrap over test episodes (default {N_DRAWS}; a fixed seed; at most "
+        f"{MAX_DRAWS}: more move an interval's ends by far less than its width, and each draw costs memory)",
     )
 
 
 def bootstrap_of(ap: argparse.ArgumentParser, n: int) -> PairedBootstrap:
-    if n < 1:
-        ap.error(f"--bootstrap: expected a count >= 1, got {n}")
+    if not 1 <= n <= MAX_DRAWS:
+        ap.error(f"--bootstrap: expected a count in [1, {MAX_DRAWS}], got {n}")
     return PairedBootstrap(n_draws=n)
 
 

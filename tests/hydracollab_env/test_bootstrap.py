@@ -9,9 +9,11 @@ from hypothesis import strategies as st
 import baselines
 import hydracollab_env as hc
 from hydracollab_env.bootstrap import (
+    MAX_DRAWS,
     EpisodeFrames,
     PairedBootstrap,
     draws,
+    fmt_interval,
     interval,
     joint_verdict,
     resampled_ap_reference,
@@ -223,3 +225,90 @@ def test_a_draws_mean_is_the_mean_of_the_drawn_episodes_listed_out(seed, n_episo
     assert np.allclose(resampled_means(values, np.ones((1, n_episodes), dtype=np.int64)), values.mean())
     with pytest.raises(ValueError, match="resampled_means"):
         resampled_means(values[:-1] if n_episodes > 1 else np.zeros(2), counts)
+
+
+def test_one_episode_gives_no_interval_and_no_firm_verdict_with_a_warning():
+    """Hardening IV, 7: one episode printed zero-width intervals ([0.177, 0.177]) and firm verdicts."""
+    one, other = (synthetic(np.random.default_rng(s), 1) for s in (1, 2))
+    boot = PairedBootstrap(n_draws=200)
+    with pytest.warns(UserWarning, match="no spread to resample"):
+        a = boot.samples(one)
+    b = boot.samples(other)
+    assert np.isnan(a["ap@0.7"]).all() and np.isnan(b["bytes_per_frame"]).all()
+    lo, hi = boot.interval(a["ap@0.7"] - b["ap@0.7"])
+    assert fmt_interval(lo, hi) == "-" and verdict(lo, hi) == "tie"
+    # raw draws of one episode (a per-episode statistic) get no interval from that bootstrap either
+    assert boot.interval(resampled_means(np.array([0.4]), boot.counts(one.strata))) == (
+        pytest.approx(float("nan"), nan_ok=True),
+        pytest.approx(float("nan"), nan_ok=True),
+    )
+    two = synthetic(np.random.default_rng(3), 2)
+    fresh = PairedBootstrap(n_draws=200)
+    lo2, hi2 = fresh.interval(fresh.samples(two)["ap@0.7"])
+    assert np.isfinite(lo2) and np.isfinite(hi2) and lo2 <= hi2
+
+
+@pytest.mark.parametrize(
+    ("lo", "hi"), [(0.1, float("nan")), (float("nan"), -0.1), (float("inf"), float("inf")), (-float("inf"), 0.2)]
+)
+def test_a_verdict_on_an_undefined_end_is_a_tie(lo, hi):
+    assert verdict(lo, hi) == "tie"
+
+
+def test_an_inverted_interval_level_or_draw_count_is_refused():
+    with pytest.raises(ValueError, match="inverted"):
+        verdict(1.0, -1.0)
+    for level in (-1, 0, 1, 1.5, True, float("nan")):
+        with pytest.raises(ValueError, match="level"):
+            interval(np.arange(10.0), level=level)
+        with pytest.raises(ValueError, match="level"):
+            PairedBootstrap(level=level)
+    for n in (True, False, 0, -3, 2.0, MAX_DRAWS + 1, "100"):
+        with pytest.raises(ValueError, match="n_draws"):
+            PairedBootstrap(n_draws=n)
+        with pytest.raises(ValueError, match="n_draws"):
+            draws(("clear",) * 3, n)
+    assert PairedBootstrap(n_draws=np.int64(50)).n_draws == 50
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    field=st.sampled_from(["empty", "nan_score", "inf_bytes", "negative_bytes", "negative_gt", "tp_over_gt"]),
+)
+def test_frames_that_cannot_be_an_evaluation_fail_validate_by_name(seed, field):
+    """Hardening IV, 7: empty frames, NaN scores, negative counts and more true positives than ground truth
+    all passed ``validate()``."""
+    rng = np.random.default_rng(seed)
+    f = synthetic(rng, 3, hit=0.9)
+    f.validate()
+    d = dict(f.__dict__)
+    if field == "empty":
+        d.update(frame_episode=d["frame_episode"][:0], frame_gt=d["frame_gt"][:0], frame_bytes=d["frame_bytes"][:0],
+                 scores=d["scores"][:0], tp=d["tp"][:0], pred_episode=d["pred_episode"][:0])  # fmt: skip
+        match = "at least|>= 1 frame"
+    elif field == "nan_score":
+        if not len(d["scores"]):
+            return
+        d["scores"] = d["scores"].copy()
+        d["scores"][rng.integers(len(d["scores"]))] = np.nan
+        match = "scores: expected finite"
+    elif field == "inf_bytes":
+        d["frame_bytes"] = d["frame_bytes"].copy()
+        d["frame_bytes"][rng.integers(len(d["frame_bytes"]))] = np.inf
+        match = "frame_bytes: expected finite"
+    elif field == "negative_bytes":
+        d["frame_bytes"] = d["frame_bytes"].copy()
+        d["frame_bytes"][rng.integers(len(d["frame_bytes"]))] = -1.0
+        match = "negative"
+    elif field == "negative_gt":
+        d["frame_gt"] = d["frame_gt"].copy()
+        d["frame_gt"][rng.integers(len(d["frame_gt"]))] = -1
+        match = "negative"
+    else:
+        if not d["tp"].any():
+            return
+        d["frame_gt"] = np.zeros_like(d["frame_gt"])
+        match = "more than its"
+    with pytest.raises(ValueError, match=match):
+        EpisodeFrames(**d).validate()

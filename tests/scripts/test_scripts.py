@@ -1,6 +1,7 @@
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -403,11 +404,18 @@ def test_pareto_keeps_each_points_frames_and_prints_intervals(tmp_path):
         assert ef.n_episodes == 1 and len(ef.frame_episode) > 0
     text = (out / "tables.md").read_text()
     assert "AP@0.7 95 % CI" in text and "20 resamples" in text
+    # one episode: no interval and no firm verdict anywhere (hardening IV, 7: it printed [0.177, 0.177])
+    assert not re.search(r"\[[-+]?\d", text) and "| holds |" not in text and "| fails |" not in text
     bad = subprocess.run(
         [sys.executable, "scripts/pareto.py", "--bootstrap", "0", "--out", str(tmp_path / "x")],
         cwd=ROOT, capture_output=True, text=True,
     )  # fmt: skip
     assert bad.returncode == 2 and "--bootstrap" in bad.stderr
+    huge = subprocess.run(
+        [sys.executable, "scripts/pareto.py", "--bootstrap", "200000000", "--out", str(tmp_path / "y")],
+        cwd=ROOT, capture_output=True, text=True,
+    )  # fmt: skip
+    assert huge.returncode == 2 and "[1, 100000]" in huge.stderr and not (tmp_path / "y").exists()  # hardening IV, 20
 
 
 def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_path):
