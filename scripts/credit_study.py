@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from cli import add_set_argument, count, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
+from run_folder import claim
 
 import baselines
 import hydracollab_env as hc
@@ -109,6 +110,7 @@ def run_policy(env, name: str, params: dict, n: int, table, iou: float) -> tuple
 def main(argv: list | None = None) -> None:
     args = check_args(argv)
     out = Path(args.out)
+    claim(out, "credit_study.py")  # one run at a time in --out (run_folder.py)
     out.mkdir(parents=True, exist_ok=True)
     over = {"scene": {"mode": "replay", "split": "test", "bank_episodes": {"train": 32, "test": args.episodes}}}
     over["reward"] = {"iou": args.iou}

@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from cli import add_set_argument, count, finite_at_least, read_own, read_rows, seed_value, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
+from run_folder import claim
 
 import baselines
 import hydracollab_env as hc
@@ -438,6 +439,7 @@ def main(argv: list | None = None) -> None:
     args = check_args(argv)
     boot = args.boot
     out = Path(args.out)
+    claim(out, "headroom_study.py")  # one run at a time in --out (run_folder.py)
     out.mkdir(parents=True, exist_ok=True)
     meta = {k: getattr(args, k) for k in ("scenario", "train_episodes", "test_episodes", "epochs", "threshold",
                                           "gamma", "seed", "max_cycles", "bank_episodes")}  # fmt: skip

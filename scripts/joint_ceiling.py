@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 from cli import add_set_argument, count, read_own, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
+from run_folder import claim
 from tqdm.auto import tqdm
 
 import baselines
@@ -133,6 +134,7 @@ def evaluate_rate(args, rate: float, out: Path) -> tuple:
 def main(argv: list | None = None) -> None:
     args = check_args(argv)
     out = Path(args.out)
+    claim(out, "joint_ceiling.py")  # one run at a time in --out (run_folder.py)
     out.mkdir(parents=True, exist_ok=True)
     run_meta = {k: getattr(args, k) for k in ("scenario", "episodes", "max_cycles", "iou", "gamma", "reach", "quick")}
     run_meta.update(overrides=args.overrides, skip_in_sample=args.skip_in_sample)

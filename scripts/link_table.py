@@ -31,6 +31,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from cli import add_set_argument, count, read_own, read_rows, set_overrides  # noqa: E402
+from run_folder import claim  # noqa: E402
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks  # noqa: E402
 
 import baselines  # noqa: E402
@@ -189,6 +190,7 @@ def main(argv: list | None = None) -> None:
     args = check_args(argv)
     base, only = args.base, args.only
     out = Path(args.out)
+    claim(out, "link_table.py")  # one run at a time in --out (run_folder.py)
     run = {"scenario": args.scenario, "episodes": args.episodes, "set": args.set, "policies": POLICIES}
     meta_path = out / "run.json"
     if meta_path.exists() and json.loads(read_own(meta_path)) != json.loads(json.dumps(run)):

@@ -58,6 +58,7 @@ from pareto import (
     param_key,
     short,
 )
+from run_folder import claim
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
@@ -1076,6 +1077,7 @@ def main(argv: list | None = None) -> None:
     boot, presets, base = args.boot, args.presets_list, args.base
     episodes = args.episodes or (2 if args.quick else 10**6)
     out = Path(args.out)
+    claim(out, "paper_tables.py")  # one run at a time in --out (run_folder.py)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"quick": bool(args.quick), "episodes": args.episodes or ("2" if args.quick else "all"), "base": base}
     meta_path = out / "run.json"

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 from cli import add_set_argument, count, read_own, read_rows, refuse_owned, set_overrides
+from run_folder import claim
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
@@ -570,6 +571,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
 def main(argv: list | None = None) -> None:
     args = check_args(argv)
     out = Path(args.out)
+    claim(out, "pareto.py")  # one run at a time in --out (run_folder.py)
     if args.channels is None:
         run_sweep(args, out, link_effects(args) or None)
         return

@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from cli import SET_HELP, count, finite_at_least, read_rows, run_name, seed_value, set_overrides
+from run_folder import claim
 from task_runner import RAY_HELP, ray_address, run_tasks
 from tqdm.auto import tqdm
 
@@ -164,6 +165,9 @@ class Args:
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
     ship: str = field(default="", metadata={"help": "also write the final gate here (e.g. agents/checkpoints/v2xr)"})
     resume: bool = field(default=False, metadata={"help": "continue the runs found in --out"})
+    force: bool = field(
+        default=False, metadata={"help": "start over a run found in --out (its files are replaced); else refused"}
+    )
     bank_episodes: int = field(
         default=0, metadata={"help": "episodes per split bank (0: the preset's); tiny runs", "type": count(0)}
     )
@@ -215,6 +219,8 @@ def check_args(argv=None) -> Args:
         ap.error(f"--threads {args.threads}: expected 1..256")
     if len(set(args.gamma)) < len(args.gamma):
         ap.error(f"--gamma: each value once (one run folder each), got {args.gamma}")
+    if args.resume and args.force:
+        ap.error("--resume continues a run, --force starts it over: one of them")
     set_overrides(ap, args.set, args.scenario)  # a bad --set stops here, before any work
     for gamma in args.gamma:  # and the flags' own settings, merged with --set, as each run will build them
         for split in ("train", "test"):
@@ -253,7 +259,7 @@ def memo_frames(args: Args) -> int:
 
 # the arguments that do not change what a run learns: a resume may change these (and --total-frames)
 RESUMABLE_ARGS = ("gamma", "total_frames", "threads", "eval_every", "eval_episodes", "final_episodes", "out", "ship",
-                  "resume", "memo_frames", "ray")  # fmt: skip
+                  "resume", "force", "memo_frames", "ray")  # fmt: skip
 
 
 def learned_args(args: Args, gamma: float) -> dict:
@@ -339,6 +345,9 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
     state_path, metrics_path = run / "state.pt", run / "metrics.csv"
     for stale in run.glob("*.tmp*"):  # a killed run's half-written files (atomic_write's temporaries)
         stale.unlink()
+    if args.force:  # main() refused a held folder without --force: the old run's files go
+        for old in RUN_FILES:
+            (run / old).unlink(missing_ok=True)
     rows, it, frames, wall, rng_state = [], 0, 0, 0.0, None
     if args.resume and state_path.exists():
         blob = ckpt.load_blob(state_path)
@@ -480,8 +489,28 @@ def train_task(task: dict) -> str:
     return str(train_one(args, task["gamma"], task["command"]))
 
 
+RUN_FILES = ("state.pt", "state.json", "metrics.csv", "gate.pt", "gate.json")  # a run folder (train_one)
+
+
+def refuse_held(args: Args) -> None:
+    """One rule for every script's --out: a folder that holds a run is continued (--resume), started
+    over (--force) or refused, never silently overwritten."""
+    if args.resume or args.force:
+        return
+    for g in args.gamma:
+        run = Path(args.out) / run_name("gamma", g)
+        held = [n for n in RUN_FILES if (run / n).exists()]
+        if held:
+            raise SystemExit(
+                f"{run} holds a run ({', '.join(held)}): --resume to continue it, --force to start it over, "
+                "or another --out"
+            )
+
+
 def main(argv=None) -> None:
     args = check_args(argv)
+    claim(args.out, "train.py")  # one run at a time in --out (run_folder.py)
+    refuse_held(args)
     command = "python scripts/train.py " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     tasks = [{"args": args, "gamma": float(g), "command": command} for g in args.gamma]
     run_tasks(

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 from cli import add_set_argument, count, read_own, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
+from run_folder import claim
 from tqdm.auto import tqdm
 
 import baselines
@@ -188,6 +189,7 @@ def evaluate_setting(args, setting: str, out: Path) -> tuple:
 def main(argv: list | None = None) -> None:
     args = check_args(argv)
     out = Path(args.out)
+    claim(out, "transfer_study.py")  # one run at a time in --out (run_folder.py)
     out.mkdir(parents=True, exist_ok=True)
     run = {k: getattr(args, k) for k in ("scenario", "episodes", "max_cycles", "threshold", "gamma", "ap_value")}
     run["overrides"] = args.overrides

@@ -681,3 +681,44 @@ def test_joint_ceiling_quick_rows_margins_and_a_resume_that_reruns_nothing(tmp_p
     before = (out / "rate_3" / "results.csv").read_bytes()
     again = run("scripts/joint_ceiling.py", *args)
     assert (out / "rate_3" / "results.csv").read_bytes() == before and "joint A" not in again.stderr
+
+
+def test_a_run_folder_in_use_or_holding_another_run_is_refused_and_force_starts_it_over(tmp_path):
+    """Hardening IV, 2 and 3: two runs into one --out both exited 0 with one's results lost; train.py
+    without --resume overwrote a finished run, also with another config."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from run_folder import LOCK
+
+    out = tmp_path / "p"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; sys.path.insert(0, 'scripts'); from run_folder import claim; "
+         "claim(sys.argv[1], 'pareto.py'); print('held', flush=True); time.sleep(120)", str(out)],
+        cwd=ROOT, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        second = subprocess.run(
+            [sys.executable, "scripts/pareto.py", "--quick", "--policies", "no_comm", "--out", str(out), *TINY],
+            cwd=ROOT, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert second.returncode != 0 and f"in use by pareto.py (pid {holder.pid}" in second.stderr
+        assert not (out / "results.csv").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    run("scripts/pareto.py", "--quick", "--policies", "no_comm", "--out", str(out), *TINY)  # the dead holder's lock
+    assert len(list(csv.DictReader((out / "results.csv").open()))) == 1 and not (out / LOCK).exists()
+
+    train = tmp_path / "t"
+    cmd = ["scripts/train.py", "--total-frames", "10", "--frames-per-batch", "10", "--num-envs", "2",
+           "--max-cycles", "5", "--bank-episodes", "2", "--eval-episodes", "1", "--final-episodes", "1",
+           "--out", str(train)]  # fmt: skip
+    run(*cmd)
+    first = (train / "gamma_1" / "gate.pt").read_bytes()
+    again = subprocess.run([sys.executable, *cmd, "--lr", "0.01"], cwd=ROOT, capture_output=True, text=True)
+    assert again.returncode != 0 and "holds a run" in again.stderr and "--force" in again.stderr
+    assert (train / "gamma_1" / "gate.pt").read_bytes() == first  # untouched
+    run(*cmd, "--lr", "0.01", "--force")
+    assert (train / "gamma_1" / "gate.pt").read_bytes() != first
+    both = subprocess.run([sys.executable, *cmd, "--resume", "--force"], cwd=ROOT, capture_output=True, text=True)
+    assert both.returncode == 2 and "one of them" in both.stderr
