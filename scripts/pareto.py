@@ -37,6 +37,7 @@ import argparse
 import hashlib
 import inspect
 import json
+import sys
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -576,7 +577,36 @@ def main(argv: list | None = None) -> None:
         run_sweep(args, out, link_effects(args) or None)
         return
     by_rate = {r: run_sweep(args, out / f"rate_{r:g}", channel) for r, channel in args.channels.items()}
-    rate_summary(by_rate, out, args.scenario)
+    rate_summary(with_earlier_rates(by_rate, out), out, args.scenario)
+
+
+def with_earlier_rates(by_rate: dict, out: Path) -> dict:
+    """`by_rate` (this run's rate -> rows) and the rows of every other ``rate_<R>/`` folder in `out` that an
+    earlier run of the same sweep wrote (its run.json the same but for the rate), so the summary covers
+    every rate the folder holds; a rate folder of another sweep is left out with a note."""
+
+    def sweep_of(folder: Path) -> dict | None:
+        text = read_own(folder / "run.json")
+        if text is None:
+            return None
+        meta = json.loads(text)
+        meta.get("channel", {}).pop("rate_mbps", None)
+        return meta
+
+    ref = sweep_of(out / f"rate_{next(iter(by_rate)):g}")
+    merged = dict(by_rate)
+    for folder in sorted(out.glob("rate_*")):
+        try:
+            rate = float(folder.name.removeprefix("rate_"))
+        except ValueError:
+            continue
+        if rate in merged or not (folder / "results.csv").exists():
+            continue
+        if sweep_of(folder) != ref:
+            print(f"rates.csv: {folder} holds another sweep's results (its run.json); left out", file=sys.stderr)
+            continue
+        merged[rate] = read_rows(folder / "results.csv")
+    return dict(sorted(merged.items()))
 
 
 PARETO_FLAGS = {  # --set keys that a flag of pareto.py owns
@@ -687,17 +717,16 @@ def rate_summary(by_rate: dict, out: Path, scenario: str) -> None:
     atomic_write_csv(out / "rates.csv", summary, list(summary[0]) if summary else ["rate_mbps"])
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     rates = sorted(by_rate)
-    first = by_rate[rates[0]]
+    every = [r for rate in rates for r in by_rate[rate]]
     shown = []
-    for name in dict.fromkeys(r["policy"] for r in first):
-        params = [r["param"] for r in first if r["policy"] == name]
+    for name in dict.fromkeys(r["policy"] for r in every):
+        params = list(dict.fromkeys(r["param"] for r in every if r["policy"] == name))
         shown.append((name, DEFAULT_POINT.get(name, params[0]) if DEFAULT_POINT.get(name) in params else params[0]))
-    for name, param in shown:
-        ys = [
-            float(next(r[head] for r in by_rate[rate] if r["policy"] == name and r["param"] == param)) for rate in rates
-        ]
+    for name, param in shown:  # at the rates that hold the point (an earlier run's may lack a policy)
+        at = {rate: r[head] for rate in rates for r in by_rate[rate] if r["policy"] == name and r["param"] == param}
+        xs, ys = list(at), [float(v) for v in at.values()]
         apart = privileged(name)
-        ax.plot(rates, ys, "s:" if apart else "o-", mfc="none" if apart else None,
+        ax.plot(xs, ys, "s:" if apart else "o-", mfc="none" if apart else None,
                 label=f"{LABELS.get(name, name)} {short(param)}" + (" (privileged)" if apart else ""))  # fmt: skip
     ax.set_xscale("log")
     ax.set_xticks(rates, [f"{r:g}" for r in rates])

@@ -722,3 +722,23 @@ def test_a_run_folder_in_use_or_holding_another_run_is_refused_and_force_starts_
     assert (train / "gamma_1" / "gate.pt").read_bytes() != first
     both = subprocess.run([sys.executable, *cmd, "--resume", "--force"], cwd=ROOT, capture_output=True, text=True)
     assert both.returncode == 2 and "one of them" in both.stderr
+
+
+def test_the_rate_summary_covers_every_rate_the_folder_holds_and_any_policy_mix(tmp_path):
+    """Hardening IV, 4: a second run's rates.csv held only its own rates; a policy missing at one rate
+    ended in a raw StopIteration after all the work."""
+    out = tmp_path / "r"
+    sweep = ["scripts/pareto.py", "--channel", "shared", "--quick", "--out", str(out), *TINY]
+    run(*sweep, "--rate-mbps", "3", "--policies", "no_comm,late_only")
+    run(*sweep, "--rate-mbps", "3", "6", "--policies", "no_comm")
+    run(*sweep, "--rate-mbps", "12", "--policies", "no_comm")
+    rows = list(csv.DictReader((out / "rates.csv").open()))
+    assert sorted({float(r["rate_mbps"]) for r in rows}) == [3.0, 6.0, 12.0]
+    assert sorted((r["rate_mbps"], r["policy"]) for r in rows) == [
+        ("12", "no_comm"), ("3", "late_only"), ("3", "no_comm"), ("6", "no_comm")
+    ]  # fmt: skip
+    assert (out / "ap_vs_rate.png").stat().st_size > 10_000
+    other = run(*sweep[:-len(TINY)], "--max-cycles", "3", "--bank-episodes", "2", "--episodes", "1",
+                "--rate-mbps", "24", "--policies", "no_comm")  # fmt: skip
+    assert "holds another sweep's results" in other.stderr
+    assert {r["rate_mbps"] for r in csv.DictReader((out / "rates.csv").open())} == {"24"}
