@@ -20,6 +20,8 @@ a mismatch is a ``CheckpointError`` naming the field, at construction.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import torch
 
@@ -31,6 +33,16 @@ from hydracollab_env.decision.layout import sensor_info as layout_sensor_info
 from hydracollab_env.decision.options import option_map, slot_actions
 
 GATE_SHAPE = ("n_types", "n_peers", "height", "width", "top_k")  # what a checkpoint must share with its env
+
+
+def misfit(checkpoint: str, env_spec: dict | None) -> str | None:
+    """Why `checkpoint` cannot act in an env of `env_spec` (its shapes, :data:`GATE_SHAPE`), or None."""
+    expect = {k: v for k, v in (env_spec or {}).items() if k in GATE_SHAPE}
+    try:
+        load(checkpoint, expect or None)
+    except CheckpointError as exc:
+        return str(exc)
+    return None
 
 
 def batch_observations(observations: dict, agents: list, link: bool = False, sensor_info: bool = False) -> tuple:
@@ -125,17 +137,29 @@ class CSAGatePolicy:
 
     @classmethod
     def pareto_points(
-        cls, feature_types: tuple, quick: bool, scenario: str = "v2xr", shared: bool = False, version: int = 1
+        cls,
+        feature_types: tuple,
+        quick: bool,
+        scenario: str = "v2xr",
+        shared: bool = False,
+        version: int = 1,
+        env_spec: dict | None = None,
     ) -> list:
         """One point per gate shipped for the scenario (``checkpoints/<scenario>/*.pt``) and trained in world
         `version` (its metadata's ``version``, 1 when absent); a gate trained on a shared channel (its
-        metadata's ``channel``) only in a `shared` sweep."""
+        metadata's ``channel``) only in a `shared` sweep; a gate whose shapes do not fit `env_spec`
+        (``baselines.env_spec``: e.g. another ``comm.max_peers``) is left out with a warning."""
         metas = {n: load(n)[1] for n in shipped_gates(scenario)}
-        return [
-            {"checkpoint": n}
-            for n, m in metas.items()
-            if m.get("version", 1) == version and (shared or m.get("channel", "independent") != "shared")
-        ]
+        points = []
+        for n, m in metas.items():
+            if m.get("version", 1) != version or (not shared and m.get("channel", "independent") == "shared"):
+                continue
+            why = misfit(n, env_spec)
+            if why:
+                warnings.warn(f"csa_gate {n} left out of the sweep: {why}", stacklevel=2)
+                continue
+            points.append({"checkpoint": n})
+        return points
 
     def choices(self, observations: dict) -> dict:
         agents = list(observations)

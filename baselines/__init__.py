@@ -25,7 +25,7 @@ from importlib import metadata
 import numpy as np
 
 from baselines.protocol import Policy
-from hydracollab_env.decision.layout import sensor_info_shape
+from hydracollab_env.decision.layout import dims, sensor_info_shape
 
 PLUGIN_GROUP = "hydracollab.policies"  # entry-point group of installed policy plug-ins
 
@@ -176,6 +176,16 @@ def make(name: str, **params) -> Policy:
     return policy
 
 
+def env_spec(config) -> dict:
+    """The shapes a learned policy's weights must fit in an env of `config`: its types, peer slots, grid,
+    preset top-k, and the sensor-report features a peer the observation gives (0 without
+    ``comm.sensor_info``)."""
+    p, t, h, w = dims(config)
+    spec = {"n_types": t, "n_peers": p, "height": h, "width": w, "top_k": config.gate_top_k}
+    spec["sensor_info"] = int(np.prod(sensor_info_shape(config)[1:])) if config.comm.sensor_info else 0
+    return spec
+
+
 def make_for(env, name: str, **params) -> Policy:
     """`make` with what the env tells: its feature types, its scenario and its shapes (for a
     policy that takes ``scenario`` / ``env_spec``, e.g. the learned gate: its default checkpoint
@@ -188,12 +198,7 @@ def make_for(env, name: str, **params) -> Policy:
     if "scenario" in accepts:
         params.setdefault("scenario", config.scenario)
     if "env_spec" in accepts:  # the shapes a learned policy's weights must fit
-        env = env.unwrapped
-        h, w = env.grid_shape
-        spec = {"n_types": env.n_types, "n_peers": env.n_peers, "height": h, "width": w, "top_k": config.gate_top_k}
-        # the sensor-report features a peer the observation gives (0 without comm.sensor_info)
-        spec["sensor_info"] = int(np.prod(sensor_info_shape(config)[1:])) if config.comm.sensor_info else 0
-        params.setdefault("env_spec", spec)
+        params.setdefault("env_spec", env_spec(config))
     if "config" in accepts:  # the env's published settings (channel rate, byte widths): no ground truth
         params.setdefault("config", config)
     if getattr(cls, "privileged", False):

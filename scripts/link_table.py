@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -36,8 +37,10 @@ from task_runner import RAY_HELP, ray_address, row_writer, run_tasks  # noqa: E4
 
 import baselines  # noqa: E402
 import hydracollab_env as hc  # noqa: E402
+from agents.checkpoint import default_gate  # noqa: E402
+from agents.policy import misfit  # noqa: E402
 from hydracollab_env.atomic import atomic_write, atomic_write_text  # noqa: E402
-from hydracollab_env.config import merge_overrides  # noqa: E402
+from hydracollab_env.config import make_config, merge_overrides  # noqa: E402
 from hydracollab_env.evaluation import evaluate  # noqa: E402
 
 POLICIES = [  # (registry name, params): the five and the paper's rule
@@ -177,6 +180,11 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     for _, lat, pose, comp in cells():  # every setting of the grid, merged as the run builds it
         link = {"latency_frames": lat, "pose_noise_m": pose, "pose_noise_deg": pose}
         set_overrides(ap, [], args.scenario, base=setting_overrides(base, link, comp))
+    if "csa_gate" in only:  # the shipped default gate must fit the env's shapes (e.g. comm.max_peers)
+        why = misfit(default_gate(args.scenario), baselines.env_spec(make_config(args.scenario, **base)))
+        if why:
+            print(f"link_table: csa_gate left out: {why}", file=sys.stderr)
+            only = [n for n in only if n != "csa_gate"]
     args.base, args.only = base, only
     return args
 

@@ -100,11 +100,18 @@ def columns(feature_types: tuple, metric: str = "iou") -> list:
 
 
 def sweep(
-    feature_types: tuple, quick: bool, only: list | None, scenario: str = "v2xr", shared: bool = False, version: int = 1
+    feature_types: tuple,
+    quick: bool,
+    only: list | None,
+    scenario: str = "v2xr",
+    shared: bool = False,
+    version: int = 1,
+    env_spec: dict | None = None,
 ) -> list:
     """Every (policy, params) point; a policy made for the shared channel (``shared_channel_only``)
     only on one; a policy whose points depend on the world version (the learned gates: those trained on
-    it) is asked for `version`'s."""
+    it) is asked for `version`'s, and one whose weights must fit the env's shapes gets `env_spec`
+    (``baselines.env_spec``)."""
     points = []
     for name in baselines.available():
         if only and name not in only:
@@ -123,6 +130,8 @@ def sweep(
         extra = {"shared": shared} if "shared" in params_of else {}
         if "version" in params_of:
             extra["version"] = version
+        if "env_spec" in params_of and env_spec is not None:
+            extra["env_spec"] = env_spec
         for params in cls.pareto_points(feature_types, quick, scenario=scenario, **extra):
             points.append((name, params))
     return points
@@ -668,7 +677,8 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     cols = columns(ft, metric) + (["air_bytes_per_frame"] if shared else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
-    points = sweep(ft, args.quick, args.only, args.scenario, shared=shared, version=env.config.version)
+    spec = baselines.env_spec(env.config)
+    points = sweep(ft, args.quick, args.only, args.scenario, shared=shared, version=env.config.version, env_spec=spec)
     if not points:
         raise SystemExit(f"--policies {args.policies}: no point to evaluate on this medium (shared: {shared})")
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}

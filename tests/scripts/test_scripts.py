@@ -742,3 +742,18 @@ def test_the_rate_summary_covers_every_rate_the_folder_holds_and_any_policy_mix(
                 "--rate-mbps", "24", "--policies", "no_comm")  # fmt: skip
     assert "holds another sweep's results" in other.stderr
     assert {r["rate_mbps"] for r in csv.DictReader((out / "rates.csv").open())} == {"24"}
+
+
+def test_a_gate_that_does_not_fit_the_neighbourhood_is_left_out_of_a_sweep_not_a_traceback(tmp_path):
+    """Hardening IV, 14: with comm.max_peers != A - 1 both scripts died at csa_gate (a raw CheckpointError
+    "made for n_peers = 4, this env has 3") after building the bank, with no row written."""
+    out = tmp_path / "p"
+    done = run("scripts/pareto.py", "--quick", "--policies", "no_comm,csa_gate", "--out", str(out), *TINY,
+               "--set", "comm.max_peers=3")  # fmt: skip
+    assert "left out of the sweep" in done.stderr and "n_peers = 4, this env has 3" in done.stderr
+    assert [r["policy"] for r in csv.DictReader((out / "results.csv").open())] == ["no_comm"]
+    link = run("scripts/link_table.py", "--episodes", "1", "--policies", "no_comm,csa_gate", "--out",
+               str(tmp_path / "l"), "--set", "comm.max_peers=3", "--set", "episode.max_cycles=3",
+               "--set", 'scene.bank_episodes={"train": 2, "test": 2}')  # fmt: skip
+    assert "csa_gate left out" in link.stderr
+    assert {r["policy"] for r in csv.DictReader((tmp_path / "l" / "results.csv").open())} == {"no_comm"}
