@@ -991,11 +991,25 @@ PRESETS = PAPER_PRESETS + ("v2xr_dense",)
 
 
 def checked_config(config) -> "Config":
-    """A config handed to a constructor: a :class:`Config` that passes ``validate()`` (a
-    :class:`ConfigError` naming the key otherwise); the same object, unchanged."""
+    """A config handed to a constructor (``HydraCollabEnv(config=c)``, e.g. a ``dataclasses.replace`` of a
+    preset's) checked as overrides are: every value against its key's type in the preset (a string,
+    None or a list for a number, a bool for a number, are refused naming the key), then
+    ``validate()`` -> the config rebuilt through :func:`make_config` (numpy scalars become the Python
+    numbers they hold), equal to `config`; a :class:`ConfigError` otherwise."""
     if not isinstance(config, Config):
         raise ConfigError(f"config: expected a hydracollab Config (make_config(...)), got {type(config).__name__}")
-    return config.validate()
+    if config.scenario not in PRESETS:  # no preset to check its types against
+        return config.validate()
+    fields = {f.name: _as_overrides(getattr(config, f.name)) for f in dataclasses.fields(config)}
+    fields.pop("scenario")
+    return make_config(config.scenario, **fields)
+
+
+def _as_overrides(value: Any) -> Any:
+    """A config section as nested overrides (its dataclass fields, recursively); any other value as is."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _as_overrides(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    return value
 
 
 def _apply(obj: Any, overrides: dict, path: str) -> None:

@@ -1,6 +1,8 @@
 import re
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import hydracollab_env as hc
 from hydracollab_env import ConfigError, make_config
@@ -257,3 +259,61 @@ def test_regression_agent_counts_are_bounded():
             make_config("v2xr", agents={"n_cav": n})
     with pytest.raises(ConfigError, match="scene.bank_episodes"):
         make_config("v2xr", scene={"bank_episodes": {"train": 5000, "test": 8}})
+
+
+def _numeric_fields(cfg) -> list:
+    """(section, key) of every plain number of a config's sections (not bools, not optional ones)."""
+    import dataclasses
+
+    out = []
+    for f in dataclasses.fields(cfg):
+        sec = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(sec):
+            for g in dataclasses.fields(sec):
+                v = getattr(sec, g.name)
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and "None" not in str(g.type):
+                    out.append((f.name, g.name))
+    return out
+
+
+def _replaced(cfg, section: str, key: str, value):
+    import dataclasses
+
+    return dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section), **{key: value})})
+
+
+@pytest.mark.parametrize("bad", ["abc", None, [1], True])
+def test_a_config_object_handed_to_an_env_is_checked_as_overrides_are(bad):
+    """Hardening IV, 13: ``HydraCollabEnv(config=c)`` took ``comm.range_m=True`` as 1 m and gave raw
+    TypeErrors for "abc", None and [1]."""
+    cfg = _replaced(make_config("v2xr"), "comm", "range_m", bad)
+    with pytest.raises(ConfigError, match="comm.range_m"):
+        hc.HydraCollabEnv(config=cfg)
+    with pytest.raises(ConfigError, match="comm.range_m"):
+        hc.vector_env("v2xr", num_envs=2, config=cfg)
+
+
+def test_numpy_scalars_in_a_config_object_are_the_numbers_they_hold():
+    import numpy as np
+
+    from hydracollab_env.config import PRESETS, checked_config
+
+    cfg = _replaced(make_config("v2xr"), "comm", "max_peers", np.int64(3))
+    got = checked_config(cfg)
+    assert got == cfg and type(got.comm.max_peers) is int and hc.HydraCollabEnv(config=cfg).n_peers == 3
+    for preset in PRESETS:
+        for version in (1, 2):
+            c = make_config(preset, version=version)
+            assert checked_config(c) == c
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_any_number_of_a_config_object_replaced_by_a_wrong_kind_is_refused_by_name(data):
+    cfg = make_config(data.draw(st.sampled_from(["v2xr", "uav", "v2xr_dense"])))
+    section, key = data.draw(st.sampled_from(_numeric_fields(cfg)))
+    bad = data.draw(st.one_of(st.text(max_size=4), st.none(), st.lists(st.integers(), max_size=2), st.booleans()))
+    from hydracollab_env.config import checked_config
+
+    with pytest.raises(ConfigError, match=re.escape(f"{section}.{key}")):
+        checked_config(_replaced(cfg, section, key, bad))
