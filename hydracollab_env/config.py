@@ -60,6 +60,11 @@ MAX_SEED_START = 2**31 - 10**7  # the scene seeds count up from a split's start
 MAX_RATE_PER_FRAME = 1000.0  # false positives / clutter returns per sensor per frame (Poisson mean)
 MAX_GRID_CELLS = 1024  # BEV cells along an axis
 MAX_SPACING_M = 10_000.0  # the drones' cross formation
+MAX_DISTANCE_M = 10_000.0  # metres: an agent's offsets and grid placement, a grid's half-extent (any road is shorter)
+MAX_FEATURE_DIM = 4096  # floats a feature cell or box carries (D_l, D_b): 16 kB, far above any detector's 64
+#: one scene's peer maps (A x P x T x H x W float32): the exchange holds several times this (3.3 GB measured at
+#: 120 connected vehicles without comm.max_peers, 702 MB of maps); v2xr_dense holds 5.3 MB
+MAX_OBSERVATION_BYTES = 256 * 2**20
 MAX_AGENTS = 256  # agents of a kind: every receiver observes A - 1 peers' maps, A x (A - 1) a frame
 MAX_PEER_SLOTS = 32  # comm.max_peers: the most slots a gate checkpoint holds (agents/checkpoint.py)
 MAX_BANK_EPISODES = 1000  # a split's bank is simulated once, ~2 s an episode here: 1,000 is half an hour
@@ -94,9 +99,10 @@ def _check_number(value, key: str, lo: float | None = None, hi: float | None = N
 
 
 def _check_pair(value, key: str) -> None:
-    """`value` a pair of finite reals (x, y), metres."""
-    ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(_is_finite(v) for v in value)
-    _check(ok, key, f"expected (x, y): two finite numbers of metres, got {value!r}")
+    """`value` a pair of finite reals (x, y), metres, each within +-MAX_DISTANCE_M."""
+    ok = isinstance(value, (tuple, list)) and len(value) == 2
+    ok = ok and all(_is_finite(v) and abs(v) <= MAX_DISTANCE_M for v in value)
+    _check(ok, key, f"expected (x, y): two finite numbers of metres within +-{MAX_DISTANCE_M:g}, got {value!r}")
 
 
 def _check_weather_shares(value, key: str) -> None:
@@ -161,7 +167,8 @@ class SceneConfig:
         _check(self.building_size_m > 0 and self.building_height_m > 0, "scene.building_size_m", "sizes must be > 0")
         _check(1 <= self.lanes_count <= 8, "scene.lanes_count", f"expected 1..8, got {self.lanes_count}")
         _check(0 <= self.vehicles_count <= 200, "scene.vehicles_count", f"expected 0..200, got {self.vehicles_count}")
-        _check(self.vehicles_density > 0, "scene.vehicles_density", "must be > 0")
+        # highway-env's spacing factor (its default 1, the presets 2-3): 0.1 spaces the traffic 10x wider
+        _check_number(self.vehicles_density, "scene.vehicles_density", 0.1, 10.0)
         _check(0.0 <= self.truck_fraction <= 1.0, "scene.truck_fraction", "expected [0, 1]")
         _check(self.truck_length_m > 0 and self.truck_width_m > 0, "scene.truck_length_m", "sizes must be > 0")
         hz = 1.0 / self.frame_dt_s if _is_finite(self.frame_dt_s) and self.frame_dt_s > 0 else 0.0
@@ -281,7 +288,7 @@ class AgentsConfig:
         _check_number(self.uav_spacing_m, "agents.uav_spacing_m", 0.0, MAX_SPACING_M, lo_open=True)
         _check_pair(self.rsu_offset_m, "agents.rsu_offset_m")
         _check_pair(self.rsu_grid_offset_m, "agents.rsu_grid_offset_m")
-        _check_number(self.cav_grid_ahead_m, "agents.cav_grid_ahead_m")
+        _check_number(self.cav_grid_ahead_m, "agents.cav_grid_ahead_m", -MAX_DISTANCE_M, MAX_DISTANCE_M)
         for kind in AGENT_KINDS:
             if kind in self.mount_height_m:
                 _check_number(self.mount_height_m[kind], f"agents.mount_height_m.{kind}", 0.0, lo_open=True)
@@ -522,7 +529,8 @@ class BevConfig:
         return int(round(2 * self.y_range_m / self.cell_m))
 
     def validate(self) -> None:
-        _check(self.cell_m > 0, "bev.cell_m", "must be > 0")
+        for k in ("x_range_m", "y_range_m", "cell_m"):  # finite first: the cell count below rounds them
+            _check_number(getattr(self, k), f"bev.{k}", 0.0, MAX_DISTANCE_M, lo_open=True)
         _check(
             2 * max(self.x_range_m, self.y_range_m) / self.cell_m <= MAX_GRID_CELLS,
             "bev.cell_m",
@@ -588,14 +596,22 @@ class CommConfig:
                 f"comm.feature_channels.{t}",
                 f"unknown feature type: expected sensors of {SENSOR_KINDS} joined by '+'",
             )
-            _check(is_int(d) and d >= 1, f"comm.feature_channels.{t}", f"expected int >= 1, got {d!r}")
-        _check(is_int(self.box_dim) and self.box_dim >= 1, "comm.box_dim", f"expected int >= 1, got {self.box_dim!r}")
+            _check(
+                is_int(d) and 1 <= d <= MAX_FEATURE_DIM,
+                f"comm.feature_channels.{t}",
+                f"expected an int in 1..{MAX_FEATURE_DIM}, got {d!r}",
+            )
+        _check(
+            is_int(self.box_dim) and 1 <= self.box_dim <= MAX_FEATURE_DIM,
+            "comm.box_dim",
+            f"expected an int in 1..{MAX_FEATURE_DIM}, got {self.box_dim!r}",
+        )
         _check(
             self.budget_bytes is None or (_is_finite(self.budget_bytes) and self.budget_bytes >= 0),
             "comm.budget_bytes",
             f"expected None or a finite number of bytes >= 0, got {self.budget_bytes!r}",
         )
-        _check(self.range_m > 0, "comm.range_m", "must be > 0")
+        _check_number(self.range_m, "comm.range_m", 0.0, MAX_DISTANCE_M, lo_open=True)
         _check(self.fusion in ("sum", "max"), "comm.fusion", f"expected 'sum' or 'max', got {self.fusion!r}")
 
 
@@ -879,7 +895,30 @@ class Config:
                 "agents.n_cav",
                 "the intersection has 4 approaches: at most 4 connected vehicles",
             )
+        self._check_sizes()
         return self
+
+    def _check_sizes(self) -> None:
+        """A scene's observation within MAX_OBSERVATION_BYTES, and the most bytes a receiver could get in a
+        frame (every peer's every type in every cell, and a box a cell) within MAX_FRAME_BYTES."""
+        n_a = len(self.agents.names)
+        p = n_a - 1 if self.comm.max_peers is None else int(self.comm.max_peers)
+        cells = self.bev.height * self.bev.width
+        obs = n_a * p * len(self.feature_types) * cells * 4
+        _check(
+            obs <= MAX_OBSERVATION_BYTES,
+            "agents",
+            f"{n_a} agents with {p} peer slots each observe {obs / 2**20:.0f} MB of peer maps a frame (A x P x T x H "
+            f"x W float32), more than {MAX_OBSERVATION_BYTES / 2**20:.0f} MB: set comm.max_peers (K nearest "
+            "peers) or fewer agents",
+        )
+        dims_ = sum(self.comm.feature_channels[t] for t in self.feature_types) + self.comm.box_dim
+        most = p * cells * dims_ * 4
+        _check(
+            most <= MAX_FRAME_BYTES,
+            "comm.feature_channels / comm.box_dim",
+            f"a receiver could get {most:.3g} bytes a frame, more than {MAX_FRAME_BYTES:.0e} (the reward's range)",
+        )
 
     @property
     def headline_metric(self) -> str:

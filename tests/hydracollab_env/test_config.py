@@ -317,3 +317,34 @@ def test_any_number_of_a_config_object_replaced_by_a_wrong_kind_is_refused_by_na
 
     with pytest.raises(ConfigError, match=re.escape(f"{section}.{key}")):
         checked_config(_replaced(cfg, section, key, bad))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        ({"agents": {"cav_grid_ahead_m": 1e308}}, "agents.cav_grid_ahead_m"),
+        ({"agents": {"rsu_offset_m": [1e308, 0]}}, "agents.rsu_offset_m"),
+        ({"agents": {"rsu_grid_offset_m": [1e308, 0]}}, "agents.rsu_grid_offset_m"),
+        ({"scene": {"vehicles_density": 1e-300}}, "scene.vehicles_density"),
+        ({"bev": {"x_range_m": float("-inf")}}, "bev.x_range_m"),
+        ({"bev": {"y_range_m": float("nan")}}, "bev.y_range_m"),
+        ({"bev": {"cell_m": float("inf")}}, "bev.cell_m"),
+        ({"comm": {"range_m": 1e308}}, "comm.range_m"),
+        ({"comm": {"box_dim": 18446744073709551616}}, "comm.box_dim"),
+        ({"comm": {"box_dim": 10**12}}, "comm.box_dim"),
+        ({"comm": {"feature_channels": {"lidar": 10**9}}}, "comm.feature_channels.lidar"),
+    ],
+)
+def test_a_size_that_passes_its_type_and_then_overflows_is_refused_at_config_time(overrides, key):
+    """Hardening IV, 9 and 16: these overflowed in the scene, the byte count (box_dim 2^64: 3.1e21 bytes,
+    a reward of -3.1e14) or inside the check itself (x_range_m = -inf: a raw OverflowError)."""
+    with pytest.raises(ConfigError, match=re.escape(key)):
+        make_config("v2xr", **overrides)
+
+
+def test_a_scene_whose_observation_would_not_fit_in_memory_is_refused_naming_max_peers():
+    """Hardening IV, 21: 120 connected vehicles without comm.max_peers hit a raw memory error at 3.3 GB."""
+    crowd = {"agents": {"n_cav": 120}, "scene": {"vehicles_count": 150}}
+    with pytest.raises(ConfigError, match=r"681 MB of peer maps.*set comm.max_peers"):
+        make_config("v2xr", **crowd)
+    assert make_config("v2xr", **crowd, comm={"max_peers": 6}).comm.max_peers == 6
