@@ -61,7 +61,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, finite_at_least, seed_value, set_overrides
+from cli import add_set_argument, count, finite_at_least, refuse_owned, seed_value, set_overrides
 
 import hydracollab_env as hc
 from hydracollab_env.config import merge_overrides, parse_overrides
@@ -184,6 +184,10 @@ def batched_steps_per_s(
 
 SWEEP_AGENTS = (5, 8, 16, 32)
 SWEEP_ENVS = 4
+AGENT_SWEEP_KEYS = {  # --set keys the agent sweep owns (its table's rows and heading)
+    k: "--agent-sweep (its own 5 / 8 / 16 / 32 agents, K = 6, option credit off and on)"
+    for k in ("agents.n_cav", "agents.n_rsu", "agents.n_uav", "comm.max_peers", "reward.option_credit")
+}
 
 
 def sweep_overrides(n_agents: int) -> dict:
@@ -394,7 +398,8 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
         args.scenario = "v2xr_dense" if args.agent_sweep else "v2xr"
     set_overrides(ap, args.set, args.scenario)  # a bad item stops here, before any measurement
     cases = [COLD, *({**COLD, **o} for o in BATCHED_CASES.values())]
-    if args.agent_sweep:
+    if args.agent_sweep:  # the sweep sets the crowd itself: a --set of its keys would report another one
+        refuse_owned(ap, args.set, AGENT_SWEEP_KEYS)
         credit = {"reward": {"option_credit": True}}
         cases = [merge_overrides(COLD, {**sweep_overrides(n), **c}) for n in SWEEP_AGENTS for c in ({}, credit)]
     for over in cases:  # and merged with each measure's own

@@ -513,6 +513,9 @@ def test_regression_link_table_refuses_another_runs_folder_and_a_set_of_what_it_
         (["scripts/pareto.py", "--set", "channel.mode=shared"], "channel.mode"),
         (["scripts/pareto.py", "--set", "scene.split=train"], "scene.split"),
         (["scripts/evaluate.py", "--policy", "no_comm", "--set", "scene.split=train"], "scene.split"),
+        # hardening IV, 6: it ran one 5-agent env four times and printed it as the 5 / 8 / 16 / 32 table
+        (["scripts/bench.py", "--agent-sweep", "--set", "agents.n_cav=3", "--set", "comm.max_peers=2"],
+         "agents.n_cav"),
     ],
 )  # fmt: skip
 def test_regression_a_set_of_what_a_flag_owns_is_refused_naming_the_flag(args, key, tmp_path):
