@@ -190,11 +190,36 @@ def make_for(env, name: str, **params) -> Policy:
     """`make` with what the env tells: its feature types, its scenario and its shapes (for a
     policy that takes ``scenario`` / ``env_spec``, e.g. the learned gate: its default checkpoint
     and the checks that a checkpoint fits), and the env itself for a privileged policy (one
-    whose class sets ``privileged = True``)."""
+    whose class sets ``privileged = True``). Each is passed only where the class takes it (a
+    parameter of that name, or ``**kwargs``)."""
+    return _make_with(env.unwrapped.config, name, env.unwrapped, params)
+
+
+def check_params(config, name: str, params: dict) -> None:
+    """Build policy `name` with `params` as :func:`make_for` would in an env of `config`, so that a bad
+    parameter (an unknown key, a value out of range, a checkpoint that does not fit) fails before any
+    work: a TypeError, ValueError or CheckpointError naming it. A privileged policy, which needs the
+    env itself, gets its parameters bound to its signature only."""
     cls = policy_class(name)
-    config = env.unwrapped.config
-    params.setdefault("feature_types", tuple(config.feature_types))
+    if getattr(cls, "privileged", False):
+        try:
+            inspect.signature(cls).bind_partial(**params)
+        except TypeError as exc:
+            raise TypeError(f"policy {name!r}: bad parameters {sorted(params)} ({exc})") from None
+        return
+    _make_with(config, name, None, dict(params))
+
+
+def _make_with(config, name: str, env, params: dict) -> Policy:
+    cls = policy_class(name)
     accepts = inspect.signature(cls).parameters
+    any_key = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in accepts.values())
+
+    def offer(key: str, value) -> None:
+        if key in accepts or any_key:
+            params.setdefault(key, value)
+
+    offer("feature_types", tuple(config.feature_types))
     if "scenario" in accepts:
         params.setdefault("scenario", config.scenario)
     if "env_spec" in accepts:  # the shapes a learned policy's weights must fit
@@ -233,6 +258,8 @@ __all__ = [
     "Policy",
     "UnknownPolicyError",
     "available",
+    "check_params",
+    "env_spec",
     "load_plugins",
     "make",
     "make_for",

@@ -20,6 +20,8 @@ from cli import add_set_argument, count, refuse_owned, set_overrides
 
 import baselines
 import hydracollab_env as hc
+from agents.checkpoint import CheckpointError
+from hydracollab_env.config import make_config
 from hydracollab_env.evaluation import evaluate
 
 
@@ -43,10 +45,11 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
         args.policy = baselines.resolve(args.policy)
     except baselines.UnknownPolicyError as exc:
         ap.error(str(exc))
-    try:
+    try:  # the policy is built once here, so a bad parameter stops before the bank loads
         args.params = baselines.parse_params(args.param)
-    except ValueError as exc:
-        ap.error(str(exc))
+        baselines.check_params(make_config(args.scenario, **args.overrides), args.policy, args.params)
+    except (TypeError, ValueError, CheckpointError) as exc:
+        ap.error(f"--param: {exc}")
     return args
 
 

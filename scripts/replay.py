@@ -35,6 +35,7 @@ from tqdm.auto import tqdm  # noqa: E402
 
 import baselines  # noqa: E402
 import hydracollab_env as hc  # noqa: E402
+from agents.checkpoint import CheckpointError  # noqa: E402
 from hydracollab_env.atomic import atomic_write  # noqa: E402
 from hydracollab_env.config import make_config  # noqa: E402
 from hydracollab_env.envs.render import AGENT_COLOURS, draw_boxes, draw_road  # noqa: E402
@@ -187,6 +188,11 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     except (ValueError, baselines.UnknownPolicyError) as exc:
         ap.error(str(exc))
     cfg = make_config(args.scenario, **args.overrides)
+    for name, params in args.policies:  # built once here: a bad parameter stops before the bank loads
+        try:
+            baselines.check_params(cfg, name, params)
+        except (TypeError, ValueError, CheckpointError) as exc:
+            ap.error(f"--{'param' if name == args.policies[0][0] else 'compare-param'}: {exc}")
     n = cfg.scene.bank_episodes["test"]
     if args.episode >= n:
         ap.error(f"--episode {args.episode}: the test split has {n} episodes (0..{n - 1})")

@@ -201,3 +201,47 @@ def test_regression_bad_policy_names_are_unknown_policy_errors_and_leave_no_trac
         for name in ("test_nested", "test_broken_plugin"):
             baselines.ENTRY_POINTS.pop(name, None)
             baselines._LOADED.pop(name, None)
+
+
+class TakesNothing:
+    """A user's policy whose ``__init__`` takes no parameters (make_for offered feature_types anyway)."""
+
+    name = "takes_nothing"
+
+    def __init__(self):
+        self.made = True
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, observations):
+        return {}
+
+
+def test_make_for_passes_only_what_a_policy_accepts_and_check_params_names_a_bad_one_before_any_env():
+    """Hardening IV, 15: a policy whose __init__ takes no parameters was a raw TypeError; --param values were
+    checked only once the bank had loaded."""
+    import hydracollab_env as hc
+    from agents.checkpoint import CheckpointError
+    from hydracollab_env.config import make_config
+
+    baselines.register("takes_nothing", TakesNothing)
+    try:
+        env = hc.parallel_env("v2xr", scene={"split": "test", "bank_episodes": {"train": 2, "test": 2}})
+        assert baselines.make_for(env, "takes_nothing").made
+    finally:
+        baselines._LOADED.pop("takes_nothing", None)
+    cfg = make_config("v2xr")
+    baselines.check_params(cfg, "where2comm", {"threshold": 0.3})  # a good one builds
+    for params, err, match in [
+        ({"threshold": "abc"}, TypeError, "threshold"),
+        ({"nokey": 1}, TypeError, "nokey"),
+        ({"threshold": 2.0}, ValueError, "expected"),
+        ({"threshold": float("nan")}, ValueError, "expected"),
+    ]:
+        with pytest.raises(err, match=match):
+            baselines.check_params(cfg, "where2comm", params)
+    with pytest.raises(CheckpointError, match="no such file"):
+        baselines.check_params(cfg, "csa_gate", {"checkpoint": "nope.pt"})
+    with pytest.raises(TypeError, match="bad parameters"):
+        baselines.check_params(cfg, "type_oracle", {"nokey": 1})  # privileged: bound to its signature only

@@ -467,6 +467,17 @@ def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_pa
         (["scripts/pareto.py", "--rate-mbps", "3"], "--rate-mbps"),
         (["scripts/fuzz.py", "--steps", "10", "--set", "channel.loss=0.1"], "channel.loss"),
         (["scripts/bench.py", "--seconds", "0.1", "--set", "reward.peer_credit=true"], "channel.mode"),
+        # hardening IV, 15: a bad --param was a raw traceback once the bank had loaded
+        (["scripts/evaluate.py", "--policy", "where2comm", "--param", "threshold=abc"], "--param"),
+        (["scripts/evaluate.py", "--policy", "where2comm", "--param", "nokey=1"], "--param"),
+        (["scripts/evaluate.py", "--policy", "where2comm", "--param", "threshold=2"], "--param"),
+        (["scripts/evaluate.py", "--policy", "where2comm", "--param", "threshold=NaN"], "--param"),
+        (["scripts/evaluate.py", "--policy", "csa_gate", "--param", "checkpoint=nope.pt"], "--param"),
+        (["scripts/replay.py", "--policy", "where2comm", "--param", "threshold=2"], "--param"),
+        (
+            ["scripts/replay.py", "--policy", "no_comm", "--compare", "fixed_gate", "--compare-param", "type=x"],
+            "--compare-param",
+        ),
     ],
 )
 def test_regression_a_bad_count_is_a_usage_error_naming_the_flag_before_any_work(args, flag, tmp_path):
