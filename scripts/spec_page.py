@@ -195,16 +195,34 @@ def dotted(over: dict, path: str = "") -> list:
     return out
 
 
-def main() -> None:
+def same_as(path: Path, text: str) -> bool:
+    """Whether the file at `path` holds exactly `text` (UTF-8), reading at most its size plus one byte: a
+    file of another size, not a regular file, or not UTF-8 is not the page."""
+    want = text.encode()
+    try:
+        if not path.is_file() or path.stat().st_size != len(want):
+            return False
+        with path.open("rb") as f:
+            return f.read(len(want) + 1) == want
+    except OSError:
+        return False
+
+
+def main(argv: list | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--check", action="store_true", help="exit 1 if the page differs from what the code gives")
-    ap.add_argument("--out", default=str(PAGE), help="the page to write")
-    args = ap.parse_args()
+    ap.add_argument("--out", default=str(PAGE), help="the page to write (a .md file)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    if not args.out.strip() or out.suffix != ".md" or out.is_dir():
+        ap.error(f"--out {args.out!r}: expected a .md file path")
     text = page()
     if args.check:
-        same = Path(args.out).is_file() and Path(args.out).read_text() == text
+        same = same_as(out, text)
         print(f"{args.out}: {'up to date' if same else 'stale: run python scripts/spec_page.py'}")
         sys.exit(0 if same else 1)
+    if not out.parent.is_dir():
+        ap.error(f"--out {args.out}: its folder {out.parent} does not exist")
     with atomic_write(args.out, suffix=".md") as tmp:
         Path(tmp).write_text(text)
     print(f"wrote {args.out}")

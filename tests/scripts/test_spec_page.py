@@ -66,3 +66,27 @@ def test_check_mode_fails_on_a_stale_page(tmp_path):
     assert subprocess.run([*cmd, "--check"], capture_output=True).returncode == 1
     assert subprocess.run(cmd, capture_output=True).returncode == 0
     assert subprocess.run([*cmd, "--check"], capture_output=True).returncode == 0
+
+
+def test_check_reads_no_more_than_the_page_and_a_bad_out_is_a_usage_error(tmp_path, capsys):
+    """Hardening IV, 19: --check read the whole file (a 6 GB sparse file: MemoryError; non-UTF-8: a raw
+    UnicodeDecodeError); --out a folder or '' were raw errors."""
+    text = spec_page.page()
+    good = tmp_path / "spec.md"
+    good.write_text(text)
+    assert spec_page.same_as(good, text)
+    big = tmp_path / "big.md"
+    with big.open("wb") as f:
+        f.truncate(6 * 2**30)  # sparse: no disk, but read whole it would be 6 GB
+    assert not spec_page.same_as(big, text)
+    odd = tmp_path / "odd.md"
+    odd.write_bytes(b"\xff\xfe" + text.encode()[2:])
+    assert not spec_page.same_as(odd, text)
+    for bad in ([], ["--check"]):
+        for out in (str(tmp_path), "", str(tmp_path / "page.txt")):
+            with pytest.raises(SystemExit) as exc:
+                spec_page.main([*bad, "--out", out])
+            assert exc.value.code == 2 and "expected a .md file path" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        spec_page.main(["--check", "--out", str(big)])
+    assert exc.value.code == 1
