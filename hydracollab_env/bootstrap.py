@@ -15,6 +15,7 @@ so a draw's AP is the AP of the concatenated frames (held equal to that referenc
 from __future__ import annotations
 
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,14 +100,20 @@ class EpisodeFrames:
 
     @classmethod
     def load(cls, path: Path) -> EpisodeFrames:
-        with np.load(Path(path), allow_pickle=False) as z:
-            out = cls(
-                scores=z["scores"].astype(np.float64), tp=z["tp"].astype(bool),
-                pred_episode=z["pred_episode"].astype(np.int64), frame_episode=z["frame_episode"].astype(np.int64),
-                frame_gt=z["frame_gt"].astype(np.int64), frame_bytes=z["frame_bytes"].astype(np.float64),
-                strata=tuple(str(s) for s in z["strata"]), metric=str(z["metric"]),
-            )  # fmt: skip
-        out.validate()
+        """The frames :meth:`save` wrote at `path`, validated; anything else there (truncated, random, a
+        zip of other arrays, a pickle) is a ValueError naming the file (no pickle is ever loaded)."""
+        try:
+            with np.load(Path(path), allow_pickle=False) as z:
+                out = cls(
+                    scores=z["scores"].astype(np.float64), tp=z["tp"].astype(bool),
+                    pred_episode=z["pred_episode"].astype(np.int64),
+                    frame_episode=z["frame_episode"].astype(np.int64), frame_gt=z["frame_gt"].astype(np.int64),
+                    frame_bytes=z["frame_bytes"].astype(np.float64), strata=tuple(str(s) for s in z["strata"]),
+                    metric=str(z["metric"]),
+                )  # fmt: skip
+            out.validate()
+        except (OSError, ValueError, KeyError, EOFError, TypeError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path}: not the pooled frames of an evaluation ({type(exc).__name__}: {exc})") from None
         return out
 
     def first(self, n: int) -> EpisodeFrames:

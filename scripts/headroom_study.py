@@ -119,7 +119,10 @@ def train_students(args, out: Path, env) -> dict:
         model = imitation.student(cfg, inputs, cfg.sensor_info)
         path = folder / f"{inputs}.pt"
         if path.exists():
-            model.load_state_dict(torch.load(io.BytesIO(read_own(path, binary=True)), weights_only=True)["state_dict"])
+            try:
+                model.load_state_dict(student_blob(path)["state_dict"])
+            except RuntimeError as exc:  # weights of another shape or set of keys
+                raise SystemExit(f"{path}: not this study's student ({str(exc)[:200]}); remove it") from None
             model.eval()
         else:
             todo.append((inputs, model, path))
@@ -169,8 +172,23 @@ def frames_path(out: Path, name: str) -> Path:
 
 def student_info(out: Path, inputs: str) -> dict:
     path = out / "students" / f"{inputs}.pt"
-    blob = read_own(path, binary=True)
-    return {} if blob is None else torch.load(io.BytesIO(blob), weights_only=True)
+    return student_blob(path) if path.exists() else {}
+
+
+def student_blob(path: Path) -> dict:
+    """A student this script saved (weights only: no pickle runs), with finite weights; anything else at
+    `path` (truncated, random, a zip that is no torch file, a pickle) stops the script naming it."""
+    try:
+        blob = torch.load(io.BytesIO(read_own(path, binary=True)), weights_only=True)
+        weights = blob["state_dict"]
+        ok = isinstance(weights, dict) and all(torch.is_tensor(v) and torch.isfinite(v).all() for v in weights.values())
+    except Exception as exc:  # torch.load raises many kinds on a file it cannot read
+        raise SystemExit(
+            f"{path}: not a student this script saved ({type(exc).__name__}); remove it to train it again"
+        ) from None
+    if not ok:
+        raise SystemExit(f"{path}: a student's weights are not finite tensors; remove it to train it again")
+    return blob
 
 
 def analyse(rows: list, frames: dict, samples: dict, boot: PairedBootstrap, head: str) -> list:
@@ -475,7 +493,10 @@ def main(argv: list | None = None) -> None:
         if r["kind"] == "imitation":
             r["accuracy_test"] = f"{accuracy[r['name'].split(' ', 1)[1]]:.4f}"
     meta["test_labels"] = {k: accuracy[k] for k in ("majority", "shares", "slots")}
-    frames = {r["name"]: EpisodeFrames.load(frames_path(out, r["name"])) for r in rows}
+    try:
+        frames = {r["name"]: EpisodeFrames.load(frames_path(out, r["name"])) for r in rows}
+    except ValueError as exc:
+        raise SystemExit(f"{exc}; remove it (and its row of results.csv) to evaluate that policy again") from None
     samples = {n: boot.samples(f) for n, f in frames.items()}  # the draws every table reads
     rows = analyse(rows, frames, samples, boot, head)
     fmt = [{k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows]

@@ -327,7 +327,10 @@ class RowSamples:
     def __call__(self, row: dict) -> dict | None:
         path = self.path_of(row)
         if path not in self._cache:
-            self._cache[path] = self.boot.samples(EpisodeFrames.load(path)) if path.exists() else None
+            try:
+                self._cache[path] = self.boot.samples(EpisodeFrames.load(path)) if path.exists() else None
+            except ValueError as exc:  # a file there that is no frames of this script's
+                raise SystemExit(f"{exc}; remove it and its row of results.csv to evaluate that point again") from None
         return self._cache[path]
 
     def ci(self, row: dict, name: str) -> str:

@@ -442,6 +442,31 @@ def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_pa
     assert (out / "results.csv").read_text() == first
     model, meta = ckpt.load(tmp_path / "imitation.pt")
     assert meta["credit"] == "imitation" and meta["teacher"] == "type_oracle" and model.cfg.sensor_info == 0
+    # hardening IV, 17: what a resume reads back is checked; a bad file stops the run naming it
+    import io
+    import pickle
+    import zipfile
+
+    student = sorted((out / "students").glob("*.pt"))[0]
+    good = student.read_bytes()
+    zipped = io.BytesIO()
+    with zipfile.ZipFile(zipped, "w") as z:
+        z.writestr("data.txt", "not torch")
+    for bad in (good[: len(good) // 2], os.urandom(4096), zipped.getvalue(), pickle.dumps({"state_dict": 1})):
+        student.write_bytes(bad)
+        res = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert res.returncode != 0 and "Traceback" not in res.stderr and student.name in res.stderr, res.stderr[-800:]
+    student.write_bytes(good)
+    from hydracollab_env.bootstrap import EpisodeFrames
+
+    frames = sorted((out / "frames").glob("*.npz"))[0]
+    ef = EpisodeFrames.load(frames)
+    if len(ef.scores):
+        np.savez(frames, **{**{k: getattr(ef, k) for k in ("tp", "pred_episode", "frame_episode", "frame_gt",
+                 "frame_bytes")}, "scores": np.full_like(ef.scores, np.nan), "strata": np.array(ef.strata),
+                 "metric": np.array(ef.metric)})  # fmt: skip
+        res = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert res.returncode != 0 and "Traceback" not in res.stderr and "not the pooled frames" in res.stderr
 
 
 @pytest.mark.parametrize(
