@@ -8,6 +8,7 @@ target. The temporary name carries the process id, so concurrent writers never s
 from __future__ import annotations
 
 import csv
+import glob
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -23,6 +24,7 @@ def atomic_write(path: str | Path, suffix: str = "") -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale(path)
     tmp = path.with_name(f"{path.name}.tmp{os.getpid()}{suffix}")
     try:
         yield tmp
@@ -32,6 +34,25 @@ def atomic_write(path: str | Path, suffix: str = "") -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def sweep_stale(path: Path) -> None:
+    """Remove the temporaries of `path` (``<name>.tmp<pid>...``) left by a process that is gone (killed
+    mid-write); a live process's own are left alone."""
+    for old in path.parent.glob(f"{glob.escape(path.name)}.tmp*"):
+        pid = old.name[len(path.name) + 4 :].split(".")[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            old.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

@@ -21,6 +21,7 @@ It prints each policy's mean per-frame AP of the ego and its mean bytes per fram
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 import matplotlib
@@ -147,8 +148,23 @@ def write_gif(path: str, images: list[np.ndarray], fps: float) -> None:
     from PIL import Image
 
     pics = [Image.fromarray(im).convert("P", palette=Image.Palette.ADAPTIVE, colors=128) for im in images]
-    with atomic_write(path, suffix=".gif") as tmp:
+    with atomic_write(path) as tmp:  # the format is named: the temporary never ends in .gif
         pics[0].save(tmp, format="GIF", save_all=True, append_images=pics[1:], duration=int(1000 / fps), loop=0)
+
+
+def unwritable(path: Path) -> str | None:
+    """Why a file cannot be written at `path` (a folder there, a regular file above it, no permission on
+    the nearest existing folder), or None."""
+    if path.is_dir():
+        return "is a folder"
+    above = path.parent
+    while not above.exists():
+        above = above.parent
+    if not above.is_dir():
+        return f"{above} is a file, not a folder"
+    if not os.access(above, os.W_OK | os.X_OK):
+        return f"{above} is not writable"
+    return None
 
 
 def label(policy: str, params: dict) -> str:
@@ -174,6 +190,9 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if not Path(args.out).suffix.lower() == ".gif":
         ap.error(f"--out {args.out}: expected a .gif path")
+    why = unwritable(Path(args.out))
+    if why:  # before any rendering
+        ap.error(f"--out {args.out}: {why}")
     if args.fps > 50:
         ap.error(f"--fps {args.fps}: expected 0.1..50")
     if args.dpi > 300:  # a frame of 1920 x 1440 px a policy at 300 dpi; more only fills the memory

@@ -32,3 +32,28 @@ def test_the_temporary_keeps_the_suffix_a_writer_needs(tmp_path):
         assert tmp.name.endswith(".npz") and tmp.parent == tmp_path and tmp != tmp_path / "bank.npz"
         tmp.write_bytes(b"x")
     assert (tmp_path / "bank.npz").read_bytes() == b"x"
+
+
+def test_a_dead_writers_temporary_is_swept_a_live_ones_kept_and_none_ends_in_the_targets_suffix(tmp_path):
+    """Hardening IV, 18: a killed GIF write left ``ep.gif.tmp<PID>.gif`` behind for good."""
+    import os
+    import subprocess
+    import sys
+
+    from hydracollab_env.atomic import atomic_write, atomic_write_text
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    target = tmp_path / "ep.gif"
+    stale = tmp_path / f"ep.gif.tmp{dead.pid}"
+    stale.write_bytes(b"half a gif")
+    live = tmp_path / f"ep.gif.tmp{os.getppid()}"  # a live process's (this one's parent)
+    live.write_bytes(b"in progress")
+    other = tmp_path / f"other.gif.tmp{dead.pid}"
+    other.write_bytes(b"another target's")
+    with atomic_write(target) as tmp:
+        assert not tmp.name.endswith(".gif")
+        tmp.write_bytes(b"GIF89a")
+    assert target.read_bytes() == b"GIF89a" and not stale.exists() and live.exists() and other.exists()
+    atomic_write_text(tmp_path / "other.gif", "x")
+    assert not other.exists()

@@ -796,3 +796,13 @@ def test_a_gate_that_does_not_fit_the_neighbourhood_is_left_out_of_a_sweep_not_a
                "--set", 'scene.bank_episodes={"train": 2, "test": 2}')  # fmt: skip
     assert "csa_gate left out" in link.stderr
     assert {r["policy"] for r in csv.DictReader((tmp_path / "l" / "results.csv").open())} == {"no_comm"}
+
+
+def test_replay_checks_its_target_before_any_rendering(tmp_path):
+    """Hardening IV, 18: --out into a folder or under a regular file failed only after all the rendering."""
+    (tmp_path / "d.gif").mkdir()
+    (tmp_path / "f").write_text("x")
+    for out, why in ((tmp_path / "d.gif", "is a folder"), (tmp_path / "f" / "a" / "e.gif", "is a file, not a folder")):
+        res = subprocess.run([sys.executable, "scripts/replay.py", "--policy", "no_comm", "--out", str(out)],
+                             cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
