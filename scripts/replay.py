@@ -184,7 +184,13 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--ego", default=None, help="the receiver to watch (default: the first agent)")
     ap.add_argument("--frames", type=count(1), default=None, help="only the first N frames (default: the episode)")
     ap.add_argument("--fps", type=finite_at_least(0.1), default=4.0, help="GIF frames per second (0.1..50)")
-    ap.add_argument("--dpi", type=count(20), default=80, help="resolution of the frames (20..300)")
+    ap.add_argument(
+        "--dpi",
+        type=count(20),
+        default=80,
+        help="resolution of the frames (20..300); time and memory grow with its square: at 300 with --compare "
+        "~2 s a frame and ~660 MB (measured on 2 cores), at the default 80 about 1/14 of that",
+    )
     ap.add_argument("--out", default="out/replay/episode.gif", help="the GIF to write")
     add_set_argument(ap)
     args = ap.parse_args(argv)

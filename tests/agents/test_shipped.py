@@ -131,3 +131,22 @@ def test_a_v2_gate_in_a_v1_env_is_refused_naming_the_version(small_overrides):
     acts = baselines.make_for(v2, "csa_gate", checkpoint="checkpoints/v2xr/v2_gamma_1.pt").act(obs)
     assert set(acts) == set(v2.agents)
     baselines.make_for(v2, "csa_gate")  # a v1 gate (reading no reports) still runs in a v2 env
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_every_shipped_gate_records_its_own_hash_so_an_altered_copy_without_a_sidecar_is_refused(preset, tmp_path):
+    """Hardening IV, 8: the format-2 gates (v2xr/gamma_1.pt, the default, gamma_4, uav/gamma_1, ...) carried no
+    hash of their own; a copy with one weight changed and no sidecar loaded and evaluated. They are
+    re-saved in the current format (same weights: the sidecars' hashes, written at training, unchanged)."""
+    import torch
+
+    for name in ckpt.shipped_gates(preset):
+        blob = ckpt.load_blob(name)
+        assert blob["version"] == ckpt.VERSION and ckpt.is_digest(blob["weights_sha256"]), name
+        copy = tmp_path / "copy.pt"  # no sidecar beside it
+        state = {k: v.clone() for k, v in blob["state_dict"].items()}
+        first = sorted(state)[0]
+        state[first].view(-1)[0] += 1.0
+        torch.save({**blob, "state_dict": state}, copy)
+        with pytest.raises(ckpt.CheckpointError, match="weights differ from the content hash in the file"):
+            ckpt.load(copy)
