@@ -63,12 +63,25 @@ def record(env, policy, episode: int, ego: int, frames: int | None) -> list[dict
                 detections=env.last_detections[name],
                 gt=env.last_gt[name],
                 request=env.last_request[ego].copy(),  # (P, T) bool as the env checked it
+                slots=list(state.geometry.slots[ego]),  # who sat in each peer slot this frame (nearest first)
+                live=np.asarray(state.geometry.live[ego], dtype=bool).copy(),
                 ap=info[name]["ap"],
                 bytes=info[name]["bytes"],
                 load=info[name].get("channel_load"),
             )
         )
     return out
+
+
+def slot_occupants(step: dict, names: list, ego: int) -> tuple[list, list]:
+    """(agent index or -1, label) of each peer slot of a recorded frame, read from that frame's geometry
+    (with ``comm.max_peers`` slot p holds the p-th nearest agent, not the p-th other one; an empty
+    slot holds the ego itself: -1, "(empty)"; a peer beyond ``comm.range_m`` is labelled so)."""
+    ids = [-1 if int(a) == ego else int(a) for a in step["slots"]]
+    labels = [
+        "(empty)" if a < 0 else names[a] + ("" if live else " (out of range)") for a, live in zip(ids, step["live"])
+    ]
+    return ids, labels
 
 
 def choice_label(request: np.ndarray, delivery, p: int, types: tuple) -> str:
@@ -82,8 +95,7 @@ def choice_label(request: np.ndarray, delivery, p: int, types: tuple) -> str:
 def draw_column(fig: Figure, left: float, width: float, step: dict, title: str, env, ego: int) -> None:
     """One policy's panels for one frame, in the figure's [left, left + width] column."""
     cfg, frame, d = env.config, step["frame"], step["delivery"]
-    peers = [a for i, a in enumerate(env.possible_agents) if i != ego]
-    ids = [i for i in range(len(env.possible_agents)) if i != ego]
+    ids, peers = slot_occupants(step, env.possible_agents, ego)
     ax = fig.add_axes((left + 0.06 * width, 0.42, 0.9 * width, 0.5))
     gx0, gx1, gy0, gy1 = step["extent"]
     xs = np.concatenate([frame.agent_pose[:, 0], [gx0, gx1]])
@@ -99,7 +111,8 @@ def draw_column(fig: Figure, left: float, width: float, step: dict, title: str, 
     ax.imshow(rgba, origin="lower", extent=(gx0, gx1, gy0, gy1), aspect="auto", zorder=3, interpolation="nearest")
     ax.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec="k", lw=0.8, ls=":", zorder=3))
     for p, a in enumerate(ids):
-        draw_boxes(ax, d.late[p], fill=False, ec=AGENT_COLOURS[a % 10], lw=1.0, ls="--", zorder=4)
+        if a >= 0:
+            draw_boxes(ax, d.late[p], fill=False, ec=AGENT_COLOURS[a % 10], lw=1.0, ls="--", zorder=4)
     draw_boxes(ax, step["detections"], fill=False, ec="red", lw=1.3, zorder=5)
     for a, name in enumerate(env.possible_agents):
         marker = {"rsu": "^", "uav": "P"}.get(name[:3], "o")

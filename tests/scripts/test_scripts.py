@@ -806,3 +806,29 @@ def test_replay_checks_its_target_before_any_rendering(tmp_path):
         res = subprocess.run([sys.executable, "scripts/replay.py", "--policy", "no_comm", "--out", str(out)],
                              cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
         assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+
+
+def test_replay_labels_each_slot_by_who_sits_in_it_and_draws_any_neighbourhood(tmp_path):
+    """Hardening IV, 5: with comm.max_peers every label and colour followed possible_agents order while slot p
+    held the p-th nearest agent; v2xr_dense with max_peers 2 or 8 crashed (IndexError, shape mismatch)."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from replay import record, slot_occupants
+
+    import baselines
+    import hydracollab_env as hc
+
+    env = hc.parallel_env("v2xr", scene={"split": "test", "bank_episodes": {"train": 2, "test": 2}},
+                          episode={"max_cycles": 2}, comm={"max_peers": 4})  # fmt: skip
+    ego = env.possible_agents.index("cav_2")
+    steps = record(env, baselines.make_for(env, "where2comm"), 0, ego, 1)
+    env.reset(seed=0, options={"episode": 0})
+    pose = env.frame_state.frame.agent_pose[:, :2]
+    d = np.hypot(*(pose - pose[ego]).T)
+    d[ego] = np.inf
+    nearest = [env.possible_agents[j] for j in np.argsort(d, kind="stable")[:4]]
+    ids, labels = slot_occupants(steps[0], env.possible_agents, ego)
+    assert [lab.split(" ")[0] for lab in labels] == nearest  # the nearest first, as the slots hold them
+    for mp in ("2", "8"):
+        run("scripts/replay.py", "--policy", "where2comm", "--scenario", "v2xr_dense", "--frames", "1",
+            "--set", f"comm.max_peers={mp}", "--out", str(tmp_path / f"r{mp}.gif"))  # fmt: skip
+        assert (tmp_path / f"r{mp}.gif").stat().st_size > 1000
