@@ -8,7 +8,7 @@ batched core; ``make_config(...)`` a validated config.
 Layers, bottom up, in data-flow order (a module imports only its own layer or a lower one;
 ``tests/test_architecture.py`` reads this list, and each sub-package's docstring names its layer):
 
-0. config, atomic, numba_cache: the typed config, atomic file writes, numba's cache folder
+0. config, atomic, numba_cache, progress: the typed config, atomic file writes, numba's cache folder, progress bars
 1. world: the traffic scene and box geometry
 2. sensing: sensors, the BEV splat, a frame's perception and a bank's stored perception
 3. comm: comm geometry, delivery and bytes, channel, link, fusion, the two-stage exchange

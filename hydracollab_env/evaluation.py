@@ -128,7 +128,7 @@ def evaluate(
     if receivers is not None and not set(receivers) <= set(env.possible_agents):
         unknown = sorted(set(receivers) - set(env.possible_agents))
         raise ValueError(f"evaluate receivers: {unknown} are not agents of {env.possible_agents}")
-    from tqdm.auto import tqdm
+    from .progress import progress_bar
 
     eps = list(range(episodes)) if isinstance(episodes, int) else list(episodes)
     n_types = env.n_types
@@ -141,10 +141,10 @@ def evaluate(
     slots = 0
     context: list = []
     frames = 0
-    bar = tqdm(
+    bar = progress_bar(
         total=len(eps) * env.config.episode.max_cycles,
         desc=desc or getattr(policy, "name", "policy"),
-        disable=not progress,
+        progress=progress,
         leave=False,
     )
     for k, ep in enumerate(eps):

@@ -61,7 +61,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, finite_at_least, refuse_owned, seed_value, set_overrides
+from cli import add_progress_argument, add_set_argument, count, finite_at_least, refuse_owned, seed_value, set_overrides
 
 import hydracollab_env as hc
 from hydracollab_env.config import merge_overrides, parse_overrides
@@ -389,6 +389,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     ap.add_argument("--batched-envs", type=count(1), default=16, help="sub-envs B of the batched measures")
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     if args.seconds > 3600:  # a measure is a rate: an hour each is already 12 hours of bench
         ap.error(f"--seconds {args.seconds:g}: expected 0.01..3600")

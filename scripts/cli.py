@@ -57,6 +57,21 @@ def add_set_argument(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help=SET_HELP)
 
 
+class _NoProgress(argparse.Action):
+    """``--no-progress``: TQDM_DISABLE=1 for this process, so every bar (the script's and the package's) is off."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, argparse.SUPPRESS, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        os.environ["TQDM_DISABLE"] = "1"
+
+
+def add_progress_argument(ap: argparse.ArgumentParser) -> None:
+    """Give `ap` ``--no-progress`` (no progress bars; the same as TQDM_DISABLE=1 in the environment)."""
+    ap.add_argument("--no-progress", action=_NoProgress, help="no progress bars (the same as TQDM_DISABLE=1)")
+
+
 def set_overrides(ap: argparse.ArgumentParser, items: list, scenarios, base: dict | None = None) -> dict:
     """`base` overrides with the ``--set`` `items` laid over them, checked on every preset of
     `scenarios` (a name or a list) -> the merged overrides; a bad item is ``ap.error`` (exit 2)."""

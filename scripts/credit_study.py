@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, set_overrides
+from cli import add_progress_argument, add_set_argument, count, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim
 
@@ -238,6 +238,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--quick", action="store_true", help="a tiny run: 2 episodes of 6 frames")
     add_bootstrap_argument(ap)
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     if not 0 < args.iou < 1:
         ap.error(f"--iou: expected (0, 1), got {args.iou}")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from cli import add_set_argument, count, refuse_owned, set_overrides
+from cli import add_progress_argument, add_set_argument, count, refuse_owned, set_overrides
 
 import baselines
 import hydracollab_env as hc
@@ -38,6 +38,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--episodes", type=count(1), default=None, help="episodes to evaluate (default: the whole split)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     refuse_owned(ap, args.set, {"scene.split": "--split", "scene.mode": "--split (a replayed split)"})
     args.overrides = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": args.split}})

@@ -34,11 +34,11 @@ import time
 import warnings
 
 import numpy as np
-from cli import add_set_argument, count, seed_value, set_overrides
-from tqdm.auto import tqdm
+from cli import add_progress_argument, add_set_argument, count, seed_value, set_overrides
 
 import hydracollab_env as hc
 from hydracollab_env.config import PRESETS, merge_overrides
+from hydracollab_env.progress import progress_bar
 
 VALID_KINDS = ("nothing", "everything", "random", "all_late", "all_inter", "bool_arrays", "nested_lists")
 INVALID_KINDS = ("out_of_range", "wrong_shape", "float_values", "missing_key")
@@ -202,7 +202,7 @@ def run(
         "by_link": {name: 0 for name, _ in LINKS},
     }
     found: list = []
-    bar = tqdm(total=steps, desc="fuzz", unit="step", disable=not progress)
+    bar = progress_bar(total=steps, desc="fuzz", unit="step", progress=progress)
     single_steps = steps - int(round(batched * steps))
     for n in itertools.count():
         if counts["steps"] >= single_steps:
@@ -330,6 +330,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--json", action="store_true", help="print the counts as JSON")
     ap.add_argument("--batched", type=float, default=0.1, help="share of the steps in the vector and torchrl envs")
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     if not 0 <= args.batched <= 1:
         ap.error(f"--batched: expected a share in [0, 1], got {args.batched}")

@@ -37,7 +37,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import add_set_argument, count, finite_at_least, read_own, read_rows, seed_value, set_overrides
+from cli import (
+    add_progress_argument,
+    add_set_argument,
+    count,
+    finite_at_least,
+    read_own,
+    read_rows,
+    seed_value,
+    set_overrides,
+)
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim
 
@@ -431,6 +440,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     )
     add_bootstrap_argument(ap)
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     if args.quick:
         args.train_episodes, args.test_episodes, args.epochs = 2, 2, 1
@@ -474,10 +484,10 @@ def main(argv: list | None = None) -> None:
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
     done = {r["name"] for r in rows}
-    from tqdm.auto import tqdm
+    from hydracollab_env.progress import progress_bar
 
     todo = [p for p in policies(env, args, students) if p[0] not in done]
-    for name, kind, privileged, frames_n, make in tqdm(todo, desc="test policies"):
+    for name, kind, privileged, frames_n, make in progress_bar(todo, desc="test policies"):
         r = evaluate(env, make(), n_test, progress=True, desc=name)
         r.episode_frames.save(frames_path(out, name))
         info = student_info(out, name.split(" ", 1)[1]) if kind == "imitation" else {}

@@ -32,10 +32,9 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, read_own, read_rows, set_overrides
+from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim
-from tqdm.auto import tqdm
 
 import baselines
 import hydracollab_env as hc
@@ -44,6 +43,7 @@ from hydracollab_env.atomic import atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, verdict
 from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.progress import progress_bar
 
 COLUMNS = ["policy", "headline", "ci_lo", "ci_hi", "bytes_per_frame", "air_bytes_per_frame"]
 COLUMNS += ["margin", "margin_lo", "margin_hi"]
@@ -146,7 +146,7 @@ def main(argv: list | None = None) -> None:
     labels = [candidate_label(k) for k in range(len(CANDIDATES))]
     policies = labels + [d for d in DERIVED if not (args.skip_in_sample and d == "joint B")]
     by_rate = {}
-    for rate in tqdm(args.rate_mbps, desc="rates"):
+    for rate in progress_bar(args.rate_mbps, desc="rates"):
         folder = out / f"rate_{rate:g}"
         rows = read_rows(folder / "results.csv")
         if [r["policy"] for r in rows] == policies:
@@ -223,6 +223,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--out", required=True, help="output folder")
     add_bootstrap_argument(ap)
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     if args.quick:
         args.episodes, args.max_cycles = min(args.episodes, 2), args.max_cycles or 6

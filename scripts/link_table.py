@@ -31,7 +31,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from cli import add_set_argument, count, read_own, read_rows, set_overrides  # noqa: E402
+from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides  # noqa: E402
 from run_folder import claim  # noqa: E402
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks  # noqa: E402
 
@@ -166,6 +166,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--policies", default=None, help="comma-separated subset of the policies (default: all)")
     ap.add_argument("--ray", default=None, type=ray_address, help=RAY_HELP)
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     base = set_overrides(ap, args.set, args.scenario, {"scene": {"mode": "replay", "split": "test"}})
     args.overrides_keys = [item.split("=", 1)[0].strip() for item in args.set]

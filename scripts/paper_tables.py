@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, read_own, read_rows, set_overrides
+from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides
 from pareto import (
     INTERVAL_NOTE,
     LABELS,
@@ -1058,6 +1058,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     )
     add_bootstrap_argument(ap)
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     args.boot = bootstrap_of(ap, args.bootstrap)
     presets = [p for p in args.presets.split(",") if p]

@@ -43,7 +43,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, read_own, read_rows, refuse_owned, set_overrides
+from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, refuse_owned, set_overrides
 from run_folder import claim
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
@@ -563,6 +563,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
     add_bootstrap_argument(ap)
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     refuse_owned(ap, args.set, PARETO_FLAGS)  # a flag names the run's folders and labels
     args.overrides = set_overrides(ap, args.set, args.scenario)  # checked before any work

@@ -28,11 +28,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
-from cli import add_set_argument, count, finite_at_least, refuse_owned, set_overrides  # noqa: E402
+from cli import add_progress_argument, add_set_argument, count, finite_at_least, refuse_owned, set_overrides  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
-from tqdm.auto import tqdm  # noqa: E402
 
 import baselines  # noqa: E402
 import hydracollab_env as hc  # noqa: E402
@@ -40,6 +39,7 @@ from agents.checkpoint import CheckpointError  # noqa: E402
 from hydracollab_env.atomic import atomic_write  # noqa: E402
 from hydracollab_env.config import make_config  # noqa: E402
 from hydracollab_env.envs.render import AGENT_COLOURS, draw_boxes, draw_road  # noqa: E402
+from hydracollab_env.progress import progress_bar  # noqa: E402
 
 TYPE_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 PANEL_IN = (6.4, 4.8)  # inches of one policy's column at --dpi
@@ -206,6 +206,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--out", default="out/replay/episode.gif", help="the GIF to write")
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     if not Path(args.out).suffix.lower() == ".gif":
         ap.error(f"--out {args.out}: expected a .gif path")
@@ -245,7 +246,7 @@ def main(argv: list | None = None) -> None:
     env = hc.parallel_env(args.scenario, **args.overrides)
     ego, policies = args.ego_index, args.policies
     runs = {}
-    for name, params in tqdm(policies, desc="policies"):
+    for name, params in progress_bar(policies, desc="policies"):
         steps = record(env, baselines.make_for(env, name, **params), args.episode, ego, args.frames)
         runs[label(name, params)] = steps
         mean_ap, mean_kb = np.mean([s["ap"] for s in steps]), np.mean([s["bytes"] for s in steps]) / 1e3

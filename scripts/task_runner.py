@@ -27,12 +27,12 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from tqdm.auto import tqdm
-
 from hydracollab_env.atomic import atomic_write_csv
+from hydracollab_env.progress import progress_bar
 
 RETRIES = 3  # re-runs of a task whose call raised or whose worker died
-ROOT = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parent  # the scripts (a checkout's scripts/ or the installed hydracollab_scripts)
+ROOT = HERE.parent
 RAY_HELP = "local (an in-process Ray with this machine's cores), auto (the running cluster) or a cluster HOST:PORT or ray://HOST:PORT"
 
 
@@ -64,7 +64,7 @@ def start_ray(address: str):
     """Start (``local``) or join (``auto`` / an address) Ray; workers get this checkout's scripts and
     package on their path and this process's scene-bank cache folder."""
     ray = import_ray()
-    paths = [str(ROOT / "scripts"), str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    paths = [str(HERE), str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     env_vars = {"PYTHONPATH": os.pathsep.join(paths)}
     if "HYDRACOLLAB_CACHE" in os.environ:
         env_vars["HYDRACOLLAB_CACHE"] = os.environ["HYDRACOLLAB_CACHE"]
@@ -118,14 +118,14 @@ def run_tasks(fn: Callable, tasks: list, ray: str | None, desc: str, on_result: 
     if not tasks:
         return
     if ray is None:
-        for task in tqdm(tasks, desc=desc):
+        for task in progress_bar(tasks, desc=desc):
             on_result(task, fn(task))
         return
     r = start_ray(ray)
     try:
         remote = r.remote(fn).options(max_retries=RETRIES, retry_exceptions=True)
         pending = {remote.remote(task): task for task in tasks}
-        with tqdm(total=len(tasks), desc=f"{desc} (ray)") as bar:
+        with progress_bar(total=len(tasks), desc=f"{desc} (ray)") as bar:
             while pending:
                 ready, _ = r.wait(list(pending), num_returns=1)
                 for ref in ready:

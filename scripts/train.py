@@ -52,10 +52,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import SET_HELP, count, finite_at_least, read_rows, run_name, seed_value, set_overrides
+from cli import SET_HELP, add_progress_argument, count, finite_at_least, read_rows, run_name, seed_value, set_overrides
 from run_folder import claim
 from task_runner import RAY_HELP, ray_address, run_tasks
-from tqdm.auto import tqdm
 
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
@@ -67,6 +66,7 @@ from hydracollab_env.atomic import atomic_write_csv
 from hydracollab_env.config import WEATHERS, merge_overrides, parse_overrides
 from hydracollab_env.decision.options import OPTION_SETS, option_names
 from hydracollab_env.evaluation import evaluate, replay_overrides
+from hydracollab_env.progress import progress_bar
 
 G = "agents"
 
@@ -211,6 +211,7 @@ def check_args(argv=None) -> Args:
         if "action" not in kw:
             kw["type"] = f.metadata.get("type", type(default))
         ap.add_argument(f"--{f.name.replace('_', '-')}", default=default, **kw)
+    add_progress_argument(ap)
     args = Args(**vars(ap.parse_args(argv)))
     for name in ("clip", "discount", "lmbda"):
         if getattr(args, name) > 1:
@@ -388,7 +389,7 @@ def train_one(args: Args, gamma: float, command: str | None = None) -> Path:
     if rng_state is not None:  # after the collector is built: the stream continues from the saved state
         torch.set_rng_state(rng_state)
     writer = tensorboard(run)
-    bar = tqdm(total=args.total_frames, initial=frames, desc=f"train gamma={gamma:g}", unit="frame")
+    bar = progress_bar(total=args.total_frames, initial=frames, desc=f"train gamma={gamma:g}", unit="frame")
     t0 = time.perf_counter() - wall
     t_iter = time.perf_counter()
     for batch in collector:

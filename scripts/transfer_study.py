@@ -39,10 +39,9 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import add_set_argument, count, read_own, read_rows, set_overrides
+from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim
-from tqdm.auto import tqdm
 
 import baselines
 import hydracollab_env as hc
@@ -52,6 +51,7 @@ from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, verdict
 from hydracollab_env.config import HEADLINE_METRICS, WORLD_VERSIONS, merge_overrides
 from hydracollab_env.decision.masks import adaptive_regions
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.progress import progress_bar
 
 COLUMNS = ["setting", "policy", "headline", "ci_lo", "ci_hi", "bytes_per_frame", "margin", "margin_lo", "margin_hi"]
 V2 = copy.deepcopy(WORLD_VERSIONS[2])  # the sourced values (config.py's comments) of world version 2's mechanisms
@@ -201,7 +201,7 @@ def main(argv: list | None = None) -> None:
     types = hc.make_config(args.scenario).feature_types
     policies = [f"fixed {t}" for t in types] + ["oracle B", *DERIVED]
     rows = [r for r in read_rows(out / "results.csv") if r["setting"] in args.settings]
-    for setting in tqdm(args.settings, desc="transfer settings"):
+    for setting in progress_bar(args.settings, desc="transfer settings"):
         if all(any(r["setting"] == setting and r["policy"] == p for r in rows) for p in policies):
             continue  # resumed: a setting is written whole, its rows paired with each other
         rows = [r for r in rows if r["setting"] != setting]
@@ -307,6 +307,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--quick", action="store_true", help="a tiny run: 2 episodes of 6 frames, settings v1 and all")
     add_bootstrap_argument(ap)
     add_set_argument(ap)
+    add_progress_argument(ap)
     args = ap.parse_args(argv)
     if args.quick:
         args.episodes, args.max_cycles = min(args.episodes, 2), args.max_cycles or 6

@@ -1,4 +1,5 @@
-"""A plain (not editable) install works from any folder: the shipped gates travel as package data."""
+"""A plain (not editable) install works from any folder: the shipped gates travel as package data, and
+the installed ``hydracollab`` command runs the scripts."""
 
 import os
 import shutil
@@ -55,7 +56,7 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     wheel = next(dist.glob("hydracollab-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     shipped = {"agents/checkpoints/v2xr/gamma_1.pt", "agents/checkpoints/uav/gamma_1.json"}
-    assert shipped | {"agents/checkpoints/v2xr_dense/gamma_1.pt"} <= set(names)
+    assert shipped | {"agents/checkpoints/v2xr_dense/gamma_1.pt", "hydracollab_scripts/pareto.py"} <= set(names)
     subprocess.run(pip + ["install", "--no-deps", "--target", str(target), str(wheel)], check=True, timeout=600)
     env = dict(os.environ, PYTHONPATH=str(target), MPLBACKEND="Agg")
     run = dict(cwd=empty, env=env, check=True, capture_output=True, text=True, timeout=600)
@@ -66,3 +67,9 @@ def test_a_built_wheel_runs_the_demo_and_loads_the_default_gate_from_an_empty_fo
     gym = subprocess.run([sys.executable, "-c", GYM, str(target)], **run).stdout
     ids = [f"{n}-v{v}" for v in (1, 2) for n in ("V2XR", "V2XRadar", "UAV", "V2XRDense")]
     assert gym.split() == ["checked", *ids], gym
+    command = str(target / "bin" / "hydracollab")
+    assert "pareto" in subprocess.run([command, "--help"], **run).stdout
+    tiny = ["--max-cycles", "4", "--bank-episodes", "2", "--episodes", "1", "--policies", "no_comm,late_only"]
+    subprocess.run([command, "pareto", "--quick", "--out", "p", "--no-progress", *tiny], **run)
+    assert "late_only" in (empty / "p" / "tables.md").read_text()
+    assert (empty / "p" / "pareto.png").stat().st_size > 10_000

@@ -21,12 +21,12 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
-from tqdm.auto import tqdm
 
 from agents.csa_gate import NEG, CSAGate, GateConfig, top_k_choice
 from agents.policy import CSAGatePolicy, batch_observations
 from agents.training.modules import choosable
 from hydracollab_env.config import WEATHERS
+from hydracollab_env.progress import progress_bar
 from hydracollab_env.sensing.sensors import lidar_conditions
 
 INPUT_SETS = ("full", "no_peer_maps", "no_own_maps", "sensor_info", "privileged")
@@ -86,7 +86,7 @@ def collect(env, teacher, episodes: list, progress: bool = True) -> Dataset:
     from baselines.protocol import peer_mask
 
     cols: dict = {k: [] for k in ("own", "peers", "peer_mask", "available", "labels", "conditions", "reports")}
-    bar = tqdm(total=len(episodes) * env.config.episode.max_cycles, desc="teacher labels", disable=not progress)
+    bar = progress_bar(total=len(episodes) * env.config.episode.max_cycles, desc="teacher labels", progress=progress)
     for k, ep in enumerate(episodes):
         teacher.reset(seed=k)
         obs, _ = env.reset(seed=k, options={"episode": ep})
@@ -190,7 +190,7 @@ def train(
     optim = torch.optim.Adam(model.parameters(), lr=lr)
     model.train()
     losses = []
-    for _ in tqdm(range(epochs), desc="imitation epochs", disable=not progress):
+    for _ in progress_bar(range(epochs), desc="imitation epochs", progress=progress):
         perm, total, n = torch.randperm(len(data)), 0.0, 0
         for s in range(0, len(data), minibatch):
             loss = imitation_loss(model, data, perm[s : s + minibatch])

@@ -16,13 +16,13 @@ import hashlib
 import json
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from ..atomic import atomic_write
 from ..comm.exchange import exchange, make_round
 from ..comm.geometry import comm_geometry
 from ..comm.link import frame_link, in_flight
 from ..config import Config
+from ..progress import progress_bar
 from ..reward.dataset_value import MarginalTable, marginal_table
 from ..reward.frame_state import FrameState
 from ..reward.metrics import APAccumulator
@@ -76,7 +76,7 @@ def build_pool(config: Config, progress: bool = True) -> tuple:
     acc = APAccumulator(thresholds, cfg.metric)
     n_t = len(cfg.feature_types)
     total = sum(ep.n_frames - 1 for ep in bank.episodes)
-    bar = tqdm(total=total, desc=f"dataset pool {cfg.scenario}", disable=not progress, leave=False)
+    bar = progress_bar(total=total, desc=f"dataset pool {cfg.scenario}", progress=progress, leave=False)
     for k, ep in enumerate(bank.episodes):
         for f in range(ep.n_frames - 1):  # the frames an episode acts on
             frame = ep.frame(f)

@@ -135,13 +135,14 @@ class PerceptionStore:
     @classmethod
     def build(cls, bank: SceneBank, config: Config, split: str, progress: bool = True) -> "PerceptionStore":
         """Perceive every frame of `bank` (the `split`'s)."""
-        from tqdm.auto import tqdm
+        from ..progress import progress_bar
 
         frames = [(k, e.frame(i)) for k, e in enumerate(bank.episodes) for i in range(e.n_frames)]
         det_b, det_a, det_s, det_w, c_idx, c_val, boxes = [], [], [], [], [], [], []
         heights = mount_heights(config)
         n_det, n_conf, n_box = [], [], []
-        for _, frame in tqdm(frames, desc=f"perception {config.scenario}/{split}", disable=not progress, leave=False):
+        bar = progress_bar(frames, desc=f"perception {config.scenario}/{split}", progress=progress, leave=False)
+        for _, frame in bar:
             p = perceive(frame, config)
             det_b.append(p.detections.boxes)
             det_a.append(p.detections.agent)

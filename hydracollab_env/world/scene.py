@@ -379,12 +379,12 @@ class SceneBank:
 
     @classmethod
     def generate(cls, config: Config, split: str, progress: bool = True) -> "SceneBank":
-        from tqdm.auto import tqdm
+        from ..progress import progress_bar
 
         meta = cls.expected_meta(config, split)
         scene = LiveScene(config)
         seeds = [meta["seed_start"] + k for k in range(meta["n_episodes"])]
-        it = tqdm(seeds, desc=f"scene bank {config.scenario}/{split}", disable=not progress, leave=False)
+        it = progress_bar(seeds, desc=f"scene bank {config.scenario}/{split}", progress=progress, leave=False)
         episodes = [simulate_episode(scene, s, meta["n_frames"]) for s in it]
         return cls(episodes, meta)
 
