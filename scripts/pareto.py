@@ -49,6 +49,8 @@ from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
 import hydracollab_env as hc
+from agents.checkpoint import CheckpointError
+from agents.policy import CSAGatePolicy
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import (
     MAX_DRAWS,
@@ -134,6 +136,38 @@ def sweep(
             extra["env_spec"] = env_spec
         for params in cls.pareto_points(feature_types, quick, scenario=scenario, **extra):
             points.append((name, params))
+    return points
+
+
+def gate_files(ap: argparse.ArgumentParser, paths: list) -> list:
+    """The gate files of ``--gates`` `paths` (a .pt file, or every .pt under a folder but train.py's resume
+    state.pt), in the order given, each once; a path that is missing or holds no gate is ``ap.error``."""
+    out: list = []
+    for text in paths:
+        path = Path(text)
+        if path.is_file() and path.suffix == ".pt":
+            found = [path]
+        elif path.is_dir():
+            found = sorted(f for f in path.rglob("*.pt") if f.name != "state.pt")
+        else:
+            found = []
+        if not found:
+            ap.error(f"--gates {text}: expected a gate file (.pt) or a folder holding one")
+        out += [str(f) for f in found if str(f) not in out]
+    return out
+
+
+def user_gate_points(files: list, feature_types: tuple, scenario: str, env_spec: dict) -> list:
+    """A csa_gate point per gate file in `files` that can act in the env (its scenario, types and shapes:
+    ``baselines.env_spec``); one that cannot (or is no gate) is left out with a warning naming why."""
+    points = []
+    for f in files:
+        try:
+            CSAGatePolicy(checkpoint=f, feature_types=feature_types, scenario=scenario, env_spec=env_spec)
+        except CheckpointError as exc:
+            warnings.warn(f"--gates {f} left out of the sweep: {exc}", stacklevel=2)
+            continue
+        points.append(("csa_gate", {"checkpoint": f}))
     return points
 
 
@@ -381,9 +415,10 @@ def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
 
 
 def short(param: str) -> str:
-    """A checkpoint path shows as its file name."""
+    """A shipped gate (``checkpoint=checkpoints/<preset>/<name>.pt``) shows as its name; a user's gate file
+    (``--gates``) as its path, so two gates of one name in two folders stay apart."""
     return ",".join(
-        p.split("=")[0] + "=" + Path(p.split("=", 1)[1]).stem if p.startswith("checkpoint=") else p
+        "checkpoint=" + Path(p[len("checkpoint=") :]).stem if p.startswith("checkpoint=checkpoints/") else p
         for p in param.split(",")
     )
 
@@ -561,10 +596,19 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--pose-noise-m", type=float, default=0.0, help="std of each sender's x, y pose error, m")
     ap.add_argument("--pose-noise-deg", type=float, default=0.0, help="std of each sender's yaw error, degrees")
+    ap.add_argument(
+        "--gates",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="your gates as csa_gate points, repeatable: a gate file (.pt) or a folder, every .pt under it "
+        "(train.py's gate.pt and --ship files; its state.pt left out), each labelled by its path",
+    )
     add_bootstrap_argument(ap)
     add_set_argument(ap)
     add_progress_argument(ap)
     args = ap.parse_args(argv)
+    args.gate_files = gate_files(ap, args.gates)  # every path found and holding a gate, before any work
     refuse_owned(ap, args.set, PARETO_FLAGS)  # a flag names the run's folders and labels
     args.overrides = set_overrides(ap, args.set, args.scenario)  # checked before any work
     args.boot = bootstrap_of(ap, args.bootstrap)
@@ -683,6 +727,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     rows = read_rows(csv_path)
     spec = baselines.env_spec(env.config)
     points = sweep(ft, args.quick, args.only, args.scenario, shared=shared, version=env.config.version, env_spec=spec)
+    points += [q for q in user_gate_points(args.gate_files, ft, args.scenario, spec) if q not in points]
     if not points:
         raise SystemExit(f"--policies {args.policies}: no point to evaluate on this medium (shared: {shared})")
     order = {(n, param_key(p)): k for k, (n, p) in enumerate(points)}

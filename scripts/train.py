@@ -163,10 +163,17 @@ class Args:
         default=0, metadata={"help": "test episodes of the final evaluation (0: the split)", "type": count(0)}
     )
     out: str = field(default="runs/csa_gate", metadata={"help": "run folder: metrics.csv, state.pt per gamma"})
-    ship: str = field(default="", metadata={"help": "also write the final gate here (e.g. agents/checkpoints/v2xr)"})
+    ship: str = field(
+        default="",
+        metadata={"help": "also write the final gate into this folder as gamma_<g>.pt + .json (never over an "
+                  "existing file without --force or --resume); pareto.py --gates plots it"},
+    )  # fmt: skip
     resume: bool = field(default=False, metadata={"help": "continue the runs found in --out"})
     force: bool = field(
-        default=False, metadata={"help": "start over a run found in --out (its files are replaced); else refused"}
+        default=False,
+        metadata={
+            "help": "start over a run found in --out (its files are replaced) and replace a --ship file; else refused"
+        },
     )
     bank_episodes: int = field(
         default=0, metadata={"help": "episodes per split bank (0: the preset's); tiny runs", "type": count(0)}
@@ -222,11 +229,24 @@ def check_args(argv=None) -> Args:
         ap.error(f"--gamma: each value once (one run folder each), got {args.gamma}")
     if args.resume and args.force:
         ap.error("--resume continues a run, --force starts it over: one of them")
+    for gamma in args.gamma if args.ship and not (args.force or args.resume) else ():  # never overwritten unasked
+        held = [str(f) for f in shipped_files(args.ship, gamma) if f.exists()]
+        if held:
+            ap.error(
+                f"--ship {args.ship}: would replace {', '.join(held)}; another --ship folder, or --force to replace "
+                "(a --resume of the run that wrote it replaces it too)"
+            )
     set_overrides(ap, args.set, args.scenario)  # a bad --set stops here, before any work
     for gamma in args.gamma:  # and the flags' own settings, merged with --set, as each run will build them
         for split in ("train", "test"):
             set_overrides(ap, [], args.scenario, base=env_overrides(args, split, gamma))
     return args
+
+
+def shipped_files(ship: str, gamma: float) -> tuple:
+    """(gate .pt, its .json sidecar) that ``--ship`` `ship` writes for the `gamma` run."""
+    path = Path(ship) / f"{run_name('gamma', gamma)}.pt"
+    return path, path.with_suffix(".json")
 
 
 def env_overrides(args: Args, split: str, gamma: float) -> dict:
@@ -476,7 +496,9 @@ def finish(args: Args, gate: CSAGate, meta: dict, run: Path, rows: list, test_en
     path = run / "gate.pt"
     ckpt.save(path, gate, meta)
     if args.ship:
-        ckpt.save(Path(args.ship) / f"{run_name('gamma', meta['gamma'])}.pt", gate, meta)
+        shipped = shipped_files(args.ship, meta["gamma"])[0]
+        ckpt.save(shipped, gate, meta)
+        print(f"shipped {shipped} (and its .json); plot it beside the rules: hydracollab pareto --gates {shipped}")
     print(json.dumps({"gate": str(path), **final, "train_frames": frames, "train_wall_s": round(wall, 1)}))
     return path
 
