@@ -22,7 +22,7 @@ Search (documented, not the joint optimum):
 
 Each step keeps the objective or raises it, so per frame it is at least every candidate rule,
 and so per episode at least the best of them in the same objective. Its choice per receiver
-is a candidate index (:attr:`choice`), so the choice can be replayed on another noise draw of
+is a candidate index (its ``choice`` attribute, set each frame), so the choice can be replayed on another noise draw of
 the same frames (``scripts/joint_ceiling.py``).
 """
 

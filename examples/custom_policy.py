@@ -2,12 +2,12 @@
 name, evaluated beside Where2comm on the same test episodes with a paired interval.
 
     python examples/custom_policy.py                  # the v2xr test split (8 episodes)
-    python examples/custom_policy.py --quick --episodes 1     # a smoke run
+    python examples/custom_policy.py --quick          # a smoke run: 1 episode of a tiny bank
 
 The observation and action are the env's (``hydracollab_env/decision/layout.py``; docs/policies.md,
 "Your own policy"); ``baselines.protocol`` has the helpers the shipped rules use. Registered, the
-policy is a name every script takes: ``python scripts/pareto.py --policies where2comm,ask_lidar``
-(from a shell where this module is importable: ``PYTHONPATH=examples``).
+policy is a name in this process; every script takes the class by its module path:
+``PYTHONPATH=examples python scripts/pareto.py --policies where2comm,custom_policy:AskLidar``.
 """
 
 from __future__ import annotations
@@ -46,9 +46,16 @@ class AskLidar:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes", type=int, default=8, help="test episodes (the v2xr split has 8)")
-    ap.add_argument("--quick", action="store_true", help="tiny scene banks (2 episodes of 6 frames): a smoke run")
+    ap.add_argument("--episodes", type=int, default=None, help="test episodes (default: the split's 8; --quick 1)")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help=("a smoke run (under a minute): tiny scene banks (2 episodes of 6 frames), 1 episode"),
+    )
     args = ap.parse_args()
+    args.episodes = args.episodes or (1 if args.quick else 8)
+    if not 1 <= args.episodes <= (TINY[1] if args.quick else 8):
+        ap.error(f"--episodes: the test split has {TINY[1] if args.quick else 8} episodes, got {args.episodes}")
     baselines.register("ask_lidar", AskLidar)
     env = hc.parallel_env("v2xr", **replay_overrides("test", *(TINY if args.quick else ())))
     results = {

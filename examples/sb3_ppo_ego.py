@@ -2,7 +2,7 @@
 slot), then the trained policy, random options and Where2comm as the ego on the same test episodes.
 
     python examples/sb3_ppo_ego.py                            # 20,000 steps (docs/rl_libraries.md gives the time)
-    python examples/sb3_ppo_ego.py --quick --steps 64 --episodes 1   # a smoke run
+    python examples/sb3_ppo_ego.py --quick                    # a smoke run: 64 steps, 1 test episode
 
 The ego's observation is the paper's (confidence maps, peer mask, types, budget); its action is
 ``MultiDiscrete([T + 1] * P)``: per peer a feature type on the adaptive masks, or nothing. The other
@@ -84,14 +84,24 @@ def mean_rewards(act, actions: str, episodes: int, egos: list, tiny: tuple = ())
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=20_000, help="PPO env steps")
-    ap.add_argument("--episodes", type=int, default=8, help="test episodes of the comparison (the v2xr split has 8)")
+    ap.add_argument("--steps", type=int, default=None, help="PPO env steps (default 20,000; --quick 64)")
+    ap.add_argument(
+        "--episodes", type=int, default=None, help="test episodes of the comparison (default: the split's 8; --quick 1)"
+    )
     ap.add_argument("--seed", type=int, default=0, help="PPO's seed and the training env's")
     ap.add_argument("--n-steps", type=int, default=256, help="PPO's rollout length (SB3's default: 2048)")
     ap.add_argument("--lr", type=float, default=1e-3, help="PPO's learning rate (SB3's default: 3e-4)")
-    ap.add_argument("--quick", action="store_true", help="tiny scene banks (2 episodes of 6 frames): a smoke run")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help=("a smoke run (under a minute): tiny scene banks (2 episodes of 6 frames), 64 steps, 1 test episode"),
+    )
     args = ap.parse_args()
     tiny = TINY if args.quick else ()
+    args.steps = args.steps or (64 if args.quick else 20_000)
+    args.episodes = args.episodes or (1 if args.quick else 8)
+    if not 1 <= args.episodes <= (TINY[1] if args.quick else 8):
+        ap.error(f"--episodes: the test split has {TINY[1] if args.quick else 8} episodes, got {args.episodes}")
 
     env = gymnasium.make(
         GID, actions="options", **replay_overrides("train", *tiny)

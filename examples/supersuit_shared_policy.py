@@ -1,7 +1,7 @@
 """PettingZoo -> SuperSuit -> Stable-Baselines3: one PPO policy shared by every agent of the scene.
 
     python examples/supersuit_shared_policy.py                 # 10,000 agent-steps
-    python examples/supersuit_shared_policy.py --quick --steps 64     # a smoke run
+    python examples/supersuit_shared_policy.py --quick          # a smoke run: 64 agent-steps
 
 ``parallel_env(flat=True, actions="options")`` gives every agent a Box observation (the paper's
 observation keys flattened, ``decision/layout.py``) and the compact action, one option per peer
@@ -36,10 +36,20 @@ def shared_vec_env(n_scenes: int = 1, **overrides):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=10_000, help="agent-steps of PPO (5 agents a scene-frame)")
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help=("agent-steps of PPO, 5 agents a scene-frame (default 10,000; --quick 64)"),
+    )
     ap.add_argument("--seed", type=int, default=0, help="PPO's seed")
-    ap.add_argument("--quick", action="store_true", help="tiny scene banks (2 episodes of 6 frames): a smoke run")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help=("a smoke run (under a minute): tiny scene banks (2 episodes of 6 frames), 64 agent-steps"),
+    )
     args = ap.parse_args()
+    args.steps = args.steps or (64 if args.quick else 10_000)
     vec = shared_vec_env(**replay_overrides("train", *(TINY if args.quick else ())))
     n_steps = max(64, min(2048, args.steps) // vec.num_envs)
     # SuperSuit 3.11's ConcatVecEnv has no seed(), which PPO(seed=) and vec.reset(seed=) call: seed

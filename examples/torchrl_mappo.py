@@ -2,7 +2,7 @@
 native torchrl env with the compact action.
 
     python examples/torchrl_mappo.py                    # 10 iterations of 400 frames
-    python examples/torchrl_mappo.py --quick --iterations 1     # a smoke run
+    python examples/torchrl_mappo.py --quick            # a smoke run: 1 iteration of 20 frames, 2 scenes
 
 The recipe is torchrl's multi-agent PPO tutorial's: ``MultiAgentMLP`` policy and critic,
 ``ProbabilisticActor``, ``ClipPPOLoss``, ``GAE`` and ``Collector``, on
@@ -88,13 +88,28 @@ def build(env, hidden: int = 64):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--iterations", type=int, default=10, help="collect + update iterations")
-    ap.add_argument("--frames-per-batch", type=int, default=400, help="env frames (all scenes) per iteration")
-    ap.add_argument("--num-envs", type=int, default=4, help="scenes stepped together")
+    ap.add_argument("--iterations", type=int, default=None, help="collect + update iterations (default 10; --quick 1)")
+    ap.add_argument(
+        "--frames-per-batch",
+        type=int,
+        default=None,
+        help=("env frames (all scenes) per iteration (default 400; --quick 20)"),
+    )
+    ap.add_argument("--num-envs", type=int, default=None, help="scenes stepped together (default 4; --quick 2)")
     ap.add_argument("--gamma", type=float, default=0.0, help="discount (frames are independent: 0)")
     ap.add_argument("--seed", type=int, default=0, help="torch's and the env's seed")
-    ap.add_argument("--quick", action="store_true", help="tiny scene banks (2 episodes of 6 frames): a smoke run")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help=(
+            "a smoke run (under a minute): tiny scene banks (2 episodes of "
+            "6 frames), 1 iteration of 20 frames, 2 scenes"
+        ),
+    )
     args = ap.parse_args()
+    for name, full, quick in (("iterations", 10, 1), ("frames_per_batch", 400, 20), ("num_envs", 4, 2)):
+        if getattr(args, name) is None:
+            setattr(args, name, quick if args.quick else full)
     torch.manual_seed(args.seed)
     over = replay_overrides("train", *(TINY if args.quick else ()))
     env = hc.torchrl_env("v2xr", num_envs=args.num_envs, seed=args.seed, actions="options", **over)

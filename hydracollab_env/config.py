@@ -947,7 +947,7 @@ LIDAR_RADAR = {
 
 
 def _preset(scenario: str) -> Config:
-    """The scenario table of DESIGN.md; every field stays overridable."""
+    """A preset's scenario settings (docs/model.md, "Presets"); every field stays overridable."""
     if scenario == "v2xr":  # V2X-R analog: dense highway, 4 CAVs + 1 RSU
         scene = SceneConfig(weather="mixed")
         bev = BevConfig(calibration_weather=dict(scene.weather_shares))  # trained on the mixed train split

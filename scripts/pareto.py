@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Accuracy / bandwidth comparison of every registered policy on identical frames.
 
-    python scripts/pareto.py --quick --out out/pareto      # < 5 min on 2 cores
+    python scripts/pareto.py --quick --out out/pareto      # 3 episodes, coarse sweeps
     python scripts/pareto.py --out out/pareto_full         # the whole test split, finer sweeps
 
 Sweeps each policy over its knob (lambda for threshold policies, the type for the
@@ -565,7 +565,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--out", default="out/pareto", help="output folder (results.csv, pareto.png, tables.md)")
     ap.add_argument("--scenario", default="v2xr", help="scenario preset")
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
-    ap.add_argument("--quick", action="store_true", help="3 episodes, coarse sweeps (< 5 min on 2 cores)")
+    ap.add_argument("--quick", action="store_true", help="3 episodes, coarse sweeps")
     ap.add_argument(
         "--episodes", type=count(1), default=None, help="episodes to evaluate (default: 3 with --quick, else the split)"
     )

@@ -5,9 +5,11 @@
     python scripts/spec_page.py --check          # exit 1 if docs/spec.md is not what the code gives
 
 Every observation key, action, reward term and info key comes from its one owner:
-``decision/layout.py`` (the observation space and :data:`OBSERVATION_DOCS`), ``decision/options.py``
-(the compact action), ``reward/scoring.py`` (:data:`INFO_DOCS`, :data:`INFO_WHEN`, the info keys and
-shapes) and each preset's config; nothing is typed twice.
+``decision/layout.py`` (the observation space and
+:data:`~hydracollab_env.decision.layout.OBSERVATION_DOCS`), ``decision/options.py`` (the compact
+action), ``reward/scoring.py`` (:data:`~hydracollab_env.reward.scoring.INFO_DOCS`,
+:data:`~hydracollab_env.reward.scoring.INFO_WHEN`, the info keys and shapes) and each preset's
+config; nothing is typed twice.
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ def page() -> str:
         "Per agent and frame. A = agents, P = peer slots: A − 1 (every other agent, in `possible_agents` "
         "order) or, with `comm.max_peers = K`, K (the agent's K nearest in comm range this frame, nearest "
         "first; `peer_identity` says who; an empty slot is never live), T = feature types (in "
-        "`config.feature_types` order), H x W = the BEV grid (world-axis "
+        "`Config.feature_types` order), H x W = the BEV grid (world-axis "
         "aligned, x along the road), S = sensors, O = options of `reward.option_set`.",
         "",
         "## Presets",
@@ -117,7 +119,11 @@ def page() -> str:
         when, what = layout.OBSERVATION_DOCS[key]
         rows.append([f"`{key}`", when, *(space_text(full[p][key]) for p in presets), what])
     lines += table(["key", "present when", *presets, "meaning"], rows)
+    k_shown = FEATURES["peer credit, K slots"]["comm"]["max_peers"]
     lines += [
+        "",
+        f"A key present only with `comm.max_peers` is shown at K = {k_shown} (its P is K on every preset); "
+        "the other keys at each preset's own P = A − 1.",
         "",
         "`flat=True` flattens the keys in this order into one `Box` "
         "(`layout.flat_observation_space`); `env.state()` is PettingZoo's global state, every agent's "

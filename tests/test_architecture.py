@@ -1,4 +1,4 @@
-"""The layering of DESIGN.md holds: no import circle, and no arrow runs back up.
+"""The layering that ``hydracollab_env/__init__.py`` declares holds: no import circle, and no arrow runs back up.
 
 Every ``import`` statement of the project's modules (function bodies included) is
 read with ``ast``; nothing is imported.

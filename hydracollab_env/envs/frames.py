@@ -1,7 +1,7 @@
 """Frame sources: where the env's frames come from, and their action-independent state.
 
 :class:`ReplaySource` replays episodes of the split's scene bank; :class:`LiveSource`
-steps highway-env itself. Both turn each frame into a :class:`~state.FrameState`
+steps highway-env itself. Both turn each frame into a :class:`~hydracollab_env.reward.frame_state.FrameState`
 (perception, comm geometry, ground truth, own-sensor AP). Communication never changes
 traffic, so this work depends on the frame alone: in replay the perception comes from the
 bank's stored perception (:mod:`~hydracollab_env.sensing.perception_store`, built once beside

@@ -1,6 +1,6 @@
 """Detection metrics: matching, VOC all-points AP, accumulators, communication volume.
 
-The rotated IoU they match by is :func:`geometry.rotated_iou`.
+The rotated IoU they match by is :func:`world.boxes.rotated_iou`.
 
 Boxes are ``[x, y, length, width, yaw]`` in metres / radians, yaw counter-clockwise
 from +x (world frame); predictions carry a sixth column, the score.

@@ -86,7 +86,7 @@ class Grid:
 def warp(src: np.ndarray, src_grid: Grid, dst_grid: Grid) -> np.ndarray:
     """Maps (..., H, W) on `src_grid` -> the same maps on `dst_grid` (zeros outside src).
 
-    Plain reference of the sparse scatter in :func:`comm.comm_geometry`."""
+    Plain reference of the sparse scatter in :func:`comm.geometry.comm_geometry`."""
     out = np.zeros(src.shape[:-2] + (dst_grid.height, dst_grid.width), dtype=src.dtype)
     ov = dst_grid.overlap(src_grid)
     if ov is not None:

@@ -4,6 +4,8 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
+import threading
 from pathlib import Path
 
 import pytest
@@ -13,19 +15,37 @@ pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): scrip
 ROOT = Path(__file__).resolve().parents[2]
 
 
+MAX_RSS_MB = 2048  # what --quick may use (the researcher's path: a smoke run of <= 60 s and <= 2 GB)
+
+
 def run(script: str, *args: str, python: str = sys.executable) -> str:
+    """``python examples/<script> --quick`` (the docstring's smoke command; `args` only where a test says
+    why) -> its stdout; it must exit 0 within its peak-memory allowance (the child's own max RSS)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    out = subprocess.run(
-        [python, str(ROOT / "examples" / script), "--quick", *args],
-        capture_output=True, text=True, timeout=600, cwd=ROOT, env=env,
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr[-3000:]
-    return out.stdout
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        p = subprocess.Popen([python, str(ROOT / "examples" / script), "--quick", *args], stdout=out, stderr=err,
+                             text=True, cwd=ROOT, env=env)  # fmt: skip
+        timer = threading.Timer(600, p.kill)
+        timer.start()
+        _, status, usage = os.wait4(p.pid, 0)  # this child's own resource use
+        timer.cancel()
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0), err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    assert p.returncode == 0, stderr[-3000:]
+    assert usage.ru_maxrss / 1024 <= MAX_RSS_MB, f"{script} --quick peaked at {usage.ru_maxrss / 1024:.0f} MB"
+    return stdout
+
+
+def smoke_command(script: str) -> str:
+    """The example's documented smoke command (its docstring's ``--quick`` line)."""
+    text = (ROOT / "examples" / script).read_text()
+    return re.search(r"^\s*(python examples/\S+ --quick[^#\n]*?)\s*(#|$)", text, re.M).group(1)
 
 
 @pytest.mark.slow
 def test_sb3_ppo_ego_trains_and_compares_on_paired_episodes():
-    out = run("sb3_ppo_ego.py", "--steps", "64", "--episodes", "1")
+    out = run("sb3_ppo_ego.py")
     rows = dict(re.findall(r"^(PPO \(options\)|random options|Where2comm)\s+(-?\d\.\d{4})", out, re.M))
     assert set(rows) == {"PPO (options)", "random options", "Where2comm"}
     assert all(-1.0 <= float(v) <= 1.0 for v in rows.values())
@@ -34,21 +54,21 @@ def test_sb3_ppo_ego_trains_and_compares_on_paired_episodes():
 
 @pytest.mark.slow
 def test_supersuit_shared_policy_runs_one_policy_for_every_agent():
-    out = run("supersuit_shared_policy.py", "--steps", "64")
+    out = run("supersuit_shared_policy.py")
     m = re.search(r"(\d+) agents, one shared policy: mean reward (-?\d\.\d{4})", out)
     assert m and int(m.group(1)) == 5 and 0.0 <= float(m.group(2)) <= 1.0
 
 
 @pytest.mark.slow
 def test_torchrl_mappo_trains_one_iteration_as_written():
-    out = run("torchrl_mappo.py", "--iterations", "1", "--frames-per-batch", "20", "--num-envs", "2")
+    out = run("torchrl_mappo.py")
     m = re.search(r"iteration 0: mean reward (-?\d\.\d{4}), 20 frames", out)
     assert m, out
 
 
 @pytest.mark.slow
 def test_custom_policy_is_registered_and_compared_with_where2comm():
-    out = run("custom_policy.py", "--episodes", "1")
+    out = run("custom_policy.py")
     assert re.search(r"^ask_lidar\s+0\.\d{4}", out, re.M) and re.search(r"^where2comm\s+0\.\d{4}", out, re.M)
     assert "ask_lidar - where2comm, AP@0.7" in out
 
@@ -60,6 +80,7 @@ def test_every_example_has_a_test_here_and_a_help():
     for name in examples:
         text = (ROOT / "examples" / name).read_text()
         assert "argparse" in text and '"""' in text.split("\n")[0], name
+        assert smoke_command(name) == f"python examples/{name} --quick", name  # --quick alone is the smoke run
 
 
 BENCHMARL_PYTHON = os.environ.get("HYDRACOLLAB_BENCHMARL_PYTHON")  # a venv with BenchMARL (.ci/run makes one)
