@@ -25,7 +25,13 @@ from hydracollab_env import GYMNASIUM_IDS, id_version
 from hydracollab_env.atomic import atomic_write
 from hydracollab_env.config import PRESETS, WORLD_VERSION_NOTES, WORLD_VERSIONS, make_config
 from hydracollab_env.decision import layout
-from hydracollab_env.decision.options import OPTION_SETS, n_options, option_action_space, option_names
+from hydracollab_env.decision.options import (
+    OPTION_SETS,
+    joint_action_space,
+    n_options,
+    option_action_space,
+    option_names,
+)
 from hydracollab_env.reward import scoring
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,13 +68,15 @@ def info_keys(scenario: str) -> set:
 
 
 def space_text(space: spaces.Space) -> str:
-    """A space as `Box[lo, hi] (shape) dtype`, `MultiBinary (n,)` or `MultiDiscrete (shape) < n`."""
+    """A space as `Box[lo, hi] (shape) dtype`, `MultiBinary (n,)`, `MultiDiscrete (shape) < n` or `Discrete(n)`."""
     if isinstance(space, spaces.Box):
         return f"Box[{float(space.low.min()):g}, {float(space.high.max()):g}] {space.shape} {space.dtype}"
     if isinstance(space, spaces.MultiBinary):
         return f"MultiBinary {tuple(int(n) for n in np.atleast_1d(space.n))}"
     if isinstance(space, spaces.MultiDiscrete):
         return f"MultiDiscrete {space.shape} < {int(space.nvec.max())}"
+    if isinstance(space, spaces.Discrete):
+        return f"Discrete({int(space.n):,})"
     return type(space).__name__
 
 
@@ -156,6 +164,22 @@ def page() -> str:
             names = ", ".join(every)
             rows.append([f"`{s}`", p, space_text(option_action_space(cfg)), names])
     lines += table(["option set", "preset", "space", "options"], rows)
+    lines += [
+        "",
+        '`actions="joint"`: the same choice as one `Discrete(O^P)` per agent, slot p\'s option the '
+        "index's p-th digit in base O (`decision/options.joint_to_options`):",
+        "",
+    ]
+    rows = []
+    for s in OPTION_SETS:
+        cells = []
+        for p in presets:
+            try:
+                cells.append(space_text(joint_action_space(make_config(p, reward={"option_set": s}))))
+            except ValueError:
+                cells.append("(does not fit an int64)")
+        rows.append([f"`{s}`", *cells])
+    lines += table(["option set", *presets], rows)
     lines += [
         "",
         "## Reward",

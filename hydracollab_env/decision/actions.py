@@ -2,9 +2,9 @@
 
 An action of agent i is a dict ``{"request": (P * T,) in {0, 1}, "regions": (P, H, W)
 in {0, 1, 2}}`` (see the env's docstring), or with an env's ``actions="options"`` one option per
-peer slot, (P,) in [0, O) (:mod:`options`); integer or bool arrays (or nested lists), nothing
-else. A bad one raises :class:`ActionError` naming the agent, the key, the expected shape or
-range and the space.
+peer slot, (P,) in [0, O) (:mod:`options`), or with ``actions="joint"`` one index in [0, O^P);
+integer or bool arrays (or nested lists), nothing else. A bad one raises :class:`ActionError`
+naming the agent, the key, the expected shape or range and the space.
 """
 
 from __future__ import annotations
@@ -76,6 +76,16 @@ class ActionParser:
         first bad env and agent."""
         a = _batch_array(actions, "actions", (n_envs, len(agents), self.n_peers), n_options - 1, agents)
         return a.astype(np.int64, copy=False)
+
+    def parse_joint(self, actions, agents: list, n_joint: int, space) -> np.ndarray:
+        """Joint actions (``actions="joint"``) of every live agent, agent -> one index in [0, n_joint)
+        -> (A,) int64."""
+        _check_agents(actions, agents)
+        return np.array([_int_array(f"action[{a!r}]", actions[a], (), n_joint - 1, space) for a in agents], np.int64)
+
+    def parse_joint_batch(self, actions, n_envs: int, agents: list, n_joint: int) -> np.ndarray:
+        """Batched joint actions (B, A) in [0, n_joint) -> (B, A) int64; an error names the first bad env and agent."""
+        return _batch_array(actions, "actions", (n_envs, len(agents)), n_joint - 1, agents).astype(np.int64, copy=False)
 
     def parse_batch(self, actions, n_envs: int, agents: list) -> tuple[np.ndarray, np.ndarray]:
         """Batched actions ``{"request": (B, A, P * T), "regions": (B, A, P, H, W)}`` -> request

@@ -23,7 +23,8 @@ Two option sets (``reward.option_set``; a gate's ``GateConfig.options``):
 "Nothing" is always the last option. :func:`slot_actions` turns options into an action; the
 credit's counterfactuals (``reward/credit.py``), the gate's policy (``agents/policy.py``) and the
 envs' compact action (``actions="options"``: :func:`option_action_space`, one option per peer slot,
-the set and lambda of ``reward.option_set`` / ``reward.option_threshold``) all call it.
+the set and lambda of ``reward.option_set`` / ``reward.option_threshold``; ``actions="joint"``:
+:func:`joint_action_space`, one Discrete index over all slots' options) all call it.
 """
 
 from __future__ import annotations
@@ -40,7 +41,9 @@ OPTION_SETS = ("types", "modes", "span")
 #: channel_where2comm's 0.05 steps up from them)
 SPAN_LAMBDAS = tuple(round(0.05 * k, 2) for k in range(1, 20))
 SPAN_KINDS = ("adaptive", "dense", "dense+late", "whole", "late", "nothing")
-ACTION_MODES = ("cells", "options")  # an env's action: every cell's code (the paper's), or one option per slot
+ACTION_MODES = ("cells", "options", "joint")  # an env's action: every cell's code (the paper's), one option
+#: per slot, or one index over every slot's options together (``joint``: a Discrete for value-based methods)
+MAX_JOINT = 2**62  # the most joint actions an int64 Discrete holds (O^P must stay below it)
 
 
 def n_options(option_set: str, n_types: int) -> int:
@@ -145,6 +148,39 @@ def option_action_space(config: Config) -> spaces.MultiDiscrete:
     "nothing" last). The one space not declared in ``layout.py``: the option count is this module's."""
     p, t, _, _ = dims(config)
     return spaces.MultiDiscrete(np.full(p, n_options(config.reward.option_set, t), dtype=np.int64))
+
+
+def joint_action_space(config: Config) -> spaces.Discrete:
+    """One agent's joint action (an env's ``actions="joint"``): Discrete(O^P), the index of every slot's
+    option together, slot p's option its p-th digit in base O (:func:`joint_to_options`)."""
+    p, t, _, _ = dims(config)
+    n_o = n_options(config.reward.option_set, t)
+    if n_o**p >= MAX_JOINT:
+        raise ValueError(f"actions='joint': {n_o}^{p} joint actions do not fit an int64; use actions='options'")
+    return spaces.Discrete(n_o**p)
+
+
+def joint_to_options(joint, n_options: int, n_slots: int) -> np.ndarray:
+    """Joint indices (...) -> options (..., P) int64: slot p's option is digit p of the index in base
+    `n_options` (slot 0 the least significant); the inverse of :func:`options_to_joint`."""
+    radix = n_options ** np.arange(n_slots, dtype=np.int64)
+    return (np.asarray(joint, dtype=np.int64)[..., None] // radix) % n_options
+
+
+def options_to_joint(option, n_options: int) -> np.ndarray:
+    """Options (..., P) in [0, n_options) -> their joint indices (...) int64 (:func:`joint_to_options`)."""
+    option = np.asarray(option, dtype=np.int64)
+    return (option * n_options ** np.arange(option.shape[-1], dtype=np.int64)).sum(axis=-1)
+
+
+def joint_action_mask(allowed: np.ndarray) -> np.ndarray:
+    """Which joint actions are allowed: (..., P, O) bool per slot's option -> (..., O^P) bool, joint j
+    allowed where every slot's digit of j is (e.g. the options a peer's types permit; sb3-contrib's
+    ``MaskablePPO`` takes it as ``action_masks()``)."""
+    allowed = np.asarray(allowed, dtype=bool)
+    n_p, n_o = allowed.shape[-2:]
+    digits = joint_to_options(np.arange(n_o**n_p), n_o, n_p)  # (O^P, P)
+    return allowed[..., np.arange(n_p), digits].all(axis=-1)
 
 
 def slot_actions(obs: dict, option: np.ndarray, option_set: str, threshold: float) -> tuple[np.ndarray, np.ndarray]:

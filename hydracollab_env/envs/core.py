@@ -22,6 +22,8 @@ the PettingZoo env; ``observation_space`` / ``action_space`` the batch's):
   (:func:`~hydracollab_env.decision.options.option_action_space`: ``reward.option_set``, the
   adaptive masks at ``reward.option_threshold``), turned into the cells by
   :func:`~hydracollab_env.decision.options.slot_actions` on the observation the agents acted on;
+  with ``actions="joint"`` one array (B, A) of joint indices in [0, O^P), each the slots' options
+  as digits in base O (:func:`~hydracollab_env.decision.options.joint_to_options`);
 - rewards, terminations, truncations (B, A); ``infos[key]`` (B, A) for every key of
   ``scoring.INFO_KEYS``, (B, A, P) for ``scoring.PEER_KEYS`` with ``reward.peer_credit``.
 
@@ -43,7 +45,13 @@ from ..comm.link import SenderMemory, completed, frame_link, in_flight, merge_li
 from ..config import Config, checked_config, make_config
 from ..decision import layout
 from ..decision.actions import ActionParser
-from ..decision.options import check_action_mode, option_action_space, slot_actions
+from ..decision.options import (
+    check_action_mode,
+    joint_action_space,
+    joint_to_options,
+    option_action_space,
+    slot_actions,
+)
 from ..reward.credit import credit, credit_rows
 from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
@@ -55,7 +63,7 @@ from .frames import ReplayStore, check_count, check_episode, check_seed, frame_s
 
 
 def batched(space: spaces.Space, lead: tuple) -> spaces.Space:
-    """`space` (Box, MultiBinary, MultiDiscrete or a Dict of them) with leading dims `lead`."""
+    """`space` (Box, MultiBinary, MultiDiscrete, Discrete or a Dict of them) with leading dims `lead`."""
     if isinstance(space, spaces.Dict):
         return spaces.Dict({k: batched(s, lead) for k, s in space.spaces.items()})
     if isinstance(space, spaces.Box):
@@ -68,6 +76,8 @@ def batched(space: spaces.Space, lead: tuple) -> spaces.Space:
         return spaces.MultiBinary(lead + tuple(np.atleast_1d(space.n)))
     if isinstance(space, spaces.MultiDiscrete):
         return spaces.MultiDiscrete(np.broadcast_to(space.nvec, lead + space.nvec.shape).copy())
+    if isinstance(space, spaces.Discrete):
+        return spaces.MultiDiscrete(np.full(lead, space.n, dtype=np.int64))
     raise TypeError(f"batched: unsupported space {space}")
 
 
@@ -97,8 +107,10 @@ class VectorEnv:
         self.single_observation_space = layout.observation_space(config)
         self.actions = check_action_mode(actions)
         cells = self.actions == "cells"
-        self.single_action_space = layout.action_space(config) if cells else option_action_space(config)
-        self.n_options = None if cells else int(self.single_action_space.nvec[0])
+        self.single_action_space = {"cells": layout.action_space, "options": option_action_space,
+                                    "joint": joint_action_space}[self.actions](config)  # fmt: skip
+        self.n_options = None if cells else int(option_action_space(config).nvec[0])
+        self.n_joint = int(self.single_action_space.n) if self.actions == "joint" else None
         self.obs: dict | None = None  # the observations the agents act on next (B, A, ...)
         lead = (self.num_envs, self.n_agents)
         self.observation_space = batched(self.single_observation_space, lead)
@@ -208,6 +220,9 @@ class VectorEnv:
         if self.actions == "options":
             option = self._actions.parse_options_batch(actions, self.num_envs, self.possible_agents, self.n_options)
             request, regions = self.option_cells(option)
+        elif self.actions == "joint":
+            joint = self._actions.parse_joint_batch(actions, self.num_envs, self.possible_agents, self.n_joint)
+            request, regions = self.option_cells(joint_to_options(joint, self.n_options, self.n_peers))
         else:
             request, regions = self._actions.parse_batch(actions, self.num_envs, self.possible_agents)
         scores, done = self._advance(request, regions)
@@ -411,5 +426,6 @@ def merge_scenes(states: list, with_maps: bool) -> tuple[FramePerception, CommGe
 
 def vector_env(scenario: str = "v2xr", num_envs: int = 4, actions: str = "cells", **overrides) -> VectorEnv:
     """`num_envs` scenes of a preset with nested per-section overrides, stepped together; `actions`:
-    ``"cells"`` (every cell's code) or ``"options"`` (one option per peer slot)."""
+    ``"cells"`` (every cell's code), ``"options"`` (one option per peer slot) or ``"joint"`` (one index
+    over every slot's options, :func:`~hydracollab_env.decision.options.joint_to_options`)."""
     return VectorEnv(scenario, num_envs, actions=actions, **overrides)

@@ -16,6 +16,7 @@ by its registry name.
 - Spaces: the ego's (``decision/layout.py``), or with ``flat=True`` a Box observation and a
   MultiDiscrete action (:func:`~hydracollab_env.decision.layout.flat_observation_space`,
   :func:`~hydracollab_env.decision.layout.flat_action_space`: request bits, then region codes).
+  ``actions="joint"``: one Discrete (O^P), the same options as one index (DQN and other value-based methods);
   ``actions="options"``: the ego's action is one option per peer slot, MultiDiscrete (P,)
   (:func:`~hydracollab_env.decision.options.option_action_space`; its cells by ``slot_actions`` at
   ``reward.option_set`` / ``reward.option_threshold``), whatever ``flat`` says of the observation.
@@ -39,7 +40,7 @@ from gymnasium.vector import AutoresetMode
 
 from ..decision import layout
 from ..decision.actions import ActionError, action_array
-from ..decision.options import check_action_mode, option_action_space
+from ..decision.options import check_action_mode, joint_action_space, joint_to_options, option_action_space
 from ..reward.scoring import info_keys, one_info
 from .core import VectorEnv
 
@@ -60,7 +61,8 @@ class _EgoScenes:
         layout.check_flat(flat, (False, True))
         self.core, self.others, self.flat = core, others, bool(flat)
         self.single = int(single)  # 1: one scene (EgoEnv) whose errors name the unbatched shapes
-        self.options = check_action_mode(actions) == "options"
+        self.joint = check_action_mode(actions) == "joint"
+        self.options = actions in ("options", "joint")  # a joint index is its slots' options
         self.fixed = None if ego is None else names.index(ego)
         self.ego = np.zeros(core.num_envs, dtype=np.int64)
         self.rngs = [np.random.default_rng() for _ in range(core.num_envs)]
@@ -70,7 +72,7 @@ class _EgoScenes:
         cfg = core.config
         self.observation_space = layout.flat_observation_space(cfg) if flat else layout.observation_space(cfg)
         if self.options:
-            self.action_space = option_action_space(cfg)
+            self.action_space = joint_action_space(cfg) if self.joint else option_action_space(cfg)
         else:
             self.action_space = layout.flat_action_space(cfg) if flat else layout.action_space(cfg)
 
@@ -95,6 +97,14 @@ class _EgoScenes:
         uses (:class:`~hydracollab_env.decision.actions.ActionParser`): keys, shapes, integer dtype and ranges
         checked before any cast -> request (B, P, T) bool, regions (B, P, H, W) int8; else an ActionError.
         Options (B, P) become their cells on the egos' observations."""
+        if self.joint:  # each ego's index -> its slots' options, then as options
+            b = self.core.num_envs
+            joint = action_array(action, "action", (b,))
+            if joint.shape != (b,):
+                raise ActionError(f"action: expected a joint index of shape {(b,)[self.single :]}, got "
+                                  f"{joint.shape[self.single :]}")  # fmt: skip
+            joint = self.core._actions.parse_joint_batch(joint[:, None], b, ["ego"], int(self.action_space.n))[:, 0]
+            action = joint_to_options(joint, int(option_action_space(self.core.config).nvec[0]), self.core.n_peers)
         if self.options:
             b, p = self.core.num_envs, self.core.n_peers
             option = action_array(action, "action", (b, p))
@@ -103,7 +113,7 @@ class _EgoScenes:
                     f"action: expected options of shape {(b, p)[self.single :]}, got {option.shape[self.single :]}"
                 )
             option = option[:, None]  # (B, 1 ego, P)
-            n_o = int(self.action_space.nvec[0])
+            n_o = int(option_action_space(self.core.config).nvec[0])
             option = self.core._actions.parse_options_batch(option, b, ["ego"], n_o)[:, 0]
             rows = np.arange(b)
             return self.core.option_cells(option, {k: v[rows, self.ego] for k, v in self.obs.items()})

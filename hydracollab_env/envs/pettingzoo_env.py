@@ -26,10 +26,12 @@ action ``Dict`` (what the agent asks its peers to send it for the frame it obser
 slot (:mod:`~hydracollab_env.decision.options`: with ``reward.option_set = "types"`` a type on
 the adaptive masks at ``reward.option_threshold``, or nothing; ``"modes"`` also dense Where2comm
 cells and late boxes only), turned into the request and cells above by ``slot_actions``.
+``actions="joint"``: one Discrete (O^P) per agent instead, the slots' options as the digits of one
+index in base O (``decision.options.joint_to_options``): the action of value-based methods (DQN).
 ``flat=True``: a Box observation and a MultiDiscrete action
 (:func:`~hydracollab_env.decision.layout.flat_observation_space`, ``flat_action_space``);
 ``flat="action"``: the Dict observation with the flat action (SB3's ``MultiInputPolicy``). The
-options action is flat already.
+options and joint actions are flat already.
 
 Grids are world-axis aligned (x along the highway); cell (r, c) of agent i's grid is
 world ``x = (ix0 + c + 0.5) * cell``, ``y = (iy0 + r + 0.5) * cell`` metres.
@@ -94,6 +96,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from ..config import Config, checked_config, make_config
 from ..decision import layout
 from ..decision.actions import ActionError, ActionParser, action_array
+from ..decision.options import joint_to_options
 from ..reward.frame_state import FrameState
 from ..reward.scoring import INFO_KEYS, one_info, zero_infos
 from ..world.scene import Frame
@@ -265,6 +268,8 @@ class HydraCollabEnv(ParallelEnv):
             raise ActionError(f"action of {agent!r}: not a live agent; live agents are {self.agents}")
         if self.actions == "options":
             self._actions.parse_options({agent: action}, [agent], self.core.n_options, self._act_spaces[agent])
+        elif self.actions == "joint":
+            self._actions.parse_joint({agent: action}, [agent], self.core.n_joint, self._act_spaces[agent])
         else:
             self._parse_cells({agent: action}, [agent])
 
@@ -276,6 +281,10 @@ class HydraCollabEnv(ParallelEnv):
                 actions, self.agents, self.core.n_options, self._act_spaces[self.agents[0]]
             )
             request, regions = self.core.option_cells(option[None])
+            return request[0], regions[0]
+        if self.actions == "joint":
+            joint = self._actions.parse_joint(actions, self.agents, self.core.n_joint, self._act_spaces[self.agents[0]])
+            request, regions = self.core.option_cells(joint_to_options(joint, self.core.n_options, self.n_peers)[None])
             return request[0], regions[0]
         return self._parse_cells(actions, self.agents)
 

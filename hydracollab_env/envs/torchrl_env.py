@@ -14,7 +14,8 @@ actor and critic modules run on both:
 - ``("agents", "action", "request" | "regions")`` (B, A, P T) int8, (B, A, P, H, W) int64; with
   ``actions="options"`` one tensor ``("agents", "action")`` (B, A, P) int64, one option per peer
   slot (a ``Categorical`` spec of O options: torchrl's multi-agent recipes, a categorical
-  policy per slot, run on it with no key surgery);
+  policy per slot, run on it with no key surgery); with ``actions="joint"`` (B, A) int64, one
+  index in [0, O^P) per agent (a ``Categorical`` of O^P: DQN's and other value-based recipes);
 - ``("agents", "reward")`` (B, A, 1); ``done`` / ``terminated`` / ``truncated`` at the
   top (B, 1) and per agent (B, A, 1).
 
@@ -119,6 +120,8 @@ class HydraCollabTorchEnv(EnvBase):
         lead = (core.num_envs, core.n_agents)
         if core.actions == "options":  # the core's parser checks shapes, dtypes and ranges
             actions = action_array(act, "actions", lead + (core.n_peers,))
+        elif core.actions == "joint":
+            actions = action_array(act, "actions", lead)
         else:
             shape = {k: lead + sp.shape for k, sp in core.single_action_space.spaces.items()}
             actions = {k: action_array(act.get(k), f"actions[{k!r}]", shape[k]) for k in ("request", "regions")}
@@ -152,7 +155,7 @@ class HydraCollabTorchEnv(EnvBase):
 
 def spec_of(space: spaces.Space, lead: tuple):
     """The torchrl spec of one agent's gymnasium `space` (a Dict of Box, MultiBinary, MultiDiscrete)
-    with leading dims `lead`: Bounded float32, Binary int8, Categorical int64."""
+    with leading dims `lead`: Bounded float32, Binary int8, Categorical int64 (a Discrete: shape `lead`)."""
     if isinstance(space, spaces.Dict):
         return Composite({k: spec_of(s, lead) for k, s in space.spaces.items()}, shape=lead)
     shape = lead + tuple(space.shape)
@@ -163,6 +166,8 @@ def spec_of(space: spaces.Space, lead: tuple):
         return Binary(shape[-1], shape, dtype=torch.int8)
     if isinstance(space, spaces.MultiDiscrete):
         return Categorical(int(np.max(space.nvec)), shape, dtype=torch.int64)
+    if isinstance(space, spaces.Discrete):  # actions="joint": one index per agent
+        return Categorical(int(space.n), shape, dtype=torch.int64)
     raise TypeError(f"torchrl_env: no spec for the space {space}")
 
 
@@ -170,5 +175,5 @@ def torchrl_env(
     scenario: str = "v2xr", num_envs: int = 4, seed: int | None = None, actions: str = "cells", **overrides
 ) -> HydraCollabTorchEnv:
     """A torchrl env of `num_envs` scenes of a preset (nested per-section overrides); `actions`:
-    ``"cells"`` or ``"options"`` (one option per peer slot)."""
+    ``"cells"``, ``"options"`` (one option per peer slot) or ``"joint"`` (one index over them)."""
     return HydraCollabTorchEnv(scenario, num_envs, seed=seed, actions=actions, **overrides)

@@ -53,6 +53,15 @@ def test_sb3_ppo_ego_trains_and_compares_on_paired_episodes():
 
 
 @pytest.mark.slow
+def test_sb3_dqn_ego_learns_on_the_joint_action_and_compares_on_paired_episodes():
+    out = run("sb3_dqn_ego.py")
+    rows = dict(re.findall(r"^(DQN \(joint\)|random joint|Where2comm)\s+(-?\d\.\d{4})", out, re.M))
+    assert set(rows) == {"DQN (joint)", "random joint", "Where2comm"}
+    assert all(-1.0 <= float(v) <= 1.0 for v in rows.values())
+    assert re.search(r"random joint.*\[[+-]\d\.\d{4}, [+-]\d\.\d{4}\]", out)
+
+
+@pytest.mark.slow
 def test_supersuit_shared_policy_runs_one_policy_for_every_agent():
     out = run("supersuit_shared_policy.py")
     m = re.search(r"(\d+) agents, one shared policy: mean reward (-?\d\.\d{4})", out)

@@ -3,11 +3,21 @@
 import numpy as np
 import pytest
 from conftest import SMALL
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import hydracollab_env as hc
 from baselines import make_for
 from hydracollab_env.decision.masks import INTERMEDIATE, LATE, adaptive_regions, where2comm_mask
-from hydracollab_env.decision.options import n_options, option_names, slot_actions
+from hydracollab_env.decision.options import (
+    joint_action_mask,
+    joint_action_space,
+    joint_to_options,
+    n_options,
+    option_names,
+    options_to_joint,
+    slot_actions,
+)
 
 
 @pytest.fixture(scope="module")
@@ -191,3 +201,64 @@ def test_types_and_modes_options_map_into_span_at_their_lambda_and_nothing_maps_
         option_map("types", "span", 3, 0.33)
     with pytest.raises(ValueError, match="no counterpart"):
         option_map("span", "modes", 3)
+
+
+# -- the joint action (actions="joint"): one Discrete index over every slot's options ----------------------------
+
+
+@settings(max_examples=200, deadline=None)
+@given(n_o=st.integers(1, 9), n_p=st.integers(1, 6), draw=st.integers(0, 2**31 - 1))
+def test_joint_indices_and_slot_options_are_a_bijection(n_o, n_p, draw):
+    every = np.arange(n_o**n_p)
+    options = joint_to_options(every, n_o, n_p)
+    assert options.shape == (n_o**n_p, n_p) and options.min() >= 0 and options.max() < n_o
+    assert np.array_equal(options_to_joint(options, n_o), every)  # onto and one-to-one
+    assert len({tuple(o) for o in options}) == n_o**n_p
+    one = np.random.default_rng(draw).integers(0, n_o, n_p)
+    assert np.array_equal(joint_to_options(options_to_joint(one, n_o), n_o, n_p), one)
+    if n_p > 1 and n_o > 1:  # slot 0 is the least significant digit
+        assert np.array_equal(joint_to_options(1, n_o, n_p), [1] + [0] * (n_p - 1))
+
+
+def test_a_joint_action_is_allowed_where_every_slot_option_is():
+    allowed = np.array([[True, False, True], [False, True, True]])  # slot 0: 0 or 2; slot 1: 1 or 2
+    mask = joint_action_mask(allowed)
+    want = {options_to_joint(o, 3).item() for o in ([0, 1], [0, 2], [2, 1], [2, 2])}
+    assert set(np.nonzero(mask)[0].tolist()) == want
+    batch = joint_action_mask(np.stack([allowed, np.ones_like(allowed)]))  # leading dims kept
+    assert batch.shape == (2, 9) and np.array_equal(batch[0], mask) and batch[1].all()
+
+
+def test_the_joint_action_space_refuses_what_an_int64_cannot_index():
+    cfg = hc.make_config("v2xr", reward={"option_set": "types"})
+    assert joint_action_space(cfg).n == 4**4
+    big = hc.make_config("v2xr_dense", reward={"option_set": "span"}, comm={"max_peers": 8})  # 408^8 > 2^62
+    with pytest.raises(ValueError, match="do not fit an int64; use actions='options'"):
+        joint_action_space(big)
+
+
+@pytest.mark.parametrize("front", ["parallel", "vector"])
+def test_a_joint_action_steps_exactly_as_its_slot_options(front):
+    make = hc.parallel_env if front == "parallel" else (lambda s, **k: hc.vector_env(s, 2, **k))
+    envs = {mode: make("v2xr", actions=mode, **SMALL) for mode in ("options", "joint")}
+    for e in envs.values():
+        e.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        if front == "parallel":
+            opt = {a: rng.integers(0, 4, 4) for a in envs["options"].agents}
+            joint = {a: options_to_joint(o, 4) for a, o in opt.items()}
+        else:
+            opt = rng.integers(0, 4, (2, 5, 4))
+            joint = options_to_joint(opt, 4)
+        a, b = envs["options"].step(opt), envs["joint"].step(joint)
+        assert same(a, b)
+
+
+def same(x, y) -> bool:
+    """Equal step outputs (nested dicts, tuples and arrays)."""
+    if isinstance(x, dict):
+        return isinstance(y, dict) and x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
+    if isinstance(x, (tuple, list)):
+        return len(x) == len(y) and all(same(u, v) for u, v in zip(x, y))
+    return np.array_equal(np.asarray(x), np.asarray(y), equal_nan=np.asarray(x).dtype.kind == "f")

@@ -99,6 +99,8 @@ def cells_action(p: int, t: int, h: int, w: int) -> dict:
 def parallel_action(env) -> dict:
     if env.actions == "options":
         return {a: np.zeros(env.n_peers, dtype=np.int64) for a in env.agents}
+    if env.actions == "joint":
+        return {a: np.int64(0) for a in env.agents}
     one = cells_action(env.n_peers, env.n_types, *env.grid_shape)
     if env.flat:
         return {a: layout.flatten_action(one) for a in env.agents}
@@ -136,6 +138,8 @@ def advance_vector(f: Front):
     b, a, p = env.num_envs, env.n_agents, env.n_peers
     if env.actions == "options":
         return env.step(np.zeros((b, a, p), dtype=np.int64))
+    if env.actions == "joint":
+        return env.step(np.zeros((b, a), dtype=np.int64))
     one = cells_action(p, env.n_types, *env.grid_shape)
     return env.step({k: np.broadcast_to(v, (b, a) + v.shape).copy() for k, v in one.items()})
 
@@ -186,6 +190,11 @@ FACTORIES = {
     "parallel:options": lambda: hc.parallel_env("v2xr", actions="options", **CFG),
     "parallel:flat": lambda: hc.parallel_env("v2xr", flat=True, **CFG),
     "aec:options": lambda: hc.env("v2xr", actions="options", **CFG),
+    "parallel:joint": lambda: hc.parallel_env("v2xr", actions="joint", **CFG),
+    "aec:joint": lambda: hc.env("v2xr", actions="joint", **CFG),
+    "vector:joint": lambda: hc.vector_env("v2xr", num_envs=2, actions="joint", **CFG),
+    "torchrl:joint": lambda: hc.torchrl_env("v2xr", num_envs=2, actions="joint", **CFG),
+    "gym:joint": lambda: gymnasium.make("hydracollab/V2XR-v1", actions="joint", **CFG),
     "vector:cells": lambda: hc.vector_env("v2xr", num_envs=2, **CFG),
     "vector:options": lambda: hc.vector_env("v2xr", num_envs=2, actions="options", **CFG),
     "torchrl:cells": lambda: hc.torchrl_env("v2xr", num_envs=2, **CFG),

@@ -50,8 +50,8 @@ def bad_step(f: Front, kind: str, rng: np.random.Generator) -> None:
         pz = env.unwrapped
         good = parallel_action(pz)
         agent = env.agent_selection if kind_of == "aec" else pz.agents[int(rng.integers(len(pz.agents)))]
-        high = pz.core.n_options - 1 if pz.actions == "options" else 2
-        if pz.actions == "options" or pz.flat:
+        high = {"options": pz.core.n_options, "joint": pz.core.n_joint}.get(pz.actions, 3) - 1
+        if pz.actions in ("options", "joint") or pz.flat:
             act = corrupt(good[agent], kind, high, rng)
         else:
             key = "regions" if rng.random() < 0.5 else "request"
@@ -69,8 +69,9 @@ def bad_step(f: Front, kind: str, rng: np.random.Generator) -> None:
         return
     if kind_of == "vector":
         b, a, p = env.num_envs, env.n_agents, env.n_peers
-        if env.actions == "options":
-            act = corrupt(np.zeros((b, a, p), dtype=np.int64), kind, env.n_options - 1, rng)
+        if env.actions in ("options", "joint"):
+            shape, high = ((b, a, p), env.n_options - 1) if env.actions == "options" else ((b, a), env.n_joint - 1)
+            act = corrupt(np.zeros(shape, dtype=np.int64), kind, high, rng)
             env.step(act if kind != "missing" else {})
         else:
             shape = (b, a, p, *env.grid_shape)
@@ -84,8 +85,9 @@ def bad_step(f: Front, kind: str, rng: np.random.Generator) -> None:
         td = f.td.clone()
         spec = env.full_action_spec[("agents", "action")]
         zero = spec.zero()
-        if env.core.actions == "options":
-            bad = corrupt(zero.numpy(), kind, env.core.n_options - 1, rng)
+        if env.core.actions in ("options", "joint"):
+            high = env.core.n_options - 1 if env.core.actions == "options" else env.core.n_joint - 1
+            bad = corrupt(zero.numpy(), kind, high, rng)
             if isinstance(bad, str) or kind in ("missing", "shape"):  # a TensorDict holds no other shape
                 bad = zero.float().requires_grad_(True)  # what a tensor action can be wrong as
             td[("agents", "action")] = torch.as_tensor(bad)
@@ -101,7 +103,7 @@ def bad_step(f: Front, kind: str, rng: np.random.Generator) -> None:
     u = env.unwrapped
     space = u.single_action_space if hasattr(u, "single_action_space") else u.action_space
     good = np.zeros(((u.num_envs,) if hasattr(u, "num_envs") else ()) + space.shape, dtype=np.int64)
-    high = int(np.max(space.nvec)) - 1
+    high = int(space.n if hasattr(space, "n") else np.max(space.nvec)) - 1
     bad = corrupt(good, kind, high, rng)
     env.step(bad if kind != "missing" else {"request": good})
 
