@@ -192,8 +192,8 @@ def _calls_and_names(path: Path):
 
 
 def test_each_layout_piece_formula_and_byte_width_is_written_once():
-    """One space declaration and observation builder (decision/layout.py; the compact action's space in
-    decision/options.py, which owns the option count), one value formula (reward/credit.py), one byte
+    """One space declaration and observation builder (decision/layout.py; the compact and joint actions'
+    spaces in decision/options.py, which owns the option count), one value formula (reward/credit.py), one byte
     width (comm/geometry.py)."""
     layout, core = "hydracollab_env/decision/layout.py", "hydracollab_env/envs/core.py"
     options = "hydracollab_env/decision/options.py"
@@ -211,7 +211,7 @@ def test_each_layout_piece_formula_and_byte_width_is_written_once():
                 found["value"].add(rel)
     assert {rel for rel, _ in found["space"]} <= {layout, core, options}
     assert {func for rel, func in found["space"] if rel == core} == {"batched"}  # batching the layout's spaces
-    assert {func for rel, func in found["space"] if rel == options} == {"option_action_space"}
+    assert {func for rel, func in found["space"] if rel == options} == {"option_action_space", "joint_action_space"}
     assert found["obs_store"] == {layout}
     assert "hydracollab_env/comm/geometry.py" in found["width"]
     assert found["width"] <= {"hydracollab_env/comm/geometry.py", "hydracollab_env/config.py"}
