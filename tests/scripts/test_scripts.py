@@ -41,7 +41,10 @@ def run(*args, timeout=600):
     ],
 )
 def test_every_script_has_help(script):
-    assert "usage" in run(script, "--help").stdout
+    out = run(script, "--help").stdout
+    assert "usage" in out
+    if script.endswith("replay.py"):  # hardening IV, 22: --dpi is bounded and its cost stated
+        assert "(20..300)" in out and "~660 MB" in re.sub(r"\s+", " ", out)
 
 
 def test_pareto_quick_runs_end_to_end_resumes_and_is_deterministic(tmp_path):
