@@ -3,12 +3,10 @@
     python examples/benchmarl_mappo.py --quick      # 2 iterations on a tiny bank (a test runs this)
     python examples/benchmarl_mappo.py              # 20,000 frames on the v2xr train split
 
-BenchMARL 1.5.2 pins ``torchrl<0.12``, so it cannot share a venv with this package's torchrl 0.14.1;
-run it in its own (``.ci/run`` does the same):
+BenchMARL 1.5.2 needs ``torchrl<0.12``, inside this package's range, so it installs beside it (``.ci/run``
+does the same, and runs this example there):
 
-    python -m venv .bm && . .bm/bin/activate
-    pip install torch==2.13.0 && pip install torch==2.13.0 benchmarl==1.5.2 highway-env pettingzoo "numba>=0.68,<0.69"
-    pip install --no-deps -e .        # this package over BenchMARL's torchrl 0.11.1
+    pip install torch==2.13.0 && pip install -e ".[rl]" benchmarl==1.5.2   # pip picks torchrl 0.11.1
 
 BenchMARL's discrete algorithms take one categorical action per agent; the env's compact action is
 one option per peer slot (``actions="options"``, ``MultiDiscrete([O] * P)``). :class:`JointOptions`

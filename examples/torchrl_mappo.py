@@ -18,6 +18,7 @@ changes traffic), so the discount is 0 by default.
 from __future__ import annotations
 
 import argparse
+import inspect
 
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -31,6 +32,13 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 import hydracollab_env as hc
 from hydracollab_env.evaluation import replay_overrides
 
+# torchrl >= 0.12 would register the policy's transforms; this policy keeps no state between frames
+# (0.11, the lowest torchrl the package is tested on, beside BenchMARL, has no such argument)
+COLLECTOR_KWARGS = (
+    {"auto_register_policy_transforms": False}
+    if "auto_register_policy_transforms" in inspect.signature(Collector.__init__).parameters
+    else {}
+)
 MAPS = ("own", "peers")
 SMALL_KEYS = ("peer_mask", "available", "budget")
 TINY = (6, 2)  # --quick: episodes of 6 frames, banks of 2 episodes (replay_overrides)
@@ -119,7 +127,7 @@ def main() -> None:
         policy,
         frames_per_batch=args.frames_per_batch,
         total_frames=args.frames_per_batch * args.iterations,
-        auto_register_policy_transforms=False,  # the policy keeps no state between frames
+        **COLLECTOR_KWARGS,
     )
     loss = ClipPPOLoss(policy, critic, clip_epsilon=0.2, entropy_coeff=0.01, normalize_advantage=False)
     loss.set_keys(
