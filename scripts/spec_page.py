@@ -85,6 +85,45 @@ def table(header: list, rows: list) -> list:
     return out + ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
 
 
+#: every argument of the env constructors (``HydraCollabEnv``, ``EgoEnv`` and the Gymnasium ids' ``ego_env``);
+#: the page fails to build if a constructor gains one without a line here
+ARGUMENT_DOCS = {
+    "scenario": "the preset (a Gymnasium id carries its own)",
+    "actions": '"cells" (the paper\'s action, the default), "options" (one option per peer slot) or "joint" '
+    "(one Discrete index over all slots' options)",
+    "flat": 'True: a Box observation and a flat action; "action": the Dict observation with the flat action '
+    "(PettingZoo env; the Gymnasium ids take True / False)",
+    "max_cycles": "frames per episode (default: the preset's `episode.max_cycles`)",
+    "render_mode": '"human" or "rgb_array" (PettingZoo), "rgb_array" (Gymnasium)',
+    "config": "a whole `Config` (e.g. a `dataclasses.replace` of `make_config(...)`), checked as overrides are; "
+    "instead of overrides",
+    "overrides": 'any config section as a dict, e.g. `scene={"split": "test"}`, `channel={"mode": "shared"}`',
+    "ego": "Gymnasium: the agent the env acts for (default: drawn per episode)",
+    "others": "Gymnasium: the registry policy every other agent follows (default `where2comm`)",
+    "others_params": "Gymnasium: that policy's parameters (a dict)",
+}
+
+
+def constructor_arguments() -> list:
+    """The documented constructors' arguments, in order, each once (a ``**kwargs`` as ``overrides``)."""
+    import inspect
+
+    from baselines.gymnasium_envs import ego_env
+    from hydracollab_env.envs.gymnasium_env import EgoEnv
+    from hydracollab_env.envs.pettingzoo_env import HydraCollabEnv
+
+    out = []
+    for fn in (HydraCollabEnv.__init__, EgoEnv.__init__, ego_env):
+        for name, prm in inspect.signature(fn).parameters.items():
+            name = "overrides" if prm.kind is prm.VAR_KEYWORD else name
+            if name not in ("self", "id_scenario", "kwargs") and name not in out:
+                out.append(name)
+    missing = [n for n in out if n not in ARGUMENT_DOCS]
+    if missing:
+        raise SystemExit(f"spec_page: constructor argument(s) {missing} have no line in ARGUMENT_DOCS")
+    return out
+
+
 def page() -> str:
     """The spec page's markdown."""
     presets = list(PRESETS)
@@ -120,6 +159,32 @@ def page() -> str:
              cfg.episode.max_cycles, opts, cfg.headline_metric]
         )  # fmt: skip
     lines += table(["preset", "A", "P", "T: types", "grid H x W", "frames", "O", "headline metric"], rows)
+    lines += ["", "## Creating an env", ""]
+    rows = []
+    for p in presets:
+        gid = next(g for g, sc in GYMNASIUM_IDS.items() if sc == p and id_version(g) == 1)
+        rows.append([f"`{p}`", f'`hc.parallel_env("{p}")`, `hc.env("{p}")`', f'`gymnasium.make("{gid}")`',
+                     f'`hc.vector_env("{p}", num_envs=B)`, `hc.torchrl_env("{p}", num_envs=B)`'])  # fmt: skip
+    lines += table(["preset", "PettingZoo", "Gymnasium (one ego)", "batched"], rows)
+    lines += [
+        "",
+        "After `import hydracollab_env as hc` (which registers the Gymnasium ids); "
+        "`gymnasium.make_vec(id, num_envs=B)` gives B scenes of the batched core.",
+        "",
+        "## Arguments",
+        "",
+    ]
+    lines += table(["argument", "meaning"], [[f"`{a}`", ARGUMENT_DOCS[a]] for a in constructor_arguments()])
+    lines += [
+        "",
+        "## Starting state",
+        "",
+        "`reset(seed=s)` draws an episode of the configured split (`scene.split`; replay: the scene bank, "
+        "live: its seed pool) from a generator seeded with `s` and returns its first frame; "
+        '`reset(seed=s, options={"episode": k})` starts episode k of the split (0 .. the bank\'s size − 1). '
+        "The same seed gives the same frames, observations, rewards and bytes, live, replayed or batched "
+        "(a batched env's sub-env b is seeded `s + b`). Without a seed every generator carries on.",
+    ]
     lines += ["", "## Observation", "", "A `Dict`; the space of each key on each preset:", ""]
     rows = []
     present = observation_keys(presets[0])  # the documented configs built once, not once a key
