@@ -18,12 +18,17 @@ import argparse
 
 import gymnasium
 import numpy as np
-from sb3_ppo_ego import GID, TINY, PooledMaps, mean_rewards  # this folder's PPO example: the shared pieces
+from sb3_ppo_ego import (  # this folder's PPO example: the shared pieces
+    GID,
+    TINY,
+    PooledMaps,
+    mean_rewards,
+    print_paired,
+)
 from stable_baselines3 import DQN
 
 import hydracollab_env  # noqa: F401  (registers hydracollab/V2XR-v1)
 from baselines import make_for
-from hydracollab_env.bootstrap import draws, interval, resampled_means
 from hydracollab_env.evaluation import replay_overrides
 
 
@@ -72,13 +77,7 @@ def main() -> None:
         "random joint": mean_rewards(lambda e, o: rng.integers(e.action_space.n), "joint", args.episodes, egos, tiny),
         "Where2comm": mean_rewards(lambda e, o: rule.act_one(o), "cells", args.episodes, egos, tiny),
     }
-    counts = draws(("all",) * args.episodes)  # the same resamples of the episodes for every difference
-    print(f"{'ego policy':<16}{'mean reward':>12}   difference from DQN [95 % CI]")
-    dqn = results["DQN (joint)"]
-    for name, r in results.items():
-        lo, hi = interval(resampled_means(dqn - r, counts))
-        diff = "" if name.startswith("DQN") else f"{np.mean(dqn - r):+.4f} [{lo:+.4f}, {hi:+.4f}]"
-        print(f"{name:<16}{r.mean():>12.4f}   {diff}")
+    print_paired(results)
 
 
 if __name__ == "__main__":

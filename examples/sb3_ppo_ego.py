@@ -123,12 +123,19 @@ def main() -> None:
         ),
         "Where2comm": mean_rewards(lambda e, o: rule.act_one(o), "cells", args.episodes, egos, tiny),
     }
-    counts = draws(("all",) * args.episodes)  # the same resamples of the episodes for every difference
-    print(f"{'ego policy':<16}{'mean reward':>12}   difference from PPO [95 % CI]")
-    ppo = results["PPO (options)"]
+    print_paired(results)
+
+
+def print_paired(results: dict) -> None:
+    """Each policy's mean reward and its paired difference from the first (95 % interval, the same resamples
+    of the episodes for every difference)."""
+    first, *_ = results
+    mine = results[first]
+    counts = draws(("all",) * len(mine))
+    print(f"{'ego policy':<16}{'mean reward':>12}   difference from {first.split()[0]} [95 % CI]")
     for name, r in results.items():
-        lo, hi = interval(resampled_means(ppo - r, counts))
-        diff = "" if name.startswith("PPO") else f"{np.mean(ppo - r):+.4f} [{lo:+.4f}, {hi:+.4f}]"
+        lo, hi = interval(resampled_means(mine - r, counts))
+        diff = "" if name == first else f"{np.mean(mine - r):+.4f} [{lo:+.4f}, {hi:+.4f}]"
         print(f"{name:<16}{r.mean():>12.4f}   {diff}")
 
 
