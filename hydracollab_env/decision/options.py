@@ -173,6 +173,18 @@ def options_to_joint(option, n_options: int) -> np.ndarray:
     return (option * n_options ** np.arange(option.shape[-1], dtype=np.int64)).sum(axis=-1)
 
 
+def allowed_options(obs: dict, option_set: str) -> np.ndarray:
+    """(..., P, O) bool: which options each slot of one agent's observation (or a batch) allows: an
+    option is out where its slot is dead or lacks one of its types (:func:`option_needs`; the numpy twin
+    of the gate's ``agents/csa_gate.mask_logits``). "Nothing" is always allowed."""
+    p, t = shape_of(obs)[:2]
+    needs, needs_live = option_needs(option_set, t)
+    live = peer_mask(obs)[..., None]  # (..., P, 1)
+    peer_av = available_types(obs)[1][..., None, :]  # (..., P, 1, T)
+    lacking = (needs & ~peer_av).any(axis=-1)  # (..., P, O)
+    return ~lacking & (live | ~needs_live)
+
+
 def joint_action_mask(allowed: np.ndarray) -> np.ndarray:
     """Which joint actions are allowed: (..., P, O) bool per slot's option -> (..., O^P) bool, joint j
     allowed where every slot's digit of j is (e.g. the options a peer's types permit; sb3-contrib's

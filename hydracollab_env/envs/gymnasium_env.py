@@ -40,7 +40,14 @@ from gymnasium.vector import AutoresetMode
 
 from ..decision import layout
 from ..decision.actions import ActionError, action_array
-from ..decision.options import check_action_mode, joint_action_space, joint_to_options, option_action_space
+from ..decision.options import (
+    allowed_options,
+    check_action_mode,
+    joint_action_mask,
+    joint_action_space,
+    joint_to_options,
+    option_action_space,
+)
 from ..reward.scoring import info_keys, one_info
 from .core import VectorEnv
 
@@ -261,6 +268,20 @@ class EgoEnv(gymnasium.Env):
     def ego(self) -> str:
         """The ego of the current episode (an agent name)."""
         return self.core.possible_agents[int(self.scenes.ego[0])]
+
+    def action_masks(self) -> np.ndarray:
+        """The ego's allowed actions now (sb3-contrib's ``MaskablePPO`` convention): with
+        ``actions="options"`` (P * O,) bool, slot by slot (a MultiDiscrete's masks concatenated); with
+        ``actions="joint"`` (O^P,) bool (:func:`~hydracollab_env.decision.options.joint_action_mask`). The
+        cells action has no mask (every code is allowed)."""
+        if not self.scenes.options:
+            raise ValueError('action_masks: only with actions="options" or "joint" (every cells action is allowed)')
+        if self.scenes.obs is None:
+            raise RuntimeError("action_masks() before reset()")
+        ego = int(self.scenes.ego[0])
+        obs = {k: v[0, ego] for k, v in self.scenes.obs.items()}
+        allowed = allowed_options(obs, self.core.config.reward.option_set)  # (P, O)
+        return joint_action_mask(allowed) if self.scenes.joint else allowed.reshape(-1)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -10,6 +10,7 @@ import hydracollab_env as hc
 from baselines import make_for
 from hydracollab_env.decision.masks import INTERMEDIATE, LATE, adaptive_regions, where2comm_mask
 from hydracollab_env.decision.options import (
+    allowed_options,
     joint_action_mask,
     joint_action_space,
     joint_to_options,
@@ -262,3 +263,45 @@ def same(x, y) -> bool:
     if isinstance(x, (tuple, list)):
         return len(x) == len(y) and all(same(u, v) for u, v in zip(x, y))
     return np.array_equal(np.asarray(x), np.asarray(y), equal_nan=np.asarray(x).dtype.kind == "f")
+
+
+def test_allowed_options_drop_a_dead_slots_and_a_missing_types_options_and_keep_nothing():
+    # slot 0 live without radar (types lidar, radar, lidar+radar; `available` has the own row first), slot 1 dead
+    available = np.array([1, 1, 1, 1, 0, 1, 1, 1, 1])
+    obs = {"peers": np.zeros((2, 3, 4, 4)), "peer_mask": np.array([1, 0]), "available": available}
+    allowed = allowed_options(obs, "modes")  # lidar, radar, lidar+radar x (adaptive, dense), late, nothing
+    assert allowed.tolist() == [[True, False, True, True, False, True, True, True], [False] * 7 + [True]]
+    assert allowed_options(obs, "types")[:, -1].all() and allowed_options(obs, "span")[:, -1].all()
+
+
+@pytest.mark.parametrize("option_set", ["types", "modes", "span"])
+def test_allowed_options_are_the_gates_unmasked_logits_on_real_observations(option_set):
+    import torch
+
+    from agents.csa_gate import mask_logits
+
+    env = hc.parallel_env("v2xr", **SMALL, comm={"max_peers": 6})  # empty slots too
+    obs, _ = env.reset(seed=1)
+    for o in obs.values():
+        p, t = 6, 3
+        n_o = n_options(option_set, t)
+        kept = mask_logits(torch.zeros(1, p, n_o), torch.as_tensor(o["peer_mask"][None]),
+                           torch.as_tensor(o["available"][None]), t, option_set) > -1  # fmt: skip
+        assert np.array_equal(allowed_options(o, option_set), kept[0].numpy())
+
+
+@pytest.mark.parametrize("actions", ["options", "joint"])
+def test_the_gymnasium_egos_action_masks_follow_its_observation(actions):
+    import gymnasium
+
+    env = gymnasium.make("hydracollab/V2XR-v1", actions=actions, **SMALL)
+    obs, _ = env.reset(seed=0)
+    mask = env.unwrapped.action_masks()
+    allowed = allowed_options(obs, "types")
+    want = joint_action_mask(allowed) if actions == "joint" else allowed.reshape(-1)
+    assert mask.dtype == bool and np.array_equal(mask, want) and mask.any()
+    pick = int(np.nonzero(mask)[0][-1]) if actions == "joint" else None
+    env.step(pick if actions == "joint" else np.array([3, 3, 3, 3]))  # an allowed action steps
+    assert env.unwrapped.action_masks().shape == mask.shape
+    with pytest.raises(ValueError, match="only with actions"):
+        gymnasium.make("hydracollab/V2XR-v1", **SMALL).unwrapped.action_masks()
