@@ -49,6 +49,7 @@ from ..decision.options import (
     check_action_mode,
     joint_action_space,
     joint_to_options,
+    n_options,
     option_action_space,
     slot_actions,
 )
@@ -109,7 +110,7 @@ class VectorEnv:
         cells = self.actions == "cells"
         self.single_action_space = {"cells": layout.action_space, "options": option_action_space,
                                     "joint": joint_action_space}[self.actions](config)  # fmt: skip
-        self.n_options = None if cells else int(option_action_space(config).nvec[0])
+        self.n_options = None if cells else n_options(config.reward.option_set, self.n_types)
         self.n_joint = int(self.single_action_space.n) if self.actions == "joint" else None
         self.obs: dict | None = None  # the observations the agents act on next (B, A, ...)
         lead = (self.num_envs, self.n_agents)

@@ -46,6 +46,7 @@ from ..decision.options import (
     joint_action_mask,
     joint_action_space,
     joint_to_options,
+    n_options,
     option_action_space,
 )
 from ..reward.scoring import info_keys, one_info
@@ -78,6 +79,7 @@ class _EgoScenes:
         self.keys = info_keys(core.config)
         cfg = core.config
         self.observation_space = layout.flat_observation_space(cfg) if flat else layout.observation_space(cfg)
+        self.n_options = n_options(cfg.reward.option_set, core.n_types)  # O, for the options and joint actions
         if self.options:
             self.action_space = joint_action_space(cfg) if self.joint else option_action_space(cfg)
         else:
@@ -104,24 +106,20 @@ class _EgoScenes:
         uses (:class:`~hydracollab_env.decision.actions.ActionParser`): keys, shapes, integer dtype and ranges
         checked before any cast -> request (B, P, T) bool, regions (B, P, H, W) int8; else an ActionError.
         Options (B, P) become their cells on the egos' observations."""
-        if self.joint:  # each ego's index -> its slots' options, then as options
-            b = self.core.num_envs
-            joint = action_array(action, "action", (b,))
-            if joint.shape != (b,):
-                raise ActionError(f"action: expected a joint index of shape {(b,)[self.single :]}, got "
-                                  f"{joint.shape[self.single :]}")  # fmt: skip
-            joint = self.core._actions.parse_joint_batch(joint[:, None], b, ["ego"], int(self.action_space.n))[:, 0]
-            action = joint_to_options(joint, int(option_action_space(self.core.config).nvec[0]), self.core.n_peers)
         if self.options:
             b, p = self.core.num_envs, self.core.n_peers
-            option = action_array(action, "action", (b, p))
-            if option.shape != (b, p):  # exactly: a (B, 1, P) action is not a (B, P) one
+            shape = (b,) if self.joint else (b, p)  # a joint index per ego, or its slots' options
+            given = action_array(action, "action", shape)
+            if given.shape != shape:  # exactly: a (B, 1, P) action is not a (B, P) one
+                what = "a joint index" if self.joint else "options"
                 raise ActionError(
-                    f"action: expected options of shape {(b, p)[self.single :]}, got {option.shape[self.single :]}"
+                    f"action: expected {what} of shape {shape[self.single :]}, got {given.shape[self.single :]}"
                 )
-            option = option[:, None]  # (B, 1 ego, P)
-            n_o = int(option_action_space(self.core.config).nvec[0])
-            option = self.core._actions.parse_options_batch(option, b, ["ego"], n_o)[:, 0]
+            if self.joint:
+                joint = self.core._actions.parse_joint_batch(given[:, None], b, ["ego"], int(self.action_space.n))
+                option = joint_to_options(joint[:, 0], self.n_options, p)
+            else:
+                option = self.core._actions.parse_options_batch(given[:, None], b, ["ego"], self.n_options)[:, 0]
             rows = np.arange(b)
             return self.core.option_cells(option, {k: v[rows, self.ego] for k, v in self.obs.items()})
         if self.flat:  # views in the action's own dtype: the parser refuses a float one
