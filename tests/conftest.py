@@ -46,6 +46,15 @@ def live_frame(config, seed: int, steps: int) -> Frame:
     return frame
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items) -> None:
+    """A claims test is a slow one too: ``-m slow`` runs every test the fast tier leaves out, and
+    ``-m "slow and not claims"`` what CI runs on every submission (``.ci/run``)."""
+    for item in items:
+        if item.get_closest_marker("claims") is not None:
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(scope="session")
 def small_overrides() -> dict:
     return {k: dict(v) for k, v in SMALL.items()}

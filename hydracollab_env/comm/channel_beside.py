@@ -195,23 +195,17 @@ def ranked_rows(
     rank = np.empty(n_u, dtype=np.int64)
     rank[np.lexsort((np.arange(n_u), -conf_u))] = np.arange(n_u)
     b_rank, o_rank = rank[ids[:n_b]], rank[ids[n_b:]]
-    # the scene's distinct requested items, by scene then rank: cost, requesters (how many, one of them), sender
-    n_a = int(max(base.receiver.max(initial=0), np.max(receivers, initial=0))) + 1
-    pair = np.unique(b_rank * n_a + base.receiver)  # (item, receiver) requests, each once
-    p_rank, p_rec = pair // n_a, pair % n_a
-    first = np.concatenate([[True], p_rank[1:] != p_rank[:-1]]) if len(pair) else np.zeros(0, dtype=bool)
-    starts = np.flatnonzero(first)
-    u_rank = p_rank[starts]
-    n_req = np.diff(np.concatenate([starts, [len(pair)]]))
+    # the scene's distinct requested items, by scene then rank: cost, requesters (how many, the first), sender
+    u_rank, u_nreq, u_req1 = requesters(b_rank, base.receiver, n_u, scene_size)
     sender_of = np.zeros(n_u, dtype=np.int64)
     sender_of[b_rank] = base.sender
     u_sender = sender_of[u_rank]
     u_scene = u_sender // scene_size
-    order = np.lexsort((u_rank, u_scene))
+    order = by_scene(u_scene)  # stable: ranks stay ascending within a scene
     u_rank, u_req1, u_nreq, u_sender, u_scene = (
         u_rank[order],
-        p_rec[starts][order],
-        n_req[order],
+        u_req1[order],
+        u_nreq[order],
         u_sender[order],
         u_scene[order],
     )
@@ -235,6 +229,50 @@ def ranked_rows(
         opt.cost[o_order].astype(np.float64),
     )
     return last, left - used, b_rank, o_rank
+
+
+#: :func:`requesters` marks (item, receiver) pairs without a sort up to this many possible pairs
+PAIR_MARKS = 1 << 26
+
+
+def requesters(rank: np.ndarray, receiver: np.ndarray, n_items: int, scene_size: int) -> tuple:
+    """The distinct items requested (`rank` (N,) an item number < `n_items`, asked by agent `receiver`
+    (N,), the same (item, receiver) possibly more than once; an item's receivers are all in its
+    sender's scene of `scene_size` agents) -> (items ascending (U,), distinct receivers of each (U,),
+    the least of them (U,)). A marker per (item, agent of its scene) (no sort; above
+    :data:`PAIR_MARKS` possible pairs, ``np.unique`` of the pairs, its reference)."""
+    rank, receiver = np.asarray(rank, dtype=np.int64), np.asarray(receiver, dtype=np.int64)
+    if not len(rank):
+        z = np.zeros(0, dtype=np.int64)
+        return z, z, z
+    if n_items * scene_size > PAIR_MARKS:
+        return requesters_reference(rank, receiver)
+    mark = np.zeros((n_items, scene_size), dtype=bool)
+    mark[rank, receiver % scene_size] = True
+    n_req = mark.sum(axis=1)
+    items = np.flatnonzero(n_req)
+    scene = np.zeros(n_items, dtype=np.int64)
+    scene[rank] = receiver // scene_size
+    return items, n_req[items].astype(np.int64), scene[items] * scene_size + mark[items].argmax(axis=1)
+
+
+def requesters_reference(rank: np.ndarray, receiver: np.ndarray) -> tuple:
+    """:func:`requesters` by ``np.unique`` over the (item, receiver) pairs (any receivers)."""
+    if not len(rank):
+        z = np.zeros(0, dtype=np.int64)
+        return z, z, z
+    n_a = int(receiver.max()) + 1
+    pair = np.unique(rank * n_a + receiver)
+    p_rank, p_rec = pair // n_a, pair % n_a
+    starts = np.flatnonzero(np.concatenate([[True], p_rank[1:] != p_rank[:-1]]))
+    return p_rank[starts], np.diff(np.concatenate([starts, [len(pair)]])), p_rec[starts]
+
+
+def by_scene(scene: np.ndarray) -> np.ndarray:
+    """The stable order of `scene` (U,) ints >= 0 (a counting sort where they fit in int16)."""
+    if len(scene) and scene.max() < (1 << 15):
+        return np.argsort(scene.astype(np.int16), kind="stable")  # NumPy: a radix sort for 16-bit ints
+    return np.argsort(scene, kind="stable")
 
 
 @numba.njit(cache=True)

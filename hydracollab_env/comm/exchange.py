@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..config import Config
@@ -262,16 +263,8 @@ class BesideCut(TableCut):
         than the row's, ranked within the row's prefix), and how many such items each row asks (R,)."""
         by_rec = np.argsort(base.receiver, kind="stable")
         bounds = np.searchsorted(base.receiver[by_rec], np.arange(len(self.rnd.perc.grids) + 1))
-        rows, items = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-        asked = np.zeros(len(self.receivers), dtype=np.int64)
-        for n, (i, p) in enumerate(zip(self.receivers, self.rows.slot)):
-            mine = by_rec[bounds[i] : bounds[i + 1]]
-            mine = mine[base.slot[mine] != p]
-            asked[n] = len(mine)
-            mine = mine[b_rank[mine] <= last[n]]
-            rows.append(np.full(len(mine), n, dtype=np.int64))
-            items.append(mine)
-        return np.concatenate(rows), np.concatenate(items), asked
+        rec, slot = np.asarray(self.receivers, dtype=np.int64), np.asarray(self.rows.slot, dtype=np.int64)
+        return _kept_items(by_rec, bounds, base.slot.astype(np.int64), b_rank, rec, slot, last)
 
 
 def two_stages(
@@ -329,3 +322,46 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray, rows: Rows | 
 
 def _with_rows(x: Exchange, rows: RowOutcomes) -> Exchange:
     return Exchange(x.deliveries, x.outputs, x.late_sent, x.fused, x.air_bytes, x.channel_load, x.requested, rows)
+
+
+def kept_items_reference(by_rec, bounds, item_slot, item_rank, receiver, slot, last) -> tuple:
+    """Plain-loop reference of :func:`_kept_items`."""
+    rows, items = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    asked = np.zeros(len(receiver), dtype=np.int64)
+    for n, (i, p) in enumerate(zip(receiver, slot)):
+        mine = by_rec[bounds[i] : bounds[i + 1]]
+        mine = mine[item_slot[mine] != p]
+        asked[n] = len(mine)
+        mine = mine[item_rank[mine] <= last[n]]
+        rows.append(np.full(len(mine), n, dtype=np.int64))
+        items.append(mine)
+    return np.concatenate(rows), np.concatenate(items), asked
+
+
+@numba.njit(cache=True)
+def _kept_items(by_rec, bounds, item_slot, item_rank, receiver, slot, last):
+    """Kernel of :meth:`BesideCut._kept_base`: for row n (receiver ``receiver[n]``, replacing slot
+    ``slot[n]``), its receiver's items (``by_rec[bounds[i]:bounds[i + 1]]``, in that order) from
+    another slot, and those of them ranked at most ``last[n]`` -> (row, item) of the kept, asked (R,)."""
+    n_rows = receiver.shape[0]
+    asked = np.zeros(n_rows, dtype=np.int64)
+    n_kept = 0
+    for n in range(n_rows):
+        i = receiver[n]
+        for q in range(bounds[i], bounds[i + 1]):
+            m = by_rec[q]
+            if item_slot[m] != slot[n]:
+                asked[n] += 1
+                if item_rank[m] <= last[n]:
+                    n_kept += 1
+    rows = np.empty(n_kept, dtype=np.int64)
+    items = np.empty(n_kept, dtype=np.int64)
+    j = 0
+    for n in range(n_rows):
+        i = receiver[n]
+        for q in range(bounds[i], bounds[i + 1]):
+            m = by_rec[q]
+            if item_slot[m] != slot[n] and item_rank[m] <= last[n]:
+                rows[j], items[j] = n, m
+                j += 1
+    return rows, items, asked

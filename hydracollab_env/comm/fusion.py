@@ -44,11 +44,8 @@ def fused_entries(
     n_r = len(ds)
     trimmed_of = np.full(n_r, -1, dtype=np.int64)
     cut = [k for k, d in enumerate(ds) if d.trimmed is not None]
-    trimmed_of[cut] = np.arange(len(cut))
     n_p, h, w = ds[0].cells.shape
-    trimmed = (
-        np.stack([ds[k].trimmed for k in cut]) if cut else np.zeros((0, n_p, ds[0].types.shape[1], h, w), dtype=bool)
-    )
+    trimmed, trimmed_of[cut] = stacked([ds[k].trimmed for k in cut], (n_p, ds[0].types.shape[1], h, w))
     order = np.argsort(perc.entry_agent, kind="stable")
     bounds = np.searchsorted(perc.entry_agent[order], np.arange(len(perc.grids) + perc.sent_offset + 1))
     gi = [perc.grids[i] for i in receivers]
@@ -68,6 +65,26 @@ def fused_entries(
         trimmed_of,
         ds[0].member,
     )
+
+
+def stacked(arrays: list, shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """N arrays of `shape` as one (M, *shape) array and each one's row in it: their common parent when
+    every one is a row of the same C-contiguous parent (the counterfactual cut's masks: no copy of
+    M x P x T x H x W cells), else ``np.stack`` (rows 0..N-1)."""
+    if not arrays:
+        return np.zeros((0,) + tuple(shape), dtype=bool), np.zeros(0, dtype=np.int64)
+    parent = arrays[0].base
+    if (
+        isinstance(parent, np.ndarray)
+        and parent.shape[1:] == tuple(shape)
+        and parent.flags.c_contiguous
+        and all(a.base is parent and a.shape == parent.shape[1:] and a.flags.c_contiguous for a in arrays)
+    ):
+        start, step = parent.__array_interface__["data"][0], parent.strides[0]
+        offset = np.array([a.__array_interface__["data"][0] - start for a in arrays], dtype=np.int64)
+        if ((offset % step) == 0).all():
+            return parent, offset // step
+    return np.stack(arrays), np.arange(len(arrays), dtype=np.int64)
 
 
 def fused_entries_reference(

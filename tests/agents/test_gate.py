@@ -175,7 +175,7 @@ def test_tiny_training_run_writes_a_checkpoint_that_loads_evaluates_and_resumes(
     assert ckpt.load(shipped)[1]["train_frames"] == 30  # the refused runs shipped nothing
 
 
-@pytest.mark.slow
+@pytest.mark.claims  # a byte-identity run
 def test_regression_a_killed_and_resumed_training_run_is_the_run_it_resumes(tmp_path):
     import csv
     import signal

@@ -54,7 +54,7 @@ def test_a_checkpoint_that_is_neither_a_file_nor_shipped_names_itself():
         ckpt.default_gate("no_such_preset")
 
 
-@pytest.mark.slow
+@pytest.mark.claims
 def test_the_default_gate_reads_the_weather_and_beats_the_rules_within_a_point_of_the_best_fixed_gate():
     # v2xr's default conditions, 3 episodes (snow, fog, fog), adaptive masks for every gate. Measured
     # (issue 22's masks and trained fusion): the gate 0.518 at 19.6 kB, fixed lidar+radar 0.527 at 21.4 kB,

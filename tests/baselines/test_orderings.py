@@ -7,7 +7,7 @@ import baselines
 import hydracollab_env as hc
 from hydracollab_env.evaluation import evaluate
 
-pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+pytestmark = pytest.mark.claims  # the claims tier (.ci/claims; also slow): every test here is a claim or an ordering
 
 
 @pytest.fixture(scope="module")

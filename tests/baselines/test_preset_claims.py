@@ -12,7 +12,7 @@ from hydracollab_env.sensing.perception import mount_heights
 from hydracollab_env.sensing.sensors import visibility
 from hydracollab_env.world.scene import road_layout
 
-pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): script runs, claims, install
+pytestmark = pytest.mark.claims  # the claims tier (.ci/claims; also slow): every test here is a claim or an ordering
 
 EPISODES = 3
 

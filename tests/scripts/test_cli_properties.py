@@ -133,6 +133,7 @@ def check(script: str, items: list, out: Path) -> tuple[int, str]:
     return 0, err.getvalue()
 
 
+@pytest.mark.claims
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
 def test_random_set_items_are_a_named_usage_error_or_pass_the_gate(script, tmp_path_factory):
     out = tmp_path_factory.mktemp(script)

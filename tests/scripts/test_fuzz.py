@@ -38,6 +38,7 @@ def test_the_invariant_checker_flags_a_doctored_step(fuzz, small_overrides):
     assert any("AP outside" in v for v in fuzz.violations(env, obs, rew, bad))
 
 
+@pytest.mark.claims
 @pytest.mark.slow
 def test_a_short_fuzz_over_presets_modes_budgets_and_action_kinds_breaks_nothing(fuzz):
     res = fuzz.run(400, seed=1, presets=("v2xr", "v2x_radar", "uav"), progress=False)

@@ -28,6 +28,7 @@ def serial(tmp_path_factory):
     return (out / "results.csv").read_text()
 
 
+@pytest.mark.claims
 def test_ray_local_gives_the_serial_rows_and_numbers(serial, tmp_path):
     pytest.importorskip("ray")
     pareto(tmp_path, "--ray", "local")
@@ -35,6 +36,7 @@ def test_ray_local_gives_the_serial_rows_and_numbers(serial, tmp_path):
     assert serial.count("\n") > 10  # a sweep, not one point
 
 
+@pytest.mark.claims
 def test_a_killed_ray_run_resumes_without_losing_or_duplicating_a_row(serial, tmp_path):
     pytest.importorskip("ray")
     cmd = [sys.executable, "scripts/pareto.py", *SWEEP, "--out", str(tmp_path), "--ray", "local"]
@@ -86,6 +88,7 @@ def test_every_script_runs_without_ray_installed(script):
     assert "--ray" in r.stdout or script in ("evaluate", "bench")
 
 
+@pytest.mark.claims
 def test_paper_tables_on_ray_gives_the_serial_rows(tmp_path):
     pytest.importorskip("ray")
     args = ["scripts/paper_tables.py", "--quick", "--presets", "v2x_radar", "--max-cycles", "2"]

@@ -1,4 +1,7 @@
+import contextlib
 import csv
+import importlib
+import io
 import json
 import os
 import re
@@ -13,6 +16,28 @@ pytestmark = pytest.mark.slow  # the slow tier (python -m pytest -m slow): scrip
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["--max-cycles", "4", "--bank-episodes", "2", "--episodes", "1"]
+
+
+def main_in_process(script: str, *args: str) -> tuple[int, str]:
+    """(exit code, stderr) of `script`'s own main on `args`, run in this process: what ``python script
+    *args`` exits with and prints to stderr, without a fresh interpreter's imports (~3 s a script) for a
+    usage error; any exception but SystemExit propagates (a traceback fails the test)."""
+    if str(ROOT / "scripts") not in sys.path:
+        sys.path.insert(0, str(ROOT / "scripts"))
+    mod = importlib.import_module(Path(script).stem)
+    err, argv = io.StringIO(), sys.argv
+    sys.argv = [script, *args]  # argparse's prog, as on the command line
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            mod.main(list(args))
+        code = 0
+    except SystemExit as exc:
+        if isinstance(exc.code, str):  # the interpreter prints a string code and exits 1
+            err.write(exc.code + "\n")
+        code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    finally:
+        sys.argv = argv
+    return code, err.getvalue()
 
 
 def run(*args, timeout=600):
@@ -83,6 +108,7 @@ def test_evaluate_json_and_demo(tmp_path):
     assert "AP@0.7" in out and png.stat().st_size > 10_000
 
 
+@pytest.mark.claims
 def test_bench_json_reports_the_three_rates():
     res = json.loads(run("scripts/bench.py", "--seconds", "0.5", "--batched-envs", "3", "--json").stdout)
     for k in ("replay_steps_per_s", "replay_cold_steps_per_s", "live_steps_per_s", "highway_road_steps_per_s"):
@@ -98,6 +124,7 @@ def test_bench_json_reports_the_three_rates():
     assert 0 < res["perception_store_mb"] < 100  # the test split's stored perception, beside its bank
 
 
+@pytest.mark.claims
 def test_bench_agent_sweep_reports_the_cost_per_agent_frame_at_every_crowd_size():
     res = json.loads(run("scripts/bench.py", "--agent-sweep", "--seconds", "0.2", "--json").stdout)
     assert res["scenario"] == "v2xr_dense" and res["agents"] == [5, 8, 16, 32] and res["max_peers"] == 6
@@ -242,12 +269,9 @@ def test_an_unreachable_ray_address_is_a_quick_named_error():
 @pytest.mark.parametrize("address", ["localhost", "ray://127.0.0.1", "host:99999", ":6379", "local:"])
 def test_regression_a_malformed_ray_address_is_a_usage_error_naming_the_forms(script, address, tmp_path):
     """Issue 35 item 22: --ray localhost and ray://127.0.0.1:1 gave raw errors from Ray."""
-    done = subprocess.run(
-        [sys.executable, script, "--ray", address, "--out", str(tmp_path / "o")],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr[-1500:]
-    assert "expected local, auto, HOST:PORT or ray://HOST:PORT" in done.stderr and repr(address) in done.stderr
+    code, err = main_in_process(script, "--ray", address, "--out", str(tmp_path / "o"))
+    assert code == 2, err[-1500:]
+    assert "expected local, auto, HOST:PORT or ray://HOST:PORT" in err and repr(address) in err
     assert not (tmp_path / "o").exists()
 
 
@@ -277,10 +301,8 @@ def test_regression_every_table_v_gate_type_and_conditions_job_runs_at_the_gates
 )
 def test_every_script_refuses_a_bad_set_by_key_before_any_work(script, extra):
     for bad, named in (("scene.wether=fog", "scene.wether"), ("channel.mode=radio", "channel.mode"), ("fog", "fog")):
-        res = subprocess.run(
-            [sys.executable, script, *extra, "--set", bad], cwd=ROOT, capture_output=True, text=True, timeout=120
-        )
-        assert res.returncode == 2 and named in res.stderr, (bad, res.stderr[-400:])
+        code, err = main_in_process(script, *extra, "--set", bad)
+        assert code == 2 and named in err, (bad, err[-400:])
 
 
 def test_evaluate_set_reaches_the_config():
@@ -421,6 +443,7 @@ def test_pareto_keeps_each_points_frames_and_prints_intervals(tmp_path):
     assert huge.returncode == 2 and "[1, 100000]" in huge.stderr and not (tmp_path / "y").exists()  # hardening IV, 20
 
 
+@pytest.mark.claims
 def test_headroom_study_quick_runs_resumes_and_ships_a_deployable_student(tmp_path):
     from agents import checkpoint as ckpt
 
@@ -514,9 +537,8 @@ def test_regression_a_bad_count_is_a_usage_error_naming_the_flag_before_any_work
     command line (exit 2), naming the flag or key, instead of running a NaN row, an untrained gate or
     crashing minutes later."""
     has_out = any(s in args[0] for s in ("train", "pareto", "link_table"))
-    cmd = [sys.executable, *args] + (["--out", str(tmp_path / "o")] if has_out else [])
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2 and flag in res.stderr and "Traceback" not in res.stderr
+    code, err = main_in_process(*args, *(["--out", str(tmp_path / "o")] if has_out else []))
+    assert code == 2 and flag in err, err[-800:]
     assert not (tmp_path / "o").exists()
 
 
@@ -565,7 +587,7 @@ def test_regression_a_set_of_what_a_flag_owns_is_refused_naming_the_flag(args, k
     assert res.returncode == 2 and key in res.stderr and "use that flag" in res.stderr
 
 
-@pytest.mark.slow
+@pytest.mark.claims
 def test_regression_a_gate_trains_and_resumes_under_latency(tmp_path):
     """Issue 35 item 12: with channel.latency_frames > 0 train.py died after its first iteration, saving
     state.pt (VectorEnv.snapshot refuses: messages in flight cannot be carried). It saves the rest now,
@@ -654,6 +676,7 @@ def test_replay_writes_a_gif_of_two_policies_side_by_side(tmp_path):
     assert bad.returncode == 2 and "where2comm" in bad.stderr and not (tmp_path / "x.gif").exists()
 
 
+@pytest.mark.claims
 @pytest.mark.slow
 def test_a_fresh_pareto_quick_reproduces_the_committed_quick_results_byte_for_byte(tmp_path):
     """docs/results/pareto_v2xr_quick is what `pareto.py --quick` writes on a fresh clone (the plot's
@@ -665,6 +688,7 @@ def test_a_fresh_pareto_quick_reproduces_the_committed_quick_results_byte_for_by
         assert (out / name).read_bytes() == (committed / name).read_bytes(), f"{name}: regenerate it"
 
 
+@pytest.mark.claims
 def test_transfer_study_quick_runs_resumes_and_marks_every_oracle_row(tmp_path):
     out = tmp_path / "t"
     run("scripts/transfer_study.py", "--quick", "--out", str(out), "--bootstrap", "200")
@@ -687,6 +711,7 @@ def test_transfer_study_quick_runs_resumes_and_marks_every_oracle_row(tmp_path):
     assert "oracle A" not in again.stderr
 
 
+@pytest.mark.claims
 def test_credit_study_quick_gives_every_policy_its_three_scores_and_both_agreements(tmp_path):
     out = tmp_path / "c"
     run("scripts/credit_study.py", "--quick", "--out", str(out), "--bootstrap", "200")
@@ -703,6 +728,7 @@ def test_credit_study_quick_gives_every_policy_its_three_scores_and_both_agreeme
     assert "Pairs the per-frame AP orders the other way round" in text and (out / "credit.png").stat().st_size > 0
 
 
+@pytest.mark.claims
 def test_joint_ceiling_quick_rows_margins_and_a_resume_that_reruns_nothing(tmp_path):
     from baselines.joint_oracle import CANDIDATES
 

@@ -233,3 +233,37 @@ def test_marginal_air_counts_what_no_other_receiver_gets_from_that_sender(states
     rows_u = [(i, p, xu.deliveries[i]) for i in range(n_a) for p in range(len(geo.slots[i]))]
     each = np.array([xu.deliveries[i].peer_bytes[p] for i, p, _ in rows_u])
     assert np.allclose(air(rows_u, xu, unicast), each)
+
+
+def test_requesters_count_each_receiver_once_and_name_the_least():
+    from hydracollab_env.comm.channel_beside import requesters
+
+    # scene size 4: item 0 asked by agents 5, 6 and 5 again (scene 1); item 3 by agent 2 only; item 1 by nobody
+    items, n_req, first = requesters(np.array([0, 3, 0, 0]), np.array([6, 2, 5, 5]), n_items=4, scene_size=4)
+    assert items.tolist() == [0, 3] and n_req.tolist() == [2, 1] and first.tolist() == [5, 2]
+    empty = requesters(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), 3, 4)
+    assert all(len(x) == 0 for x in empty)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    scene_size=st.integers(1, 6),
+    n_scenes=st.integers(1, 4),
+    data=st.data(),
+)
+def test_requesters_are_the_unique_of_the_pairs_and_by_scene_a_stable_sort(scene_size, n_scenes, data):
+    """An item belongs to one scene (its sender's) and is asked by agents of that scene, repeats allowed."""
+    from hydracollab_env.comm import channel_beside as cb
+
+    n_items = data.draw(st.integers(1, 30))
+    item_scene = np.array(data.draw(st.lists(st.integers(0, n_scenes - 1), min_size=n_items, max_size=n_items)))
+    n = data.draw(st.integers(0, 60))
+    rank = np.array(data.draw(st.lists(st.integers(0, n_items - 1), min_size=n, max_size=n)), dtype=np.int64)
+    local = np.array(data.draw(st.lists(st.integers(0, scene_size - 1), min_size=n, max_size=n)), dtype=np.int64)
+    receiver = item_scene[rank] * scene_size + local if n else np.zeros(0, dtype=np.int64)
+    got = cb.requesters(rank, receiver, n_items, scene_size)
+    want = cb.requesters_reference(rank, receiver)
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
+    scenes = np.array(data.draw(st.lists(st.integers(0, 40_000), max_size=40)), dtype=np.int64)
+    np.testing.assert_array_equal(cb.by_scene(scenes), np.lexsort((np.arange(len(scenes)), scenes)))

@@ -107,3 +107,23 @@ def test_dropping_own_vehicles_batched_equals_its_plain_loop_and_keeps_every_oth
                 assert np.array_equal(g, b)  # a roadside unit keeps every box
             elif trial % 2:
                 assert len(g) < len(b)  # the box on its own car is gone
+
+
+def test_stacked_reads_rows_of_one_parent_without_a_copy_and_stacks_anything_else():
+    from hydracollab_env.comm.fusion import stacked
+
+    rng = np.random.default_rng(0)
+    parent = rng.random((6, 2, 3, 4, 5)) > 0.5
+    rows = [parent[4], parent[1], parent[1]]
+    got, at = stacked(rows, parent.shape[1:])
+    assert got is parent and at.tolist() == [4, 1, 1]
+    loose = [rng.random((2, 3, 4, 5)) > 0.5, parent[2]]  # not all of one parent: a stack
+    got, at = stacked(loose, parent.shape[1:])
+    assert got is not parent and at.tolist() == [0, 1]
+    for a, k in zip(loose, at):
+        np.testing.assert_array_equal(got[k], a)
+    strided = [parent[:, :, :, ::2][0]]  # not contiguous rows: a stack
+    got, at = stacked(strided, strided[0].shape)
+    np.testing.assert_array_equal(got[at[0]], strided[0])
+    empty, at = stacked([], (2, 3, 4, 5))
+    assert empty.shape == (0, 2, 3, 4, 5) and len(at) == 0

@@ -251,6 +251,7 @@ def test_the_check_sees_a_step_that_reads_its_handout():
     assert not all(np.array_equal(g, w, equal_nan=True) for g, w in zip(got, want))
 
 
+@pytest.mark.claims
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FACTORIES))
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -108,6 +108,7 @@ def bad_step(f: Front, kind: str, rng: np.random.Generator) -> None:
     env.step(bad if kind != "missing" else {"request": good})
 
 
+@pytest.mark.claims
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FACTORIES))
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -104,7 +104,10 @@ def test_pettingzoo_aec_api_and_render(scenario):
     render_test(lambda render_mode=None: hc.env(scenario, render_mode=render_mode, **SMALL))
 
 
-@preset
+#: torchrl's wrapper on 18 agents takes ~1 min: the crowded preset's check runs in the claims tier
+@pytest.mark.parametrize(
+    "scenario", [pytest.param(p, marks=pytest.mark.claims) if p == "v2xr_dense" else p for p in PRESETS]
+)
 @pytest.mark.slow
 def test_torchrl_wrapper_passes_check_env_specs_and_rolls_out(scenario):
     from torchrl.envs import PettingZooWrapper
