@@ -25,6 +25,13 @@ CAMERAS = ("cam_front", "cam_rear", "cam_left", "cam_right", "cam_bottom")
 SENSOR_KINDS = ("lidar", "radar") + CAMERAS  # global sensor order: every (A, S) table uses it
 WEATHERS = ("clear", "rain", "fog", "snow")
 AGENT_KINDS = ("cav", "rsu", "uav")
+
+
+def agent_kind(name: str) -> str:
+    """The kind of agent `name` (one of :data:`AGENT_KINDS`): its name up to the first "_" ("rsu_0" -> "rsu")."""
+    return name.split("_")[0]
+
+
 ROADS = ("highway", "intersection")
 METRICS = ("iou", "distance")
 HEADLINE_METRICS = {"iou": "ap@0.7", "distance": "map"}  # the AP column tables and plots lead with, per metric
@@ -260,7 +267,7 @@ class AgentsConfig:
     def suite(self, name: str) -> tuple[str, ...]:
         if name in self.per_agent_suites:
             return tuple(self.per_agent_suites[name])
-        return tuple(self.suites[name.split("_")[0]])
+        return tuple(self.suites[agent_kind(name)])
 
     def validate(self) -> None:
         for kind, n in self.counts.items():

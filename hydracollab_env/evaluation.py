@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bootstrap import EpisodeFrames
-from .config import HEADLINE_METRICS
+from .config import HEADLINE_METRICS, agent_kind
 from .decision.layout import peer_mask
 from .reward.metrics import APAccumulator, comm_log2, named_aps, thresholds_of
 
@@ -87,8 +87,8 @@ def decision_context(env, state, agent: int, request: np.ndarray, live: np.ndarr
         j = state.geometry.slots[agent][p]
         d = float(np.hypot(*(pose[agent, :2] - pose[j, :2])))
         option = "+".join(t for t, r in zip(types, request[p]) if r) or "nothing"
-        kind = u.possible_agents[j].split("_")[0]
-        rows.append((weather, u.possible_agents[agent].split("_")[0], kind, distance_band(d), option))
+        kind = agent_kind(u.possible_agents[j])
+        rows.append((weather, agent_kind(u.possible_agents[agent]), kind, distance_band(d), option))
     return rows
 
 

@@ -233,16 +233,18 @@ def torchrl_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int)
     """Frames/s of the native torchrl env (same B, replay cold, random actions, torchrl's partial resets)."""
     import torch
 
+    from hydracollab_env.envs.torchrl_env import GROUP as G
+
     env = hc.torchrl_env(scenario, num_envs, seed=seed, **with_set(COLD))
     td = env.reset()
     rng = np.random.default_rng(seed)
-    spec = env.full_action_spec["agents", "action"]
+    spec = env.full_action_spec[G, "action"]
     shapes = spec["request"].shape, spec["regions"].shape
     busy, frames = 0.0, 0
     while busy < seconds:
         req, reg = batched_actions(*shapes, rng)
-        td["agents", "action", "request"] = torch.from_numpy(req)
-        td["agents", "action", "regions"] = torch.from_numpy(reg)
+        td[G, "action", "request"] = torch.from_numpy(req)
+        td[G, "action", "regions"] = torch.from_numpy(reg)
         t0 = time.perf_counter()
         _, td = env.step_and_maybe_reset(td)
         busy += time.perf_counter() - t0

@@ -288,6 +288,8 @@ def run_batched(steps: int, presets: tuple, rng, counts: dict, found: list, bar,
                 record(problems, ("vector", preset, budget, link_name), counts, found, venv.num_envs, bar)
                 steps -= venv.num_envs
         else:
+            from hydracollab_env.envs.torchrl_env import GROUP as G
+
             tenv = hc.torchrl_env(preset, num_envs=2, seed=int(rng.integers(2**31)), **over)
             td = tenv.reset()
             spec = tenv.full_observation_spec
@@ -297,9 +299,9 @@ def run_batched(steps: int, presets: tuple, rng, counts: dict, found: list, bar,
                 td = tenv.step(td.update(tenv.full_action_spec.rand()))
                 nxt = td["next"]
                 problems = [] if spec.is_in(nxt.select(*spec.keys(True, True))) else ["observation outside its spec"]
-                if not torch.isfinite(nxt["agents", "reward"]).all():
+                if not torch.isfinite(nxt[G, "reward"]).all():
                     problems.append("non-finite rewards")
-                info = nxt["agents", "info"]
+                info = nxt[G, "info"]
                 for b in range(2):
                     scene = [{k: info[k][b, a].numpy() for k in info.keys()} for a in range(len(tenv.possible_agents))]
                     problems += [f"env {b}: {p}" for p in scene_violations(tenv.core.config, scene)]

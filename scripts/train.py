@@ -65,10 +65,9 @@ from agents.training.learner import build_learner as make_learner
 from hydracollab_env.atomic import atomic_write_csv
 from hydracollab_env.config import WEATHERS, merge_overrides, parse_overrides
 from hydracollab_env.decision.options import OPTION_SETS, option_names
+from hydracollab_env.envs.torchrl_env import GROUP as G
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.progress import progress_bar
-
-G = "agents"
 
 
 @dataclass

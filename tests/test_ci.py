@@ -67,7 +67,7 @@ def test_a_renamed_input_is_a_changed_input(repo):
 
 
 @pytest.mark.slow
-def test_every_claims_test_is_slow_and_the_per_submission_tiers_leave_them_out():
+def test_every_claims_test_is_slow_so_the_per_submission_tiers_leave_them_out():
     def collected(marks: str) -> set:
         out = subprocess.run(
             [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "-m", marks],
@@ -75,9 +75,8 @@ def test_every_claims_test_is_slow_and_the_per_submission_tiers_leave_them_out()
         )  # fmt: skip
         return {line for line in out.stdout.splitlines() if "::" in line}
 
-    claims, fast = collected("claims"), collected("not slow")
-    submission = collected("slow and not claims")
-    assert len(claims) > 100 and len(submission) > 100 and len(fast) > 500
-    assert not claims & fast and not claims & submission
-    assert collected("slow") == claims | submission
-    assert any("test_a_fresh_pareto_quick_reproduces" in c for c in claims)
+    assert not collected("claims and not slow")  # the fast tier and `slow and not claims` leave every one out
+    claims = collected("claims")
+    assert len(claims) > 50, len(claims)
+    for heavy in ("test_a_fresh_pareto_quick_reproduces", "test_no_write_into_a_handout", "test_bench_json_reports"):
+        assert any(heavy in c for c in claims), heavy

@@ -12,8 +12,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from agents.training.modules import obs_keys
-
-G = "agents"
+from hydracollab_env.envs.torchrl_env import GROUP as G
 
 
 def check(args) -> None:

@@ -17,8 +17,8 @@ from torchrl.modules import ProbabilisticActor
 from agents.csa_gate import CSAGate, GateConfig
 from agents.training import agent_ppo, options, peer_ppo
 from agents.training.modules import ChoiceToEnvAction, Critic, GateLogits, PeerChoices, link_keys, obs_keys
+from hydracollab_env.envs.torchrl_env import GROUP as G
 
-G = "agents"
 ALGORITHMS = {"options": options, "peer": peer_ppo, "agent": agent_ppo}  # --credit -> its module
 DEFAULT_LR = {"options": 3e-3, "peer": 1e-3, "agent": 1e-3}
 

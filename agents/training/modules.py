@@ -21,6 +21,7 @@ from agents.csa_gate import LINK_KEYS, CSAGate, link_features
 from agents.policy import env_action
 from hydracollab_env.decision.layout import split_available
 from hydracollab_env.decision.options import n_options
+from hydracollab_env.envs.torchrl_env import GROUP as G
 
 OBS = ("own", "peers", "peer_mask", "available")
 
@@ -32,7 +33,7 @@ def link_keys(gate: CSAGate, observation_keys) -> tuple:
     return link + (("sensor_info",) if gate.cfg.sensor_info else ())
 
 
-def obs_keys(group: str = "agents", link: tuple = ()) -> list:
+def obs_keys(group: str = G, link: tuple = ()) -> list:
     """The torchrl keys of the gate's inputs: the maps, mask and types, then the `link` keys."""
     return [(group, "observation", k) for k in OBS + tuple(link)]
 

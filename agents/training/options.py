@@ -14,9 +14,8 @@ from torch import nn
 
 from agents.csa_gate import NEG
 from agents.training.modules import GateLogits, choosable, obs_keys
+from hydracollab_env.envs.torchrl_env import GROUP as G
 from hydracollab_env.reward.credit import value
-
-G = "agents"
 
 
 def option_values(info, gamma: float, byte_scale: float, team_size: int = 0) -> torch.Tensor:

@@ -13,9 +13,8 @@ from torch import distributions as D
 from torch import nn
 
 from agents.training.modules import Critic, GateLogits, choosable, obs_keys
+from hydracollab_env.envs.torchrl_env import GROUP as G
 from hydracollab_env.reward.credit import value
-
-G = "agents"
 
 
 def peer_rewards(info, gamma: float, byte_scale: float) -> torch.Tensor:

@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..comm.geometry import CommGeometry, feature_bytes
-from ..config import AGENT_KINDS, Config
+from ..config import AGENT_KINDS, Config, agent_kind
 from ..sensing.perception import FramePerception
 from ..sensing.self_report import report_fields, report_sensors
 
@@ -201,7 +201,7 @@ def peer_identity(geo: CommGeometry, pose: np.ndarray, config: Config) -> np.nda
     """(A, P, 2 + kinds) float32: the ``peer_identity`` observation from the frame's agent poses (A, >= 2)."""
     rows = slot_rows(geo)
     n_a, slots = len(rows), rows[:, 1:]
-    kinds = np.array([AGENT_KINDS.index(n.split("_")[0]) for n in config.agents.names], dtype=np.int64)
+    kinds = np.array([AGENT_KINDS.index(agent_kind(n)) for n in config.agents.names], dtype=np.int64)
     dist = np.hypot(*(pose[slots, :2] - pose[:, None, :2]).transpose(2, 0, 1))
     out = np.zeros(slots.shape + (2 + len(AGENT_KINDS),), dtype=np.float32)
     out[..., 0] = (slots + 1) / n_a

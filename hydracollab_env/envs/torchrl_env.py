@@ -39,7 +39,7 @@ from ..decision.actions import action_array
 from ..reward.scoring import info_keys, info_shape, zero_infos
 from .core import VectorEnv
 
-G = "agents"
+G = GROUP = "agents"  # the one TensorDict group of every agent (GROUP: its name for other modules)
 
 
 class HydraCollabTorchEnv(EnvBase):

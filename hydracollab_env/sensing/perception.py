@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..config import SENSOR_KINDS, Config
+from ..config import SENSOR_KINDS, Config, agent_kind
 from ..world.boxes import box_pair_iou, rotated_iou_reference
 from ..world.scene import Frame, road_layout
 from .bev import GC, GL, GS, GW, GX, GY, GZ, CellSums, E, G, Grid, Splats, accumulate, cell_sums, confidence, splat
@@ -212,9 +212,9 @@ def agent_grids(frame: Frame, config: Config) -> list:
     grids = []
     for a, name in enumerate(ag.names):
         centre = frame.agent_pose[a, :2].copy()
-        if name.startswith("rsu"):
+        if agent_kind(name) == "rsu":
             centre += np.asarray(ag.rsu_grid_offset_m, dtype=np.float64)
-        elif name.startswith("cav") and ag.cav_grid_ahead_m:
+        elif agent_kind(name) == "cav" and ag.cav_grid_ahead_m:
             yaw = frame.agent_pose[a, 2]
             centre += ag.cav_grid_ahead_m * np.array([np.cos(yaw), np.sin(yaw)])
         grids.append(Grid.around(centre, config.bev))
@@ -224,7 +224,7 @@ def agent_grids(frame: Frame, config: Config) -> list:
 def mount_heights(config: Config) -> np.ndarray:
     """(A,) sensor height of each agent above the road, m (a drone's altitude)."""
     ag = config.agents
-    return np.array([ag.mount_height_m[n.split("_")[0]] for n in ag.names], dtype=np.float64)
+    return np.array([ag.mount_height_m[agent_kind(n)] for n in ag.names], dtype=np.float64)
 
 
 def sensor_table(config: Config) -> np.ndarray:
