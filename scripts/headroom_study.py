@@ -48,7 +48,7 @@ from cli import (
     set_overrides,
 )
 from pareto import add_bootstrap_argument, bootstrap_of
-from run_folder import claim
+from run_folder import claim, record_run
 
 import baselines
 import hydracollab_env as hc
@@ -472,10 +472,7 @@ def main(argv: list | None = None) -> None:
     meta = {k: getattr(args, k) for k in ("scenario", "train_episodes", "test_episodes", "epochs", "threshold",
                                           "gamma", "seed", "max_cycles", "bank_episodes")}  # fmt: skip
     meta["set"] = args.set
-    meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(read_own(meta_path)) != meta:
-        raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
-    atomic_write_text(meta_path, json.dumps(meta, indent=1))
+    record_run(out, meta)
 
     env = hc.parallel_env(args.scenario, **test_overrides(args))
     head = env.config.headline_metric

@@ -26,15 +26,14 @@ A rate whose results.csv is complete is skipped on a rerun.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides
+from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
-from run_folder import claim
+from run_folder import claim, record_run
 
 import baselines
 import hydracollab_env as hc
@@ -138,10 +137,7 @@ def main(argv: list | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     run_meta = {k: getattr(args, k) for k in ("scenario", "episodes", "max_cycles", "iou", "gamma", "reach", "quick")}
     run_meta.update(overrides=args.overrides, skip_in_sample=args.skip_in_sample)
-    text = read_own(out / "run.json")
-    if text is not None and json.loads(text) != run_meta:
-        raise SystemExit(f"{out}: holds another run's results ({text.strip()}); choose another --out")
-    atomic_write_text(out / "run.json", json.dumps(run_meta, indent=1, sort_keys=True) + "\n")
+    record_run(out, run_meta)
     boot = args.boot
     labels = [candidate_label(k) for k in range(len(CANDIDATES))]
     policies = labels + [d for d in DERIVED if not (args.skip_in_sample and d == "joint B")]

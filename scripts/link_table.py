@@ -22,7 +22,6 @@ Writes into ``--out``:
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -31,8 +30,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides  # noqa: E402
-from run_folder import claim  # noqa: E402
+from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides  # noqa: E402
+from run_folder import claim, record_run  # noqa: E402
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks  # noqa: E402
 
 import baselines  # noqa: E402
@@ -201,11 +200,7 @@ def main(argv: list | None = None) -> None:
     out = Path(args.out)
     claim(out, "link_table.py")  # one run at a time in --out (run_folder.py)
     run = {"scenario": args.scenario, "episodes": args.episodes, "set": args.set, "policies": POLICIES}
-    meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(read_own(meta_path)) != json.loads(json.dumps(run)):
-        raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(meta_path, json.dumps(run, indent=1))  # before any row: a rerun compares it
+    record_run(out, run)  # before any row: a rerun compares it
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)
     done = {key(r) for r in rows}

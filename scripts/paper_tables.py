@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides
+from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides
 from pareto import (
     INTERVAL_NOTE,
     LABELS,
@@ -58,7 +58,7 @@ from pareto import (
     param_key,
     short,
 )
-from run_folder import claim
+from run_folder import claim, record_run
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
@@ -1081,10 +1081,7 @@ def main(argv: list | None = None) -> None:
     claim(out, "paper_tables.py")  # one run at a time in --out (run_folder.py)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"quick": bool(args.quick), "episodes": args.episodes or ("2" if args.quick else "all"), "base": base}
-    meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(read_own(meta_path)) != meta:
-        raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
-    atomic_write_text(meta_path, json.dumps(meta, indent=1))
+    record_run(out, meta)
     envs = Envs(base)
     csv_path = out / "rows.csv"
     rows = read_rows(csv_path)

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, refuse_owned, set_overrides
-from run_folder import claim
+from run_folder import claim, record_run
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
@@ -718,10 +718,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
         meta["channel"] = channel
     if args.set:
         meta["set"] = args.set
-    meta_path = out / "run.json"
-    if meta_path.exists() and json.loads(read_own(meta_path)) != meta:
-        raise SystemExit(f"{out} holds results of another run ({meta_path}); use another --out or remove it")
-    atomic_write_text(meta_path, json.dumps(meta, indent=1))
+    record_run(out, meta)
     cols = columns(ft, metric) + (["air_bytes_per_frame"] if shared else [])
     csv_path = out / "results.csv"
     rows = read_rows(csv_path)

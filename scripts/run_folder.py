@@ -1,6 +1,7 @@
 """A script's ``--out`` folder holds one run, written by one process at a time.
 
     claim(out, "pareto.py")   # before anything is read or written there
+    record_run(out, meta)     # out/run.json: what was run; another run's folder stops the script
 
 :func:`claim` takes the folder's lock (``out/.lock``: the holder's pid, host, script and start time),
 held until the process exits. A second run into the same folder stops at once naming the holder, so
@@ -20,7 +21,12 @@ import sys
 import time
 from pathlib import Path
 
+from cli import read_own
+
+from hydracollab_env.atomic import atomic_write_text
+
 LOCK = ".lock"
+RUN = "run.json"
 
 
 def holder_of(path: Path) -> dict | None:
@@ -90,3 +96,25 @@ def release(path: Path, pid: int) -> None:
     holder = holder_of(path)
     if holder is not None and holder.get("pid") == pid and holder.get("host") == socket.gethostname():
         path.unlink(missing_ok=True)
+
+
+def record_run(out: str | Path, meta: dict) -> Path:
+    """Write what was run (`meta`, JSON-able) into ``out/run.json``, or stop, changing nothing, if the
+    folder holds another run's (its run.json compared as JSON: a tuple and its list are one value; one
+    that is not JSON stops the script naming it) -> the run.json path. One format for every script:
+    sorted keys, indent 1."""
+    path = Path(out) / RUN
+    text = read_own(path)
+    want = json.loads(json.dumps(meta))
+    if text is not None:
+        try:
+            had = json.loads(text)
+        except ValueError:
+            raise SystemExit(
+                f"{path}: not a run.json this script wrote (not JSON); remove it or use another --out"
+            ) from None
+        if had != want:
+            raise SystemExit(f"{out} holds results of another run ({path}); use another --out or remove it")
+    Path(out).mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    return path

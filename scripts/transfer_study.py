@@ -33,15 +33,14 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import sys
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, set_overrides
+from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
-from run_folder import claim
+from run_folder import claim, record_run
 
 import baselines
 import hydracollab_env as hc
@@ -193,10 +192,7 @@ def main(argv: list | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     run = {k: getattr(args, k) for k in ("scenario", "episodes", "max_cycles", "threshold", "gamma", "ap_value")}
     run["overrides"] = args.overrides
-    text = read_own(out / "run.json")
-    if text is not None and json.loads(text) != run:
-        raise SystemExit(f"{out}: holds another run's results ({text.strip()}); choose another --out")
-    atomic_write_text(out / "run.json", json.dumps(run, indent=1, sort_keys=True) + "\n")
+    record_run(out, run)
     boot = args.boot
     types = hc.make_config(args.scenario).feature_types
     policies = [f"fixed {t}" for t in types] + ["oracle B", *DERIVED]

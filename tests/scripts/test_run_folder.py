@@ -15,7 +15,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from run_folder import LOCK, claim, holder_of  # noqa: E402
+from run_folder import LOCK, claim, holder_of, record_run  # noqa: E402
 
 HOLD = (
     "import sys, time; sys.path.insert(0, 'scripts'); from run_folder import claim; claim(sys.argv[1], 'holder.py'); "
@@ -86,3 +86,19 @@ def test_an_out_that_is_a_file_is_refused_by_name(tmp_path):
         claim(f, "pareto.py")
     with pytest.raises(SystemExit, match="cannot be this run's folder"):
         claim(f / "below", "pareto.py")
+
+
+def test_record_run_writes_what_was_run_and_refuses_another_runs_folder_changing_nothing(tmp_path):
+    out = tmp_path / "run"
+    path = record_run(out, {"b": (1, 2), "a": "x"})
+    assert path == out / "run.json" and json.loads(path.read_text()) == {"a": "x", "b": [1, 2]}
+    assert path.read_text() == json.dumps({"a": "x", "b": [1, 2]}, indent=1, sort_keys=True) + "\n"
+    record_run(out, {"a": "x", "b": [1, 2]})  # the same run (a tuple is its list): resumed
+    before = path.read_bytes()
+    with pytest.raises(SystemExit, match="holds results of another run"):
+        record_run(out, {"a": "y", "b": [1, 2]})
+    assert path.read_bytes() == before
+    path.write_text("{not json")
+    with pytest.raises(SystemExit, match="not JSON"):
+        record_run(out, {"a": "x"})
+    assert path.read_text() == "{not json"
