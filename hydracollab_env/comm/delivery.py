@@ -228,16 +228,29 @@ def keep_cells(
     bytes recounted (d_l (T,) per cell; `per_type` (P, T): the mask's cells per slot and type when
     the caller counted them) and `lost` more bytes lost."""
     per_type = mask.sum(axis=(2, 3)) if per_type is None else per_type  # (P, T)
-    peer = (per_type * d_l).sum(axis=1)
-    sensors = ((per_type > 0)[:, None, :] & d.member[None]).any(axis=-1)
-    return dataclasses.replace(
-        d,
-        trimmed=mask,
-        bytes_inter=float(peer.sum()),
-        peer_bytes_inter=peer,
-        sensors=sensors,
-        bytes_lost=d.bytes_lost + lost,
-    )
+    return keep_cells_rows([d], [mask], d_l, per_type[None], np.array([lost]))[0]
+
+
+def keep_cells_rows(ds: list, masks: list, d_l: np.ndarray, per_type: np.ndarray, lost: np.ndarray) -> list:
+    """:func:`keep_cells` of N deliveries at once: `masks` N x (P, T, H, W), `per_type` (N, P, T) their
+    cells per slot and type, `lost` (N,) bytes; the bytes and sensors counted in one pass."""
+    if not ds:
+        return []
+    peer = (per_type * d_l).sum(axis=2)  # (N, P)
+    member = np.stack([d.member for d in ds])  # (N, S, T)
+    sensors = ((per_type > 0)[:, :, None, :] & member[:, None]).any(axis=-1)  # (N, P, S)
+    total = peer.sum(axis=1)
+    return [
+        dataclasses.replace(
+            d,
+            trimmed=m,
+            bytes_inter=float(total[n]),
+            peer_bytes_inter=peer[n],
+            sensors=sensors[n],
+            bytes_lost=d.bytes_lost + float(lost[n]),
+        )
+        for n, (d, m) in enumerate(zip(ds, masks))
+    ]
 
 
 def keep_late(d: Delivery, late: list, d_b: float, lost: float = 0.0) -> Delivery:
@@ -284,6 +297,19 @@ def cut_boxes(deliveries: list, items: ItemTable, drop: np.ndarray, d_b: float, 
     return out
 
 
+def factorised_nonzero(cells: np.ndarray, types: np.ndarray) -> tuple:
+    """``np.nonzero(cells[:, None] & types[..., None, None])`` without the dense (U, T, H, W) mask:
+    cells (U, H, W) bool, types (U, T) bool -> (u, t, r, c) in the same (C) order."""
+    u_c, r_all, c_all = np.nonzero(cells)
+    n_c = np.bincount(u_c, minlength=len(cells))  # cells of each unit
+    start_c = np.concatenate([[0], np.cumsum(n_c)[:-1]]).astype(np.int64)
+    ui, ti = np.nonzero(types)  # (unit, type) pairs, in order
+    size = n_c[ui]
+    pair = np.repeat(np.arange(len(ui)), size)
+    cell = start_c[ui][pair] + np.arange(len(pair)) - np.repeat(np.cumsum(size) - size, size)
+    return ui[pair], ti[pair], r_all[cell], c_all[cell]
+
+
 def delivered_cells(
     deliveries: list,
     perc: FramePerception,
@@ -296,16 +322,33 @@ def delivered_cells(
     as an :class:`ItemTable`, each delivery's cells in (slot, type, row, col) order (`only_slot` (R,):
     only slot ``only_slot[k]`` of delivery k); an item's air key is (sender, type, world cell) and its
     confidence the sender's map there (with dense peer maps)."""
-    got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
-    if only_slot is not None:
-        got = [k for k in got if deliveries[k].sensors[only_slot[k]].any()]
-    if not got:
+    if not deliveries:
         return _empty_table(1)
-    if only_slot is None:  # the dense (slot, type, cell) masks in C order: (k, p, t, r, c), no sort
-        kk, p, t, r, c = np.nonzero(np.stack([deliveries[k].inter for k in got]))
+    sensors = np.stack([d.sensors for d in deliveries])  # (R, P, S)
+    if only_slot is None:
+        got = np.flatnonzero(sensors.any(axis=(1, 2)))
     else:
-        kk, t, r, c = np.nonzero(np.stack([deliveries[k].slot_inter(only_slot[k]) for k in got]))
-        p = np.asarray(only_slot, dtype=np.int64)[got][kk]
+        got = np.flatnonzero(sensors[np.arange(len(deliveries)), np.asarray(only_slot, dtype=np.int64)].any(axis=-1))
+    if not len(got):
+        return _empty_table(1)
+    n_p = deliveries[0].cells.shape[0]
+    ds = [deliveries[k] for k in got]
+    factorised = all(d.trimmed is None for d in ds)
+    if only_slot is None:  # the (slot, type, cell) masks in C order: (k, p, t, r, c), no sort
+        if factorised:
+            u, t, r, c = factorised_nonzero(np.stack([d.cells for d in ds]).reshape((-1,) + ds[0].cells.shape[1:]),
+                                            np.stack([d.types for d in ds]).reshape(len(ds) * n_p, -1))  # fmt: skip
+            kk, p = u // n_p, u % n_p
+        else:
+            kk, p, t, r, c = np.nonzero(np.stack([d.inter for d in ds]))
+    else:
+        q = np.asarray(only_slot, dtype=np.int64)[got]
+        if factorised:
+            kk, t, r, c = factorised_nonzero(np.stack([d.cells[s] for d, s in zip(ds, q)]),
+                                             np.stack([d.types[s] for d, s in zip(ds, q)]))  # fmt: skip
+        else:
+            kk, t, r, c = np.nonzero(np.stack([d.slot_inter(s) for d, s in zip(ds, q)]))
+        p = q[kk]
     k = np.asarray(got, dtype=np.int64)[kk]
     rec = np.array(receivers, dtype=np.int64)[k]
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)  # (R, P)

@@ -41,7 +41,7 @@ from .delivery import (
     deliver_late,
     delivered_boxes,
     delivered_cells,
-    keep_cells,
+    keep_cells_rows,
     keep_late,
 )
 from .fusion import drop_own_vehicles, fuse_receivers, merge_receivers
@@ -221,8 +221,10 @@ class BesideCut(TableCut):
         per_type = np.bincount(cell, minlength=n_rows * n_p * n_t).reshape(n_rows, n_p, n_t)  # kept cells
         d_l = feature_bytes(rnd.config)
         out = list(deliveries)
-        for k in np.nonzero(kept < asked)[0]:
-            out[k] = keep_cells(deliveries[k], mask[k], d_l, per_type=per_type[k])
+        cut = np.nonzero(kept < asked)[0]
+        for k, d in zip(cut, keep_cells_rows([deliveries[k] for k in cut], [mask[k] for k in cut], d_l, per_type[cut],
+                                              np.zeros(len(cut)))):  # fmt: skip
+            out[k] = d
         return out
 
     def boxes(self, deliveries: list, receivers: list) -> list:

@@ -185,3 +185,31 @@ def test_the_dense_peer_maps_kernel_equals_one_slice_copy_per_live_slot(scene_pe
     stale = np.full(want.shape, 7.0, dtype=np.float32)
     assert geo.dense_peer_maps(stale) is stale and np.array_equal(stale, want)
     assert want.any() and (range_m > 1e5 or not geo.live.all())
+
+
+def test_factorised_nonzero_lists_each_requested_type_of_every_delivered_cell_in_c_order():
+    from hydracollab_env.comm.delivery import factorised_nonzero
+
+    cells = np.zeros((2, 2, 3), dtype=bool)
+    cells[0, 0, 1] = cells[0, 1, 2] = cells[1, 1, 0] = True
+    types = np.array([[True, False, True], [False, True, False]])
+    u, t, r, c = factorised_nonzero(cells, types)
+    assert list(zip(u, t, r, c)) == [(0, 0, 0, 1), (0, 0, 1, 2), (0, 2, 0, 1), (0, 2, 1, 2), (1, 1, 1, 0)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    shape=st.tuples(st.integers(1, 5), st.integers(1, 4), st.integers(1, 4), st.integers(1, 4)),
+    seed=st.integers(0, 2**31 - 1),
+    density=st.floats(0.0, 1.0),
+)
+def test_factorised_nonzero_is_numpys_nonzero_of_the_dense_mask(shape, seed, density):
+    from hydracollab_env.comm.delivery import factorised_nonzero
+
+    n_u, n_t, h, w = shape
+    rng = np.random.default_rng(seed)
+    cells, types = rng.random((n_u, h, w)) < density, rng.random((n_u, n_t)) < density
+    got = factorised_nonzero(cells, types)
+    want = np.nonzero(cells[:, None] & types[..., None, None])
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
