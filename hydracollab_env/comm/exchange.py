@@ -345,25 +345,29 @@ def _kept_items(by_rec, bounds, item_slot, item_rank, receiver, slot, last):
     """Kernel of :meth:`BesideCut._kept_base`: for row n (receiver ``receiver[n]``, replacing slot
     ``slot[n]``), its receiver's items (``by_rec[bounds[i]:bounds[i + 1]]``, in that order) from
     another slot, and those of them ranked at most ``last[n]`` -> (row, item) of the kept, asked (R,)."""
-    n_rows = receiver.shape[0]
-    asked = np.zeros(n_rows, dtype=np.int64)
-    n_kept = 0
-    for n in range(n_rows):
-        i = receiver[n]
-        for q in range(bounds[i], bounds[i + 1]):
-            m = by_rec[q]
-            if item_slot[m] != slot[n]:
-                asked[n] += 1
-                if item_rank[m] <= last[n]:
-                    n_kept += 1
-    rows = np.empty(n_kept, dtype=np.int64)
-    items = np.empty(n_kept, dtype=np.int64)
-    j = 0
-    for n in range(n_rows):
-        i = receiver[n]
-        for q in range(bounds[i], bounds[i + 1]):
-            m = by_rec[q]
-            if item_slot[m] != slot[n] and item_rank[m] <= last[n]:
-                rows[j], items[j] = n, m
-                j += 1
+    asked = np.zeros(receiver.shape[0], dtype=np.int64)
+    none = np.empty(0, dtype=np.int64)
+    n_kept = _kept_pass(by_rec, bounds, item_slot, item_rank, receiver, slot, last, asked, none, none, False)
+    rows, items = np.empty(n_kept, dtype=np.int64), np.empty(n_kept, dtype=np.int64)
+    _kept_pass(by_rec, bounds, item_slot, item_rank, receiver, slot, last, asked, rows, items, True)
     return rows, items, asked
+
+
+@numba.njit(cache=True)
+def _kept_pass(by_rec, bounds, item_slot, item_rank, receiver, slot, last, asked, rows, items, fill):
+    """One walk of :func:`_kept_items`: without `fill` it counts (each row's asked items into `asked`,
+    the kept ones returned), with it it writes the kept (row, item) pairs into `rows` / `items`."""
+    j = 0
+    for n in range(receiver.shape[0]):
+        i = receiver[n]
+        for q in range(bounds[i], bounds[i + 1]):
+            m = by_rec[q]
+            if item_slot[m] == slot[n]:
+                continue
+            if not fill:
+                asked[n] += 1
+            if item_rank[m] <= last[n]:
+                if fill:
+                    rows[j], items[j] = n, m
+                j += 1
+    return j
