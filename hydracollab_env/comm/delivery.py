@@ -333,22 +333,16 @@ def delivered_cells(
         return _empty_table(1)
     n_p = deliveries[0].cells.shape[0]
     ds = [deliveries[k] for k in got]
-    factorised = all(d.trimmed is None for d in ds)
-    if only_slot is None:  # the (slot, type, cell) masks in C order: (k, p, t, r, c), no sort
-        if factorised:
-            u, t, r, c = factorised_nonzero(np.stack([d.cells for d in ds]).reshape((-1,) + ds[0].cells.shape[1:]),
-                                            np.stack([d.types for d in ds]).reshape(len(ds) * n_p, -1))  # fmt: skip
-            kk, p = u // n_p, u % n_p
-        else:
-            kk, p, t, r, c = np.nonzero(np.stack([d.inter for d in ds]))
+    if only_slot is None:  # a unit per (delivery, slot), in C order: items come (k, p, t, r, c), no sort
+        unit_k, unit_p = np.divmod(np.arange(len(ds) * n_p), n_p)
+    else:  # a unit per delivery: its one slot
+        unit_k, unit_p = np.arange(len(ds)), np.asarray(only_slot, dtype=np.int64)[got]
+    if all(d.trimmed is None for d in ds):  # factorised cells x types: no dense mask
+        u, t, r, c = factorised_nonzero(np.stack([ds[g].cells[s] for g, s in zip(unit_k, unit_p)]),
+                                        np.stack([ds[g].types[s] for g, s in zip(unit_k, unit_p)]))  # fmt: skip
     else:
-        q = np.asarray(only_slot, dtype=np.int64)[got]
-        if factorised:
-            kk, t, r, c = factorised_nonzero(np.stack([d.cells[s] for d, s in zip(ds, q)]),
-                                             np.stack([d.types[s] for d, s in zip(ds, q)]))  # fmt: skip
-        else:
-            kk, t, r, c = np.nonzero(np.stack([d.slot_inter(s) for d, s in zip(ds, q)]))
-        p = q[kk]
+        u, t, r, c = np.nonzero(np.stack([ds[g].slot_inter(s) for g, s in zip(unit_k, unit_p)]))
+    kk, p = unit_k[u], unit_p[u]
     k = np.asarray(got, dtype=np.int64)[kk]
     rec = np.array(receivers, dtype=np.int64)[k]
     slots = np.array([geo.slots[i] for i in receivers], dtype=np.int64)  # (R, P)
