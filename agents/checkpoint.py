@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from agents.csa_gate import CSAGate, GateConfig
+from hydracollab_env import scenarios
 from hydracollab_env.atomic import atomic_write, atomic_write_text
 from hydracollab_env.decision.options import OPTION_SETS
 
@@ -109,7 +110,11 @@ def shipped_gates(scenario: str) -> list[str]:
 
 
 def default_gate(scenario: str) -> str:
-    """The name of `scenario`'s default shipped gate, or a CheckpointError naming what is shipped."""
+    """`scenario`'s default gate: its own ``default_gate`` (a registered scenario's, a file or a shipped
+    name), else its shipped ``checkpoints/<scenario>/gamma_1.pt``; a CheckpointError naming what is shipped."""
+    own = scenarios.get(scenario).default_gate if scenarios.is_registered(scenario) else None
+    if own is not None:
+        return str(own)
     name = f"{SHIPPED}/{scenario}/{DEFAULT_GATE}"
     if name not in shipped_gates(scenario):
         raise CheckpointError(f"no default gate {name} shipped for scenario {scenario!r}: {shipped_gates(scenario)}")

@@ -14,17 +14,13 @@ naming the closest registered names.
 
 from __future__ import annotations
 
-import difflib
-import importlib
 import inspect
-import os
-import sys
 import warnings
-from importlib import metadata
 
 import numpy as np
 
 from baselines.protocol import Policy
+from hydracollab_env import plugins
 from hydracollab_env.decision.layout import dims, sensor_info_shape
 
 PLUGIN_GROUP = "hydracollab.policies"  # entry-point group of installed policy plug-ins
@@ -84,11 +80,11 @@ def load_plugins() -> None:
     if _PLUGINS_LOADED:
         return
     _PLUGINS_LOADED = True
-    for ep in metadata.entry_points(group=PLUGIN_GROUP):
+    for name, value in plugins.installed(PLUGIN_GROUP):
         try:
-            register(ep.name, ep.value)
+            register(name, value)
         except ValueError as exc:
-            warnings.warn(f"policy plug-in {ep.name!r} ({ep.value}) skipped: {exc}", stacklevel=2)
+            warnings.warn(f"policy plug-in {name!r} ({value}) skipped: {exc}", stacklevel=2)
 
 
 def available() -> list[str]:
@@ -97,29 +93,12 @@ def available() -> list[str]:
     return sorted(set(ENTRY_POINTS) | set(_LOADED))
 
 
-def _import(module: str):
-    """Import `module`, from the current folder too (a user's module beside them, as ``python -m``
-    would find it)."""
-    if os.getcwd() not in sys.path:
-        sys.path.insert(0, os.getcwd())
-    return importlib.import_module(module)
-
-
 def _load(name: str, entry: str) -> type:
     """The policy class of entry point ``"module:Class"`` (or ``"module:Class.attr"``, as entry points allow),
     checked to be a policy (a class with ``reset`` and ``act``); any failure, an import that raises
     included, is an :class:`UnknownPolicyError` naming `name`."""
-    module, _, attrs = entry.partition(":")
-    try:
-        obj = _import(module)
-    except Exception as exc:  # a user's module may raise anything on import
-        raise UnknownPolicyError(
-            f"policy {name!r}: cannot import module {module!r} ({type(exc).__name__}: {exc})"
-        ) from None
-    for part in attrs.split("."):
-        if not hasattr(obj, part):
-            raise UnknownPolicyError(f"policy {name!r}: {getattr(obj, '__name__', module)!r} has no {part!r}")
-        obj = getattr(obj, part)
+    obj = plugins.load(entry, f"policy {name!r}", UnknownPolicyError)
+    attrs = entry.partition(":")[2]
     if not isinstance(obj, type):
         raise UnknownPolicyError(f"policy {name!r}: {attrs!r} is not a class")
     if not (callable(getattr(obj, "reset", None)) and callable(getattr(obj, "act", None))):
@@ -135,17 +114,16 @@ def resolve(name: str) -> str:
     an :class:`UnknownPolicyError` naming the closest registered names."""
     if name in available():
         return name
-    if isinstance(name, str) and name.count(":") == 1 and all(name.split(":")):
+    if plugins.is_entry_point(name):
         cls = _load(name, name)  # nothing is registered unless it loads
         register(name, name)
         _LOADED[name] = cls
         if "name" not in vars(cls):
             cls.name = name
         return name
-    close = difflib.get_close_matches(str(name), available(), n=3, cutoff=0.6)
-    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
     raise UnknownPolicyError(
-        f"unknown policy {name!r}{hint} Registered: {available()}; or give 'module:Class' of your own"
+        f"unknown policy {name!r}{plugins.closest(name, available())} Registered: {available()}; "
+        "or give 'module:Class' of your own"
     )
 
 

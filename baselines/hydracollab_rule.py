@@ -26,8 +26,9 @@ import numpy as np
 from baselines.fixed_gate import gated_regions
 from baselines.protocol import RulePolicy, action, available_types, own_maps, peer_maps, peer_mask, threshold_points
 from baselines.where2comm import fused_types
-from hydracollab_env.config import V2X_TYPES, make_config
+from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.decision.masks import adaptive_regions
+from hydracollab_env.scenarios import make_config
 
 
 def crisp_gate(

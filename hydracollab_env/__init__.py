@@ -8,14 +8,16 @@ batched core; ``make_config(...)`` a validated config.
 Layers, bottom up, in data-flow order (a module imports only its own layer or a lower one;
 ``tests/test_architecture.py`` reads this list, and each sub-package's docstring names its layer):
 
-0. config, atomic, numba_cache, progress: the typed config, atomic file writes, numba's cache folder, progress bars
-1. world: the traffic scene and box geometry
-2. sensing: sensors, the BEV splat, a frame's perception and a bank's stored perception
-3. comm: comm geometry, delivery and bytes, channel, link, fusion, the two-stage exchange
-4. decision: the observation and action layout, action parsing, the paper's mask rules
-5. reward: metrics, a frame's action-independent state, scoring, reward credit
-6. envs: the batched core, its frame sources, the PettingZoo and torchrl views, render
-7. evaluation, bootstrap, hydracollab_v2, hydracollab_v1, hydracollab_v0: a policy run over a split, paired
+0. config, plugins, atomic, numba_cache, progress: the typed config, loading a user's plug-in, atomic file writes,
+   numba's cache folder, progress bars
+1. scenarios: the registered scenarios (the presets among them) and a scenario's validated config
+2. world: the traffic scene and box geometry
+3. sensing: sensors, the BEV splat, a frame's perception and a bank's stored perception
+4. comm: comm geometry, delivery and bytes, channel, link, fusion, the two-stage exchange
+5. decision: the observation and action layout, action parsing, the paper's mask rules
+6. reward: metrics, a frame's action-independent state, scoring, reward credit
+7. envs: the batched core, its frame sources, the PettingZoo and torchrl views, render
+8. evaluation, bootstrap, hydracollab_v2, hydracollab_v1, hydracollab_v0: a policy run over a split, paired
    intervals over its episodes; the versioned entry points (v0: an error naming v1); the entry points
 """
 
@@ -30,9 +32,10 @@ from .numba_cache import configure as _configure_numba_cache
 
 _configure_numba_cache(Path(__file__).parent)  # before any compiled kernel is defined
 
-from .config import Config, ConfigError, make_config  # noqa: E402
+from .config import WORLD_VERSIONS, Config, ConfigError  # noqa: E402
 from .envs.core import VectorEnv, vector_env  # noqa: E402
 from .envs.pettingzoo_env import ActionError, HydraCollabAEC, HydraCollabEnv  # noqa: E402
+from .scenarios import Scenario, make_config, on_register, plugin_names, registered  # noqa: E402
 
 try:
     __version__ = _metadata.version("hydracollab")
@@ -42,8 +45,7 @@ except _metadata.PackageNotFoundError:  # a source tree on sys.path, never insta
 # The -v1 ids and ``hydracollab_v1`` since 0.2.0 (fidelity II moved every result): 0.2.0's world, byte for
 # byte; the -v2 ids and ``hydracollab_v2``: the persistent-error world of fidelity III (config.WORLD_VERSIONS).
 # Gymnasium refuses a -v0 id with a DeprecatedEnv naming the -v1 one.
-_ID_NAMES = {"v2xr": "V2XR", "v2x_radar": "V2XRadar", "uav": "UAV", "v2xr_dense": "V2XRDense"}
-GYMNASIUM_IDS = {f"hydracollab/{name}-v{v}": scenario for v in (1, 2) for scenario, name in _ID_NAMES.items()}
+GYMNASIUM_IDS: dict[str, str] = {}  # Gymnasium id -> scenario name, every registered scenario's (plug-ins too)
 
 
 def id_version(gid: str) -> int:
@@ -51,23 +53,42 @@ def id_version(gid: str) -> int:
     return int(gid.rsplit("-v", 1)[1])
 
 
-def register_gymnasium_ids() -> None:
-    """Register :data:`GYMNASIUM_IDS` with Gymnasium (done on import): ``gymnasium.make(id, **kwargs)``
-    gives a single-ego env, ``gymnasium.make_vec(id, num_envs=B)`` B scenes of the batched core
-    (``envs/gymnasium_env.py``; entry points in ``baselines/gymnasium_envs.py``, which name the other
-    agents' policy through the registry). Without a prior import: ``gymnasium.make("hydracollab_env:<id>")``
-    (Gymnasium >= 1.0 has no entry-point plug-in loader)."""
+def _register_ids(name: str, gym_name: str | None, versions: tuple | None = None) -> None:
+    """Register scenario `name`'s ids ``hydracollab/<gym_name>-vN`` of each world version with Gymnasium
+    (none for a name with a colon: Gymnasium reads ``module:`` as a module to import)."""
     from gymnasium.envs.registration import register, registry
 
-    for gid, scenario in GYMNASIUM_IDS.items():
+    gym_name = gym_name or (None if ":" in name else name)
+    if gym_name is None:
+        return
+    for v in sorted(WORLD_VERSIONS) if versions is None else versions:
+        gid = f"hydracollab/{gym_name}-v{v}"
+        GYMNASIUM_IDS.setdefault(gid, name)
         if gid not in registry:
             register(
                 id=gid,
                 entry_point="baselines.gymnasium_envs:ego_env",
                 vector_entry_point="baselines.gymnasium_envs:ego_vector_env",
                 # a scenario= overriding the id's is refused; the id's version builds its world
-                kwargs={"scenario": scenario, "id_scenario": scenario, "version": id_version(gid)},
+                kwargs={"scenario": name, "id_scenario": name, "version": v},
             )
+
+
+def register_gymnasium_ids() -> None:
+    """Register every scenario's Gymnasium ids (:data:`GYMNASIUM_IDS`; done on import, and for each
+    scenario registered later): ``gymnasium.make(id, **kwargs)`` gives a single-ego env,
+    ``gymnasium.make_vec(id, num_envs=B)`` B scenes of the batched core (``envs/gymnasium_env.py``;
+    entry points in ``baselines/gymnasium_envs.py``, which name the other agents' policy through the
+    registry). An installed scenario plug-in's ids carry its entry point's name. Without a prior
+    import: ``gymnasium.make("hydracollab_env:<id>")`` (Gymnasium >= 1.0 has no entry-point plug-in loader)."""
+    for v in sorted(WORLD_VERSIONS):  # the -v1 ids of every scenario, then the -v2 ids
+        for name, scenario in registered().items():
+            _register_ids(name, scenario.gym_name, (v,))
+    for name in plugin_names():
+        _register_ids(name, None)
+
+
+on_register(lambda name, scenario: _register_ids(name, scenario.gym_name))
 
 
 register_gymnasium_ids()
@@ -136,6 +157,7 @@ __all__ = [
     "Config",
     "ConfigError",
     "HydraCollabEnv",
+    "Scenario",
     "VectorEnv",
     "env",
     "make_config",

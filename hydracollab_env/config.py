@@ -1,7 +1,7 @@
-"""Typed configuration of a hydracollab scenario.
+"""Typed configuration of a hydracollab scenario: the schema.
 
-Every section is a dataclass with ``validate()``; :func:`make_config` builds a
-preset and applies nested overrides, e.g.::
+Every section is a dataclass with ``validate()``; ``scenarios.make_config`` builds a
+scenario's config and applies nested overrides (:func:`apply_overrides`), e.g.::
 
     make_config("v2xr", comm={"budget_bytes": 2e5}, reward={"gamma": 0.05})
 
@@ -947,63 +947,6 @@ class Config:
         return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
-LIDAR_RADAR = {
-    "feature_types": V2X_TYPES,
-    "type_sensors": {"lidar": ("lidar",), "radar": ("radar",), "lidar+radar": ("lidar", "radar")},
-}
-
-
-def _preset(scenario: str) -> Config:
-    """A preset's scenario settings (docs/model.md, "Presets"); every field stays overridable."""
-    if scenario == "v2xr":  # V2X-R analog: dense highway, 4 CAVs + 1 RSU
-        scene = SceneConfig(weather="mixed")
-        bev = BevConfig(calibration_weather=dict(scene.weather_shares))  # trained on the mixed train split
-        return Config(scenario="v2xr", gate_top_k=1, **LIDAR_RADAR, scene=scene, bev=bev)
-    if scenario == "v2xr_dense":  # crowded V2X-R highway: 16 CAVs + 2 RSUs, 6 peer slots, one shared channel
-        # Traffic: 60 vehicles at highway-env's spacing factor 3.0 on 4 lanes measure 37 vehicles / km / lane
-        # over the middle 80 % of the scene (v2xr: 25); the Highway Capacity Manual (6th ed., 2016, exhibit
-        # 12-15) puts a basic freeway segment above 28 pc / km / lane (45 pc / mi / ln) in LOS F, congested.
-        # 16 of the 60 connected (27 % penetration) spanning ~100 m; WHALES (Chen et al., 2024), a V2X
-        # dataset built for communication studies, averages 8.4 agents a scene, so K = 6 slots keep each
-        # receiver's nearest ~6 of its ~7 usual peers.
-        # Channel: one 802.11p / ITS-G5 channel of 10 MHz at 6 Mbps (QPSK 1/2), the default rate of ETSI
-        # EN 302 663 and the lowest of IEEE 802.11-2016 clause 17's 10 MHz rates (6-27 Mbps), shared by all.
-        scene = SceneConfig(weather="mixed", vehicles_count=60, vehicles_density=3.0)
-        return Config(
-            scenario="v2xr_dense",
-            gate_top_k=1,
-            **LIDAR_RADAR,
-            scene=scene,
-            bev=BevConfig(calibration_weather=dict(scene.weather_shares)),
-            agents=AgentsConfig(n_cav=16, n_rsu=2),
-            comm=CommConfig(max_peers=6),
-            channel=ChannelConfig(mode="shared", rate_mbps=6.0),
-        )
-    if scenario == "v2x_radar":  # V2X-Radar analog: one CAV approaching an intersection, one RSU at the corner
-        return Config(
-            scenario="v2x_radar",
-            gate_top_k=1,
-            **LIDAR_RADAR,
-            scene=SceneConfig(road="intersection", vehicles_count=20, truck_fraction=0.15),
-            agents=AgentsConfig(
-                n_cav=1, n_rsu=1, rsu_offset_m=(6.0, 6.0), rsu_grid_offset_m=(-6.0, -6.0), cav_grid_ahead_m=30.0
-            ),
-            bev=BevConfig(x_range_m=51.2, y_range_m=51.2, cell_m=0.8),
-        )
-    if scenario == "uav":  # UAV3D analog: 5 drones in a cross formation, 5 cameras each
-        return Config(
-            scenario="uav",
-            feature_types=CAMERAS,
-            type_sensors={c: (c,) for c in CAMERAS},
-            gate_top_k=4,
-            metric="distance",
-            agents=AgentsConfig(n_cav=0, n_rsu=0, n_uav=5),
-            bev=BevConfig(x_range_m=48.0, y_range_m=48.0, cell_m=1.5, nms_iou=0.1),
-            comm=CommConfig(feature_channels={c: 64 for c in CAMERAS}),
-        )
-    raise ConfigError(f"config scenario: unknown scenario {scenario!r}, expected one of {PRESETS}")
-
-
 #: Each world version's overrides, laid over a preset before the caller's (``make_config(..., version=N)``).
 #: v1: 0.2.0's world, every sensor error drawn fresh each frame. v2 (fidelity III): the errors that
 #: persist at their sourced values (the comments at each knob give the source and the studied range):
@@ -1032,33 +975,17 @@ WORLD_VERSION_NOTES: dict = {
     "scores its candidates through the frame's link.",
 }
 
-PAPER_PRESETS = ("v2xr", "v2x_radar", "uav")  # the paper's three datasets' analogs (its tables)
-PRESETS = PAPER_PRESETS + ("v2xr_dense",)
 
-
-def checked_config(config) -> "Config":
-    """A config handed to a constructor (``HydraCollabEnv(config=c)``, e.g. a ``dataclasses.replace`` of a
-    preset's) checked as overrides are: every value against its key's type in the preset (a string,
-    None or a list for a number, a bool for a number, are refused naming the key), then
-    ``validate()`` -> the config rebuilt through :func:`make_config` (numpy scalars become the Python
-    numbers they hold), equal to `config`; a :class:`ConfigError` otherwise."""
-    if not isinstance(config, Config):
-        raise ConfigError(f"config: expected a hydracollab Config (make_config(...)), got {type(config).__name__}")
-    if config.scenario not in PRESETS:  # no preset to check its types against
-        return config.validate()
-    fields = {f.name: _as_overrides(getattr(config, f.name)) for f in dataclasses.fields(config)}
-    fields.pop("scenario")
-    return make_config(config.scenario, **fields)
-
-
-def _as_overrides(value: Any) -> Any:
+def as_overrides(value: Any) -> Any:
     """A config section as nested overrides (its dataclass fields, recursively); any other value as is."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _as_overrides(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {f.name: as_overrides(getattr(value, f.name)) for f in dataclasses.fields(value)}
     return value
 
 
-def _apply(obj: Any, overrides: dict, path: str) -> None:
+def apply_overrides(obj: Any, overrides: dict, path: str) -> None:
+    """Lay nested `overrides` onto the config section `obj` in place, each value checked against its
+    key's type (`path`: the section's dotted name in errors); a dict-valued key merges."""
     names = {f.name: f for f in dataclasses.fields(obj)}
     for key, value in overrides.items():
         where = f"{path}.{key}" if path else key
@@ -1068,7 +995,7 @@ def _apply(obj: Any, overrides: dict, path: str) -> None:
         if dataclasses.is_dataclass(current):
             if not isinstance(value, dict):
                 raise ConfigError(f"config {where}: expected a dict of overrides, got {type(value).__name__}")
-            _apply(current, value, where)
+            apply_overrides(current, value, where)
         elif isinstance(current, dict) and key not in ("per_agent_suites",) and isinstance(value, dict):
             merged = dict(current)
             merged.update(value)
@@ -1097,7 +1024,7 @@ def _apply(obj: Any, overrides: dict, path: str) -> None:
 
 
 def parse_overrides(items: list[str]) -> dict:
-    """Command-line ``section.key=value`` items -> nested overrides for :func:`make_config`:
+    """Command-line ``section.key=value`` items -> nested overrides for ``scenarios.make_config``:
     ``["scene.weather=fog", "channel.rate_mbps=6"]`` -> ``{"scene": {"weather": "fog"},
     "channel": {"rate_mbps": 6}}``. A value is read as JSON (numbers, ``true`` / ``false``, ``null``,
     lists, quoted strings), else taken as the bare string; the config then checks it by key. A later
@@ -1135,33 +1062,10 @@ def merge_overrides(base: dict, extra: dict) -> dict:
     return out
 
 
-def make_config(scenario: str = "v2xr", /, **overrides: Any) -> Config:
-    """A validated preset with nested per-section overrides; ``version=N`` lays the world version's
-    overrides (:data:`WORLD_VERSIONS`) over the preset first (default 1: 0.2.0's world)."""
-    if "scenario" in overrides:
-        raise ConfigError(
-            f"config scenario: the preset is the first argument ({scenario!r}); it is not an override "
-            f"(got scenario={overrides['scenario']!r}: call make_config({overrides['scenario']!r}, ...))"
-        )
-    cfg = _preset(scenario)
-    version = overrides.get("version", 1)  # an unknown one is refused by the overrides or validate() below
-    _apply(cfg, WORLD_VERSIONS.get(version, {}) if is_int(version) else {}, "")
-    _apply(cfg, overrides, "")
-    try:
-        return cfg.validate()
-    except ConfigError:
-        raise
-    except (TypeError, ValueError, AttributeError, KeyError, IndexError, RecursionError) as exc:
-        # a value of the right kind but the wrong shape inside (a list too short, a dict of numbers)
-        raise ConfigError(
-            f"config: the overrides {sorted(_keys(overrides))} do not fit the config ({type(exc).__name__}: {exc})"
-        ) from None
-
-
-def _keys(overrides: dict, path: str = "") -> list:
+def override_keys(overrides: dict, path: str = "") -> list:
     """The dotted keys of nested overrides."""
     out = []
     for k, v in overrides.items():
         where = f"{path}.{k}" if path else str(k)
-        out += _keys(v, where) if isinstance(v, dict) and v else [where]
+        out += override_keys(v, where) if isinstance(v, dict) and v else [where]
     return out

@@ -61,7 +61,16 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, finite_at_least, refuse_owned, seed_value, set_overrides
+from cli import (
+    SCENARIO_HELP,
+    add_progress_argument,
+    add_set_argument,
+    count,
+    finite_at_least,
+    refuse_owned,
+    seed_value,
+    set_overrides,
+)
 
 import hydracollab_env as hc
 from hydracollab_env.config import merge_overrides, parse_overrides
@@ -385,7 +394,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     before any measurement (exit 2 naming it)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=finite_at_least(0.01), default=10.0, help="time per measurement (s)")
-    ap.add_argument("--scenario", default=None, help="scenario preset (default: v2xr; v2xr_dense with --agent-sweep)")
+    ap.add_argument("--scenario", default=None, help=SCENARIO_HELP + " (default: v2xr; v2xr_dense with --agent-sweep)")
     ap.add_argument("--agent-sweep", action="store_true", help="only the cost per agent-frame at 5 to 32 agents")
     ap.add_argument("--seed", type=seed_value, default=0, help="seed of the episodes and the random actions")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")

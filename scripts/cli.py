@@ -16,7 +16,8 @@ import os
 import stat
 from pathlib import Path
 
-from hydracollab_env.config import ConfigError, make_config, merge_overrides, parse_overrides
+from hydracollab_env.config import ConfigError, merge_overrides, parse_overrides
+from hydracollab_env.scenarios import PRESETS, make_config
 
 SET_HELP = (
     "set any config value, repeatable: section.key=value (JSON values, e.g. scene.weather=fog, "
@@ -70,6 +71,10 @@ class _NoProgress(argparse.Action):
 def add_progress_argument(ap: argparse.ArgumentParser) -> None:
     """Give `ap` ``--no-progress`` (no progress bars; the same as TQDM_DISABLE=1 in the environment)."""
     ap.add_argument("--no-progress", action=_NoProgress, help="no progress bars (the same as TQDM_DISABLE=1)")
+
+
+#: ``--scenario``'s help: every script takes a registered name or a user's ``module:Class``
+SCENARIO_HELP = "scenario: a registered name (" + ", ".join(PRESETS) + ", or one you registered) or module:Class"
 
 
 def set_overrides(ap: argparse.ArgumentParser, items: list, scenarios, base: dict | None = None) -> dict:

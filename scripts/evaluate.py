@@ -16,13 +16,13 @@ from __future__ import annotations
 import argparse
 import json
 
-from cli import add_progress_argument, add_set_argument, count, refuse_owned, set_overrides
+from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, refuse_owned, set_overrides
 
 import baselines
 import hydracollab_env as hc
 from agents.checkpoint import CheckpointError
-from hydracollab_env.config import make_config
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.scenarios import make_config
 
 
 def check_args(argv: list | None = None) -> argparse.Namespace:
@@ -33,7 +33,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
         "--policy", required=True, help=f"one of {baselines.available()}, or module:Class of your own policy"
     )
     ap.add_argument("--param", action="append", default=[], metavar="K=V", help="policy parameter (repeatable)")
-    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--scenario", default="v2xr", help=SCENARIO_HELP)
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
     ap.add_argument("--episodes", type=count(1), default=None, help="episodes to evaluate (default: the whole split)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")

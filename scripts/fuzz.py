@@ -37,8 +37,9 @@ import numpy as np
 from cli import add_progress_argument, add_set_argument, count, seed_value, set_overrides
 
 import hydracollab_env as hc
-from hydracollab_env.config import PRESETS, merge_overrides
+from hydracollab_env.config import merge_overrides
 from hydracollab_env.progress import progress_bar
+from hydracollab_env.scenarios import PRESETS
 
 VALID_KINDS = ("nothing", "everything", "random", "all_late", "all_inter", "bool_arrays", "nested_lists")
 INVALID_KINDS = ("out_of_range", "wrong_shape", "float_values", "missing_key")

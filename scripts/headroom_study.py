@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from cli import (
+    SCENARIO_HELP,
     add_progress_argument,
     add_set_argument,
     count,
@@ -417,7 +418,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     their configs, before any work (exit 2 naming it); ``args.overrides`` and ``args.boot`` added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/headroom", help="output folder (results.csv, study.md, headroom.png)")
-    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--scenario", default="v2xr", help=SCENARIO_HELP)
     ap.add_argument("--quick", action="store_true", help="a tiny run: 2 + 2 episodes of 4 frames, 1 epoch (tests)")
     ap.add_argument("--train-episodes", type=count(1), default=32, help="train-split episodes the oracle labels")
     ap.add_argument("--test-episodes", type=count(1), default=32, help="test-split episodes (the test bank's size)")

@@ -31,7 +31,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides
+from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim, record_run
 
@@ -207,7 +207,7 @@ def report(by_rate: dict, out: Path, args) -> None:
 
 def check_args(argv: list | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", default="v2xr_dense", help="scenario preset (one shared channel)")
+    ap.add_argument("--scenario", default="v2xr_dense", help=SCENARIO_HELP + " (one shared channel)")
     ap.add_argument("--rate-mbps", type=float, nargs="+", default=[3.0, 6.0], help="shared channel rates (Mbps)")
     ap.add_argument("--episodes", type=count(), default=8, help="test episodes (the whole v2xr_dense split: 8)")
     ap.add_argument("--max-cycles", type=count(), default=None, help="frames per episode (default: the preset's)")

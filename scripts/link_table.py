@@ -30,7 +30,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides  # noqa: E402
+from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, read_rows, set_overrides  # noqa: E402
 from run_folder import claim, record_run  # noqa: E402
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks  # noqa: E402
 
@@ -39,8 +39,9 @@ import hydracollab_env as hc  # noqa: E402
 from agents.checkpoint import default_gate  # noqa: E402
 from agents.policy import misfit  # noqa: E402
 from hydracollab_env.atomic import atomic_write, atomic_write_text  # noqa: E402
-from hydracollab_env.config import make_config, merge_overrides  # noqa: E402
+from hydracollab_env.config import merge_overrides  # noqa: E402
 from hydracollab_env.evaluation import evaluate  # noqa: E402
+from hydracollab_env.scenarios import make_config  # noqa: E402
 
 POLICIES = [  # (registry name, params): the issue's five and the paper's rule
     ("no_comm", {}),
@@ -159,7 +160,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     """The command line, every flag and --set item checked, merged with every setting of the grid,
     before any work (exit 2 naming it); ``args.base`` and ``args.only`` added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--scenario", default="v2xr", help=SCENARIO_HELP)
     ap.add_argument("--episodes", type=count(1), default=None, help="test episodes (default: the whole split)")
     ap.add_argument("--out", default="docs/results/link_v2xr/compensation", help="output folder")
     ap.add_argument("--policies", default=None, help="comma-separated subset of the policies (default: all)")

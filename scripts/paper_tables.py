@@ -67,10 +67,11 @@ from baselines.hydracollab_rule import preset_params
 from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
 from hydracollab_env.atomic import atomic_write, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, joint_verdict, verdict
-from hydracollab_env.config import PAPER_PRESETS, WEATHERS, make_config
+from hydracollab_env.config import WEATHERS
 from hydracollab_env.decision.layout import peer_mask
 from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
 from hydracollab_env.reward.metrics import metric_names
+from hydracollab_env.scenarios import PAPER_PRESETS, make_config
 
 COLUMNS = [
     "table",

@@ -43,7 +43,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, read_own, read_rows, refuse_owned, set_overrides
+from cli import (
+    SCENARIO_HELP,
+    add_progress_argument,
+    add_set_argument,
+    count,
+    read_own,
+    read_rows,
+    refuse_owned,
+    set_overrides,
+)
 from run_folder import claim, record_run
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
@@ -563,7 +572,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ``args.channels`` (None: independent links; else rate -> channel overrides) added."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/pareto", help="output folder (results.csv, pareto.png, tables.md)")
-    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--scenario", default="v2xr", help=SCENARIO_HELP)
     ap.add_argument("--split", default="test", choices=["train", "test"], help="scene-bank split")
     ap.add_argument("--quick", action="store_true", help="3 episodes, coarse sweeps")
     ap.add_argument(

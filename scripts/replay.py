@@ -28,7 +28,15 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
-from cli import add_progress_argument, add_set_argument, count, finite_at_least, refuse_owned, set_overrides  # noqa: E402
+from cli import (  # noqa: E402
+    SCENARIO_HELP,
+    add_progress_argument,
+    add_set_argument,
+    count,
+    finite_at_least,
+    refuse_owned,
+    set_overrides,
+)
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
@@ -37,9 +45,9 @@ import baselines  # noqa: E402
 import hydracollab_env as hc  # noqa: E402
 from agents.checkpoint import CheckpointError  # noqa: E402
 from hydracollab_env.atomic import atomic_write  # noqa: E402
-from hydracollab_env.config import make_config  # noqa: E402
 from hydracollab_env.envs.render import AGENT_COLOURS, draw_boxes, draw_road  # noqa: E402
 from hydracollab_env.progress import progress_bar  # noqa: E402
+from hydracollab_env.scenarios import make_config  # noqa: E402
 
 TYPE_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 PANEL_IN = (6.4, 4.8)  # inches of one policy's column at --dpi
@@ -192,7 +200,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     ap.add_argument("--param", action="append", default=[], metavar="K=V", help="--policy's parameter (repeatable)")
     ap.add_argument("--compare", default=None, help="a second policy, drawn beside the first on the same frames")
     ap.add_argument("--compare-param", action="append", default=[], metavar="K=V", help="--compare's parameter")
-    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--scenario", default="v2xr", help=SCENARIO_HELP)
     ap.add_argument("--episode", type=count(0), default=0, help="test-split episode to replay")
     ap.add_argument("--ego", default=None, help="the receiver to watch (default: the first agent)")
     ap.add_argument("--frames", type=count(1), default=None, help="only the first N frames (default: the episode)")

@@ -23,7 +23,7 @@ from gymnasium import spaces
 
 from hydracollab_env import GYMNASIUM_IDS, id_version
 from hydracollab_env.atomic import atomic_write
-from hydracollab_env.config import PRESETS, WORLD_VERSION_NOTES, WORLD_VERSIONS, make_config
+from hydracollab_env.config import WORLD_VERSION_NOTES, WORLD_VERSIONS
 from hydracollab_env.decision import layout
 from hydracollab_env.decision.options import (
     OPTION_SETS,
@@ -33,6 +33,7 @@ from hydracollab_env.decision.options import (
     option_names,
 )
 from hydracollab_env.reward import scoring
+from hydracollab_env.scenarios import PRESETS, make_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "spec.md"
@@ -275,7 +276,7 @@ def page() -> str:
               "numbers byte for byte.", ""]  # fmt: skip
     rows = []
     for v, over in WORLD_VERSIONS.items():
-        ids = ", ".join(f"`{g}`" for g in GYMNASIUM_IDS if id_version(g) == v)
+        ids = ", ".join(f"`{g}`" for g, sc in GYMNASIUM_IDS.items() if sc in PRESETS and id_version(g) == v)
         knobs = ", ".join(f"`{k}` = {val}" for k, val in dotted(over)) or "(the presets as they are)"
         rows.append([v, f"`hydracollab_v{v}`", ids, knobs, WORLD_VERSION_NOTES[v]])
     lines += table(["version", "module", "Gymnasium ids", "overrides", "what changed"], rows)

@@ -38,7 +38,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides
+from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim, record_run
 
@@ -288,7 +288,7 @@ def figure(rows: list, path: Path) -> None:
 def check_args(argv: list | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/transfer", help="output folder (results.csv, transfer.md, transfer.png)")
-    ap.add_argument("--scenario", default="v2xr", help="scenario preset")
+    ap.add_argument("--scenario", default="v2xr", help=SCENARIO_HELP)
     ap.add_argument("--episodes", type=count(1), default=32, help="test-split episodes (the test bank's size)")
     ap.add_argument("--max-cycles", type=count(0), default=0, help="frames per episode (0: the preset's)")
     ap.add_argument("--threshold", type=float, default=0.3, help="lambda of the adaptive masks")

@@ -23,7 +23,7 @@ import pytest
 import agents
 import baselines
 import hydracollab_env as hc
-from hydracollab_env.config import PRESETS, make_config
+from hydracollab_env.scenarios import PRESETS, make_config
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))  # the scripts import one another by bare names
@@ -128,7 +128,7 @@ def test_the_readme_and_getting_started_name_every_preset_and_its_ids():
     readme = (ROOT / "README.md").read_text()
     words = {2: "Two", 3: "Three", 4: "Four", 5: "Five", 6: "Six"}
     assert f"{words[len(PRESETS)]} presets" in readme
-    ids = [g.split("/")[1] for g, s in hc.GYMNASIUM_IDS.items() if g.endswith("-v1")]
+    ids = [g.split("/")[1] for g, s in hc.GYMNASIUM_IDS.items() if g.endswith("-v1") and s in PRESETS]
     for preset in PRESETS:
         assert f"`{preset}`" in readme, preset
     for gid in ids:

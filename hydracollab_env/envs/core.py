@@ -42,7 +42,7 @@ from gymnasium import spaces
 from ..comm.exchange import exchange, make_round
 from ..comm.geometry import CommGeometry
 from ..comm.link import SenderMemory, completed, frame_link, in_flight, merge_links
-from ..config import Config, checked_config, make_config
+from ..config import Config
 from ..decision import layout
 from ..decision.actions import ActionParser
 from ..decision.options import (
@@ -56,6 +56,7 @@ from ..decision.options import (
 from ..reward.credit import credit, credit_rows
 from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
+from ..scenarios import checked_config, make_config
 from ..sensing.bev import Splats
 from ..sensing.perception import FramePerception
 from ..world.scene import Frame

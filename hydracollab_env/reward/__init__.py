@@ -1,2 +1,2 @@
-"""Layer 5, reward: detection AP (metrics), a frame's scores, rewards and infos (scoring), and
+"""Layer 6, reward: detection AP (metrics), a frame's scores, rewards and infos (scoring), and
 the reward credit (peer and option counterfactuals, the one value formula)."""

@@ -6,9 +6,9 @@ import pytest
 import baselines
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
-from hydracollab_env.config import PRESETS
 from hydracollab_env.decision import layout
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.scenarios import PRESETS
 
 SHIPPED = ckpt.shipped_gates("v2xr")
 

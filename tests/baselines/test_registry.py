@@ -223,7 +223,7 @@ def test_make_for_passes_only_what_a_policy_accepts_and_check_params_names_a_bad
     checked only once the bank had loaded."""
     import hydracollab_env as hc
     from agents.checkpoint import CheckpointError
-    from hydracollab_env.config import make_config
+    from hydracollab_env.scenarios import make_config
 
     baselines.register("takes_nothing", TakesNothing)
     try:

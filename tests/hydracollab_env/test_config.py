@@ -296,7 +296,7 @@ def test_a_config_object_handed_to_an_env_is_checked_as_overrides_are(bad):
 def test_numpy_scalars_in_a_config_object_are_the_numbers_they_hold():
     import numpy as np
 
-    from hydracollab_env.config import PRESETS, checked_config
+    from hydracollab_env.scenarios import PRESETS, checked_config
 
     cfg = _replaced(make_config("v2xr"), "comm", "max_peers", np.int64(3))
     got = checked_config(cfg)
@@ -313,7 +313,7 @@ def test_any_number_of_a_config_object_replaced_by_a_wrong_kind_is_refused_by_na
     cfg = make_config(data.draw(st.sampled_from(["v2xr", "uav", "v2xr_dense"])))
     section, key = data.draw(st.sampled_from(_numeric_fields(cfg)))
     bad = data.draw(st.one_of(st.text(max_size=4), st.none(), st.lists(st.integers(), max_size=2), st.booleans()))
-    from hydracollab_env.config import checked_config
+    from hydracollab_env.scenarios import checked_config
 
     with pytest.raises(ConfigError, match=re.escape(f"{section}.{key}")):
         checked_config(_replaced(cfg, section, key, bad))

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 import hydracollab_env as hc
-from hydracollab_env.config import PRESETS
 from hydracollab_env.decision import layout
 from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.decision.options import n_options
 from hydracollab_env.reward import scoring
+from hydracollab_env.scenarios import PRESETS
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))

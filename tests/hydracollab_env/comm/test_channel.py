@@ -10,7 +10,7 @@ import hydracollab_env as hc
 from hydracollab_env import make_config
 from hydracollab_env.comm.exchange import exchange, make_round
 from hydracollab_env.comm.geometry import feature_bytes
-from hydracollab_env.config import PRESETS
+from hydracollab_env.scenarios import PRESETS
 
 
 @pytest.fixture(scope="module")

@@ -6,10 +6,10 @@ from conftest import SMALL
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test, state_test
 
 import hydracollab_env as hc
-from hydracollab_env.config import PRESETS
 from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.envs.pettingzoo_env import INFO_KEYS, ActionError
 from hydracollab_env.reward.scoring import info_keys
+from hydracollab_env.scenarios import PRESETS
 
 #: every check below runs on every preset
 preset = pytest.mark.parametrize("scenario", PRESETS)
@@ -117,7 +117,7 @@ def test_torchrl_wrapper_passes_check_env_specs_and_rolls_out(scenario):
     check_env_specs(env)
     td = env.rollout(15, break_when_any_done=False)
     assert td.batch_size[0] == 15
-    counts = {k: n for k, n in hc.config.make_config(scenario).agents.counts.items() if n}
+    counts = {k: n for k, n in hc.make_config(scenario).agents.counts.items() if n}
     assert {g: len(m) for g, m in env.group_map.items()} == counts
     for group, n in counts.items():
         assert td["next", group, "reward"].shape[-2:] == (n, 1)
