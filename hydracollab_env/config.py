@@ -32,7 +32,6 @@ def agent_kind(name: str) -> str:
     return name.split("_")[0]
 
 
-ROADS = ("highway", "intersection")
 METRICS = ("iou", "distance")
 HEADLINE_METRICS = {"iou": "ap@0.7", "distance": "map"}  # the AP column tables and plots lead with, per metric
 V2X_TYPES = ("lidar", "radar", "lidar+radar")  # feature types of the V2X presets
@@ -137,7 +136,7 @@ class SceneConfig:
 
     mode: str = "replay"  # "live" steps highway-env; "replay" reads a scene bank
     split: str = "train"  # "train" | "test": disjoint seed ranges
-    road: str = "highway"  # highway-env scene: "highway" (highway-v0) | "intersection" (intersection-v0)
+    road: str = "highway"  # a registered road (scenarios.roads): "highway" (highway-v0) | "intersection" | module:Class
     lanes_count: int = 4  # highway only
     vehicles_count: int = 30  # traffic vehicles besides the connected ones' pick
     vehicles_density: float = 2.0  # highway-env spacing factor (higher = denser)
@@ -165,7 +164,7 @@ class SceneConfig:
     def validate(self) -> None:
         _check(self.mode in ("live", "replay"), "scene.mode", f"expected 'live' or 'replay', got {self.mode!r}")
         _check(self.split in ("train", "test"), "scene.split", f"expected 'train' or 'test', got {self.split!r}")
-        _check(self.road in ROADS, "scene.road", f"expected one of {ROADS}, got {self.road!r}")
+        _check(isinstance(self.road, str), "scene.road", f"expected a road's name, got {self.road!r}")
         _check(
             self.building_setback_m >= 4.5,
             "scene.building_setback_m",
@@ -896,12 +895,6 @@ class Config:
             f"{self.scene.vehicles_count!r} traffic vehicles (plus highway-env's own) cannot carry "
             f"agents.n_cav = {self.agents.n_cav} connected vehicles: expected at least {self.agents.n_cav - 1}",
         )
-        if self.scene.road == "intersection":
-            _check(
-                self.agents.n_cav <= 4,
-                "agents.n_cav",
-                "the intersection has 4 approaches: at most 4 connected vehicles",
-            )
         self._check_sizes()
         return self
 

@@ -10,8 +10,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
+from ..scenarios.roads import road_layout, road_of
 from ..world.boxes import box_corners
-from ..world.scene import road_layout
 
 AGENT_COLOURS = matplotlib.colormaps["tab10"].colors
 NON_INTERACTIVE = ("agg", "cairo", "pdf", "pgf", "ps", "svg", "template")  # backends with no window
@@ -32,9 +32,7 @@ def draw_road(ax, cfg, view: tuple[float, float, float, float]) -> None:
         lx0, lx1, ly0, ly1 = max(ax0, x0), min(ax1, x1), max(ay0, y0), min(ay1, y1)
         if lx0 < lx1 and ly0 < ly1:
             ax.add_patch(Rectangle((lx0, ly0), lx1 - lx0, ly1 - ly0, color="0.85", zorder=0))
-    if cfg.scene.road == "highway":
-        for k in range(1, cfg.scene.lanes_count):
-            ax.plot([x0, x1], [4 * k - 2] * 2, color="white", lw=1, ls="--", zorder=1)
+    road_of(cfg.scene.road).draw(ax, cfg, view)
     draw_boxes(ax, layout.buildings, fill=True, fc="0.35", ec="0.2", lw=0.5, zorder=1)
 
 

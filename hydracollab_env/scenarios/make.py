@@ -8,6 +8,7 @@ from typing import Any
 
 from ..config import WORLD_VERSIONS, Config, ConfigError, apply_overrides, as_overrides, is_int, override_keys
 from .registry import Scenario, get, is_registered
+from .roads import road_of
 
 
 def make_config(scenario: str | Scenario | type = "v2xr", /, **overrides: Any) -> Config:
@@ -28,7 +29,7 @@ def make_config(scenario: str | Scenario | type = "v2xr", /, **overrides: Any) -
     apply_overrides(cfg, WORLD_VERSIONS.get(version, {}) if is_int(version) else {}, "")
     apply_overrides(cfg, overrides, "")
     try:
-        return cfg.validate()
+        return validated(cfg)
     except ConfigError:
         raise
     except (TypeError, ValueError, AttributeError, KeyError, IndexError, RecursionError) as exc:
@@ -37,6 +38,14 @@ def make_config(scenario: str | Scenario | type = "v2xr", /, **overrides: Any) -
             f"config: the overrides {sorted(override_keys(overrides))} do not fit the config "
             f"({type(exc).__name__}: {exc})"
         ) from None
+
+
+def validated(config: Config) -> Config:
+    """`config` after ``config.validate()`` and its road's checks (``scene.road`` names a road, and
+    :meth:`roads.Road.check`)."""
+    config.validate()
+    road_of(config.scene.road).check(config)
+    return config
 
 
 def checked_config(config) -> Config:
@@ -48,7 +57,7 @@ def checked_config(config) -> Config:
     if not isinstance(config, Config):
         raise ConfigError(f"config: expected a hydracollab Config (make_config(...)), got {type(config).__name__}")
     if not is_registered(config.scenario):  # no scenario to check its types against
-        return config.validate()
+        return validated(config)
     fields = {f.name: as_overrides(getattr(config, f.name)) for f in dataclasses.fields(config)}
     fields.pop("scenario")
     return make_config(config.scenario, **fields)

@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from ..config import SENSOR_KINDS, Config
-from ..world.scene import road_layout
+from ..scenarios.roads import road_layout
 from .perception import FramePerception, mount_heights
 from .persistence import blocked_sectors
 from .self_report import report_sensors

@@ -45,7 +45,14 @@ STORE_FORMAT_VERSION = 2
 #: scene fields that perception never reads (how frames are served, not what they hold)
 SERVING_SCENE_FIELDS = ("mode", "split", "cache_dir", "replay_cache_frames")
 #: the modules whose code decides a frame's perception (:func:`code_key`)
-SENSING_MODULES = ("sensing/sensors.py", "sensing/bev.py", "sensing/perception.py", "world/scene.py", "world/boxes.py")
+SENSING_MODULES = (
+    "sensing/sensors.py",
+    "sensing/bev.py",
+    "sensing/perception.py",
+    "world/scene.py",
+    "world/boxes.py",
+    "scenarios/roads.py",
+)
 _ARRAYS = ("frame_cut", "det_boxes", "det_agent", "det_sensor", "det_weights", "det_cut", "conf_index", "conf_value")
 _ARRAYS += ("conf_cut",)
 _ARRAYS += ("box_cut", "boxes")

@@ -30,8 +30,9 @@ import numba
 import numpy as np
 
 from ..config import CAMERAS, SENSOR_KINDS, Config
+from ..scenarios.roads import RoadLayout, road_layout
 from ..world.boxes import corners_into
-from ..world.scene import Frame, RoadLayout, road_layout
+from ..world.scene import Frame
 from .persistence import (
     OFFSET_SEED_TAG,
     SURVIVAL_SEED_TAG,

@@ -5,16 +5,9 @@ poses of the connected agents, world frame (highway: x along the road; metres; y
 in radians, counter-clockwise from +x). Communication never changes traffic, so an
 episode is fully described by its frames and a bank of frames replays exactly.
 
-Roads (``scene.road``): ``highway`` is highway-env's ``highway-v0`` (lanes along
-+x, centres y = 0, 4, 8, ...); ``intersection`` is ``intersection-v0`` (two 8 m
-roads crossing at the origin, along x and y, 111 m arms) with four corner
-buildings that occlude. :func:`road_layout` gives the static geometry sensors and
-rendering share: drivable areas, road edges (radar multipath), buildings.
-
-Agents: CAVs are vehicles of the traffic (highway: the ones nearest the traffic
-centre; intersection: highway-env's ego approaching from +y, then its nearest
-neighbours), RSUs stand at a fixed position, drones (``uav``) fly a cross
-formation above the traffic centre at the traffic's initial median speed.
+Roads (``scene.road``) are objects (``scenarios/roads.py``: ``highway``, ``intersection``, or a
+user's): each gives the traffic the scene steps, where the agents stand, and the static geometry
+sensors and rendering share (``roads.road_layout``).
 
 Live mode steps highway-env's road directly (``road.act(); road.step(dt)``): all
 vehicles, connected ones included, drive under highway-env's IDM/MOBIL models,
@@ -29,7 +22,6 @@ import os
 import warnings
 import zipfile
 import zlib
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,67 +29,9 @@ import numpy as np
 
 from ..atomic import atomic_write
 from ..config import Config
+from ..scenarios.roads import road_of
 
 BANK_FORMAT_VERSION = 2
-HIGHWAY_BARRIER_SPAN_M = (1000.0, 6000.0)  # noise barriers from x = -1 km to 6 km (where the scenes drive)
-INTERSECTION_ARM_M = 111.0  # highway-env intersection: access length 100 m + outer distance 11 m
-INTERSECTION_HALF_WIDTH_M = 4.0  # one 4 m lane each way
-INTERSECTION_MOUTH_M = 11.0  # road edges stop where the corner kerbs start
-
-
-@dataclass(frozen=True)
-class RoadLayout:
-    """Static geometry of a scene, world frame, metres."""
-
-    areas: np.ndarray  # (K, 4) drivable rectangles [x0, x1, y0, y1]
-    edges: np.ndarray  # (E, 5) road-edge segments [x0, y0, x1, y1, outward]: outward +1 = left of x0->x1, -1 = right
-    buildings: np.ndarray  # (B, 5) static occluders [x, y, length, width, yaw]
-    building_heights: np.ndarray  # (B,)
-    walls: np.ndarray  # (W, 5) radar reflectors [x0, y0, x1, y1, outward] (noise barriers, facades), as edges
-
-
-def road_layout(config: Config) -> RoadLayout:
-    sc = config.scene
-    if sc.road == "highway":
-        far = 1e5
-        lo, hi = -2.0, 4.0 * sc.lanes_count - 2.0  # lanes 4 m wide, centres y = 0, 4, ...
-        walls = []
-        if sc.barrier_spacing_m > 0 and sc.barrier_length_m > 0:  # alternate sides, over the scenes' stretch
-            for k, x0 in enumerate(
-                np.arange(-HIGHWAY_BARRIER_SPAN_M[0], HIGHWAY_BARRIER_SPAN_M[1], sc.barrier_spacing_m)
-            ):
-                y, out = (lo - 1.0, -1.0) if k % 2 == 0 else (hi + 1.0, 1.0)  # 1 m beyond the road edge
-                walls.append([x0, y, x0 + sc.barrier_length_m, y, out])
-        return RoadLayout(
-            areas=np.array([[-far, far, lo, hi]]),
-            edges=np.array([[-far, lo, far, lo, -1.0], [-far, hi, far, hi, 1.0]]),
-            buildings=np.zeros((0, 5)),
-            building_heights=np.zeros(0),
-            walls=np.array(walls, dtype=np.float64).reshape(-1, 5),
-        )
-    w, arm, mouth = INTERSECTION_HALF_WIDTH_M, INTERSECTION_ARM_M, INTERSECTION_MOUTH_M
-    edges = []
-    for side in (-w, w):
-        for a, b in ((mouth, arm), (-arm, -mouth)):
-            edges.append([side, a, side, b, -np.sign(side)])  # along the y road (direction +y, left = -x)
-            edges.append([a, side, b, side, np.sign(side)])  # along the x road (direction +x, left = +y)
-    c = sc.building_setback_m + sc.building_size_m / 2
-    buildings = np.array(
-        [[sx * c, sy * c, sc.building_size_m, sc.building_size_m, 0.0] for sx in (-1, 1) for sy in (-1, 1)]
-    )
-    walls = []  # the two facades of each corner building that face the roads (outward: into the building)
-    near, far_side = sc.building_setback_m, sc.building_setback_m + sc.building_size_m
-    for sx in (-1, 1):
-        for sy in (-1, 1):
-            walls.append([sx * near, sy * near, sx * near, sy * far_side, sx * sy * -1.0])  # faces the y road
-            walls.append([sx * near, sy * near, sx * far_side, sy * near, sx * sy * 1.0])  # faces the x road
-    return RoadLayout(
-        areas=np.array([[-w, w, -arm, arm], [-arm, arm, -w, w]]),
-        edges=np.array(edges, dtype=np.float64),
-        buildings=buildings,
-        building_heights=np.full(4, sc.building_height_m),
-        walls=np.array(walls, dtype=np.float64),
-    )
 
 
 @dataclass(frozen=True)
@@ -132,37 +66,12 @@ class Episode:
         return self.boxes.shape[0]
 
 
-#: IDM constants highway-env's IntersectionEnv writes onto the IDMVehicle *class*
-#: at reset; applied only while an intersection scene runs, so that they never
-#: leak into a highway scene of the same process.
-INTERSECTION_IDM = {"DISTANCE_WANTED": 7.0, "COMFORT_ACC_MAX": 6.0, "COMFORT_ACC_MIN": -3.0}
-
-
-@contextmanager
-def _traffic_constants(road: str):
-    if road == "highway":
-        yield
-        return
-    from highway_env.vehicle.behavior import IDMVehicle
-
-    saved = {k: getattr(IDMVehicle, k) for k in INTERSECTION_IDM}
-    try:
-        for k, v in INTERSECTION_IDM.items():
-            setattr(IDMVehicle, k, v)
-        yield
-    finally:
-        for k, v in saved.items():
-            setattr(IDMVehicle, k, v)
-
-
 class LiveScene:
     """highway-env traffic, stepped one road step per frame."""
 
     def __init__(self, config: Config):
-        import gymnasium as gym
-        import highway_env  # noqa: F401  (registers the envs)
-
         self.config = config
+        self.road_kind = road_of(config.scene.road)
         sc = config.scene
         hz = int(round(1.0 / sc.frame_dt_s))
         common = {
@@ -172,21 +81,7 @@ class LiveScene:
             "duration": 10_000,
             "offscreen_rendering": True,
         }
-        if sc.road == "highway":
-            extra = {
-                "lanes_count": sc.lanes_count,
-                "vehicles_count": sc.vehicles_count,
-                "vehicles_density": sc.vehicles_density,
-                "observation": {"type": "TimeToCollision", "horizon": 1},
-            }
-            self._env = gym.make("highway-v0", config={**common, **extra}).unwrapped
-        else:  # the class itself: gym.make("intersection-v0") warns that a v2 exists (same class)
-            from highway_env.envs.intersection_env import IntersectionEnv
-
-            with _traffic_constants(sc.road):  # the constructor resets too
-                self._env = IntersectionEnv(
-                    config={**common, "initial_vehicle_count": sc.vehicles_count, "spawn_probability": 0.6}
-                )
+        self._env = self.road_kind.traffic(config, common)
         self.road = None
         self._vehicles: list = []
         self._cav_idx = np.zeros(0, dtype=int)
@@ -201,7 +96,7 @@ class LiveScene:
         from highway_env.vehicle.behavior import IDMVehicle
 
         sc, ag = self.config.scene, self.config.agents
-        with _traffic_constants(sc.road):
+        with self.road_kind.constants():
             self._env.reset(seed=int(seed))
         road = self._env.road
         ego = self._env.controlled_vehicles[0]
@@ -214,11 +109,7 @@ class LiveScene:
         rng = np.random.default_rng([int(seed), 7])
         xy = np.array([v.position for v in self._vehicles], dtype=np.float64).reshape(-1, 2)
         centre = float(np.median(xy[:, 0]))
-        if sc.road == "highway":
-            order = np.argsort(np.abs(xy[:, 0] - centre), kind="stable")
-        else:  # the ego approaching the intersection first, then its nearest neighbours
-            order = np.argsort(np.hypot(*(xy - xy[ego_idx]).T), kind="stable")
-        self._cav_idx = order[: ag.n_cav] if sc.road != "highway" else np.sort(order[: ag.n_cav])
+        self._cav_idx = self.road_kind.connected(xy, ego_idx, centre, ag.n_cav)
         others = np.setdiff1d(np.arange(len(self._vehicles)), self._cav_idx)
         n_truck = int(round(sc.truck_fraction * len(others)))
         trucks = rng.choice(others, size=n_truck, replace=False) if n_truck else np.zeros(0, int)
@@ -229,18 +120,11 @@ class LiveScene:
             self._vehicles[k].WIDTH = sc.truck_width_m
         h = self.config.sensors
         self._heights = np.where(self._truck, h.truck_height_m, h.car_height_m).astype(np.float64)
-        dx, dy = ag.rsu_offset_m
-        if sc.road == "highway":
-            self._rsu_pose = np.array(
-                [[centre + dx + 80.0 * k, dy, 0.0] for k in range(ag.n_rsu)], dtype=np.float64
-            ).reshape(-1, 3)
-        else:
-            self._rsu_pose = np.array([[dx, dy, 0.0]] * ag.n_rsu, dtype=np.float64).reshape(-1, 3)
+        self._rsu_pose = self.road_kind.rsu_poses(self.config, centre)
         d = ag.uav_spacing_m
-        cy = 2.0 * sc.lanes_count - 2.0 if sc.road == "highway" else 0.0
+        cx, cy, speed = self.road_kind.formation(self.config, centre, np.array([v.speed for v in self._vehicles]))
         cross = np.array([[0.0, 0.0], [d, 0.0], [-d, 0.0], [0.0, d], [0.0, -d]])[: ag.n_uav]
-        self._uav_start = np.concatenate([cross + [centre, cy], np.zeros((ag.n_uav, 1))], axis=1)
-        speed = float(np.median([v.speed for v in self._vehicles])) if sc.road == "highway" else 0.0
+        self._uav_start = np.concatenate([cross + [cx, cy], np.zeros((ag.n_uav, 1))], axis=1)
         self._uav_velocity = np.array([speed, 0.0])
         self.seed = int(seed)
         self.index = 0
@@ -248,7 +132,7 @@ class LiveScene:
 
     def advance(self) -> Frame:
         dt = self.config.scene.frame_dt_s
-        with _traffic_constants(self.config.scene.road):
+        with self.road_kind.constants():
             self.road.act()
             self.road.step(dt)
         self.index += 1

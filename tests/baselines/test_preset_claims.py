@@ -8,9 +8,9 @@ import baselines
 import hydracollab_env as hc
 from agents.checkpoint import shipped_gates
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.scenarios.roads import road_layout
 from hydracollab_env.sensing.perception import mount_heights
 from hydracollab_env.sensing.sensors import visibility
-from hydracollab_env.world.scene import road_layout
 
 pytestmark = pytest.mark.claims  # the claims tier (.ci/claims; also slow): every test here is a claim or an ordering
 

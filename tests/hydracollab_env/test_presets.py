@@ -5,9 +5,9 @@ import pytest
 from conftest import synthetic_frame
 
 from hydracollab_env import make_config
+from hydracollab_env.scenarios.roads import road_layout
 from hydracollab_env.sensing.perception import mount_heights
 from hydracollab_env.sensing.sensors import camera_view, visibility, visibility_reference
-from hydracollab_env.world.scene import road_layout
 
 
 def corner_frame():

@@ -5,11 +5,11 @@ from conftest import SMALL, synthetic_frame
 
 import hydracollab_env as hc
 from hydracollab_env import make_config
+from hydracollab_env.scenarios.roads import road_layout
 from hydracollab_env.sensing.free_space import seen_maps, seen_maps_reference
 from hydracollab_env.sensing.perception import perceive
 from hydracollab_env.sensing.persistence import blocked_sectors
 from hydracollab_env.sensing.sensors import _angular_extent, _with_buildings
-from hydracollab_env.world.scene import road_layout
 
 
 def two_cavs(**sensors):

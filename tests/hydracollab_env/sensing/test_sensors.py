@@ -5,6 +5,7 @@ from shapely.geometry import LineString
 from shapely.geometry import box as shapely_box
 
 from hydracollab_env import make_config
+from hydracollab_env.scenarios.roads import road_layout
 from hydracollab_env.sensing.perception import sensor_table
 from hydracollab_env.sensing.sensors import (
     _angular_extent,
@@ -19,7 +20,7 @@ from hydracollab_env.sensing.sensors import (
     wall_ghosts,
 )
 from hydracollab_env.world.boxes import box_corners
-from hydracollab_env.world.scene import LiveScene, road_layout
+from hydracollab_env.world.scene import LiveScene
 
 
 def two_cars_in_a_row():
