@@ -12,7 +12,9 @@ load through :func:`load`.
 from __future__ import annotations
 
 import difflib
+import hashlib
 import importlib
+import inspect
 import os
 import sys
 from importlib import metadata
@@ -43,6 +45,20 @@ def load(entry: str, what: str, error: type[Exception]):
             raise error(f"{what}: {getattr(obj, '__name__', module)!r} has no {part!r}")
         obj = getattr(obj, part)
     return obj
+
+
+def code_fingerprint(obj, base: type) -> str:
+    """sha256[:16] of the source of `obj`'s classes up to `base` (a class defined in a REPL or a
+    string, whose source cannot be read, stands by its qualified name): it moves when that code does."""
+    parts = []
+    for cls in type(obj).__mro__:
+        if cls in (base, object):
+            continue
+        try:
+            parts.append(inspect.getsource(cls))
+        except (OSError, TypeError):
+            parts.append(f"{cls.__module__}.{cls.__qualname__}")
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 
 def installed(group: str) -> list[tuple[str, str]]:

@@ -49,7 +49,7 @@ def pool_key(config: Config) -> str:
     d = config.to_dict()
     d["scene"] = {k: v for k, v in d["scene"].items() if k not in SERVING_SCENE_FIELDS}
     d["reward"] = {"thresholds": list(pool_thresholds(config))}
-    d["code"] = code_key()
+    d["code"] = code_key(config)
     d["format"] = POOL_FORMAT_VERSION
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import inspect
 import json
 import warnings
 
 from ..config import Config, ConfigError, apply_overrides
-from ..plugins import closest, installed, is_entry_point, load
+from ..plugins import closest, code_fingerprint, installed, is_entry_point, load
 
 PLUGIN_GROUP = "hydracollab.scenarios"  # entry-point group of installed scenario plug-ins
 
@@ -74,20 +73,12 @@ class Scenario:
     def fingerprint(self) -> str:
         """sha256[:16] of the scenario's code (its classes' sources up to :class:`Scenario`, its base's
         fingerprint) and its settings: it changes when either does."""
-        parts = [_source(c) for c in type(self).__mro__ if c not in (Scenario, object)]
-        parts.append(get(self.base).fingerprint() if self.base is not None else "")
+        parts = [code_fingerprint(self, Scenario), get(self.base).fingerprint() if self.base is not None else ""]
         parts.append(json.dumps(self.config().to_dict(), sort_keys=True))
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
-
-
-def _source(cls: type) -> str:
-    try:
-        return inspect.getsource(cls)
-    except (OSError, TypeError):  # defined in a REPL or a string: its name stands for it
-        return f"{cls.__module__}.{cls.__qualname__}"
 
 
 _SCENARIOS: dict[str, Scenario] = {}

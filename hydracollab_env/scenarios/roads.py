@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config, ConfigError
-from ..plugins import closest, is_entry_point, load
+from ..plugins import closest, code_fingerprint, is_entry_point, load
 
 HIGHWAY_BARRIER_SPAN_M = (1000.0, 6000.0)  # noise barriers from x = -1 km to 6 km (where the scenes drive)
 INTERSECTION_ARM_M = 111.0  # highway-env intersection: access length 100 m + outer distance 11 m
@@ -85,6 +85,10 @@ class Road:
 
     def draw(self, ax, config: Config, view: tuple[float, float, float, float]) -> None:
         """What the drivable areas and buildings do not show (lane marks) inside `view` on a matplotlib axes."""
+
+    def fingerprint(self) -> str:
+        """sha256[:16] of the road's code: its classes' sources up to :class:`Road`."""
+        return code_fingerprint(self, Road)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
@@ -241,3 +245,4 @@ def road_layout(config: Config) -> RoadLayout:
 
 register_road(Highway)
 register_road(Intersection)
+BUILT_IN_ROADS = tuple(ROADS)  # their code is the package's (the caches key it by its modules)

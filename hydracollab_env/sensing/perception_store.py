@@ -29,6 +29,7 @@ import numpy as np
 
 from ..atomic import atomic_write
 from ..config import Config
+from ..scenarios.code_key import with_user_code
 from ..world.scene import Frame, SceneBank
 from .perception import (
     FramePerception,
@@ -70,9 +71,16 @@ def perception_key(config: Config) -> str:
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def code_key(config: Config) -> str:
+    """Hash of the code that shapes `config`'s perception: the package's sensing modules
+    (:data:`SENSING_MODULES`) and a user's scenario and road (``scenarios.code_key``): an edit to
+    either rebuilds the stores."""
+    return with_user_code(package_code_key(), config)
+
+
 @functools.cache
-def code_key() -> str:
-    """Hash of the sensing code (:data:`SENSING_MODULES`): an edit to the sensor model rebuilds the stores."""
+def package_code_key() -> str:
+    """Hash of the package's sensing code (:data:`SENSING_MODULES`)."""
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for name in SENSING_MODULES:
@@ -114,7 +122,7 @@ class PerceptionStore:
             "format_version": STORE_FORMAT_VERSION,
             "bank": SceneBank.expected_meta(config, split),
             "perception_key": perception_key(config),
-            "code_key": code_key(),
+            "code_key": code_key(config),
         }
 
     @property

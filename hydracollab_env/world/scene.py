@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import warnings
 import zipfile
 import zlib
@@ -29,6 +30,7 @@ import numpy as np
 
 from ..atomic import atomic_write
 from ..config import Config
+from ..scenarios.code_key import with_user_code
 from ..scenarios.roads import road_of
 
 BANK_FORMAT_VERSION = 2
@@ -168,6 +170,12 @@ def simulate_episode(scene: LiveScene, seed: int, n_frames: int) -> Episode:
     )
 
 
+def bank_key(config: Config) -> str:
+    """The key of a bank's traffic: ``config.scene_key()``, with the user's scenario and road code
+    (``scenarios.code_key``) when they are not built in."""
+    return with_user_code(config.scene_key(), config)
+
+
 def cache_dir(config: Config) -> Path:
     if config.scene.cache_dir:
         return Path(config.scene.cache_dir)
@@ -247,7 +255,8 @@ class SceneBank:
     @staticmethod
     def path_for(config: Config, split: str) -> Path:
         n = config.scene.bank_episodes[split]
-        return cache_dir(config) / f"{config.scenario}_{split}_{config.scene_key()}_e{n}.npz"
+        name = re.sub(r"[^A-Za-z0-9_.-]", "-", config.scenario)  # a user's "module:Class" too
+        return cache_dir(config) / f"{name}_{split}_{bank_key(config)}_e{n}.npz"
 
     @staticmethod
     def expected_meta(config: Config, split: str) -> dict:
@@ -255,7 +264,7 @@ class SceneBank:
             "format_version": BANK_FORMAT_VERSION,
             "scenario": config.scenario,
             "split": split,
-            "scene_key": config.scene_key(),
+            "scene_key": bank_key(config),
             "n_episodes": int(config.scene.bank_episodes[split]),
             "n_frames": config.episode.max_cycles + 1,
             "seed_start": config.scene.split_seed_start(split),

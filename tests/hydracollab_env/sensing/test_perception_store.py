@@ -124,7 +124,7 @@ def test_a_store_with_inconsistent_arrays_is_rebuilt_with_a_warning(cfg, field, 
 def test_a_store_of_other_sensing_code_is_rebuilt(cfg, monkeypatch):
     bank = SceneBank.get(cfg, "test", progress=False)
     PerceptionStore.get(cfg, "test", bank, progress=False)
-    monkeypatch.setattr(perception_store, "code_key", lambda: "edited-sensors")
+    monkeypatch.setattr(perception_store, "package_code_key", lambda: "edited-sensors")
     with pytest.raises(PerceptionStoreError, match="code_key"):
         PerceptionStore.load(PerceptionStore.path_for(cfg, "test"), cfg, "test", bank)
     with pytest.warns(UserWarning, match="rebuilding"):
