@@ -782,9 +782,19 @@ class RewardConfig:
     # "dataset", its first-order contribution to the dataset-level AP of the train split's reference pool
     # (reward/dataset_value.py, envs/dataset_pool.py): the AP the tables score, in per-frame units
     ap_value: str = "frame"
+    # a user's reward terms, name -> "module:function" of per-agent quantities (reward/terms.py): each adds
+    # reward_<name> to the reward and the info, after the built-in terms
+    terms: dict = field(default_factory=dict)
 
     def validate(self) -> None:
         _check(_is_finite(self.gamma) and self.gamma >= 0, "reward.gamma", f"expected finite >= 0, got {self.gamma!r}")
+        for name, entry in self.terms.items():
+            _check(
+                isinstance(name, str) and name.isidentifier() and name not in ("ap", "baseline", "bytes"),
+                "reward.terms",
+                f"a term's name must be an identifier other than ap, baseline, bytes; got {name!r}",
+            )
+            _check(isinstance(entry, str), f"reward.terms.{name}", f"expected 'module:function', got {entry!r}")
         _check(
             self.ap_value in ("frame", "dataset"),
             "reward.ap_value",

@@ -250,7 +250,8 @@ def page() -> str:
         "",
         "## Reward",
         "",
-        "reward = `reward_ap` + `reward_baseline` + `reward_bytes`, each in `info`:",
+        "reward = `reward_ap` + `reward_baseline` + `reward_bytes` (+ `reward_<name>` for each term of a user's in "
+        "`reward.terms`: `hydracollab_env/reward/terms.py`), each in `info`:",
         "",
     ]
     lines += [f"- `{k}`: {scoring.INFO_DOCS[k]}" for k in ("reward_ap", "reward_baseline", "reward_bytes")]

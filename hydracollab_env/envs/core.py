@@ -56,6 +56,7 @@ from ..decision.options import (
 from ..reward.credit import credit, credit_rows
 from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
+from ..reward.terms import user_terms
 from ..scenarios import checked_config, make_config
 from ..sensing.bev import Splats
 from ..sensing.perception import FramePerception
@@ -99,6 +100,7 @@ class VectorEnv:
         if config is not None and overrides:
             raise ValueError("vector_env: pass either config= or overrides, not both")
         config = make_config(scenario, **overrides) if config is None else checked_config(config)
+        user_terms(config)  # a user's reward term that cannot load or be counted fails here
         self.config = config
         self.num_envs = int(num_envs)
         self.autoreset = bool(autoreset)  # False: the caller resets ended sub-envs (reset_envs), as torchrl does

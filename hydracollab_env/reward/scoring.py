@@ -37,6 +37,7 @@ from ..world.scene import Frame
 from .credit import LeaveOneOut, OptionOutcomes, byte_cost
 from .dataset_value import MarginalTable, frame_values
 from .metrics import DISTANCE_THRESHOLDS, comm_log2, frame_ap_batch
+from .terms import counterfactual_values, term_keys, user_terms
 
 INFO_KEYS = (
     "ap",
@@ -106,7 +107,7 @@ def info_keys(config: Config) -> tuple:
     shared = CHANNEL_KEYS if config.channel.mode == "shared" else ()
     lost = LOSS_KEYS if config.channel.loss > 0 else ()
     options = (OPTION_KEYS + (OPTION_AIR_KEYS if shared else ())) if r.option_credit else ()
-    return INFO_KEYS + shared + lost + (PEER_KEYS if r.peer_credit else ()) + options
+    return INFO_KEYS + term_keys(config) + shared + lost + (PEER_KEYS if r.peer_credit else ()) + options
 
 
 def info_shape(config: Config, key: str, n_peers: int) -> tuple:
@@ -237,6 +238,16 @@ def score_batch(
         "reward_baseline": -local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
         "reward_bytes": -byte_cost(bytes_, config.reward.gamma, config.reward.byte_scale),
     }
+    own_terms = user_terms(config) if config.reward.terms else ()
+    if own_terms:
+        q = {"reward_ap": credited, "ap": ap, "ap_local": ap_local, "bytes": bytes_, "frame": _frames(states, n_a)}
+        q |= {k: per_agent(getattr(x, k) for x in d) for k in ("bytes_inter", "bytes_late", "bytes_requested")}
+        q |= {"n_gt": per_agent(len(g) for g in gts), "n_det": per_agent(len(b) for env in boxes for b in env)}
+        if channel is not None:
+            q["air_bytes"] = np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
+            q["channel_load"] = np.repeat(np.asarray(channel[1], dtype=np.float64)[:, None], n_a, axis=1)
+        for term in own_terms:
+            terms[term.key] = term(q, (n_b, n_a))
     if config.reward.team:  # cooperative: every agent of a scene gets the scene's terms
         sent = bytes_ if channel is None else np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
         team = {k: np.repeat(v.mean(axis=1, keepdims=True), n_a, axis=1) for k, v in terms.items()}
@@ -244,6 +255,8 @@ def score_batch(
         team["reward_bytes"] = np.repeat(-scene_cost, n_a, axis=1)
         terms = team
     rewards = 0.0 + terms["reward_ap"] + terms["reward_baseline"] + terms["reward_bytes"]  # the order of sum()
+    for term in own_terms:
+        rewards = rewards + terms[term.key]
     infos = {
         "ap": ap,
         "ap_local": ap_local,
@@ -256,7 +269,7 @@ def score_batch(
         "n_gt": per_agent(len(g) for g in gts),
         "n_det": per_agent(len(b) for env in boxes for b in env),
         **terms,
-        "frame": np.repeat(np.array([float(s.frame.index) for s in states])[:, None], n_a, axis=1),
+        "frame": _frames(states, n_a),
     }
     if config.channel.mode == "shared":
         if channel is None:
@@ -268,14 +281,19 @@ def score_batch(
     if config.reward.peer_credit:
         n_p = len(d[0].peer_bytes)
         gain = np.zeros((n_b * n_a, n_p))
-        gain[without.receiver, without.slot] = credited.ravel()[without.receiver] - aps[n_b * n_a : n_b * n_a + n_loo]
+        with_all = counterfactual_values(own_terms, credited.ravel()[without.receiver])
+        gain[without.receiver, without.slot] = with_all - counterfactual_values(
+            own_terms, aps[n_b * n_a : n_b * n_a + n_loo]
+        )
         infos["peer_gain"] = gain.reshape(n_b, n_a, n_p)
         infos["peer_bytes"] = np.stack([x.peer_bytes for x in d]).reshape(n_b, n_a, n_p)
     if config.reward.option_credit:
         n_p, n_o = len(d[0].peer_bytes), n_options(config.reward.option_set, len(config.feature_types))
         ap_o = np.zeros((n_b * n_a, n_p, n_o))
         bytes_o = np.zeros((n_b * n_a, n_p, n_o))
-        ap_o[options.receiver, options.slot, options.option] = aps[n_b * n_a + n_loo :]
+        ap_o[options.receiver, options.slot, options.option] = counterfactual_values(
+            own_terms, aps[n_b * n_a + n_loo :]
+        )
         bytes_o[options.receiver, options.slot, options.option] = options.slot_bytes
         infos["option_gain"] = (ap_o - ap_o[..., -1:]).reshape(n_b, n_a, n_p, n_o)
         infos["option_bytes"] = bytes_o.reshape(n_b, n_a, n_p, n_o)
@@ -284,6 +302,11 @@ def score_batch(
             air_o[options.receiver, options.slot, options.option] = options.slot_air
             infos["option_air"] = air_o.reshape(n_b, n_a, n_p, n_o)
     return BatchScores(rewards, infos, boxes)
+
+
+def _frames(states: list, n_a: int) -> np.ndarray:
+    """(B, A) the index of each scene's frame, per agent."""
+    return np.repeat(np.array([float(s.frame.index) for s in states])[:, None], n_a, axis=1)
 
 
 def one_info(infos: dict, index: tuple) -> dict:

@@ -36,6 +36,8 @@ def test_every_preset_config_is_the_one_it_was_before_the_presets_became_scenari
     # tests/data/preset_configs.json: make_config(preset, version=v).to_dict() of the if-chain in config.py (7f72aa5)
     want = json.loads(FIXTURE.read_text())
     got = {f"{p}/v{v}": make_config(p, version=v).to_dict() for p in PRESETS for v in (1, 2)}
+    for cfg in got.values():  # the keys added since, at their defaults (no behaviour of before moves)
+        assert cfg["reward"].pop("terms") == {}
     assert got == want
     assert set(PRESETS) <= set(available())
 
