@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from .plugins import is_entry_point
+
 CAMERAS = ("cam_front", "cam_rear", "cam_left", "cam_right", "cam_bottom")
 SENSOR_KINDS = ("lidar", "radar") + CAMERAS  # global sensor order: every (A, S) table uses it
 WEATHERS = ("clear", "rain", "fog", "snow")
@@ -568,7 +570,7 @@ class CommConfig:
     box_dim: int = 8  # D_b: x, y, z, l, w, h, yaw, score
     budget_bytes: float | None = None  # per receiver per frame; None = unlimited
     range_m: float = 150.0  # peers farther than this are not in comm range
-    fusion: str = "sum"  # "sum" accumulates evidence; "max" is F-Cooper's max-out
+    fusion: str = "sum"  # "sum" accumulates evidence; "max" is F-Cooper's max-out; "module:Class": a user's
     # each peer's pre-round message also carries its own sensors' self-report (sensing/self_report.py:
     # ETSI TS 103 324's Sensor Information Container); off: the paper's observation
     sensor_info: bool = False
@@ -618,7 +620,11 @@ class CommConfig:
             f"expected None or a finite number of bytes >= 0, got {self.budget_bytes!r}",
         )
         _check_number(self.range_m, "comm.range_m", 0.0, MAX_DISTANCE_M, lo_open=True)
-        _check(self.fusion in ("sum", "max"), "comm.fusion", f"expected 'sum' or 'max', got {self.fusion!r}")
+        _check(
+            self.fusion in ("sum", "max") or is_entry_point(self.fusion),
+            "comm.fusion",
+            f"expected 'sum', 'max' or a user's 'module:Class', got {self.fusion!r}",
+        )
 
 
 @dataclass

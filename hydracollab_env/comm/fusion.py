@@ -9,7 +9,8 @@ counted once).
   make one confident detection (confidence is the noisy-OR of their scores) and
   its box is the evidence-weighted average of the views;
 - ``max`` keeps, per cell, the contributor with the most evidence (F-Cooper's
-  max-out fusion).
+  max-out fusion);
+- ``"module:Class"``: a user's :class:`Fusion` subclass (its combine, decode or merge).
 
 Decoding them (peaks + NMS) gives O_i, the receiver's output after its
 intermediate collaboration (:func:`fuse_receivers`); the late boxes received in
@@ -23,7 +24,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..config import Config
+from ..config import Config, ConfigError
+from ..plugins import load
 from ..sensing.bev import CellSums, E, cell_sums
 from ..sensing.perception import FramePerception, decode, nms_by_group
 from ..world.scene import Frame
@@ -157,25 +159,97 @@ def _max_out(cs: CellSums, n_contrib: int) -> CellSums:
     return CellSums(recv[o], cs.row[o], cs.col[o], cs.values[o], cs.n_slots // n_contrib, cs.height, cs.width)
 
 
-def fuse_receivers(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config, receivers: list) -> list:
-    """Per listed receiver (R x (K, 6), world frame, falling score; a receiver may be listed more
-    than once, e.g. with counterfactual deliveries): its own + received entries decoded (peaks +
-    rotated NMS, batched over receivers); a receiver that got no features keeps its own boxes."""
-    out = [perc.local_boxes[i] for i in receivers]
-    got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
-    if not got:
+class Fusion:
+    """What a receiver's fusion is (``comm.fusion`` names one: ``"sum"``, ``"max"`` or a user's
+    ``"module:Class"``): :meth:`fuse_receivers` turns each listed receiver's own and received feature
+    entries into its boxes O_i; :meth:`merge_receivers` settles its boxes with the late boxes it got.
+
+    The built-in evidence fusion runs in three steps a subclass may override one at a time:
+    :meth:`combine` (the entries -> sparse cell sums), :meth:`decode` (cell sums -> boxes: the
+    detector's head) and :meth:`merge_receivers`. Boxes are (K, 6) [x, y, length, width, yaw,
+    score], world frame, falling score."""
+
+    name = "sum"
+
+    def fuse_receivers(
+        self, perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config, receivers: list
+    ) -> list:
+        """Per listed receiver (R x (K, 6); a receiver may be listed more than once, e.g. with
+        counterfactual deliveries): its own + received entries decoded, batched over receivers; a
+        receiver that got no features keeps its own boxes."""
+        out = [perc.local_boxes[i] for i in receivers]
+        got = [k for k, d in enumerate(deliveries) if d.sensors.any()]
+        if not got:
+            return out
+        touched = [receivers[k] for k in got]
+        grids = [perc.grids[i] for i in touched]
+        idx, rec, who = fused_entries(perc, geo, touched, [deliveries[k] for k in got])
+        cs = self.combine(perc, grids, idx, rec, who, len(geo.slots[0]) + 1)
+        for k, boxes in zip(got, self.decode(cs, grids, config)):
+            out[k] = boxes
         return out
-    touched = [receivers[k] for k in got]
-    grids = [perc.grids[i] for i in touched]
-    idx, rec, who = fused_entries(perc, geo, touched, [deliveries[k] for k in got])
-    if config.comm.fusion == "max":
-        n_c = len(geo.slots[0]) + 1  # contributors per receiver: itself and its peer slots
-        cs = _max_out(cell_sums(perc.splats, rec * n_c + who, [g for g in grids for _ in range(n_c)], entries=idx), n_c)
-    else:
-        cs = cell_sums(perc.splats, rec, grids, entries=idx)
-    for k, boxes in zip(got, decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)):
-        out[k] = boxes
-    return out
+
+    def combine(
+        self, perc: FramePerception, grids: list, idx: np.ndarray, rec: np.ndarray, who: np.ndarray, n_contrib: int
+    ) -> CellSums:
+        """The fused cell sums of R receivers (`grids` R): entries ``perc.splats[idx]`` (M,) of
+        receiver position `rec` (M,) from contributor `who` (M,: 0 own, 1 + p peer slot p, of
+        `n_contrib`). The sum: every entry of a cell adds (evidence accumulates)."""
+        return cell_sums(perc.splats, rec, grids, entries=idx)
+
+    def decode(self, cs: CellSums, grids: list, config: Config) -> list:
+        """Cell sums -> per receiver boxes: confidence peaks >= ``bev.det_threshold``, then rotated NMS
+        at ``bev.nms_iou`` (:func:`perception.decode`, the detector every agent runs on its own maps)."""
+        return decode(cs, grids, config.bev.det_threshold, config.bev.nms_iou)
+
+    def merge_receivers(self, bases: list, deliveries: list, config: Config) -> list:
+        """Per listed receiver k: its boxes ``bases[k]`` (K, 6) and the late boxes of ``deliveries[k]``,
+        settled by one rotated NMS batched over receivers (R x (K', 6), falling score)."""
+        out = list(bases)
+        got = [k for k, d in enumerate(deliveries) if any(len(b) for b in d.late)]
+        if got:
+            parts = [np.concatenate([bases[k]] + list(deliveries[k].late)) for k in got]
+            group = np.repeat(np.arange(len(parts)), [len(b) for b in parts])
+            for k, boxes in zip(got, nms_by_group(np.concatenate(parts), group, len(parts), config.bev.nms_iou)):
+                out[k] = boxes
+        return out
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r})"
+
+
+class MaxFusion(Fusion):
+    """F-Cooper's max-out fusion: per (receiver, cell), the contributor with the most evidence."""
+
+    name = "max"
+
+    def combine(self, perc, grids, idx, rec, who, n_contrib) -> CellSums:
+        cells = [g for g in grids for _ in range(n_contrib)]
+        return _max_out(cell_sums(perc.splats, rec * n_contrib + who, cells, entries=idx), n_contrib)
+
+
+BUILT_IN_FUSIONS = {"sum": Fusion(), "max": MaxFusion()}
+_USER_FUSIONS: dict = {}  # "module:Class" -> its instance
+
+
+def fusion_of(config: Config) -> Fusion:
+    """The :class:`Fusion` ``comm.fusion`` names: a built-in, or a user's ``"module:Class"`` (a
+    :class:`Fusion` subclass, imported once, from the current folder too); a :class:`ConfigError`
+    naming ``comm.fusion`` otherwise."""
+    name = config.comm.fusion
+    if name in BUILT_IN_FUSIONS:
+        return BUILT_IN_FUSIONS[name]
+    if name not in _USER_FUSIONS:
+        cls = load(name, f"config comm.fusion {name!r}", ConfigError)
+        if not (isinstance(cls, type) and issubclass(cls, Fusion)):
+            raise ConfigError(f"config comm.fusion {name!r}: expected a subclass of comm.fusion.Fusion, got {cls!r}")
+        _USER_FUSIONS[name] = cls()
+    return _USER_FUSIONS[name]
+
+
+def fuse_receivers(perc: FramePerception, geo: CommGeometry, deliveries: list, config: Config, receivers: list) -> list:
+    """Per listed receiver its fused boxes O_i (R x (K, 6)): :meth:`Fusion.fuse_receivers` of ``comm.fusion``."""
+    return fusion_of(config).fuse_receivers(perc, geo, deliveries, config, receivers)
 
 
 def drop_own_vehicles(boxes: list, frame: Frame, agents) -> list:
@@ -208,16 +282,8 @@ def drop_own_vehicles_reference(boxes: list, frame: Frame, agents) -> list:
 
 
 def merge_receivers(bases: list, deliveries: list, config: Config) -> list:
-    """Per listed receiver k: its boxes ``bases[k]`` (K, 6) and the late boxes of ``deliveries[k]``,
-    settled by one rotated NMS batched over receivers (R x (K', 6), falling score)."""
-    out = list(bases)
-    got = [k for k, d in enumerate(deliveries) if any(len(b) for b in d.late)]
-    if got:
-        parts = [np.concatenate([bases[k]] + list(deliveries[k].late)) for k in got]
-        group = np.repeat(np.arange(len(parts)), [len(b) for b in parts])
-        for k, boxes in zip(got, nms_by_group(np.concatenate(parts), group, len(parts), config.bev.nms_iou)):
-            out[k] = boxes
-    return out
+    """Per listed receiver its boxes merged with its late boxes: :meth:`Fusion.merge_receivers` of ``comm.fusion``."""
+    return fusion_of(config).merge_receivers(bases, deliveries, config)
 
 
 def on_own_vehicle(boxes: np.ndarray, frame: Frame, agent: int) -> np.ndarray:

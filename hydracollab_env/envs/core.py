@@ -40,6 +40,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..comm.exchange import exchange, make_round
+from ..comm.fusion import fusion_of
 from ..comm.geometry import CommGeometry
 from ..comm.link import SenderMemory, completed, frame_link, in_flight, merge_links
 from ..config import Config
@@ -100,7 +101,8 @@ class VectorEnv:
         if config is not None and overrides:
             raise ValueError("vector_env: pass either config= or overrides, not both")
         config = make_config(scenario, **overrides) if config is None else checked_config(config)
-        user_terms(config)  # a user's reward term that cannot load or be counted fails here
+        user_terms(config)  # a user's reward term or fusion that cannot load or be counted fails here
+        fusion_of(config)
         self.config = config
         self.num_envs = int(num_envs)
         self.autoreset = bool(autoreset)  # False: the caller resets ended sub-envs (reset_envs), as torchrl does

@@ -19,9 +19,11 @@ import numpy as np
 
 from ..atomic import atomic_write
 from ..comm.exchange import exchange, make_round
+from ..comm.fusion import BUILT_IN_FUSIONS, Fusion, fusion_of
 from ..comm.geometry import comm_geometry
 from ..comm.link import frame_link, in_flight
 from ..config import Config
+from ..plugins import code_fingerprint
 from ..progress import progress_bar
 from ..reward.dataset_value import MarginalTable, marginal_table
 from ..reward.frame_state import FrameState
@@ -50,6 +52,8 @@ def pool_key(config: Config) -> str:
     d["scene"] = {k: v for k, v in d["scene"].items() if k not in SERVING_SCENE_FIELDS}
     d["reward"] = {"thresholds": list(pool_thresholds(config))}
     d["code"] = code_key(config)
+    if config.comm.fusion not in BUILT_IN_FUSIONS:  # a user's fusion: the pool's fused boxes follow its code
+        d["fusion_code"] = code_fingerprint(fusion_of(config), Fusion)
     d["format"] = POOL_FORMAT_VERSION
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
