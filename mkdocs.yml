@@ -51,6 +51,7 @@ nav:
   - Errors that persist (v2): persistent_errors.md
   - Training a gate: training.md
   - RL libraries: rl_libraries.md
+  - Make your own: make_your_own.md
   - Experiments: experiments.md
   - Results: results.md
   - Design notes: design_notes.md

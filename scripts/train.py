@@ -52,7 +52,17 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from cli import SET_HELP, add_progress_argument, count, finite_at_least, read_rows, run_name, seed_value, set_overrides
+from cli import (
+    SCENARIO_HELP,
+    SET_HELP,
+    add_progress_argument,
+    count,
+    finite_at_least,
+    read_rows,
+    run_name,
+    seed_value,
+    set_overrides,
+)
 from run_folder import claim
 from task_runner import RAY_HELP, ray_address, run_tasks
 
@@ -72,7 +82,7 @@ from hydracollab_env.progress import progress_bar
 
 @dataclass
 class Args:
-    scenario: str = field(default="v2xr", metadata={"help": "scenario preset"})
+    scenario: str = field(default="v2xr", metadata={"help": SCENARIO_HELP})
     gamma: list = field(
         default_factory=lambda: [1.0],
         metadata={"help": "bandwidth weights gamma, one run each", "nargs": "+", "type": finite_at_least(0.0)},

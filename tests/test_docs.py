@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +18,14 @@ PAGES = sorted(p for p in (ROOT / "docs").glob("*.md"))
 
 def blocks(text: str, lang: str) -> list[str]:
     return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
+
+
+def titled_files(text: str) -> dict[str, str]:
+    """The code of every block titled as a file (```python title="my_world.py"), joined per file in page order."""
+    out: dict[str, str] = {}
+    for name, code in re.findall(r'```python title="([^"]+)"\n(.*?)```', text, flags=re.S):
+        out[name] = out.get(name, "") + code + "\n"
+    return out
 
 
 def section(text: str, heading: str) -> str:
@@ -63,8 +72,32 @@ def test_every_readme_quickstart_runs_as_written(heading, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("page", [p for p in PAGES if blocks(p.read_text(), "python")], ids=lambda p: p.name)
 def test_every_python_block_of_a_docs_page_runs_in_order(page, tmp_path):
-    done = run_code("\n".join(blocks(page.read_text(), "python")), tmp_path)
+    """Blocks titled as a file make that file first (a user's module beside the code that uses it)."""
+    text = page.read_text()
+    for name, code in titled_files(text).items():
+        (tmp_path / name).write_text(code)
+    done = run_code("\n".join(blocks(text, "python")), tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_make_your_own_runs_the_users_world_through_the_command_lines(tmp_path):
+    """docs/make_your_own.md's commands, as written, from the folder of its my_world.py: the installed
+    `hydracollab` command of this interpreter's environment."""
+    text = (ROOT / "docs" / "make_your_own.md").read_text()
+    for name, code in titled_files(text).items():
+        (tmp_path / name).write_text(code)
+    (block,) = blocks(text, "bash")
+    command = Path(sys.executable).parent / "hydracollab"
+    for line in block.strip().splitlines():
+        assert line.startswith("hydracollab "), line
+        done = subprocess.run(
+            [str(command), *shlex.split(line)[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=1200
+        )
+        assert done.returncode == 0, done.stderr[-3000:]
+    rows = (tmp_path / "runs" / "rush_hour" / "results.csv").read_text().splitlines()
+    assert len(rows) > 2 and "where2comm" in "\n".join(rows)
+    assert (tmp_path / "runs" / "rush_hour_gate" / "gamma_1" / "gate.pt").is_file()
 
 
 @pytest.mark.slow

@@ -164,3 +164,70 @@ def test_the_fingerprint_moves_with_the_scenario_code_and_settings_and_only_then
     two = Scenario("fp_v", base="v2xr", overrides={"scene": {"vehicles_count": 21}})
     assert one.fingerprint() != two.fingerprint()
     assert one.fingerprint() == Scenario("fp_v", base="v2xr", overrides={"scene": {"vehicles_count": 20}}).fingerprint()
+
+
+PLUGIN = """
+from hydracollab_env.comm.fusion import Fusion
+from hydracollab_env.scenarios import Scenario
+
+
+class Quiet(Scenario):
+    base = "v2xr"
+    overrides = {"scene": {"vehicles_count": 15}, "agents": {"n_cav": 2}}
+
+
+class Plain(Fusion):
+    pass
+
+
+def flat_bonus(reward_ap):
+    return 0.0 * reward_ap + 0.01
+"""
+
+
+@pytest.mark.slow
+def test_an_installed_scenario_plugin_runs_with_its_term_and_fusion_through_every_front_end(tmp_path):
+    import subprocess
+    import sys
+
+    pkg = tmp_path / "pkg"
+    (pkg / "hc_world_demo").mkdir(parents=True)
+    (pkg / "hc_world_demo" / "__init__.py").write_text(PLUGIN)
+    (pkg / "pyproject.toml").write_text(
+        '[build-system]\nrequires = ["setuptools>=64"]\nbuild-backend = "setuptools.build_meta"\n'
+        '[project]\nname = "hc-world-demo"\nversion = "0.1"\n'
+        '[project.entry-points."hydracollab.scenarios"]\nquiet_demo = "hc_world_demo:Quiet"\n'
+    )
+    site = tmp_path / "site"
+    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--target", str(site)]
+    subprocess.run([*pip, str(pkg)], check=True, capture_output=True, timeout=300)
+    code = textwrap.dedent(
+        """
+        import gymnasium, numpy as np
+        from gymnasium.utils.env_checker import check_env
+        from pettingzoo.test import parallel_api_test
+        import hydracollab_env as hc
+        from hydracollab_env.decision.actions import random_actions
+        assert "quiet_demo" in hc.scenarios.available()
+        mine = {"scene": {"split": "test", "bank_episodes": {"train": 2, "test": 2}}, "episode": {"max_cycles": 4},
+                "comm": {"fusion": "hc_world_demo:Plain"}, "reward": {"terms": {"flat": "hc_world_demo:flat_bonus"},
+                "option_credit": True}}
+        env = hc.parallel_env("quiet_demo", **mine)
+        obs, _ = env.reset(seed=0)
+        assert sorted(obs) == ["cav_0", "cav_1", "rsu_0"], sorted(obs)
+        _, _, _, _, infos = env.step(random_actions(env, np.random.default_rng(0)))
+        assert all(i["reward_flat"] == 0.01 for i in infos.values())
+        parallel_api_test(hc.parallel_env("quiet_demo", **mine), num_cycles=4)
+        ego = gymnasium.make("hydracollab/quiet_demo-v1", **mine)
+        check_env(ego.unwrapped)
+        assert ego.unwrapped.core.config.scenario == "quiet_demo"
+        hc.vector_env("quiet_demo", num_envs=2, **mine).reset(seed=0)
+        hc.torchrl_env("quiet_demo", num_envs=2, seed=0, **mine).rollout(2)
+        print("ok")
+        """
+    )
+    env = dict(__import__("os").environ, PYTHONPATH=str(site))
+    run = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0 and "ok" in run.stdout, run.stderr[-3000:]
