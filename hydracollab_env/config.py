@@ -12,7 +12,6 @@ An unknown section or key, a wrong type or an impossible value raises
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
 import os
@@ -124,14 +123,6 @@ def _check_weather_shares(value, key: str) -> None:
     _check(ok, key, f"expected a share >= 0 for each of {WEATHERS} (not all 0), got {value!r}")
 
 
-@functools.lru_cache(maxsize=4096)
-def _drawn_weather(shares: tuple, episode_seed: int) -> str:
-    """One of WEATHERS drawn by `episode_seed` with `shares` (cached: every sensor of every frame asks)."""
-    cdf = np.cumsum(shares)
-    u = np.random.default_rng([episode_seed, 0x3EA]).random() * cdf[-1]
-    return WEATHERS[min(int(np.searchsorted(cdf, u, side="right")), len(WEATHERS) - 1)]
-
-
 @dataclass
 class SceneConfig:
     """Traffic simulation (highway-env) and scene banks."""
@@ -224,13 +215,6 @@ class SceneConfig:
             "scene.bank_episodes",
             f"expected {{'train': n, 'test': n}} with 1 <= n <= {MAX_BANK_EPISODES}, got {self.bank_episodes!r}",
         )
-
-    def weather_of(self, episode_seed: int) -> str:
-        """The episode's weather: the configured one, or for "mixed" one of WEATHERS drawn by seed
-        with ``weather_shares``."""
-        if self.weather != "mixed":
-            return self.weather
-        return _drawn_weather(tuple(self.weather_shares[w] for w in WEATHERS), int(episode_seed))
 
     def split_seed_start(self, split: str | None = None) -> int:
         split = split or self.split
@@ -1030,45 +1014,6 @@ def apply_overrides(obj: Any, overrides: dict, path: str) -> None:
             if isinstance(current, tuple) and isinstance(value, list):
                 value = tuple(value)
             setattr(obj, key, value)
-
-
-def parse_overrides(items: list[str]) -> dict:
-    """Command-line ``section.key=value`` items -> nested overrides for ``scenarios.make_config``:
-    ``["scene.weather=fog", "channel.rate_mbps=6"]`` -> ``{"scene": {"weather": "fog"},
-    "channel": {"rate_mbps": 6}}``. A value is read as JSON (numbers, ``true`` / ``false``, ``null``,
-    lists, quoted strings), else taken as the bare string; the config then checks it by key. A later
-    item for the same key wins; ``version=N`` sets the world version (:data:`WORLD_VERSIONS`). An item
-    without ``=`` or a dotted key (but ``version``) is a ConfigError naming it."""
-    out: dict = {}
-    for item in items:
-        key, sep, raw = str(item).partition("=")
-        parts = key.strip().split(".")
-        if not sep or (len(parts) < 2 and parts != ["version"]) or not all(parts):
-            raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. scene.weather=fog")
-        try:
-            value = json.loads(raw)
-        except ValueError:
-            value = raw
-        except RecursionError:
-            raise ConfigError(f"--set {key}=...: the value is nested too deep") from None
-        node = out
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {item!r}: {part} was set to a value before; it is a section here")
-        node[parts[-1]] = value
-    return out
-
-
-def merge_overrides(base: dict, extra: dict) -> dict:
-    """`base` overrides with `extra`'s laid over them, section by section (a new dict; extra wins)."""
-    out = dict(base)
-    for key, value in extra.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = merge_overrides(out[key], value)
-        else:
-            out[key] = value
-    return out
 
 
 def override_keys(overrides: dict, path: str = "") -> list:

@@ -15,6 +15,7 @@ from .bootstrap import EpisodeFrames
 from .config import HEADLINE_METRICS, agent_kind
 from .decision.layout import peer_mask
 from .reward.metrics import APAccumulator, comm_log2, named_aps, thresholds_of
+from .world.weather import episode_weather
 
 
 def replay_overrides(split: str, max_cycles: int | None = None, bank_episodes: int | None = None) -> dict:
@@ -80,7 +81,7 @@ def decision_context(env, state, agent: int, request: np.ndarray, live: np.ndarr
     types (request (P, T) bool) joined by "+" or "nothing"; kinds are the agent names' prefixes."""
     u = env.unwrapped
     types = u.config.feature_types
-    weather = u.config.scene.weather_of(state.frame.episode_seed)
+    weather = episode_weather(u.config.scene, state.frame.episode_seed)
     pose = state.frame.agent_pose
     rows = []
     for p in np.nonzero(live)[0]:
@@ -150,7 +151,7 @@ def evaluate(
     for k, ep in enumerate(eps):
         policy.reset(seed=k)
         obs, _ = env.reset(seed=k, options={"episode": ep})
-        weathers.append(env.unwrapped.config.scene.weather_of(env.unwrapped.frame_state.frame.episode_seed))
+        weathers.append(episode_weather(env.unwrapped.config.scene, env.unwrapped.frame_state.frame.episode_seed))
         while env.agents:
             acted, acting, state = obs, list(env.agents), env.unwrapped.frame_state
             # a malformed action is the env's ActionError, before anything is booked

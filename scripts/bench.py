@@ -67,13 +67,14 @@ from cli import (
     add_set_argument,
     count,
     finite_at_least,
+    merge_overrides,
+    parse_overrides,
     refuse_owned,
     seed_value,
     set_overrides,
 )
 
 import hydracollab_env as hc
-from hydracollab_env.config import merge_overrides, parse_overrides
 from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.sensing.perception_store import PerceptionStore
 from hydracollab_env.world.scene import LiveScene

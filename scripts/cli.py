@@ -2,7 +2,7 @@
 
     python scripts/evaluate.py --policy where2comm --set scene.weather=fog --set channel.mode=shared
 
-Each item is parsed by :func:`hydracollab_env.config.parse_overrides` (JSON values, else the bare
+Each item is parsed by :func:`parse_overrides` (JSON values, else the bare
 string) and laid over the script's own overrides; the whole config is validated before any work,
 so a mistyped key or a bad value stops the script with the config's error naming the key.
 """
@@ -12,11 +12,12 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import json
 import os
 import stat
 from pathlib import Path
 
-from hydracollab_env.config import ConfigError, merge_overrides, parse_overrides
+from hydracollab_env.config import ConfigError
 from hydracollab_env.scenarios import PRESETS, make_config
 
 SET_HELP = (
@@ -71,6 +72,45 @@ class _NoProgress(argparse.Action):
 def add_progress_argument(ap: argparse.ArgumentParser) -> None:
     """Give `ap` ``--no-progress`` (no progress bars; the same as TQDM_DISABLE=1 in the environment)."""
     ap.add_argument("--no-progress", action=_NoProgress, help="no progress bars (the same as TQDM_DISABLE=1)")
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """Command-line ``section.key=value`` items -> nested overrides for ``scenarios.make_config``:
+    ``["scene.weather=fog", "channel.rate_mbps=6"]`` -> ``{"scene": {"weather": "fog"},
+    "channel": {"rate_mbps": 6}}``. A value is read as JSON (numbers, ``true`` / ``false``, ``null``,
+    lists, quoted strings), else taken as the bare string; the config then checks it by key. A later
+    item for the same key wins; ``version=N`` sets the world version (``config.WORLD_VERSIONS``). An item
+    without ``=`` or a dotted key (but ``version``) is a ConfigError naming it."""
+    out: dict = {}
+    for item in items:
+        key, sep, raw = str(item).partition("=")
+        parts = key.strip().split(".")
+        if not sep or (len(parts) < 2 and parts != ["version"]) or not all(parts):
+            raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. scene.weather=fog")
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        except RecursionError:
+            raise ConfigError(f"--set {key}=...: the value is nested too deep") from None
+        node = out
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {item!r}: {part} was set to a value before; it is a section here")
+        node[parts[-1]] = value
+    return out
+
+
+def merge_overrides(base: dict, extra: dict) -> dict:
+    """`base` overrides with `extra`'s laid over them, section by section (a new dict; extra wins)."""
+    out = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_overrides(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 #: ``--scenario``'s help: every script takes a registered name or a user's ``module:Class``

@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, set_overrides
+from cli import add_progress_argument, add_set_argument, count, merge_overrides, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim
 
@@ -33,7 +33,7 @@ import baselines
 import hydracollab_env as hc
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import fmt_interval
-from hydracollab_env.config import V2X_TYPES, merge_overrides
+from hydracollab_env.config import V2X_TYPES
 from hydracollab_env.envs.dataset_pool import dataset_table
 from hydracollab_env.evaluation import evaluate
 from hydracollab_env.reward.dataset_value import frame_values

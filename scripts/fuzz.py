@@ -34,10 +34,9 @@ import time
 import warnings
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, seed_value, set_overrides
+from cli import add_progress_argument, add_set_argument, count, merge_overrides, seed_value, set_overrides
 
 import hydracollab_env as hc
-from hydracollab_env.config import merge_overrides
 from hydracollab_env.progress import progress_bar
 from hydracollab_env.scenarios import PRESETS
 

@@ -43,6 +43,7 @@ from cli import (
     add_set_argument,
     count,
     finite_at_least,
+    merge_overrides,
     read_own,
     read_rows,
     seed_value,
@@ -59,7 +60,7 @@ from agents.policy import CSAGatePolicy
 from agents.training import imitation
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, PairedBootstrap, fmt_interval, verdict
-from hydracollab_env.config import SENSOR_KINDS, merge_overrides
+from hydracollab_env.config import SENSOR_KINDS
 from hydracollab_env.evaluation import evaluate
 from hydracollab_env.sensing.self_report import DEGRADED_FACTOR, FLAG_REACH, report_sensors, sensor_reports
 from hydracollab_env.sensing.sensors import lidar_conditions

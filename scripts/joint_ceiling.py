@@ -31,7 +31,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, read_rows, set_overrides
+from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, merge_overrides, read_rows, set_overrides
 from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim, record_run
 
@@ -40,7 +40,7 @@ import hydracollab_env as hc
 from baselines.joint_oracle import CANDIDATES, candidate_label
 from hydracollab_env.atomic import atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, verdict
-from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
+from hydracollab_env.config import HEADLINE_METRICS
 from hydracollab_env.evaluation import evaluate
 from hydracollab_env.progress import progress_bar
 

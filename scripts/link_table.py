@@ -30,7 +30,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, read_rows, set_overrides  # noqa: E402
+from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, merge_overrides, read_rows, set_overrides  # noqa: E402
 from run_folder import claim, record_run  # noqa: E402
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks  # noqa: E402
 
@@ -39,7 +39,6 @@ import hydracollab_env as hc  # noqa: E402
 from agents.checkpoint import default_gate  # noqa: E402
 from agents.policy import misfit  # noqa: E402
 from hydracollab_env.atomic import atomic_write, atomic_write_text  # noqa: E402
-from hydracollab_env.config import merge_overrides  # noqa: E402
 from hydracollab_env.evaluation import evaluate  # noqa: E402
 from hydracollab_env.scenarios import make_config  # noqa: E402
 

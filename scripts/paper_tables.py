@@ -72,6 +72,7 @@ from hydracollab_env.decision.layout import peer_mask
 from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
 from hydracollab_env.reward.metrics import metric_names
 from hydracollab_env.scenarios import PAPER_PRESETS, make_config
+from hydracollab_env.world.weather import episode_weather
 
 COLUMNS = [
     "table",
@@ -315,7 +316,7 @@ def option_gains(envs: Envs, preset: str, calibration: str, episodes: int) -> di
     gains: dict = {}
     for k in range(min(episodes, env.n_episodes)):
         obs, _ = env.reset(seed=k, options={"episode": k})
-        weather = u.config.scene.weather_of(u.frame_state.frame.episode_seed)
+        weather = episode_weather(u.config.scene, u.frame_state.frame.episode_seed)
         while env.agents:
             live = {a: peer_mask(obs[a]) for a in env.agents}
             state = u.frame_state
@@ -971,7 +972,7 @@ def gate_figure(env, preset: str, path: Path, episode: int = 0, frame: int = 10,
         ax.set_title(f"{label}: AP@0.7 {r['ap']:.2f}, {r['bytes'] / 1e3:.1f} kB", fontsize=8)
     for k in range(len(panels), axes.shape[1]):
         axes[2, k].axis("off")
-    weather = u.config.scene.weather_of(u.frame_state.frame.episode_seed)
+    weather = episode_weather(u.config.scene, u.frame_state.frame.episode_seed)
     fig.suptitle(
         f"{preset} test episode {episode}, frame {frame} ({weather}); {names[agent]} asks "
         + "; ".join(choices)

@@ -48,6 +48,7 @@ from cli import (
     add_progress_argument,
     add_set_argument,
     count,
+    merge_overrides,
     read_own,
     read_rows,
     refuse_owned,
@@ -70,7 +71,7 @@ from hydracollab_env.bootstrap import (
     joint_verdict,
     verdict,
 )
-from hydracollab_env.config import HEADLINE_METRICS, merge_overrides
+from hydracollab_env.config import HEADLINE_METRICS
 from hydracollab_env.evaluation import evaluate, replay_overrides
 from hydracollab_env.reward.metrics import metric_names
 

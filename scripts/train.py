@@ -58,6 +58,8 @@ from cli import (
     add_progress_argument,
     count,
     finite_at_least,
+    merge_overrides,
+    parse_overrides,
     read_rows,
     run_name,
     seed_value,
@@ -73,7 +75,7 @@ from agents.policy import CSAGatePolicy
 from agents.training.learner import Learner
 from agents.training.learner import build_learner as make_learner
 from hydracollab_env.atomic import atomic_write_csv
-from hydracollab_env.config import WEATHERS, merge_overrides, parse_overrides
+from hydracollab_env.config import WEATHERS
 from hydracollab_env.decision.options import OPTION_SETS, option_names
 from hydracollab_env.envs.torchrl_env import GROUP as G
 from hydracollab_env.evaluation import evaluate, replay_overrides

@@ -28,6 +28,7 @@ from agents.training.modules import choosable
 from hydracollab_env.config import WEATHERS
 from hydracollab_env.progress import progress_bar
 from hydracollab_env.sensing.sensors import lidar_conditions
+from hydracollab_env.world.weather import episode_weather
 
 INPUT_SETS = ("full", "no_peer_maps", "no_own_maps", "sensor_info", "privileged")
 # full: the paper's observation; sensor_info: + the peers' self-reports (comm.sensor_info, deployable);
@@ -55,7 +56,7 @@ def slot_conditions(env, agent: int) -> np.ndarray:
     n_a = len(u.possible_agents)
     reach, noise = lidar_conditions(frame, cfg, n_a)
     weather = np.zeros(len(WEATHERS), dtype=np.float32)
-    weather[WEATHERS.index(cfg.scene.weather_of(frame.episode_seed))] = 1.0
+    weather[WEATHERS.index(episode_weather(cfg.scene, frame.episode_seed))] = 1.0
     slots = state.geometry.slots[agent]
     rows = []
     for j in slots:

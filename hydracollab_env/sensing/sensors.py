@@ -33,6 +33,7 @@ from ..config import CAMERAS, SENSOR_KINDS, Config
 from ..scenarios.roads import RoadLayout, road_layout
 from ..world.boxes import corners_into
 from ..world.scene import Frame
+from ..world.weather import episode_weather
 from .persistence import (
     OFFSET_SEED_TAG,
     SURVIVAL_SEED_TAG,
@@ -477,7 +478,7 @@ def sense(
     mount_heights (A,) m (needed by cameras). Sensors nobody carries draw nothing."""
     rng = frame_rng(frame, config.sensors.noise_draw)
     n_a, n = vis.distance.shape
-    weather = config.scene.weather_of(frame.episode_seed)
+    weather = episode_weather(config.scene, frame.episode_seed)
     layout = road_layout(config)
     boxes, agents, sensors = [], [], []
     for s_idx, name in enumerate(SENSOR_KINDS):
@@ -545,7 +546,7 @@ def lidar_conditions(frame: Frame, config: Config, n_agents: int) -> tuple[np.nd
     """Per agent (A,): the lidar's range factor and noise factor this episode: the weather's,
     times the degraded cover's for the agents drawn degraded (by episode seed and agent)."""
     p = config.sensors.lidar
-    weather = config.scene.weather_of(frame.episode_seed)
+    weather = episode_weather(config.scene, frame.episode_seed)
     degraded = _condition_draws(int(frame.episode_seed), n_agents) < p.degraded_prob
     reach = p.weather_range_factor[weather] * np.where(degraded, p.degraded_range_factor, 1.0)
     noise = p.weather_noise_factor[weather] * np.where(degraded, p.degraded_noise_factor, 1.0)
@@ -770,7 +771,7 @@ def noise_sigmas(det: Detections, frame: Frame, config: Config, mount_heights: n
     knows: "matched", the episode's weather and the agent's lidar condition (an oracle);
     "trained", :func:`trained_noise_factor` (the training mix, a healthy sensor)."""
     matched = config.bev.calibration == "matched"
-    weather = config.scene.weather_of(frame.episode_seed)
+    weather = episode_weather(config.scene, frame.episode_seed)
     pose = frame.agent_pose[det.agent]
     ground = np.hypot(det.boxes[:, 0] - pose[:, 0], det.boxes[:, 1] - pose[:, 1])
     out = np.empty((len(det.boxes), 3))

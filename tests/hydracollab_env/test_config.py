@@ -1,4 +1,6 @@
 import re
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -6,6 +8,8 @@ from hypothesis import strategies as st
 
 import hydracollab_env as hc
 from hydracollab_env import ConfigError, make_config
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))  # cli: the --set parsing
 
 
 def test_nested_overrides_apply_per_section():
@@ -157,7 +161,7 @@ def test_numpy_scalars_are_numbers_and_a_huge_int_is_a_named_error():
 
 
 def test_set_items_parse_into_nested_overrides_that_the_config_checks():
-    from hydracollab_env.config import merge_overrides, parse_overrides
+    from cli import merge_overrides, parse_overrides
 
     over = parse_overrides(
         ["scene.weather=fog", "channel.rate_mbps=6", "channel.mode=shared", "comm.budget_bytes=null",
@@ -214,7 +218,7 @@ def test_regression_a_mistyped_key_inside_a_dict_field_is_named(over, key):
 def test_regression_a_set_of_the_wrong_shape_is_a_config_error_naming_its_key(item, says):
     """Issue 35 item 15: these --set items crashed inside validation (TypeError, ValueError, AttributeError,
     RecursionError); each is a ConfigError naming the key."""
-    from hydracollab_env.config import parse_overrides
+    from cli import parse_overrides
 
     with pytest.raises(ConfigError, match=re.escape(says)):
         hc.make_config("v2xr", **parse_overrides([item]))
@@ -237,7 +241,7 @@ def test_regression_values_that_crashed_later_are_refused_by_the_config(item, ke
     """Issue 35 item 16: the config took these and the env crashed or exhausted memory later (a 0.001 m
     grid is 7.3 GiB of maps, 10^12 false positives a frame, a 10^300 m formation, a 10^30 seed, a
     5,000-character or /dev/null cache folder); each is a ConfigError naming the key."""
-    from hydracollab_env.config import parse_overrides
+    from cli import parse_overrides
 
     with pytest.raises(ConfigError, match=re.escape(key)):
         hc.make_config("v2xr", **parse_overrides([item]))

@@ -1,5 +1,8 @@
 """World versions: v1 is 0.2.0's world (every new knob at 0), v2 the persistent-error world of fidelity III."""
 
+import sys
+from pathlib import Path
+
 import gymnasium
 import numpy as np
 import pytest
@@ -9,6 +12,8 @@ import hydracollab_env as hc
 from hydracollab_env import hydracollab_v1, hydracollab_v2, make_config
 from hydracollab_env.config import WORLD_VERSIONS, ConfigError
 from hydracollab_env.decision.layout import sensor_info_shape
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))  # cli: the --set parsing
 
 
 def test_v1_is_the_default_config_and_v2_lays_its_sourced_knobs_over_the_preset():
@@ -76,8 +81,9 @@ def test_v2_changes_what_the_sensors_report_and_v1_keeps_the_defaults_numbers():
 
 
 def test_the_command_line_sets_the_version_and_a_v2_gate_reads_the_sector_reports():
+    from cli import parse_overrides
+
     from agents.csa_gate import CSAGate, GateConfig, flops_per_frame
-    from hydracollab_env.config import parse_overrides
 
     assert parse_overrides(["version=2", "scene.weather=fog"]) == {"version": 2, "scene": {"weather": "fog"}}
     with pytest.raises(ConfigError, match="section.key=value"):

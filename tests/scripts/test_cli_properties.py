@@ -18,12 +18,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import hydracollab_env as hc
-from hydracollab_env.config import ConfigError, merge_overrides, parse_overrides
+from hydracollab_env.config import ConfigError
 from hydracollab_env.decision.actions import random_actions
 from hydracollab_env.scenarios import make_config
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
+from cli import merge_overrides, parse_overrides  # noqa: E402
 
 pytestmark = pytest.mark.slow  # >= 500 examples a script
 

@@ -21,6 +21,7 @@ from hydracollab_env.sensing.sensors import (
 )
 from hydracollab_env.world.boxes import box_corners
 from hydracollab_env.world.scene import LiveScene
+from hydracollab_env.world.weather import episode_weather
 
 
 def two_cars_in_a_row():
@@ -246,13 +247,13 @@ def test_radar_clutter_hurts_lidar_radar_fusion_but_not_lidar(tmp_path):
 def test_mixed_weather_is_drawn_per_episode_with_its_shares_and_fixed_within_it():
     cfg = make_config("v2xr")
     assert cfg.scene.weather == "mixed"  # V2X-R's conditions: normal, fog, snow in equal shares
-    drawn = [cfg.scene.weather_of(1_000_000 + k) for k in range(600)]
+    drawn = [episode_weather(cfg.scene, 1_000_000 + k) for k in range(600)]
     assert set(drawn) == {"clear", "fog", "snow"}
     assert all(abs(drawn.count(w) / 600 - 1 / 3) < 0.06 for w in ("clear", "fog", "snow"))
-    assert drawn == [cfg.scene.weather_of(1_000_000 + k) for k in range(600)]
+    assert drawn == [episode_weather(cfg.scene, 1_000_000 + k) for k in range(600)]
     rainy = make_config("v2xr", scene={"weather_shares": {"clear": 0, "rain": 1, "fog": 0, "snow": 0}})
-    assert {rainy.scene.weather_of(k) for k in range(20)} == {"rain"}
-    assert make_config("v2xr", scene={"weather": "fog"}).scene.weather_of(5) == "fog"
+    assert {episode_weather(rainy.scene, k) for k in range(20)} == {"rain"}
+    assert episode_weather(make_config("v2xr", scene={"weather": "fog"}).scene, 5) == "fog"
 
 
 def _lone_pair(weather: str, **lidar):
