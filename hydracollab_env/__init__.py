@@ -15,8 +15,8 @@ Layers, bottom up, in data-flow order (a module imports only its own layer or a 
 3. sensing: sensors, the BEV splat, a frame's perception and a bank's stored perception
 4. comm: comm geometry, delivery and bytes, channel, link, fusion, the two-stage exchange
 5. decision: the observation and action layout, action parsing, the paper's mask rules
-6. reward: metrics, a frame's action-independent state, scoring, reward credit
-7. envs: the batched core, its frame sources, the PettingZoo and torchrl views, render
+6. reward: metrics, scoring, a user's reward terms, reward credit
+7. envs: the batched core, its frame sources and a frame's state, the PettingZoo and torchrl views, render
 8. evaluation, bootstrap, hydracollab_v2, hydracollab_v1, hydracollab_v0: a policy run over a split, paired
    intervals over its episodes; the versioned entry points (v0: an error naming v1); the entry points
 """

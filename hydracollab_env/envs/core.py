@@ -55,7 +55,6 @@ from ..decision.options import (
     slot_actions,
 )
 from ..reward.credit import credit, credit_rows
-from ..reward.frame_state import FrameState
 from ..reward.scoring import BatchScores, score_batch, zero_infos
 from ..reward.terms import user_terms
 from ..scenarios import checked_config, make_config
@@ -63,6 +62,7 @@ from ..sensing.bev import Splats
 from ..sensing.perception import FramePerception
 from ..world.scene import Frame
 from .dataset_pool import dataset_table
+from .frame_state import FrameState
 from .frames import ReplayStore, check_count, check_episode, check_seed, frame_source
 
 

@@ -26,11 +26,11 @@ from ..config import Config
 from ..plugins import code_fingerprint
 from ..progress import progress_bar
 from ..reward.dataset_value import MarginalTable, marginal_table
-from ..reward.frame_state import FrameState
 from ..reward.metrics import APAccumulator
 from ..reward.scoring import ground_truths, in_rois, reward_thresholds
 from ..sensing.perception_store import SERVING_SCENE_FIELDS, PerceptionStore, code_key
 from ..world.scene import SceneBank
+from .frame_state import FrameState
 
 POOL_FORMAT_VERSION = 1
 

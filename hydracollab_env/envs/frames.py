@@ -1,7 +1,7 @@
 """Frame sources: where the env's frames come from, and their action-independent state.
 
 :class:`ReplaySource` replays episodes of the split's scene bank; :class:`LiveSource`
-steps highway-env itself. Both turn each frame into a :class:`~hydracollab_env.reward.frame_state.FrameState`
+steps highway-env itself. Both turn each frame into a :class:`~hydracollab_env.envs.frame_state.FrameState`
 (perception, comm geometry, ground truth, own-sensor AP). Communication never changes
 traffic, so this work depends on the frame alone: in replay the perception comes from the
 bank's stored perception (:mod:`~hydracollab_env.sensing.perception_store`, built once beside
@@ -18,13 +18,13 @@ import numpy as np
 
 from ..comm.geometry import comm_geometry
 from ..config import Config, is_int
-from ..reward.frame_state import FrameState
 from ..reward.scoring import frame_aps, ground_truths, in_rois
 from ..sensing.free_space import seen_maps
 from ..sensing.perception import FramePerception, perceive
 from ..sensing.perception_store import PerceptionStore
 from ..sensing.self_report import sensor_reports
 from ..world.scene import Episode, Frame, LiveScene, SceneBank
+from .frame_state import FrameState
 
 
 def frame_source(config: Config, store: ReplayStore | None = None) -> FrameSource:

@@ -63,7 +63,7 @@ drawn from the env's seeded generator. Ground truth and fused detections of the
 last step are in ``last_gt`` / ``last_detections`` (for dataset-level AP).
 
 ``env.state()`` is PettingZoo's global state, every agent's own maps (A * T, H, W) float32 in
-``env.state_space``; ``env.frame_state`` (:class:`~hydracollab_env.reward.frame_state.FrameState`,
+``env.state_space``; ``env.frame_state`` (:class:`~hydracollab_env.envs.frame_state.FrameState`,
 read-only) is the current frame's action-independent state: perception, comm geometry, ground
 truth, own-sensor AP.
 
@@ -98,11 +98,11 @@ from ..config import Config
 from ..decision import layout
 from ..decision.actions import ActionError, ActionParser, action_array
 from ..decision.options import joint_to_options
-from ..reward.frame_state import FrameState
 from ..reward.scoring import INFO_KEYS, one_info, zero_infos
 from ..scenarios import checked_config, make_config
 from ..world.scene import Frame
 from .core import VectorEnv
+from .frame_state import FrameState
 from .frames import FrameSource, check_episode
 
 __all__ = ["INFO_KEYS", "ActionError", "HydraCollabEnv"]

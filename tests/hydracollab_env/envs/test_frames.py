@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import hydracollab_env as hc
+from hydracollab_env.envs.frame_state import FrameState
 from hydracollab_env.envs.frames import LiveSource, ReplaySource, frame_source
-from hydracollab_env.reward.frame_state import FrameState
 from hydracollab_env.reward.scoring import ground_truths
 
 

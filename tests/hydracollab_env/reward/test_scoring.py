@@ -9,8 +9,8 @@ from hydracollab_env import make_config
 from hydracollab_env.comm.exchange import exchange, make_round
 from hydracollab_env.comm.geometry import comm_geometry
 from hydracollab_env.decision.actions import random_actions
+from hydracollab_env.envs.frame_state import FrameState
 from hydracollab_env.reward.credit import credit, credit_rows
-from hydracollab_env.reward.frame_state import FrameState
 from hydracollab_env.reward.scoring import PEER_KEYS, frame_aps, ground_truths, in_rois, one_info, score_batch
 from hydracollab_env.sensing.perception import perceive
 
