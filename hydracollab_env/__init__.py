@@ -17,8 +17,9 @@ Layers, bottom up, in data-flow order (a module imports only its own layer or a 
 5. decision: the observation and action layout, action parsing, the paper's mask rules
 6. reward: metrics, scoring, a user's reward terms, reward credit
 7. envs: the batched core, its frame sources and a frame's state, the PettingZoo and torchrl views, render
-8. evaluation, bootstrap, hydracollab_v2, hydracollab_v1, hydracollab_v0: a policy run over a split, paired
-   intervals over its episodes; the versioned entry points (v0: an error naming v1); the entry points
+8. evaluation, bootstrap, experiments, hydracollab_v2, hydracollab_v1, hydracollab_v0: a policy run over a split,
+   paired intervals over its episodes, what the study scripts share (a results row's names and frames, the
+   fronts it is judged against); the versioned entry points (v0: an error naming v1); the entry points
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ import os
 import stat
 from pathlib import Path
 
+from hydracollab_env.bootstrap import MAX_DRAWS, N_DRAWS, PairedBootstrap
 from hydracollab_env.config import ConfigError
 from hydracollab_env.scenarios import PRESETS, make_config
 
@@ -192,3 +193,22 @@ def refuse_owned(ap: argparse.ArgumentParser, items: list, owned: dict) -> None:
         key = item.split("=", 1)[0].strip()
         if key in owned:
             ap.error(f"--set {key}: this script sets it with {owned[key]}; use that flag")
+
+
+def add_bootstrap_argument(ap: argparse.ArgumentParser) -> None:
+    """Give `ap` ``--bootstrap N``: the paired bootstrap's resamples (1..MAX_DRAWS)."""
+    ap.add_argument(
+        "--bootstrap",
+        type=int,
+        default=N_DRAWS,
+        metavar="N",
+        help=f"resamples of the paired bootstrap over test episodes (default {N_DRAWS}; a fixed seed; at most "
+        f"{MAX_DRAWS}: more move an interval's ends by far less than its width, and each draw costs memory)",
+    )
+
+
+def bootstrap_of(ap: argparse.ArgumentParser, n: int) -> PairedBootstrap:
+    """The paired bootstrap of ``--bootstrap n``; a usage error outside 1..MAX_DRAWS."""
+    if not 1 <= n <= MAX_DRAWS:
+        ap.error(f"--bootstrap: expected a count in [1, {MAX_DRAWS}], got {n}")
+    return PairedBootstrap(n_draws=n)

@@ -25,8 +25,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, merge_overrides, set_overrides
-from pareto import add_bootstrap_argument, bootstrap_of
+from cli import (
+    add_bootstrap_argument,
+    add_progress_argument,
+    add_set_argument,
+    bootstrap_of,
+    count,
+    merge_overrides,
+    set_overrides,
+)
 from run_folder import claim
 
 import baselines

@@ -39,8 +39,10 @@ import numpy as np
 import torch
 from cli import (
     SCENARIO_HELP,
+    add_bootstrap_argument,
     add_progress_argument,
     add_set_argument,
+    bootstrap_of,
     count,
     finite_at_least,
     merge_overrides,
@@ -49,7 +51,6 @@ from cli import (
     seed_value,
     set_overrides,
 )
-from pareto import add_bootstrap_argument, bootstrap_of
 from run_folder import claim, record_run
 
 import baselines

@@ -46,17 +46,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from cli import add_progress_argument, add_set_argument, count, read_rows, set_overrides
-from pareto import (
-    INTERVAL_NOTE,
-    LABELS,
-    RowSamples,
+from cli import (
     add_bootstrap_argument,
-    ap_at_bytes,
+    add_progress_argument,
+    add_set_argument,
     bootstrap_of,
-    gate_label,
-    param_key,
-    short,
+    count,
+    read_rows,
+    set_overrides,
 )
 from run_folder import claim, record_run
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
@@ -70,6 +67,8 @@ from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, joint_verdict
 from hydracollab_env.config import WEATHERS
 from hydracollab_env.decision.layout import peer_mask
 from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
+from hydracollab_env.experiments.fronts import ap_at_bytes
+from hydracollab_env.experiments.rows import INTERVAL_NOTE, LABELS, RowSamples, gate_label, param_key, short
 from hydracollab_env.reward.metrics import metric_names
 from hydracollab_env.scenarios import PAPER_PRESETS, make_config
 from hydracollab_env.world.weather import episode_weather
@@ -616,7 +615,8 @@ FRONT_SHARE = {"v2xr": 0.41, "v2x_radar": 0.264, "uav": 0.88}  # the paper's "at
 
 class Judge:
     """Reads a claim's statistic off the rows: its point value and, where every row it needs has its
-    frames (``samples``, a :class:`~pareto.RowSamples`), its paired bootstrap draws and verdict."""
+    frames (``samples``, a :class:`~hydracollab_env.experiments.rows.RowSamples`), its paired bootstrap
+    draws and verdict."""
 
     def __init__(self, preset: str, samples: RowSamples | None):
         self.head = make_config(preset).headline_metric

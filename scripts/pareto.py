@@ -34,7 +34,6 @@ effects (``hydracollab_env/link.py``) to either medium.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import inspect
 import json
 import sys
@@ -45,8 +44,10 @@ from pathlib import Path
 import numpy as np
 from cli import (
     SCENARIO_HELP,
+    add_bootstrap_argument,
     add_progress_argument,
     add_set_argument,
+    bootstrap_of,
     count,
     merge_overrides,
     read_own,
@@ -63,8 +64,6 @@ from agents.checkpoint import CheckpointError
 from agents.policy import CSAGatePolicy
 from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import (
-    MAX_DRAWS,
-    N_DRAWS,
     EpisodeFrames,
     PairedBootstrap,
     fmt_interval,
@@ -73,9 +72,18 @@ from hydracollab_env.bootstrap import (
 )
 from hydracollab_env.config import HEADLINE_METRICS
 from hydracollab_env.evaluation import evaluate, replay_overrides
+from hydracollab_env.experiments.fronts import ap_at_bytes, pareto_front
+from hydracollab_env.experiments.rows import (
+    INTERVAL_NOTE,
+    LABELS,
+    RowSamples,
+    frames_path,
+    gate_label,
+    param_key,
+    short,
+)
 from hydracollab_env.reward.metrics import metric_names
 
-LABELS = {"no_comm": "Lowerbound (no_comm)", "upper_bound": "Upperbound (upper_bound)"}
 DEFAULT_POINT = {
     "where2comm": "threshold=0.3",
     "where2comm_late": "threshold=0.5",
@@ -88,18 +96,6 @@ DEFAULT_POINT = {
 def privileged(name: str) -> bool:
     """A policy that reads ground truth (drawn apart, never on the deployable front)."""
     return name in baselines.available() and bool(getattr(baselines.policy_class(name), "privileged", False))
-
-
-def gate_label(param: str, untyped: str = "random") -> str:
-    """A fixed or random gate's row label: ``cells=adaptive,type=lidar`` -> ``lidar (adaptive masks)``,
-    ``type=radar`` -> ``radar``, ``cells=adaptive`` -> ``random (adaptive masks)``, ``-`` -> ``random``."""
-    prm = dict(p.split("=", 1) for p in param.split(",") if "=" in p)
-    label = prm.get("type", untyped)
-    return f"{label} (adaptive masks)".strip() if prm.get("cells") == "adaptive" else label
-
-
-def param_key(params: dict) -> str:
-    return ",".join(f"{k}={params[k]}" for k in sorted(params)) or "-"
 
 
 def columns(feature_types: tuple, metric: str = "iou") -> list:
@@ -190,29 +186,6 @@ def chosen_policies(arg: str | None) -> list | None:
         return [baselines.resolve(n.strip()) for n in arg.split(",") if n.strip()]
     except baselines.UnknownPolicyError as exc:
         raise SystemExit(f"--policies: {exc}") from None
-
-
-def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Indices of the points no other point beats (lower x and higher y), by x."""
-    order = np.lexsort((-y, x))
-    front, best = [], -np.inf
-    for k in order:
-        if y[k] > best:
-            front.append(k)
-            best = y[k]
-    return np.array(front, dtype=int)
-
-
-def ap_at_bytes(points: list, budget: float) -> float | None:
-    """The best headline AP a lambda sweep reaches with at most `budget` bytes per receiver per frame:
-    the sweep's points (bytes, AP), joined linearly in AP over log-bytes, read at the budget and below;
-    None when every point costs more."""
-    pts = sorted(points)
-    best = [ap for b, ap in pts if b <= budget]
-    for (b0, a0), (b1, a1) in zip(pts, pts[1:]):
-        if 0 < b0 <= budget < b1:
-            best.append(a0 + (a1 - a0) * (np.log(budget) - np.log(b0)) / (np.log(b1) - np.log(b0)))
-    return max(best) if best else None
 
 
 RULE_FRONTS = {  # the rules' fronts a learned gate answers to: policy -> label
@@ -348,40 +321,6 @@ def best_rule_table(
     return out
 
 
-INTERVAL_NOTE = (
-    "95 % paired bootstrap intervals over the test episodes ({n} resamples of the episodes, within each "
-    "weather where every weather has >= 2; the same draws for every method; the dataset-level AP "
-    "recomputed from the pooled frames of each draw)"
-)
-
-
-def frames_path(out: Path, policy: str, param: str) -> Path:
-    """Where a point's pooled frames (its bootstrap input) are kept."""
-    digest = hashlib.sha1(param.encode()).hexdigest()[:16]
-    return out / "frames" / f"{policy}__{digest}.npz"
-
-
-class RowSamples:
-    """``samples(row)``: a results row's bootstrap samples (:class:`PairedBootstrap`) from its frames
-    file (``path_of(row)``), or None where the row has none (rows of a run before the frames were kept)."""
-
-    def __init__(self, path_of: Callable, boot: PairedBootstrap):
-        self.path_of, self.boot, self._cache = path_of, boot, {}
-
-    def __call__(self, row: dict) -> dict | None:
-        path = self.path_of(row)
-        if path not in self._cache:
-            try:
-                self._cache[path] = self.boot.samples(EpisodeFrames.load(path)) if path.exists() else None
-            except ValueError as exc:  # a file there that is no frames of this script's
-                raise SystemExit(f"{exc}; remove it and its row of results.csv to evaluate that point again") from None
-        return self._cache[path]
-
-    def ci(self, row: dict, name: str) -> str:
-        got = self(row)
-        return "-" if got is None else fmt_interval(*self.boot.interval(got[name]))
-
-
 def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
     import matplotlib
 
@@ -422,15 +361,6 @@ def plot(rows: list, path: Path, title: str, y_key: str = "ap@0.7") -> None:
     with atomic_write(path, suffix=".png") as tmp:
         fig.savefig(tmp)
     plt.close(fig)
-
-
-def short(param: str) -> str:
-    """A shipped gate (``checkpoint=checkpoints/<preset>/<name>.pt``) shows as its name; a user's gate file
-    (``--gates``) as its path, so two gates of one name in two folders stay apart."""
-    return ",".join(
-        "checkpoint=" + Path(p[len("checkpoint=") :]).stem if p.startswith("checkpoint=checkpoints/") else p
-        for p in param.split(",")
-    )
 
 
 def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou", samples: RowSamples | None = None) -> str:
@@ -548,23 +478,6 @@ def evaluate_point(task: dict) -> tuple[dict, EpisodeFrames]:
     if r.air_bytes_per_frame is not None:  # a shared channel
         row["air_bytes_per_frame"] = r.air_bytes_per_frame
     return {k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in row.items()}, r.episode_frames
-
-
-def add_bootstrap_argument(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument(
-        "--bootstrap",
-        type=int,
-        default=N_DRAWS,
-        metavar="N",
-        help=f"resamples of the paired bootstrap over test episodes (default {N_DRAWS}; a fixed seed; at most "
-        f"{MAX_DRAWS}: more move an interval's ends by far less than its width, and each draw costs memory)",
-    )
-
-
-def bootstrap_of(ap: argparse.ArgumentParser, n: int) -> PairedBootstrap:
-    if not 1 <= n <= MAX_DRAWS:
-        ap.error(f"--bootstrap: expected a count in [1, {MAX_DRAWS}], got {n}")
-    return PairedBootstrap(n_draws=n)
 
 
 def check_args(argv: list | None = None) -> argparse.Namespace:

@@ -38,8 +38,17 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from cli import SCENARIO_HELP, add_progress_argument, add_set_argument, count, merge_overrides, read_rows, set_overrides
-from pareto import add_bootstrap_argument, bootstrap_of
+from cli import (
+    SCENARIO_HELP,
+    add_bootstrap_argument,
+    add_progress_argument,
+    add_set_argument,
+    bootstrap_of,
+    count,
+    merge_overrides,
+    read_rows,
+    set_overrides,
+)
 from run_folder import claim, record_run
 
 import baselines
