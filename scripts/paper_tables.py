@@ -52,6 +52,7 @@ from cli import (
     add_set_argument,
     bootstrap_of,
     count,
+    merge_overrides,
     read_rows,
     set_overrides,
 )
@@ -230,16 +231,8 @@ class Envs:
     def get(self, preset: str, overrides: dict):
         key = (preset, json.dumps(overrides, sort_keys=True))
         if key not in self._envs:
-            self._envs[key] = hc.parallel_env(preset, **job_overrides(self.base, overrides))
+            self._envs[key] = hc.parallel_env(preset, **merge_overrides(self.base, overrides))
         return self._envs[key]
-
-
-def job_overrides(base: dict, overrides: dict) -> dict:
-    """A job's config overrides: its own `overrides` laid section by section over the run's `base`."""
-    over = {k: dict(v) for k, v in base.items()}
-    for sec, vals in overrides.items():
-        over[sec] = {**over.get(sec, {}), **vals}
-    return over
 
 
 _ENVS: dict = {}  # this process's Envs, by base overrides (a Ray worker keeps its own)
@@ -1070,7 +1063,7 @@ def check_args(argv: list | None = None) -> argparse.Namespace:
     # --set lies under every job's own settings (a table's weather or lidar condition wins)
     base = set_overrides(ap, args.set, presets, replay_overrides("test", args.max_cycles, args.bank_episodes))
     for job in {(j.preset, json.dumps(j.overrides, sort_keys=True)): j for j in jobs_of(presets, args.quick)}.values():
-        set_overrides(ap, [], job.preset, base=job_overrides(base, job.overrides))  # as Envs.get builds it
+        set_overrides(ap, [], job.preset, base=merge_overrides(base, job.overrides))  # as Envs.get builds it
     args.presets_list, args.base = presets, base
     return args
 
