@@ -14,6 +14,31 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 from hydracollab_env.world.scene import Frame  # noqa: E402
 
+
+def install_package(tmp_path, name: str, code: str, entry_points: dict) -> str:
+    """Install a one-module package `name` (its ``__init__`` is `code`) with `entry_points`
+    ``{group: {entry name: "module:Attr"}}`` into a folder of its own, as a user's plug-in is installed;
+    the folder, for PYTHONPATH."""
+    import subprocess
+    import sys
+
+    pkg = tmp_path / "pkg"
+    (pkg / name).mkdir(parents=True)
+    (pkg / name / "__init__.py").write_text(code)
+    groups = "".join(
+        f'[project.entry-points."{group}"]\n' + "".join(f'{k} = "{v}"\n' for k, v in entries.items())
+        for group, entries in entry_points.items()
+    )
+    (pkg / "pyproject.toml").write_text(
+        '[build-system]\nrequires = ["setuptools>=64"]\nbuild-backend = "setuptools.build_meta"\n'
+        f'[project]\nname = "{name.replace("_", "-")}"\nversion = "0.1"\n' + groups
+    )
+    site = tmp_path / "site"
+    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--target", str(site)]
+    subprocess.run([*pip, str(pkg)], check=True, capture_output=True, timeout=300)
+    return str(site)
+
+
 #: small banks so the suite builds them in seconds
 SMALL = {"scene": {"split": "test", "bank_episodes": {"train": 2, "test": 3}}, "episode": {"max_cycles": 12}}
 

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import install_package
 
 import baselines
 
@@ -119,17 +120,12 @@ def test_a_users_module_class_runs_in_evaluate_and_gets_its_own_row_in_pareto(tm
 
 @pytest.mark.slow
 def test_an_installed_plugin_is_found_by_its_entry_point_without_a_register_call(tmp_path):
-    pkg = tmp_path / "pkg"
-    (pkg / "hc_plugin_demo").mkdir(parents=True)
-    (pkg / "hc_plugin_demo" / "__init__.py").write_text(USER_POLICY)
-    (pkg / "pyproject.toml").write_text(
-        '[build-system]\nrequires = ["setuptools>=64"]\nbuild-backend = "setuptools.build_meta"\n'
-        '[project]\nname = "hc-plugin-demo"\nversion = "0.1"\n'
-        '[project.entry-points."hydracollab.policies"]\nask_lidar_plugin = "hc_plugin_demo:AskLidar"\n'
+    site = install_package(
+        tmp_path,
+        "hc_plugin_demo",
+        USER_POLICY,
+        {"hydracollab.policies": {"ask_lidar_plugin": "hc_plugin_demo:AskLidar"}},
     )
-    site = tmp_path / "site"
-    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--target", str(site)]
-    subprocess.run([*pip, str(pkg)], check=True, capture_output=True, timeout=300)
     code = (
         "import baselines, hydracollab_env as hc; assert 'ask_lidar_plugin' in baselines.available(); "
         "env = hc.parallel_env('v2xr', scene={'split': 'test', 'bank_episodes': {'train': 2, 'test': 2}}, "
@@ -137,7 +133,7 @@ def test_an_installed_plugin_is_found_by_its_entry_point_without_a_register_call
         "act = baselines.make_for(env, 'ask_lidar_plugin').act(obs); "
         "assert all(env.action_space(a).contains(act[a]) for a in env.agents); print('ok')"
     )
-    env = dict(__import__("os").environ, PYTHONPATH=str(site))
+    env = dict(__import__("os").environ, PYTHONPATH=site)
     run = subprocess.run(
         [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
     )

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import gymnasium
 import pytest
+from conftest import install_package
 
 import hydracollab_env as hc
 from agents import checkpoint as ckpt
@@ -190,17 +191,9 @@ def test_an_installed_scenario_plugin_runs_with_its_term_and_fusion_through_ever
     import subprocess
     import sys
 
-    pkg = tmp_path / "pkg"
-    (pkg / "hc_world_demo").mkdir(parents=True)
-    (pkg / "hc_world_demo" / "__init__.py").write_text(PLUGIN)
-    (pkg / "pyproject.toml").write_text(
-        '[build-system]\nrequires = ["setuptools>=64"]\nbuild-backend = "setuptools.build_meta"\n'
-        '[project]\nname = "hc-world-demo"\nversion = "0.1"\n'
-        '[project.entry-points."hydracollab.scenarios"]\nquiet_demo = "hc_world_demo:Quiet"\n'
+    site = install_package(
+        tmp_path, "hc_world_demo", PLUGIN, {"hydracollab.scenarios": {"quiet_demo": "hc_world_demo:Quiet"}}
     )
-    site = tmp_path / "site"
-    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--target", str(site)]
-    subprocess.run([*pip, str(pkg)], check=True, capture_output=True, timeout=300)
     code = textwrap.dedent(
         """
         import gymnasium, numpy as np
@@ -226,7 +219,7 @@ def test_an_installed_scenario_plugin_runs_with_its_term_and_fusion_through_ever
         print("ok")
         """
     )
-    env = dict(__import__("os").environ, PYTHONPATH=str(site))
+    env = dict(__import__("os").environ, PYTHONPATH=site)
     run = subprocess.run(
         [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
     )
