@@ -63,6 +63,7 @@ from hydracollab_env.atomic import atomic_write, atomic_write_csv, atomic_write_
 from hydracollab_env.bootstrap import EpisodeFrames, PairedBootstrap, fmt_interval, verdict
 from hydracollab_env.config import SENSOR_KINDS
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.experiments.rows import named_frames_path
 from hydracollab_env.sensing.self_report import DEGRADED_FACTOR, FLAG_REACH, report_sensors, sensor_reports
 from hydracollab_env.sensing.sensors import lidar_conditions
 
@@ -175,11 +176,6 @@ def held_out_accuracy(args, out: Path, env, students: dict) -> dict:
             got[k] = imitation.accuracy(students[k], data)
         atomic_write_text(path, json.dumps(got, indent=1))
     return got
-
-
-def frames_path(out: Path, name: str) -> Path:
-    """Where a policy's pooled frames (its bootstrap input) are kept."""
-    return out / "frames" / f"{name.replace(' ', '_').replace('/', '_')}.npz"
 
 
 def student_info(out: Path, inputs: str) -> dict:
@@ -489,7 +485,7 @@ def main(argv: list | None = None) -> None:
     todo = [p for p in policies(env, args, students) if p[0] not in done]
     for name, kind, privileged, frames_n, make in progress_bar(todo, desc="test policies"):
         r = evaluate(env, make(), n_test, progress=True, desc=name)
-        r.episode_frames.save(frames_path(out, name))
+        r.episode_frames.save(named_frames_path(out, name))
         info = student_info(out, name.split(" ", 1)[1]) if kind == "imitation" else {}
         rows.append({
             "name": name, "kind": kind, "privileged": str(privileged), "train_frames": frames_n,
@@ -504,7 +500,7 @@ def main(argv: list | None = None) -> None:
             r["accuracy_test"] = f"{accuracy[r['name'].split(' ', 1)[1]]:.4f}"
     meta["test_labels"] = {k: accuracy[k] for k in ("majority", "shares", "slots")}
     try:
-        frames = {r["name"]: EpisodeFrames.load(frames_path(out, r["name"])) for r in rows}
+        frames = {r["name"]: EpisodeFrames.load(named_frames_path(out, r["name"])) for r in rows}
     except ValueError as exc:
         raise SystemExit(f"{exc}; remove it (and its row of results.csv) to evaluate that policy again") from None
     samples = {n: boot.samples(f) for n, f in frames.items()}  # the draws every table reads

@@ -51,6 +51,7 @@ from hydracollab_env.atomic import atomic_write_csv, atomic_write_text
 from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, verdict
 from hydracollab_env.config import HEADLINE_METRICS
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.experiments.rows import named_frames_path
 from hydracollab_env.progress import progress_bar
 
 COLUMNS = ["policy", "headline", "ci_lo", "ci_hi", "bytes_per_frame", "air_bytes_per_frame"]
@@ -95,10 +96,6 @@ class Replayed:
         return self.oracle.actions_of(observations, self.table[(int(frame.episode_seed), int(frame.index))])
 
 
-def frames_path(out: Path, policy: str) -> Path:
-    return out / "frames" / f"{policy.replace(' ', '_').replace('>', '').replace('=', '_')}.npz"
-
-
 def headline_of(frames: EpisodeFrames, head: str) -> float:
     """The pooled (dataset-level) headline AP of `frames`: every episode once."""
     return float(frames.named(np.ones((1, frames.n_episodes), dtype=np.int64))[head][0])
@@ -121,7 +118,7 @@ def evaluate_rate(args, rate: float, out: Path) -> tuple:
 
     def run(env, policy, name: str):
         r = evaluate(env, policy, n, progress=True, desc=f"{rate:g} Mbps: {name}")
-        path = frames_path(out, name)
+        path = named_frames_path(out, name)
         path.parent.mkdir(parents=True, exist_ok=True)
         r.episode_frames.save(path)
         results[name] = r

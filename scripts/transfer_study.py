@@ -59,6 +59,7 @@ from hydracollab_env.bootstrap import EpisodeFrames, fmt_interval, verdict
 from hydracollab_env.config import HEADLINE_METRICS, WORLD_VERSIONS
 from hydracollab_env.decision.masks import adaptive_regions
 from hydracollab_env.evaluation import evaluate
+from hydracollab_env.experiments.rows import named_frames_path
 from hydracollab_env.progress import progress_bar
 
 COLUMNS = ["setting", "policy", "headline", "ci_lo", "ci_hi", "bytes_per_frame", "margin", "margin_lo", "margin_hi"]
@@ -139,10 +140,6 @@ def context_table(table: dict) -> dict:
     return {k: np.array(c.most_common(1)[0][0], dtype=bool) for k, c in votes.items()}
 
 
-def frames_path(out: Path, setting: str, policy: str) -> Path:
-    return out / "frames" / f"{setting}__{policy.replace(' ', '_').replace('>', '').replace('/', '_')}.npz"
-
-
 def evaluate_setting(args, setting: str, out: Path) -> tuple:
     """Draw B's fixed gates, the oracle's tables on draws A and B (its draw-B run is ``oracle B``), and
     the derived policies on draw B; -> (policy -> EpisodeFrames, headline column)."""
@@ -159,7 +156,7 @@ def evaluate_setting(args, setting: str, out: Path) -> tuple:
 
     def run(env, policy, name: str) -> None:
         r = evaluate(env, policy, n, progress=True, desc=f"{setting}: {name}")
-        path = frames_path(out, setting, name)
+        path = named_frames_path(out, setting, name)
         path.parent.mkdir(parents=True, exist_ok=True)
         r.episode_frames.save(path)
         frames[name] = r.episode_frames

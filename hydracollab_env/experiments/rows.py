@@ -42,6 +42,13 @@ INTERVAL_NOTE = (
 )
 
 
+def named_frames_path(out: Path, *names: str) -> Path:
+    """Where the pooled frames of a run named by its labels are kept (``names`` joined by ``__``; a
+    space, ``/``, ``>`` or ``=`` in a label does not reach the file name)."""
+    safe = ("__".join(names)).replace(" ", "_").replace("/", "_").replace(">", "").replace("=", "_")
+    return out / "frames" / f"{safe}.npz"
+
+
 def frames_path(out: Path, policy: str, param: str) -> Path:
     """Where a point's pooled frames (its bootstrap input) are kept."""
     digest = hashlib.sha1(param.encode()).hexdigest()[:16]
