@@ -3,6 +3,7 @@ overrides over the scenario's settings; :func:`checked_config` checks a config h
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Any
 
@@ -24,6 +25,7 @@ def make_config(scenario: str | Scenario | type = "v2xr", /, **overrides: Any) -
     cfg = found.config()
     if not isinstance(cfg, Config):
         raise ConfigError(f"scenario {found.name!r}: config() returned {type(cfg).__name__}, expected a Config")
+    cfg = copy.deepcopy(cfg)  # a scenario may hand out one Config object each time: it is never written into
     cfg.scenario = found.name
     version = overrides.get("version", 1)  # an unknown one is refused by the overrides or validate() below
     apply_overrides(cfg, WORLD_VERSIONS.get(version, {}) if is_int(version) else {}, "")

@@ -122,6 +122,22 @@ def test_a_bad_scenario_name_is_a_config_error_naming_it_and_registers_nothing(n
     assert available() == before
 
 
+def test_a_scenario_that_hands_out_one_config_object_never_sees_it_written_into():
+    shared = make_config("v2xr")
+
+    class Fixed(Scenario):
+        name = "test_fixed"
+
+        def config(self):
+            return shared
+
+    before = shared.to_dict()
+    assert make_config(Fixed(), version=2, scene={"weather": "fog"}).scene.weather == "fog"
+    assert make_config("test_fixed").scene.weather == before["scene"]["weather"] and shared.to_dict() == before
+    with pytest.raises(ConfigError, match="config\\(\\) returned dict"):
+        make_config(type("Bad", (Scenario,), {"name": "test_bad", "config": lambda self: {}})())
+
+
 def test_a_scenario_without_settings_or_a_name_is_refused_clearly():
     with pytest.raises(NotImplementedError, match="define config"):
         make_config(Scenario("test_empty"))
