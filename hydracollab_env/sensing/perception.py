@@ -21,7 +21,8 @@ from ..scenarios.roads import road_layout
 from ..world.boxes import box_pair_iou, rotated_iou_reference
 from ..world.scene import Frame
 from .bev import GC, GL, GS, GW, GX, GY, GZ, CellSums, E, G, Grid, Splats, accumulate, cell_sums, confidence, splat
-from .sensors import Detections, noise_sigmas, sense, visibility
+from .calibration import noise_sigmas
+from .sensors import Detections, sense, visibility
 
 
 @dataclass

@@ -48,6 +48,7 @@ SERVING_SCENE_FIELDS = ("mode", "split", "cache_dir", "replay_cache_frames")
 #: the modules whose code decides a frame's perception (:func:`code_key`)
 SENSING_MODULES = (
     "sensing/sensors.py",
+    "sensing/calibration.py",
     "sensing/bev.py",
     "sensing/perception.py",
     "world/scene.py",

@@ -511,16 +511,13 @@ def _ranging_terms(
     min_visible,
     p_max,
     half_fov,
-    pos_noise,
-    pos_noise_per_m,
-    noise_factor,
     score_max,
 ):
-    """Per (agent, target) (A, N) of a lidar or radar with per-agent reach and noise factor (A,):
-    detection probability (falls with range and hidden fraction, 0 outside the field of view or
-    for agents without the sensor), position noise sigma (m) and score before noise."""
+    """Per (agent, target) (A, N) of a lidar or radar with per-agent reach (A,): detection
+    probability (falls with range and hidden fraction, 0 outside the field of view or for agents
+    without the sensor) and score before noise (its position noise: :func:`ranging_sigma`)."""
     n_a, n = dist.shape
-    p_det, sigma, score = np.empty((n_a, n)), np.empty((n_a, n)), np.empty((n_a, n))
+    p_det, score = np.empty((n_a, n)), np.empty((n_a, n))
     for a in range(n_a):
         for t in range(n):
             r = dist[a, t] / reach[a]
@@ -529,9 +526,19 @@ def _ranging_terms(
             if half_fov < np.inf and not abs((bearing[a, t] - yaw[a] + np.pi) % (2 * np.pi) - np.pi) <= half_fov:
                 pd = 0.0
             p_det[a, t] = pd if carried[a] else 0.0
-            sigma[a, t] = (pos_noise + pos_noise_per_m * dist[a, t]) * noise_factor[a]
             score[a, t] = score_max * (0.35 + 0.65 * v) * (1.0 - 0.6 * r**2)
-    return p_det, sigma, score
+    return p_det, score
+
+
+def ranging_sigma(p, distance: np.ndarray) -> np.ndarray:
+    """A lidar's or radar's position noise sigma (m) at `distance` (m), before its noise factor: the one
+    formula the simulation draws with and the fusion's calibration model (:mod:`calibration`) assumes."""
+    return p.pos_noise_m + p.pos_noise_per_m * distance
+
+
+def camera_sigmas(p, slant: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A camera's depth and lateral noise sigmas (m) at slant range `slant` (m), before its noise factor."""
+    return p.depth_noise_m + p.depth_noise_per_m * slant, p.lateral_noise_m + p.lateral_noise_per_m * slant
 
 
 @functools.lru_cache(maxsize=4096)
@@ -564,7 +571,6 @@ def _ranging_detections(
     range_factor, noise_factor = lidar_conditions(frame, config, n_a) if lidar else (np.ones(n_a), np.ones(n_a))
     reach = p.range_m * range_factor
     half_fov = np.deg2rad(p.fov_deg) / 2 if p.fov_deg < 360 else np.inf
-    noise = (p.pos_noise_m, p.pos_noise_per_m, noise_factor)
     args = (
         vis.distance,
         vis.bearing,
@@ -576,7 +582,8 @@ def _ranging_detections(
         p.p_detect_max,
         half_fov,
     )
-    p_det, sigma, score = _ranging_terms(*args, *noise, p.score_max)
+    p_det, score = _ranging_terms(*args, p.score_max)
+    sigma = ranging_sigma(p, vis.distance) * noise_factor[:, None]
     s_idx = SENSOR_KINDS.index(name)
     det, det_agent, det_target = _detect(
         rng,
@@ -740,8 +747,8 @@ def _camera_detections(
     r = slant / reach
     vis_term = visible_term(vis.visible, p.min_visible_fraction)
     p_det = p.p_detect_max * np.sqrt(vis_term) * np.clip(1.0 - r**2, 0.0, 1.0) * in_view * carried[:, None]
-    depth_sigma = (p.depth_noise_m + p.depth_noise_per_m * slant) * nf
-    lateral_sigma = (p.lateral_noise_m + p.lateral_noise_per_m * slant) * nf
+    depth, lateral = camera_sigmas(p, slant)
+    depth_sigma, lateral_sigma = depth * nf, lateral * nf
     right_n = np.broadcast_to(right[:, None, :], ray.shape)
     score = p.score_max * (0.35 + 0.65 * vis_term) * (1.0 - 0.6 * np.clip(r, 0, 1) ** 2)
     det, det_agent, _ = _detect(
@@ -762,61 +769,3 @@ def _camera_detections(
     keep = seen[src, k] & (fp_slant[src, k] <= reach)
     fp = _clutter_boxes(rng, xy, (0.05, 0.35))
     return [(det, det_agent), (fp[keep], src[keep])]
-
-
-def noise_sigmas(det: Detections, frame: Frame, config: Config, mount_heights: np.ndarray) -> np.ndarray:
-    """(K, 3) each detection's sigmas [position m, size m, yaw rad] from its sensor's noise model at
-    the detection's range from its agent (cameras: slant range from the mount height, position the
-    RMS of the depth and lateral sigmas), with the noise factor ``bev.calibration`` says the fusion
-    knows: "matched", the episode's weather and the agent's lidar condition (an oracle);
-    "trained", :func:`trained_noise_factor` (the training mix, a healthy sensor)."""
-    matched = config.bev.calibration == "matched"
-    weather = episode_weather(config.scene, frame.episode_seed)
-    pose = frame.agent_pose[det.agent]
-    ground = np.hypot(det.boxes[:, 0] - pose[:, 0], det.boxes[:, 1] - pose[:, 1])
-    out = np.empty((len(det.boxes), 3))
-    for s_idx, name in enumerate(SENSOR_KINDS):
-        m = det.sensor == s_idx
-        if not m.any():
-            continue
-        r = ground[m]
-        if name in CAMERAS:
-            p = config.sensors.camera
-            slant = np.hypot(r, np.asarray(mount_heights, dtype=np.float64)[det.agent[m]])
-            nf = p.weather_noise_factor[weather] if matched else trained_noise_factor(p, slant, config)
-            depth = p.depth_noise_m + p.depth_noise_per_m * slant
-            lateral = p.lateral_noise_m + p.lateral_noise_per_m * slant
-            out[m, 0] = np.sqrt(0.5 * (depth**2 + lateral**2)) * nf
-        else:
-            p = getattr(config.sensors, name)
-            if name != "lidar":
-                nf = 1.0  # radar: weather-proof
-            elif matched:
-                nf = lidar_conditions(frame, config, len(frame.agent_pose))[1][det.agent[m]]
-            else:
-                nf = trained_noise_factor(p, r, config)
-            out[m, 0] = (p.pos_noise_m + p.pos_noise_per_m * r) * nf
-        out[m, 1], out[m, 2] = p.size_noise_m * nf, p.yaw_noise_rad * nf
-    return out
-
-
-def trained_noise_factor(p, reach_range: np.ndarray, config: Config) -> np.ndarray:
-    """(K,) the noise factor a detector trained on ``bev.calibration_weather`` has learned for a
-    healthy sensor `p` (lidar or camera config) at each range (m; cameras: slant): the root of
-    the mean squared weather noise factor over the training weathers whose reach covers that
-    range, weighted by their shares (a detector learns only from detections that exist: at 50 m
-    a lidar trained on clear / fog / snow has seen clear-weather returns alone). A range no
-    training weather reaches takes the whole mix."""
-    shares = config.bev.calibration_weather
-    r = np.asarray(reach_range, dtype=np.float64)
-    num, den = np.zeros_like(r), np.zeros_like(r)
-    total_num = total_den = 0.0
-    for w, share in shares.items():
-        if share <= 0:
-            continue
-        nf2 = p.weather_noise_factor[w] ** 2
-        covered = r <= p.range_m * p.weather_range_factor[w]
-        num += share * nf2 * covered
-        den += share * covered
-        total_num, total_den = total_num + share * nf2, total_den + share
-    return np.sqrt(np.where(den > 0, num / np.maximum(den, 1e-300), total_num / total_den))

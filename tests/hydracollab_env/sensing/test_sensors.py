@@ -14,6 +14,7 @@ from hydracollab_env.sensing.sensors import (
     _noisy_copies,
     _ranging_terms,
     lidar_conditions,
+    ranging_sigma,
     sense,
     visibility,
     visibility_reference,
@@ -100,8 +101,12 @@ def test_compiled_ranging_terms_agree_with_plain_formula(fov_deg):
     yaw, carried = rng.uniform(-np.pi, np.pi, 3), np.array([True, False, True])
     half = np.radians(fov_deg) / 2 if fov_deg < 360 else np.inf
     reach, noise = np.array([120.0, 90.0, 60.0]), np.array([1.5, 1.0, 3.0])  # per agent
-    p_det, sigma, score = _ranging_terms(
-        dist, bearing, visible, yaw, carried, reach, 0.1, 0.9, half, 0.05, 0.002, noise, 0.95
+    p_det, score = _ranging_terms(dist, bearing, visible, yaw, carried, reach, 0.1, 0.9, half, 0.95)
+    sigma = (
+        ranging_sigma(
+            make_config("v2xr", sensors={"lidar": {"pos_noise_m": 0.05, "pos_noise_per_m": 0.002}}).sensors.lidar, dist
+        )
+        * noise[:, None]
     )
     r = dist / reach[:, None]
     v = np.clip((visible - 0.1) / 0.9, 0, 1)
@@ -352,8 +357,8 @@ def _calibration_case():
 
 
 def test_trained_calibration_never_reads_the_weather_or_the_lidar_condition():
+    from hydracollab_env.sensing.calibration import noise_sigmas
     from hydracollab_env.sensing.perception import mount_heights
-    from hydracollab_env.sensing.sensors import noise_sigmas
 
     frame, det, _ = _calibration_case()
     sig = {}
@@ -375,8 +380,8 @@ def test_trained_calibration_never_reads_the_weather_or_the_lidar_condition():
 
 
 def test_trained_lidar_precision_is_the_training_mix_among_the_weathers_that_reach_each_range():
+    from hydracollab_env.sensing.calibration import noise_sigmas
     from hydracollab_env.sensing.perception import mount_heights
-    from hydracollab_env.sensing.sensors import noise_sigmas
 
     frame, det, ranges = _calibration_case()
     cfg = make_config("v2xr", scene={"weather": "fog"})  # trained on clear / fog / snow thirds
