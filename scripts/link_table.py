@@ -40,6 +40,7 @@ from agents.checkpoint import default_gate  # noqa: E402
 from agents.policy import misfit  # noqa: E402
 from hydracollab_env.atomic import atomic_write, atomic_write_text  # noqa: E402
 from hydracollab_env.evaluation import evaluate  # noqa: E402
+from hydracollab_env.experiments.rows import param_key  # noqa: E402
 from hydracollab_env.scenarios import make_config  # noqa: E402
 
 POLICIES = [  # (registry name, params): the issue's five and the paper's rule
@@ -80,10 +81,6 @@ def cells() -> list:
     return out
 
 
-def param_of(params: dict) -> str:
-    return ",".join(f"{k}={v}" for k, v in params.items()) or "-"
-
-
 def evaluate_cell(task: dict) -> dict:
     """One policy on one link setting -> its results.csv row."""
     env = hc.parallel_env(task["scenario"], **task["overrides"])
@@ -91,7 +88,7 @@ def evaluate_cell(task: dict) -> dict:
     n = env.n_episodes if task["episodes"] is None else min(task["episodes"], env.n_episodes)
     r = evaluate(env, policy, n)
     row = {k: task[k] for k in ("setting", "latency_frames", "pose_noise", "compensation", "policy")}
-    row["param"] = param_of(task["params"])
+    row["param"] = param_key(task["params"])
     for k, v in r.named.items():
         if k in COLUMNS:
             row[k] = f"{v:.4f}"
@@ -119,11 +116,11 @@ def tables(rows: list, episodes: str) -> str:
             cells_ = []
             for label, lat, _ in SETTINGS:
                 comps = list(COMPENSATIONS) if lat else ["-"]
-                vals = [by.get((label, c, name, param_of(params)), {}).get(metric, "") for c in comps]
+                vals = [by.get((label, c, name, param_key(params)), {}).get(metric, "") for c in comps]
                 cells_.append(" / ".join(f"{float(v):.3f}" if v else "…" for v in vals))
-            exact = by.get(("exact", "-", name, param_of(params)), {})
+            exact = by.get(("exact", "-", name, param_key(params)), {})
             b = f"{float(exact['bytes_per_frame']) / 1000:.1f} kB" if exact.get("bytes_per_frame") else "…"
-            lines.append(f"| {name} {param_of(params) if params else ''} | " + " | ".join(cells_) + f" | {b} |")
+            lines.append(f"| {name} {param_key(params) if params else ''} | " + " | ".join(cells_) + f" | {b} |")
     return "\n".join(lines) + "\n"
 
 
@@ -138,7 +135,7 @@ def plot(rows: list, path: Path) -> None:
             for comp, style in (("none", "--"), ("velocity", "-")):
                 ys = []
                 for label, lat, _ in SETTINGS:
-                    r = by.get((label, comp if lat else "-", name, param_of(params)))
+                    r = by.get((label, comp if lat else "-", name, param_key(params)))
                     ys.append(float(r[metric]) if r else math.nan)
                 ax.plot(labels, ys, style, color=color, marker="o", label=f"{name} ({comp})")
         ax.set_title(f"{metric.upper()}: dashed uncompensated, solid velocity-compensated")
@@ -222,7 +219,7 @@ def main(argv: list | None = None) -> None:
                 "policy": name,
                 "params": params,
             }
-            k = (label, comp, name, param_of(params))
+            k = (label, comp, name, param_key(params))
             order[k] = len(order)
             if k not in done:
                 tasks.append(task)
