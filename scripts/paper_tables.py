@@ -60,7 +60,6 @@ from run_folder import claim, record_run
 from task_runner import RAY_HELP, ray_address, row_writer, run_tasks
 
 import baselines
-import hydracollab_env as hc
 from baselines.hydracollab_rule import preset_params
 from baselines.protocol import LAMBDAS_FULL, LAMBDAS_QUICK
 from hydracollab_env.atomic import atomic_write, atomic_write_text
@@ -70,6 +69,7 @@ from hydracollab_env.decision.layout import peer_mask
 from hydracollab_env.evaluation import distance_band, evaluate, replay_overrides
 from hydracollab_env.experiments.fronts import ap_at_bytes
 from hydracollab_env.experiments.rows import INTERVAL_NOTE, LABELS, RowSamples, gate_label, param_key, short
+from hydracollab_env.experiments.runner import cached_env
 from hydracollab_env.reward.metrics import metric_names
 from hydracollab_env.scenarios import PAPER_PRESETS, make_config
 from hydracollab_env.world.weather import episode_weather
@@ -223,27 +223,19 @@ def condition_jobs(pre: str, cfg, lam: float) -> list:
 
 
 class Envs:
-    """One replay env per (preset, overrides), built on first use."""
+    """The replay env of a preset and a job's overrides laid over the run's `base` (``experiments.runner``:
+    one per settings in a process, built on first use)."""
 
     def __init__(self, base: dict):
-        self.base, self._envs = base, {}
+        self.base = base
 
     def get(self, preset: str, overrides: dict):
-        key = (preset, json.dumps(overrides, sort_keys=True))
-        if key not in self._envs:
-            self._envs[key] = hc.parallel_env(preset, **merge_overrides(self.base, overrides))
-        return self._envs[key]
-
-
-_ENVS: dict = {}  # this process's Envs, by base overrides (a Ray worker keeps its own)
+        return cached_env(preset, merge_overrides(self.base, overrides))
 
 
 def job_row(task: dict) -> tuple[dict, EpisodeFrames]:
     """One job (``task``: job, base overrides, episodes) -> its rows.csv row and pooled frames."""
-    key = json.dumps(task["base"], sort_keys=True)
-    if key not in _ENVS:
-        _ENVS[key] = Envs(task["base"])
-    return run_job(_ENVS[key], task["job"], task["episodes"])
+    return run_job(Envs(task["base"]), task["job"], task["episodes"])
 
 
 def run_job(envs: Envs, job: Job, episodes: int) -> tuple[dict, EpisodeFrames]:
@@ -1093,8 +1085,6 @@ def main(argv: list | None = None) -> None:
         frames.save(frames_path(out, row))  # before its row: a row always has its frames
         write_row(task, row)
 
-    if args.ray is None:  # serial: this process's envs serve every job
-        _ENVS[json.dumps(base, sort_keys=True)] = envs
     run_tasks(job_row, todo, args.ray, "paper tables", keep)
     for pre in presets:
         lambda_plot([r for r in rows if r["table"] == "lambda" and r["preset"] == pre], pre, out / f"lambda_{pre}.png")

@@ -82,6 +82,7 @@ from hydracollab_env.experiments.rows import (
     param_key,
     short,
 )
+from hydracollab_env.experiments.runner import cached_env
 from hydracollab_env.reward.metrics import metric_names
 
 DEFAULT_POINT = {
@@ -435,17 +436,7 @@ def tables(rows: list, feature_types: tuple, meta: dict, metric: str = "iou", sa
     return "\n".join(out) + "\n"
 
 
-_ENVS: dict = {}  # this process's replay envs, by env_key (a Ray worker keeps its own)
-
-
 RATES_MBPS = (3.0, 6.0, 12.0, 27.0)  # 802.11p / DSRC rates on 10 MHz: the shared-channel sweep
-
-
-def env_key(task: dict) -> tuple:
-    return (
-        task["scenario"], task["split"], task["max_cycles"], task["bank_episodes"], json.dumps(task["channel"]),
-        json.dumps(task["set"], sort_keys=True),
-    )  # fmt: skip
 
 
 def sweep_overrides(task: dict) -> dict:
@@ -461,10 +452,7 @@ def evaluate_point(task: dict) -> tuple[dict, EpisodeFrames]:
     """One sweep point (``task``: scenario, split, episodes, max_cycles, bank_episodes,
     feature_types, policy, params) -> its results.csv row (numbers formatted as written) and its
     pooled frames (the bootstrap's input)."""
-    key = env_key(task)
-    if key not in _ENVS:
-        _ENVS[key] = hc.parallel_env(task["scenario"], **sweep_overrides(task))
-    env = _ENVS[key]
+    env = cached_env(task["scenario"], sweep_overrides(task))
     r = evaluate(env, baselines.make_for(env, task["policy"], **task["params"]), task["episodes"])
     row = {
         "policy": task["policy"],
@@ -622,7 +610,7 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
     overrides: a shared channel, link effects; None: exact independent links) -> rows."""
     base = {"scenario": args.scenario, "split": args.split, "channel": channel, "set": args.overrides}
     base.update(max_cycles=args.max_cycles, bank_episodes=args.bank_episodes)
-    env = hc.parallel_env(args.scenario, **sweep_overrides(base))
+    env = cached_env(args.scenario, sweep_overrides(base))  # the env every point of this process runs on
     shared = env.config.channel.mode == "shared"
     ft = tuple(env.config.feature_types)
     metric = env.config.metric
@@ -662,8 +650,6 @@ def run_sweep(args, out: Path, channel: dict | None) -> list:
         frames.save(frames_path(out, row["policy"], row["param"]))  # before its row: a row always has its frames
         write_row(task, row)
 
-    if args.ray is None:  # serial: this process's env serves every point
-        _ENVS[env_key(base)] = env
     run_tasks(evaluate_point, todo, args.ray, "pareto sweep" + describe(channel).replace(",", ""), keep)
     plot(
         rows,
