@@ -31,7 +31,7 @@ class Scenario:
     ``gym_name``: its Gymnasium ids are ``hydracollab/<gym_name>-v1`` and ``-v2`` (default: the
     registry name; none for a ``module:Class`` name, whose colon Gymnasium reads as a module).
     ``default_gate``: the learned gate a ``csa_gate`` policy loads by default (a file or a shipped
-    name; default: ``checkpoints/<name>/default.pt`` when shipped)."""
+    name; default: ``checkpoints/<name>/gamma_1.pt`` when shipped)."""
 
     name: str = ""
     base: str | None = None
@@ -61,7 +61,7 @@ class Scenario:
         """The scenario's settings (``Config.scenario`` is set to the registry name by ``make_config``)."""
         if self.base is None:
             raise NotImplementedError(f"scenario {self.name!r}: define config() or name a base scenario")
-        cfg = get(self.base).config()
+        cfg = copy.deepcopy(get(self.base).config())  # the base may hand out one object: never written into
         apply_overrides(cfg, copy.deepcopy(self.overrides or {}), "")
         return cfg
 
