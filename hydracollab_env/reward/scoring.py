@@ -233,31 +233,7 @@ def score_batch(
         return np.array(list(values), dtype=np.float64).reshape(n_b, n_a)
 
     bytes_ = per_agent(x.bytes for x in d)
-    terms = {
-        "reward_ap": credited,
-        "reward_baseline": -local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
-        "reward_bytes": -byte_cost(bytes_, config.reward.gamma, config.reward.byte_scale),
-    }
-    own_terms = user_terms(config) if config.reward.terms else ()
-    if own_terms:
-        q = {"reward_ap": credited, "ap": ap, "ap_local": ap_local, "bytes": bytes_, "frame": _frames(states, n_a)}
-        q |= {k: per_agent(getattr(x, k) for x in d) for k in ("bytes_inter", "bytes_late", "bytes_requested")}
-        q |= {"n_gt": per_agent(len(g) for g in gts), "n_det": per_agent(len(b) for env in boxes for b in env)}
-        if channel is not None:
-            q["air_bytes"] = np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
-            q["channel_load"] = np.repeat(np.asarray(channel[1], dtype=np.float64)[:, None], n_a, axis=1)
-        for term in own_terms:
-            terms[term.key] = term(q, (n_b, n_a))
-    if config.reward.team:  # cooperative: every agent of a scene gets the scene's terms
-        sent = bytes_ if channel is None else np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
-        team = {k: np.repeat(v.mean(axis=1, keepdims=True), n_a, axis=1) for k, v in terms.items()}
-        scene_cost = byte_cost(sent.sum(axis=1, keepdims=True), config.reward.gamma, config.reward.byte_scale)
-        team["reward_bytes"] = np.repeat(-scene_cost, n_a, axis=1)
-        terms = team
-    rewards = 0.0 + terms["reward_ap"] + terms["reward_baseline"] + terms["reward_bytes"]  # the order of sum()
-    for term in own_terms:
-        rewards = rewards + terms[term.key]
-    infos = {
+    measured = {  # the info's per-agent quantities, what a user's reward term reads (reward/terms.py)
         "ap": ap,
         "ap_local": ap_local,
         "bytes": bytes_,
@@ -268,14 +244,33 @@ def score_batch(
         "comm_log2": per_agent(comm_log2(x.bytes) for x in d),
         "n_gt": per_agent(len(g) for g in gts),
         "n_det": per_agent(len(b) for env in boxes for b in env),
-        **terms,
-        "frame": _frames(states, n_a),
     }
+    frame = _frames(states, n_a)
+    on_air = {}
     if config.channel.mode == "shared":
         if channel is None:
             raise ValueError("score_batch: a shared channel needs the exchange's air bytes and load")
-        infos["air_bytes"] = np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
-        infos["channel_load"] = np.repeat(np.asarray(channel[1], dtype=np.float64)[:, None], n_a, axis=1)
+        on_air["air_bytes"] = np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
+        on_air["channel_load"] = np.repeat(np.asarray(channel[1], dtype=np.float64)[:, None], n_a, axis=1)
+    terms = {
+        "reward_ap": credited,
+        "reward_baseline": -local if config.reward.baseline == "local" else np.zeros((n_b, n_a)),
+        "reward_bytes": -byte_cost(bytes_, config.reward.gamma, config.reward.byte_scale),
+    }
+    own_terms = user_terms(config) if config.reward.terms else ()
+    quantities = {"reward_ap": credited, "frame": frame, **measured, **on_air}
+    for term in own_terms:
+        terms[term.key] = term(quantities, (n_b, n_a))
+    if config.reward.team:  # cooperative: every agent of a scene gets the scene's terms
+        sent = bytes_ if channel is None else np.asarray(channel[0], dtype=np.float64).reshape(n_b, n_a)
+        team = {k: np.repeat(v.mean(axis=1, keepdims=True), n_a, axis=1) for k, v in terms.items()}
+        scene_cost = byte_cost(sent.sum(axis=1, keepdims=True), config.reward.gamma, config.reward.byte_scale)
+        team["reward_bytes"] = np.repeat(-scene_cost, n_a, axis=1)
+        terms = team
+    rewards = 0.0 + terms["reward_ap"] + terms["reward_baseline"] + terms["reward_bytes"]  # the order of sum()
+    for term in own_terms:
+        rewards = rewards + terms[term.key]
+    infos = {**measured, **terms, "frame": frame, **on_air}
     if config.channel.loss > 0:
         infos["bytes_lost"] = per_agent(x.bytes_lost for x in d)
     if config.reward.peer_credit:
