@@ -302,14 +302,12 @@ def exchange(rnd: Round, request: np.ndarray, regions: np.ndarray, rows: Rows | 
     cut = FrameCut(rnd)
     frame_cut = cut if cut.shared or cut.lossy else NoCut()  # exact delivery builds no item tables
     _, late_sent, deliveries, fused_rows = two_stages(rnd, receivers, request, regions, frame_cut, late_from)
-    fused = list(fused_rows)  # the receivers' final detections, then the agents not listed: their O_j
-    if list(receivers) != list(range(n_a)):
-        fused = [None] * n_a
-        others = sorted(set(range(n_a)) - set(receivers))
-        for j, boxes in zip(others, drop_own_vehicles([outputs[j] for j in others], perc.frame, others)):
-            fused[j] = boxes
-        for i, boxes in zip(receivers, fused_rows):
-            fused[i] = boxes
+    fused = [None] * n_a  # the receivers' final detections; the agents not listed keep their O_j
+    others = sorted(set(range(n_a)) - set(receivers))
+    for j, boxes in zip(others, drop_own_vehicles([outputs[j] for j in others], perc.frame, others)):
+        fused[j] = boxes
+    for i, boxes in zip(receivers, fused_rows):
+        fused[i] = boxes
     x = Exchange(
         deliveries,
         outputs,
