@@ -164,12 +164,11 @@ def get(scenario) -> Scenario:
     if scenario in _SCENARIOS:
         return _SCENARIOS[scenario]
     _list_plugins()
-    if scenario in _PLUGINS:
-        entry = _PLUGINS.pop(scenario)  # a plug-in that cannot load leaves the registry
-        return register(_as_scenario(load(entry, f"scenario {scenario!r}", ConfigError), entry), scenario)
-    if is_entry_point(scenario):
-        obj = _as_scenario(load(scenario, f"scenario {scenario!r}", ConfigError), f"scenario {scenario!r}")
-        return register(obj, scenario)
+    # an installed plug-in (one that cannot load leaves the registry), or "module:Class" itself
+    entry = _PLUGINS.pop(scenario, None) or (scenario if is_entry_point(scenario) else None)
+    if entry is not None:
+        what = f"scenario {scenario!r}"
+        return register(_as_scenario(load(entry, what, ConfigError), what), scenario)
     raise ConfigError(
         f"config scenario: unknown scenario {scenario!r}, expected one of {tuple(available())} or 'module:Class' "
         f"of your own{closest(scenario, available())}"
@@ -178,4 +177,5 @@ def get(scenario) -> Scenario:
 
 def is_registered(name) -> bool:
     """Whether `name` is a scenario the registry holds (or an installed plug-in's name)."""
-    return isinstance(name, str) and name in available()
+    _list_plugins()
+    return isinstance(name, str) and (name in _SCENARIOS or name in _PLUGINS)
